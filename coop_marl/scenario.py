@@ -1,0 +1,479 @@
+"""Scenarios as data: one TOML file in ``envs/`` validated into a frozen :class:`Scenario`.
+
+Unknown keys, wrong types and out-of-range values are :class:`~coop_marl.errors.ScenarioError`
+with the offending key path, what was expected and the valid keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin
+
+from .errors import ScenarioError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "CameraSpec",
+    "DynamicsSpec",
+    "FormationSpec",
+    "GainSpec",
+    "InitSpec",
+    "LayoutSpec",
+    "ObstacleSpec",
+    "ReferenceSpec",
+    "RewardSpec",
+    "Scenario",
+    "TopologySpec",
+    "list_scenarios",
+    "load_scenario",
+    "scenario_dir",
+]
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class LayoutSpec:
+    """Where the arm bases stand. The layout is centred on the world origin.
+
+    ``circle``: on a circle of ``radius`` [m], every arm facing the centre. ``line``: along x
+    every ``spacing`` [m], facing +y. ``grid``: ``rows`` × (N / rows) every ``spacing`` [m],
+    facing +y. ``explicit``: ``poses`` = one ``[x, y, z, yaw]`` [m, rad] per arm, where yaw
+    turns the arm's forward direction (the tool's direction at ``home``) away from +x.
+    """
+
+    kind: Literal["circle", "line", "grid", "explicit"] = "circle"
+    radius: float = 1.0
+    spacing: float = 1.5
+    rows: int | None = None
+    poses: tuple[tuple[float, ...], ...] = ()
+
+
+@dataclass(frozen=True)
+class TopologySpec:
+    """The communication graph; see :func:`coop_marl.topology.build_graph`."""
+
+    kind: Literal["ring", "line", "star", "complete", "grid", "random", "edges"] = "ring"
+    edges: tuple[tuple[int, int], ...] = ()
+    p: float = 0.3
+    seed: int = 0
+    hub: int = 0
+    rows: int | None = None
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Offsets r_i^rp of each end effector from the reference point [m].
+
+    ``facing``: arm i's tool target is ``reach`` [m] in front of its base (default: the tool's
+    horizontal reach at ``home``); offsets are those targets minus their centroid (z = 0).
+    ``explicit``: ``offsets`` lists one ``[x, y, z]`` per arm.
+    """
+
+    kind: Literal["facing", "explicit"] = "facing"
+    reach: float | None = None
+    offsets: tuple[Vec3, ...] = ()
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """The desired trajectory r_d(t) of the reference point, world frame [m], [s].
+
+    ``center`` defaults to the formation centroid at ``height``. ``circle``: radius [m],
+    ``period`` [s], in the horizontal plane. ``figure8``: a lemniscate of half-width
+    ``radius`` and ``period``. ``waypoints``: ``points`` visited at ``speed`` [m/s], looped
+    when ``loop``. ``feedforward`` adds ρ_i ṙ_d to eq. (1) for informed arms (beyond the patent).
+    """
+
+    kind: Literal["static", "circle", "figure8", "waypoints"] = "circle"
+    center: Vec3 | None = None
+    height: float = 0.6
+    radius: float = 0.1
+    period: float = 30.0
+    points: tuple[Vec3, ...] = ()
+    speed: float = 0.05
+    loop: bool = True
+    feedforward: bool = False
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A sphere (``size`` = (radius,)) or box (``size`` = half extents [m]).
+
+    ``motion``: ``static`` at ``position``; ``circle`` about ``position`` with ``radius`` [m]
+    and ``period`` [s] in the horizontal plane; ``path`` through ``points`` at ``speed``
+    [m/s], back to the first point, forever.
+    """
+
+    shape: Literal["sphere", "box"] = "sphere"
+    size: tuple[float, ...] = (0.05,)
+    position: Vec3 = (0.0, 0.0, 0.5)
+    motion: Literal["static", "circle", "path"] = "static"
+    radius: float = 0.1
+    period: float = 10.0
+    points: tuple[Vec3, ...] = ()
+    speed: float = 0.1
+    color: tuple[float, float, float, float] = (0.8, 0.2, 0.2, 1.0)
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    """Controller gains of SPEC §2 (used by the QP policy and the observations).
+
+    c0 [1/s] consensus rate; c1 manipulability weight; ``manipulability`` objective variant;
+    kappa1 [1/s] and epsilon [rad] joint-limit damper; kappa2 [1/s], d_safe [m] and
+    d_influence [m] obstacle damper; slack_weight λ of the elastic equality.
+    """
+
+    c0: float = 5.0
+    c1: float = 5.0
+    manipulability: Literal["yoshikawa", "log"] = "yoshikawa"
+    kappa1: float = 4.0
+    epsilon: float = 0.1
+    kappa2: float = 2.0
+    d_safe: float = 0.05
+    d_influence: float = 0.3
+    slack_weight: float = 1.0e4
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    """Per-agent reward weights; ``mode="team"`` gives every agent the team mean."""
+
+    mode: Literal["individual", "team"] = "individual"
+    w_error: float = 1.0
+    w_manipulability: float = 0.1
+    w_effort: float = 0.01
+    w_limit: float = 1.0
+    w_intrusion: float = 1.0
+    w_collision: float = 10.0
+
+
+@dataclass(frozen=True)
+class DynamicsSpec:
+    """Dynamic-mode physics: sub-steps per env step, gravity [m/s²], and model mismatch.
+
+    ``actuator_lag`` [s] first-order time constant of the velocity motors; ``joint_friction``
+    joint damping [N·m·s/rad]; ``payload`` [kg] added to the tool link; ``sensor_noise`` [rad]
+    standard deviation on measured joint angles (and /dt on velocities).
+    """
+
+    substeps: int = 4
+    gravity: float = -9.81
+    actuator_lag: float = 0.0
+    joint_friction: float = 0.0
+    payload: float = 0.0
+    sensor_noise: float = 0.0
+
+
+@dataclass(frozen=True)
+class InitSpec:
+    """Initial joint angles: ``home`` plus uniform noise of ±``q_noise`` [rad] from the seed."""
+
+    q_noise: float = 0.2
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """``rgb_array`` camera: image size [px], look-at ``target`` [m], distance [m], yaw/pitch [deg]."""
+
+    width: int = 320
+    height: int = 240
+    target: Vec3 | None = None
+    distance: float | None = None
+    yaw: float = 30.0
+    pitch: float = -35.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated scenario. Build with :func:`load_scenario` or :meth:`from_dict`."""
+
+    name: str = "custom"
+    version: int = 0
+    description: str = ""
+    tags: tuple[str, ...] = ()
+    robot: str = "iiwa"
+    num_arms: int = 4
+    physics: Literal["kinematic", "dynamic"] = "kinematic"
+    dt: float = 0.02
+    max_cycles: int = 500
+    informed: tuple[int, ...] = (0,)
+    terminate_on_collision: bool = False
+    layout: LayoutSpec = field(default_factory=LayoutSpec)
+    topology: TopologySpec = field(default_factory=TopologySpec)
+    formation: FormationSpec = field(default_factory=FormationSpec)
+    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    gains: GainSpec = field(default_factory=GainSpec)
+    reward: RewardSpec = field(default_factory=RewardSpec)
+    dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
+    init: InitSpec = field(default_factory=InitSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    source: str | None = None
+
+    @property
+    def id(self) -> str:
+        """Versioned name, e.g. ``ring4-v0``."""
+        return f"{self.name}-v{self.version}"
+
+    def __post_init__(self):
+        _validate(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str | None = None) -> "Scenario":
+        """Validate a mapping (as read from TOML) into a Scenario."""
+        data = dict(data)
+        if source is not None:
+            data.setdefault("source", source)
+        return _build(cls, data, "scenario")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def with_overrides(self, **overrides: Any) -> "Scenario":
+        """A copy with top-level fields replaced.
+
+        Besides every top-level field, the fields of ``gains``, ``reward``, ``dynamics`` and
+        ``init`` are accepted by name (``c0=2.0``). A string for a table field sets its kind
+        (``topology="star"``, ``reference="static"``); a dict replaces the whole table.
+        """
+        if not overrides:
+            return self
+        data = self.to_dict()
+        top = {f.name for f in dataclasses.fields(Scenario)}
+        routed = {
+            sub: {f.name for f in dataclasses.fields(t)}
+            for sub, t in (("gains", GainSpec), ("reward", RewardSpec), ("dynamics", DynamicsSpec), ("init", InitSpec))
+        }
+        for key, value in overrides.items():
+            if key in top:
+                if key in _TABLES and isinstance(value, str):
+                    value = {"kind": value}
+                data[key] = value
+                continue
+            owner = [sub for sub, names in routed.items() if key in names]
+            if len(owner) != 1:
+                valid = sorted(top | set().union(*routed.values()))
+                raise ScenarioError(f"unknown override {key!r}; valid keys are {valid}")
+            data[owner[0]][key] = value
+        return Scenario.from_dict(data)
+
+
+_TABLES = {"layout", "topology", "formation", "reference"}
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _build(tp: Any, value: Any, where: str) -> Any:
+    """Convert ``value`` to type ``tp`` recursively, raising ScenarioError with the key path."""
+    origin = get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{where} must be a table; got {value!r}")
+        hints = typing.get_type_hints(tp)
+        names = [f.name for f in dataclasses.fields(tp)]
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ScenarioError(
+                f"unknown key{'s' if len(unknown) > 1 else ''} {unknown} in {where}; "
+                f"valid keys are {names}"
+            )
+        kwargs = {k: _build(hints[k], v, f"{where}.{k}") for k, v in value.items()}
+        return tp(**kwargs)
+    if origin in (Union, types.UnionType):
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _build(arg, value, where)
+            except ScenarioError as e:
+                errors.append(str(e))
+        raise ScenarioError(errors[0] if len(errors) == 1 else f"{where}: {value!r} fits none of {args}")
+    if origin is Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            raise ScenarioError(f"{where} = {value!r} is not valid; expected one of {list(allowed)}")
+        return value
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{where} must be a list; got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_build(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(f"{where} must have {len(args)} entries; got {list(value)!r}")
+        return tuple(_build(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{where} must be a number; got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(f"{where} must be finite; got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{where} must be an integer; got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where} must be true or false; got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where} must be a string; got {value!r}")
+        return value
+    raise ScenarioError(f"{where}: unsupported type {_type_name(tp)}")  # pragma: no cover
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ScenarioError(message)
+
+
+def _validate(s: Scenario) -> None:
+    from .robots import ROBOTS
+    from .topology import check_informed
+
+    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown; expected one of {sorted(ROBOTS)}")
+    _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
+    _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
+    _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
+    g = s.gains
+    for key in ("c0", "kappa1", "kappa2", "epsilon", "d_influence", "slack_weight"):
+        _require(getattr(g, key) > 0, f"gains.{key} = {getattr(g, key)} must be > 0")
+    _require(g.c1 >= 0, f"gains.c1 = {g.c1} must be >= 0 (0 gives the minimum-norm controller)")
+    _require(g.d_safe >= 0, f"gains.d_safe = {g.d_safe} must be >= 0 [m]")
+    _require(
+        g.d_influence > g.d_safe,
+        f"gains.d_influence = {g.d_influence} must exceed d_safe = {g.d_safe} [m]",
+    )
+    _require(
+        g.c0 * s.dt < 1.0,
+        f"c0·dt = {g.c0}·{s.dt} = {g.c0 * s.dt:g} must be < 1 for a stable discrete consensus "
+        "step; lower c0 or dt",
+    )
+    _require(
+        g.kappa1 * s.dt < 1.0,
+        f"kappa1·dt = {g.kappa1 * s.dt:g} must be < 1 so the joint-limit damper cannot overshoot; "
+        "lower kappa1 or dt",
+    )
+    d = s.dynamics
+    _require(d.substeps >= 1, f"dynamics.substeps = {d.substeps} must be >= 1")
+    for key in ("actuator_lag", "joint_friction", "payload", "sensor_noise"):
+        _require(getattr(d, key) >= 0, f"dynamics.{key} = {getattr(d, key)} must be >= 0")
+    _require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
+    try:
+        check_informed(s.informed, s.num_arms)
+    except ScenarioError as e:
+        raise ScenarioError(f"informed: {e}") from None
+    lay = s.layout
+    if lay.kind == "explicit":
+        _require(
+            len(lay.poses) == s.num_arms,
+            f"layout.poses lists {len(lay.poses)} poses for num_arms = {s.num_arms}; give one "
+            "[x, y, z, yaw] per arm",
+        )
+        for i, pose in enumerate(lay.poses):
+            _require(len(pose) == 4, f"layout.poses[{i}] = {list(pose)} must be [x, y, z, yaw]")
+    if lay.kind == "grid" and lay.rows is not None:
+        _require(
+            lay.rows >= 1 and s.num_arms % lay.rows == 0,
+            f"layout.rows = {lay.rows} does not divide num_arms = {s.num_arms}",
+        )
+    _require(lay.radius > 0 and lay.spacing > 0, "layout.radius and layout.spacing must be > 0 [m]")
+    f = s.formation
+    if f.kind == "explicit":
+        _require(
+            len(f.offsets) == s.num_arms,
+            f"formation.offsets lists {len(f.offsets)} offsets for num_arms = {s.num_arms}",
+        )
+    r = s.reference
+    _require(r.period > 0, f"reference.period = {r.period} must be > 0 [s]")
+    _require(r.radius >= 0, f"reference.radius = {r.radius} must be >= 0 [m]")
+    if r.kind == "waypoints":
+        _require(len(r.points) >= 1, "reference.points must list at least one [x, y, z] waypoint")
+        _require(r.speed > 0, f"reference.speed = {r.speed} must be > 0 [m/s]")
+    for k, ob in enumerate(s.obstacles):
+        want = 1 if ob.shape == "sphere" else 3
+        _require(
+            len(ob.size) == want and all(v > 0 for v in ob.size),
+            f"obstacles[{k}].size = {list(ob.size)}: a {ob.shape} needs {want} positive "
+            f"{'radius' if want == 1 else 'half extents'} [m]",
+        )
+        if ob.motion == "path":
+            _require(len(ob.points) >= 2, f"obstacles[{k}]: motion 'path' needs at least two points")
+            _require(ob.speed > 0, f"obstacles[{k}].speed = {ob.speed} must be > 0 [m/s]")
+        if ob.motion == "circle":
+            _require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
+    c = s.camera
+    _require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
+
+
+def scenario_dir() -> Path:
+    """The folder of bundled scenario files (inside the wheel, or the source tree's ``envs/``)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "envs", here.parent / "envs"):
+        if candidate.is_dir():
+            return candidate
+    raise ScenarioError(f"no bundled scenario folder found next to {here}")  # pragma: no cover
+
+
+def list_scenarios(tag: str | None = None) -> list[str]:
+    """Names of the bundled scenarios, optionally only those carrying ``tag``."""
+    names = sorted(p.stem for p in scenario_dir().glob("*.toml"))
+    if tag is None:
+        return names
+    return [n for n in names if tag in load_scenario(n).tags]
+
+
+def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scenario:
+    """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``) or a TOML file by path."""
+    if isinstance(name_or_path, Scenario):
+        return name_or_path.with_overrides(**overrides)
+    text = str(name_or_path)
+    path = Path(text)
+    version = None
+    if not (text.endswith(".toml") or path.is_file()):
+        stem = text
+        if "-v" in text:
+            stem, _, v = text.rpartition("-v")
+            if not v.isdigit():
+                stem, version = text, None
+            else:
+                version = int(v)
+        path = scenario_dir() / f"{stem}.toml"
+        if not path.is_file():
+            raise ScenarioError(
+                f"unknown scenario {text!r}; bundled scenarios are {list_scenarios()}, "
+                "or pass a path to a .toml file"
+            )
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {e}") from None
+    scenario = Scenario.from_dict(data, source=str(path))
+    if version is not None and version != scenario.version:
+        raise ScenarioError(
+            f"scenario {text!r}: the bundled file is {scenario.id!r}; ask for that version"
+        )
+    return scenario.with_overrides(**overrides)

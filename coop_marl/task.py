@@ -1,0 +1,135 @@
+"""The cooperative task: base layout, formation offsets, reference trajectory r_d(t), obstacle paths.
+
+Pure functions of a :class:`~coop_marl.scenario.Scenario`; world frame, [m], [s].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .kinematics import pose_matrix
+from .robots import RobotSpec
+from .scenario import ObstacleSpec, ReferenceSpec, Scenario
+
+__all__ = ["Reference", "base_transforms", "formation_offsets", "obstacle_motion"]
+
+
+def _grid_rows(n: int, rows: int | None) -> int:
+    if rows is not None:
+        return rows
+    return max(r for r in range(1, math.isqrt(n) + 1) if n % r == 0)
+
+
+def base_transforms(scenario: Scenario, robot: RobotSpec) -> np.ndarray:
+    """(N, 4, 4) root-link poses of the arms, layout centred on the origin.
+
+    Each arm is yawed so that its tool at ``home`` points along the layout's forward
+    direction (towards the centre for a circle, +y for a line or grid).
+    """
+    lay, n = scenario.layout, scenario.num_arms
+    if lay.kind == "circle":
+        angles = 2 * np.pi * np.arange(n) / n
+        xy = lay.radius * np.stack([np.cos(angles), np.sin(angles)], axis=1) if n > 1 else np.zeros((1, 2))
+        heading = angles + np.pi
+        z = np.zeros(n)
+    elif lay.kind == "line":
+        xy = np.stack([(np.arange(n) - (n - 1) / 2) * lay.spacing, np.zeros(n)], axis=1)
+        heading, z = np.full(n, np.pi / 2), np.zeros(n)
+    elif lay.kind == "grid":
+        rows = _grid_rows(n, lay.rows)
+        cols = n // rows
+        r, c = np.divmod(np.arange(n), cols)
+        xy = np.stack([(c - (cols - 1) / 2) * lay.spacing, (r - (rows - 1) / 2) * lay.spacing], axis=1)
+        heading, z = np.full(n, np.pi / 2), np.zeros(n)
+    else:
+        poses = np.asarray(lay.poses, dtype=float)
+        xy, z, heading = poses[:, :2], poses[:, 2], poses[:, 3] + 0.0
+    home = robot.home_tool_position
+    yaw = heading - math.atan2(home[1], home[0])
+    return np.stack([pose_matrix((x, y, zz), (0.0, 0.0, w)) for (x, y), zz, w in zip(xy, z, yaw)])
+
+
+def formation_offsets(scenario: Scenario, robot: RobotSpec, bases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Formation offsets r_i^rp (N, 3) and the formation centroid (3,) [m].
+
+    For ``facing``, arm i's target is ``reach`` in front of its base; offsets are the targets
+    minus their centroid, so Σ offsets = 0 and the reference point is the formation centre.
+    """
+    f = scenario.formation
+    if f.kind == "explicit":
+        offsets = np.asarray(f.offsets, dtype=float)
+        return offsets, np.zeros(3)
+    home = robot.home_tool_position
+    reach = f.reach if f.reach is not None else float(np.hypot(home[0], home[1]))
+    forward = bases[:, :3, :3] @ np.array([home[0], home[1], 0.0])
+    forward /= np.linalg.norm(forward, axis=1, keepdims=True)
+    targets = bases[:, :3, 3] + reach * forward
+    targets[:, 2] = 0.0
+    centroid = targets.mean(axis=0)
+    return targets - centroid, centroid
+
+
+class Reference:
+    """r_d(t) and ṙ_d(t) of a :class:`ReferenceSpec`, with ``center`` resolved."""
+
+    def __init__(self, spec: ReferenceSpec, default_center: np.ndarray):
+        self.spec = spec
+        c = np.asarray(spec.center, dtype=float) if spec.center is not None else np.array(
+            [default_center[0], default_center[1], spec.height]
+        )
+        self.center = c
+        if spec.kind == "waypoints":
+            pts = np.asarray(spec.points, dtype=float)
+            if spec.loop and len(pts) > 1:
+                pts = np.vstack([pts, pts[:1]])
+            seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+            self._points, self._cum = pts, np.concatenate([[0.0], np.cumsum(seg)])
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and velocity [m/s] of the reference point at time ``t`` [s]."""
+        s = self.spec
+        if s.kind == "static":
+            return self.center.copy(), np.zeros(3)
+        w = 2 * np.pi / s.period
+        if s.kind == "circle":
+            p = self.center + s.radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+            v = s.radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0])
+            return p, v
+        if s.kind == "figure8":
+            p = self.center + s.radius * np.array([np.sin(w * t), 0.5 * np.sin(2 * w * t), 0.0])
+            v = s.radius * w * np.array([np.cos(w * t), np.cos(2 * w * t), 0.0])
+            return p, v
+        return _along_path(self._points, self._cum, s.speed * t, s.speed, s.loop)
+
+
+def _along_path(points, cum, distance, speed, loop) -> tuple[np.ndarray, np.ndarray]:
+    total = cum[-1]
+    if total <= 0:
+        return points[0].copy(), np.zeros(3)
+    if loop:
+        distance = distance % total
+    elif distance >= total:
+        return points[-1].copy(), np.zeros(3)
+    k = int(np.searchsorted(cum, distance, side="right") - 1)
+    k = min(k, len(points) - 2)
+    direction = (points[k + 1] - points[k]) / (cum[k + 1] - cum[k])
+    return points[k] + direction * (distance - cum[k]), direction * speed
+
+
+def obstacle_motion(spec: ObstacleSpec, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre position [m] and velocity [m/s] of an obstacle at time ``t`` [s]."""
+    c = np.asarray(spec.position, dtype=float)
+    if spec.motion == "static":
+        return c, np.zeros(3)
+    if spec.motion == "circle":
+        w = 2 * np.pi / spec.period
+        return (
+            c + spec.radius * np.array([np.cos(w * t), np.sin(w * t), 0.0]),
+            spec.radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]),
+        )
+    pts = np.asarray(spec.points, dtype=float)
+    pts = np.vstack([pts, pts[:1]])
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    return _along_path(pts, cum, spec.speed * t, spec.speed, True)

@@ -1,0 +1,202 @@
+"""Communication graphs between arms (SPEC §2, claim 3), built on networkx.
+
+Arms are the nodes ``0 … N−1``; an undirected edge is one communication link. The weight
+matrix ``A`` has ``A_ii = 1`` and ``A_ij = 1`` for neighbours.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from functools import cached_property
+
+import networkx as nx
+import numpy as np
+
+from .errors import TopologyError
+
+__all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed"]
+
+TOPOLOGY_KINDS = ("ring", "line", "star", "complete", "grid", "random", "edges")
+
+
+class Topology:
+    """A connected, undirected communication graph over ``num_arms`` arms.
+
+    Args:
+        graph: a networkx graph whose nodes are exactly ``0 … N−1``.
+        name: a label for messages (``"ring"``, ``"edges"`` …).
+
+    Raises:
+        TopologyError: when the graph is empty, has self-loops, or is disconnected.
+    """
+
+    def __init__(self, graph: nx.Graph, name: str = "custom"):
+        n = graph.number_of_nodes()
+        if n == 0:
+            raise TopologyError("a topology needs at least one arm; got a graph with no nodes")
+        if set(graph.nodes) != set(range(n)):
+            raise TopologyError(f"graph nodes must be 0..{n - 1}; got {sorted(graph.nodes)}")
+        loops = list(nx.selfloop_edges(graph))
+        if loops:
+            raise TopologyError(
+                f"topology {name!r} has self-loops {loops}; an arm always hears itself "
+                "(A_ii = 1), remove these edges"
+            )
+        if not nx.is_connected(graph):
+            reachable = nx.node_connected_component(graph, 0)
+            unreachable = sorted(set(range(n)) - reachable)
+            raise TopologyError(
+                f"topology {name!r} with edges {sorted(tuple(sorted(e)) for e in graph.edges)} "
+                f"is not connected: arms {unreachable} are unreachable from arm 0; "
+                "add edges that join them"
+            )
+        self.graph = nx.freeze(graph.copy())
+        self.name = name
+
+    @property
+    def num_arms(self) -> int:
+        return self.graph.number_of_nodes()
+
+    @cached_property
+    def edges(self) -> tuple[tuple[int, int], ...]:
+        """Communication links as sorted ``(i, j)`` pairs with ``i < j``."""
+        return tuple(sorted(tuple(sorted(e)) for e in self.graph.edges))
+
+    @property
+    def num_links(self) -> int:
+        """Number of communication links (undirected edges)."""
+        return self.graph.number_of_edges()
+
+    @cached_property
+    def adjacency(self) -> np.ndarray:
+        """Weight matrix A (N×N, int): 1 on the diagonal and between neighbours, else 0."""
+        A = nx.to_numpy_array(self.graph, nodelist=range(self.num_arms), dtype=int)
+        np.fill_diagonal(A, 1)
+        A.setflags(write=False)
+        return A
+
+    def neighbors(self, i: int) -> tuple[int, ...]:
+        """Arm ``i``'s graph neighbours (excluding ``i``), sorted."""
+        return tuple(sorted(self.graph.neighbors(i)))
+
+    @cached_property
+    def max_degree(self) -> int:
+        return max((d for _, d in self.graph.degree), default=0)
+
+    @cached_property
+    def algebraic_connectivity(self) -> float:
+        """Second-smallest Laplacian eigenvalue λ₂ (0 for a single arm)."""
+        if self.num_arms < 2:
+            return 0.0
+        return float(np.sort(nx.laplacian_spectrum(self.graph))[1])
+
+    def __repr__(self) -> str:
+        return f"Topology({self.name!r}, arms={self.num_arms}, links={self.num_links})"
+
+
+def _grid_shape(n: int, rows: int | None) -> tuple[int, int]:
+    if rows is None:
+        rows = max(r for r in range(1, int(math.isqrt(n)) + 1) if n % r == 0)
+    if rows <= 0 or n % rows:
+        raise TopologyError(
+            f"grid topology: {n} arms cannot fill {rows} rows evenly; "
+            f"choose rows among {[r for r in range(1, n + 1) if n % r == 0]}"
+        )
+    return rows, n // rows
+
+
+def build_graph(
+    kind: str,
+    num_arms: int,
+    *,
+    edges: Iterable[Sequence[int]] | None = None,
+    rows: int | None = None,
+    p: float = 0.3,
+    seed: int = 0,
+    hub: int = 0,
+) -> Topology:
+    """Build a named topology.
+
+    Args:
+        kind: one of :data:`TOPOLOGY_KINDS`.
+        num_arms: number of arms N ≥ 1.
+        edges: the explicit edge list for ``kind="edges"``.
+        rows: grid rows (default: the most square factorisation of N).
+        p: edge probability of the ``"random"`` graph (Erdős–Rényi, redrawn from ``seed``,
+            ``seed+1`` … until connected).
+        seed: seed of the random graph.
+        hub: the centre arm of a ``"star"``.
+    """
+    if not isinstance(num_arms, int) or num_arms < 1:
+        raise TopologyError(f"num_arms must be a positive integer; got {num_arms!r}")
+    n = num_arms
+    if kind == "ring":
+        g = nx.cycle_graph(n) if n > 2 else nx.path_graph(n)
+    elif kind == "line":
+        g = nx.path_graph(n)
+    elif kind == "star":
+        if not 0 <= hub < n:
+            raise TopologyError(f"star hub {hub} is not an arm; expected 0..{n - 1}")
+        g = nx.Graph()
+        g.add_nodes_from(range(n))
+        g.add_edges_from((hub, j) for j in range(n) if j != hub)
+    elif kind == "complete":
+        g = nx.complete_graph(n)
+    elif kind == "grid":
+        r, c = _grid_shape(n, rows)
+        g = nx.convert_node_labels_to_integers(nx.grid_2d_graph(r, c), ordering="sorted")
+    elif kind == "random":
+        if not 0.0 < p <= 1.0:
+            raise TopologyError(f"random topology: edge probability p={p!r} must be in (0, 1]")
+        for attempt in range(1000):
+            g = nx.gnp_random_graph(n, p, seed=seed + attempt)
+            if nx.is_connected(g):
+                break
+        else:
+            raise TopologyError(
+                f"random topology: no connected G({n}, p={p}) in 1000 draws from seed {seed}; "
+                "raise p"
+            )
+    elif kind == "edges":
+        if edges is None:
+            raise TopologyError("topology 'edges' needs an 'edges' list such as [[0, 1], [1, 2]]")
+        g = nx.Graph()
+        g.add_nodes_from(range(n))
+        for e in edges:
+            e = tuple(e)
+            if len(e) != 2 or not all(isinstance(v, (int, np.integer)) for v in e):
+                raise TopologyError(f"edge {list(e)!r} must be a pair of arm indices [i, j]")
+            i, j = int(e[0]), int(e[1])
+            bad = [v for v in (i, j) if not 0 <= v < n]
+            if bad:
+                raise TopologyError(
+                    f"edge {[i, j]} names arm {bad[0]}, which does not exist; "
+                    f"arms are 0..{n - 1}"
+                )
+            if i == j:
+                raise TopologyError(
+                    f"edge {[i, j]} is a self-loop; an arm always hears itself, remove it"
+                )
+            g.add_edge(i, j)
+    else:
+        raise TopologyError(f"unknown topology {kind!r}; expected one of {list(TOPOLOGY_KINDS)}")
+    return Topology(g, kind)
+
+
+def check_informed(informed: Iterable[int], num_arms: int) -> tuple[int, ...]:
+    """Validate the informed set (arms with ρ_i = 1) and return it sorted."""
+    informed = list(informed)
+    if not informed:
+        raise TopologyError(
+            "the informed set is empty: at least one arm must receive the reference "
+            "(ρ_i = 1); give e.g. informed = [0]"
+        )
+    for i in informed:
+        if not isinstance(i, (int, np.integer)) or isinstance(i, bool) or not 0 <= i < num_arms:
+            raise TopologyError(
+                f"informed arm {i!r} does not exist; expected indices in 0..{num_arms - 1}"
+            )
+    if len(set(informed)) != len(informed):
+        raise TopologyError(f"informed set {informed} lists an arm twice")
+    return tuple(sorted(int(i) for i in informed))

@@ -1,0 +1,412 @@
+"""The PyBullet world: the only module of coop_marl that talks to PyBullet.
+
+One :class:`~pybullet_utils.bullet_client.BulletClient` per world, so that several envs in
+one process never share state; bodies are looked up by name (``"arm_3"``, ``"obstacle_0"``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pybullet
+import pybullet_data
+from scipy.spatial import cKDTree
+from pybullet_utils.bullet_client import BulletClient
+
+from .errors import WorldError
+from .robots import RobotSpec
+from .scenario import DynamicsSpec, ObstacleSpec
+from .task import obstacle_motion
+
+__all__ = ["Proximity", "World"]
+
+_ARM_COLORS = (
+    (0.90, 0.45, 0.10, 1.0),
+    (0.15, 0.45, 0.85, 1.0),
+    (0.20, 0.70, 0.30, 1.0),
+    (0.75, 0.25, 0.70, 1.0),
+    (0.85, 0.75, 0.15, 1.0),
+    (0.20, 0.75, 0.75, 1.0),
+    (0.55, 0.35, 0.20, 1.0),
+    (0.50, 0.50, 0.50, 1.0),
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Proximity:
+    """Closest-point pairs within the influence distance: one row per (arm link, other body).
+
+    ``K`` rows; world frame [m]. ``normal`` points from the other body to the arm point, so
+    the distance grows when the arm point moves along it. ``joints`` is how many controlled
+    joints (from the base) move that link; ``other_velocity`` [m/s] is the obstacle's
+    velocity (zero for another arm, which is treated as momentarily still).
+    """
+
+    arm: np.ndarray  # (K,) int
+    link: np.ndarray  # (K,) int, PyBullet link index on the arm (-1: base)
+    joints: np.ndarray  # (K,) int
+    other: tuple[str, ...]  # (K,) body names
+    distance: np.ndarray  # (K,)
+    normal: np.ndarray  # (K, 3)
+    point: np.ndarray  # (K, 3)
+    other_velocity: np.ndarray  # (K, 3)
+
+    def __len__(self) -> int:
+        return len(self.arm)
+
+    def min_distance(self, num_arms: int) -> np.ndarray:
+        """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance."""
+        out = np.full(num_arms, np.inf)
+        np.minimum.at(out, self.arm, self.distance)
+        return out
+
+
+class World:
+    """N copies of one robot, a ground plane and obstacles in a private PyBullet client.
+
+    Args:
+        robot: the robot model of every arm.
+        bases: (N, 4, 4) root-link poses [m].
+        obstacles: sphere and box obstacles (static or moving).
+        physics: ``"kinematic"`` (θ ← θ + u·dt) or ``"dynamic"`` (velocity motors).
+        dt: control period [s].
+        dynamics: sub-steps, gravity and model-mismatch options of dynamic mode.
+        gui: open the PyBullet GUI instead of a headless ``DIRECT`` client.
+    """
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        bases: np.ndarray,
+        obstacles: Sequence[ObstacleSpec] = (),
+        physics: Literal["kinematic", "dynamic"] = "kinematic",
+        dt: float = 0.02,
+        dynamics: DynamicsSpec = DynamicsSpec(),
+        gui: bool = False,
+    ):
+        self.robot = robot
+        self.physics = physics
+        self.dt = float(dt)
+        self.dynamics = dynamics
+        self.num_arms = len(bases)
+        self.bases = np.array(bases, dtype=float)
+        self.obstacle_specs = tuple(obstacles)
+        self._client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._closed = False
+        c = self._client
+        c.setAdditionalSearchPath(pybullet_data.getDataPath())
+        c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0) if gui else None
+        self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
+        self.arm_ids: list[int] = []
+        for i, T in enumerate(self.bases):
+            body = c.loadURDF(
+                str(robot.urdf_path),
+                basePosition=T[:3, 3].tolist(),
+                baseOrientation=_matrix_to_quaternion(T[:3, :3]),
+                useFixedBase=True,
+                flags=c.URDF_USE_INERTIA_FROM_FILE,
+            )
+            self.bodies[f"arm_{i}"] = body
+            self.arm_ids.append(body)
+            color = _ARM_COLORS[i % len(_ARM_COLORS)]
+            for link in range(-1, c.getNumJoints(body)):
+                c.changeVisualShape(body, link, rgbaColor=color)
+        self._init_joint_tables()
+        self.obstacle_ids: list[int] = []
+        for k, ob in enumerate(self.obstacle_specs):
+            if ob.shape == "sphere":
+                col = c.createCollisionShape(c.GEOM_SPHERE, radius=ob.size[0])
+                vis = c.createVisualShape(c.GEOM_SPHERE, radius=ob.size[0], rgbaColor=ob.color)
+            else:
+                col = c.createCollisionShape(c.GEOM_BOX, halfExtents=list(ob.size))
+                vis = c.createVisualShape(c.GEOM_BOX, halfExtents=list(ob.size), rgbaColor=ob.color)
+            body = c.createMultiBody(0.0, col, vis, basePosition=list(ob.position))
+            self.bodies[f"obstacle_{k}"] = body
+            self.obstacle_ids.append(body)
+        self._obstacle_extent = np.array(
+            [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
+        ).reshape(-1, 3)
+        self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
+        self.obstacle_velocity = np.zeros_like(self.obstacle_position)
+        self._markers: dict[str, int] = {}
+
+        m = robot.dof
+        self.q = np.zeros((self.num_arms, m))
+        self.dq = np.zeros((self.num_arms, m))
+        self._command = np.zeros((self.num_arms, m))  # lagged motor command (dynamic mode)
+        if physics == "dynamic":
+            c.setGravity(0, 0, dynamics.gravity)
+            c.setTimeStep(self.dt / dynamics.substeps)
+            self._configure_dynamics()
+        # Cached bound calls for the hot path (BulletClient builds a partial on every access).
+        self._reset_joints = c.resetJointStatesMultiDof
+        self._get_joints = c.getJointStates
+        self._closest = c.getClosestPoints
+
+    # --- construction helpers -------------------------------------------------------------
+    def _init_joint_tables(self) -> None:
+        c, robot = self._client, self.robot
+        body = self.arm_ids[0]
+        names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
+        try:
+            self.joint_indices = [names.index(n) for n in robot.joint_names]
+        except ValueError as e:
+            raise WorldError(f"robot {robot.name!r}: {e}; URDF joints are {names}") from None
+        self._fixed_joints = {names.index(n): v for n, v in robot.fixed_joints.items()}
+        # How many controlled joints move each link (index -1 is the base: none).
+        parents = [c.getJointInfo(body, j)[16] for j in range(len(names))]
+        controlled = set(self.joint_indices)
+        counts = {}
+        for link in range(len(names)):
+            n, j = 0, link
+            while j >= 0:
+                n += j in controlled
+                j = parents[j]
+            counts[link] = n
+        self._joints_moving_link = np.array([0] + [counts[j] for j in range(len(names))])
+        link_names = [c.getJointInfo(body, j)[12].decode() for j in range(len(names))]
+        self._tool_link = link_names.index(robot.tool_link) if robot.tool_link in link_names else -1
+        for arm in self.arm_ids:
+            for j, v in self._fixed_joints.items():
+                c.resetJointState(arm, j, v)
+
+    def _configure_dynamics(self) -> None:
+        c, d = self._client, self.dynamics
+        for arm in self.arm_ids:
+            for j in self.joint_indices:
+                c.changeDynamics(arm, j, linearDamping=0.0, angularDamping=0.0, jointDamping=d.joint_friction)
+            if d.payload > 0:
+                mass = c.getDynamicsInfo(arm, self._tool_link)[0]
+                c.changeDynamics(arm, self._tool_link, mass=mass + d.payload)
+            for j, v in self._fixed_joints.items():
+                c.setJointMotorControl2(arm, j, c.POSITION_CONTROL, targetPosition=v, force=100.0)
+
+    # --- state ------------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise WorldError("this world is closed; create a new env (close() frees the PyBullet client)")
+
+    def reset(self, q: np.ndarray, t: float = 0.0) -> None:
+        """Place every arm at joint angles ``q`` (N, m) [rad] at rest, obstacles at time ``t``."""
+        self._check_open()
+        self.q = np.array(q, dtype=float)
+        self.dq = np.zeros_like(self.q)
+        self._command = np.zeros_like(self.q)
+        zeros = [[0.0]] * self.robot.dof
+        for arm, row in zip(self.arm_ids, self.q.tolist()):
+            self._reset_joints(arm, self.joint_indices, [[v] for v in row], zeros)
+        self.move_obstacles(t)
+
+    def move_obstacles(self, t: float) -> None:
+        """Put every obstacle where its path says at time ``t`` [s]."""
+        c = self._client
+        for k, ob in enumerate(self.obstacle_specs):
+            p, v = obstacle_motion(ob, t)
+            self.obstacle_position[k], self.obstacle_velocity[k] = p, v
+            if ob.motion != "static":
+                c.resetBasePositionAndOrientation(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
+
+    def apply(self, u: np.ndarray, t_next: float) -> None:
+        """Advance one control period under joint-velocity commands ``u`` (N, m) [rad/s].
+
+        Kinematic mode integrates θ ← θ + u·dt exactly; dynamic mode drives velocity motors
+        with the robot's force limits for ``substeps`` physics steps. Obstacles move to
+        ``t_next`` first.
+        """
+        self._check_open()
+        self.move_obstacles(t_next)
+        if self.physics == "kinematic":
+            self.q = self.q + u * self.dt
+            self.dq = np.array(u, dtype=float)
+            # Only poses matter without stepSimulation; the velocities live in self.dq.
+            for arm, qrow in zip(self.arm_ids, self.q.tolist()):
+                self._reset_joints(arm, self.joint_indices, [[v] for v in qrow])
+            return
+        c, d = self._client, self.dynamics
+        sub_dt = self.dt / d.substeps
+        forces = list(self.robot.force_limits)
+        for _ in range(d.substeps):
+            if d.actuator_lag > 0:
+                self._command = self._command + (sub_dt / (d.actuator_lag + sub_dt)) * (u - self._command)
+            else:
+                self._command = np.asarray(u, dtype=float)
+            for arm, row in zip(self.arm_ids, self._command.tolist()):
+                c.setJointMotorControlArray(
+                    arm, self.joint_indices, c.VELOCITY_CONTROL, targetVelocities=row, forces=forces
+                )
+            c.stepSimulation()
+        self.read_joint_state()
+
+    def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
+        self._check_open()
+        rows = [self._get_joints(arm, self.joint_indices) for arm in self.arm_ids]
+        self.q = np.array([[s[0] for s in r] for r in rows])
+        self.dq = np.array([[s[1] for s in r] for r in rows])
+        return self.q, self.dq
+
+    def link_frames(self, arm: int, links: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (L, 3) and quaternions (L, 4) of an arm's URDF link frames, from
+        PyBullet's own forward kinematics (single precision; for checks and debugging)."""
+        self._check_open()
+        links = list(self.joint_indices if links is None else links)
+        states = self._client.getLinkStates(self.arm_ids[arm], links, computeForwardKinematics=1)
+        return np.array([s[4] for s in states]), np.array([s[5] for s in states])
+
+    @property
+    def tool_link(self) -> int:
+        """PyBullet link index of the robot's tool link."""
+        return self._tool_link
+
+    def joints_moving_link(self, link: int) -> int:
+        """How many controlled joints (from the base) move PyBullet link ``link`` (-1: base)."""
+        return int(self._joints_moving_link[link + 1])
+
+    # --- distances --------------------------------------------------------------------------
+    def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
+        """Closest points between arm links and obstacles, and between arms, within ``influence`` [m].
+
+        ``origins`` (N, m, 3) and ``tools`` (N, 3) are the current joint origins and tool points
+        (from :func:`coop_marl.kinematics.forward`); they bound each arm by a padded box so that
+        PyBullet is only asked about pairs that can be within ``influence``.
+        """
+        self._check_open()
+        pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
+        pad = self.robot.link_radius
+        lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
+        rows: dict[tuple[int, int, str], tuple] = {}
+
+        def keep(arm, link, other, dist, normal, point, vel):
+            key = (arm, link, other)
+            if key not in rows or dist < rows[key][0]:
+                rows[key] = (dist, normal, point, vel)
+
+        if len(self.obstacle_ids):
+            olo = self.obstacle_position - self._obstacle_extent
+            ohi = self.obstacle_position + self._obstacle_extent
+            gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
+            near = np.argwhere(np.linalg.norm(gap, axis=2) < influence)
+            for i, k in near.tolist():
+                name, vel = f"obstacle_{k}", self.obstacle_velocity[k]
+                for p in self._closest(self.arm_ids[i], self.obstacle_ids[k], influence):
+                    keep(i, p[3], name, p[8], p[7], p[5], vel)
+        if self.num_arms > 1:
+            zero = np.zeros(3)
+            for i, j in _overlapping_pairs(lo, hi, influence):
+                for p in self._closest(self.arm_ids[i], self.arm_ids[j], influence):
+                    n = np.asarray(p[7])
+                    keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
+                    keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
+        if not rows:
+            return _EMPTY
+        keys = list(rows)
+        vals = list(rows.values())
+        arm = np.array([k[0] for k in keys])
+        link = np.array([k[1] for k in keys])
+        return Proximity(
+            arm=arm,
+            link=link,
+            joints=self._joints_moving_link[link + 1],
+            other=tuple(k[2] for k in keys),
+            distance=np.array([v[0] for v in vals], dtype=float),
+            normal=np.array([v[1] for v in vals], dtype=float).reshape(-1, 3),
+            point=np.array([v[2] for v in vals], dtype=float).reshape(-1, 3),
+            other_velocity=np.array([v[3] for v in vals], dtype=float).reshape(-1, 3),
+        )
+
+    # --- rendering --------------------------------------------------------------------------
+    def set_marker(self, name: str, position, radius: float = 0.02, rgba=(1.0, 0.1, 0.1, 0.9)) -> None:
+        """Show a visual-only sphere (no collision shape) named ``name`` at ``position`` [m]."""
+        self._check_open()
+        c = self._client
+        if name not in self._markers:
+            vis = c.createVisualShape(c.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba))
+            self._markers[name] = c.createMultiBody(0.0, -1, vis, basePosition=list(position))
+        else:
+            c.resetBasePositionAndOrientation(self._markers[name], list(position), (0, 0, 0, 1))
+
+    def render(self, width: int, height: int, target, distance: float, yaw: float, pitch: float) -> np.ndarray:
+        """An (height, width, 3) uint8 image from the TinyRenderer (works headless)."""
+        self._check_open()
+        c = self._client
+        view = c.computeViewMatrixFromYawPitchRoll(list(target), distance, yaw, pitch, 0.0, 2)
+        proj = c.computeProjectionMatrixFOV(60.0, width / height, 0.05, 100.0)
+        _, _, rgba, _, _ = c.getCameraImage(width, height, view, proj, renderer=c.ER_TINY_RENDERER)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    # --- lifetime ---------------------------------------------------------------------------
+    @property
+    def client_id(self) -> int:
+        return self._client._client
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client. Safe to call more than once."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._client.disconnect()
+            except pybullet.error:  # pragma: no cover - already gone
+                pass
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
+
+
+def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float) -> list[tuple[int, int]]:
+    """Pairs i < j of boxes [lo, hi] (N, 3) closer than ``margin`` [m].
+
+    Dense for a few boxes; for many, a k-d tree on the box centres first (O(N log N)).
+    """
+    n = len(lo)
+    if n <= 16:
+        cand = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1))
+    else:
+        centre, half = (lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2
+        cand = cKDTree(centre).query_pairs(2 * half.max() + margin, output_type="ndarray")
+        if not len(cand):
+            return []
+    i, j = cand[:, 0], cand[:, 1]
+    gap = np.maximum(0.0, np.maximum(lo[j] - hi[i], lo[i] - hi[j]))
+    keep = np.einsum("ij,ij->i", gap, gap) < margin * margin
+    return cand[keep].tolist()
+
+
+_EMPTY = Proximity(
+    arm=np.zeros(0, dtype=int),
+    link=np.zeros(0, dtype=int),
+    joints=np.zeros(0, dtype=int),
+    other=(),
+    distance=np.zeros(0),
+    normal=np.zeros((0, 3)),
+    point=np.zeros((0, 3)),
+    other_velocity=np.zeros((0, 3)),
+)
+
+
+def _matrix_to_quaternion(R: np.ndarray) -> list[float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    m = R
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    return [float(v) for v in q]

@@ -1,0 +1,129 @@
+"""The PyBullet world: isolation, stepping, closest points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coop_marl import kinematics as K
+
+
+def _state(world):
+    return K.compute_state(world.robot.chain, world.bases, world.q, world.dq)
+
+
+def test_two_worlds_in_one_process_do_not_interfere(make_world):
+    a, _ = make_world(num_arms=2, layout={"kind": "line", "spacing": 2.0})
+    b, _ = make_world(num_arms=2, layout={"kind": "line", "spacing": 2.0})
+    assert a.client_id != b.client_id
+    u = np.full((2, 7), 0.5)
+    for _ in range(10):
+        a.apply(u, 0.0)
+    pa, _ = a.link_frames(0)
+    pb, _ = b.link_frames(0)
+    home = np.tile(a.robot.home, (2, 1))
+    np.testing.assert_allclose(b.q, home)
+    np.testing.assert_allclose(a.q, home + 10 * 0.02 * u)
+    assert np.abs(pa - pb).max() > 1e-2  # a moved in PyBullet, b did not
+    frames, _, _ = K.forward(b.robot.chain, b.bases, b.q)
+    assert np.abs(pb - frames[0, :, :3, 3]).max() < 1e-5
+
+
+def test_kinematic_step_integrates_exactly(make_world):
+    world, s = make_world(num_arms=3)
+    q0 = world.q.copy()
+    u = np.random.default_rng(0).uniform(-1, 1, q0.shape)
+    world.apply(u, s.dt)
+    np.testing.assert_array_equal(world.q, q0 + u * s.dt)
+    np.testing.assert_array_equal(world.dq, u)
+    # PyBullet's bodies moved with it (single precision).
+    for arm in range(3):
+        pos, _ = world.link_frames(arm)
+        frames, _, _ = K.forward(world.robot.chain, world.bases, world.q)
+        assert np.abs(pos - frames[arm, :, :3, 3]).max() < 1e-5
+
+
+def test_dynamic_step_tracks_a_velocity_command_under_gravity(make_world):
+    world, s = make_world(num_arms=1, physics="dynamic", dynamics={"substeps": 8})
+    u = np.zeros((1, 7))
+    u[0, 0] = 0.5  # turn about the vertical axis
+    for _ in range(25):
+        world.apply(u, 0.0)
+    q, dq = world.read_joint_state()
+    assert dq[0, 0] == pytest.approx(0.5, abs=0.05)
+    assert q[0, 0] - world.robot.home[0] == pytest.approx(0.5 * 25 * s.dt, rel=0.1)
+    # the other joints hold against gravity
+    assert np.abs(q[0, 1:] - np.array(world.robot.home[1:])).max() < 0.05
+
+
+def test_dynamic_actuator_lag_slows_the_response(make_world):
+    fast, _ = make_world(num_arms=1, physics="dynamic")
+    slow, _ = make_world(num_arms=1, physics="dynamic", dynamics={"actuator_lag": 0.2})
+    u = np.zeros((1, 7))
+    u[0, 0] = 1.0
+    for w in (fast, slow):
+        for _ in range(3):
+            w.apply(u, 0.0)
+    assert slow.read_joint_state()[1][0, 0] < 0.5 * fast.read_joint_state()[1][0, 0]
+
+
+def test_closest_point_to_a_sphere_obstacle(make_world):
+    from coop_marl.robots import get_robot
+
+    centre = get_robot("iiwa").home_tool_position + np.array([0.25, 0.0, 0.0])
+    world, s = make_world(
+        num_arms=1,
+        layout={"kind": "explicit", "poses": [[0, 0, 0, 0]]},
+        obstacles=[{"shape": "sphere", "size": [0.05], "position": centre.tolist()}],
+    )
+    st = _state(world)
+    prox = world.proximity(st.origins, st.ee, 0.3)
+    assert len(prox) > 0 and set(prox.other) == {"obstacle_0"}
+    k = int(np.argmin(prox.distance))
+    np.testing.assert_allclose(np.linalg.norm(prox.normal, axis=1), 1.0, atol=1e-5)
+    # the arm point lies at `distance` from the sphere surface, along the normal
+    surface = prox.point[k] - prox.distance[k] * prox.normal[k]
+    assert np.linalg.norm(surface - centre) == pytest.approx(0.05, abs=1e-3)
+    assert 0.0 < prox.distance[k] < 0.2
+    assert prox.joints[k] >= 1
+    assert world.proximity(st.origins, st.ee, 0.01).min_distance(1)[0] == np.inf
+
+
+def test_closest_points_between_arms_are_symmetric(make_world):
+    world, s = make_world(num_arms=2, layout={"kind": "line", "spacing": 0.45})
+    st = _state(world)
+    prox = world.proximity(st.origins, st.ee, 0.3)
+    assert set(prox.other) == {"arm_0", "arm_1"}
+    d = prox.min_distance(2)
+    assert d[0] == pytest.approx(d[1])
+    far, _ = make_world(num_arms=2, layout={"kind": "line", "spacing": 4.0})
+    st = _state(far)
+    assert len(far.proximity(st.origins, st.ee, 0.3)) == 0
+
+
+def test_moving_obstacle_follows_its_path(make_world):
+    world, _ = make_world(
+        num_arms=1,
+        obstacles=[{"shape": "box", "size": [0.05, 0.05, 0.05], "position": [1.0, 1.0, 0.5], "motion": "circle", "radius": 0.2, "period": 4.0}],
+    )
+    world.move_obstacles(1.0)  # a quarter turn
+    np.testing.assert_allclose(world.obstacle_position[0], [1.0, 1.2, 0.5], atol=1e-12)
+    np.testing.assert_allclose(world.obstacle_velocity[0], [-0.2 * 2 * np.pi / 4.0, 0.0, 0.0], atol=1e-12)
+    pos = world._client.getBasePositionAndOrientation(world.obstacle_ids[0])[0]
+    np.testing.assert_allclose(pos, [1.0, 1.2, 0.5], atol=1e-6)
+
+
+def test_close_is_idempotent_and_guards_use(make_world):
+    from coop_marl.errors import WorldError
+
+    world, _ = make_world(num_arms=1)
+    world.close()
+    world.close()
+    with pytest.raises(WorldError, match="closed"):
+        world.apply(np.zeros((1, 7)), 0.0)
+
+
+def test_render_returns_an_rgb_frame(make_world):
+    world, _ = make_world(num_arms=2)
+    img = world.render(64, 48, (0, 0, 0.4), 2.5, 30, -30)
+    assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.std() > 0
