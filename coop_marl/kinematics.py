@@ -102,6 +102,11 @@ class Chain:
         return len(self.joint_names)
 
     @cached_property
+    def offset_columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """The offsets' first two columns (m, 4), contiguous, for the z-axis fast path."""
+        return np.ascontiguousarray(self.offsets[..., 0]), np.ascontiguousarray(self.offsets[..., 1])
+
+    @cached_property
     def z_axes(self) -> bool:
         """True when every joint turns about its own z axis (the common URDF convention)."""
         return bool(np.all(self.local_axes == np.array([0.0, 0.0, 1.0])))
@@ -159,9 +164,11 @@ def _joint_transforms(chain: Chain, q: np.ndarray) -> np.ndarray:
     s, c = np.sin(q)[..., None], np.cos(q)[..., None]
     if chain.z_axes:
         # Offset · Rz(q) only mixes the offset's first two columns.
-        local = np.broadcast_to(O, q.shape + (4, 4)).copy()
-        local[..., 0] = c * O[..., 0] + s * O[..., 1]
-        local[..., 1] = c * O[..., 1] - s * O[..., 0]
+        local = np.empty(q.shape + (4, 4))
+        local[..., 2:] = O[..., 2:]
+        O0, O1 = chain.offset_columns
+        local[..., 0] = c * O0 + s * O1
+        local[..., 1] = c * O1 - s * O0
         return local
     # Rodrigues: R = I + sin(q) K + (1 − cos(q)) K², K the skew matrix of the local axis.
     x, y, z = chain.local_axes.T
@@ -190,7 +197,7 @@ def forward(chain: Chain, bases: np.ndarray, q: np.ndarray) -> tuple[np.ndarray,
     frames = np.empty_like(local)
     T = bases
     for k in range(chain.dof):
-        T = frames[:, k] = T @ local[:, k]
+        T = np.matmul(T, local[:, k], out=frames[:, k])
     if chain.z_axes:
         axes = frames[:, :, :3, 2]
     else:
@@ -233,14 +240,17 @@ def hessian(axes: np.ndarray, J: np.ndarray) -> np.ndarray:
 def manipulability(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Yoshikawa manipulability μ = sqrt(det(J Jᵀ)) (N,) and (J Jᵀ)⁻¹ (N, 3, 3).
 
-    The 3×3 inverse comes from the adjugate (rows are cross products of rows), which is much
-    cheaper than ``np.linalg`` for many tiny matrices. At an exact singularity (det = 0) μ is 0
-    and the returned inverse is 0, so that ∂μ/∂θ comes out 0 rather than NaN.
+    At an exact singularity (det = 0) μ is 0 and the returned inverse is 0 for that arm, so
+    that ∂μ/∂θ comes out 0 rather than NaN.
     """
     M = J @ J.swapaxes(1, 2)
-    adj = cross(M[:, _NEXT], M[:, _PREV])  # symmetric M: adj rows = cross of the other rows
-    det = np.einsum("ni,ni->n", M[:, 0], adj[:, 0])
-    M_inv = adj / np.where(det > 0.0, det, np.inf)[:, None, None]
+    det = np.linalg.det(M)
+    try:
+        M_inv = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        # adjugate of the symmetric M: its rows are cross products of the other rows
+        adj = cross(M[:, _NEXT], M[:, _PREV])
+        M_inv = adj / np.where(det > 0.0, det, np.inf)[:, None, None]
     return np.sqrt(np.maximum(det, 0.0)), M_inv
 
 

@@ -60,7 +60,8 @@ class Proximity:
     def min_distance(self, num_arms: int) -> np.ndarray:
         """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance."""
         out = np.full(num_arms, np.inf)
-        np.minimum.at(out, self.arm, self.distance)
+        if len(self.arm):
+            np.minimum.at(out, self.arm, self.distance)
         return out
 
 
@@ -134,6 +135,7 @@ class World:
         self._markers: dict[str, int] = {}
 
         m = robot.dof
+        self._lower, self._upper = robot.lower_array, robot.upper_array
         self.q = np.zeros((self.num_arms, m))
         self.dq = np.zeros((self.num_arms, m))
         self._command = np.zeros((self.num_arms, m))  # lagged motor command (dynamic mode)
@@ -145,6 +147,8 @@ class World:
         self._reset_joints = c.resetJointStatesMultiDof
         self._get_joints = c.getJointStates
         self._closest = c.getClosestPoints
+        n = self.num_arms
+        self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
 
     # --- construction helpers -------------------------------------------------------------
     def _init_joint_tables(self) -> None:
@@ -192,13 +196,16 @@ class World:
     def reset(self, q: np.ndarray, t: float = 0.0) -> None:
         """Place every arm at joint angles ``q`` (N, m) [rad] at rest, obstacles at time ``t``."""
         self._check_open()
-        self.q = np.array(q, dtype=float)
-        self.dq = np.zeros_like(self.q)
+        self.set_joint_state(q, np.zeros_like(q))
         self._command = np.zeros_like(self.q)
-        zeros = [[0.0]] * self.robot.dof
-        for arm, row in zip(self.arm_ids, self.q.tolist()):
-            self._reset_joints(arm, self.joint_indices, [[v] for v in row], zeros)
         self.move_obstacles(t)
+
+    def set_joint_state(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Overwrite joint angles (N, m) [rad] and velocities [rad/s] of every arm."""
+        self._check_open()
+        self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
+        for arm, qrow, dqrow in zip(self.arm_ids, self.q.tolist(), self.dq.tolist()):
+            self._reset_joints(arm, self.joint_indices, [[v] for v in qrow], [[v] for v in dqrow])
 
     def move_obstacles(self, t: float) -> None:
         """Put every obstacle where its path says at time ``t`` [s]."""
@@ -209,36 +216,50 @@ class World:
             if ob.motion != "static":
                 c.resetBasePositionAndOrientation(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
 
-    def apply(self, u: np.ndarray, t_next: float) -> None:
+    def apply(self, u: np.ndarray, t_next: float) -> np.ndarray:
         """Advance one control period under joint-velocity commands ``u`` (N, m) [rad/s].
 
-        Kinematic mode integrates θ ← θ + u·dt exactly; dynamic mode drives velocity motors
-        with the robot's force limits for ``substeps`` physics steps. Obstacles move to
-        ``t_next`` first.
+        Kinematic mode integrates θ ← θ + u·dt exactly, except that a joint reaching its
+        angle limit stops there (a mechanical end stop); dynamic mode drives velocity motors
+        with the robot's force limits for ``substeps`` physics steps (PyBullet enforces the
+        URDF limits). Obstacles move to ``t_next`` first.
+
+        Returns:
+            (N, m) bool: joints that hit an end stop this step (kinematic mode; all False in
+            dynamic mode).
         """
         self._check_open()
         self.move_obstacles(t_next)
         if self.physics == "kinematic":
-            self.q = self.q + u * self.dt
-            self.dq = np.array(u, dtype=float)
+            q = self.q + u * self.dt
+            stopped = (q < self._lower) | (q > self._upper)
+            if stopped.any():
+                q_new = np.clip(q, self._lower, self._upper)
+                self.dq = np.where(stopped, (q_new - self.q) / self.dt, u)
+                q = q_new
+            else:
+                self.dq = np.array(u, dtype=float)
+            self.q = q
             # Only poses matter without stepSimulation; the velocities live in self.dq.
-            for arm, qrow in zip(self.arm_ids, self.q.tolist()):
+            for arm, qrow in zip(self.arm_ids, q.tolist()):
                 self._reset_joints(arm, self.joint_indices, [[v] for v in qrow])
-            return
+            return stopped
         c, d = self._client, self.dynamics
         sub_dt = self.dt / d.substeps
         forces = list(self.robot.force_limits)
-        for _ in range(d.substeps):
-            if d.actuator_lag > 0:
+        for sub in range(d.substeps):
+            if d.actuator_lag > 0:  # first-order lag: the motor target moves towards u
                 self._command = self._command + (sub_dt / (d.actuator_lag + sub_dt)) * (u - self._command)
-            else:
+            elif sub == 0:
                 self._command = np.asarray(u, dtype=float)
-            for arm, row in zip(self.arm_ids, self._command.tolist()):
-                c.setJointMotorControlArray(
-                    arm, self.joint_indices, c.VELOCITY_CONTROL, targetVelocities=row, forces=forces
-                )
+            if d.actuator_lag > 0 or sub == 0:
+                for arm, row in zip(self.arm_ids, self._command.tolist()):
+                    c.setJointMotorControlArray(
+                        arm, self.joint_indices, c.VELOCITY_CONTROL, targetVelocities=row, forces=forces
+                    )
             c.stepSimulation()
         self.read_joint_state()
+        return np.zeros(self.q.shape, dtype=bool)
 
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
@@ -295,7 +316,7 @@ class World:
                     keep(i, p[3], name, p[8], p[7], p[5], vel)
         if self.num_arms > 1:
             zero = np.zeros(3)
-            for i, j in _overlapping_pairs(lo, hi, influence):
+            for i, j in _overlapping_pairs(lo, hi, influence, self._all_pairs):
                 for p in self._closest(self.arm_ids[i], self.arm_ids[j], influence):
                     n = np.asarray(p[7])
                     keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
@@ -362,14 +383,14 @@ class World:
             pass
 
 
-def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float) -> list[tuple[int, int]]:
+def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float, all_pairs: np.ndarray | None) -> list[tuple[int, int]]:
     """Pairs i < j of boxes [lo, hi] (N, 3) closer than ``margin`` [m].
 
-    Dense for a few boxes; for many, a k-d tree on the box centres first (O(N log N)).
+    Every pair (``all_pairs``) for a few boxes; for many, a k-d tree on the box centres
+    first (O(N log N)).
     """
-    n = len(lo)
-    if n <= 16:
-        cand = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1))
+    if all_pairs is not None:
+        cand = all_pairs
     else:
         centre, half = (lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2
         cand = cKDTree(centre).query_pairs(2 * half.max() + margin, output_type="ndarray")

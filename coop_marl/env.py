@@ -1,0 +1,522 @@
+"""The PettingZoo ``ParallelEnv`` over one PyBullet world of N arms (SPEC §3).
+
+A thin adapter: it maps agent names to arm indices and composes the robot spec, the world,
+the task and the topology. The kinematic state is computed once per step (a
+:class:`Snapshot`) and shared by observations, rewards, infos and :meth:`CoopArmsEnv.local_view`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .errors import ActionError, ScenarioError
+from .kinematics import KinematicState, compute_state, point_jacobian
+from .robots import get_robot
+from .scenario import GainSpec, Scenario, load_scenario
+from .task import Reference, base_transforms, formation_offsets
+from .topology import Topology, build_graph
+from .world import Proximity, World
+
+__all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
+
+_TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
+
+
+@dataclass(frozen=True, eq=False)
+class ObstaclePoint:
+    """One closest-point pair between a link of this arm and something else (world frame).
+
+    ``distance`` [m]; ``normal`` unit vector from the other body to the arm point; ``jacobian``
+    (3×m) of the arm point; ``velocity`` [m/s] of the other body's point; ``other`` its name.
+    """
+
+    distance: float
+    normal: np.ndarray
+    jacobian: np.ndarray
+    velocity: np.ndarray
+    point: np.ndarray
+    other: str
+
+
+@dataclass(frozen=True, eq=False)
+class LocalView:
+    """What arm i may know: its own state, its neighbours' messages, its local sensing.
+
+    World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
+    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour.
+    """
+
+    agent: str
+    q: np.ndarray
+    dq: np.ndarray
+    ee_position: np.ndarray
+    offset: np.ndarray
+    delta: np.ndarray
+    jacobian: np.ndarray
+    manipulability: float
+    manipulability_gradient: np.ndarray
+    neighbor_deltas: dict[str, np.ndarray]
+    rho: int
+    reference: np.ndarray | None
+    reference_velocity: np.ndarray | None
+    joint_limits: tuple[np.ndarray, np.ndarray]
+    velocity_limits: np.ndarray
+    obstacle_points: tuple[ObstaclePoint, ...]
+    dt: float
+    gains: GainSpec
+    feedforward: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """Everything computed once per step (true state and what the agents measure)."""
+
+    t: float
+    true: KinematicState
+    measured: KinematicState
+    delta: np.ndarray  # (N, 3) true δ_i = r_i − r_i^rp
+    measured_delta: np.ndarray  # (N, 3) δ_i from measured joint angles (what is sent)
+    reference: np.ndarray  # (3,)
+    reference_velocity: np.ndarray  # (3,)
+    tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
+    proximity: Proximity
+    min_distance: np.ndarray  # (N,)
+
+
+class CoopArmsEnv(ParallelEnv):
+    """N redundant arms cooperating on a formation task; one agent per arm.
+
+    Build it with :func:`coop_marl.parallel_env`. Agents are ``"arm_0" … "arm_{N-1}"``;
+    actions are joint velocities [rad/s] inside the robot's limits; observations are flat
+    ``float32`` vectors whose layout is :attr:`obs_layout`.
+
+    Out-of-range actions are clipped to the velocity box and reported as
+    ``velocity_limit_violation`` in ``info``; in kinematic mode a joint that would pass its
+    angle limit stops at it and reports ``joint_limit_violation``. Actions for agents that are
+    no longer in :attr:`agents` are ignored (PettingZoo convention).
+    """
+
+    metadata = {"name": "coop_marl_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True}
+
+    def __init__(self, scenario: Scenario, render_mode: str | None = None):
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ScenarioError(
+                f"render_mode = {render_mode!r} is not supported; expected None, 'human' or 'rgb_array'"
+            )
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / scenario.dt)}
+        self.robot = get_robot(scenario.robot)
+        n, m = scenario.num_arms, self.robot.dof
+        t = scenario.topology
+        self.topology: Topology = build_graph(
+            t.kind, n, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub
+        )
+        self.bases = base_transforms(scenario, self.robot)
+        self.offsets, centroid = formation_offsets(scenario, self.robot, self.bases)
+        self.reference = Reference(scenario.reference, centroid)
+        self.rho = np.zeros(n, dtype=int)
+        self.rho[list(scenario.informed)] = 1
+        self.world = World(
+            self.robot,
+            self.bases,
+            scenario.obstacles,
+            scenario.physics,
+            scenario.dt,
+            scenario.dynamics,
+            gui=render_mode == "human",
+        )
+        self.possible_agents = [f"arm_{i}" for i in range(n)]
+        self.agent_index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._set_agents([])
+        self.max_cycles = scenario.max_cycles
+        self._lower, self._upper = self.robot.lower_array, self.robot.upper_array
+        self._vmax = self.robot.velocity_array
+        self._build_layout()
+        self._build_neighbour_tables()
+        vmax = self._vmax.astype(np.float32)
+        self._action_spaces = {a: spaces.Box(-vmax, vmax, dtype=np.float32) for a in self.possible_agents}
+        lo = np.full(self.obs_dim, -np.inf, dtype=np.float32)
+        hi = np.full(self.obs_dim, np.inf, dtype=np.float32)
+        for key in ("rho", "neighbor_mask"):
+            lo[self.obs_layout[key]], hi[self.obs_layout[key]] = 0.0, 1.0
+        self._obs_spaces = {a: spaces.Box(lo, hi, dtype=np.float32) for a in self.possible_agents}
+        state_dim = n * (2 * m + 6) + 6 + 3 * len(scenario.obstacles)
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)
+        self.np_random, _ = seeding.np_random(None)
+        self._snapshot: Snapshot | None = None
+        self._steps = 0
+        self._t = 0.0
+
+    # --- spaces -------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    def _build_layout(self) -> None:
+        m, d = self.robot.dof, self.topology.max_degree
+        sizes = [
+            ("q", m), ("dq", m), ("lower_margin", m), ("upper_margin", m), ("manipulability", 1),
+            ("consensus_error", 3), ("rho", 1), ("reference_error", 3), ("reference_velocity", 3),
+            ("neighbor_mask", d), ("neighbor_delta", 3 * d), ("obstacle_distance", 1),
+            ("obstacle_direction", 3),
+        ]
+        self.obs_layout: dict[str, slice] = {}
+        start = 0
+        for name, size in sizes:
+            self.obs_layout[name] = slice(start, start + size)
+            start += size
+        self.obs_dim = start
+
+    def _build_neighbour_tables(self) -> None:
+        n, d = self.topology.num_arms, self.topology.max_degree
+        self._nbr = np.zeros((n, d), dtype=int)
+        self._nbr_mask = np.zeros((n, d), dtype=bool)
+        for i in range(n):
+            nb = self.topology.neighbors(i)
+            self._nbr[i, : len(nb)] = nb
+            self._nbr_mask[i, : len(nb)] = True
+        self._A = self.topology.adjacency.astype(float)
+
+    # --- episode --------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        rng, s = self.np_random, self.scenario
+        n, m = s.num_arms, self.robot.dof
+        noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
+        margin = s.gains.epsilon
+        q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
+        self._t, self._steps = 0.0, 0
+        self.world.reset(q0, 0.0)
+        self._set_agents(list(self.possible_agents))
+        self._snapshot = self._observe_world()
+        zero = np.zeros((n, m))
+        flags = np.zeros(n, dtype=bool)
+        return self._observations(), self._infos(zero, flags, flags)
+
+    def step(self, actions: dict[str, Any]):
+        if self._snapshot is None:
+            raise ActionError("step() before reset(); call env.reset(seed=...) first")
+        if not self.agents:
+            raise ActionError("every agent is done; call env.reset() to start a new episode")
+        u, vel_violation = self._validate_actions(actions)
+        s = self.scenario
+        self._t = (self._steps + 1) * s.dt
+        stopped = self.world.apply(u, self._t)
+        self._steps += 1
+        self._snapshot = snap = self._observe_world()
+        if s.physics == "kinematic":
+            joint_violation = stopped.any(axis=1)
+            u = self.world.dq
+        else:
+            joint_violation = ((snap.true.q < self._lower - _TOL) | (snap.true.q > self._upper + _TOL)).any(axis=1)
+        collision = snap.min_distance <= 0.0
+        rewards = self._rewards(u, joint_violation, vel_violation, collision).tolist()
+        agents = self.agents
+        if s.terminate_on_collision:
+            terminated = {a: bool(collision[self.agent_index[a]]) for a in agents}
+        else:
+            terminated = dict.fromkeys(agents, False)
+        truncated = dict.fromkeys(agents, self._steps >= self.max_cycles)
+        obs = self._observations()
+        infos = self._infos(u, joint_violation, vel_violation)
+        if len(agents) < len(self.possible_agents):  # report live agents only
+            obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
+        rewards = {a: rewards[self.agent_index[a]] for a in agents}
+        done = [a for a in agents if terminated[a] or truncated[a]]
+        if done:
+            self._set_agents([a for a in agents if a not in done])
+        return obs, rewards, terminated, truncated, infos
+
+    def _set_agents(self, agents: list[str]) -> None:
+        self.agents = agents
+        self._live_index = np.array([self.agent_index[a] for a in agents], dtype=int)
+        self._live = np.zeros(len(self.possible_agents), dtype=bool)
+        self._live[self._live_index] = True
+
+    def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        if not isinstance(actions, dict):
+            raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
+        n, m = self.scenario.num_arms, self.robot.dof
+        unknown = [a for a in actions if a not in self.agent_index]
+        if unknown:
+            raise ActionError(f"actions for unknown agents {unknown}; agents are {self.possible_agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ActionError(
+                f"no action for live agents {missing}; give every agent in env.agents an action "
+                "(zeros to hold still)"
+            )
+        u = np.zeros((n, m))
+        try:  # fast path: one array for all live agents
+            stacked = np.array([actions[a] for a in self.agents], dtype=float)
+        except (TypeError, ValueError):
+            stacked = None
+        if stacked is not None and stacked.shape == (len(self.agents), m) and np.isfinite(stacked).all():
+            u[self._live_index] = stacked
+            violation = (np.abs(u) > self._vmax + _TOL).any(axis=1)
+            return np.clip(u, -self._vmax, self._vmax), violation
+        for agent in self.agents:
+            a = actions[agent]
+            try:
+                arr = np.asarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise ActionError(f"action of {agent} is not numeric: {a!r}") from None
+            if arr.shape != (m,):
+                raise ActionError(f"action of {agent} has shape {arr.shape}; expected ({m},) joint velocities [rad/s]")
+            if not np.all(np.isfinite(arr)):
+                raise ActionError(f"action of {agent} is not finite: {arr.tolist()}; the world was not changed")
+            u[self.agent_index[agent]] = arr
+        violation = (np.abs(u) > self._vmax + _TOL).any(axis=1)
+        return np.clip(u, -self._vmax, self._vmax), violation
+
+    # --- once-per-step computation ------------------------------------------------------------
+    def _observe_world(self) -> Snapshot:
+        s, w = self.scenario, self.world
+        q, dq = w.q, w.dq
+        true = compute_state(self.robot.chain, self.bases, q, dq)
+        measured = true
+        sigma = s.dynamics.sensor_noise if s.physics == "dynamic" else 0.0
+        if sigma > 0:
+            rng = self.np_random
+            qn = q + rng.normal(0.0, sigma, q.shape)
+            dqn = dq + rng.normal(0.0, sigma / s.dt, dq.shape)
+            measured = compute_state(self.robot.chain, self.bases, qn, dqn)
+        prox = w.proximity(true.origins, true.ee, s.gains.d_influence)
+        r_d, v_d = self.reference(self._t)
+        delta = true.ee - self.offsets
+        err = delta - r_d
+        return Snapshot(
+            t=self._t,
+            true=true,
+            measured=measured,
+            delta=delta,
+            measured_delta=measured.ee - self.offsets,
+            reference=r_d,
+            reference_velocity=v_d,
+            tracking_error=np.sqrt(np.einsum("ij,ij->i", err, err)),
+            proximity=prox,
+            min_distance=prox.min_distance(s.num_arms),
+        )
+
+    def _consensus_error(self, snap: Snapshot) -> np.ndarray:
+        """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
+        d = snap.measured_delta
+        weights = self._A.sum(axis=1) + self.rho
+        target = (self._A @ d + self.rho[:, None] * snap.reference) / weights[:, None]
+        return target - d
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        snap, L = self._snapshot, self.obs_layout
+        n = self.scenario.num_arms
+        meas = snap.measured
+        out = np.zeros((n, self.obs_dim), dtype=np.float32)
+        out[:, L["q"]] = meas.q
+        out[:, L["dq"]] = meas.dq
+        out[:, L["lower_margin"]] = meas.q - self._lower
+        out[:, L["upper_margin"]] = self._upper - meas.q
+        out[:, L["manipulability"]] = meas.manipulability[:, None]
+        out[:, L["consensus_error"]] = self._consensus_error(snap)
+        out[:, L["rho"]] = self.rho[:, None]
+        informed = self.rho[:, None].astype(bool)
+        out[:, L["reference_error"]] = np.where(informed, snap.reference - snap.measured_delta, 0.0)
+        out[:, L["reference_velocity"]] = np.where(informed, snap.reference_velocity, 0.0)
+        out[:, L["neighbor_mask"]] = self._nbr_mask
+        rel = snap.measured_delta[self._nbr] - snap.measured_delta[:, None]
+        out[:, L["neighbor_delta"]] = np.where(self._nbr_mask[..., None], rel, 0.0).reshape(n, -1)
+        dist, direction = self._nearest(snap)
+        out[:, L["obstacle_distance"]] = dist[:, None]
+        out[:, L["obstacle_direction"]] = direction
+        return {a: out[i] for i, a in enumerate(self.possible_agents)}
+
+    def _nearest(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest-obstacle distance (capped at d_influence [m]) and unit direction per arm."""
+        n = self.scenario.num_arms
+        dist = np.full(n, self.scenario.gains.d_influence)
+        direction = np.zeros((n, 3))
+        prox = snap.proximity
+        if len(prox):
+            order = np.lexsort((prox.distance, prox.arm))
+            first = order[np.r_[True, prox.arm[order][1:] != prox.arm[order][:-1]]]
+            arms = prox.arm[first]
+            dist[arms] = np.minimum(prox.distance[first], dist[arms])
+            direction[arms] = prox.normal[first]
+        return dist, direction
+
+    def _rewards(self, u, joint_violation, vel_violation, collision) -> np.ndarray:
+        snap, w, g = self._snapshot, self.scenario.reward, self.scenario.gains
+        intrusion = np.maximum((g.d_safe - snap.min_distance) / max(g.d_safe, 1e-9), 0.0)
+        r = (
+            -w.w_error * snap.tracking_error
+            + w.w_manipulability * snap.true.manipulability
+            - w.w_effort * np.einsum("ij,ij->i", u, u)
+            - w.w_limit * (joint_violation.astype(float) + vel_violation)
+            - w.w_intrusion * intrusion
+            - w.w_collision * collision
+        )
+        if w.mode == "team":
+            r = np.full_like(r, r[self._live].mean() if self._live.any() else 0.0)
+        return r.astype(float)
+
+    def _infos(self, u, joint_violation, vel_violation) -> dict[str, dict[str, Any]]:
+        snap = self._snapshot
+        error = snap.tracking_error
+        return {
+            a: {
+                "tracking_error": float(error[i]),
+                "manipulability": float(snap.true.manipulability[i]),
+                "min_obstacle_distance": float(snap.min_distance[i]),
+                "joint_limit_violation": bool(joint_violation[i]),
+                "velocity_limit_violation": bool(vel_violation[i]),
+                "collision": bool(snap.min_distance[i] <= 0.0),
+            }
+            for i, a in enumerate(self.possible_agents)
+        }
+
+    # --- structured access --------------------------------------------------------------------
+    def local_view(self, agent: str) -> LocalView:
+        """The structured local information of ``agent`` (what a controller may know)."""
+        if self._snapshot is None:
+            raise ActionError("local_view() before reset(); call env.reset(seed=...) first")
+        if agent not in self.agent_index:
+            raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        i, snap, s = self.agent_index[agent], self._snapshot, self.scenario
+        meas = snap.measured
+        informed = bool(self.rho[i])
+        prox = snap.proximity
+        points = []
+        for k in np.flatnonzero(prox.arm == i):
+            J = point_jacobian(meas.axes[i], meas.origins[i], prox.point[k], int(prox.joints[k]))
+            points.append(
+                ObstaclePoint(
+                    float(prox.distance[k]), prox.normal[k].copy(), J, prox.other_velocity[k].copy(),
+                    prox.point[k].copy(), prox.other[k],
+                )
+            )
+        return LocalView(
+            agent=agent,
+            q=meas.q[i].copy(),
+            dq=meas.dq[i].copy(),
+            ee_position=meas.ee[i].copy(),
+            offset=self.offsets[i].copy(),
+            delta=snap.measured_delta[i].copy(),
+            jacobian=meas.jacobian[i].copy(),
+            manipulability=float(meas.manipulability[i]),
+            manipulability_gradient=meas.manipulability_gradient[i].copy(),
+            neighbor_deltas={
+                self.possible_agents[j]: snap.measured_delta[j].copy() for j in self.topology.neighbors(i)
+            },
+            rho=int(self.rho[i]),
+            reference=snap.reference.copy() if informed else None,
+            reference_velocity=snap.reference_velocity.copy() if informed else None,
+            joint_limits=(self._lower.copy(), self._upper.copy()),
+            velocity_limits=self._vmax.copy(),
+            obstacle_points=tuple(points),
+            dt=s.dt,
+            gains=s.gains,
+            feedforward=s.reference.feedforward,
+        )
+
+    def state(self) -> np.ndarray:
+        """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""
+        snap = self._snapshot
+        if snap is None:
+            raise ActionError("state() before reset(); call env.reset(seed=...) first")
+        parts = [snap.true.q, snap.true.dq, snap.true.ee, snap.delta]
+        flat = np.concatenate([p.reshape(-1) for p in parts])
+        extra = [snap.reference, snap.reference_velocity, self.world.obstacle_position.reshape(-1)]
+        return np.concatenate([flat, *extra]).astype(np.float32)
+
+    # --- rendering and lifetime ------------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() without a render_mode; pass render_mode='rgb_array' to the env")
+            return None
+        snap = self._snapshot
+        if snap is not None:
+            self.world.set_marker("reference", snap.reference, 0.025, (1.0, 0.1, 0.1, 1.0))
+            for i in range(self.scenario.num_arms):
+                self.world.set_marker(f"target_{i}", snap.reference + self.offsets[i], 0.015, (0.1, 0.9, 0.1, 0.8))
+        if self.render_mode == "human":
+            return None
+        cam = self.scenario.camera
+        extent = float(np.max(np.linalg.norm(self.bases[:, :2, 3], axis=1), initial=0.0)) + 1.0
+        target = cam.target if cam.target is not None else (0.0, 0.0, 0.35)
+        distance = cam.distance if cam.distance is not None else max(2.0, 1.6 * extent)
+        return self.world.render(cam.width, cam.height, target, distance, cam.yaw, cam.pitch)
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any) -> CoopArmsEnv:
+    """A :class:`CoopArmsEnv` of a bundled scenario name, a TOML path or a Scenario.
+
+    Keyword arguments override scenario fields (``num_arms=6``, ``topology="star"``,
+    ``c0=2.0``, ``reference="static"`` …); see :meth:`Scenario.with_overrides`.
+    """
+    return CoopArmsEnv(load_scenario(scenario, **overrides), render_mode=render_mode)
+
+
+class CentralizedEnv(gymnasium.Env):
+    """Single-agent Gymnasium form: all arms' observations and actions concatenated.
+
+    The reward is the team mean; the episode terminates when every arm has terminated and is
+    truncated at ``max_cycles``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"]}
+
+    def __init__(self, scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any):
+        self.par = parallel_env(scenario, render_mode=render_mode, **overrides)
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.par.metadata["render_fps"]}
+        agents = self.par.possible_agents
+        obs = [self.par.observation_space(a) for a in agents]
+        act = [self.par.action_space(a) for a in agents]
+        self.observation_space = spaces.Box(
+            np.concatenate([o.low for o in obs]), np.concatenate([o.high for o in obs]), dtype=np.float32
+        )
+        self.action_space = spaces.Box(
+            np.concatenate([a.low for a in act]), np.concatenate([a.high for a in act]), dtype=np.float32
+        )
+        self._m = self.par.robot.dof
+        self._last_obs: dict[str, np.ndarray] = {}
+
+    def _flat(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        self._last_obs.update(obs)
+        return np.concatenate([self._last_obs[a] for a in self.par.possible_agents])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, infos = self.par.reset(seed=seed, options=options)
+        self._last_obs = {}
+        return self._flat(obs), {"agents": infos}
+
+    def step(self, action):
+        action = np.asarray(action, dtype=float)
+        if action.shape != self.action_space.shape:
+            raise ActionError(f"action has shape {action.shape}; expected {self.action_space.shape}")
+        per = action.reshape(len(self.par.possible_agents), self._m)
+        actions = {a: per[self.par.agent_index[a]] for a in self.par.agents}
+        obs, rewards, terminated, truncated, infos = self.par.step(actions)
+        reward = float(np.mean(list(rewards.values()))) if rewards else 0.0
+        done = bool(terminated) and all(terminated.values())
+        trunc = bool(truncated) and any(truncated.values()) and not done
+        return self._flat(obs), reward, done, trunc, {"agents": infos}
+
+    def render(self):
+        return self.par.render()
+
+    def close(self):
+        self.par.close()
