@@ -9,30 +9,23 @@ import sys
 def _demo(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .kinematics import compute_state
-    from .robots import get_robot
-    from .scenario import load_scenario
-    from .task import Reference, base_transforms, formation_offsets
-    from .world import World
+    from .env import parallel_env
 
-    scenario = load_scenario(args.scenario)
-    robot = get_robot(scenario.robot)
-    bases = base_transforms(scenario, robot)
-    offsets, centroid = formation_offsets(scenario, robot, bases)
-    reference = Reference(scenario.reference, centroid)
-    world = World(robot, bases, scenario.obstacles, scenario.physics, scenario.dt, scenario.dynamics)
+    env = parallel_env(args.scenario, max_cycles=args.steps)
+    obs, infos = env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
-    world.reset(np.tile(robot.home, (scenario.num_arms, 1)))
-    for step in range(args.steps):
-        u = rng.uniform(-0.1, 0.1, world.q.shape) * robot.velocity_array
-        world.apply(u, (step + 1) * scenario.dt)
-    state = compute_state(robot.chain, bases, world.q, world.dq)
-    r_d, _ = reference(args.steps * scenario.dt)
-    error = np.linalg.norm(state.ee - offsets - r_d, axis=1)
-    print(f"{scenario.id}: {scenario.num_arms} {robot.name} arms, {args.steps} random steps (seed {args.seed})")
-    print(f"tracking error [m]: {np.array2string(error, precision=4)}")
-    print(f"manipulability:     {np.array2string(state.manipulability, precision=4)}")
-    world.close()
+    vmax = env.robot.velocity_array
+    while env.agents:
+        actions = {a: 0.1 * rng.uniform(-1, 1, env.robot.dof) * vmax for a in env.agents}
+        obs, rewards, terminated, truncated, infos = env.step(actions)
+    s = env.scenario
+    print(f"{s.id}: {s.num_arms} {s.robot} arms, {env.topology.num_links} links, "
+          f"{args.steps} steps of small random commands (seed {args.seed})")
+    print(f"{'agent':<8} {'tracking error [m]':>19} {'manipulability':>15} {'min distance [m]':>17}")
+    for agent, info in infos.items():
+        print(f"{agent:<8} {info['tracking_error']:>19.4f} {info['manipulability']:>15.4f} "
+              f"{info['min_obstacle_distance']:>17.3f}")
+    env.close()
     return 0
 
 

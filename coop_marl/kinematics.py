@@ -22,12 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _kernels
 from .errors import RobotError
 
 __all__ = [
     "Chain",
     "KinematicState",
     "compute_state",
+    "compute_state_numpy",
     "cross",
     "forward",
     "hessian",
@@ -301,7 +303,26 @@ class KinematicState:
 
 
 def compute_state(chain: Chain, bases: np.ndarray, q: np.ndarray, dq: np.ndarray) -> KinematicState:
-    """Forward kinematics, J, ∂J/∂θ, μ and ∂μ/∂θ of all arms in one batched pass."""
+    """Forward kinematics, J, μ and ∂μ/∂θ of all arms in one batched pass.
+
+    Uses the compiled kernel of :mod:`coop_marl._kernels` when numba is available, else
+    :func:`compute_state_numpy`; both give the same numbers (tested to 1e-12).
+    """
+    if not _kernels.AVAILABLE:
+        return compute_state_numpy(chain, bases, q, dq)
+    n, m = q.shape
+    origins, axes = np.empty((n, m, 3)), np.empty((n, m, 3))
+    ee, J = np.empty((n, 3)), np.empty((n, 3, m))
+    mu, grad = np.empty(n), np.empty((n, m))
+    _kernels.state_kernel(
+        chain.offsets, chain.local_axes, chain.tool, np.ascontiguousarray(bases, dtype=float),
+        np.ascontiguousarray(q, dtype=float), origins, axes, ee, J, mu, grad,
+    )
+    return KinematicState(q, dq, origins, axes, ee, J, mu, grad)
+
+
+def compute_state_numpy(chain: Chain, bases: np.ndarray, q: np.ndarray, dq: np.ndarray) -> KinematicState:
+    """The numpy reference of :func:`compute_state`."""
     frames, axes, ee = forward(chain, bases, q)
     origins = frames[:, :, :3, 3]
     J = jacobian(axes, origins, ee)

@@ -168,7 +168,7 @@ class DynamicsSpec:
     standard deviation on measured joint angles (and /dt on velocities).
     """
 
-    substeps: int = 4
+    substeps: int = 2
     gravity: float = -9.81
     actuator_lag: float = 0.0
     joint_friction: float = 0.0

@@ -131,3 +131,13 @@ def test_singular_configuration_gives_finite_gradient():
     state = K.compute_state(robot.chain, np.eye(4)[None], q, q)
     assert state.manipulability[0] < 1e-6
     assert np.all(np.isfinite(state.manipulability_gradient))
+
+
+@pytest.mark.skipif(not K._kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_compiled_kernel_equals_the_numpy_reference(name):
+    robot, bases, q = _samples(name)
+    fast = K.compute_state(robot.chain, bases, q, q)
+    ref = K.compute_state_numpy(robot.chain, bases, q, q)
+    for field in ("origins", "axes", "ee", "jacobian", "manipulability", "manipulability_gradient"):
+        np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=1e-12, atol=1e-12, err_msg=field)

@@ -1,0 +1,145 @@
+"""Compiled (numba) form of :func:`coop_marl.kinematics.compute_state`.
+
+The numpy implementation in :mod:`coop_marl.kinematics` is the reference and is what the
+finite-difference tests read; this kernel computes the same quantities in one pass per arm,
+without numpy's per-call overhead, which dominates for a few 7-joint arms. Tests check that
+both agree to 1e-12. Set ``COOP_MARL_NO_NUMBA=1`` to use numpy only.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+try:
+    if os.environ.get("COOP_MARL_NO_NUMBA"):
+        raise ImportError("disabled by COOP_MARL_NO_NUMBA")
+    import numba
+except ImportError:  # pragma: no cover - exercised only without numba
+    numba = None
+
+AVAILABLE = numba is not None
+
+
+def _state_kernel(offsets, local_axes, tool, bases, q, origins, axes, ee, jac, mu, grad):
+    n_arms, m = q.shape
+    T = np.empty((4, 4))
+    L = np.empty((4, 4))
+    R = np.empty((4, 4))
+    M = np.empty((3, 3))
+    Minv = np.empty((3, 3))
+    P = np.empty((m, 3))
+    V = np.empty((m, 3))
+    W = np.empty((m, 3))
+    for n in range(n_arms):
+        for a in range(4):
+            for b in range(4):
+                T[a, b] = bases[n, a, b]
+        for k in range(m):
+            c = np.cos(q[n, k])
+            s = np.sin(q[n, k])
+            x, y, z = local_axes[k, 0], local_axes[k, 1], local_axes[k, 2]
+            C = 1.0 - c
+            # R = rotation about the local axis (Rodrigues), homogeneous
+            R[0, 0] = c + x * x * C
+            R[0, 1] = x * y * C - z * s
+            R[0, 2] = x * z * C + y * s
+            R[1, 0] = y * x * C + z * s
+            R[1, 1] = c + y * y * C
+            R[1, 2] = y * z * C - x * s
+            R[2, 0] = z * x * C - y * s
+            R[2, 1] = z * y * C + x * s
+            R[2, 2] = c + z * z * C
+            R[0, 3] = R[1, 3] = R[2, 3] = 0.0
+            R[3, 0] = R[3, 1] = R[3, 2] = 0.0
+            R[3, 3] = 1.0
+            # L = T @ offsets[k] ; T = L @ R
+            for a in range(4):
+                for b in range(4):
+                    acc = 0.0
+                    for e in range(4):
+                        acc += T[a, e] * offsets[k, e, b]
+                    L[a, b] = acc
+            for a in range(4):
+                for b in range(4):
+                    acc = 0.0
+                    for e in range(4):
+                        acc += L[a, e] * R[e, b]
+                    T[a, b] = acc
+            for a in range(3):
+                origins[n, k, a] = T[a, 3]
+                axes[n, k, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z
+        for a in range(3):
+            acc = T[a, 3]
+            for e in range(3):
+                acc += T[a, e] * tool[e, 3]
+            ee[n, a] = acc
+        # Jacobian columns a_k × (r − o_k)
+        for k in range(m):
+            dx = ee[n, 0] - origins[n, k, 0]
+            dy = ee[n, 1] - origins[n, k, 1]
+            dz = ee[n, 2] - origins[n, k, 2]
+            ax, ay, az = axes[n, k, 0], axes[n, k, 1], axes[n, k, 2]
+            jac[n, 0, k] = ay * dz - az * dy
+            jac[n, 1, k] = az * dx - ax * dz
+            jac[n, 2, k] = ax * dy - ay * dx
+        # M = J Jᵀ, its determinant and inverse (adjugate)
+        for a in range(3):
+            for b in range(3):
+                acc = 0.0
+                for k in range(m):
+                    acc += jac[n, a, k] * jac[n, b, k]
+                M[a, b] = acc
+        c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+        c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]
+        c02 = M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]
+        det = M[0, 0] * c00 + M[0, 1] * c01 + M[0, 2] * c02
+        if det > 0.0:
+            inv = 1.0 / det
+            Minv[0, 0] = c00 * inv
+            Minv[1, 0] = c01 * inv
+            Minv[2, 0] = c02 * inv
+            Minv[0, 1] = (M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]) * inv
+            Minv[1, 1] = (M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]) * inv
+            Minv[2, 1] = (M[0, 1] * M[2, 0] - M[0, 0] * M[2, 1]) * inv
+            Minv[0, 2] = (M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]) * inv
+            Minv[1, 2] = (M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]) * inv
+            Minv[2, 2] = (M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]) * inv
+            mu[n] = np.sqrt(det)
+        else:
+            for a in range(3):
+                for b in range(3):
+                    Minv[a, b] = 0.0
+            mu[n] = 0.0
+        # ∂μ/∂θ_j = μ [a_j · Σ_{k≥j} J_k × P_k + J_j · Σ_{k<j} P_k × a_k], P_k = (J Jᵀ)⁻¹ J_k
+        for k in range(m):
+            for a in range(3):
+                P[k, a] = Minv[a, 0] * jac[n, 0, k] + Minv[a, 1] * jac[n, 1, k] + Minv[a, 2] * jac[n, 2, k]
+            j0, j1, j2 = jac[n, 0, k], jac[n, 1, k], jac[n, 2, k]
+            V[k, 0] = j1 * P[k, 2] - j2 * P[k, 1]
+            V[k, 1] = j2 * P[k, 0] - j0 * P[k, 2]
+            V[k, 2] = j0 * P[k, 1] - j1 * P[k, 0]
+            ax, ay, az = axes[n, k, 0], axes[n, k, 1], axes[n, k, 2]
+            W[k, 0] = P[k, 1] * az - P[k, 2] * ay
+            W[k, 1] = P[k, 2] * ax - P[k, 0] * az
+            W[k, 2] = P[k, 0] * ay - P[k, 1] * ax
+        s0 = s1 = s2 = 0.0
+        for j in range(m - 1, -1, -1):
+            s0 += V[j, 0]
+            s1 += V[j, 1]
+            s2 += V[j, 2]
+            grad[n, j] = axes[n, j, 0] * s0 + axes[n, j, 1] * s1 + axes[n, j, 2] * s2
+        t0 = t1 = t2 = 0.0
+        for j in range(m):
+            grad[n, j] += jac[n, 0, j] * t0 + jac[n, 1, j] * t1 + jac[n, 2, j] * t2
+            grad[n, j] *= mu[n]
+            t0 += W[j, 0]
+            t1 += W[j, 1]
+            t2 += W[j, 2]
+
+
+if AVAILABLE:
+    state_kernel = numba.njit(cache=True, fastmath=False, nogil=True)(_state_kernel)
+else:  # pragma: no cover
+    state_kernel = None

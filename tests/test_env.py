@@ -1,0 +1,226 @@
+"""The ParallelEnv against PettingZoo's and Gymnasium's checkers, locality, rollouts."""
+
+from __future__ import annotations
+
+import itertools
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+
+import coop_marl
+from coop_marl.errors import ActionError
+
+CYCLES = 30
+SCENARIOS = coop_marl.list_scenarios()
+SMALL_SCENARIOS = [s for s in SCENARIOS if coop_marl.load_scenario(s).num_arms <= 16]
+GRID = list(itertools.product(["iiwa", "panda"], ["ring", "star", "complete", "random"], ["kinematic", "dynamic"]))
+
+
+def _grid_kwargs(robot, topology, physics):
+    return dict(robot=robot, topology=topology, physics=physics, num_arms=5, informed=[0, 2])
+
+
+@pytest.mark.parametrize("name", SMALL_SCENARIOS)
+def test_bundled_scenarios_pass_the_pettingzoo_checks(name):
+    parallel_api_test(coop_marl.parallel_env(name), num_cycles=CYCLES)
+    parallel_seed_test(lambda: coop_marl.parallel_env(name), num_cycles=CYCLES)
+
+
+@pytest.mark.parametrize("robot, topology, physics", GRID)
+def test_grid_passes_the_pettingzoo_checks(robot, topology, physics):
+    kw = _grid_kwargs(robot, topology, physics)
+    parallel_api_test(coop_marl.parallel_env(**kw), num_cycles=CYCLES)
+    parallel_seed_test(lambda: coop_marl.parallel_env(**kw), num_cycles=CYCLES)
+
+
+@pytest.mark.parametrize("name", SMALL_SCENARIOS)
+def test_rgb_array_frames(name):
+    env = coop_marl.parallel_env(name, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    s = env.scenario.camera
+    assert frame.shape == (s.height, s.width, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5  # not a blank image
+    env.close()
+
+
+@pytest.mark.parametrize("robot, physics", [("iiwa", "kinematic"), ("panda", "dynamic")])
+def test_rgb_array_frames_on_the_grid(robot, physics):
+    env = coop_marl.parallel_env(render_mode="rgb_array", robot=robot, physics=physics, camera={"width": 96, "height": 64})
+    env.reset(seed=1)
+    env.step({a: np.zeros(7) for a in env.agents})
+    assert env.render().shape == (64, 96, 3)
+    env.close()
+
+
+def test_aec_form_passes_api_test():
+    api_test(coop_marl.env(), num_cycles=CYCLES)
+
+
+def test_centralised_gymnasium_env_passes_check_env():
+    env = gymnasium.make("coop_marl/CoopArms-v0", max_cycles=50)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    env.close()
+
+
+def test_spaces_layout_and_infos():
+    env = coop_marl.parallel_env()
+    obs, infos = env.reset(seed=0)
+    assert env.possible_agents == ["arm_0", "arm_1", "arm_2", "arm_3"]
+    assert env.observation_space("arm_1") is env.observation_space("arm_1")
+    box = env.action_space("arm_0")
+    np.testing.assert_allclose(box.high, env.robot.velocity_array.astype(np.float32))
+    layout = env.unwrapped.obs_layout
+    o = obs["arm_0"]
+    assert o.dtype == np.float32 and o.shape == (env.obs_dim,)
+    assert sum(sl.stop - sl.start for sl in layout.values()) == env.obs_dim
+    view = env.unwrapped.local_view("arm_0")
+    np.testing.assert_allclose(o[layout["q"]], view.q, rtol=1e-6)
+    assert o[layout["rho"]][0] == 1 and obs["arm_1"][layout["rho"]][0] == 0
+    np.testing.assert_allclose(o[layout["reference_error"]], view.reference - view.delta, atol=1e-6)
+    assert np.all(obs["arm_2"][layout["reference_error"]] == 0)
+    # consensus error = eq. (1) / c0 computed from the local view alone
+    own = view.delta
+    others = list(view.neighbor_deltas.values())
+    target = (own + sum(others) + view.reference) / (1 + len(others) + 1)
+    np.testing.assert_allclose(o[layout["consensus_error"]], target - own, atol=1e-6)
+    for key in ("tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation", "collision"):
+        assert key in infos["arm_0"]
+    assert infos["arm_0"]["tracking_error"] == pytest.approx(np.linalg.norm(view.delta - view.reference), abs=1e-9)
+    assert env.state().shape == env.state_space.shape
+    env.close()
+
+
+def test_local_view_holds_only_neighbours():
+    env = coop_marl.parallel_env(num_arms=6, topology="line", informed=[5])
+    env.reset(seed=0)
+    view = env.local_view("arm_0")
+    assert set(view.neighbor_deltas) == {"arm_1"}
+    assert view.reference is None and view.reference_velocity is None and view.rho == 0
+    assert env.local_view("arm_5").reference is not None
+    assert env.topology.num_links == 5 and env.topology.neighbors(2) == (1, 3)
+    env.close()
+
+
+def _rollout(env, steps, perturb=None, seed=0):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    history = [obs["arm_0"].copy()]
+    for t in range(steps):
+        actions = {a: rng.uniform(-0.5, 0.5, 7) for a in env.agents}
+        if perturb:
+            actions[perturb] = np.full(7, 0.8 if t % 2 else -0.8)
+        obs, *_ = env.step(actions)
+        history.append(obs["arm_0"].copy())
+    return np.array(history)
+
+
+@pytest.mark.parametrize("physics", ["kinematic", "dynamic"])
+def test_locality_non_neighbour_actions_do_not_reach_arm_0(physics):
+    """On a line 0-1-2-3-4-5, arm_3 is not a neighbour of arm_0; arm_1 is."""
+    make = lambda: coop_marl.parallel_env(num_arms=6, topology="line", layout={"kind": "line", "spacing": 2.0}, physics=physics)
+    base = _rollout(make(), 20)
+    far = _rollout(make(), 20, perturb="arm_3")
+    near = _rollout(make(), 20, perturb="arm_1")
+    np.testing.assert_array_equal(base, far)
+    assert np.abs(base - near).max() > 1e-3
+
+
+@pytest.mark.parametrize("physics", ["kinematic", "dynamic"])
+def test_thousand_random_steps(physics):
+    env = coop_marl.parallel_env(physics=physics, max_cycles=1000)
+    obs, _ = env.reset(seed=3)
+    steps = 0
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, term, trunc, infos = env.step(actions)
+        steps += 1
+        assert all(np.isfinite(o).all() for o in obs.values())
+        assert all(np.isfinite(r) for r in rewards.values())
+    assert steps == 1000 and env.agents == []
+    env.close()
+
+
+def test_team_reward_is_the_mean():
+    env = coop_marl.parallel_env(reward={"mode": "team"})
+    env.reset(seed=0)
+    _, rewards, *_ = env.step({a: np.full(7, 0.1) for a in env.agents})
+    assert len(set(rewards.values())) == 1
+    ind = coop_marl.parallel_env()
+    ind.reset(seed=0)
+    _, r2, *_ = ind.step({a: np.full(7, 0.1) for a in ind.agents})
+    assert list(rewards.values())[0] == pytest.approx(np.mean(list(r2.values())))
+
+
+def test_out_of_range_actions_are_clipped_and_reported():
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    q0 = env.world.q.copy()
+    acts = {a: np.zeros(7) for a in env.agents}
+    acts["arm_2"] = np.full(7, 100.0)
+    _, _, _, _, infos = env.step(acts)
+    assert infos["arm_2"]["velocity_limit_violation"] and not infos["arm_1"]["velocity_limit_violation"]
+    np.testing.assert_allclose(env.world.q[2], q0[2] + env.robot.velocity_array * env.scenario.dt)
+
+
+def test_kinematic_joint_limit_is_an_end_stop():
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    acts = {a: np.zeros(7) for a in env.agents}
+    acts["arm_0"] = env.robot.velocity_array.copy()
+    seen = False
+    for _ in range(150):
+        _, _, _, _, infos = env.step(acts)
+        seen |= infos["arm_0"]["joint_limit_violation"]
+    assert seen
+    assert np.all(env.world.q[0] <= env.robot.upper_array + 1e-12)
+
+
+@pytest.mark.parametrize(
+    "actions, message",
+    [
+        ({"arm_9": np.zeros(7)}, "unknown agents"),
+        ({"arm_0": np.zeros(7)}, "no action for live agents"),
+        ("zeros", "must be a dict"),
+    ],
+)
+def test_bad_action_dicts(actions, message):
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match=message):
+        env.step(actions)
+
+
+@pytest.mark.parametrize("bad, message", [(np.zeros(6), r"shape \(6,\)"), (np.full(7, np.nan), "not finite"), ("x", "not numeric")])
+def test_bad_actions_name_the_agent_and_leave_the_world_unchanged(bad, message):
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    q = env.world.q.copy()
+    acts = {a: np.zeros(7) for a in env.agents}
+    acts["arm_3"] = bad
+    with pytest.raises(ActionError, match=f"arm_3.*{message}|{message}.*arm_3|action of arm_3"):
+        env.step(acts)
+    np.testing.assert_array_equal(env.world.q, q)
+    env.step({a: np.zeros(7) for a in env.agents})  # still usable
+
+
+def test_reset_seed_determines_the_initial_state():
+    a, b = coop_marl.parallel_env(), coop_marl.parallel_env()
+    oa, _ = a.reset(seed=11)
+    ob, _ = b.reset(seed=11)
+    oc, _ = b.reset(seed=12)
+    assert all(np.array_equal(oa[k], ob[k]) for k in oa)
+    assert not np.array_equal(oa["arm_0"], oc["arm_0"])
+
+
+def test_terminate_on_collision():
+    env = coop_marl.parallel_env(num_arms=2, layout={"kind": "line", "spacing": 0.2}, terminate_on_collision=True, init={"q_noise": 0.0})
+    _, infos = env.reset(seed=0)
+    assert infos["arm_0"]["collision"]
+    _, _, term, _, _ = env.step({a: np.zeros(7) for a in env.agents})
+    assert term == {"arm_0": True, "arm_1": True} and env.agents == []
