@@ -27,6 +27,7 @@ from .world import Proximity, World
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
 
 _TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
+_INIT_ATTEMPTS = 100
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,6 +153,7 @@ class CoopArmsEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)
         self.np_random, _ = seeding.np_random(None)
         self._snapshot: Snapshot | None = None
+        self._annotations: dict[str, dict[str, Any]] = {}
         self._steps = 0
         self._t = 0.0
 
@@ -193,13 +195,26 @@ class CoopArmsEnv(ParallelEnv):
             self.np_random, _ = seeding.np_random(seed)
         rng, s = self.np_random, self.scenario
         n, m = s.num_arms, self.robot.dof
-        noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
         margin = s.gains.epsilon
-        q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
         self._t, self._steps = 0.0, 0
-        self.world.reset(q0, 0.0)
+        self._annotations = {}
+        # Draw initial configurations until no arm starts closer than d_safe to anything.
+        for attempt in range(_INIT_ATTEMPTS):
+            noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
+            q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
+            self.world.reset(q0, 0.0)
+            self._snapshot = self._observe_world()
+            if self._snapshot.min_distance.min() >= s.gains.d_safe:
+                break
+        else:
+            prox = self._snapshot.proximity
+            k = int(np.argmin(prox.distance))
+            raise ScenarioError(
+                f"scenario {s.id!r}: arm_{prox.arm[k]} starts {prox.distance[k]:.3f} m from "
+                f"{prox.other[k]} (d_safe = {s.gains.d_safe} m) in all {_INIT_ATTEMPTS} initial "
+                "configurations drawn; move the obstacle or the arms apart"
+            )
         self._set_agents(list(self.possible_agents))
-        self._snapshot = self._observe_world()
         zero = np.zeros((n, m))
         flags = np.zeros(n, dtype=bool)
         return self._observations(), self._infos(zero, flags, flags)
@@ -230,6 +245,10 @@ class CoopArmsEnv(ParallelEnv):
         truncated = dict.fromkeys(agents, self._steps >= self.max_cycles)
         obs = self._observations()
         infos = self._infos(u, joint_violation, vel_violation)
+        if self._annotations:
+            for a, extra in self._annotations.items():
+                infos[a].update(extra)
+            self._annotations = {}
         if len(agents) < len(self.possible_agents):  # report live agents only
             obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
         rewards = {a: rewards[self.agent_index[a]] for a in agents}
@@ -384,15 +403,20 @@ class CoopArmsEnv(ParallelEnv):
         }
 
     # --- structured access --------------------------------------------------------------------
-    def local_view(self, agent: str) -> LocalView:
-        """The structured local information of ``agent`` (what a controller may know)."""
+    def local_view(self, agent: str, *, centralised: bool = False) -> LocalView:
+        """The structured local information of ``agent`` (what a controller may know).
+
+        ``centralised=True`` is the all-to-all baseline's view (``qp_central``): every other
+        arm's δ_j and the reference, as if the graph were complete and every arm informed.
+        """
         if self._snapshot is None:
             raise ActionError("local_view() before reset(); call env.reset(seed=...) first")
         if agent not in self.agent_index:
             raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
         i, snap, s = self.agent_index[agent], self._snapshot, self.scenario
         meas = snap.measured
-        informed = bool(self.rho[i])
+        informed = bool(self.rho[i]) or centralised
+        heard = [j for j in range(s.num_arms) if j != i] if centralised else self.topology.neighbors(i)
         prox = snap.proximity
         points = []
         for k in np.flatnonzero(prox.arm == i):
@@ -413,10 +437,8 @@ class CoopArmsEnv(ParallelEnv):
             jacobian=meas.jacobian[i].copy(),
             manipulability=float(meas.manipulability[i]),
             manipulability_gradient=meas.manipulability_gradient[i].copy(),
-            neighbor_deltas={
-                self.possible_agents[j]: snap.measured_delta[j].copy() for j in self.topology.neighbors(i)
-            },
-            rho=int(self.rho[i]),
+            neighbor_deltas={self.possible_agents[j]: snap.measured_delta[j].copy() for j in heard},
+            rho=int(informed),
             reference=snap.reference.copy() if informed else None,
             reference_velocity=snap.reference_velocity.copy() if informed else None,
             joint_limits=(self._lower.copy(), self._upper.copy()),
@@ -426,6 +448,24 @@ class CoopArmsEnv(ParallelEnv):
             gains=s.gains,
             feedforward=s.reference.feedforward,
         )
+
+    def set_arm_state(self, agent: str, q, dq=None) -> None:
+        """Overwrite one arm's joint angles [rad] (and velocities [rad/s], default 0) in place.
+
+        The observations, infos and local views are recomputed at once; time does not advance.
+        """
+        if self._snapshot is None:
+            raise ActionError("set_arm_state() before reset(); call env.reset(seed=...) first")
+        i = self.agent_index[agent]
+        q_all, dq_all = self.world.q.copy(), self.world.dq.copy()
+        q_all[i] = q
+        dq_all[i] = 0.0 if dq is None else dq
+        self.world.set_joint_state(q_all, dq_all)
+        self._snapshot = self._observe_world()
+
+    def annotate(self, agent: str, info: dict[str, Any]) -> None:
+        """Add entries to ``agent``'s info of the next ``step`` (how a policy reports, e.g. QP status)."""
+        self._annotations.setdefault(agent, {}).update(info)
 
     def state(self) -> np.ndarray:
         """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""

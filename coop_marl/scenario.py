@@ -34,6 +34,7 @@ __all__ = [
     "RewardSpec",
     "Scenario",
     "TopologySpec",
+    "check_gains",
     "list_scenarios",
     "load_scenario",
     "scenario_dir",
@@ -348,15 +349,8 @@ def _require(ok: bool, message: str) -> None:
         raise ScenarioError(message)
 
 
-def _validate(s: Scenario) -> None:
-    from .robots import ROBOTS
-    from .topology import check_informed
-
-    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown; expected one of {sorted(ROBOTS)}")
-    _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
-    _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
-    _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
-    g = s.gains
+def check_gains(g: GainSpec, dt: float) -> None:
+    """Raise ScenarioError unless the controller gains are usable at control period dt [s]."""
     for key in ("c0", "kappa1", "kappa2", "epsilon", "d_influence", "slack_weight"):
         _require(getattr(g, key) > 0, f"gains.{key} = {getattr(g, key)} must be > 0")
     _require(g.c1 >= 0, f"gains.c1 = {g.c1} must be >= 0 (0 gives the minimum-norm controller)")
@@ -366,14 +360,40 @@ def _validate(s: Scenario) -> None:
         f"gains.d_influence = {g.d_influence} must exceed d_safe = {g.d_safe} [m]",
     )
     _require(
-        g.c0 * s.dt < 1.0,
-        f"c0·dt = {g.c0}·{s.dt} = {g.c0 * s.dt:g} must be < 1 for a stable discrete consensus "
+        g.c0 * dt < 1.0,
+        f"c0·dt = {g.c0}·{dt} = {g.c0 * dt:g} must be < 1 for a stable discrete consensus "
         "step; lower c0 or dt",
     )
     _require(
-        g.kappa1 * s.dt < 1.0,
-        f"kappa1·dt = {g.kappa1 * s.dt:g} must be < 1 so the joint-limit damper cannot overshoot; "
+        g.kappa1 * dt < 1.0,
+        f"kappa1·dt = {g.kappa1 * dt:g} must be < 1 so the joint-limit damper cannot overshoot; "
         "lower kappa1 or dt",
+    )
+    _require(
+        g.kappa2 * dt < 1.0,
+        f"kappa2·dt = {g.kappa2 * dt:g} must be < 1 so the obstacle damper cannot overshoot; "
+        "lower kappa2 or dt",
+    )
+
+
+def _validate(s: Scenario) -> None:
+    from .robots import ROBOTS
+    from .topology import check_informed
+
+    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown; expected one of {sorted(ROBOTS)}")
+    _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
+    _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
+    _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
+    g = s.gains
+    check_gains(g, s.dt)
+    from .robots import get_robot
+
+    robot = get_robot(s.robot)
+    span = float(min(u - l for l, u in zip(robot.lower, robot.upper)))
+    _require(
+        2 * g.epsilon < span,
+        f"gains.epsilon = {g.epsilon} rad leaves no room: the {s.robot}'s narrowest joint range is "
+        f"{span:.3f} rad, which must exceed 2·epsilon",
     )
     d = s.dynamics
     _require(d.substeps >= 1, f"dynamics.substeps = {d.substeps} must be >= 1")

@@ -91,6 +91,21 @@ class Topology:
             return 0.0
         return float(np.sort(nx.laplacian_spectrum(self.graph))[1])
 
+    def consensus_rate(self, rho, c0: float, dt: float | None = None) -> float:
+        """Predicted exponential decay rate [1/s] of the formation error under SPEC eq. (1).
+
+        With the equality met exactly, e = δ − r_d obeys ė = −c0 (I − W⁻¹A) e, where
+        W = diag(Σ_j A_ij + ρ_i); the slowest mode decays at c0·λ_min(I − W⁻¹A). With a control
+        period ``dt`` [s] the step map is (I − c0·dt·(I − W⁻¹A)), i.e. −ln(1 − c0·dt·λ_min)/dt.
+        """
+        rho = np.asarray(rho, dtype=float)
+        A = self.adjacency.astype(float)
+        w = A.sum(axis=1) + rho
+        lam = float(np.min(np.linalg.eigvals(np.eye(self.num_arms) - A / w[:, None]).real))
+        if dt is None:
+            return c0 * lam
+        return float(-np.log(1.0 - c0 * dt * lam) / dt)
+
     def __repr__(self) -> str:
         return f"Topology({self.name!r}, arms={self.num_arms}, links={self.num_links})"
 

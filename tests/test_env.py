@@ -219,8 +219,24 @@ def test_reset_seed_determines_the_initial_state():
 
 
 def test_terminate_on_collision():
-    env = coop_marl.parallel_env(num_arms=2, layout={"kind": "line", "spacing": 0.2}, terminate_on_collision=True, init={"q_noise": 0.0})
+    env = coop_marl.parallel_env(num_arms=2, layout={"kind": "line", "spacing": 0.5}, terminate_on_collision=True, init={"q_noise": 0.0})
     _, infos = env.reset(seed=0)
-    assert infos["arm_0"]["collision"]
-    _, _, term, _, _ = env.step({a: np.zeros(7) for a in env.agents})
-    assert term == {"arm_0": True, "arm_1": True} and env.agents == []
+    assert not infos["arm_0"]["collision"]
+    turn = np.zeros(7)
+    turn[0] = -env.robot.velocity_array[0]  # arm_0 swings towards arm_1
+    for _ in range(100):
+        _, _, term, _, infos = env.step({a: turn if a == "arm_0" else np.zeros(7) for a in env.agents})
+        if any(term.values()):
+            break
+    assert infos["arm_0"]["collision"] and term["arm_0"]
+    assert "arm_0" not in env.agents
+
+
+def test_initial_configuration_overlapping_an_obstacle_is_refused():
+    from coop_marl.robots import get_robot
+
+    tool = get_robot("iiwa").home_tool_position
+    env = coop_marl.parallel_env(num_arms=1, layout={"kind": "explicit", "poses": [[0, 0, 0, 0]]}, init={"q_noise": 0.0},
+                                 obstacles=[{"shape": "sphere", "size": [0.2], "position": tool.tolist()}])
+    with pytest.raises(coop_marl.ScenarioError, match="arm_0 starts .* from obstacle_0"):
+        env.reset(seed=0)

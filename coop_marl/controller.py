@@ -1,0 +1,109 @@
+"""The patent's distributed QP controller (SPEC §2, eqs. 7–9), one arm at a time.
+
+    minimise ½ xᵀx − c1 (∂μ/∂θ)ᵀx   s.t.  J x = d (eq. 1),  B x ≤ e (eq. 3),  ξ⁻ ≤ x ≤ ξ⁺ (eqs. 4–5)
+
+with x = θ̇_i. When the equality cannot be met inside the box and the obstacle rows, the
+controller solves the elastic form — the equality moved into the objective with weight λ,
+½ xᵀx + qᵀx + ½ λ ‖J x − d‖² — and reports ``"elastic"`` and the slack ‖J x − d‖. If even
+that has no solution (obstacle rows that contradict the box), it returns the command nearest
+to zero inside the box and reports ``"failed"``. It never raises for a bad state.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .scenario import GainSpec
+from .solver import DEFAULT_SOLVER, QPProblem, solve
+from .terms import Box, Equality, Inequality, Objective, consensus_equality, joint_box, manipulability_objective, obstacle_inequality
+
+__all__ = ["DistributedQP", "QPReport", "QPTerms"]
+
+Status = Literal["optimal", "elastic", "failed"]
+
+
+@dataclass(frozen=True, eq=False)
+class QPTerms:
+    """The stacked pieces of one arm's QP."""
+
+    objective: Objective
+    equality: Equality
+    inequality: Inequality
+    box: Box
+
+
+@dataclass(frozen=True)
+class QPReport:
+    """What one solve did: status, slack ‖J x − d‖ [m/s], time in the terms and in the solver [s]."""
+
+    status: Status
+    slack: float
+    solve_time: float
+    terms_time: float
+    solver: str
+
+    def info(self) -> dict[str, float | str]:
+        return {"qp_status": self.status, "qp_slack": self.slack, "qp_solve_time": self.solve_time}
+
+
+@dataclass
+class DistributedQP:
+    """Arm i's controller: builds the terms from its local view, stacks them, solves.
+
+    Args:
+        gains: c0, c1, κ1, ε, κ2, d_s, d_influence, λ (SPEC §2).
+        feedforward: add ρ_i ṙ_d to eq. (1) for informed arms.
+        solver: any backend of :func:`coop_marl.solver.available_solvers`.
+        warm_start: start each solve from the previous command (backends that support it).
+        solver_options: passed through to the backend.
+    """
+
+    gains: GainSpec
+    feedforward: bool = False
+    solver: str = DEFAULT_SOLVER
+    warm_start: bool = True
+    solver_options: dict = field(default_factory=dict)
+    _last: np.ndarray | None = field(default=None, init=False, repr=False)
+
+    def terms(self, view) -> QPTerms:
+        g = self.gains
+        return QPTerms(
+            manipulability_objective(view, g.c1, g.manipulability),
+            consensus_equality(view, g.c0, self.feedforward),
+            obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence),
+            joint_box(view, g.kappa1, g.epsilon),
+        )
+
+    def command(self, view) -> tuple[np.ndarray, QPReport]:
+        """Joint-velocity command [rad/s] for this view, and the report of the solve."""
+        t0 = time.perf_counter()
+        t = self.terms(view)
+        terms_time = time.perf_counter() - t0
+        G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
+        init = self._last if self.warm_start else None
+        strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
+        sol = solve(strict, self.solver, initvals=init, **self.solver_options)
+        solve_time = sol.solve_time
+        status: Status = "optimal"
+        if not sol.found:
+            lam = self.gains.slack_weight
+            C, d = t.equality.C, t.equality.d
+            elastic = QPProblem(t.objective.P + lam * C.T @ C, t.objective.q - lam * C.T @ d, None, None, G, h, t.box.lower, t.box.upper)
+            sol = solve(elastic, self.solver, initvals=init, **self.solver_options)
+            solve_time += sol.solve_time
+            status = "elastic"
+        if sol.found:
+            x = np.clip(sol.x, t.box.lower, t.box.upper)  # remove solver round-off outside the box
+        else:
+            x = np.clip(np.zeros_like(view.q), t.box.lower, t.box.upper)
+            status = "failed"
+        self._last = x
+        slack = float(np.linalg.norm(t.equality.C @ x - t.equality.d))
+        return x, QPReport(status, slack if status != "optimal" else 0.0, solve_time, terms_time, sol.solver)
+
+    def reset(self) -> None:
+        self._last = None

@@ -1,0 +1,33 @@
+"""Eq. (3): velocity-damper rows B θ̇ ≤ e for every obstacle point within the influence distance.
+
+For a closest pair at distance d with unit normal n (from the obstacle to the arm point),
+point Jacobian J_c and obstacle velocity v, require ḋ = nᵀ(J_c θ̇ − v) ≥ −κ2 (d − d_s):
+
+    −nᵀ J_c θ̇ ≤ κ2 (d − d_s) − nᵀ v
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float | None = None):
+    """``Inequality(G, h)``, one row per obstacle point closer than ``d_influence`` [m].
+
+    Points on links that no joint moves (the base) give no row: the arm cannot act on them.
+    """
+    from . import Inequality
+
+    m = len(view.q)
+    rows, rhs = [], []
+    for p in view.obstacle_points:
+        if d_influence is not None and p.distance >= d_influence:
+            continue
+        g = -(p.normal @ p.jacobian)
+        if not np.any(g):
+            continue
+        rows.append(g)
+        rhs.append(kappa2 * (p.distance - d_safe) - p.normal @ p.velocity)
+    if not rows:
+        return Inequality(np.zeros((0, m)), np.zeros(0))
+    return Inequality(np.array(rows), np.array(rhs))

@@ -1,0 +1,219 @@
+"""The patent's distributed QP controller: the claims of SPEC §2 as measured facts."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.controller import DistributedQP
+from coop_marl.solver import QPProblem, available_solvers, solve
+from coop_marl.terms import consensus_equality, joint_box, obstacle_inequality
+
+#: backends checked against each other (proxqp: see the note in coop_marl.solver)
+BACKENDS = [s for s in ("daqp", "quadprog", "osqp", "clarabel", "piqp", "proxqp") if s in available_solvers()]
+
+
+def run(env, policy, seed=0):
+    """Roll out one episode; per step: infos of every agent."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset()
+    history = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy(obs))
+        history.append(infos)
+    return history
+
+
+def series(history, key, agent=None):
+    if agent is None:
+        return np.array([[inf[key] for inf in step.values()] for step in history])
+    return np.array([step[agent][key] for step in history])
+
+
+def test_claim1_static_reference_converges_at_the_predicted_rate():
+    env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900)
+    history = run(env, policies.make("qp", env))
+    err = series(history, "tracking_error")
+    assert err[-1].max() < 1e-4, err[-1]
+    # Fit the log of the worst error where the linear consensus dynamics dominate.
+    worst = err.max(axis=1)
+    t = np.arange(1, len(worst) + 1) * env.scenario.dt
+    window = (worst < 1e-2) & (worst > 1e-6)
+    slope = -np.polyfit(t[window], np.log(worst[window]), 1)[0]
+    predicted = env.topology.consensus_rate(env.rho, env.scenario.gains.c0, env.scenario.dt)
+    assert slope == pytest.approx(predicted, rel=0.05), (slope, predicted)
+    assert all(s == "optimal" for s in series(history[5:], "qp_status").ravel())
+
+
+def test_claim2_locality_of_the_command():
+    """ring4: arm_2 is not a neighbour of arm_0, arm_1 is."""
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    make_qp = lambda: DistributedQP(env.scenario.gains, warm_start=False)
+    base = make_qp().command(env.local_view("arm_0"))[0]
+    q2 = env.world.q[2] + 0.3
+    env.set_arm_state("arm_2", q2)
+    assert np.array_equal(make_qp().command(env.local_view("arm_0"))[0], base)
+    env.set_arm_state("arm_1", env.world.q[1] + 0.3)
+    assert np.abs(make_qp().command(env.local_view("arm_0"))[0] - base).max() > 1e-3
+
+
+def test_claim4_manipulability_term_raises_mu_at_the_same_accuracy():
+    env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900)
+    with_mu = run(env, policies.make("qp", env))
+    without = run(env, policies.make("qp_minnorm", env))
+    mu1, mu0 = series(with_mu, "manipulability").mean(), series(without, "manipulability").mean()
+    assert mu1 > 1.05 * mu0, (mu1, mu0)
+    assert series(with_mu, "tracking_error")[-1].max() < 1e-4
+    assert series(without, "tracking_error")[-1].max() < 1e-4
+
+
+OBSTACLES = [
+    {"shape": "sphere", "size": [0.06], "position": [0.0, 0.0, 0.45], "motion": "circle", "radius": 0.35, "period": 6.0},
+    {"shape": "box", "size": [0.05, 0.05, 0.05], "position": [0.3, 0.3, 0.5]},
+]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(scenario="ring4"),
+        dict(scenario="ring4", robot="panda", num_arms=3, topology="line"),
+        dict(scenario="ring4", obstacles=OBSTACLES, init={"q_noise": 0.4}),
+        dict(scenario="ring4", robot="panda", obstacles=OBSTACLES[:1], physics="dynamic"),
+    ],
+    ids=["iiwa", "panda", "obstacles", "panda-obstacles-dynamic"],
+)
+def test_claim5_no_limit_violation_and_no_intrusion(kwargs):
+    scenario = kwargs.pop("scenario")
+    env = coop_marl.parallel_env(scenario, max_cycles=300, **kwargs)
+    d_safe = env.scenario.gains.d_safe
+    for seed in range(2):
+        history = run(env, policies.make("qp", env), seed=seed)
+        assert not series(history, "joint_limit_violation").any()
+        assert not series(history, "velocity_limit_violation").any()
+        assert series(history, "min_obstacle_distance").min() >= d_safe - 1e-3
+        q = env.world.q
+        assert np.all(q >= env.robot.lower_array) and np.all(q <= env.robot.upper_array)
+    if "obstacles" in kwargs:  # the obstacles did come within the influence distance
+        dmin = series(history, "min_obstacle_distance").min()
+        assert dmin < env.scenario.gains.d_influence
+
+
+def _random_views(n=12):
+    env = coop_marl.parallel_env("ring4", obstacles=OBSTACLES, init={"q_noise": 0.6})
+    rng = np.random.default_rng(5)
+    views = []
+    for k in range(n):
+        env.reset(seed=int(rng.integers(1 << 30)))
+        for _ in range(int(rng.integers(0, 40))):
+            env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
+        views.append(env.local_view(f"arm_{k % 4}"))
+    return views
+
+
+def _strict_problem(view):
+    qp = DistributedQP(view.gains)
+    t = qp.terms(view)
+    G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
+    return t, QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_every_backend_agrees_and_satisfies_the_constraints(backend):
+    for view in _random_views():
+        t, problem = _strict_problem(view)
+        ref = solve(problem, "daqp" if backend != "daqp" else "quadprog")
+        sol = solve(problem, backend)
+        assert sol.found == ref.found
+        if not sol.found:
+            continue
+        x = sol.x
+        assert np.abs(x - ref.x).max() < 1e-4
+        assert np.abs(t.equality.C @ x - t.equality.d).max() < 1e-6
+        assert np.all(x >= t.box.lower - 1e-6) and np.all(x <= t.box.upper + 1e-6)
+        if len(t.inequality):
+            assert np.all(t.inequality.G @ x <= t.inequality.h + 1e-6)
+
+
+def test_commands_satisfy_their_own_constraints():
+    for view in _random_views():
+        qp = DistributedQP(view.gains)
+        x, report = qp.command(view)
+        t = qp.terms(view)
+        assert np.all(x >= t.box.lower) and np.all(x <= t.box.upper)
+        if len(t.inequality):
+            assert np.all(t.inequality.G @ x <= t.inequality.h + 1e-7)
+        if report.status == "optimal":
+            assert np.abs(t.equality.C @ x - t.equality.d).max() < 1e-7
+
+
+def test_unreachable_reference_is_elastic_not_an_exception():
+    env = coop_marl.parallel_env("ring4", reference={"kind": "static", "center": [0.0, 0.0, 3.0]}, max_cycles=50)
+    history = run(env, policies.make("qp", env))
+    status = series(history, "qp_status")
+    assert (status[:, 0] == "elastic").all()  # the informed arm at once
+    assert (status[-1] == "elastic").all()  # the others once the pull reaches them
+    assert np.all(series(history, "qp_slack")[:, 0] > 0)
+    assert not series(history, "velocity_limit_violation").any()
+
+
+def test_tiny_velocity_limits_are_elastic_with_a_command_inside_the_box():
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    view = dataclasses.replace(env.local_view("arm_1"), velocity_limits=np.full(7, 1e-3))
+    x, report = DistributedQP(view.gains).command(view)
+    assert report.status == "elastic" and report.slack > 0
+    assert np.all(np.isfinite(x)) and np.all(np.abs(x) <= 1e-3 + 1e-12)
+
+
+def test_moving_reference_feedforward_lowers_the_informed_error():
+    env = coop_marl.parallel_env("ring4", max_cycles=1500)
+    plain = run(env, policies.make("qp", env, feedforward=False))
+    ff = run(env, policies.make("qp", env, feedforward=True))
+    half = slice(len(plain) // 2, None)  # after the initial transient
+    e0 = series(plain[half], "tracking_error", "arm_0").mean()
+    e1 = series(ff[half], "tracking_error", "arm_0").mean()
+    assert e1 < 0.8 * e0, (e1, e0)  # measured: 17.8 mm against 25.7 mm
+
+
+def test_centralised_baseline_hears_everyone():
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    view = env.local_view("arm_0", centralised=True)
+    assert set(view.neighbor_deltas) == {"arm_1", "arm_2", "arm_3"} and view.reference is not None
+
+
+def test_registry_and_errors():
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    for name in ("qp", "qp_minnorm", "qp_central", "zero", "random"):
+        p = policies.make(name, env)
+        acts = p(env.reset(seed=0)[0])
+        assert set(acts) == set(env.agents)
+    assert policies.make("qp_minnorm", env).gains.c1 == 0.0
+    with pytest.raises(policies.PolicyError, match="unknown policy 'qq'"):
+        policies.make("qq", env)
+    with pytest.raises(policies.PolicyError, match="unknown QP gains"):
+        policies.make("qp", env, c7=1.0)
+    with pytest.raises(coop_marl.ScenarioError, match="c0·dt"):
+        policies.make("qp", env, c0=100.0)
+
+
+def test_terms_are_what_the_spec_says():
+    view = _random_views(2)[1]
+    g = view.gains
+    eq = consensus_equality(view, g.c0)
+    known = [view.delta, *view.neighbor_deltas.values()] + ([view.reference] if view.rho else [])
+    np.testing.assert_allclose(eq.d, g.c0 * (np.mean(known, axis=0) - view.delta))
+    box = joint_box(view, g.kappa1, g.epsilon)
+    lo, hi = view.joint_limits
+    np.testing.assert_allclose(box.lower, np.maximum(g.kappa1 * (lo + g.epsilon - view.q), -view.velocity_limits))
+    np.testing.assert_allclose(box.upper, np.minimum(g.kappa1 * (hi - g.epsilon - view.q), view.velocity_limits))
+    ineq = obstacle_inequality(view, g.kappa2, g.d_safe)
+    for row, p in zip(ineq.G, [p for p in view.obstacle_points if np.any(p.normal @ p.jacobian)]):
+        np.testing.assert_allclose(row, -(p.normal @ p.jacobian))
