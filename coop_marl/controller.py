@@ -97,13 +97,16 @@ class DistributedQP:
             solve_time += sol.solve_time
             status = "elastic"
         if sol.found:
-            x = np.clip(sol.x, t.box.lower, t.box.upper)  # remove solver round-off outside the box
+            x = np.minimum(np.maximum(sol.x, t.box.lower), t.box.upper)  # solver round-off
         else:
-            x = np.clip(np.zeros_like(view.q), t.box.lower, t.box.upper)
+            x = np.minimum(np.maximum(0.0, t.box.lower), t.box.upper)
             status = "failed"
         self._last = x
-        slack = float(np.linalg.norm(t.equality.C @ x - t.equality.d))
-        return x, QPReport(status, slack if status != "optimal" else 0.0, solve_time, terms_time, sol.solver)
+        slack = 0.0
+        if status != "optimal":
+            r = t.equality.C @ x - t.equality.d
+            slack = float(np.sqrt(r @ r))
+        return x, QPReport(status, slack, solve_time, terms_time, sol.solver)
 
     def reset(self) -> None:
         self._last = None

@@ -51,7 +51,8 @@ class LocalView:
     """What arm i may know: its own state, its neighbours' messages, its local sensing.
 
     World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
-    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour.
+    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour. The arrays
+    are read-only views of the step's state: copy them before changing them.
     """
 
     agent: str
@@ -140,6 +141,8 @@ class CoopArmsEnv(ParallelEnv):
         self.max_cycles = scenario.max_cycles
         self._lower, self._upper = self.robot.lower_array, self.robot.upper_array
         self._vmax = self.robot.velocity_array
+        for arr in (self._lower, self._upper, self._vmax, self.offsets):
+            arr.flags.writeable = False
         self._build_layout()
         self._build_neighbour_tables()
         vmax = self._vmax.astype(np.float32)
@@ -314,6 +317,9 @@ class CoopArmsEnv(ParallelEnv):
         prox = w.proximity(true.origins, true.ee, s.gains.d_influence)
         r_d, v_d = self.reference(self._t)
         delta = true.ee - self.offsets
+        for state in (true, measured):  # local views hand out slices of these
+            for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
+                arr.flags.writeable = False
         err = delta - r_d
         return Snapshot(
             t=self._t,
@@ -419,7 +425,7 @@ class CoopArmsEnv(ParallelEnv):
         heard = [j for j in range(s.num_arms) if j != i] if centralised else self.topology.neighbors(i)
         prox = snap.proximity
         points = []
-        for k in np.flatnonzero(prox.arm == i):
+        for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
             J = point_jacobian(meas.axes[i], meas.origins[i], prox.point[k], int(prox.joints[k]))
             points.append(
                 ObstaclePoint(
@@ -427,22 +433,23 @@ class CoopArmsEnv(ParallelEnv):
                     prox.point[k].copy(), prox.other[k],
                 )
             )
+        # Views into this step's snapshot arrays, which are never written after creation.
         return LocalView(
             agent=agent,
-            q=meas.q[i].copy(),
-            dq=meas.dq[i].copy(),
-            ee_position=meas.ee[i].copy(),
-            offset=self.offsets[i].copy(),
-            delta=snap.measured_delta[i].copy(),
-            jacobian=meas.jacobian[i].copy(),
+            q=meas.q[i],
+            dq=meas.dq[i],
+            ee_position=meas.ee[i],
+            offset=self.offsets[i],
+            delta=snap.measured_delta[i],
+            jacobian=meas.jacobian[i],
             manipulability=float(meas.manipulability[i]),
-            manipulability_gradient=meas.manipulability_gradient[i].copy(),
-            neighbor_deltas={self.possible_agents[j]: snap.measured_delta[j].copy() for j in heard},
+            manipulability_gradient=meas.manipulability_gradient[i],
+            neighbor_deltas={self.possible_agents[j]: snap.measured_delta[j] for j in heard},
             rho=int(informed),
-            reference=snap.reference.copy() if informed else None,
-            reference_velocity=snap.reference_velocity.copy() if informed else None,
-            joint_limits=(self._lower.copy(), self._upper.copy()),
-            velocity_limits=self._vmax.copy(),
+            reference=snap.reference if informed else None,
+            reference_velocity=snap.reference_velocity if informed else None,
+            joint_limits=(self._lower, self._upper),
+            velocity_limits=self._vmax,
             obstacle_points=tuple(points),
             dt=s.dt,
             gains=s.gains,

@@ -84,7 +84,8 @@ def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray
             f"(pip install the backend, e.g. 'pip install qpsolvers[{solver}]')"
         )
     t0 = time.perf_counter()
-    qp = qpsolvers.Problem(problem.P, problem.q, problem.G, problem.h, problem.A, problem.b, problem.lb, problem.ub)
+    parts = (problem.P, problem.q, problem.G, problem.h, problem.A, problem.b, problem.lb, problem.ub)
+    qp = qpsolvers.Problem(*(None if a is None else _writable(a) for a in parts))  # some backends need writable buffers
     options = {**DEFAULT_OPTIONS.get(solver, {}), **options}
     if solver not in WARM_START_SOLVERS:
         initvals = None
@@ -109,39 +110,49 @@ _DAQP_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", 
 
 
 def _solve_daqp(problem: QPProblem, initvals=None, **options) -> QPSolution:
+    """Native daqp: simple bounds first, then equality rows (sense 5), then inequality rows."""
     import daqp
 
     t0 = time.perf_counter()
     n = len(problem.q)
-    blocks, upper, lower, sense = [], [], [], []
-    lb = problem.lb if problem.lb is not None else np.full(n, -1e30)
-    ub = problem.ub if problem.ub is not None else np.full(n, 1e30)
-    upper.append(ub)
-    lower.append(lb)
-    sense.append(np.zeros(n, dtype=np.int32))
-    if problem.A is not None and len(problem.A):
-        blocks.append(problem.A)
-        upper.append(problem.b)
-        lower.append(problem.b)
-        sense.append(np.full(len(problem.b), 5, dtype=np.int32))
-    if problem.G is not None and len(problem.G):
-        blocks.append(problem.G)
-        upper.append(problem.h)
-        lower.append(np.full(len(problem.h), -1e30))
-        sense.append(np.zeros(len(problem.h), dtype=np.int32))
-    A = np.vstack(blocks) if blocks else np.zeros((0, n))
-    kwargs = dict(options)
+    n_eq = 0 if problem.A is None else len(problem.A)
+    n_in = 0 if problem.G is None else len(problem.G)
+    A = np.empty((n_eq + n_in, n))
+    upper = np.empty(n + n_eq + n_in)
+    lower = np.empty(n + n_eq + n_in)
+    upper[:n] = _INF if problem.ub is None else problem.ub
+    lower[:n] = -_INF if problem.lb is None else problem.lb
+    if n_eq:
+        A[:n_eq] = problem.A
+        upper[n : n + n_eq] = lower[n : n + n_eq] = problem.b
+    if n_in:
+        A[n_eq:] = problem.G
+        upper[n + n_eq :] = problem.h
+        lower[n + n_eq :] = -_INF
+    sense = _daqp_sense(n, n_eq, n_in)
     if initvals is not None:
-        kwargs["primal_start"] = np.ascontiguousarray(initvals, dtype=float)
-    x, _, exitflag, _ = daqp.solve(
-        np.ascontiguousarray(problem.P, dtype=float),
-        np.ascontiguousarray(problem.q, dtype=float),
-        np.ascontiguousarray(A, dtype=float),
-        np.ascontiguousarray(np.concatenate(upper), dtype=float),
-        np.ascontiguousarray(np.concatenate(lower), dtype=float),
-        np.concatenate(sense),
-        **kwargs,
-    )
+        options = {**options, "primal_start": np.ascontiguousarray(initvals, dtype=float)}
+    x, _, exitflag, _ = daqp.solve(_writable(problem.P), _writable(problem.q), A, upper, lower, sense, **options)
     elapsed = time.perf_counter() - t0
-    found = exitflag == 1 and bool(np.all(np.isfinite(x)))
-    return QPSolution(np.asarray(x) if found else None, found, elapsed, "daqp", _DAQP_EXIT.get(exitflag, str(exitflag)))
+    found = exitflag == 1 and bool(np.isfinite(x).all())
+    return QPSolution(x if found else None, found, elapsed, "daqp", _DAQP_EXIT.get(exitflag, str(exitflag)))
+
+
+_INF = 1e30  # daqp's "no bound"
+
+
+def _writable(a: np.ndarray) -> np.ndarray:
+    """Writable, contiguous float64 (daqp's and quadprog's bindings refuse read-only buffers)."""
+    if a.dtype == np.float64 and a.flags.writeable and a.flags.c_contiguous:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
+_SENSES: dict[tuple[int, int, int], np.ndarray] = {}
+
+
+def _daqp_sense(n: int, n_eq: int, n_in: int) -> np.ndarray:
+    key = (n, n_eq, n_in)
+    if key not in _SENSES:
+        sense = np.zeros(n + n_eq + n_in, dtype=np.int32)
+        sense[n : n + n_eq] = 5
+        _SENSES[key] = sense
+    return _SENSES[key].copy()  # daqp may write the active set back into it

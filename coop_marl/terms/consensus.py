@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import Equality
+
 
 def consensus_target(view) -> np.ndarray:
     """(Σ_{j∈N̄(i)} A_ij δ_j + ρ_i r_d) / (Σ_{j∈N̄(i)} A_ij + ρ_i) − δ_i [m], from the local view.
@@ -23,8 +25,6 @@ def consensus_target(view) -> np.ndarray:
 
 def consensus_equality(view, c0: float, feedforward: bool = False):
     """``Equality(C = J_i, d = c0 · consensus_target + ρ_i ṙ_d [if feedforward])`` [m/s]."""
-    from . import Equality
-
     d = c0 * consensus_target(view)
     if feedforward and view.rho:
         d = d + view.reference_velocity

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import Box
+
 
 def joint_box(view, kappa1: float, epsilon: float):
     """``Box(ξ⁻, ξ⁺)`` [rad/s] from the joint angles, angle limits and velocity limits.
@@ -15,10 +17,9 @@ def joint_box(view, kappa1: float, epsilon: float):
     pushed outside its ε margin returns at most at full speed; the clip is monotone, so
     ξ⁻ ≤ ξ⁺ whenever the angle range exceeds 2ε (checked when the scenario loads).
     """
-    from . import Box
-
     lower, upper = view.joint_limits
     vmax = view.velocity_limits
-    lo = np.clip(kappa1 * (lower + epsilon - view.q), -vmax, vmax)
-    hi = np.clip(kappa1 * (upper - epsilon - view.q), -vmax, vmax)
+    neg = -vmax
+    lo = np.minimum(np.maximum(kappa1 * (lower + epsilon - view.q), neg), vmax)
+    hi = np.minimum(np.maximum(kappa1 * (upper - epsilon - view.q), neg), vmax)
     return Box(lo, hi)

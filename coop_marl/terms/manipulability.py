@@ -6,15 +6,27 @@ from typing import Literal
 
 import numpy as np
 
+from .base import Objective
+
 
 def manipulability_objective(view, c1: float, variant: Literal["yoshikawa", "log"] = "yoshikawa"):
     """``Objective(P = I, q = −c1 · g)`` with g = ∂μ/∂θ, or 2 ∂μ/∂θ / μ for ``"log"``."""
-    from . import Objective
-
     m = len(view.q)
     grad = view.manipulability_gradient
     if variant == "log":
         grad = 2.0 * grad / max(view.manipulability, 1e-12)
     elif variant != "yoshikawa":
         raise ValueError(f"manipulability variant {variant!r}; expected 'yoshikawa' or 'log'")
-    return Objective(np.eye(m), -c1 * grad)
+    return Objective(_identity(m), -c1 * grad)
+
+
+_EYES: dict[int, np.ndarray] = {}
+
+
+def _identity(m: int) -> np.ndarray:
+    """A shared read-only m×m identity (W = I in eq. 7)."""
+    if m not in _EYES:
+        eye = np.eye(m)
+        eye.setflags(write=False)
+        _EYES[m] = eye
+    return _EYES[m]

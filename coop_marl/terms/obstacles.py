@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import Inequality
+
 
 def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float | None = None):
     """``Inequality(G, h)``, one row per obstacle point closer than ``d_influence`` [m].
 
     Points on links that no joint moves (the base) give no row: the arm cannot act on them.
     """
-    from . import Inequality
-
     m = len(view.q)
     rows, rhs = [], []
     for p in view.obstacle_points:
