@@ -22,6 +22,7 @@ from .robots import get_robot
 from .scenario import GainSpec, Scenario, load_scenario
 from .task import Reference, base_transforms, formation_offsets
 from .topology import Topology, build_graph
+from .events import EventSchedule
 from .world import Proximity, World
 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
@@ -85,6 +86,7 @@ class Snapshot:
     measured: KinematicState
     delta: np.ndarray  # (N, 3) true δ_i = r_i − r_i^rp
     measured_delta: np.ndarray  # (N, 3) δ_i from measured joint angles (what is sent)
+    received: np.ndarray  # (N, 3) δ_j as neighbours receive it (delay and noise applied)
     reference: np.ndarray  # (3,)
     reference_velocity: np.ndarray  # (3,)
     tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
@@ -124,8 +126,8 @@ class CoopArmsEnv(ParallelEnv):
         self.bases = base_transforms(scenario, self.robot)
         self.offsets, centroid = formation_offsets(scenario, self.robot, self.bases)
         self.reference = Reference(scenario.reference, centroid)
-        self.rho = np.zeros(n, dtype=int)
-        self.rho[list(scenario.informed)] = 1
+        self.schedule = EventSchedule(scenario, self.topology)
+        self.rho = self.schedule.rho()
         self.world = World(
             self.robot,
             self.bases,
@@ -183,14 +185,27 @@ class CoopArmsEnv(ParallelEnv):
         self.obs_dim = start
 
     def _build_neighbour_tables(self) -> None:
+        """Neighbour slots and A from the current communication state (events change it)."""
         n, d = self.topology.num_arms, self.topology.max_degree
+        self._A = self.schedule.adjacency()
+        self.rho = self.schedule.rho()
         self._nbr = np.zeros((n, d), dtype=int)
         self._nbr_mask = np.zeros((n, d), dtype=bool)
+        self._neighbors = []
         for i in range(n):
-            nb = self.topology.neighbors(i)
+            nb = tuple(int(j) for j in np.flatnonzero(self._A[i]) if j != i)
+            self._neighbors.append(nb)
             self._nbr[i, : len(nb)] = nb
             self._nbr_mask[i, : len(nb)] = True
-        self._A = self.topology.adjacency.astype(float)
+
+    def current_neighbors(self, i: int) -> tuple[int, ...]:
+        """Arm i's neighbours now (the topology's, less dropped links and absent arms)."""
+        return self._neighbors[i]
+
+    @property
+    def current_adjacency(self) -> np.ndarray:
+        """The weight matrix A in force now (N×N; see :meth:`EventSchedule.adjacency`)."""
+        return self._A
 
     # --- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -201,11 +216,16 @@ class CoopArmsEnv(ParallelEnv):
         margin = s.gains.epsilon
         self._t, self._steps = 0.0, 0
         self._annotations = {}
+        self.schedule.reset()
+        self._build_neighbour_tables()
+        self._sent: list[np.ndarray] = []
+        self._fired: tuple[str, ...] = ()
         # Draw initial configurations until no arm starts closer than d_safe to anything.
         for attempt in range(_INIT_ATTEMPTS):
             noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
             q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
             self.world.reset(q0, 0.0)
+            self._sent = []
             self._snapshot = self._observe_world()
             if self._snapshot.min_distance.min() >= s.gains.d_safe:
                 break
@@ -217,10 +237,13 @@ class CoopArmsEnv(ParallelEnv):
                 f"{prox.other[k]} (d_safe = {s.gains.d_safe} m) in all {_INIT_ATTEMPTS} initial "
                 "configurations drawn; move the obstacle or the arms apart"
             )
-        self._set_agents(list(self.possible_agents))
+        self._set_agents([a for a, on in zip(self.possible_agents, self.schedule.active) if on])
         zero = np.zeros((n, m))
         flags = np.zeros(n, dtype=bool)
-        return self._observations(), self._infos(zero, flags, flags)
+        obs, infos = self._observations(), self._infos(zero, flags, flags)
+        if len(self.agents) < n:  # arms absent from the start have no agent yet
+            obs, infos = {a: obs[a] for a in self.agents}, {a: infos[a] for a in self.agents}
+        return obs, infos
 
     def step(self, actions: dict[str, Any]):
         if self._snapshot is None:
@@ -232,6 +255,13 @@ class CoopArmsEnv(ParallelEnv):
         self._t = (self._steps + 1) * s.dt
         stopped = self.world.apply(u, self._t)
         self._steps += 1
+        fired = self.schedule.fire(self._steps)
+        left, joined = [], []
+        if fired:
+            self._build_neighbour_tables()
+            left = [f"arm_{ev.arm}" for ev in fired if ev.kind == "leave"]
+            joined = [f"arm_{ev.arm}" for ev in fired if ev.kind == "join"]
+        self._fired = tuple(ev.describe() for ev in fired)
         self._snapshot = snap = self._observe_world()
         if s.physics == "kinematic":
             joint_violation = stopped.any(axis=1)
@@ -240,11 +270,13 @@ class CoopArmsEnv(ParallelEnv):
             joint_violation = ((snap.true.q < self._lower - _TOL) | (snap.true.q > self._upper + _TOL)).any(axis=1)
         collision = snap.min_distance <= 0.0
         rewards = self._rewards(u, joint_violation, vel_violation, collision).tolist()
-        agents = self.agents
+        agents = self.agents + joined if joined else self.agents
         if s.terminate_on_collision:
             terminated = {a: bool(collision[self.agent_index[a]]) for a in agents}
         else:
             terminated = dict.fromkeys(agents, False)
+        for a in left:
+            terminated[a] = True
         truncated = dict.fromkeys(agents, self._steps >= self.max_cycles)
         obs = self._observations()
         infos = self._infos(u, joint_violation, vel_violation)
@@ -256,7 +288,7 @@ class CoopArmsEnv(ParallelEnv):
             obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
         rewards = {a: rewards[self.agent_index[a]] for a in agents}
         done = [a for a in agents if terminated[a] or truncated[a]]
-        if done:
+        if done or joined:
             self._set_agents([a for a in agents if a not in done])
         return obs, rewards, terminated, truncated, infos
 
@@ -327,6 +359,7 @@ class CoopArmsEnv(ParallelEnv):
             measured=measured,
             delta=delta,
             measured_delta=measured.ee - self.offsets,
+            received=self._messages(measured.ee - self.offsets),
             reference=r_d,
             reference_velocity=v_d,
             tracking_error=np.sqrt(np.einsum("ij,ij->i", err, err)),
@@ -334,12 +367,26 @@ class CoopArmsEnv(ParallelEnv):
             min_distance=prox.min_distance(s.num_arms),
         )
 
+    def _messages(self, sent: np.ndarray) -> np.ndarray:
+        """What neighbours receive of each δ_j: ``delay`` steps old, plus noise of σ [m]."""
+        sch = self.schedule
+        self._sent.append(sent)
+        keep = max((ev.delay for ev in self.scenario.events if ev.kind == "delay"), default=0) + 1
+        if len(self._sent) > keep:
+            del self._sent[: len(self._sent) - keep]
+        received = self._sent[max(0, len(self._sent) - 1 - sch.delay)]
+        if sch.sigma > 0:
+            received = received + self.np_random.normal(0.0, sch.sigma, received.shape)
+        return received
+
     def _consensus_error(self, snap: Snapshot) -> np.ndarray:
         """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
-        d = snap.measured_delta
-        weights = self._A.sum(axis=1) + self.rho
-        target = (self._A @ d + self.rho[:, None] * snap.reference) / weights[:, None]
-        return target - d
+        own, heard = snap.measured_delta, snap.received
+        A = self._A
+        weights = A.sum(axis=1) + self.rho
+        # A_ii δ_i is the arm's own current δ; the other terms are messages.
+        total = (A @ heard) - heard * np.diag(A)[:, None] + own + self.rho[:, None] * snap.reference
+        return total / weights[:, None] - own
 
     def _observations(self) -> dict[str, np.ndarray]:
         snap, L = self._snapshot, self.obs_layout
@@ -357,7 +404,7 @@ class CoopArmsEnv(ParallelEnv):
         out[:, L["reference_error"]] = np.where(informed, snap.reference - snap.measured_delta, 0.0)
         out[:, L["reference_velocity"]] = np.where(informed, snap.reference_velocity, 0.0)
         out[:, L["neighbor_mask"]] = self._nbr_mask
-        rel = snap.measured_delta[self._nbr] - snap.measured_delta[:, None]
+        rel = snap.received[self._nbr] - snap.measured_delta[:, None]
         out[:, L["neighbor_delta"]] = np.where(self._nbr_mask[..., None], rel, 0.0).reshape(n, -1)
         dist, direction = self._nearest(snap)
         out[:, L["obstacle_distance"]] = dist[:, None]
@@ -404,6 +451,7 @@ class CoopArmsEnv(ParallelEnv):
                 "joint_limit_violation": bool(joint_violation[i]),
                 "velocity_limit_violation": bool(vel_violation[i]),
                 "collision": bool(snap.min_distance[i] <= 0.0),
+                "events": self._fired,
             }
             for i, a in enumerate(self.possible_agents)
         }
@@ -422,7 +470,7 @@ class CoopArmsEnv(ParallelEnv):
         i, snap, s = self.agent_index[agent], self._snapshot, self.scenario
         meas = snap.measured
         informed = bool(self.rho[i]) or centralised
-        heard = [j for j in range(s.num_arms) if j != i] if centralised else self.topology.neighbors(i)
+        heard = [j for j in range(s.num_arms) if j != i and self.schedule.active[j]] if centralised else self._neighbors[i]
         prox = snap.proximity
         points = []
         for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
@@ -444,7 +492,7 @@ class CoopArmsEnv(ParallelEnv):
             jacobian=meas.jacobian[i],
             manipulability=float(meas.manipulability[i]),
             manipulability_gradient=meas.manipulability_gradient[i],
-            neighbor_deltas={self.possible_agents[j]: snap.measured_delta[j] for j in heard},
+            neighbor_deltas={self.possible_agents[j]: snap.received[j] for j in heard},
             rho=int(informed),
             reference=snap.reference if informed else None,
             reference_velocity=snap.reference_velocity if informed else None,

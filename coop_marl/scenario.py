@@ -25,6 +25,7 @@ else:  # pragma: no cover
 __all__ = [
     "CameraSpec",
     "DynamicsSpec",
+    "EventSpec",
     "FormationSpec",
     "GainSpec",
     "InitSpec",
@@ -128,6 +129,44 @@ class ObstacleSpec:
 
 
 @dataclass(frozen=True)
+class EventSpec:
+    """A scheduled fault or change, at ``step`` (int) or ``time`` [s] (one of the two).
+
+    ``leave``: ``arm`` leaves — its agent terminates, the arm freezes and its links vanish.
+    ``join``: ``arm`` enters with its links; an arm whose first event is a join is absent from
+    the start (PettingZoo agents cannot come back once done, so an arm that left stays out).
+    ``link_down`` / ``link_up``: the link ``edge`` = [i, j] of the topology drops or returns.
+    ``informed``: the informed set becomes ``informed``.
+    ``noise``: Gaussian noise of ``sigma`` [m] on every δ_j sent to neighbours (0 turns it off).
+    ``delay``: neighbours receive δ_j from ``delay`` steps ago (0 turns it off).
+    """
+
+    kind: Literal["leave", "join", "link_down", "link_up", "informed", "noise", "delay"] = "leave"
+    step: int | None = None
+    time: float | None = None
+    arm: int | None = None
+    edge: tuple[int, int] | None = None
+    informed: tuple[int, ...] = ()
+    sigma: float = 0.0
+    delay: int = 0
+
+    def at_step(self, dt: float) -> int:
+        """The step [1, 2, …] after which the event fires."""
+        return self.step if self.step is not None else max(1, int(round(self.time / dt)))
+
+    def describe(self) -> str:
+        if self.kind in ("leave", "join"):
+            return f"arm_{self.arm} {self.kind}s"
+        if self.kind in ("link_down", "link_up"):
+            return f"link {list(self.edge)} {'drops' if self.kind == 'link_down' else 'returns'}"
+        if self.kind == "informed":
+            return f"informed set becomes {list(self.informed)}"
+        if self.kind == "noise":
+            return f"message noise σ = {self.sigma} m"
+        return f"message delay = {self.delay} steps"
+
+
+@dataclass(frozen=True)
 class GainSpec:
     """Controller gains of SPEC §2 (used by the QP policy and the observations).
 
@@ -216,6 +255,7 @@ class Scenario:
     formation: FormationSpec = field(default_factory=FormationSpec)
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
     obstacles: tuple[ObstacleSpec, ...] = ()
+    events: tuple[EventSpec, ...] = ()
     gains: GainSpec = field(default_factory=GainSpec)
     reward: RewardSpec = field(default_factory=RewardSpec)
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
@@ -443,8 +483,30 @@ def _validate(s: Scenario) -> None:
             _require(ob.speed > 0, f"obstacles[{k}].speed = {ob.speed} must be > 0 [m/s]")
         if ob.motion == "circle":
             _require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
+    _validate_events(s)
     c = s.camera
     _require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
+
+
+def _validate_events(s: Scenario) -> None:
+    from .events import EventSchedule
+
+    for k, ev in enumerate(s.events):
+        where = f"events[{k}] ({ev.kind})"
+        _require((ev.step is None) != (ev.time is None), f"{where}: give exactly one of step or time")
+        _require(ev.step is None or ev.step >= 1, f"{where}: step = {ev.step} must be >= 1")
+        _require(ev.time is None or ev.time > 0, f"{where}: time = {ev.time} must be > 0 [s]")
+        if ev.kind in ("leave", "join"):
+            _require(
+                ev.arm is not None and 0 <= ev.arm < s.num_arms,
+                f"{where}: arm = {ev.arm} must be an arm index in 0..{s.num_arms - 1}",
+            )
+        if ev.kind in ("link_down", "link_up"):
+            _require(ev.edge is not None, f"{where}: give the link as edge = [i, j]")
+        _require(ev.sigma >= 0, f"{where}: sigma = {ev.sigma} must be >= 0 [m]")
+        _require(ev.delay >= 0, f"{where}: delay = {ev.delay} must be >= 0 [steps]")
+    if s.events:
+        EventSchedule(s).check()
 
 
 def scenario_dir() -> Path:
