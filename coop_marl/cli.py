@@ -29,6 +29,14 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render(args: argparse.Namespace) -> int:
+    from .render import render_episode
+
+    path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=args.steps, every=args.every)
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="coop-marl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -37,6 +45,20 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--steps", type=int, default=200)
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=_demo)
+    board = sub.add_parser("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
+    from .leaderboard import add_arguments, main as leaderboard_main
+
+    add_arguments(board)
+    board.set_defaults(func=leaderboard_main)
+
+    render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF or MP4")
+    render.add_argument("--scenario", default="ring4")
+    render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint")
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--steps", type=int, default=300)
+    render.add_argument("--every", type=int, default=3, help="keep one frame in this many steps")
+    render.add_argument("--out", type=str, default="episode.gif", help=".gif, or .mp4 with imageio-ffmpeg installed")
+    render.set_defaults(func=_render)
     args = parser.parse_args(argv)
     return args.func(args)
 

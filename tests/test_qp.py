@@ -127,7 +127,7 @@ def _strict_problem(view):
 def test_every_backend_agrees_and_satisfies_the_constraints(backend):
     for view in _random_views():
         t, problem = _strict_problem(view)
-        ref = solve(problem, "daqp" if backend != "daqp" else "quadprog")
+        ref = solve(problem, "daqp" if backend != "daqp" else ("quadprog" if "quadprog" in BACKENDS else "osqp"))
         sol = solve(problem, backend)
         assert sol.found == ref.found
         if not sol.found:

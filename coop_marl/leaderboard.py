@@ -1,0 +1,369 @@
+"""Scripted benchmark leaderboard: policies × scenarios × seeds → tables, JSON/CSV and plots.
+
+    coop-marl leaderboard --quick                 # the quick suite, about a minute
+    coop-marl leaderboard                         # every scenario tagged "benchmark"
+    coop-marl leaderboard --policies qp zero residual_ppo=runs/rppo/model.zip --seeds 0 1 2
+
+Every number except the controller time (wall clock) is a deterministic function of the
+command line: the same command gives the same table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["DEFAULT_POLICIES", "Job", "main", "run_episode", "run_leaderboard"]
+
+DEFAULT_POLICIES = ("qp", "qp_minnorm", "qp_central", "zero", "random")
+QUICK_MAX_CYCLES = 300
+
+#: metric → (column title, format, higher is better)
+METRICS: dict[str, tuple[str, str, bool]] = {
+    "team_return": ("team return", "{:.1f}", True),
+    "final_error_mm": ("final error [mm]", "{:.3g}", False),
+    "mean_error_mm": ("mean error [mm]", "{:.3g}", False),
+    "mean_mu": ("mean μ", "{:.4f}", True),
+    "min_distance_mm": ("min distance [mm]", "{:.0f}", True),
+    "violations": ("violations", "{:.0f}", False),
+    "links": ("links", "{:.0f}", False),
+    "controller_us": ("controller [µs/agent-step]", "{:.1f}", False),
+    "elastic_rate": ("QP elastic", "{:.1%}", False),
+    "failed_rate": ("QP failed", "{:.1%}", False),
+}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One (policy, scenario, seed) episode."""
+
+    policy: str
+    scenario: str
+    seed: int
+    checkpoint: str | None = None
+    max_cycles: int | None = None
+
+
+@dataclass
+class EpisodeResult:
+    job: Job
+    metrics: dict[str, float] = field(default_factory=dict)
+    error_curve: list[float] = field(default_factory=list)
+    mu_curve: list[float] = field(default_factory=list)
+    failed: str | None = None
+    dt: float = 0.02
+
+
+def _policy_links(policy_name: str, env) -> int:
+    n = env.scenario.num_arms
+    if policy_name == "qp_central":
+        return n * (n - 1) // 2
+    if policy_name in ("zero", "random"):
+        return 0
+    return env.topology.num_links
+
+
+def run_episode(job: Job) -> EpisodeResult:
+    """Roll out one episode and measure it; an exception becomes a failed result."""
+    import coop_marl
+    from coop_marl import policies
+
+    result = EpisodeResult(job)
+    env = None
+    try:
+        overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
+        env = coop_marl.parallel_env(job.scenario, **overrides)
+        kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
+        if job.policy == "random":
+            kwargs["seed"] = job.seed
+        policy = policies.make(job.policy, env, **kwargs)
+        obs, infos = env.reset(seed=job.seed)
+        policy.reset(job.seed)
+        d_safe = env.scenario.gains.d_safe
+        team_return, control_time, agent_steps = 0.0, 0.0, 0
+        errors, mus, min_dist, violations, elastic, failed = [], [], math.inf, 0, 0, 0
+        last = dict(infos)
+        while env.agents:
+            t0 = time.perf_counter()
+            actions = policy(obs)
+            control_time += time.perf_counter() - t0
+            agent_steps += len(actions)
+            obs, rewards, _, _, infos = env.step(actions)
+            team_return += float(np.mean(list(rewards.values())))
+            e = [i["tracking_error"] for i in infos.values()]
+            errors.append(float(np.mean(e)))
+            mus.append(float(np.mean([i["manipulability"] for i in infos.values()])))
+            for i in infos.values():
+                min_dist = min(min_dist, i["min_obstacle_distance"])
+                violations += i["joint_limit_violation"] or i["velocity_limit_violation"] or i["min_obstacle_distance"] < d_safe
+                elastic += i.get("qp_status") == "elastic"
+                failed += i.get("qp_status") == "failed"
+            last.update(infos)
+        active = [a for a, on in zip(env.possible_agents, env.schedule.active) if on]
+        is_qp = policy.name.startswith("qp") or job.policy.startswith("residual")
+        n = max(agent_steps, 1)
+        result.metrics = {
+            "team_return": team_return,
+            "final_error_mm": 1e3 * float(np.mean([last[a]["tracking_error"] for a in active])),
+            "mean_error_mm": 1e3 * float(np.mean(errors)),
+            "mean_mu": float(np.mean(mus)),
+            "min_distance_mm": 1e3 * min_dist,
+            "violations": float(violations),
+            "links": float(_policy_links(job.policy, env)),
+            "controller_us": 1e6 * control_time / n,
+            "elastic_rate": elastic / n if is_qp else math.nan,
+            "failed_rate": failed / n if is_qp else math.nan,
+        }
+        result.error_curve, result.mu_curve, result.dt = errors, mus, env.scenario.dt
+    except Exception as e:  # one failing policy must not stop the leaderboard
+        result.failed = f"{type(e).__name__}: {e}"
+        result.metrics = {}
+        traceback.print_exc(file=sys.stderr)
+    finally:
+        if env is not None:
+            env.close()
+    return result
+
+
+def _ci95(values: list[float]) -> tuple[float, float]:
+    """Mean and half-width of the 95% t confidence interval (0 for one value)."""
+    x = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+    if len(x) == 0:
+        return math.nan, math.nan
+    if len(x) == 1 or np.all(x == x[0]):
+        return float(x.mean()), 0.0
+    from scipy import stats
+
+    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def _fmt(metric: str, mean: float, half: float) -> str:
+    if math.isnan(mean):
+        return "–"
+    if math.isinf(mean):
+        return "∞" if mean > 0 else "-∞"
+    f = METRICS[metric][1]
+    return f.format(mean) if half == 0 or math.isnan(half) else f"{f.format(mean)} ± {f.format(half)}"
+
+
+def _git_revision() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _scenario_hash(name: str) -> str:
+    from coop_marl.scenario import load_scenario
+
+    source = load_scenario(name).source
+    return hashlib.sha256(Path(source).read_bytes()).hexdigest()[:16] if source else ""
+
+
+def run_leaderboard(
+    scenarios: list[str],
+    policies: list[str],
+    seeds: list[int],
+    out: Path,
+    episodes: int = 1,
+    jobs: int = 1,
+    max_cycles: int | None = None,
+    progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
+) -> list[EpisodeResult]:
+    """Run every policy on every scenario for every seed; write the reports into ``out``."""
+    import coop_marl
+
+    specs = []
+    for p in policies:
+        name, _, ckpt = p.partition("=")
+        specs.append((name, ckpt or None))
+    work = [
+        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles)
+        for sc in scenarios
+        for name, ckpt in specs
+        for seed in seeds
+        for ep in range(episodes)
+    ]
+    results = _execute(work, jobs, progress, backend, address)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "package_version": coop_marl.__version__,
+        "git_revision": _git_revision(),
+        "scenario_hashes": {s: _scenario_hash(s) for s in scenarios},
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": __import__("os").cpu_count()},
+        "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
+    }
+    _write_json_csv(results, meta, out)
+    _write_markdown(results, scenarios, [n for n, _ in specs], out)
+    _write_plots(results, scenarios, [n for n, _ in specs], out)
+    return results
+
+
+def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None) -> list[EpisodeResult]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(work), desc="episodes", disable=not progress, file=sys.stderr)
+    if backend == "ray":
+        from coop_marl.distributed import run_on_ray
+
+        results = run_on_ray(work, address, on_done=lambda: bar.update())
+    elif jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            results = []
+            for r in pool.map(run_episode, work):
+                results.append(r)
+                bar.update()
+    else:
+        results = []
+        for job in work:
+            results.append(run_episode(job))
+            bar.update()
+    bar.close()
+    return results
+
+
+def _write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None:
+    records = []
+    for r in results:
+        base = {"policy": r.job.policy, "scenario": r.job.scenario, "seed": r.job.seed}
+        if r.failed:
+            records.append({**base, "metric": "failed", "value": None, "error": r.failed})
+            continue
+        for k, v in r.metrics.items():
+            records.append({**base, "metric": k, "value": None if (math.isnan(v) or math.isinf(v)) else v})
+    (out / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=1, ensure_ascii=False), encoding="utf-8")
+    with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=["policy", "scenario", "seed", "metric", "value", "error"])
+        w.writeheader()
+        for rec in records:
+            w.writerow(rec)
+
+
+def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
+    lines = ["# coop_marl leaderboard", "", "Mean ± 95% confidence interval over seeds; ranked by team return.", ""]
+    for sc in scenarios:
+        lines += [f"## {sc}", "", "| rank | policy | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
+                  "|---:|---|" + "---:|" * len(METRICS)]
+        rows = []
+        for p in policies:
+            mine = [r for r in results if r.job.scenario == sc and r.job.policy == p]
+            bad = [r for r in mine if r.failed]
+            if bad:
+                rows.append((-math.inf, f"| – | {p} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
+                continue
+            cells = [_fmt(m, *_ci95([r.metrics[m] for r in mine])) for m in METRICS]
+            rows.append((_ci95([r.metrics["team_return"] for r in mine])[0], cells, p))
+        ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
+        for k, (_, cells, p) in enumerate(ranked, 1):
+            lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
+        lines += [r[1] for r in rows if len(r) == 2]
+        lines.append("")
+    (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    for sc in scenarios:
+        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
+        for p in policies:
+            mine = [r for r in results if r.job.scenario == sc and r.job.policy == p and not r.failed]
+            if not mine:
+                continue
+            length = min(len(r.error_curve) for r in mine)
+            t = np.arange(1, length + 1) * mine[0].dt
+            err = np.mean([r.error_curve[:length] for r in mine], axis=0)
+            mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
+            ax_e.semilogy(t, np.maximum(err, 1e-9), label=p)
+            ax_m.plot(t, mu, label=p)
+        ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{sc}: tracking error")
+        ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{sc}: manipulability")
+        ax_e.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(plots / f"{sc}.png", dpi=90)
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
+    width = 0.8 / max(len(policies), 1)
+    for k, p in enumerate(policies):
+        vals = []
+        for sc in scenarios:
+            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.policy == p and not r.failed]
+            vals.append(np.mean(mine) if mine else np.nan)
+        ax.bar(np.arange(len(scenarios)) + k * width, np.maximum(vals, 1e-6), width, label=p)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, scenarios, rotation=30, ha="right")
+    ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plots / "summary.png", dpi=90)
+    plt.close(fig)
+
+
+def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
+    """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths."""
+    import coop_marl
+
+    if not items:
+        return coop_marl.list_scenarios("quick" if quick else "benchmark")
+    bundled = coop_marl.list_scenarios()
+    out = []
+    for item in items:
+        if item in bundled or Path(item).is_file() or "-v" in item:
+            out.append(item)
+        else:
+            tagged = coop_marl.list_scenarios(item)
+            if not tagged:
+                raise SystemExit(f"--scenarios: {item!r} is neither a scenario, a file nor a tag; scenarios are {bundled}")
+            out += tagged
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenarios", nargs="*", help="names, paths or tags (default: tag 'benchmark', or 'quick')")
+    parser.add_argument("--policies", nargs="*", default=None, help=f"names, learned ones as name=checkpoint (default: {' '.join(DEFAULT_POLICIES)})")
+    parser.add_argument("--seeds", nargs="*", type=int, default=None, help="seeds (default: 0 1 2; --quick: 0 1)")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per seed")
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    parser.add_argument("--quick", action="store_true", help=f"quick suite, 2 seeds, episodes capped at {QUICK_MAX_CYCLES} steps")
+    parser.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    parser.add_argument("--max-cycles", type=int, default=None, help="cap every episode at this many steps")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local", help="run episodes here or as Ray tasks")
+    parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def main(args: argparse.Namespace) -> int:
+    scenarios = resolve_scenarios(args.scenarios, args.quick)
+    policies = args.policies or list(DEFAULT_POLICIES)
+    seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else [0, 1, 2])
+    max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
+    t0 = time.perf_counter()
+    results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
+                              not args.no_progress, args.backend, args.address)
+    failed = sum(r.failed is not None for r in results)
+    print((args.out / "leaderboard.md").read_text(encoding="utf-8"))
+    print(f"{len(results)} episodes ({failed} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")
+    return 0

@@ -1,0 +1,67 @@
+"""Episode videos: ``rgb_array`` frames of a scenario under a policy, with the error and μ
+curves drawn beside them, written as GIF (pillow) or MP4 (imageio-ffmpeg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, steps: int = 300, every: int = 3) -> Path:
+    """Roll out ``policy`` on ``scenario`` for ``steps`` steps and save every ``every``-th frame."""
+    import imageio.v2 as imageio
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import coop_marl
+    from coop_marl import policies
+
+    name, _, ckpt = policy.partition("=")
+    env = coop_marl.parallel_env(scenario, render_mode="rgb_array", max_cycles=steps)
+    pol = policies.make(name, env, **({"path": ckpt} if ckpt else {}))
+    obs, _ = env.reset(seed=seed)
+    pol.reset(seed)
+    frames, errors, mus = [], [], []
+    k = 0
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol(obs))
+        errors.append(np.mean([i["tracking_error"] for i in infos.values()]))
+        mus.append(np.mean([i["manipulability"] for i in infos.values()]))
+        if k % every == 0:
+            frames.append(_compose(env.render(), errors, mus, env.scenario.dt, steps, plt))
+        k += 1
+    env.close()
+    out = Path(out)
+    if out.suffix == ".mp4":
+        imageio.mimsave(out, frames, fps=max(1, round(1 / (env.scenario.dt * every))))
+    else:
+        imageio.mimsave(out, frames, duration=env.scenario.dt * every * 1000, loop=0)
+    return out
+
+
+def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
+    h, w, _ = frame.shape
+    fig, (a, b) = plt.subplots(2, 1, figsize=(w / 100, h / 100), dpi=100)
+    t = np.arange(1, len(errors) + 1) * dt
+    a.semilogy(t, np.maximum(errors, 1e-9))
+    a.set_xlim(0, steps * dt)
+    a.set_ylabel("error [m]", fontsize=7)
+    b.plot(t, mus)
+    b.set_xlim(0, steps * dt)
+    b.set_ylabel("μ", fontsize=7)
+    b.set_xlabel("time [s]", fontsize=7)
+    for ax in (a, b):
+        ax.tick_params(labelsize=6)
+    fig.tight_layout()
+    fig.canvas.draw()
+    plot = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+    plt.close(fig)
+    plot = plot[:h, :w]
+    if plot.shape[:2] != (h, w):
+        pad = np.full((h, w, 3), 255, dtype=np.uint8)
+        pad[: plot.shape[0], : plot.shape[1]] = plot
+        plot = pad
+    return np.concatenate([frame, plot], axis=1)

@@ -1,0 +1,98 @@
+"""The leaderboard (the package's main job) and the episode renderer."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.cli import main as cli
+from coop_marl.leaderboard import DEFAULT_POLICIES
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick")
+    assert cli(["leaderboard", "--quick", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _values(records, scenario=None):
+    return {
+        (r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"]
+        for r in records
+        if r["metric"] != "controller_us" and (scenario is None or r["scenario"] == scenario)
+    }
+
+
+def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
+    data = json.loads((quick / "results.json").read_text())
+    records = data["records"]
+    quick_scenarios = coop_marl.list_scenarios("quick")
+    seen = {(r["policy"], r["scenario"]) for r in records}
+    assert seen == {(p, s) for p in DEFAULT_POLICIES for s in quick_scenarios}
+    for r in records:
+        assert r["metric"] != "failed"
+        if r["metric"] in ("team_return", "final_error_mm", "mean_error_mm", "mean_mu", "violations", "links", "controller_us"):
+            assert r["value"] is not None and math.isfinite(r["value"]), r
+    meta = data["meta"]
+    assert meta["package_version"] == coop_marl.__version__ and set(meta["scenario_hashes"]) == set(quick_scenarios)
+    table = (quick / "leaderboard.md").read_text()
+    for s in quick_scenarios:
+        assert f"## {s}" in table
+    assert (quick / "results.csv").read_text().startswith("policy,scenario,seed,metric,value")
+    for s in quick_scenarios + ["summary"]:
+        assert (quick / "plots" / f"{s}.png").stat().st_size > 1000
+    # the QP leads the trivial policies on every quick scenario
+    v = _values(records)
+    for s in quick_scenarios:
+        for seed in (0, 1):
+            assert v[("qp", s, seed, "final_error_mm")] < v[("zero", s, seed, "final_error_mm")]
+            assert v[("qp", s, seed, "violations")] == 0
+
+
+def test_same_command_same_numbers(quick, tmp_path):
+    assert cli(["leaderboard", "--quick", "--scenarios", "ring4", "--out", str(tmp_path), "--no-progress"]) == 0
+    again = _values(json.loads((tmp_path / "results.json").read_text())["records"])
+    first = _values(json.loads((quick / "results.json").read_text())["records"], "ring4")
+    assert again == first
+
+
+def test_a_broken_policy_is_a_failed_row(tmp_path):
+    class Broken(policies.Policy):
+        def __call__(self, observations):
+            raise RuntimeError("boom")
+
+    policies.register("broken", Broken)
+    try:
+        assert cli(["leaderboard", "--scenarios", "ring4", "--policies", "zero", "broken", "--seeds", "0",
+                    "--max-cycles", "20", "--out", str(tmp_path), "--no-progress"]) == 0
+    finally:
+        policies.POLICIES.pop("broken")
+    table = (tmp_path / "leaderboard.md").read_text()
+    assert "| – | broken | failed: RuntimeError: boom" in table and "| 1 | zero |" in table
+    recs = json.loads((tmp_path / "results.json").read_text())["records"]
+    assert any(r["policy"] == "broken" and r["metric"] == "failed" for r in recs)
+
+
+def test_parallel_jobs_give_the_same_numbers(tmp_path):
+    args = ["leaderboard", "--scenarios", "ring4", "--policies", "qp", "random", "--seeds", "0", "1", "--max-cycles", "40", "--no-progress"]
+    assert cli(args + ["--out", str(tmp_path / "a")]) == 0
+    assert cli(args + ["--out", str(tmp_path / "b"), "--jobs", "2"]) == 0
+    a = _values(json.loads((tmp_path / "a" / "results.json").read_text())["records"])
+    b = _values(json.loads((tmp_path / "b" / "results.json").read_text())["records"])
+    assert a == b
+
+
+def test_render_writes_a_gif(tmp_path):
+    out = tmp_path / "ep.gif"
+    assert cli(["render", "--scenario", "ring4", "--steps", "12", "--every", "4", "--out", str(out)]) == 0
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(out)
+    assert len(frames) == 3 and frames[0].shape[1] == 2 * coop_marl.load_scenario("ring4").camera.width
+    assert np.asarray(frames[0]).std() > 5
