@@ -551,7 +551,16 @@ class CoopArmsEnv(ParallelEnv):
         return self.world.render(cam.width, cam.height, target, distance, cam.yaw, cam.pitch)
 
     def close(self) -> None:
+        """Free the PyBullet client. Safe to call more than once."""
         self.world.close()
+
+    # A PyBullet client cannot travel between processes: a pickled env carries its scenario
+    # and rebuilds a fresh world when unpickled (call reset() before use).
+    def __getstate__(self) -> dict:
+        return {"scenario": self.scenario, "render_mode": self.render_mode}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["scenario"], state["render_mode"])
 
 
 def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any) -> CoopArmsEnv:

@@ -139,6 +139,21 @@ register("zero", ZeroPolicy)
 register("random", RandomPolicy)
 
 
+def _learned(mode: str):
+    def factory(env, path=None, **kw):
+        if path is None:
+            raise PolicyError(f"a learned policy needs its checkpoint: make(name, env, path='runs/…/model.zip')")
+        from .training import LearnedPolicy
+
+        return LearnedPolicy(env, path, expect_mode=mode, **kw)
+
+    return factory
+
+
+register("residual_ppo", _learned("residual"))
+register("ppo", _learned("scratch"))
+
+
 def make(name: str, env, **kwargs: Any) -> Policy:
     """The policy registered as ``name``, bound to ``env``."""
     try:

@@ -1,5 +1,7 @@
 """PettingZoo ``ParallelEnv`` → ``ParallelEnv`` wrappers.
 
+* :class:`ResidualWrapper` — residual RL on the QP: u = Π(u_qp + α·a⊙θ̇_max);
+* :class:`SafetyWrapper` — u = Π(a) for policies that act directly;
 * :func:`black_death` — SuperSuit's ``black_death`` for vectorised training, as released in
   SuperSuit ≤ 3.11 with two gaps closed: an episode ends when every live agent is terminated
   *or* truncated (the release tests *and*, so a truncated episode never ends: SuperSuit issue
@@ -9,9 +11,17 @@
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
 
-__all__ = ["black_death"]
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from .errors import ActionError
+from .projection import Projection, ProjectionResult
+from .solver import DEFAULT_SOLVER
+
+__all__ = ["ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
 
 
 def black_death(env):
@@ -44,3 +54,125 @@ def black_death(env):
             return out_obs, out_rew, dones, dones, out_info
 
     return _BlackDeath(env)
+
+
+class SafetyWrapper(BaseParallelWrapper):
+    """u = Π(a): every agent's joint-velocity action is projected through the QP's obstacle
+    rows and joint box before it reaches the env. ``info[agent]`` gains
+    ``projection_correction`` (‖Π(a) − a‖ [rad/s]) and ``projection_status``.
+
+    Args:
+        env: a coop_marl ParallelEnv (or a wrapper of one).
+        solver: QP backend of the projection (default: the default solver).
+        **gains: overrides of the scenario's gains (κ1, ε, κ2, d_s, d_influence).
+    """
+
+    def __init__(self, env, solver: str | None = None, **gains):
+        super().__init__(env)
+        base = env.unwrapped
+        self.projection = Projection(dataclasses.replace(base.scenario.gains, **gains), solver or DEFAULT_SOLVER)
+        self._report: dict[str, dict] = {}
+
+    def step(self, actions):
+        base = self.env.unwrapped
+        safe = {}
+        for agent, a in actions.items():
+            if agent not in base.agents:
+                continue
+            result = self.projection(base.local_view(agent), _finite_action(agent, a))
+            safe[agent] = result.u
+            base.annotate(agent, {"projection_correction": result.correction, "projection_status": result.status})
+        return self.env.step(safe)
+
+
+class ResidualAdapter:
+    """The residual map shared by :class:`ResidualWrapper` (training) and learned policies
+    (evaluation): a ∈ [−1, 1]^m ↦ u = Π(u_base + α · a ⊙ θ̇_max).
+
+    The observation is extended with u_base / θ̇_max (``m`` entries, in [−1, 1]), named
+    ``"base_command"`` in :attr:`obs_layout`.
+    """
+
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, **base_kwargs):
+        from .policies import make
+
+        if not 0.0 < scale <= 2.0:
+            raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
+        self.env, self.scale = env, float(scale)
+        raw = env.unwrapped
+        self.base = make(base, env, **({"solver": solver} if solver else {}), **base_kwargs)
+        self.projection = Projection(raw.scenario.gains, solver or DEFAULT_SOLVER)
+        self.vmax = raw.robot.velocity_array
+        m = raw.robot.dof
+        self.obs_layout = {**raw.obs_layout, "base_command": slice(raw.obs_dim, raw.obs_dim + m)}
+        inner = raw.observation_space(raw.possible_agents[0])
+        self.observation_space = spaces.Box(
+            np.concatenate([inner.low, -np.ones(m, np.float32)]), np.concatenate([inner.high, np.ones(m, np.float32)]), dtype=np.float32
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
+        self.base_command: dict[str, np.ndarray] = {}
+
+    def reset(self, seed=None):
+        self.base.reset(seed)
+        self.base_command = {}
+
+    def augment(self, observations: dict) -> dict:
+        """Compute u_base for the current state and append it to every observation."""
+        self.base_command = self.base(observations)
+        return {
+            a: np.concatenate([o, (self.base_command[a] / self.vmax).astype(np.float32)]) if a in self.base_command
+            else np.concatenate([o, np.zeros(len(self.vmax), np.float32)])
+            for a, o in observations.items()
+        }
+
+    def command(self, agent: str, action) -> ProjectionResult:
+        a = np.clip(_finite_action(agent, action), -1.0, 1.0)
+        u = self.base_command[agent] + self.scale * a * self.vmax
+        return self.projection(self.env.unwrapped.local_view(agent), u)
+
+
+class ResidualWrapper(BaseParallelWrapper):
+    """Residual RL on the QP: the action a ∈ [−1, 1]^m becomes u = Π(u_qp + α · a ⊙ θ̇_max).
+
+    Observations are the env's with u_qp / θ̇_max appended (``obs_layout["base_command"]``);
+    ``info[agent]`` gains ``projection_correction`` and ``projection_status``, and the QP's
+    ``qp_status``. A zero action reproduces the QP's command exactly.
+    """
+
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, **base_kwargs):
+        super().__init__(env)
+        self.adapter = ResidualAdapter(env, base, scale, solver, **base_kwargs)
+        self.obs_layout = self.adapter.obs_layout
+
+    def observation_space(self, agent):
+        return self.adapter.observation_space
+
+    def action_space(self, agent):
+        return self.adapter.action_space
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.adapter.reset(seed)
+        return self.adapter.augment(obs), infos
+
+    def step(self, actions):
+        base = self.env.unwrapped
+        commands = {}
+        for agent in base.agents:
+            if agent not in actions:
+                raise ActionError(f"no action for live agent {agent}; give every agent in env.agents an action")
+            result = self.adapter.command(agent, actions[agent])
+            commands[agent] = result.u
+            base.annotate(agent, {"projection_correction": result.correction, "projection_status": result.status})
+        obs, rewards, terms, truncs, infos = self.env.step(commands)
+        return self.adapter.augment(obs) if base.agents else {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
+
+    def _pad(self, o):
+        return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
+
+
+def _finite_action(agent: str, a) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ActionError(f"action of {agent} is not finite: {arr.tolist()}")
+    return arr

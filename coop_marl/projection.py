@@ -1,0 +1,63 @@
+"""The safety projection of learned commands: the closest command (‖·‖₂) that satisfies the
+QP's own obstacle rows (eq. 3) and merged joint box (eqs. 4–5).
+
+    minimise ½ ‖u − u_d‖²   s.t.  B u ≤ e,  ξ⁻ ≤ u ≤ ξ⁺
+
+The rows come from the same term modules as the controller's (:mod:`coop_marl.terms`) and the
+solve from the same solver layer (:mod:`coop_marl.solver`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scenario import GainSpec
+from .solver import DEFAULT_SOLVER, QPProblem, solve
+from .terms import joint_box, obstacle_inequality
+
+__all__ = ["Projection", "ProjectionResult"]
+
+_FEASIBLE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class ProjectionResult:
+    """``u`` [rad/s]; ``moved``: whether it differs from the request; ``correction`` ‖u − u_d‖."""
+
+    u: np.ndarray
+    moved: bool
+    correction: float
+    status: str  # "unchanged", "projected" or "failed" (then u is the request clipped to the box)
+
+
+class Projection:
+    """Π(u_d) for one arm's local view, with the gains of the QP (κ1, ε, κ2, d_s, d_influence)."""
+
+    def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER):
+        self.gains = gains
+        self.solver = solver
+        self._eye: np.ndarray | None = None
+
+    def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
+        g = self.gains
+        u_d = np.asarray(u_desired, dtype=float)
+        box = joint_box(view, g.kappa1, g.epsilon)
+        rows = obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence)
+        inside = np.all(u_d >= box.lower - _FEASIBLE_TOL) and np.all(u_d <= box.upper + _FEASIBLE_TOL)
+        if inside and (not len(rows) or np.all(rows.G @ u_d <= rows.h + _FEASIBLE_TOL)):
+            return ProjectionResult(u_d, False, 0.0, "unchanged")
+        if not len(rows):  # a box alone: the projection is the clip
+            u = np.minimum(np.maximum(u_d, box.lower), box.upper)
+            return ProjectionResult(u, True, float(np.linalg.norm(u - u_d)), "projected")
+        if self._eye is None or len(self._eye) != len(u_d):
+            self._eye = np.eye(len(u_d))
+        sol = solve(QPProblem(self._eye, -u_d, None, None, rows.G, rows.h, box.lower, box.upper), self.solver)
+        if sol.found:
+            u = np.minimum(np.maximum(sol.x, box.lower), box.upper)
+            status = "projected"
+        else:
+            u = np.minimum(np.maximum(u_d, box.lower), box.upper)
+            status = "failed"
+        return ProjectionResult(u, True, float(np.linalg.norm(u - u_d)), status)

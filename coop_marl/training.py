@@ -1,0 +1,118 @@
+"""Environment factories and checkpoint handling for learned policies (the ``rl`` extra).
+
+A learned policy acts through :class:`~coop_marl.wrappers.ResidualAdapter`: residual PPO on
+the QP (``base="qp"``, u = Π(u_qp + α·a⊙θ̇_max)) or PPO from scratch (``base="zero"``, α = 1,
+u = Π(a⊙θ̇_max)); training and evaluation apply the same projection.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import CoopMarlError
+from .wrappers import ResidualAdapter, ResidualWrapper, black_death
+
+__all__ = ["LearnedPolicy", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
+
+MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
+
+
+def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, **overrides: Any):
+    """The wrapped ParallelEnv a learned policy trains on."""
+    import coop_marl
+
+    if mode not in MODES:
+        raise CoopMarlError(f"mode {mode!r}; expected one of {sorted(MODES)}")
+    base, fixed_scale = MODES[mode]
+    return ResidualWrapper(coop_marl.parallel_env(scenario, **overrides), base=base, scale=fixed_scale or scale)
+
+
+def make_vec_env(scenario: str = "ring4", mode: str = "residual", num_envs: int = 1, num_cpus: int = 0,
+                 scale: float = 0.2, **overrides: Any):
+    """SB3 VecEnv over every agent of ``num_envs`` copies (parameter sharing), via SuperSuit."""
+    import supersuit as ss
+
+    env = black_death(make_parallel(scenario, mode, scale, **overrides))
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    vec = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="stable_baselines3")
+    inner = vec.venv
+    if not hasattr(inner, "seed"):
+        # SuperSuit 3.11's SB3 adapter forwards VecEnv.seed() to a concatenated env that only
+        # takes reset(seed=...); a seeded reset now makes the following resets deterministic.
+        inner.seed = lambda seed=None: (inner.reset(seed=seed), [seed])[1]
+    return vec
+
+
+def zero_last_layer(model) -> None:
+    """Make the policy's mean action exactly zero: a residual run starts as the QP."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
+def save_checkpoint(model, out: Path, config: dict) -> Path:
+    """``out/model.zip`` and ``out/config.json`` (what it was trained on)."""
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.zip")
+    (out / "config.json").write_text(json.dumps(config, indent=1), encoding="utf-8")
+    return out / "model.zip"
+
+
+def load_config(path: str | Path) -> tuple[Path, dict]:
+    """The model file and its config from a checkpoint folder or its ``model.zip``."""
+    p = Path(path)
+    model = p / "model.zip" if p.is_dir() else p
+    cfg = model.parent / "config.json"
+    if not model.is_file():
+        raise CoopMarlError(f"checkpoint {str(path)!r} not found: expected a run folder with model.zip, or the .zip itself")
+    if not cfg.is_file():
+        raise CoopMarlError(f"checkpoint {str(model)!r} has no config.json beside it; it was not saved by coop_marl")
+    return model, json.loads(cfg.read_text(encoding="utf-8"))
+
+
+class LearnedPolicy:
+    """A saved SB3 PPO acting through the same residual map and projection as in training."""
+
+    def __init__(self, env, path: str | Path, expect_mode: str | None = None):
+        from stable_baselines3 import PPO
+
+        from .policies import PolicyError
+
+        self.env = env
+        self.name = "learned"
+        model_path, self.config = load_config(path)
+        if expect_mode is not None and self.config.get("mode") != expect_mode:
+            raise PolicyError(f"checkpoint {str(path)!r} is a {self.config.get('mode')!r} run; expected {expect_mode!r}")
+        base, fixed = MODES[self.config["mode"]]
+        self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
+        self.model = PPO.load(model_path, device="cpu")
+        want, have = self.model.observation_space.shape, self.adapter.observation_space.shape
+        if want != have or self.model.action_space.shape != self.adapter.action_space.shape:
+            raise PolicyError(
+                f"checkpoint {str(path)!r} was trained on {self.config.get('scenario')!r} with observations {want} and "
+                f"actions {self.model.action_space.shape}; this env ({env.unwrapped.scenario.id}) has {have} and "
+                f"{self.adapter.action_space.shape}. Train on this scenario or evaluate on the checkpoint's"
+            )
+
+    def reset(self, seed=None) -> None:
+        self.adapter.reset(seed)
+
+    def __call__(self, observations):
+        ext = self.adapter.augment(observations)
+        agents = [a for a in self.env.agents if a in ext]
+        if not agents:
+            return {}
+        actions, _ = self.model.predict(np.stack([ext[a] for a in agents]), deterministic=True)
+        base = self.env.unwrapped
+        out = {}
+        for a, act in zip(agents, actions):
+            result = self.adapter.command(a, act)
+            out[a] = result.u
+            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
+        return out

@@ -1,0 +1,176 @@
+"""Learned policies: the shared safety projection, the wrappers, SB3 training and loading."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.projection import Projection
+from coop_marl.solver import QPProblem, solve
+from coop_marl.terms import joint_box, obstacle_inequality
+from coop_marl.wrappers import ResidualWrapper, SafetyWrapper
+
+pytest.importorskip("stable_baselines3")
+ROOT = Path(__file__).resolve().parents[1]
+OBSTACLES = dict(
+    obstacles=[{"shape": "sphere", "size": [0.08], "position": [0.0, 0.0, 0.55], "motion": "circle", "radius": 0.5, "period": 5.0}],
+)
+
+
+def _baseline(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "baselines" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while the file executes
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_projection_is_the_closest_feasible_command():
+    env = coop_marl.parallel_env("ring4", **OBSTACLES)
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    proj = Projection(env.scenario.gains)
+    g = env.scenario.gains
+    checked = 0
+    for _ in range(40):
+        env.step({a: rng.uniform(-0.4, 0.4, 7) for a in env.agents})
+        for agent in env.agents:
+            view = env.local_view(agent)
+            u_d = rng.uniform(-3, 3, 7)
+            res = proj(view, u_d)
+            box, rows = joint_box(view, g.kappa1, g.epsilon), obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence)
+            assert np.all(res.u >= box.lower) and np.all(res.u <= box.upper)
+            if len(rows):
+                assert np.all(rows.G @ res.u <= rows.h + 1e-7)
+                ref = solve(QPProblem(np.eye(7), -u_d, None, None, rows.G, rows.h, box.lower, box.upper), "quadprog")
+                np.testing.assert_allclose(res.u, ref.x, atol=1e-6)
+                checked += 1
+            assert res.correction == pytest.approx(np.linalg.norm(res.u - u_d))
+            inside = proj(view, res.u)
+            assert not inside.moved and np.array_equal(inside.u, res.u)
+    assert checked > 0  # the obstacle did come near
+
+
+def test_zero_residual_reproduces_the_qp_exactly():
+    raw = coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120)
+    qp = policies.make("qp", raw)
+    obs, _ = raw.reset(seed=3)
+    ref = []
+    while raw.agents:
+        obs, *_ = raw.step(qp(obs))
+        ref.append(raw.world.q.copy())
+    wrapped = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120))
+    obs, _ = wrapped.reset(seed=3)
+    got = []
+    while wrapped.agents:
+        obs, _, _, _, infos = wrapped.step({a: np.zeros(7) for a in wrapped.agents})
+        got.append(wrapped.unwrapped.world.q.copy())
+        assert all(i["projection_correction"] == 0.0 for i in infos.values())
+    np.testing.assert_array_equal(np.array(got), np.array(ref))
+
+
+@pytest.mark.parametrize("kind", ["random", "max", "min", "alternating"])
+@pytest.mark.parametrize("wrap", ["safety", "residual"])
+def test_projection_keeps_any_action_safe(kind, wrap):
+    raw = coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=150, init={"q_noise": 0.4})
+    env = SafetyWrapper(raw) if wrap == "safety" else ResidualWrapper(raw, scale=1.0)
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=2)
+    vmax = raw.robot.velocity_array
+    hi = vmax if wrap == "safety" else np.ones(7)
+    d_safe, dmin, corrected = raw.scenario.gains.d_safe, np.inf, 0.0
+    for t in range(150):
+        if kind == "random":
+            act = {a: rng.uniform(-hi, hi) for a in env.agents}
+        elif kind == "alternating":
+            act = {a: hi * (1 if (t // 10) % 2 else -1) for a in env.agents}
+        else:
+            act = {a: hi * (1 if kind == "max" else -1) for a in env.agents}
+        obs, _, _, _, infos = env.step(act)
+        for i in infos.values():
+            assert not i["joint_limit_violation"] and not i["velocity_limit_violation"]
+            dmin = min(dmin, i["min_obstacle_distance"])
+            corrected += i["projection_correction"]
+    assert dmin >= d_safe - 1e-3
+    assert corrected > 0  # the projection did work
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    rp = _baseline("residual_ppo")
+    runs = {}
+    for mode in ("residual", "scratch"):
+        args = rp.Args(scenario="ring4", total_steps=1024, n_steps=64, batch_size=128, n_epochs=1, num_envs=2,
+                       out=str(out), mode=mode, progress=False)
+        runs[mode] = rp.train(args)
+    return runs
+
+
+def test_training_writes_checkpoints(trained):
+    for mode, run in trained.items():
+        assert (run / "model.zip").is_file() and (run / "config.json").is_file() and (run / "progress.csv").is_file()
+    assert trained["residual"].name == "residual_ppo_ring4_s0" and trained["scratch"].name == "ppo_ring4_s0"
+
+
+@pytest.mark.parametrize("name, mode", [("residual_ppo", "residual"), ("ppo", "scratch")])
+def test_loaded_policies_act_on_a_fresh_env(trained, name, mode):
+    env = coop_marl.parallel_env("ring4", max_cycles=30)
+    policy = policies.make(name, env, path=str(trained[mode]))
+    obs, _ = env.reset(seed=5)
+    policy.reset(5)
+    while env.agents:
+        actions = policy(obs)
+        assert set(actions) == set(env.agents)
+        obs, _, _, _, infos = env.step(actions)
+        assert all("projection_correction" in i for i in infos.values())
+        assert not any(i["velocity_limit_violation"] or i["joint_limit_violation"] for i in infos.values())
+
+
+def test_untrained_residual_model_acts_as_the_qp(tmp_path):
+    """The zero-initialised last layer: deterministic residual = 0, so the run starts as the QP."""
+    rp = _baseline("residual_ppo")
+    from stable_baselines3 import PPO
+
+    from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
+
+    vec = make_vec_env("ring4", "residual", 1)
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=16, seed=0, device="cpu")
+    zero_last_layer(model)
+    save_checkpoint(model, tmp_path, {"mode": "residual", "scale": 0.2, "scenario": "ring4"})
+    env = coop_marl.parallel_env("ring4", max_cycles=40)
+    learned = policies.make("residual_ppo", env, path=str(tmp_path))
+    obs, _ = env.reset(seed=0)
+    learned.reset(0)
+    a = []
+    while env.agents:
+        obs, *_ = env.step(learned(obs))
+        a.append(env.world.q.copy())
+    ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
+    qp = policies.make("qp", ref_env)
+    obs, _ = ref_env.reset(seed=0)
+    b = []
+    while ref_env.agents:
+        obs, *_ = ref_env.step(qp(obs))
+        b.append(ref_env.world.q.copy())
+    np.testing.assert_array_equal(np.array(a), np.array(b))
+    assert rp.Args().run_name == "residual_ppo_ring4_s0"
+
+
+def test_checkpoint_errors(trained, tmp_path):
+    other = coop_marl.parallel_env("star6")  # 2 neighbour slots more than ring4: other spaces
+    with pytest.raises(policies.PolicyError, match="trained on 'ring4' with observations"):
+        policies.make("residual_ppo", other, path=str(trained["residual"]))
+    env = coop_marl.parallel_env("ring4")
+    with pytest.raises(coop_marl.CoopMarlError, match="not found"):
+        policies.make("residual_ppo", env, path=str(tmp_path / "nothing"))
+    with pytest.raises(policies.PolicyError, match="is a 'scratch' run; expected 'residual'"):
+        policies.make("residual_ppo", env, path=str(trained["scratch"]))
+    with pytest.raises(policies.PolicyError, match="needs its checkpoint"):
+        policies.make("ppo", env)
