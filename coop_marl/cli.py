@@ -51,6 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(board)
     board.set_defaults(func=leaderboard_main)
 
+    bench = sub.add_parser("bench", help="speed and scaling against the PyBullet and solver floors")
+    from .bench import add_arguments as bench_arguments, main as bench_main
+
+    bench_arguments(bench)
+    bench.set_defaults(func=bench_main)
+
     render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF or MP4")
     render.add_argument("--scenario", default="ring4")
     render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint")

@@ -96,3 +96,23 @@ def test_render_writes_a_gif(tmp_path):
     frames = imageio.mimread(out)
     assert len(frames) == 3 and frames[0].shape[1] == 2 * coop_marl.load_scenario("ring4").camera.width
     assert np.asarray(frames[0]).std() > 5
+
+
+def test_bench_quick_writes_a_finite_report(tmp_path):
+    assert cli(["bench", "--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "bench.json").read_text())
+
+    def numbers(x):
+        if isinstance(x, dict):
+            for v in x.values():
+                yield from numbers(v)
+        elif isinstance(x, list):
+            for v in x:
+                yield from numbers(v)
+        elif isinstance(x, (int, float)) and not isinstance(x, bool):
+            yield x
+
+    values = list(numbers(report))
+    assert len(values) > 30 and all(math.isfinite(v) for v in values)
+    assert report["ring4_kinematic"]["steps_per_s"] > 0 and report["qp_split"]["bare_solve"] > 0
+    assert "## Scaling" in (tmp_path / "bench.md").read_text() and (tmp_path / "scaling.png").stat().st_size > 1000

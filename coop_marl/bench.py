@@ -1,0 +1,292 @@
+"""``coop-marl bench``: speed and scaling against their floors, measured in one run.
+
+    coop-marl bench --out bench/            # the full run (a few minutes)
+    coop-marl bench --quick --out /tmp/b    # a smoke run (seconds)
+
+Writes ``bench.md``, ``bench.json`` and ``scaling.png``. Floors are the bare PyBullet calls
+a PyBullet-based env needs for the same work — per arm ``resetJointStatesMultiDof`` (or
+motors + ``stepSimulation`` × sub-steps), ``getJointStates``, ``getLinkStates`` (FK) and
+``calculateJacobian``, plus the ``getClosestPoints`` calls of the pairs within the influence
+distance — and the bare native daqp solve of the same QPs. Wall-clock figures are medians of
+several batches; ratios are taken within the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.controller import DistributedQP
+from coop_marl.solver import QPProblem
+
+__all__ = ["main", "run_bench"]
+
+
+def _median_rate(fn, calls: int, batches: int = 5) -> float:
+    """Median seconds per call over ``batches`` batches of ``calls`` calls."""
+    out = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        out.append((time.perf_counter() - t0) / calls)
+    return float(np.median(out))
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _line_env(n: int, physics: str, **kw):
+    return coop_marl.parallel_env("ring4", num_arms=n, topology="line" if n > 1 else "ring", layout={"kind": "line", "spacing": 3.0},
+                                  physics=physics, reference="static", max_cycles=10**9, informed=[0], **kw)
+
+
+def _actions(env, rng, count=32):
+    v = env.robot.velocity_array
+    return [{a: rng.uniform(-v, v) for a in env.possible_agents} for _ in range(count)]
+
+
+def floor_step(env) -> float:
+    """Seconds of the bare PyBullet calls of one env step (see the module docstring)."""
+    w = env.world
+    c, joints, arms = w._client, w.joint_indices, w.arm_ids
+    reset, get_j, get_l, jac, closest = c.resetJointStatesMultiDof, c.getJointStates, c.getLinkStates, c.calculateJacobian, c.getClosestPoints
+    targets = [[[v] for v in row] for row in w.q.tolist()]
+    zeros = [0.0] * len(joints)
+    tool = w.tool_link
+    snap = env._snapshot
+    pairs = sorted({(int(i), o) for i, o in zip(snap.proximity.arm, snap.proximity.other)})
+    ids = w.bodies
+    g = env.scenario.gains.d_influence
+    dynamic = env.scenario.physics == "dynamic"
+    sub = env.scenario.dynamics.substeps
+    forces = list(env.robot.force_limits)
+
+    def one():
+        for arm, t in zip(arms, targets):
+            if dynamic:
+                c.setJointMotorControlArray(arm, joints, c.VELOCITY_CONTROL, targetVelocities=zeros, forces=forces)
+            else:
+                reset(arm, joints, t)
+        if dynamic:
+            for _ in range(sub):
+                c.stepSimulation()
+        for arm, t in zip(arms, targets):
+            get_j(arm, joints)
+            get_l(arm, joints, computeForwardKinematics=1)
+            jac(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in t], zeros, zeros)
+        for i, other in pairs:
+            closest(arms[i], ids[other], g)
+
+    return _median_rate(one, 50)
+
+
+def env_rate(env, steps: int, policy=None) -> tuple[float, float]:
+    """(seconds per env step, seconds per policy call) under random actions or ``policy``."""
+    rng = np.random.default_rng(0)
+    pool = _actions(env, rng)
+    obs, _ = env.reset(seed=0)
+    if policy is not None:
+        policy.reset(0)
+    step_t, pol_t = [], []
+    for k in range(steps):
+        t0 = time.perf_counter()
+        actions = policy(obs) if policy is not None else pool[k % len(pool)]
+        t1 = time.perf_counter()
+        obs, *_ = env.step(actions)
+        step_t.append(time.perf_counter() - t1)
+        pol_t.append(t1 - t0)
+    return float(np.median(step_t)), float(np.median(pol_t))
+
+
+def qp_split(env, steps: int) -> dict[str, float]:
+    """QP per agent-step [s]: local view, terms, solve, the rest of the controller; bare solve."""
+    import daqp
+
+    pol = policies.make("qp", env)
+    obs, _ = env.reset(seed=0)
+    views = []
+    for _ in range(steps):
+        views += [env.local_view(a) for a in env.agents]
+        obs, *_ = env.step(pol(obs))
+    qp = DistributedQP(env.scenario.gains)
+    t_view = _median_rate(lambda: env.local_view("arm_0"), 500)
+    terms, solves, commands, bare = [], [], [], []
+    for v in views:
+        t0 = time.perf_counter()
+        t = qp.terms(v)
+        terms.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        _, report = qp.command(v)
+        commands.append(time.perf_counter() - t0)
+        solves.append(report.solve_time)
+        G = t.inequality.G if len(t.inequality) else np.zeros((0, len(v.q)))
+        A = np.ascontiguousarray(np.vstack([t.equality.C, G]))
+        n_eq, n_in = len(t.equality.d), len(G)
+        bu = np.concatenate([t.box.upper, t.equality.d, t.inequality.h])
+        bl = np.concatenate([t.box.lower, t.equality.d, np.full(n_in, -1e30)])
+        sense = np.concatenate([np.zeros(len(v.q), np.int32), np.full(n_eq, 5, np.int32), np.zeros(n_in, np.int32)])
+        P, q = np.eye(len(v.q)), np.array(t.objective.q)
+        t0 = time.perf_counter()
+        daqp.solve(P, q, A, bu, bl, sense)
+        bare.append(time.perf_counter() - t0)
+    med = lambda x: float(np.median(x))
+    from coop_marl.solver import available_solvers, solve
+
+    backends = {}
+    for name in available_solvers():
+        sample = views[:: max(1, len(views) // (200 if name in ("daqp", "quadprog") else 40))]
+        times = []
+        for v in sample:
+            t = qp.terms(v)
+            G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
+            times.append(solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper), name).solve_time)
+        backends[name] = med(times)
+    return {"backends": backends, "local_view": t_view, "terms": med(terms), "solve": med(solves), "command": med(commands),
+            "overhead": med(commands) - med(terms) - med(solves), "bare_solve": med(bare)}
+
+
+def _big_env_rss(n_big: int) -> tuple[float, float]:
+    """In a fresh process: RSS added by an n-arm env after 20 steps, and the peak RSS [MB]."""
+    before = _rss_mb()
+    env = _line_env(n_big, "kinematic")
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step({a: np.zeros(7) for a in env.agents})
+    grown = _rss_mb() - before
+    env.close()
+    return grown, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def memory(n_big: int, resets: int) -> dict[str, float]:
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        big, peak = pool.apply(_big_env_rss, (n_big,))
+    small = coop_marl.parallel_env("ring4")
+    small.reset(seed=0)
+    samples = []
+    for k in range(resets):
+        small.reset(seed=k)
+        if k in (resets // 10, resets - 1):
+            samples.append(_rss_mb())
+    small.close()
+    return {"arms": n_big, "env_rss_mb": big, "peak_rss_mb": peak, "resets": resets, "rss_growth_mb": samples[-1] - samples[0]}
+
+
+def two_envs(steps: int) -> dict[str, float]:
+    a, b = coop_marl.parallel_env("ring4", max_cycles=10**9), coop_marl.parallel_env("ring4", max_cycles=10**9)
+    act = {x: np.zeros(7) for x in a.possible_agents}
+    a.reset(seed=0)
+    b.reset(seed=0)
+    alone = _median_rate(lambda: a.step(act), steps)
+    both = _median_rate(lambda: (a.step(act), b.step(act)), steps) / 2
+    return {"alone_steps_per_s": 1 / alone, "interleaved_steps_per_s_each": 1 / both, "ratio": alone / both}
+
+
+def run_bench(out: Path, quick: bool = False) -> dict:
+    sizes = [1, 4, 16] if quick else [1, 4, 16, 64, 100]
+    steps = 30 if quick else 300
+    report: dict = {"machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
+                    "quick": quick, "scaling": []}
+    ring = coop_marl.parallel_env("ring4", max_cycles=10**9)
+    for physics in ("kinematic", "dynamic"):
+        env = coop_marl.parallel_env("ring4", physics=physics, max_cycles=10**9)
+        t, _ = env_rate(env, steps * 5)
+        env.reset(seed=0)
+        report[f"ring4_{physics}"] = {"steps_per_s": 1 / t, "arm_steps_per_s": 4 / t, "floor_s": floor_step(env), "step_s": t}
+        env.close()
+    for n in sizes:
+        row = {"arms": n}
+        for physics in ("kinematic", "dynamic"):
+            env = _line_env(n, physics)
+            t, _ = env_rate(env, steps)
+            env.reset(seed=0)
+            row[f"{physics}_step_s"], row[f"{physics}_floor_s"] = t, floor_step(env)
+            ts, tp = env_rate(env, steps, policies.make("qp", env))
+            row[f"{physics}_qp_step_s"], row[f"{physics}_qp_control_s"] = ts, tp
+            env.close()
+        report["scaling"].append(row)
+    report["qp_split"] = qp_split(ring, 50 if quick else 300)
+    report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
+    report["two_envs"] = two_envs(200 if quick else 2000)
+    ring.close()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    (out / "bench.md").write_text(_markdown(report), encoding="utf-8")
+    _plot(report, out / "scaling.png")
+    return report
+
+
+def _markdown(r: dict) -> str:
+    us = lambda s: f"{s * 1e6:,.1f}"
+    L = ["# coop-marl bench", "", f"{r['machine']['platform']}, Python {r['machine']['python']}, {r['machine']['cpus']} CPUs"
+         + (" (quick run)" if r["quick"] else ""), "", "## ring4, random actions (one process)", "",
+         "| physics | env steps/s | arm-steps/s | step [µs] | PyBullet floor [µs] | step / floor |", "|---|---:|---:|---:|---:|---:|"]
+    for physics in ("kinematic", "dynamic"):
+        x = r[f"ring4_{physics}"]
+        L.append(f"| {physics} | {x['steps_per_s']:,.0f} | {x['arm_steps_per_s']:,.0f} | {us(x['step_s'])} | {us(x['floor_s'])} | {x['step_s'] / x['floor_s']:.2f} |")
+    q = r["qp_split"]
+    L += ["", "## QP policy per agent-step (ring4)", "",
+          "| local view | terms | solve (ours) | controller rest | command total | bare native daqp | command / bare |", "|---:|---:|---:|---:|---:|---:|---:|",
+          f"| {us(q['local_view'])} | {us(q['terms'])} | {us(q['solve'])} | {us(q['overhead'])} | {us(q['command'])} | {us(q['bare_solve'])} | {q['command'] / q['bare_solve']:.1f} |",
+          "", "Backends through `coop_marl.solver.solve` on the same QPs (median µs per solve): "
+          + ", ".join(f"{k} {us(v)}" for k, v in sorted(q["backends"].items(), key=lambda kv: kv[1])),
+          "", "## Scaling (line of N arms 3 m apart; per arm [µs])", "",
+          "| N | kinematic step | floor | dynamic step | floor | QP control (kinematic) | env steps/s (kinematic) |", "|---:|---:|---:|---:|---:|---:|---:|"]
+    for row in r["scaling"]:
+        n = row["arms"]
+        L.append(f"| {n} | {us(row['kinematic_step_s'] / n)} | {us(row['kinematic_floor_s'] / n)} | {us(row['dynamic_step_s'] / n)} | "
+                 f"{us(row['dynamic_floor_s'] / n)} | {us(row['kinematic_qp_control_s'] / n)} | {1 / row['kinematic_step_s']:,.0f} |")
+    by = {row["arms"]: row for row in r["scaling"]}
+    if 4 in by and max(by) >= 64:
+        big = max(by)
+        for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s"):
+            L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (by[4][key] / 4):.2f}")
+        L.append(f"\n{big}-arm QP control step: {by[big]['kinematic_qp_control_s'] * 1e3:.2f} ms")
+    m, t = r["memory"], r["two_envs"]
+    L += ["", "## Memory and isolation", "",
+          f"- {m['arms']}-arm env (fresh process): {m['env_rss_mb']:.1f} MB RSS added; that process's peak {m['peak_rss_mb']:.0f} MB",
+          f"- RSS growth over {m['resets']} resets of ring4 (after the first tenth): {m['rss_growth_mb']:+.2f} MB",
+          f"- two ring4 envs in one process: {t['interleaved_steps_per_s_each']:,.0f} steps/s each vs {t['alone_steps_per_s']:,.0f} alone (ratio {t['ratio']:.2f})", ""]
+    return "\n".join(L)
+
+
+def _plot(r: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.array([row["arms"] for row in r["scaling"]])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key, label in (("kinematic_step_s", "env step, kinematic"), ("kinematic_floor_s", "PyBullet floor, kinematic"),
+                       ("dynamic_step_s", "env step, dynamic"), ("kinematic_qp_control_s", "QP control")):
+        ax.loglog(n, [row[key] / row["arms"] * 1e6 for row in r["scaling"]], "o-", label=label)
+    ax.set(xlabel="arms N", ylabel="cost per arm [µs]", title="per-arm cost against N")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("bench"))
+    parser.add_argument("--quick", action="store_true", help="small sizes and few steps (a smoke run)")
+
+
+def main(args: argparse.Namespace) -> int:
+    run_bench(args.out, args.quick)
+    print((args.out / "bench.md").read_text(encoding="utf-8"))
+    return 0
