@@ -147,6 +147,7 @@ class CoopArmsEnv(ParallelEnv):
             arr.flags.writeable = False
         self._build_layout()
         self._build_neighbour_tables()
+        self._make_obs_template()
         vmax = self._vmax.astype(np.float32)
         self._action_spaces = {a: spaces.Box(-vmax, vmax, dtype=np.float32) for a in self.possible_agents}
         lo = np.full(self.obs_dim, -np.inf, dtype=np.float32)
@@ -197,6 +198,20 @@ class CoopArmsEnv(ParallelEnv):
             self._neighbors.append(nb)
             self._nbr[i, : len(nb)] = nb
             self._nbr_mask[i, : len(nb)] = True
+        # Constant per communication state: weights of eq. (1) and the observation template.
+        self._A_off = self._A - np.eye(n)
+        self._rho_col = self.rho[:, None].astype(float)
+        self._inv_weight = 1.0 / (self._A.sum(axis=1) + self.rho)[:, None]
+        if hasattr(self, "obs_layout"):
+            self._make_obs_template()
+
+    def _make_obs_template(self) -> None:
+        L, n = self.obs_layout, self.scenario.num_arms
+        t = np.zeros((n, self.obs_dim), dtype=np.float32)
+        t[:, L["rho"]] = self.rho[:, None]
+        t[:, L["neighbor_mask"]] = self._nbr_mask
+        t[:, L["obstacle_distance"]] = self.scenario.gains.d_influence
+        self._obs_template = t
 
     def current_neighbors(self, i: int) -> tuple[int, ...]:
         """Arm i's neighbours now (the topology's, less dropped links and absent arms)."""
@@ -382,33 +397,29 @@ class CoopArmsEnv(ParallelEnv):
     def _consensus_error(self, snap: Snapshot) -> np.ndarray:
         """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
         own, heard = snap.measured_delta, snap.received
-        A = self._A
-        weights = A.sum(axis=1) + self.rho
         # A_ii δ_i is the arm's own current δ; the other terms are messages.
-        total = (A @ heard) - heard * np.diag(A)[:, None] + own + self.rho[:, None] * snap.reference
-        return total / weights[:, None] - own
+        total = self._A_off @ heard + own + self._rho_col * snap.reference
+        return total * self._inv_weight - own
 
     def _observations(self) -> dict[str, np.ndarray]:
         snap, L = self._snapshot, self.obs_layout
         n = self.scenario.num_arms
         meas = snap.measured
-        out = np.zeros((n, self.obs_dim), dtype=np.float32)
+        out = self._obs_template.copy()  # rho and neighbour mask are already in place
         out[:, L["q"]] = meas.q
         out[:, L["dq"]] = meas.dq
         out[:, L["lower_margin"]] = meas.q - self._lower
         out[:, L["upper_margin"]] = self._upper - meas.q
         out[:, L["manipulability"]] = meas.manipulability[:, None]
         out[:, L["consensus_error"]] = self._consensus_error(snap)
-        out[:, L["rho"]] = self.rho[:, None]
-        informed = self.rho[:, None].astype(bool)
-        out[:, L["reference_error"]] = np.where(informed, snap.reference - snap.measured_delta, 0.0)
-        out[:, L["reference_velocity"]] = np.where(informed, snap.reference_velocity, 0.0)
-        out[:, L["neighbor_mask"]] = self._nbr_mask
+        out[:, L["reference_error"]] = self._rho_col * (snap.reference - snap.measured_delta)
+        out[:, L["reference_velocity"]] = self._rho_col * snap.reference_velocity
         rel = snap.received[self._nbr] - snap.measured_delta[:, None]
-        out[:, L["neighbor_delta"]] = np.where(self._nbr_mask[..., None], rel, 0.0).reshape(n, -1)
-        dist, direction = self._nearest(snap)
-        out[:, L["obstacle_distance"]] = dist[:, None]
-        out[:, L["obstacle_direction"]] = direction
+        out[:, L["neighbor_delta"]] = (rel * self._nbr_mask[..., None]).reshape(n, -1)
+        if len(snap.proximity):
+            dist, direction = self._nearest(snap)
+            out[:, L["obstacle_distance"]] = dist[:, None]
+            out[:, L["obstacle_direction"]] = direction
         return {a: out[i] for i, a in enumerate(self.possible_agents)}
 
     def _nearest(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
