@@ -7,6 +7,7 @@ the task and the topology. The kinematic state is computed once per step (a
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,6 +76,25 @@ class LocalView:
     dt: float
     gains: GainSpec
     feedforward: bool
+
+
+@dataclass(frozen=True, eq=False)
+class EnvState:
+    """A saved episode state (see :meth:`CoopArmsEnv.save_state`)."""
+
+    bullet: int
+    q: np.ndarray
+    dq: np.ndarray
+    command: np.ndarray
+    t: float
+    steps: int
+    agents: tuple[str, ...]
+    schedule: tuple
+    sent: tuple
+    rng: dict
+    snapshot: "Snapshot"
+    fired: tuple
+    annotations: dict
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,19 +348,26 @@ class CoopArmsEnv(ParallelEnv):
             )
         u = np.zeros((n, m))
         try:  # fast path: one array for all live agents
-            stacked = np.array([actions[a] for a in self.agents], dtype=float)
+            stacked = np.array([actions[a] for a in self.agents])
         except (TypeError, ValueError):
             stacked = None
-        if stacked is not None and stacked.shape == (len(self.agents), m) and np.isfinite(stacked).all():
+        if (stacked is not None and stacked.dtype.kind in "iuf" and stacked.shape == (len(self.agents), m)
+                and np.isfinite(stacked).all()):
             u[self._live_index] = stacked
             violation = (np.abs(u) > self._vmax + _TOL).any(axis=1)
             return np.clip(u, -self._vmax, self._vmax), violation
         for agent in self.agents:
             a = actions[agent]
             try:
-                arr = np.asarray(a, dtype=float)
+                raw = np.asarray(a)
             except (TypeError, ValueError):
-                raise ActionError(f"action of {agent} is not numeric: {a!r}") from None
+                raw = np.asarray(None)
+            if raw.dtype.kind not in "iuf":
+                raise ActionError(
+                    f"action of {agent} is not a real number array: {a!r} (dtype {raw.dtype}); "
+                    f"expected {m} joint velocities [rad/s] as floats"
+                )
+            arr = raw.astype(float)
             if arr.shape != (m,):
                 raise ActionError(f"action of {agent} has shape {arr.shape}; expected ({m},) joint velocities [rad/s]")
             if not np.all(np.isfinite(arr)):
@@ -514,6 +541,39 @@ class CoopArmsEnv(ParallelEnv):
             gains=s.gains,
             feedforward=s.reference.feedforward,
         )
+
+    def save_state(self) -> "EnvState":
+        """A token of the whole episode state: PyBullet's, and the env's own (time, event
+        schedule, message buffers, RNG, agents). :meth:`restore_state` continues from it bit
+        for bit. Tokens live as long as this env (PyBullet keeps its part in memory)."""
+        if self._snapshot is None:
+            raise ActionError("save_state() before reset(); call env.reset(seed=...) first")
+        sch = self.schedule
+        return EnvState(
+            bullet=self.world.save(),
+            q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world._command.copy(),
+            t=self._t, steps=self._steps, agents=tuple(self.agents),
+            schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.delay),
+            sent=tuple(self._sent), rng=copy.deepcopy(self.np_random.bit_generator.state),
+            snapshot=self._snapshot, fired=self._fired, annotations=copy.deepcopy(self._annotations),
+        )
+
+    def restore_state(self, token: "EnvState") -> None:
+        """Return to the state saved by :meth:`save_state`."""
+        if not isinstance(token, EnvState):
+            raise ActionError(f"restore_state() takes a token from save_state(); got {type(token).__name__}")
+        self.world.restore(token.bullet, token.q, token.dq, token.command)
+        self._t, self._steps = token.t, token.steps
+        sch = self.schedule
+        active, left, down, sch.informed, sch.sigma, sch.delay = token.schedule
+        sch.active, sch.ever_left, sch.down = active.copy(), set(left), set(down)
+        self._build_neighbour_tables()
+        self._sent = list(token.sent)
+        self.np_random.bit_generator.state = copy.deepcopy(token.rng)
+        self._snapshot, self._fired = token.snapshot, token.fired
+        self._annotations = copy.deepcopy(token.annotations)
+        self.world.move_obstacles(self._t)
+        self._set_agents(list(token.agents))
 
     def set_arm_state(self, agent: str, q, dq=None) -> None:
         """Overwrite one arm's joint angles [rad] (and velocities [rad/s], default 0) in place.

@@ -484,8 +484,53 @@ def _validate(s: Scenario) -> None:
         if ob.motion == "circle":
             _require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
     _validate_events(s)
+    _validate_geometry(s, robot)
     c = s.camera
     _require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
+
+
+def _validate_geometry(s: Scenario, robot) -> None:
+    """Bases apart, obstacles off the bases, and the reference within some arm's reach."""
+    import numpy as np
+
+    from .task import Reference, base_transforms, formation_offsets, obstacle_motion
+
+    bases = base_transforms(s, robot)
+    pos = bases[:, :3, 3]
+    if s.num_arms > 1:
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(s.num_arms) * 1e9
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        _require(
+            d[i, j] >= 2 * robot.link_radius,
+            f"arms {min(i, j)} and {max(i, j)} stand {d[i, j]:.3f} m apart, closer than two base radii "
+            f"({2 * robot.link_radius:.2f} m); spread the layout (radius or spacing)",
+        )
+    base_half = np.array([robot.link_radius, robot.link_radius, 0.15])  # the base column, 0.3 m tall
+    base_centre = pos + np.array([0.0, 0.0, 0.15])
+    for k, ob in enumerate(s.obstacles):
+        extent = np.full(3, ob.size[0]) if ob.shape == "sphere" else np.asarray(ob.size)
+        times = np.linspace(0.0, ob.period, 9) if ob.motion == "circle" else [0.0]
+        for t in times:
+            centre, _ = obstacle_motion(ob, float(t))
+            overlap = np.all(np.abs(base_centre - centre) < base_half + extent, axis=1)
+            if overlap.any():
+                a = int(np.flatnonzero(overlap)[0])
+                raise ScenarioError(
+                    f"obstacles[{k}] ({ob.shape} at {np.round(centre, 3).tolist()}) overlaps the base of arm {a} "
+                    f"at {np.round(pos[a], 3).tolist()}; move it at least {robot.link_radius} m away"
+                )
+    offsets, centroid = formation_offsets(s, robot, bases)
+    ref = Reference(s.reference, centroid)
+    period = s.reference.period if s.reference.kind in ("circle", "figure8") else s.max_cycles * s.dt
+    for t in np.linspace(0.0, period, 9):
+        r_d, _ = ref(float(t))
+        dist = np.linalg.norm(r_d + offsets - pos, axis=1)
+        _require(
+            dist.min() <= robot.reach,
+            f"the reference at t = {t:.1f} s ({np.round(r_d, 3).tolist()}) is out of every arm's reach: the "
+            f"nearest target is {dist.min():.2f} m from its base, the {robot.name} reaches {robot.reach:.2f} m; "
+            "move reference.center or the formation",
+        )
 
 
 def _validate_events(s: Scenario) -> None:

@@ -286,6 +286,17 @@ class World:
         """How many controlled joints (from the base) move PyBullet link ``link`` (-1: base)."""
         return int(self._joints_moving_link[link + 1])
 
+    def save(self) -> int:
+        """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
+        self._check_open()
+        return self._client.saveState()
+
+    def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
+        """Restore a :meth:`save` and the world's own joint state and lagged motor command."""
+        self._check_open()
+        self._client.restoreState(stateId=state_id)
+        self.q, self.dq, self._command = q.copy(), dq.copy(), command.copy()
+
     # --- distances --------------------------------------------------------------------------
     def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
         """Closest points between arm links and obstacles, and between arms, within ``influence`` [m].

@@ -153,12 +153,14 @@ def test_commands_satisfy_their_own_constraints():
 
 
 def test_unreachable_reference_is_elastic_not_an_exception():
-    env = coop_marl.parallel_env("ring4", reference={"kind": "static", "center": [0.0, 0.0, 3.0]}, max_cycles=50)
+    # within reach of arm_0, out of reach for arm_2 on the far side of the ring
+    env = coop_marl.parallel_env("ring4", reference={"kind": "static", "center": [1.6, 0.0, 0.6]}, max_cycles=150)
     history = run(env, policies.make("qp", env))
     status = series(history, "qp_status")
-    assert (status[:, 0] == "elastic").all()  # the informed arm at once
-    assert (status[-1] == "elastic").all()  # the others once the pull reaches them
-    assert np.all(series(history, "qp_slack")[:, 0] > 0)
+    assert (status[-50:, 2] == "elastic").all()
+    assert np.all(series(history, "qp_slack")[-50:, 2] > 0)
+    assert not series(history, "velocity_limit_violation").any()
+    assert not series(history, "joint_limit_violation").any()
     assert not series(history, "velocity_limit_violation").any()
 
 
