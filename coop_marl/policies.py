@@ -150,6 +150,15 @@ def _learned(mode: str):
     return factory
 
 
+def _rllib(env, path=None, **kw):
+    if path is None:
+        raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…')")
+    from .training import RLlibPolicy
+
+    return RLlibPolicy(env, path, **kw)
+
+
+register("rllib", _rllib)
 register("residual_ppo", _learned("residual"))
 register("ppo", _learned("scratch"))
 

@@ -116,3 +116,69 @@ class LearnedPolicy:
             out[a] = result.u
             base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
         return out
+
+
+SHARED_POLICY = "shared"
+
+
+def shared_policy(agent_id, *args, **kwargs) -> str:
+    """RLlib policy mapping: every arm uses the one shared policy (parameter sharing)."""
+    return SHARED_POLICY
+
+
+def rllib_env_creator(config: dict):
+    """RLlib env factory: ``ParallelPettingZooEnv`` over the same wrapped env as SB3 training."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    return ParallelPettingZooEnv(make_parallel(config["scenario"], config["mode"], config["scale"]))
+
+
+class RLlibPolicy:
+    """An RLlib PPO checkpoint (``baselines/rllib_ppo.py``) acting through the same residual map
+    and projection as in training; inference runs here, without a Ray runtime."""
+
+    def __init__(self, env, path: str | Path):
+        import torch
+        from ray.rllib.core.rl_module.rl_module import RLModule
+
+        from .policies import PolicyError
+
+        run = Path(path)
+        cfg_file = run / "coop_marl.json"
+        if not cfg_file.is_file():
+            raise CoopMarlError(f"RLlib checkpoint {str(path)!r} not found: expected a folder with coop_marl.json")
+        self.env, self.name, self._torch = env, "rllib", torch
+        self.config = json.loads(cfg_file.read_text(encoding="utf-8"))
+        base, fixed = MODES[self.config["mode"]]
+        self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
+        module_dir = run / "learner_group" / "learner" / "rl_module" / self.config["policy_id"]
+        self.module = RLModule.from_checkpoint(module_dir)
+        want = self.module.observation_space.shape
+        if want != self.adapter.observation_space.shape:
+            raise PolicyError(
+                f"RLlib checkpoint {str(path)!r} was trained on observations {want}; this env has "
+                f"{self.adapter.observation_space.shape}"
+            )
+
+    def reset(self, seed=None) -> None:
+        self.adapter.reset(seed)
+
+    def __call__(self, observations):
+        from ray.rllib.core.columns import Columns
+
+        ext = self.adapter.augment(observations)
+        agents = [a for a in self.env.agents if a in ext]
+        if not agents:
+            return {}
+        torch = self._torch
+        with torch.no_grad():
+            out = self.module.forward_inference({Columns.OBS: torch.as_tensor(np.stack([ext[a] for a in agents]))})
+        logits = out[Columns.ACTION_DIST_INPUTS].numpy()
+        mean = logits[:, : logits.shape[1] // 2]  # diagonal Gaussian: (mean, log std); act on the mean
+        base = self.env.unwrapped
+        actions = {}
+        for a, act in zip(agents, mean):
+            result = self.adapter.command(a, act)
+            actions[a] = result.u
+            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
+        return actions

@@ -1,0 +1,41 @@
+"""Scale-out on Ray (the ``ray`` extra): leaderboard episodes as Ray tasks.
+
+    coop-marl leaderboard --backend ray                      # a local Ray runtime
+    coop-marl leaderboard --backend ray --address auto       # the cluster this machine joined
+
+Each (policy, scenario, seed) episode is one task running :func:`coop_marl.leaderboard.run_episode`,
+so the numbers are those of the local backend for the same seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+
+def run_on_ray(work: list, address: str | None = None, on_done: Callable[[], None] | None = None) -> list:
+    """Run every job as a Ray task; results in the order of ``work``."""
+    try:
+        import ray
+    except ImportError:
+        raise SystemExit("--backend ray needs Ray: pip install 'coop-marl[ray]'") from None
+    from coop_marl.leaderboard import run_episode
+
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    try:
+        task = ray.remote(num_cpus=1)(run_episode)
+        refs = [task.remote(job) for job in work]
+        index = {ref: k for k, ref in enumerate(refs)}
+        results: list = [None] * len(refs)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                results[index[ref]] = ray.get(ref)
+                if on_done:
+                    on_done()
+        return results
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,60 @@
+"""Scale-out on Ray: RLlib PPO training and restoring, the Ray leaderboard backend."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray", reason="the 'ray' extra is not installed (pip install 'coop-marl[ray]')")
+pytest.importorskip("ray.rllib", reason="RLlib is not installed (pip install 'coop-marl[ray]')")
+
+import coop_marl  # noqa: E402
+from coop_marl import policies  # noqa: E402
+from coop_marl.cli import main as cli  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _rllib_ppo():
+    spec = importlib.util.spec_from_file_location("rllib_ppo", ROOT / "baselines" / "rllib_ppo.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["rllib_ppo"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_rllib_trains_on_ray_and_the_checkpoint_restores(tmp_path):
+    rp = _rllib_ppo()
+    args = rp.Args(scenario="ring4", iterations=1, batch_size=400, minibatch_size=100, epochs=1, env_runners=1, out=str(tmp_path))
+    run = rp.train(args)
+    assert (run / "coop_marl.json").is_file()
+    env = coop_marl.parallel_env("ring4", max_cycles=20)
+    policy = policies.make("rllib", env, path=str(run))
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy(obs))
+        assert all(np.isfinite(o).all() for o in obs.values())
+        assert not any(i["velocity_limit_violation"] or i["joint_limit_violation"] for i in infos.values())
+
+
+@pytest.mark.slow
+def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
+    args = ["leaderboard", "--quick", "--no-progress"]
+    assert cli(args + ["--out", str(tmp_path / "local")]) == 0
+    assert cli(args + ["--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
+
+    def values(folder):
+        recs = json.loads((tmp_path / folder / "results.json").read_text())["records"]
+        return {(r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"] for r in recs if r["metric"] != "controller_us"}
+
+    assert values("ray") == values("local")
+    table = lambda f: [line for line in (tmp_path / f / "leaderboard.md").read_text().splitlines() if "µs" not in line]
+    strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != 9) for r in rows]
+    assert strip(table("ray")) == strip(table("local"))
