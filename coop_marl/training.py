@@ -76,7 +76,33 @@ def load_config(path: str | Path) -> tuple[Path, dict]:
     return model, json.loads(cfg.read_text(encoding="utf-8"))
 
 
-class LearnedPolicy:
+class _ResidualPolicy:
+    """A network acting through :class:`ResidualAdapter`: u = Π(u_base + α·a⊙θ̇_max)."""
+
+    adapter: ResidualAdapter
+
+    def reset(self, seed=None) -> None:
+        self.adapter.reset(seed)
+
+    def _predict(self, batch: np.ndarray) -> np.ndarray:
+        """Deterministic actions (k, m) in [−1, 1] for k stacked extended observations."""
+        raise NotImplementedError
+
+    def __call__(self, observations):
+        ext = self.adapter.augment(observations)
+        agents = [a for a in self.env.agents if a in ext]
+        if not agents:
+            return {}
+        base = self.env.unwrapped
+        out = {}
+        for a, act in zip(agents, self._predict(np.stack([ext[a] for a in agents]))):
+            result = self.adapter.command(a, act)
+            out[a] = result.u
+            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
+        return out
+
+
+class LearnedPolicy(_ResidualPolicy):
     """A saved SB3 PPO acting through the same residual map and projection as in training."""
 
     def __init__(self, env, path: str | Path, expect_mode: str | None = None):
@@ -100,22 +126,8 @@ class LearnedPolicy:
                 f"{self.adapter.action_space.shape}. Train on this scenario or evaluate on the checkpoint's"
             )
 
-    def reset(self, seed=None) -> None:
-        self.adapter.reset(seed)
-
-    def __call__(self, observations):
-        ext = self.adapter.augment(observations)
-        agents = [a for a in self.env.agents if a in ext]
-        if not agents:
-            return {}
-        actions, _ = self.model.predict(np.stack([ext[a] for a in agents]), deterministic=True)
-        base = self.env.unwrapped
-        out = {}
-        for a, act in zip(agents, actions):
-            result = self.adapter.command(a, act)
-            out[a] = result.u
-            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
-        return out
+    def _predict(self, batch: np.ndarray) -> np.ndarray:
+        return self.model.predict(batch, deterministic=True)[0]
 
 
 SHARED_POLICY = "shared"
@@ -133,7 +145,7 @@ def rllib_env_creator(config: dict):
     return ParallelPettingZooEnv(make_parallel(config["scenario"], config["mode"], config["scale"]))
 
 
-class RLlibPolicy:
+class RLlibPolicy(_ResidualPolicy):
     """An RLlib PPO checkpoint (``baselines/rllib_ppo.py``) acting through the same residual map
     and projection as in training; inference runs here, without a Ray runtime."""
 
@@ -160,25 +172,10 @@ class RLlibPolicy:
                 f"{self.adapter.observation_space.shape}"
             )
 
-    def reset(self, seed=None) -> None:
-        self.adapter.reset(seed)
-
-    def __call__(self, observations):
+    def _predict(self, batch: np.ndarray) -> np.ndarray:
         from ray.rllib.core.columns import Columns
 
-        ext = self.adapter.augment(observations)
-        agents = [a for a in self.env.agents if a in ext]
-        if not agents:
-            return {}
-        torch = self._torch
-        with torch.no_grad():
-            out = self.module.forward_inference({Columns.OBS: torch.as_tensor(np.stack([ext[a] for a in agents]))})
+        with self._torch.no_grad():
+            out = self.module.forward_inference({Columns.OBS: self._torch.as_tensor(batch)})
         logits = out[Columns.ACTION_DIST_INPUTS].numpy()
-        mean = logits[:, : logits.shape[1] // 2]  # diagonal Gaussian: (mean, log std); act on the mean
-        base = self.env.unwrapped
-        actions = {}
-        for a, act in zip(agents, mean):
-            result = self.adapter.command(a, act)
-            actions[a] = result.u
-            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
-        return actions
+        return logits[:, : logits.shape[1] // 2]  # diagonal Gaussian (mean, log std): act on the mean
