@@ -143,3 +143,51 @@ if AVAILABLE:
     state_kernel = numba.njit(cache=True, fastmath=False, nogil=True)(_state_kernel)
 else:  # pragma: no cover
     state_kernel = None
+
+
+def _prune_kernel(base_pos, origins, tools, pad, obs_lo, obs_hi, margin, arm_pairs, obs_pairs):
+    """Boxes around every arm (base, joint origins, tool; padded) against each other and the
+    obstacles' boxes; writes the pairs closer than ``margin`` and returns their counts."""
+    n, m, _ = origins.shape
+    lo = np.empty((n, 3))
+    hi = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            l = min(base_pos[i, a], tools[i, a])
+            h = max(base_pos[i, a], tools[i, a])
+            for k in range(m):
+                v = origins[i, k, a]
+                l = min(l, v)
+                h = max(h, v)
+            lo[i, a] = l - pad
+            hi[i, a] = h + pad
+    m2 = margin * margin
+    na = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d2 = 0.0
+            for a in range(3):
+                g = max(lo[j, a] - hi[i, a], lo[i, a] - hi[j, a], 0.0)
+                d2 += g * g
+            if d2 < m2:
+                arm_pairs[na, 0] = i
+                arm_pairs[na, 1] = j
+                na += 1
+    no = 0
+    for i in range(n):
+        for k in range(obs_lo.shape[0]):
+            d2 = 0.0
+            for a in range(3):
+                g = max(obs_lo[k, a] - hi[i, a], lo[i, a] - obs_hi[k, a], 0.0)
+                d2 += g * g
+            if d2 < m2:
+                obs_pairs[no, 0] = i
+                obs_pairs[no, 1] = k
+                no += 1
+    return na, no
+
+
+if AVAILABLE:
+    prune_kernel = numba.njit(cache=True, nogil=True)(_prune_kernel)
+else:  # pragma: no cover
+    prune_kernel = None

@@ -16,6 +16,7 @@ import pybullet_data
 from scipy.spatial import cKDTree
 from pybullet_utils.bullet_client import BulletClient
 
+from . import _kernels
 from .errors import WorldError
 from .robots import RobotSpec
 from .scenario import DynamicsSpec, ObstacleSpec
@@ -94,6 +95,7 @@ class World:
         self.dynamics = dynamics
         self.num_arms = len(bases)
         self.bases = np.array(bases, dtype=float)
+        self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
         self.obstacle_specs = tuple(obstacles)
         self._client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._closed = False
@@ -306,9 +308,7 @@ class World:
         PyBullet is only asked about pairs that can be within ``influence``.
         """
         self._check_open()
-        pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
-        pad = self.robot.link_radius
-        lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
+        arm_pairs, obstacle_pairs = self._near_pairs(origins, tools, influence)
         rows: dict[tuple[int, int, str], tuple] = {}
 
         def keep(arm, link, other, dist, normal, point, vel):
@@ -316,22 +316,16 @@ class World:
             if key not in rows or dist < rows[key][0]:
                 rows[key] = (dist, normal, point, vel)
 
-        if len(self.obstacle_ids):
-            olo = self.obstacle_position - self._obstacle_extent
-            ohi = self.obstacle_position + self._obstacle_extent
-            gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
-            near = np.argwhere(np.linalg.norm(gap, axis=2) < influence)
-            for i, k in near.tolist():
-                name, vel = f"obstacle_{k}", self.obstacle_velocity[k]
-                for p in self._closest(self.arm_ids[i], self.obstacle_ids[k], influence):
-                    keep(i, p[3], name, p[8], p[7], p[5], vel)
-        if self.num_arms > 1:
-            zero = np.zeros(3)
-            for i, j in _overlapping_pairs(lo, hi, influence, self._all_pairs):
-                for p in self._closest(self.arm_ids[i], self.arm_ids[j], influence):
-                    n = np.asarray(p[7])
-                    keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
-                    keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
+        for i, k in obstacle_pairs:
+            name, vel = f"obstacle_{k}", self.obstacle_velocity[k]
+            for p in self._closest(self.arm_ids[i], self.obstacle_ids[k], influence):
+                keep(i, p[3], name, p[8], p[7], p[5], vel)
+        zero = np.zeros(3)
+        for i, j in arm_pairs:
+            for p in self._closest(self.arm_ids[i], self.arm_ids[j], influence):
+                n = np.asarray(p[7])
+                keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
+                keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
         if not rows:
             return _EMPTY
         keys = list(rows)
@@ -348,6 +342,27 @@ class World:
             point=np.array([v[2] for v in vals], dtype=float).reshape(-1, 3),
             other_velocity=np.array([v[3] for v in vals], dtype=float).reshape(-1, 3),
         )
+
+    def _near_pairs(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> tuple[list, list]:
+        """(arm i, arm j) and (arm i, obstacle k) pairs whose padded boxes are within ``influence``."""
+        pad = self.robot.link_radius
+        olo = self.obstacle_position - self._obstacle_extent
+        ohi = self.obstacle_position + self._obstacle_extent
+        if _kernels.AVAILABLE:
+            n, k = self.num_arms, len(self.obstacle_ids)
+            arm_pairs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+            obs_pairs = np.empty((n * k, 2), dtype=np.int64)
+            na, no = _kernels.prune_kernel(self._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
+                                           pad, olo, ohi, influence, arm_pairs, obs_pairs)
+            return arm_pairs[:na].tolist(), obs_pairs[:no].tolist()
+        pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
+        lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
+        obstacle_pairs = []
+        if len(self.obstacle_ids):
+            gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
+            obstacle_pairs = np.argwhere(np.linalg.norm(gap, axis=2) < influence).tolist()
+        arm_pairs = _overlapping_pairs(lo, hi, influence, self._all_pairs) if self.num_arms > 1 else []
+        return arm_pairs, obstacle_pairs
 
     # --- rendering --------------------------------------------------------------------------
     def set_marker(self, name: str, position, radius: float = 0.02, rgba=(1.0, 0.1, 0.1, 0.9)) -> None:

@@ -219,3 +219,16 @@ def test_terms_are_what_the_spec_says():
     ineq = obstacle_inequality(view, g.kappa2, g.d_safe)
     for row, p in zip(ineq.G, [p for p in view.obstacle_points if np.any(p.normal @ p.jacobian)]):
         np.testing.assert_allclose(row, -(p.normal @ p.jacobian))
+
+
+def test_log_manipulability_variant_is_the_gradient_of_log_det():
+    from coop_marl.terms import manipulability_objective
+
+    view = _random_views(1)[0]
+    yo = manipulability_objective(view, 2.0, "yoshikawa")
+    lg = manipulability_objective(view, 2.0, "log")
+    # ∂ ln det(J Jᵀ)/∂θ = 2 ∂ ln μ/∂θ = 2 (∂μ/∂θ) / μ
+    np.testing.assert_allclose(lg.q, yo.q * 2.0 / view.manipulability)
+    env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900, gains={"c1": 0.05, "manipulability": "log", "c0": 10.0})
+    history = run(env, policies.make("qp", env))
+    assert series(history, "tracking_error")[-1].max() < 1e-4

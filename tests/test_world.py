@@ -127,3 +127,25 @@ def test_render_returns_an_rgb_frame(make_world):
     world, _ = make_world(num_arms=2)
     img = world.render(64, 48, (0, 0, 0.4), 2.5, 30, -30)
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.std() > 0
+
+
+def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
+    from coop_marl import _kernels
+
+    if not _kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    world, _ = make_world(
+        num_arms=6, layout={"kind": "circle", "radius": 0.9},
+        obstacles=[{"shape": "sphere", "size": [0.1], "position": [0.0, 0.0, 0.6]}, {"shape": "box", "size": [0.1, 0.2, 0.1], "position": [0.5, 0.5, 1.0]}],
+    )
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        world.reset(np.tile(world.robot.home, (6, 1)) + rng.uniform(-0.8, 0.8, (6, 7)))
+        st = _state(world)
+        for margin in (0.05, 0.3, 1.0):
+            fast = world._near_pairs(st.origins, st.ee, margin)
+            with monkeypatch.context() as m:
+                m.setattr(_kernels, "AVAILABLE", False)
+                slow = world._near_pairs(st.origins, st.ee, margin)
+            assert sorted(map(tuple, fast[0])) == sorted(map(tuple, slow[0]))
+            assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
