@@ -153,6 +153,12 @@ def qp_split(env, steps: int) -> dict[str, float]:
             G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
             times.append(solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper), name).solve_time)
         backends[name] = med(times)
+    if "osqp" in backends:  # the native path: one kept solver per arm, warm-started
+        native = DistributedQP(env.scenario.gains, solver="osqp")
+        times = []
+        for v in views[: 4 * 100 : 4]:  # one arm's consecutive views
+            times.append(native.command(v)[1].solve_time)
+        backends["osqp (native, warm)"] = med(times[5:])
     return {"backends": backends, "local_view": t_view, "terms": med(terms), "solve": med(solves), "command": med(commands),
             "overhead": med(commands) - med(terms) - med(solves), "bare_solve": med(bare)}
 

@@ -68,6 +68,7 @@ class DistributedQP:
     warm_start: bool = True
     solver_options: dict = field(default_factory=dict)
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
+    _workspace: dict = field(default_factory=dict, init=False, repr=False)
 
     def terms(self, view) -> QPTerms:
         g = self.gains
@@ -86,14 +87,14 @@ class DistributedQP:
         G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
         init = self._last if self.warm_start else None
         strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
-        sol = solve(strict, self.solver, initvals=init, **self.solver_options)
+        sol = solve(strict, self.solver, initvals=init, workspace=self._workspace, **self.solver_options)
         solve_time = sol.solve_time
         status: Status = "optimal"
         if not sol.found:
             lam = self.gains.slack_weight
             C, d = t.equality.C, t.equality.d
             elastic = QPProblem(t.objective.P + lam * C.T @ C, t.objective.q - lam * C.T @ d, None, None, G, h, t.box.lower, t.box.upper)
-            sol = solve(elastic, self.solver, initvals=init, **self.solver_options)
+            sol = solve(elastic, self.solver, initvals=init, workspace=self._workspace, **self.solver_options)
             solve_time += sol.solve_time
             status = "elastic"
         if sol.found:
@@ -110,3 +111,4 @@ class DistributedQP:
 
     def reset(self) -> None:
         self._last = None
+        self._workspace.clear()

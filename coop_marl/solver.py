@@ -69,15 +69,21 @@ def available_solvers() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
-def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray | None = None, **options) -> QPSolution:
+def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray | None = None,
+          workspace: dict | None = None, **options) -> QPSolution:
     """Solve ``problem`` with backend ``solver``; never raises for an infeasible problem.
 
+    ``workspace``: a dict the caller keeps between solves of similar problems (one per arm);
+    with it, ``osqp`` runs natively, updating a set-up solver and warm-starting it.
+
     Raises:
-        NoSolutionFound: never; see :func:`solve_or_raise`.
-        coop_marl.errors.CoopMarlError: for an unknown or uninstalled backend.
+        coop_marl.errors.CoopMarlError: for an unknown or uninstalled backend
+        (see :func:`solve_or_raise` for an exception when no solution is found).
     """
     if solver == "daqp":
         return _solve_daqp(problem, initvals, **options)
+    if solver == "osqp" and workspace is not None:
+        return _solve_osqp_native(problem, workspace, initvals, **options)
     if solver not in qpsolvers.available_solvers:
         raise CoopMarlError(
             f"QP solver {solver!r} is not available; installed backends are {available_solvers()} "
@@ -156,3 +162,53 @@ def _daqp_sense(n: int, n_eq: int, n_in: int) -> np.ndarray:
         sense[n : n + n_eq] = 5
         _SENSES[key] = sense
     return _SENSES[key].copy()  # daqp may write the active set back into it
+
+
+def _solve_osqp_native(problem: QPProblem, workspace: dict, initvals=None, **options) -> QPSolution:
+    """Native OSQP kept set up in ``workspace`` per problem shape; later solves only update
+    the numbers (dense blocks keep one sparsity pattern) and warm-start."""
+    import osqp
+    import scipy.sparse as sp
+
+    t0 = time.perf_counter()
+    n = len(problem.q)
+    A_eq = problem.A if problem.A is not None else np.zeros((0, n))
+    G = problem.G if problem.G is not None else np.zeros((0, n))
+    rows = np.vstack([np.ones((1, n)), A_eq, G])  # column c: the box row c, then every dense row
+    l = np.concatenate([_bound(problem.lb, n, -np.inf), problem.b if problem.b is not None else [], np.full(len(G), -np.inf)])
+    u = np.concatenate([_bound(problem.ub, n, np.inf), problem.b if problem.b is not None else [], problem.h if problem.h is not None else []])
+    Px = np.asarray(problem.P, float).T[np.tril_indices(n)]  # P's upper triangle, column by column
+    key = ("osqp", n, len(A_eq), len(G))
+    entry = workspace.get(key)
+    if entry is None:
+        k = rows.shape[0]
+        indices = np.concatenate([np.r_[c, n + np.arange(k - 1)] for c in range(n)]).astype(np.int64)
+        A_csc = sp.csc_matrix((rows.T.ravel(), indices, np.arange(0, n * k + 1, k)), shape=(n + k - 1, n))
+        solver = osqp.OSQP()
+        settings = {**DEFAULT_OPTIONS["osqp"], "verbose": False, "warm_starting": True, **options}
+        solver.setup(P=_full_upper(n, Px), q=np.asarray(problem.q, float), A=A_csc, l=l, u=u, **settings)
+        workspace[key] = solver
+    else:
+        solver = entry
+        solver.update(q=np.asarray(problem.q, float), l=l, u=u, Px=Px, Ax=rows.T.ravel())
+        if initvals is not None:
+            solver.warm_start(x=np.asarray(initvals, float))
+    res = solver.solve(raise_error=False)
+    elapsed = time.perf_counter() - t0
+    x = res.x
+    found = res.info.status_val == 1 and x is not None and bool(np.all(np.isfinite(x)))
+    return QPSolution(np.array(x) if found else None, found, elapsed, "osqp", str(res.info.status))
+
+
+def _bound(b, n, default):
+    return np.full(n, default) if b is None else np.asarray(b, float)
+
+
+def _full_upper(n: int, values: np.ndarray):
+    """n×n CSC of the upper triangle with every entry stored (explicit zeros kept)."""
+    import scipy.sparse as sp
+
+    cols = [np.arange(c + 1) for c in range(n)]
+    indices = np.concatenate(cols).astype(np.int64)
+    indptr = np.concatenate([[0], np.cumsum([len(c) for c in cols])]).astype(np.int64)
+    return sp.csc_matrix((np.asarray(values, float), indices, indptr), shape=(n, n))

@@ -135,6 +135,7 @@ class World:
         self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
         self.obstacle_velocity = np.zeros_like(self.obstacle_position)
         self._markers: dict[str, int] = {}
+        self._moving = any(ob.motion != "static" for ob in self.obstacle_specs)
 
         m = robot.dof
         self._lower, self._upper = robot.lower_array, robot.upper_array
@@ -231,7 +232,8 @@ class World:
             dynamic mode).
         """
         self._check_open()
-        self.move_obstacles(t_next)
+        if self._moving:
+            self.move_obstacles(t_next)
         if self.physics == "kinematic":
             q = self.q + u * self.dt
             stopped = (q < self._lower) | (q > self._upper)

@@ -232,3 +232,26 @@ def test_log_manipulability_variant_is_the_gradient_of_log_det():
     env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900, gains={"c1": 0.05, "manipulability": "log", "c0": 10.0})
     history = run(env, policies.make("qp", env))
     assert series(history, "tracking_error")[-1].max() < 1e-4
+
+
+def test_native_osqp_with_a_kept_workspace_agrees_with_daqp():
+    if "osqp" not in BACKENDS:
+        pytest.skip("osqp is not installed")
+    workspace = {}
+    shapes = set()
+    for view in _random_views(16):
+        t, problem = _strict_problem(view)
+        ref = solve(problem, "daqp")
+        x0 = None
+        for _ in range(2):  # the second solve reuses the set-up solver and warm-starts
+            sol = solve(problem, "osqp", initvals=x0, workspace=workspace)
+            assert sol.found == ref.found
+            if sol.found:
+                assert np.abs(sol.x - ref.x).max() < 1e-4
+                x0 = sol.x
+        shapes.add(len(t.inequality))
+    assert len(workspace) == len(shapes)  # one solver per problem shape
+    env = coop_marl.parallel_env("ring4", obstacles=OBSTACLES, max_cycles=60)
+    history = run(env, policies.make("qp", env, solver="osqp"))
+    assert not series(history, "velocity_limit_violation").any()
+    assert set(series(history, "qp_status").ravel()) <= {"optimal", "elastic"}
