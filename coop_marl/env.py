@@ -8,7 +8,9 @@ the task and the topology. The kinematic state is computed once per step (a
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium
@@ -66,7 +68,7 @@ class LocalView:
     jacobian: np.ndarray
     manipulability: float
     manipulability_gradient: np.ndarray
-    neighbor_deltas: dict[str, np.ndarray]
+    neighbor_deltas: Mapping[str, np.ndarray]
     rho: int
     reference: np.ndarray | None
     reference_velocity: np.ndarray | None
@@ -179,6 +181,8 @@ class CoopArmsEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)
         self.np_random, _ = seeding.np_random(None)
         self._snapshot: Snapshot | None = None
+        self._views_of: Snapshot | None = None
+        self._views: dict = {}
         self._annotations: dict[str, dict[str, Any]] = {}
         self._steps = 0
         self._t = 0.0
@@ -505,6 +509,16 @@ class CoopArmsEnv(ParallelEnv):
             raise ActionError("local_view() before reset(); call env.reset(seed=...) first")
         if agent not in self.agent_index:
             raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        # Views are immutable: a second caller in the same step (the residual projection after
+        # the QP) gets the same one.
+        if self._views_of is not self._snapshot:
+            self._views_of, self._views = self._snapshot, {}
+        key = (agent, centralised)
+        if key not in self._views:
+            self._views[key] = self._local_view(agent, centralised)
+        return self._views[key]
+
+    def _local_view(self, agent: str, centralised: bool) -> LocalView:
         i, snap, s = self.agent_index[agent], self._snapshot, self.scenario
         meas = snap.measured
         informed = bool(self.rho[i]) or centralised
@@ -530,7 +544,7 @@ class CoopArmsEnv(ParallelEnv):
             jacobian=meas.jacobian[i],
             manipulability=float(meas.manipulability[i]),
             manipulability_gradient=meas.manipulability_gradient[i],
-            neighbor_deltas={self.possible_agents[j]: snap.received[j] for j in heard},
+            neighbor_deltas=MappingProxyType({self.possible_agents[j]: snap.received[j] for j in heard}),
             rho=int(informed),
             reference=snap.reference if informed else None,
             reference_velocity=snap.reference_velocity if informed else None,
