@@ -121,7 +121,7 @@ def qp_split(env, steps: int) -> dict[str, float]:
         views += [env.local_view(a) for a in env.agents]
         obs, *_ = env.step(pol(obs))
     qp = DistributedQP(env.scenario.gains)
-    t_view = _median_rate(lambda: env.local_view("arm_0"), 500)
+    t_view = _median_rate(lambda: env._local_view("arm_0", False), 500)  # uncached build
     terms, solves, commands, bare = [], [], [], []
     for v in views:
         t0 = time.perf_counter()

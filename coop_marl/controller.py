@@ -25,8 +25,11 @@ __all__ = ["DistributedQP", "QPReport", "QPTerms"]
 
 Status = Literal["optimal", "elastic", "failed"]
 
+#: Backends warm-started unless the caller says otherwise (measured by ``coop-marl bench``).
+WARM_BY_DEFAULT = frozenset({"osqp"})
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(slots=True, eq=False)
 class QPTerms:
     """The stacked pieces of one arm's QP."""
 
@@ -36,7 +39,7 @@ class QPTerms:
     box: Box
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class QPReport:
     """What one solve did: status, slack ‖J x − d‖ [m/s], time in the terms and in the solver [s]."""
 
@@ -58,14 +61,15 @@ class DistributedQP:
         gains: c0, c1, κ1, ε, κ2, d_s, d_influence, λ (SPEC §2).
         feedforward: add ρ_i ṙ_d to eq. (1) for informed arms.
         solver: any backend of :func:`coop_marl.solver.available_solvers`.
-        warm_start: start each solve from the previous command (backends that support it).
+        warm_start: start each solve from the previous command; None: only where it pays
+            (osqp; daqp on these 7-variable problems is 2 µs slower with a primal start).
         solver_options: passed through to the backend.
     """
 
     gains: GainSpec
     feedforward: bool = False
     solver: str = DEFAULT_SOLVER
-    warm_start: bool = True
+    warm_start: bool | None = None
     solver_options: dict = field(default_factory=dict)
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _workspace: dict = field(default_factory=dict, init=False, repr=False)
@@ -85,7 +89,8 @@ class DistributedQP:
         t = self.terms(view)
         terms_time = time.perf_counter() - t0
         G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
-        init = self._last if self.warm_start else None
+        warm = self.warm_start if self.warm_start is not None else self.solver in WARM_BY_DEFAULT
+        init = self._last if warm else None
         strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
         sol = solve(strict, self.solver, initvals=init, workspace=self._workspace, **self.solver_options)
         solve_time = sol.solve_time

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from . import _kernels
 from .errors import ActionError, ScenarioError
 from .kinematics import KinematicState, compute_state, point_jacobian
 from .robots import get_robot
@@ -99,7 +100,7 @@ class EnvState:
     annotations: dict
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Snapshot:
     """Everything computed once per step (true state and what the agents measure)."""
 
@@ -208,6 +209,9 @@ class CoopArmsEnv(ParallelEnv):
             self.obs_layout[name] = slice(start, start + size)
             start += size
         self.obs_dim = start
+        keys = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
+                "reference_error", "reference_velocity", "neighbor_delta")
+        self._obs_offsets = np.array([self.obs_layout[k].start for k in keys], dtype=np.int64)
 
     def _build_neighbour_tables(self) -> None:
         """Neighbour slots and A from the current communication state (events change it)."""
@@ -434,9 +438,25 @@ class CoopArmsEnv(ParallelEnv):
 
     def _observations(self) -> dict[str, np.ndarray]:
         snap, L = self._snapshot, self.obs_layout
-        n = self.scenario.num_arms
         meas = snap.measured
         out = self._obs_template.copy()  # rho and neighbour mask are already in place
+        if _kernels.AVAILABLE:
+            _kernels.obs_kernel(
+                out, self._obs_offsets, meas.q, meas.dq, self._lower, self._upper, meas.manipulability,
+                snap.measured_delta, snap.received, self._A_off, self._inv_weight[:, 0], self._rho_col[:, 0],
+                snap.reference, snap.reference_velocity, self._nbr, self._nbr_mask,
+            )
+        else:
+            self._observations_numpy(out, snap)
+        if len(snap.proximity):
+            dist, direction = self._nearest(snap)
+            out[:, L["obstacle_distance"]] = dist[:, None]
+            out[:, L["obstacle_direction"]] = direction
+        return {a: out[i] for i, a in enumerate(self.possible_agents)}
+
+    def _observations_numpy(self, out: np.ndarray, snap: Snapshot) -> None:
+        """The numpy reference of the compiled observation kernel."""
+        L, n, meas = self.obs_layout, self.scenario.num_arms, snap.measured
         out[:, L["q"]] = meas.q
         out[:, L["dq"]] = meas.dq
         out[:, L["lower_margin"]] = meas.q - self._lower
@@ -447,11 +467,6 @@ class CoopArmsEnv(ParallelEnv):
         out[:, L["reference_velocity"]] = self._rho_col * snap.reference_velocity
         rel = snap.received[self._nbr] - snap.measured_delta[:, None]
         out[:, L["neighbor_delta"]] = (rel * self._nbr_mask[..., None]).reshape(n, -1)
-        if len(snap.proximity):
-            dist, direction = self._nearest(snap)
-            out[:, L["obstacle_distance"]] = dist[:, None]
-            out[:, L["obstacle_direction"]] = direction
-        return {a: out[i] for i, a in enumerate(self.possible_agents)}
 
     def _nearest(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
         """Nearest-obstacle distance (capped at d_influence [m]) and unit direction per arm."""

@@ -285,7 +285,7 @@ def manipulability_gradient_from_hessian(
     return mu[:, None] * np.einsum("njak,nka->nj", H, pinv)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class KinematicState:
     """One snapshot of every arm's kinematics, computed once per step and shared.
 

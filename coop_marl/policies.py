@@ -91,7 +91,7 @@ class QPPolicy(Policy):
     name = "qp"
 
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
-                 feedforward: bool | None = None, warm_start: bool = True, **gains: Any):
+                 feedforward: bool | None = None, warm_start: bool | None = None, **gains: Any):
         super().__init__(env)
         base = env.unwrapped
         valid = {f.name for f in dataclasses.fields(GainSpec)}

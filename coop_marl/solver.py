@@ -9,6 +9,7 @@ Options are passed through to the backend.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -39,7 +40,7 @@ class NoSolutionFound(CoopMarlError):
     """The backend reported no solution (infeasible, or it gave up)."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class QPProblem:
     """A dense QP; optional parts are None."""
 
@@ -53,7 +54,7 @@ class QPProblem:
     ub: np.ndarray | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class QPSolution:
     """``x`` (None when not found), ``found``, wall time of the solve [s], backend name."""
 
@@ -121,30 +122,46 @@ def _solve_daqp(problem: QPProblem, initvals=None, **options) -> QPSolution:
 
     t0 = time.perf_counter()
     n = len(problem.q)
-    n_eq = 0 if problem.A is None else len(problem.A)
-    n_in = 0 if problem.G is None else len(problem.G)
-    A = np.empty((n_eq + n_in, n))
-    upper = np.empty(n + n_eq + n_in)
-    lower = np.empty(n + n_eq + n_in)
-    upper[:n] = _INF if problem.ub is None else problem.ub
-    lower[:n] = -_INF if problem.lb is None else problem.lb
-    if n_eq:
-        A[:n_eq] = problem.A
-        upper[n : n + n_eq] = lower[n : n + n_eq] = problem.b
-    if n_in:
-        A[n_eq:] = problem.G
-        upper[n + n_eq :] = problem.h
-        lower[n + n_eq :] = -_INF
-    sense = _daqp_sense(n, n_eq, n_in)
+    lb = _NEG_INF[n] if problem.lb is None else problem.lb
+    ub = _POS_INF[n] if problem.ub is None else problem.ub
+    rows, upper, lower = [], [ub], [lb]
+    n_eq = n_in = 0
+    if problem.A is not None and len(problem.A):
+        n_eq = len(problem.A)
+        rows.append(problem.A)
+        upper.append(problem.b)
+        lower.append(problem.b)
+    if problem.G is not None and len(problem.G):
+        n_in = len(problem.G)
+        rows.append(problem.G)
+        upper.append(problem.h)
+        lower.append(_NEG_INF[n_in])
+    A = np.concatenate(rows) if rows else np.zeros((0, n))
     if initvals is not None:
         options = {**options, "primal_start": np.ascontiguousarray(initvals, dtype=float)}
-    x, _, exitflag, _ = daqp.solve(_writable(problem.P), _writable(problem.q), A, upper, lower, sense, **options)
+    x, _, exitflag, _ = daqp.solve(_writable(problem.P), _writable(problem.q), A, np.concatenate(upper),
+                                   np.concatenate(lower), _daqp_sense(n, n_eq, n_in), **options)
     elapsed = time.perf_counter() - t0
-    found = exitflag == 1 and bool(np.isfinite(x).all())
+    found = exitflag == 1 and math.isfinite(x @ x)  # a dot product is cheaper than isfinite().all()
     return QPSolution(x if found else None, found, elapsed, "daqp", _DAQP_EXIT.get(exitflag, str(exitflag)))
 
 
+class _Constant(dict):
+    """n ↦ a read-only vector of n copies of ``value``, made once."""
+
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = value
+
+    def __missing__(self, n: int) -> np.ndarray:
+        v = np.full(n, self.value)
+        v.flags.writeable = False
+        self[n] = v
+        return v
+
+
 _INF = 1e30  # daqp's "no bound"
+_NEG_INF, _POS_INF = _Constant(-_INF), _Constant(_INF)
 
 
 def _writable(a: np.ndarray) -> np.ndarray:

@@ -36,7 +36,7 @@ _ARM_COLORS = (
 )
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Proximity:
     """Closest-point pairs within the influence distance: one row per (arm link, other body).
 

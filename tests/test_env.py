@@ -240,3 +240,24 @@ def test_initial_configuration_overlapping_an_obstacle_is_refused():
                                  obstacles=[{"shape": "sphere", "size": [0.2], "position": tool.tolist()}])
     with pytest.raises(coop_marl.ScenarioError, match="arm_0 starts .* from obstacle_0"):
         env.reset(seed=0)
+
+
+@pytest.mark.parametrize("name", ["ring4", "faults8", "obstacles6"])
+def test_compiled_observations_equal_the_numpy_reference(name):
+    from coop_marl import _kernels
+
+    if not _kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    env = coop_marl.parallel_env(name, events=[{"kind": "delay", "step": 2, "delay": 2}, {"kind": "noise", "step": 3, "sigma": 0.01}])
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
+        fast = np.stack(list(env._observations().values()))
+        ref = env._obs_template.copy()
+        env._observations_numpy(ref, env._snapshot)
+        if len(env._snapshot.proximity):
+            d, direction = env._nearest(env._snapshot)
+            ref[:, env.obs_layout["obstacle_distance"]] = d[:, None]
+            ref[:, env.obs_layout["obstacle_direction"]] = direction
+        np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-7)

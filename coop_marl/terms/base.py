@@ -1,4 +1,8 @@
-"""The matrices every QP term returns (see :mod:`coop_marl.terms`)."""
+"""The matrices every QP term returns (see :mod:`coop_marl.terms`).
+
+Slotted records rather than frozen ones: they are made several times per agent-step, and
+frozen dataclasses cost about 4× as much to build. Treat them as values.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Objective:
     """½ xᵀ P x + qᵀ x."""
 
@@ -15,7 +19,7 @@ class Objective:
     q: np.ndarray
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Equality:
     """C x = d."""
 
@@ -23,7 +27,7 @@ class Equality:
     d: np.ndarray
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Inequality:
     """G x ≤ h (zero rows allowed)."""
 
@@ -34,7 +38,7 @@ class Inequality:
         return len(self.h)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Box:
     """lower ≤ x ≤ upper, element-wise."""
 
