@@ -29,5 +29,18 @@ def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float |
         rows.append(g)
         rhs.append(kappa2 * (p.distance - d_safe) - p.normal @ p.velocity)
     if not rows:
-        return Inequality(np.zeros((0, m)), np.zeros(0))
+        return Inequality(_empty_rows(m), _EMPTY_RHS)
     return Inequality(np.array(rows), np.array(rhs))
+
+
+_EMPTY_RHS = np.zeros(0)
+_EMPTY_RHS.flags.writeable = False
+_EMPTY: dict[int, np.ndarray] = {}
+
+
+def _empty_rows(m: int) -> np.ndarray:
+    """A shared read-only (0, m) array: no obstacle nearby is the common case."""
+    if m not in _EMPTY:
+        _EMPTY[m] = np.zeros((0, m))
+        _EMPTY[m].flags.writeable = False
+    return _EMPTY[m]
