@@ -264,7 +264,7 @@ class CoopArmsEnv(ParallelEnv):
         self._sent: list[np.ndarray] = []
         self._fired: tuple[str, ...] = ()
         # Draw initial configurations until no arm starts closer than d_safe to anything.
-        for attempt in range(_INIT_ATTEMPTS):
+        for _ in range(_INIT_ATTEMPTS):
             noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
             q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
             self.world.reset(q0, 0.0)

@@ -142,7 +142,7 @@ register("random", RandomPolicy)
 def _learned(mode: str):
     def factory(env, path=None, **kw):
         if path is None:
-            raise PolicyError(f"a learned policy needs its checkpoint: make(name, env, path='runs/…/model.zip')")
+            raise PolicyError("a learned policy needs its checkpoint: make(name, env, path='runs/…/model.zip')")
         from .training import LearnedPolicy
 
         return LearnedPolicy(env, path, expect_mode=mode, **kw)

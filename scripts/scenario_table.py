@@ -28,7 +28,7 @@ def episode(name: str, seed: int) -> dict:
     t0 = time.perf_counter()
     while env.agents:
         obs, _, _, _, infos = env.step(policy(obs))
-        for a, i in infos.items():
+        for i in infos.values():
             mu.append(i["manipulability"])
             violations += i["joint_limit_violation"] + i["velocity_limit_violation"] + (i["min_obstacle_distance"] < d_safe)
             elastic += i.get("qp_status") == "elastic"

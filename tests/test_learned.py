@@ -114,7 +114,7 @@ def trained(tmp_path_factory):
 
 
 def test_training_writes_checkpoints(trained):
-    for mode, run in trained.items():
+    for run in trained.values():
         assert (run / "model.zip").is_file() and (run / "config.json").is_file() and (run / "progress.csv").is_file()
     assert trained["residual"].name == "residual_ppo_ring4_s0" and trained["scratch"].name == "ppo_ring4_s0"
 

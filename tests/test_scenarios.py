@@ -63,7 +63,7 @@ def test_events_fire_in_info_and_follow_pettingzoo_conventions():
     frozen = None
     for step in range(1, 26):
         obs, _, term, trunc, infos = env.step(policy(obs))
-        for a, info in infos.items():
+        for info in infos.values():
             for e in info["events"]:
                 seen.setdefault(e, step)
         if step == 10:
