@@ -145,6 +145,19 @@ else:  # pragma: no cover
     state_kernel = None
 
 
+def _box_gap2(lo_a, hi_a, lo_b, hi_b):
+    """Squared distance [m²] between two axis-aligned boxes (0 when they overlap)."""
+    d2 = 0.0
+    for a in range(3):
+        g = max(lo_b[a] - hi_a[a], lo_a[a] - hi_b[a], 0.0)
+        d2 += g * g
+    return d2
+
+
+if AVAILABLE:  # compiled before the kernel that calls it
+    _box_gap2 = numba.njit(cache=True, nogil=True, inline="always")(_box_gap2)
+
+
 def _prune_kernel(base_pos, origins, tools, pad, obs_lo, obs_hi, margin, arm_pairs, obs_pairs):
     """Boxes around every arm (base, joint origins, tool; padded) against each other and the
     obstacles' boxes; writes the pairs closer than ``margin`` and returns their counts."""
@@ -165,22 +178,14 @@ def _prune_kernel(base_pos, origins, tools, pad, obs_lo, obs_hi, margin, arm_pai
     na = 0
     for i in range(n):
         for j in range(i + 1, n):
-            d2 = 0.0
-            for a in range(3):
-                g = max(lo[j, a] - hi[i, a], lo[i, a] - hi[j, a], 0.0)
-                d2 += g * g
-            if d2 < m2:
+            if _box_gap2(lo[i], hi[i], lo[j], hi[j]) < m2:
                 arm_pairs[na, 0] = i
                 arm_pairs[na, 1] = j
                 na += 1
     no = 0
     for i in range(n):
         for k in range(obs_lo.shape[0]):
-            d2 = 0.0
-            for a in range(3):
-                g = max(obs_lo[k, a] - hi[i, a], lo[i, a] - obs_hi[k, a], 0.0)
-                d2 += g * g
-            if d2 < m2:
+            if _box_gap2(lo[i], hi[i], obs_lo[k], obs_hi[k]) < m2:
                 obs_pairs[no, 0] = i
                 obs_pairs[no, 1] = k
                 no += 1
