@@ -2,9 +2,10 @@
 
     minimise ½ xᵀ P x + qᵀ x   s.t.  A x = b,  G x ≤ h,  lb ≤ x ≤ ub
 
-``daqp`` goes through its native API (bounds passed as simple bounds, warm start from the
-previous primal solution); every other backend goes through :func:`qpsolvers.solve_problem`.
-Options are passed through to the backend.
+``daqp`` goes through its native API (bounds passed as simple bounds, optional primal start);
+``osqp`` too when the caller keeps a ``workspace`` (a set-up solver per problem shape, updated
+and warm-started); every other backend goes through :func:`qpsolvers.solve_problem`. Options
+are passed through to the backend.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from .errors import CoopMarlError
 
 __all__ = ["DEFAULT_SOLVER", "NoSolutionFound", "QPProblem", "QPSolution", "available_solvers", "solve"]
 
-#: The fastest backend that passes the tests, measured by ``scripts/bench_qp.py``.
+#: The fastest backend that passes the tests, measured by ``coop-marl bench`` (its backends line).
 DEFAULT_SOLVER = "daqp"
 
 #: Options applied unless the caller overrides them: first-order backends are asked for the
