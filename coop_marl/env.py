@@ -281,9 +281,8 @@ class CoopArmsEnv(ParallelEnv):
                 "configurations drawn; move the obstacle or the arms apart"
             )
         self._set_agents([a for a, on in zip(self.possible_agents, self.schedule.active) if on])
-        zero = np.zeros((n, m))
         flags = np.zeros(n, dtype=bool)
-        obs, infos = self._observations(), self._infos(zero, flags, flags)
+        obs, infos = self._observations(), self._infos(flags, flags, self._snapshot.min_distance <= 0.0)
         if len(self.agents) < n:  # arms absent from the start have no agent yet
             obs, infos = {a: obs[a] for a in self.agents}, {a: infos[a] for a in self.agents}
         return obs, infos
@@ -322,7 +321,7 @@ class CoopArmsEnv(ParallelEnv):
             terminated[a] = True
         truncated = dict.fromkeys(agents, self._steps >= self.max_cycles)
         obs = self._observations()
-        infos = self._infos(u, joint_violation, vel_violation)
+        infos = self._infos(joint_violation, vel_violation, collision)
         if self._annotations:
             for a, extra in self._annotations.items():
                 infos[a].update(extra)
@@ -497,7 +496,7 @@ class CoopArmsEnv(ParallelEnv):
             r = np.full_like(r, r[self._live].mean() if self._live.any() else 0.0)
         return r.astype(float)
 
-    def _infos(self, u, joint_violation, vel_violation) -> dict[str, dict[str, Any]]:
+    def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
         snap = self._snapshot
         error = snap.tracking_error
         return {
@@ -507,7 +506,7 @@ class CoopArmsEnv(ParallelEnv):
                 "min_obstacle_distance": float(snap.min_distance[i]),
                 "joint_limit_violation": bool(joint_violation[i]),
                 "velocity_limit_violation": bool(vel_violation[i]),
-                "collision": bool(snap.min_distance[i] <= 0.0),
+                "collision": bool(collision[i]),
                 "events": self._fired,
             }
             for i, a in enumerate(self.possible_agents)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DEFAULT_POLICIES", "Job", "main", "run_episode", "run_leaderboard"]
+__all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
 
 DEFAULT_POLICIES = ("qp", "qp_minnorm", "qp_central", "zero", "random")
 QUICK_MAX_CYCLES = 300
@@ -65,6 +65,12 @@ class EpisodeResult:
     mu_curve: list[float] = field(default_factory=list)
     failed: str | None = None
     dt: float = 0.02
+
+
+def is_violation(info: dict, d_safe: float) -> bool:
+    """One agent-step breaks a constraint: a joint-angle or joint-velocity limit, or a distance
+    below d_safe [m]. Every report of this package counts violations with this."""
+    return bool(info["joint_limit_violation"] or info["velocity_limit_violation"] or info["min_obstacle_distance"] < d_safe)
 
 
 def _policy_links(policy_name: str, env) -> int:
@@ -108,7 +114,7 @@ def run_episode(job: Job) -> EpisodeResult:
             mus.append(float(np.mean([i["manipulability"] for i in infos.values()])))
             for i in infos.values():
                 min_dist = min(min_dist, i["min_obstacle_distance"])
-                violations += i["joint_limit_violation"] or i["velocity_limit_violation"] or i["min_obstacle_distance"] < d_safe
+                violations += is_violation(i, d_safe)
                 elastic += i.get("qp_status") == "elastic"
                 failed += i.get("qp_status") == "failed"
             last.update(infos)

@@ -16,6 +16,7 @@ import numpy as np
 from .scenario import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, solve
 from .terms import joint_box, obstacle_inequality
+from .terms.manipulability import identity
 
 __all__ = ["Projection", "ProjectionResult"]
 
@@ -38,7 +39,6 @@ class Projection:
     def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER):
         self.gains = gains
         self.solver = solver
-        self._eye: np.ndarray | None = None
 
     def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
         g = self.gains
@@ -51,9 +51,7 @@ class Projection:
         if not len(rows):  # a box alone: the projection is the clip
             u = np.minimum(np.maximum(u_d, box.lower), box.upper)
             return ProjectionResult(u, True, float(np.linalg.norm(u - u_d)), "projected")
-        if self._eye is None or len(self._eye) != len(u_d):
-            self._eye = np.eye(len(u_d))
-        sol = solve(QPProblem(self._eye, -u_d, None, None, rows.G, rows.h, box.lower, box.upper), self.solver)
+        sol = solve(QPProblem(identity(len(u_d)), -u_d, None, None, rows.G, rows.h, box.lower, box.upper), self.solver)
         if sol.found:
             u = np.minimum(np.maximum(sol.x, box.lower), box.upper)
             status = "projected"

@@ -16,6 +16,7 @@ import numpy as np
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.leaderboard import is_violation
 
 
 def episode(name: str, seed: int) -> dict:
@@ -30,7 +31,7 @@ def episode(name: str, seed: int) -> dict:
         obs, _, _, _, infos = env.step(policy(obs))
         for i in infos.values():
             mu.append(i["manipulability"])
-            violations += i["joint_limit_violation"] + i["velocity_limit_violation"] + (i["min_obstacle_distance"] < d_safe)
+            violations += is_violation(i, d_safe)
             elastic += i.get("qp_status") == "elastic"
             failed += i.get("qp_status") == "failed"
         last = {**last, **infos}

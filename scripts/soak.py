@@ -16,6 +16,7 @@ import numpy as np
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.leaderboard import is_violation
 from coop_marl.bench import _rss_mb
 
 
@@ -35,7 +36,7 @@ def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> di
             counts["agent_steps"] += len(infos)
             counts["nan"] += sum(not np.all(np.isfinite(o)) for o in obs.values()) + sum(not np.isfinite(r) for r in rewards.values())
             for i in infos.values():
-                counts["violations"] += i["joint_limit_violation"] or i["velocity_limit_violation"] or i["min_obstacle_distance"] < d_safe
+                counts["violations"] += is_violation(i, d_safe)
                 counts["elastic"] += i.get("qp_status") == "elastic"
                 counts["failed"] += i.get("qp_status") == "failed"
         episode += 1

@@ -57,14 +57,20 @@ def test_projection_is_the_closest_feasible_command():
     assert checked > 0  # the obstacle did come near
 
 
+def _joint_trajectory(env, policy, seed):
+    """Joint angles of every arm after each step of one episode under ``policy``."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    out = []
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        out.append(env.world.q.copy())
+    return np.array(out)
+
+
 def test_zero_residual_reproduces_the_qp_exactly():
     raw = coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120)
-    qp = policies.make("qp", raw)
-    obs, _ = raw.reset(seed=3)
-    ref = []
-    while raw.agents:
-        obs, *_ = raw.step(qp(obs))
-        ref.append(raw.world.q.copy())
+    ref = _joint_trajectory(raw, policies.make("qp", raw), seed=3)
     wrapped = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120))
     obs, _ = wrapped.reset(seed=3)
     got = []
@@ -72,7 +78,7 @@ def test_zero_residual_reproduces_the_qp_exactly():
         obs, _, _, _, infos = wrapped.step({a: np.zeros(7) for a in wrapped.agents})
         got.append(wrapped.unwrapped.world.q.copy())
         assert all(i["projection_correction"] == 0.0 for i in infos.values())
-    np.testing.assert_array_equal(np.array(got), np.array(ref))
+    np.testing.assert_array_equal(np.array(got), ref)
 
 
 @pytest.mark.parametrize("kind", ["random", "max", "min", "alternating"])
@@ -145,21 +151,10 @@ def test_untrained_residual_model_acts_as_the_qp(tmp_path):
     zero_last_layer(model)
     save_checkpoint(model, tmp_path, {"mode": "residual", "scale": 0.2, "scenario": "ring4"})
     env = coop_marl.parallel_env("ring4", max_cycles=40)
-    learned = policies.make("residual_ppo", env, path=str(tmp_path))
-    obs, _ = env.reset(seed=0)
-    learned.reset(0)
-    a = []
-    while env.agents:
-        obs, *_ = env.step(learned(obs))
-        a.append(env.world.q.copy())
+    a = _joint_trajectory(env, policies.make("residual_ppo", env, path=str(tmp_path)), seed=0)
     ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
-    qp = policies.make("qp", ref_env)
-    obs, _ = ref_env.reset(seed=0)
-    b = []
-    while ref_env.agents:
-        obs, *_ = ref_env.step(qp(obs))
-        b.append(ref_env.world.q.copy())
-    np.testing.assert_array_equal(np.array(a), np.array(b))
+    b = _joint_trajectory(ref_env, policies.make("qp", ref_env), seed=0)
+    np.testing.assert_array_equal(a, b)
     assert rp.Args().run_name == "residual_ppo_ring4_s0"
 
 

@@ -17,14 +17,14 @@ def manipulability_objective(view, c1: float, variant: Literal["yoshikawa", "log
         grad = 2.0 * grad / max(view.manipulability, 1e-12)
     elif variant != "yoshikawa":
         raise ValueError(f"manipulability variant {variant!r}; expected 'yoshikawa' or 'log'")
-    return Objective(_identity(m), -c1 * grad)
+    return Objective(identity(m), -c1 * grad)
 
 
 _EYES: dict[int, np.ndarray] = {}
 
 
-def _identity(m: int) -> np.ndarray:
-    """A shared read-only m×m identity (W = I in eq. 7)."""
+def identity(m: int) -> np.ndarray:
+    """A shared read-only m×m identity (W = I in eq. 7, and the projection's ½‖u − u_d‖²)."""
     if m not in _EYES:
         eye = np.eye(m)
         eye.setflags(write=False)
