@@ -11,7 +11,6 @@ to zero inside the box and reports ``"failed"``. It never raises for a bad state
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -41,12 +40,11 @@ class QPTerms:
 
 @dataclass(slots=True)
 class QPReport:
-    """What one solve did: status, slack ‖J x − d‖ [m/s], time in the terms and in the solver [s]."""
+    """What one solve did: status, slack ‖J x − d‖ [m/s], time in the solver [s], backend."""
 
     status: Status
     slack: float
     solve_time: float
-    terms_time: float
     solver: str
 
     def info(self) -> dict[str, float | str]:
@@ -85,34 +83,33 @@ class DistributedQP:
 
     def command(self, view) -> tuple[np.ndarray, QPReport]:
         """Joint-velocity command [rad/s] for this view, and the report of the solve."""
-        t0 = time.perf_counter()
         t = self.terms(view)
-        terms_time = time.perf_counter() - t0
-        G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
+        ineq, box = t.inequality, t.box
+        G, h = (ineq.G, ineq.h) if len(ineq.h) else (None, None)
         warm = self.warm_start if self.warm_start is not None else self.solver in WARM_BY_DEFAULT
         init = self._last if warm else None
-        strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
-        sol = solve(strict, self.solver, initvals=init, workspace=self._workspace, **self.solver_options)
+        strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, box.lower, box.upper)
+        sol = solve(strict, self.solver, init, self._workspace, **self.solver_options)
         solve_time = sol.solve_time
         status: Status = "optimal"
         if not sol.found:
             lam = self.gains.slack_weight
             C, d = t.equality.C, t.equality.d
-            elastic = QPProblem(t.objective.P + lam * C.T @ C, t.objective.q - lam * C.T @ d, None, None, G, h, t.box.lower, t.box.upper)
-            sol = solve(elastic, self.solver, initvals=init, workspace=self._workspace, **self.solver_options)
+            elastic = QPProblem(t.objective.P + lam * C.T @ C, t.objective.q - lam * C.T @ d, None, None, G, h, box.lower, box.upper)
+            sol = solve(elastic, self.solver, init, self._workspace, **self.solver_options)
             solve_time += sol.solve_time
             status = "elastic"
         if sol.found:
-            x = np.minimum(np.maximum(sol.x, t.box.lower), t.box.upper)  # solver round-off
+            x = sol.x.clip(box.lower, box.upper)  # solver round-off (daqp: one ulp, rarely)
         else:
-            x = np.minimum(np.maximum(0.0, t.box.lower), t.box.upper)
+            x = np.minimum(np.maximum(0.0, box.lower), box.upper)
             status = "failed"
         self._last = x
         slack = 0.0
         if status != "optimal":
             r = t.equality.C @ x - t.equality.d
             slack = float(np.sqrt(r @ r))
-        return x, QPReport(status, slack, solve_time, terms_time, sol.solver)
+        return x, QPReport(status, slack, solve_time, sol.solver)
 
     def reset(self) -> None:
         self._last = None

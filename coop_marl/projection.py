@@ -14,9 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .scenario import GainSpec
-from .solver import DEFAULT_SOLVER, QPProblem, solve
+from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .terms import joint_box, obstacle_inequality
-from .terms.manipulability import identity
 
 __all__ = ["Projection", "ProjectionResult"]
 

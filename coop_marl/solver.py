@@ -14,12 +14,13 @@ import math
 import time
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
 import qpsolvers
 
 from .errors import CoopMarlError
 
-__all__ = ["DEFAULT_SOLVER", "NoSolutionFound", "QPProblem", "QPSolution", "available_solvers", "solve"]
+__all__ = ["DEFAULT_SOLVER", "NoSolutionFound", "QPProblem", "QPSolution", "available_solvers", "identity", "solve"]
 
 #: The fastest backend that passes the tests, measured by ``coop-marl bench`` (its backends line).
 DEFAULT_SOLVER = "daqp"
@@ -76,14 +77,15 @@ def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray
     """Solve ``problem`` with backend ``solver``; never raises for an infeasible problem.
 
     ``workspace``: a dict the caller keeps between solves of similar problems (one per arm);
-    with it, ``osqp`` runs natively, updating a set-up solver and warm-starting it.
+    with it, ``daqp`` fills kept input buffers instead of allocating new ones, and ``osqp``
+    runs natively, updating a set-up solver and warm-starting it.
 
     Raises:
         coop_marl.errors.CoopMarlError: for an unknown or uninstalled backend
         (see :func:`solve_or_raise` for an exception when no solution is found).
     """
     if solver == "daqp":
-        return _solve_daqp(problem, initvals, **options)
+        return _solve_daqp(problem, initvals, workspace, **options)
     if solver == "osqp" and workspace is not None:
         return _solve_osqp_native(problem, workspace, initvals, **options)
     if solver not in qpsolvers.available_solvers:
@@ -117,34 +119,67 @@ def solve_or_raise(problem: QPProblem, solver: str = DEFAULT_SOLVER, **options) 
 _DAQP_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
 
 
-def _solve_daqp(problem: QPProblem, initvals=None, **options) -> QPSolution:
-    """Native daqp: simple bounds first, then equality rows (sense 5), then inequality rows."""
-    import daqp
+def _solve_daqp(problem: QPProblem, initvals=None, workspace: dict | None = None, **options) -> QPSolution:
+    """Native daqp: simple bounds first, then equality rows (sense 5), then inequality rows.
 
+    daqp only reads its inputs (a test checks it), so the stacked rows and bounds go into
+    buffers kept in ``workspace`` per problem shape, and the shared identity's writable twin
+    stands in for the read-only identity the binding refuses.
+    """
     t0 = time.perf_counter()
     n = len(problem.q)
-    lb = _NEG_INF[n] if problem.lb is None else problem.lb
-    ub = _POS_INF[n] if problem.ub is None else problem.ub
-    rows, upper, lower = [], [ub], [lb]
-    n_eq = n_in = 0
-    if problem.A is not None and len(problem.A):
-        n_eq = len(problem.A)
-        rows.append(problem.A)
-        upper.append(problem.b)
-        lower.append(problem.b)
-    if problem.G is not None and len(problem.G):
-        n_in = len(problem.G)
-        rows.append(problem.G)
-        upper.append(problem.h)
-        lower.append(_NEG_INF[n_in])
-    A = np.concatenate(rows) if rows else np.zeros((0, n))
-    if initvals is not None:
+    A, G = problem.A, problem.G
+    n_eq = 0 if A is None else len(A)
+    n_in = 0 if G is None else len(G)
+    key = ("daqp", n, n_eq, n_in)
+    buffers = None if workspace is None else workspace.get(key)
+    if buffers is None:
+        buffers = _daqp_buffers(n, n_eq, n_in)
+        if workspace is not None:
+            workspace[key] = buffers
+    rows, upper, lower, sense = buffers
+    upper[:n] = _POS_INF[n] if problem.ub is None else problem.ub
+    lower[:n] = _NEG_INF[n] if problem.lb is None else problem.lb
+    if n_eq:
+        rows[:n_eq] = A
+        upper[n : n + n_eq] = problem.b
+        lower[n : n + n_eq] = problem.b
+    if n_in:
+        rows[n_eq:] = G
+        upper[n + n_eq :] = problem.h
+    P = problem.P
+    if not P.flags.writeable:
+        eyes = _EYES.get(n)
+        P = eyes[1] if eyes is not None and eyes[0] is P else _writable(P)
+    if initvals is not None:  # the binding copies ``sense`` before marking the start's active set
         options = {**options, "primal_start": np.ascontiguousarray(initvals, dtype=float)}
-    x, _, exitflag, _ = daqp.solve(_writable(problem.P), _writable(problem.q), A, np.concatenate(upper),
-                                   np.concatenate(lower), _daqp_sense(n, n_eq, n_in), **options)
+    x, _, exitflag, _ = daqp.solve(P, _writable(problem.q), rows, upper, lower, sense, **options)
     elapsed = time.perf_counter() - t0
-    found = exitflag == 1 and math.isfinite(x @ x)  # a dot product is cheaper than isfinite().all()
-    return QPSolution(x if found else None, found, elapsed, "daqp", _DAQP_EXIT.get(exitflag, str(exitflag)))
+    if exitflag == 1 and math.isfinite(x.dot(x)):  # a dot product is cheaper than isfinite().all()
+        return QPSolution(x, True, elapsed, "daqp")
+    return QPSolution(None, False, elapsed, "daqp", _DAQP_EXIT.get(exitflag, str(exitflag)))
+
+
+def _daqp_buffers(n: int, n_eq: int, n_in: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows (n_eq + n_in, n), upper and lower bounds, and the constant sense of one problem shape."""
+    lower = np.empty(n + n_eq + n_in)
+    lower[n + n_eq :] = -_INF
+    sense = np.zeros(n + n_eq + n_in, dtype=np.int32)
+    sense[n : n + n_eq] = 5
+    return np.empty((n_eq + n_in, n)), np.empty(n + n_eq + n_in), lower, sense
+
+
+_EYES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def identity(n: int) -> np.ndarray:
+    """A shared read-only n×n identity (W = I in eq. 7, the projection's ½‖u − u_d‖²)."""
+    eyes = _EYES.get(n)
+    if eyes is None:
+        eye = np.eye(n)
+        eye.setflags(write=False)
+        eyes = _EYES[n] = (eye, np.eye(n))  # with the writable twin handed to daqp, which only reads it
+    return eyes[0]
 
 
 class _Constant(dict):
@@ -170,16 +205,6 @@ def _writable(a: np.ndarray) -> np.ndarray:
     if a.dtype == np.float64 and a.flags.writeable and a.flags.c_contiguous:
         return a
     return np.array(a, dtype=np.float64, order="C")
-_SENSES: dict[tuple[int, int, int], np.ndarray] = {}
-
-
-def _daqp_sense(n: int, n_eq: int, n_in: int) -> np.ndarray:
-    key = (n, n_eq, n_in)
-    if key not in _SENSES:
-        sense = np.zeros(n + n_eq + n_in, dtype=np.int32)
-        sense[n : n + n_eq] = 5
-        _SENSES[key] = sense
-    return _SENSES[key].copy()  # daqp may write the active set back into it
 
 
 def _solve_osqp_native(problem: QPProblem, workspace: dict, initvals=None, **options) -> QPSolution:

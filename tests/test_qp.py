@@ -255,3 +255,58 @@ def test_native_osqp_with_a_kept_workspace_agrees_with_daqp():
     history = run(env, policies.make("qp", env, solver="osqp"))
     assert not series(history, "velocity_limit_violation").any()
     assert set(series(history, "qp_status").ravel()) <= {"optimal", "elastic"}
+
+
+def test_daqp_only_reads_its_inputs():
+    """The kept buffers and the identity's writable twin rely on it (coop_marl.solver)."""
+    import daqp
+
+    rng = np.random.default_rng(3)
+    n = 7
+    for k in range(100):
+        H, f, A = np.eye(n), rng.normal(size=n), rng.normal(size=(5, n))
+        b = rng.normal(size=3)
+        upper = np.concatenate([np.full(n, 0.3), b, rng.normal(size=2)])
+        lower = np.concatenate([np.full(n, -0.3), b, np.full(2, -1e30)])
+        sense = np.zeros(n + 5, dtype=np.int32)
+        sense[n : n + 3] = 5
+        inputs = (H, f, A, upper, lower, sense)
+        before = [a.copy() for a in inputs]
+        start = {"primal_start": rng.normal(size=n)} if k % 2 else {}
+        daqp.solve(*inputs, **start)
+        for a, a0 in zip(inputs, before):
+            np.testing.assert_array_equal(a, a0)
+
+
+def test_daqp_with_kept_buffers_gives_the_fresh_answer():
+    workspace = {}
+    views = _random_views(16)
+    for view in views + views[::-1]:  # every shape again, with other numbers in its buffers
+        t, problem = _strict_problem(view)
+        fresh, kept = solve(problem, "daqp"), solve(problem, "daqp", workspace=workspace)
+        assert kept.found == fresh.found
+        if fresh.found:
+            np.testing.assert_array_equal(kept.x, fresh.x)
+        C, d = t.equality.C, t.equality.d
+        elastic = dataclasses.replace(problem, P=problem.P + 1e3 * C.T @ C, q=problem.q - 1e3 * C.T @ d, A=None, b=None)
+        np.testing.assert_array_equal(solve(elastic, "daqp", workspace=workspace).x, solve(elastic, "daqp").x)
+    assert {key[2:] for key in workspace} >= {(3, 0), (0, 0)}  # strict and elastic shapes kept apart
+    read_only = np.eye(7)
+    read_only.setflags(write=False)  # any other read-only matrix is copied, not twinned
+    _, problem = _strict_problem(views[0])
+    np.testing.assert_array_equal(solve(dataclasses.replace(problem, P=read_only), "daqp").x, solve(problem, "daqp").x)
+
+
+def test_joint_box_at_angles_inside_and_outside_the_margins():
+    view = _random_views(1)[0]
+    g = view.gains
+    lo, hi = view.joint_limits
+    rng = np.random.default_rng(11)
+    for _ in range(50):  # from well inside to past the limits: every branch of the clip
+        q = rng.uniform(lo - 0.3, hi + 0.3)
+        q.setflags(write=False)
+        box = joint_box(dataclasses.replace(view, q=q), g.kappa1, g.epsilon)
+        vmax = view.velocity_limits
+        np.testing.assert_allclose(box.lower, np.clip(g.kappa1 * (lo + g.epsilon - q), -vmax, vmax), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(box.upper, np.clip(g.kappa1 * (hi - g.epsilon - q), -vmax, vmax), rtol=0, atol=1e-15)
+        assert np.all(box.lower <= box.upper)

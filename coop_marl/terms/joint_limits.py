@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._kernels import numba
 from .base import Box
 
 
@@ -17,24 +18,22 @@ def joint_box(view, kappa1: float, epsilon: float):
     pushed outside its ε margin returns at most at full speed; the clip is monotone, so
     ξ⁻ ≤ ξ⁺ whenever the angle range exceeds 2ε (checked when the scenario loads).
     """
-    klo, khi, neg, vmax = _constants(view.joint_limits, view.velocity_limits, kappa1, epsilon)
-    kq = kappa1 * view.q
-    lo = np.minimum(np.maximum(klo - kq, neg), vmax)
-    hi = np.minimum(np.maximum(khi - kq, neg), vmax)
-    return Box(lo, hi)
+    lower, upper = view.joint_limits
+    bounds = box_bounds(view.q, lower, upper, view.velocity_limits, kappa1, epsilon)
+    return Box(bounds[0], bounds[1])
 
 
-_CONSTANTS: dict = {}
+def box_bounds(q, lower, upper, vmax, kappa1, epsilon):
+    """(2, m): ξ⁻ and ξ⁺ of :func:`joint_box`, one joint at a time (compiled when numba is there:
+    a dozen numpy calls on 7-vectors cost three times the loop)."""
+    m = q.shape[0]
+    out = np.empty((2, m))
+    for p in range(m):
+        v = vmax[p]
+        out[0, p] = min(max(kappa1 * (lower[p] + epsilon - q[p]), -v), v)
+        out[1, p] = min(max(kappa1 * (upper[p] - epsilon - q[p]), -v), v)
+    return out
 
 
-def _constants(limits, vmax, kappa1, epsilon):
-    """κ1(θ⁻ + ε), κ1(θ⁺ − ε), −θ̇_max, θ̇_max, kept while the same limit arrays are in use."""
-    key = (kappa1, epsilon)
-    hit = _CONSTANTS.get(key)
-    if hit is not None and hit[0] is limits[0] and hit[1] is limits[1] and hit[2] is vmax:
-        return hit[3]
-    lower, upper = limits
-    value = (kappa1 * (lower + epsilon), kappa1 * (upper - epsilon), -vmax, vmax)
-    if not (lower.flags.writeable or upper.flags.writeable or vmax.flags.writeable):
-        _CONSTANTS[key] = (lower, upper, vmax, value)  # only arrays nobody can change in place
-    return value
+if numba is not None:
+    box_bounds = numba.njit(cache=True, nogil=True)(box_bounds)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-import numpy as np
-
+from ..solver import identity
 from .base import Objective
 
 
@@ -18,15 +17,3 @@ def manipulability_objective(view, c1: float, variant: Literal["yoshikawa", "log
     elif variant != "yoshikawa":
         raise ValueError(f"manipulability variant {variant!r}; expected 'yoshikawa' or 'log'")
     return Objective(identity(m), -c1 * grad)
-
-
-_EYES: dict[int, np.ndarray] = {}
-
-
-def identity(m: int) -> np.ndarray:
-    """A shared read-only m×m identity (W = I in eq. 7, and the projection's ½‖u − u_d‖²)."""
-    if m not in _EYES:
-        eye = np.eye(m)
-        eye.setflags(write=False)
-        _EYES[m] = eye
-    return _EYES[m]
