@@ -192,12 +192,16 @@ def memory(n_big: int, resets: int) -> dict[str, float]:
 
 
 def two_envs(steps: int) -> dict[str, float]:
+    """Steps/s of one ring4 env alone and of each of two stepped in turn in this process."""
     a, b = coop_marl.parallel_env("ring4", max_cycles=10**9), coop_marl.parallel_env("ring4", max_cycles=10**9)
     act = {x: np.zeros(7) for x in a.possible_agents}
     a.reset(seed=0)
     b.reset(seed=0)
-    alone = _median_rate(lambda: a.step(act), steps)
-    both = _median_rate(lambda: (a.step(act), b.step(act)), steps) / 2
+    alone, both = [], []
+    for _ in range(9):  # alternating rounds, so that a slow spell of the machine hits both sides
+        alone.append(_median_rate(lambda: a.step(act), max(1, steps // 9), batches=1))
+        both.append(_median_rate(lambda: (a.step(act), b.step(act)), max(1, steps // 9), batches=1) / 2)
+    alone, both = float(np.median(alone)), float(np.median(both))
     return {"alone_steps_per_s": 1 / alone, "interleaved_steps_per_s_each": 1 / both, "ratio": alone / both}
 
 
@@ -226,8 +230,12 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
-    report["two_envs"] = two_envs(200 if quick else 2000)
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:  # a fresh process: only the two envs in it
+        report["two_envs"] = pool.apply(two_envs, (200 if quick else 2000,))
     ring.close()
+    report["goals"] = goals(report)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     (out / "bench.md").write_text(_markdown(report), encoding="utf-8")
@@ -235,10 +243,43 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     return report
 
 
+def goals(r: dict) -> list[dict]:
+    """The goals of the bench (issue 8) against this run: name, measured, target, met.
+
+    "Flat" memory is read as under 1 MB over the resets, "full speed" for two envs as at least
+    0.9 of one env alone; the per-arm and 100-arm goals need a run that reached N ≥ 64.
+    """
+    out = []
+
+    def goal(name, value, target, met):
+        out.append({"goal": name, "measured": value, "target": target, "met": bool(met)})
+
+    k, d, q = r["ring4_kinematic"], r["ring4_dynamic"], r["qp_split"]
+    goal("kinematic ring4, random actions [env steps/s]", k["steps_per_s"], "≥ 5,000", k["steps_per_s"] >= 5000)
+    for name, x in (("kinematic", k), ("dynamic", d)):
+        goal(f"{name} env step / PyBullet floor", x["step_s"] / x["floor_s"], "≤ 2", x["step_s"] / x["floor_s"] <= 2)
+    goal("QP command / bare daqp solve", q["command"] / q["bare_solve"], "≤ 4", q["command"] / q["bare_solve"] <= 4)
+    by = {row["arms"]: row for row in r["scaling"]}
+    if 4 in by and max(by) >= 64:
+        big = max(by)
+        for key, label in (("kinematic_step_s", "kinematic step"), ("dynamic_step_s", "dynamic step"), ("kinematic_qp_control_s", "QP control")):
+            ratio = (by[big][key] / big) / (by[4][key] / 4)
+            goal(f"per-arm {label}, N={big} / N=4", ratio, "≤ 1.5", ratio <= 1.5)
+        ms = by[big]["kinematic_qp_control_s"] * 1e3
+        goal(f"{big}-arm QP control step [ms]", ms, "≤ 4", ms <= 4)
+    m, t = r["memory"], r["two_envs"]
+    goal(f"RSS growth over {m['resets']} resets [MB]", m["rss_growth_mb"], "flat (< 1)", abs(m["rss_growth_mb"]) < 1)
+    goal("two envs in one process, each / alone", t["ratio"], "≥ 0.9", t["ratio"] >= 0.9)
+    return out
+
+
 def _markdown(r: dict) -> str:
     us = lambda s: f"{s * 1e6:,.1f}"
     L = ["# coop-marl bench", "", f"{r['machine']['platform']}, Python {r['machine']['python']}, {r['machine']['cpus']} CPUs"
-         + (" (quick run)" if r["quick"] else ""), "", "## ring4, random actions (one process)", "",
+         + (" (quick run)" if r["quick"] else ""), "", "## Goals", "", "| goal | measured | target | met |", "|---|---:|---:|---|"]
+    L += [f"| {g['goal']} | {g['measured']:,.{0 if abs(g['measured']) >= 100 else 2}f} | {g['target']} | {'yes' if g['met'] else '**no**'} |"
+          for g in r["goals"]]
+    L += ["", "## ring4, random actions (one process)", "",
          "| physics | env steps/s | arm-steps/s | step [µs] | PyBullet floor [µs] | step / floor |", "|---|---:|---:|---:|---:|---:|"]
     for physics in ("kinematic", "dynamic"):
         x = r[f"ring4_{physics}"]
@@ -265,7 +306,7 @@ def _markdown(r: dict) -> str:
     L += ["", "## Memory and isolation", "",
           f"- {m['arms']}-arm env (fresh process): {m['env_rss_mb']:.1f} MB RSS added; that process's peak {m['peak_rss_mb']:.0f} MB",
           f"- RSS growth over {m['resets']} resets of ring4 (after the first tenth): {m['rss_growth_mb']:+.2f} MB",
-          f"- two ring4 envs in one process: {t['interleaved_steps_per_s_each']:,.0f} steps/s each vs {t['alone_steps_per_s']:,.0f} alone (ratio {t['ratio']:.2f})", ""]
+          f"- two ring4 envs in one process (a fresh one): {t['interleaved_steps_per_s_each']:,.0f} steps/s each vs {t['alone_steps_per_s']:,.0f} alone (ratio {t['ratio']:.2f})", ""]
     return "\n".join(L)
 
 
