@@ -7,15 +7,23 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import gymnasium
 
-from .env import CentralizedEnv, CoopArmsEnv, LocalView, parallel_env
-from .errors import ActionError, CoopMarlError, RobotError, ScenarioError, TopologyError, WorldError
-from .scenario import Scenario, list_scenarios, load_scenario
-
 __version__ = "0.1.0"
+
+from .control import terms
+from .env import CentralizedEnv, CoopArmsEnv, parallel_env
+from .errors import ActionError, CoopMarlError, PolicyError, RobotError, ScenarioError, TopologyError, WorldError
+from .learning import training, wrappers
+from .task.scenario import Scenario, list_scenarios, load_scenario
+from .views import LocalView
+
+# The import paths of the flat tree before the layered one: the same module objects.
+for _old, _module in (("terms", terms), ("training", training), ("wrappers", wrappers)):
+    sys.modules[f"{__name__}.{_old}"] = _module
 
 __all__ = [
     "ActionError",
@@ -23,6 +31,7 @@ __all__ = [
     "CoopArmsEnv",
     "CoopMarlError",
     "LocalView",
+    "PolicyError",
     "RobotError",
     "Scenario",
     "ScenarioError",

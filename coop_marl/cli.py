@@ -30,7 +30,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .render import render_episode
+    from .benchmark.render import render_episode
 
     path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=args.steps, every=args.every)
     print(f"wrote {path}")
@@ -46,13 +46,15 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=_demo)
     board = sub.add_parser("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
-    from .leaderboard import add_arguments, main as leaderboard_main
+    from .benchmark.leaderboard import add_arguments
+    from .benchmark.leaderboard import main as leaderboard_main
 
     add_arguments(board)
     board.set_defaults(func=leaderboard_main)
 
     bench = sub.add_parser("bench", help="speed and scaling against the PyBullet and solver floors")
-    from .bench import add_arguments as bench_arguments, main as bench_main
+    from .benchmark.bench import add_arguments as bench_arguments
+    from .benchmark.bench import main as bench_main
 
     bench_arguments(bench)
     bench.set_defaults(func=bench_main)

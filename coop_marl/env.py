@@ -8,8 +8,6 @@ the task and the topology. The kinematic state is computed once per step (a
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
@@ -19,102 +17,21 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from . import _kernels
 from .errors import ActionError, ScenarioError
-from .kinematics import KinematicState, compute_state, point_jacobian
-from .robots import get_robot
-from .scenario import GainSpec, Scenario, load_scenario
-from .task import Reference, base_transforms, formation_offsets
-from .topology import Topology, build_graph
-from .events import EventSchedule
-from .world import Proximity, World
+from .sim.kinematics import compute_state, point_jacobian
+from .sim.robots import get_robot
+from .sim.world import World
+from .task.events import EventSchedule
+from .task.scenario import Scenario, load_scenario
+from .task.topology import Topology, build_graph
+from .task.trajectory import Reference, base_transforms, formation_offsets
+from .views import observation
+from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, Snapshot
 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
 
 _TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
 _INIT_ATTEMPTS = 100
-
-
-@dataclass(frozen=True, eq=False)
-class ObstaclePoint:
-    """One closest-point pair between a link of this arm and something else (world frame).
-
-    ``distance`` [m]; ``normal`` unit vector from the other body to the arm point; ``jacobian``
-    (3×m) of the arm point; ``velocity`` [m/s] of the other body's point; ``other`` its name.
-    """
-
-    distance: float
-    normal: np.ndarray
-    jacobian: np.ndarray
-    velocity: np.ndarray
-    point: np.ndarray
-    other: str
-
-
-@dataclass(frozen=True, eq=False)
-class LocalView:
-    """What arm i may know: its own state, its neighbours' messages, its local sensing.
-
-    World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
-    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour. The arrays
-    are read-only views of the step's state: copy them before changing them.
-    """
-
-    agent: str
-    q: np.ndarray
-    dq: np.ndarray
-    ee_position: np.ndarray
-    offset: np.ndarray
-    delta: np.ndarray
-    jacobian: np.ndarray
-    manipulability: float
-    manipulability_gradient: np.ndarray
-    neighbor_deltas: Mapping[str, np.ndarray]
-    rho: int
-    reference: np.ndarray | None
-    reference_velocity: np.ndarray | None
-    joint_limits: tuple[np.ndarray, np.ndarray]
-    velocity_limits: np.ndarray
-    obstacle_points: tuple[ObstaclePoint, ...]
-    dt: float
-    gains: GainSpec
-    feedforward: bool
-
-
-@dataclass(frozen=True, eq=False)
-class EnvState:
-    """A saved episode state (see :meth:`CoopArmsEnv.save_state`)."""
-
-    bullet: int
-    q: np.ndarray
-    dq: np.ndarray
-    command: np.ndarray
-    t: float
-    steps: int
-    agents: tuple[str, ...]
-    schedule: tuple
-    sent: tuple
-    rng: dict
-    snapshot: "Snapshot"
-    fired: tuple
-    annotations: dict
-
-
-@dataclass(slots=True, eq=False)
-class Snapshot:
-    """Everything computed once per step (true state and what the agents measure)."""
-
-    t: float
-    true: KinematicState
-    measured: KinematicState
-    delta: np.ndarray  # (N, 3) true δ_i = r_i − r_i^rp
-    measured_delta: np.ndarray  # (N, 3) δ_i from measured joint angles (what is sent)
-    received: np.ndarray  # (N, 3) δ_j as neighbours receive it (delay and noise applied)
-    reference: np.ndarray  # (3,)
-    reference_velocity: np.ndarray  # (3,)
-    tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
-    proximity: Proximity
-    min_distance: np.ndarray  # (N,)
 
 
 class CoopArmsEnv(ParallelEnv):
@@ -196,59 +113,29 @@ class CoopArmsEnv(ParallelEnv):
         return self._action_spaces[agent]
 
     def _build_layout(self) -> None:
-        m, d = self.robot.dof, self.topology.max_degree
-        sizes = [
-            ("q", m), ("dq", m), ("lower_margin", m), ("upper_margin", m), ("manipulability", 1),
-            ("consensus_error", 3), ("rho", 1), ("reference_error", 3), ("reference_velocity", 3),
-            ("neighbor_mask", d), ("neighbor_delta", 3 * d), ("obstacle_distance", 1),
-            ("obstacle_direction", 3),
-        ]
-        self.obs_layout: dict[str, slice] = {}
-        start = 0
-        for name, size in sizes:
-            self.obs_layout[name] = slice(start, start + size)
-            start += size
-        self.obs_dim = start
-        keys = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
-                "reference_error", "reference_velocity", "neighbor_delta")
-        self._obs_offsets = np.array([self.obs_layout[k].start for k in keys], dtype=np.int64)
+        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.topology.max_degree)
+        self.obs_dim = max(s.stop for s in self.obs_layout.values())
+        self._obs_offsets = observation.kernel_offsets(self.obs_layout)
 
     def _build_neighbour_tables(self) -> None:
-        """Neighbour slots and A from the current communication state (events change it)."""
-        n, d = self.topology.num_arms, self.topology.max_degree
-        self._A = self.schedule.adjacency()
-        self.rho = self.schedule.rho()
-        self._nbr = np.zeros((n, d), dtype=int)
-        self._nbr_mask = np.zeros((n, d), dtype=bool)
-        self._neighbors = []
-        for i in range(n):
-            nb = tuple(int(j) for j in np.flatnonzero(self._A[i]) if j != i)
-            self._neighbors.append(nb)
-            self._nbr[i, : len(nb)] = nb
-            self._nbr_mask[i, : len(nb)] = True
-        # Constant per communication state: weights of eq. (1) and the observation template.
-        self._A_off = self._A - np.eye(n)
-        self._rho_col = self.rho[:, None].astype(float)
-        self._inv_weight = 1.0 / (self._A.sum(axis=1) + self.rho)[:, None]
+        """Neighbour slots, A and the observation template from the current communication state
+        (events change it)."""
+        self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.topology.max_degree)
+        self.rho = self.comm.rho
         if hasattr(self, "obs_layout"):
             self._make_obs_template()
 
     def _make_obs_template(self) -> None:
-        L, n = self.obs_layout, self.scenario.num_arms
-        t = np.zeros((n, self.obs_dim), dtype=np.float32)
-        t[:, L["rho"]] = self.rho[:, None]
-        t[:, L["neighbor_mask"]] = self._nbr_mask
-        t[:, L["obstacle_distance"]] = self.scenario.gains.d_influence
-        self._obs_template = t
+        self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
 
     def current_neighbors(self, i: int) -> tuple[int, ...]:
         """Arm i's neighbours now (the topology's, less dropped links and absent arms)."""
-        return self._neighbors[i]
+        return self.comm.neighbors[i]
 
     @property
     def current_adjacency(self) -> np.ndarray:
         """The weight matrix A in force now (N×N; see :meth:`EventSchedule.adjacency`)."""
-        return self._A
+        return self.comm.A
 
     # --- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -428,58 +315,10 @@ class CoopArmsEnv(ParallelEnv):
             received = received + self.np_random.normal(0.0, sch.sigma, received.shape)
         return received
 
-    def _consensus_error(self, snap: Snapshot) -> np.ndarray:
-        """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
-        own, heard = snap.measured_delta, snap.received
-        # A_ii δ_i is the arm's own current δ; the other terms are messages.
-        total = self._A_off @ heard + own + self._rho_col * snap.reference
-        return total * self._inv_weight - own
-
     def _observations(self) -> dict[str, np.ndarray]:
-        snap, L = self._snapshot, self.obs_layout
-        meas = snap.measured
-        out = self._obs_template.copy()  # rho and neighbour mask are already in place
-        if _kernels.AVAILABLE:
-            _kernels.obs_kernel(
-                out, self._obs_offsets, meas.q, meas.dq, self._lower, self._upper, meas.manipulability,
-                snap.measured_delta, snap.received, self._A_off, self._inv_weight[:, 0], self._rho_col[:, 0],
-                snap.reference, snap.reference_velocity, self._nbr, self._nbr_mask,
-            )
-        else:
-            self._observations_numpy(out, snap)
-        if len(snap.proximity):
-            dist, direction = self._nearest(snap)
-            out[:, L["obstacle_distance"]] = dist[:, None]
-            out[:, L["obstacle_direction"]] = direction
+        out = observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self._snapshot, self.comm,
+                                   self._lower, self._upper, self.scenario.gains.d_influence)
         return {a: out[i] for i, a in enumerate(self.possible_agents)}
-
-    def _observations_numpy(self, out: np.ndarray, snap: Snapshot) -> None:
-        """The numpy reference of the compiled observation kernel."""
-        L, n, meas = self.obs_layout, self.scenario.num_arms, snap.measured
-        out[:, L["q"]] = meas.q
-        out[:, L["dq"]] = meas.dq
-        out[:, L["lower_margin"]] = meas.q - self._lower
-        out[:, L["upper_margin"]] = self._upper - meas.q
-        out[:, L["manipulability"]] = meas.manipulability[:, None]
-        out[:, L["consensus_error"]] = self._consensus_error(snap)
-        out[:, L["reference_error"]] = self._rho_col * (snap.reference - snap.measured_delta)
-        out[:, L["reference_velocity"]] = self._rho_col * snap.reference_velocity
-        rel = snap.received[self._nbr] - snap.measured_delta[:, None]
-        out[:, L["neighbor_delta"]] = (rel * self._nbr_mask[..., None]).reshape(n, -1)
-
-    def _nearest(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
-        """Nearest-obstacle distance (capped at d_influence [m]) and unit direction per arm."""
-        n = self.scenario.num_arms
-        dist = np.full(n, self.scenario.gains.d_influence)
-        direction = np.zeros((n, 3))
-        prox = snap.proximity
-        if len(prox):
-            order = np.lexsort((prox.distance, prox.arm))
-            first = order[np.r_[True, prox.arm[order][1:] != prox.arm[order][:-1]]]
-            arms = prox.arm[first]
-            dist[arms] = np.minimum(prox.distance[first], dist[arms])
-            direction[arms] = prox.normal[first]
-        return dist, direction
 
     def _rewards(self, u, joint_violation, vel_violation, collision) -> np.ndarray:
         snap, w, g = self._snapshot, self.scenario.reward, self.scenario.gains
@@ -536,7 +375,7 @@ class CoopArmsEnv(ParallelEnv):
         i, snap, s = self.agent_index[agent], self._snapshot, self.scenario
         meas = snap.measured
         informed = bool(self.rho[i]) or centralised
-        heard = [j for j in range(s.num_arms) if j != i and self.schedule.active[j]] if centralised else self._neighbors[i]
+        heard = [j for j in range(s.num_arms) if j != i and self.schedule.active[j]] if centralised else self.comm.neighbors[i]
         prox = snap.proximity
         points = []
         for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
@@ -570,7 +409,7 @@ class CoopArmsEnv(ParallelEnv):
             feedforward=s.reference.feedforward,
         )
 
-    def save_state(self) -> "EnvState":
+    def save_state(self) -> EnvState:
         """A token of the whole episode state: PyBullet's, and the env's own (time, event
         schedule, message buffers, RNG, agents). :meth:`restore_state` continues from it bit
         for bit. Tokens live as long as this env (PyBullet keeps its part in memory)."""
@@ -586,7 +425,7 @@ class CoopArmsEnv(ParallelEnv):
             snapshot=self._snapshot, fired=self._fired, annotations=copy.deepcopy(self._annotations),
         )
 
-    def restore_state(self, token: "EnvState") -> None:
+    def restore_state(self, token: EnvState) -> None:
         """Return to the state saved by :meth:`save_state`."""
         if not isinstance(token, EnvState):
             raise ActionError(f"restore_state() takes a token from save_state(); got {type(token).__name__}")

@@ -29,3 +29,7 @@ class ActionError(CoopMarlError, ValueError):
 
 class WorldError(CoopMarlError, RuntimeError):
     """The PyBullet world was used after ``close()`` or could not be built."""
+
+
+class PolicyError(CoopMarlError, ValueError):
+    """An unknown policy name, invalid policy arguments, or a checkpoint that does not fit."""

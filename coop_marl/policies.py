@@ -1,7 +1,7 @@
-"""Policies bound to an env: ``policy(observations) -> actions`` (dicts keyed by agent).
+"""The policy registry: ``make(name, env)`` for the hand-written policies of
+:mod:`coop_marl.control.policy` and the learned ones of :mod:`coop_marl.learning`.
 
-A policy may read ``env.unwrapped.local_view(agent)`` for each agent it acts for, one agent at
-a time: the distributed QP of each arm sees only that arm's local view.
+A policy is bound to one env: ``policy(observations) -> actions`` (dicts keyed by agent).
 
     policy = coop_marl.policies.make("qp", env)
     obs, _ = env.reset(seed=0)
@@ -10,118 +10,13 @@ a time: the distributed QP of each arm sees only that arm's local view.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
-from .controller import DistributedQP, QPReport
-from .errors import CoopMarlError
-from .scenario import GainSpec, check_gains
-from .solver import DEFAULT_SOLVER
+from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroPolicy
+from .errors import PolicyError
 
 __all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make", "register"]
-
-
-class PolicyError(CoopMarlError, ValueError):
-    """An unknown policy name or invalid policy arguments."""
-
-
-class Policy:
-    """Base class: bound to one env, maps observations to actions for ``env.agents``."""
-
-    name = "policy"
-
-    def __init__(self, env):
-        self.env = env
-
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        raise NotImplementedError
-
-    def reset(self, seed: int | None = None) -> None:
-        """Forget per-episode state (called by rollouts after ``env.reset``)."""
-
-
-class ZeroPolicy(Policy):
-    """Every arm holds still."""
-
-    name = "zero"
-
-    def __call__(self, observations):
-        m = self.env.unwrapped.robot.dof
-        return {a: np.zeros(m) for a in self.env.agents}
-
-
-class RandomPolicy(Policy):
-    """Uniform joint velocities inside each arm's velocity box, seeded."""
-
-    name = "random"
-
-    def __init__(self, env, seed: int = 0):
-        super().__init__(env)
-        self.rng = np.random.default_rng(seed)
-
-    def reset(self, seed: int | None = None) -> None:
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-
-    def __call__(self, observations):
-        out = {}
-        for a in self.env.agents:
-            box = self.env.action_space(a)
-            out[a] = self.rng.uniform(box.low, box.high).astype(float)
-        return out
-
-
-class QPPolicy(Policy):
-    """The patent's distributed QP (SPEC §2) for every arm, each from its own local view.
-
-    Args:
-        env: the env (or a wrapper of it).
-        c1: manipulability weight (None: the scenario's).
-        solver: QP backend (None: the default, :data:`coop_marl.solver.DEFAULT_SOLVER`).
-        centralised: use the all-to-all view (every arm hears every arm and the reference).
-        feedforward: add ρ_i ṙ_d for informed arms (None: the scenario's setting).
-        **gains: any other :class:`~coop_marl.scenario.GainSpec` field (c0, kappa1, …).
-
-    Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
-    """
-
-    name = "qp"
-
-    def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
-                 feedforward: bool | None = None, warm_start: bool | None = None, **gains: Any):
-        super().__init__(env)
-        base = env.unwrapped
-        valid = {f.name for f in dataclasses.fields(GainSpec)}
-        unknown = sorted(set(gains) - valid)
-        if unknown:
-            raise PolicyError(f"unknown QP gains {unknown}; valid ones are {sorted(valid)}")
-        if c1 is not None:
-            gains["c1"] = c1
-        self.gains = dataclasses.replace(base.scenario.gains, **gains)
-        check_gains(self.gains, base.scenario.dt)
-        self.centralised = centralised
-        ff = base.scenario.reference.feedforward if feedforward is None else feedforward
-        self.controllers = {
-            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start) for a in base.possible_agents
-        }
-        self.last_reports: dict[str, QPReport] = {}
-
-    def reset(self, seed: int | None = None) -> None:
-        for c in self.controllers.values():
-            c.reset()
-
-    def __call__(self, observations):
-        base = self.env.unwrapped
-        actions = {}
-        for a in self.env.agents:
-            u, report = self.controllers[a].command(base.local_view(a, centralised=self.centralised))
-            actions[a] = u
-            self.last_reports[a] = report
-            base.annotate(a, report.info())
-        return actions
 
 
 POLICIES: dict[str, Callable[..., Policy]] = {}
@@ -132,18 +27,15 @@ def register(name: str, factory: Callable[..., Policy]) -> None:
     POLICIES[name] = factory
 
 
-register("qp", QPPolicy)
-register("qp_minnorm", lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}))
-register("qp_central", lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}))
-register("zero", ZeroPolicy)
-register("random", RandomPolicy)
+for _name, _factory in BASE_POLICIES.items():
+    register(_name, _factory)
 
 
 def _learned(mode: str):
     def factory(env, path=None, **kw):
         if path is None:
             raise PolicyError("a learned policy needs its checkpoint: make(name, env, path='runs/…/model.zip')")
-        from .training import LearnedPolicy
+        from .learning.training import LearnedPolicy
 
         return LearnedPolicy(env, path, expect_mode=mode, **kw)
 
@@ -153,7 +45,7 @@ def _learned(mode: str):
 def _rllib(env, path=None, **kw):
     if path is None:
         raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…')")
-    from .training import RLlibPolicy
+    from .learning.training import RLlibPolicy
 
     return RLlibPolicy(env, path, **kw)
 

@@ -20,11 +20,11 @@ import time
 
 import numpy as np
 
-from coop_marl.kinematics import compute_state
-from coop_marl.robots import get_robot
-from coop_marl.scenario import Scenario
-from coop_marl.task import base_transforms
-from coop_marl.world import World
+from coop_marl.sim.kinematics import compute_state
+from coop_marl.sim.robots import get_robot
+from coop_marl.sim.world import World
+from coop_marl.task.scenario import Scenario
+from coop_marl.task.trajectory import base_transforms
 
 
 def _per_call(fn, repeats: int) -> float:

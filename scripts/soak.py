@@ -16,8 +16,8 @@ import numpy as np
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.leaderboard import is_violation
-from coop_marl.bench import _rss_mb
+from coop_marl.benchmark.bench import _rss_mb
+from coop_marl.benchmark.leaderboard import is_violation
 
 
 def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> dict:

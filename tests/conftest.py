@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coop_marl.robots import get_robot
-from coop_marl.scenario import Scenario
-from coop_marl.task import base_transforms
-from coop_marl.world import World
+from coop_marl.sim.robots import get_robot
+from coop_marl.sim.world import World
+from coop_marl.task.scenario import Scenario
+from coop_marl.task.trajectory import base_transforms
 
 
 @pytest.fixture

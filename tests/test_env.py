@@ -233,7 +233,7 @@ def test_terminate_on_collision():
 
 
 def test_initial_configuration_overlapping_an_obstacle_is_refused():
-    from coop_marl.robots import get_robot
+    from coop_marl.sim.robots import get_robot
 
     tool = get_robot("iiwa").home_tool_position
     env = coop_marl.parallel_env(num_arms=1, layout={"kind": "explicit", "poses": [[0, 0, 0, 0]]}, init={"q_noise": 0.0},
@@ -244,7 +244,8 @@ def test_initial_configuration_overlapping_an_obstacle_is_refused():
 
 @pytest.mark.parametrize("name", ["ring4", "faults8", "obstacles6"])
 def test_compiled_observations_equal_the_numpy_reference(name):
-    from coop_marl import _kernels
+    from coop_marl.sim import kernels as _kernels
+    from coop_marl.views import observation
 
     if not _kernels.AVAILABLE:
         pytest.skip("numba is not installed")
@@ -255,9 +256,9 @@ def test_compiled_observations_equal_the_numpy_reference(name):
         env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
         fast = np.stack(list(env._observations().values()))
         ref = env._obs_template.copy()
-        env._observations_numpy(ref, env._snapshot)
+        observation.assemble_numpy(ref, env.obs_layout, env._snapshot, env.comm, env._lower, env._upper)
         if len(env._snapshot.proximity):
-            d, direction = env._nearest(env._snapshot)
+            d, direction = observation.nearest_obstacle(env._snapshot, env.scenario.gains.d_influence)
             ref[:, env.obs_layout["obstacle_distance"]] = d[:, None]
             ref[:, env.obs_layout["obstacle_direction"]] = direction
         np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-7)

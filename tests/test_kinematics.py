@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coop_marl import kinematics as K
-from coop_marl.robots import ROBOTS, get_robot
+from coop_marl.sim import kinematics as K
+from coop_marl.sim.robots import ROBOTS, get_robot
 
 H_STEP = 1e-6
 CONFIGS = 50
@@ -133,7 +133,7 @@ def test_singular_configuration_gives_finite_gradient():
     assert np.all(np.isfinite(state.manipulability_gradient))
 
 
-@pytest.mark.skipif(not K._kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.skipif(not K.kernels.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_compiled_kernel_equals_the_numpy_reference(name):
     robot, bases, q = _samples(name)

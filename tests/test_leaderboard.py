@@ -10,8 +10,8 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.benchmark.leaderboard import DEFAULT_POLICIES
 from coop_marl.cli import main as cli
-from coop_marl.leaderboard import DEFAULT_POLICIES
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.projection import Projection
-from coop_marl.solver import QPProblem, solve
+from coop_marl.control.projection import Projection
+from coop_marl.control.solver import QPProblem, solve
 from coop_marl.terms import joint_box, obstacle_inequality
 from coop_marl.wrappers import ResidualWrapper, SafetyWrapper
 

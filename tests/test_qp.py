@@ -9,11 +9,11 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.controller import DistributedQP
-from coop_marl.solver import QPProblem, available_solvers, solve
+from coop_marl.control.controller import DistributedQP
+from coop_marl.control.solver import QPProblem, available_solvers, solve
 from coop_marl.terms import consensus_equality, joint_box, obstacle_inequality
 
-#: backends checked against each other (proxqp: see the note in coop_marl.solver)
+#: backends checked against each other (proxqp: see the note in coop_marl.control.solver)
 BACKENDS = [s for s in ("daqp", "quadprog", "osqp", "clarabel", "piqp", "proxqp") if s in available_solvers()]
 
 
@@ -258,7 +258,7 @@ def test_native_osqp_with_a_kept_workspace_agrees_with_daqp():
 
 
 def test_daqp_only_reads_its_inputs():
-    """The kept buffers and the identity's writable twin rely on it (coop_marl.solver)."""
+    """The kept buffers and the identity's writable twin rely on it (coop_marl.control.solver)."""
     import daqp
 
     rng = np.random.default_rng(3)

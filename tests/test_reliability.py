@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 import coop_marl
 from coop_marl import policies
 from coop_marl.errors import ActionError, CoopMarlError, ScenarioError, TopologyError
-from coop_marl.topology import build_graph
+from coop_marl.task.topology import build_graph
 
 # --- the bad-input table: case → the error a user gets ---------------------------------------
 
@@ -262,7 +262,7 @@ def test_sb3_subproc_vec_env():
 
 
 def test_reset_close_cycles_free_clients_and_memory():
-    from coop_marl.bench import _rss_mb
+    from coop_marl.benchmark.bench import _rss_mb
 
     ids, rss = [], []
     for k in range(60):
@@ -278,9 +278,9 @@ def test_reset_close_cycles_free_clients_and_memory():
 
 
 def test_short_soak():
-    from pathlib import Path
     import importlib.util
     import sys
+    from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "soak.py"
     spec = importlib.util.spec_from_file_location("soak", path)

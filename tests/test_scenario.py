@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from coop_marl.errors import ScenarioError
-from coop_marl.scenario import Scenario, list_scenarios, load_scenario
+from coop_marl.task.scenario import Scenario, list_scenarios, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +96,7 @@ def test_scenarios_are_found_from_an_installed_wheel(tmp_path):
         check=True,
     )
     code = (
-        "import coop_marl.scenario as s, sys; sc = s.load_scenario('ring4'); "
+        "import coop_marl.task.scenario as s, sys; sc = s.load_scenario('ring4'); "
         "print(s.__file__); print(sc.source)"
     )
     env = dict(os.environ, PYTHONPATH=str(target))

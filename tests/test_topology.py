@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coop_marl.errors import TopologyError
-from coop_marl.topology import build_graph, check_informed
+from coop_marl.task.topology import build_graph, check_informed
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coop_marl import kinematics as K
+from coop_marl.sim import kinematics as K
 
 
 def _state(world):
@@ -68,7 +68,7 @@ def test_dynamic_actuator_lag_slows_the_response(make_world):
 
 
 def test_closest_point_to_a_sphere_obstacle(make_world):
-    from coop_marl.robots import get_robot
+    from coop_marl.sim.robots import get_robot
 
     centre = get_robot("iiwa").home_tool_position + np.array([0.25, 0.0, 0.0])
     world, s = make_world(
@@ -130,7 +130,7 @@ def test_render_returns_an_rgb_frame(make_world):
 
 
 def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
-    from coop_marl import _kernels
+    from coop_marl.sim import kernels as _kernels
 
     if not _kernels.AVAILABLE:
         pytest.skip("numba is not installed")

@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from .scenario import GainSpec
+from ..specs import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, solve
 from .terms import Box, Equality, Inequality, Objective, consensus_equality, joint_box, manipulability_objective, obstacle_inequality
 

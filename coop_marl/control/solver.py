@@ -18,7 +18,7 @@ import daqp
 import numpy as np
 import qpsolvers
 
-from .errors import CoopMarlError
+from ..errors import CoopMarlError
 
 __all__ = ["DEFAULT_SOLVER", "NoSolutionFound", "QPProblem", "QPSolution", "available_solvers", "identity", "solve"]
 

@@ -13,7 +13,7 @@ from functools import cached_property
 import networkx as nx
 import numpy as np
 
-from .errors import TopologyError
+from ..errors import TopologyError
 
 __all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed"]
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scenario import GainSpec
+from ..specs import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .terms import joint_box, obstacle_inequality
 

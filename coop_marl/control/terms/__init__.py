@@ -1,6 +1,6 @@
 """QP terms of the patent's controller (SPEC §2), one module each, behind one interface.
 
-Every term is a function of one :class:`~coop_marl.env.LocalView` (and its gains) returning
+Every term is a function of one :class:`~coop_marl.views.LocalView` (and its gains) returning
 the matrices of its piece of the QP in the joint-velocity variable x = θ̇_i [rad/s]:
 
 * :class:`Objective` ``(P, q)``: ½ xᵀ P x + qᵀ x;

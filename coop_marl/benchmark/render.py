@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import policies
+from ..env import parallel_env
+
 
 def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, steps: int = 300, every: int = 3) -> Path:
     """Roll out ``policy`` on ``scenario`` for ``steps`` steps and save every ``every``-th frame."""
@@ -16,11 +19,8 @@ def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import coop_marl
-    from coop_marl import policies
-
     name, _, ckpt = policy.partition("=")
-    env = coop_marl.parallel_env(scenario, render_mode="rgb_array", max_cycles=steps)
+    env = parallel_env(scenario, render_mode="rgb_array", max_cycles=steps)
     pol = policies.make(name, env, **({"path": ckpt} if ckpt else {}))
     obs, _ = env.reset(seed=seed)
     pol.reset(seed)

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-import coop_marl
-from coop_marl import policies
-from coop_marl.controller import DistributedQP
-from coop_marl.solver import QPProblem
+from .. import policies
+from ..control.controller import DistributedQP
+from ..control.solver import QPProblem, available_solvers, solve
+from ..env import parallel_env
 
 __all__ = ["main", "run_bench"]
 
@@ -48,7 +48,7 @@ def _rss_mb() -> float:
 
 
 def _line_env(n: int, physics: str, **kw):
-    return coop_marl.parallel_env("ring4", num_arms=n, topology="line" if n > 1 else "ring", layout={"kind": "line", "spacing": 3.0},
+    return parallel_env("ring4", num_arms=n, topology="line" if n > 1 else "ring", layout={"kind": "line", "spacing": 3.0},
                                   physics=physics, reference="static", max_cycles=10**9, informed=[0], **kw)
 
 
@@ -142,7 +142,6 @@ def qp_split(env, steps: int) -> dict[str, float]:
         daqp.solve(P, q, A, bu, bl, sense)
         bare.append(time.perf_counter() - t0)
     med = lambda x: float(np.median(x))
-    from coop_marl.solver import available_solvers, solve
 
     backends = {}
     for name in available_solvers():
@@ -180,7 +179,7 @@ def memory(n_big: int, resets: int) -> dict[str, float]:
 
     with multiprocessing.get_context("spawn").Pool(1) as pool:
         big, peak = pool.apply(_big_env_rss, (n_big,))
-    small = coop_marl.parallel_env("ring4")
+    small = parallel_env("ring4")
     small.reset(seed=0)
     samples = []
     for k in range(resets):
@@ -193,7 +192,7 @@ def memory(n_big: int, resets: int) -> dict[str, float]:
 
 def two_envs(steps: int) -> dict[str, float]:
     """Steps/s of one ring4 env alone and of each of two stepped in turn in this process."""
-    a, b = coop_marl.parallel_env("ring4", max_cycles=10**9), coop_marl.parallel_env("ring4", max_cycles=10**9)
+    a, b = parallel_env("ring4", max_cycles=10**9), parallel_env("ring4", max_cycles=10**9)
     act = {x: np.zeros(7) for x in a.possible_agents}
     a.reset(seed=0)
     b.reset(seed=0)
@@ -210,9 +209,9 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     steps = 30 if quick else 300
     report: dict = {"machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
                     "quick": quick, "scaling": []}
-    ring = coop_marl.parallel_env("ring4", max_cycles=10**9)
+    ring = parallel_env("ring4", max_cycles=10**9)
     for physics in ("kinematic", "dynamic"):
-        env = coop_marl.parallel_env("ring4", physics=physics, max_cycles=10**9)
+        env = parallel_env("ring4", physics=physics, max_cycles=10**9)
         t, _ = env_rate(env, steps * 5)
         env.reset(seed=0)
         report[f"ring4_{physics}"] = {"steps_per_s": 1 / t, "arm_steps_per_s": 4 / t, "floor_s": floor_step(env), "step_s": t}
@@ -288,7 +287,7 @@ def _markdown(r: dict) -> str:
     L += ["", "## QP policy per agent-step (ring4)", "",
           "| local view | terms | solve (ours) | controller rest | command total | bare native daqp | command / bare |", "|---:|---:|---:|---:|---:|---:|---:|",
           f"| {us(q['local_view'])} | {us(q['terms'])} | {us(q['solve'])} | {us(q['overhead'])} | {us(q['command'])} | {us(q['bare_solve'])} | {q['command'] / q['bare_solve']:.1f} |",
-          "", "Backends through `coop_marl.solver.solve` on the same QPs (median µs per solve): "
+          "", "Backends through `coop_marl.control.solver.solve` on the same QPs (median µs per solve): "
           + ", ".join(f"{k} {us(v)}" for k, v in sorted(q["backends"].items(), key=lambda kv: kv[1])),
           "", "## Scaling (line of N arms 3 m apart; per arm [µs])", "",
           "| N | kinematic step | floor | dynamic step | floor | QP control (kinematic) | env steps/s (kinematic) |", "|---:|---:|---:|---:|---:|---:|---:|"]

@@ -14,8 +14,8 @@ from collections import defaultdict
 import networkx as nx
 import numpy as np
 
-from .errors import ScenarioError
-from .scenario import EventSpec, Scenario
+from ..errors import ScenarioError
+from ..specs import EventSpec
 from .topology import Topology, build_graph
 
 __all__ = ["EventSchedule"]
@@ -24,7 +24,7 @@ __all__ = ["EventSchedule"]
 class EventSchedule:
     """The event schedule of a scenario and the communication state it produces."""
 
-    def __init__(self, scenario: Scenario, topology: Topology | None = None):
+    def __init__(self, scenario, topology: Topology | None = None):
         self.scenario = scenario
         t = scenario.topology
         self.topology = topology or build_graph(

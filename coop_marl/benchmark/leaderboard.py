@@ -15,16 +15,20 @@ import csv
 import hashlib
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
 import time
-import traceback
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .. import __version__
+from ..task.scenario import list_scenarios, load_scenario
+from .distributed import run_on_ray
+from .rollout import EpisodeResult, Job, is_violation, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
 
@@ -44,104 +48,6 @@ METRICS: dict[str, tuple[str, str, bool]] = {
     "elastic_rate": ("QP elastic", "{:.1%}", False),
     "failed_rate": ("QP failed", "{:.1%}", False),
 }
-
-
-@dataclass(frozen=True)
-class Job:
-    """One (policy, scenario, seed) episode."""
-
-    policy: str
-    scenario: str
-    seed: int
-    checkpoint: str | None = None
-    max_cycles: int | None = None
-
-
-@dataclass
-class EpisodeResult:
-    job: Job
-    metrics: dict[str, float] = field(default_factory=dict)
-    error_curve: list[float] = field(default_factory=list)
-    mu_curve: list[float] = field(default_factory=list)
-    failed: str | None = None
-    dt: float = 0.02
-
-
-def is_violation(info: dict, d_safe: float) -> bool:
-    """One agent-step breaks a constraint: a joint-angle or joint-velocity limit, or a distance
-    below d_safe [m]. Every report of this package counts violations with this."""
-    return bool(info["joint_limit_violation"] or info["velocity_limit_violation"] or info["min_obstacle_distance"] < d_safe)
-
-
-def _policy_links(policy_name: str, env) -> int:
-    n = env.scenario.num_arms
-    if policy_name == "qp_central":
-        return n * (n - 1) // 2
-    if policy_name in ("zero", "random"):
-        return 0
-    return env.topology.num_links
-
-
-def run_episode(job: Job) -> EpisodeResult:
-    """Roll out one episode and measure it; an exception becomes a failed result."""
-    import coop_marl
-    from coop_marl import policies
-
-    result = EpisodeResult(job)
-    env = None
-    try:
-        overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
-        env = coop_marl.parallel_env(job.scenario, **overrides)
-        kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
-        if job.policy == "random":
-            kwargs["seed"] = job.seed
-        policy = policies.make(job.policy, env, **kwargs)
-        obs, infos = env.reset(seed=job.seed)
-        policy.reset(job.seed)
-        d_safe = env.scenario.gains.d_safe
-        team_return, control_time, agent_steps = 0.0, 0.0, 0
-        errors, mus, min_dist, violations, elastic, failed = [], [], math.inf, 0, 0, 0
-        last = dict(infos)
-        while env.agents:
-            t0 = time.perf_counter()
-            actions = policy(obs)
-            control_time += time.perf_counter() - t0
-            agent_steps += len(actions)
-            obs, rewards, _, _, infos = env.step(actions)
-            team_return += float(np.mean(list(rewards.values())))
-            e = [i["tracking_error"] for i in infos.values()]
-            errors.append(float(np.mean(e)))
-            mus.append(float(np.mean([i["manipulability"] for i in infos.values()])))
-            for i in infos.values():
-                min_dist = min(min_dist, i["min_obstacle_distance"])
-                violations += is_violation(i, d_safe)
-                elastic += i.get("qp_status") == "elastic"
-                failed += i.get("qp_status") == "failed"
-            last.update(infos)
-        active = [a for a, on in zip(env.possible_agents, env.schedule.active) if on]
-        is_qp = policy.name.startswith("qp") or job.policy.startswith("residual")
-        n = max(agent_steps, 1)
-        result.metrics = {
-            "team_return": team_return,
-            "final_error_mm": 1e3 * float(np.mean([last[a]["tracking_error"] for a in active])),
-            "mean_error_mm": 1e3 * float(np.mean(errors)),
-            "mean_mu": float(np.mean(mus)),
-            "min_distance_mm": 1e3 * min_dist,
-            "violations": float(violations),
-            "links": float(_policy_links(job.policy, env)),
-            "controller_us": 1e6 * control_time / n,
-            "elastic_rate": elastic / n if is_qp else math.nan,
-            "failed_rate": failed / n if is_qp else math.nan,
-        }
-        result.error_curve, result.mu_curve, result.dt = errors, mus, env.scenario.dt
-    except Exception as e:  # one failing policy must not stop the leaderboard
-        result.failed = f"{type(e).__name__}: {e}"
-        result.metrics = {}
-        traceback.print_exc(file=sys.stderr)
-    finally:
-        if env is not None:
-            env.close()
-    return result
 
 
 def _ci95(values: list[float]) -> tuple[float, float]:
@@ -175,8 +81,6 @@ def _git_revision() -> str | None:
 
 
 def _scenario_hash(name: str) -> str:
-    from coop_marl.scenario import load_scenario
-
     source = load_scenario(name).source
     return hashlib.sha256(Path(source).read_bytes()).hexdigest()[:16] if source else ""
 
@@ -194,8 +98,6 @@ def run_leaderboard(
     address: str | None = None,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``."""
-    import coop_marl
-
     specs = []
     for p in policies:
         name, _, ckpt = p.partition("=")
@@ -210,10 +112,10 @@ def run_leaderboard(
     results = _execute(work, jobs, progress, backend, address)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
-        "package_version": coop_marl.__version__,
+        "package_version": __version__,
         "git_revision": _git_revision(),
         "scenario_hashes": {s: _scenario_hash(s) for s in scenarios},
-        "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": __import__("os").cpu_count()},
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
         "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
     }
     _write_json_csv(results, meta, out)
@@ -227,8 +129,6 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
 
     bar = tqdm(total=len(work), desc="episodes", disable=not progress, file=sys.stderr)
     if backend == "ray":
-        from coop_marl.distributed import run_on_ray
-
         results = run_on_ray(work, address, on_done=lambda: bar.update())
     elif jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -329,17 +229,15 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
 
 def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths."""
-    import coop_marl
-
     if not items:
-        return coop_marl.list_scenarios("quick" if quick else "benchmark")
-    bundled = coop_marl.list_scenarios()
+        return list_scenarios("quick" if quick else "benchmark")
+    bundled = list_scenarios()
     out = []
     for item in items:
         if item in bundled or Path(item).is_file() or "-v" in item:
             out.append(item)
         else:
-            tagged = coop_marl.list_scenarios(item)
+            tagged = list_scenarios(item)
             if not tagged:
                 raise SystemExit(f"--scenarios: {item!r} is neither a scenario, a file nor a tag; scenarios are {bundled}")
             out += tagged

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _kernels
-from .errors import RobotError
+from ..errors import RobotError
+from . import kernels
 
 __all__ = [
     "Chain",
@@ -116,7 +116,7 @@ class Chain:
     @classmethod
     def from_urdf(
         cls, path: str | Path, tool_link: str, tool_offset=(0.0, 0.0, 0.0)
-    ) -> "Chain":
+    ) -> Chain:
         """Parse the chain from the URDF root to ``tool_link``, plus a tool offset [m] in that link."""
         root = ET.parse(path).getroot()
         by_child = {}
@@ -308,13 +308,13 @@ def compute_state(chain: Chain, bases: np.ndarray, q: np.ndarray, dq: np.ndarray
     Uses the compiled kernel of :mod:`coop_marl._kernels` when numba is available, else
     :func:`compute_state_numpy`; both give the same numbers (tested to 1e-12).
     """
-    if not _kernels.AVAILABLE:
+    if not kernels.AVAILABLE:
         return compute_state_numpy(chain, bases, q, dq)
     n, m = q.shape
     origins, axes = np.empty((n, m, 3)), np.empty((n, m, 3))
     ee, J = np.empty((n, 3)), np.empty((n, 3, m))
     mu, grad = np.empty(n), np.empty((n, m))
-    _kernels.state_kernel(
+    kernels.state_kernel(
         chain.offsets, chain.local_axes, chain.tool, np.ascontiguousarray(bases, dtype=float),
         np.ascontiguousarray(q, dtype=float), origins, axes, ee, J, mu, grad,
     )

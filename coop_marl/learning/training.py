@@ -1,6 +1,6 @@
 """Environment factories and checkpoint handling for learned policies (the ``rl`` extra).
 
-A learned policy acts through :class:`~coop_marl.wrappers.ResidualAdapter`: residual PPO on
+A learned policy acts through :class:`~coop_marl.learning.wrappers.ResidualAdapter`: residual PPO on
 the QP (``base="qp"``, u = Π(u_qp + α·a⊙θ̇_max)) or PPO from scratch (``base="zero"``, α = 1,
 u = Π(a⊙θ̇_max)); training and evaluation apply the same projection.
 """
@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import CoopMarlError
+from ..env import parallel_env
+from ..errors import CoopMarlError, PolicyError
 from .wrappers import ResidualAdapter, ResidualWrapper, black_death
 
 __all__ = ["LearnedPolicy", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
@@ -23,12 +24,10 @@ MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
 
 def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, **overrides: Any):
     """The wrapped ParallelEnv a learned policy trains on."""
-    import coop_marl
-
     if mode not in MODES:
         raise CoopMarlError(f"mode {mode!r}; expected one of {sorted(MODES)}")
     base, fixed_scale = MODES[mode]
-    return ResidualWrapper(coop_marl.parallel_env(scenario, **overrides), base=base, scale=fixed_scale or scale)
+    return ResidualWrapper(parallel_env(scenario, **overrides), base=base, scale=fixed_scale or scale)
 
 
 def make_vec_env(scenario: str = "ring4", mode: str = "residual", num_envs: int = 1, num_cpus: int = 0,
@@ -108,8 +107,6 @@ class LearnedPolicy(_ResidualPolicy):
     def __init__(self, env, path: str | Path, expect_mode: str | None = None):
         from stable_baselines3 import PPO
 
-        from .policies import PolicyError
-
         self.env = env
         self.name = "learned"
         model_path, self.config = load_config(path)
@@ -152,8 +149,6 @@ class RLlibPolicy(_ResidualPolicy):
     def __init__(self, env, path: str | Path):
         import torch
         from ray.rllib.core.rl_module.rl_module import RLModule
-
-        from .policies import PolicyError
 
         run = Path(path)
         cfg_file = run / "coop_marl.json"

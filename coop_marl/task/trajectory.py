@@ -1,6 +1,6 @@
 """The cooperative task: base layout, formation offsets, reference trajectory r_d(t), obstacle paths.
 
-Pure functions of a :class:`~coop_marl.scenario.Scenario`; world frame, [m], [s].
+Pure functions of a scenario's specs (a :class:`~coop_marl.task.scenario.Scenario`); world frame, [m], [s].
 """
 
 from __future__ import annotations
@@ -9,11 +9,12 @@ import math
 
 import numpy as np
 
-from .kinematics import pose_matrix
-from .robots import RobotSpec
-from .scenario import ObstacleSpec, ReferenceSpec, Scenario
+from ..sim.kinematics import pose_matrix
+from ..sim.paths import along_path
+from ..sim.robots import RobotSpec
+from ..specs import ReferenceSpec
 
-__all__ = ["Reference", "base_transforms", "formation_offsets", "obstacle_motion"]
+__all__ = ["Reference", "base_transforms", "formation_offsets"]
 
 
 def _grid_rows(n: int, rows: int | None) -> int:
@@ -22,7 +23,7 @@ def _grid_rows(n: int, rows: int | None) -> int:
     return max(r for r in range(1, math.isqrt(n) + 1) if n % r == 0)
 
 
-def base_transforms(scenario: Scenario, robot: RobotSpec) -> np.ndarray:
+def base_transforms(scenario, robot: RobotSpec) -> np.ndarray:
     """(N, 4, 4) root-link poses of the arms, layout centred on the origin.
 
     Each arm is yawed so that its tool at ``home`` points along the layout's forward
@@ -51,7 +52,7 @@ def base_transforms(scenario: Scenario, robot: RobotSpec) -> np.ndarray:
     return np.stack([pose_matrix((x, y, zz), (0.0, 0.0, w)) for (x, y), zz, w in zip(xy, z, yaw)])
 
 
-def formation_offsets(scenario: Scenario, robot: RobotSpec, bases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def formation_offsets(scenario, robot: RobotSpec, bases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Formation offsets r_i^rp (N, 3) and the formation centroid (3,) [m].
 
     For ``facing``, arm i's target is ``reach`` in front of its base; offsets are the targets
@@ -101,35 +102,4 @@ class Reference:
             p = self.center + s.radius * np.array([np.sin(w * t), 0.5 * np.sin(2 * w * t), 0.0])
             v = s.radius * w * np.array([np.cos(w * t), np.cos(2 * w * t), 0.0])
             return p, v
-        return _along_path(self._points, self._cum, s.speed * t, s.speed, s.loop)
-
-
-def _along_path(points, cum, distance, speed, loop) -> tuple[np.ndarray, np.ndarray]:
-    total = cum[-1]
-    if total <= 0:
-        return points[0].copy(), np.zeros(3)
-    if loop:
-        distance = distance % total
-    elif distance >= total:
-        return points[-1].copy(), np.zeros(3)
-    k = int(np.searchsorted(cum, distance, side="right") - 1)
-    k = min(k, len(points) - 2)
-    direction = (points[k + 1] - points[k]) / (cum[k + 1] - cum[k])
-    return points[k] + direction * (distance - cum[k]), direction * speed
-
-
-def obstacle_motion(spec: ObstacleSpec, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre position [m] and velocity [m/s] of an obstacle at time ``t`` [s]."""
-    c = np.asarray(spec.position, dtype=float)
-    if spec.motion == "static":
-        return c, np.zeros(3)
-    if spec.motion == "circle":
-        w = 2 * np.pi / spec.period
-        return (
-            c + spec.radius * np.array([np.cos(w * t), np.sin(w * t), 0.0]),
-            spec.radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]),
-        )
-    pts = np.asarray(spec.points, dtype=float)
-    pts = np.vstack([pts, pts[:1]])
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    return _along_path(pts, cum, spec.speed * t, spec.speed, True)
+        return along_path(self._points, self._cum, s.speed * t, s.speed, s.loop)

@@ -13,14 +13,14 @@ from typing import Literal
 import numpy as np
 import pybullet
 import pybullet_data
-from scipy.spatial import cKDTree
 from pybullet_utils.bullet_client import BulletClient
+from scipy.spatial import cKDTree
 
-from . import _kernels
-from .errors import WorldError
+from ..errors import WorldError
+from ..specs import DynamicsSpec, ObstacleSpec
+from . import kernels
+from .paths import obstacle_motion
 from .robots import RobotSpec
-from .scenario import DynamicsSpec, ObstacleSpec
-from .task import obstacle_motion
 
 __all__ = ["Proximity", "World"]
 
@@ -350,11 +350,11 @@ class World:
         pad = self.robot.link_radius
         olo = self.obstacle_position - self._obstacle_extent
         ohi = self.obstacle_position + self._obstacle_extent
-        if _kernels.AVAILABLE:
+        if kernels.AVAILABLE:
             n, k = self.num_arms, len(self.obstacle_ids)
             arm_pairs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
             obs_pairs = np.empty((n * k, 2), dtype=np.int64)
-            na, no = _kernels.prune_kernel(self._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
+            na, no = kernels.prune_kernel(self._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
                                            pad, olo, ohi, influence, arm_pairs, obs_pairs)
             return arm_pairs[:na].tolist(), obs_pairs[:no].tolist()
         pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)

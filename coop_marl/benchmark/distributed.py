@@ -3,13 +3,15 @@
     coop-marl leaderboard --backend ray                      # a local Ray runtime
     coop-marl leaderboard --backend ray --address auto       # the cluster this machine joined
 
-Each (policy, scenario, seed) episode is one task running :func:`coop_marl.leaderboard.run_episode`,
+Each (policy, scenario, seed) episode is one task running :func:`coop_marl.benchmark.rollout.run_episode`,
 so the numbers are those of the local backend for the same seeds.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+
+from .rollout import run_episode
 
 
 def run_on_ray(work: list, address: str | None = None, on_done: Callable[[], None] | None = None) -> list:
@@ -18,8 +20,6 @@ def run_on_ray(work: list, address: str | None = None, on_done: Callable[[], Non
         import ray
     except ImportError:
         raise SystemExit("--backend ray needs Ray: pip install 'coop-marl[ray]'") from None
-    from coop_marl.leaderboard import run_episode
-
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 
-from .errors import RobotError
+from ..errors import RobotError
 from .kinematics import Chain, forward
 
 __all__ = ["ROBOTS", "RobotSpec", "get_robot"]

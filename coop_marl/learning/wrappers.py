@@ -17,9 +17,10 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from .errors import ActionError
-from .projection import Projection, ProjectionResult
-from .solver import DEFAULT_SOLVER
+from ..control.policy import make_base
+from ..control.projection import Projection, ProjectionResult
+from ..control.solver import DEFAULT_SOLVER
+from ..errors import ActionError
 
 __all__ = ["ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
 
@@ -94,13 +95,11 @@ class ResidualAdapter:
     """
 
     def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, **base_kwargs):
-        from .policies import make
-
         if not 0.0 < scale <= 2.0:
             raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
         self.env, self.scale = env, float(scale)
         raw = env.unwrapped
-        self.base = make(base, env, **({"solver": solver} if solver else {}), **base_kwargs)
+        self.base = make_base(base, env, **({"solver": solver} if solver else {}), **base_kwargs)
         self.projection = Projection(raw.scenario.gains, solver or DEFAULT_SOLVER)
         self.vmax = raw.robot.velocity_array
         m = raw.robot.dof

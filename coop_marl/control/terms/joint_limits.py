@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import numba
+from ...sim.kernels import numba
 from .base import Box
 
 

@@ -1,0 +1,2 @@
+"""Benchmarking: episode rollouts and their metrics, the leaderboard, the speed bench, rendering,
+and the Ray backend for episodes."""

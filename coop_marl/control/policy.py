@@ -1,0 +1,138 @@
+"""The hand-written policies: the patent's distributed QP (and its variants), zero and random.
+
+A policy is bound to one env and maps observations to actions (dicts keyed by agent). It may
+read ``env.unwrapped.local_view(agent)`` for each agent it acts for, one agent at a time: the
+distributed QP of each arm sees only that arm's local view. :mod:`coop_marl.policies` holds the
+registry that names them beside the learned ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..errors import PolicyError
+from ..specs import GainSpec, check_gains
+from .controller import DistributedQP, QPReport
+from .solver import DEFAULT_SOLVER
+
+__all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make_base"]
+
+
+class Policy:
+    """Base class: bound to one env, maps observations to actions for ``env.agents``."""
+
+    name = "policy"
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget per-episode state (called by rollouts after ``env.reset``)."""
+
+
+class ZeroPolicy(Policy):
+    """Every arm holds still."""
+
+    name = "zero"
+
+    def __call__(self, observations):
+        m = self.env.unwrapped.robot.dof
+        return {a: np.zeros(m) for a in self.env.agents}
+
+
+class RandomPolicy(Policy):
+    """Uniform joint velocities inside each arm's velocity box, seeded."""
+
+    name = "random"
+
+    def __init__(self, env, seed: int = 0):
+        super().__init__(env)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def __call__(self, observations):
+        out = {}
+        for a in self.env.agents:
+            box = self.env.action_space(a)
+            out[a] = self.rng.uniform(box.low, box.high).astype(float)
+        return out
+
+
+class QPPolicy(Policy):
+    """The patent's distributed QP (SPEC §2) for every arm, each from its own local view.
+
+    Args:
+        env: the env (or a wrapper of it).
+        c1: manipulability weight (None: the scenario's).
+        solver: QP backend (None: the default, :data:`coop_marl.solver.DEFAULT_SOLVER`).
+        centralised: use the all-to-all view (every arm hears every arm and the reference).
+        feedforward: add ρ_i ṙ_d for informed arms (None: the scenario's setting).
+        **gains: any other :class:`~coop_marl.scenario.GainSpec` field (c0, kappa1, …).
+
+    Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
+    """
+
+    name = "qp"
+
+    def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
+                 feedforward: bool | None = None, warm_start: bool | None = None, **gains: Any):
+        super().__init__(env)
+        base = env.unwrapped
+        valid = {f.name for f in dataclasses.fields(GainSpec)}
+        unknown = sorted(set(gains) - valid)
+        if unknown:
+            raise PolicyError(f"unknown QP gains {unknown}; valid ones are {sorted(valid)}")
+        if c1 is not None:
+            gains["c1"] = c1
+        self.gains = dataclasses.replace(base.scenario.gains, **gains)
+        check_gains(self.gains, base.scenario.dt)
+        self.centralised = centralised
+        ff = base.scenario.reference.feedforward if feedforward is None else feedforward
+        self.controllers = {
+            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start) for a in base.possible_agents
+        }
+        self.last_reports: dict[str, QPReport] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        for c in self.controllers.values():
+            c.reset()
+
+    def __call__(self, observations):
+        base = self.env.unwrapped
+        actions = {}
+        for a in self.env.agents:
+            u, report = self.controllers[a].command(base.local_view(a, centralised=self.centralised))
+            actions[a] = u
+            self.last_reports[a] = report
+            base.annotate(a, report.info())
+        return actions
+
+
+#: The hand-written policies by registry name (also the bases a residual policy can act on).
+BASE_POLICIES = {
+    "qp": QPPolicy,
+    "qp_minnorm": lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}),
+    "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
+    "zero": ZeroPolicy,
+    "random": RandomPolicy,
+}
+
+
+def make_base(name: str, env, **kwargs: Any) -> Policy:
+    """The hand-written policy ``name`` bound to ``env``."""
+    try:
+        factory = BASE_POLICIES[name]
+    except KeyError:
+        raise PolicyError(f"unknown base policy {name!r}; expected one of {sorted(BASE_POLICIES)}") from None
+    policy = factory(env, **kwargs)
+    policy.name = name
+    return policy

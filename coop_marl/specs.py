@@ -1,0 +1,256 @@
+"""The scenario's parts as typed records: frozen dataclasses with units in their docstrings.
+
+Pure data at the bottom of the package (every layer reads them); :mod:`coop_marl.task.scenario`
+assembles them into a validated :class:`~coop_marl.task.scenario.Scenario`. :func:`check_gains`
+is here because controllers check gains that a caller overrides, not only scenario files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from .errors import ScenarioError
+
+__all__ = [
+    "CameraSpec",
+    "DynamicsSpec",
+    "EventSpec",
+    "FormationSpec",
+    "GainSpec",
+    "InitSpec",
+    "LayoutSpec",
+    "ObstacleSpec",
+    "ReferenceSpec",
+    "RewardSpec",
+    "TopologySpec",
+    "check_gains",
+]
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class LayoutSpec:
+    """Where the arm bases stand. The layout is centred on the world origin.
+
+    ``circle``: on a circle of ``radius`` [m], every arm facing the centre. ``line``: along x
+    every ``spacing`` [m], facing +y. ``grid``: ``rows`` × (N / rows) every ``spacing`` [m],
+    facing +y. ``explicit``: ``poses`` = one ``[x, y, z, yaw]`` [m, rad] per arm, where yaw
+    turns the arm's forward direction (the tool's direction at ``home``) away from +x.
+    """
+
+    kind: Literal["circle", "line", "grid", "explicit"] = "circle"
+    radius: float = 1.0
+    spacing: float = 1.5
+    rows: int | None = None
+    poses: tuple[tuple[float, ...], ...] = ()
+
+
+@dataclass(frozen=True)
+class TopologySpec:
+    """The communication graph; see :func:`coop_marl.topology.build_graph`."""
+
+    kind: Literal["ring", "line", "star", "complete", "grid", "random", "edges"] = "ring"
+    edges: tuple[tuple[int, int], ...] = ()
+    p: float = 0.3
+    seed: int = 0
+    hub: int = 0
+    rows: int | None = None
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Offsets r_i^rp of each end effector from the reference point [m].
+
+    ``facing``: arm i's tool target is ``reach`` [m] in front of its base (default: the tool's
+    horizontal reach at ``home``); offsets are those targets minus their centroid (z = 0).
+    ``explicit``: ``offsets`` lists one ``[x, y, z]`` per arm.
+    """
+
+    kind: Literal["facing", "explicit"] = "facing"
+    reach: float | None = None
+    offsets: tuple[Vec3, ...] = ()
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """The desired trajectory r_d(t) of the reference point, world frame [m], [s].
+
+    ``center`` defaults to the formation centroid at ``height``. ``circle``: radius [m],
+    ``period`` [s], in the horizontal plane. ``figure8``: a lemniscate of half-width
+    ``radius`` and ``period``. ``waypoints``: ``points`` visited at ``speed`` [m/s], looped
+    when ``loop``. ``feedforward`` adds ρ_i ṙ_d to eq. (1) for informed arms (beyond the patent).
+    """
+
+    kind: Literal["static", "circle", "figure8", "waypoints"] = "circle"
+    center: Vec3 | None = None
+    height: float = 0.6
+    radius: float = 0.1
+    period: float = 30.0
+    points: tuple[Vec3, ...] = ()
+    speed: float = 0.05
+    loop: bool = True
+    feedforward: bool = False
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A sphere (``size`` = (radius,)) or box (``size`` = half extents [m]).
+
+    ``motion``: ``static`` at ``position``; ``circle`` about ``position`` with ``radius`` [m]
+    and ``period`` [s] in the horizontal plane; ``path`` through ``points`` at ``speed``
+    [m/s], back to the first point, forever.
+    """
+
+    shape: Literal["sphere", "box"] = "sphere"
+    size: tuple[float, ...] = (0.05,)
+    position: Vec3 = (0.0, 0.0, 0.5)
+    motion: Literal["static", "circle", "path"] = "static"
+    radius: float = 0.1
+    period: float = 10.0
+    points: tuple[Vec3, ...] = ()
+    speed: float = 0.1
+    color: tuple[float, float, float, float] = (0.8, 0.2, 0.2, 1.0)
+
+
+@dataclass(frozen=True)
+class EventSpec:
+    """A scheduled fault or change, at ``step`` (int) or ``time`` [s] (one of the two).
+
+    ``leave``: ``arm`` leaves — its agent terminates, the arm freezes and its links vanish.
+    ``join``: ``arm`` enters with its links; an arm whose first event is a join is absent from
+    the start (PettingZoo agents cannot come back once done, so an arm that left stays out).
+    ``link_down`` / ``link_up``: the link ``edge`` = [i, j] of the topology drops or returns.
+    ``informed``: the informed set becomes ``informed``.
+    ``noise``: Gaussian noise of ``sigma`` [m] on every δ_j sent to neighbours (0 turns it off).
+    ``delay``: neighbours receive δ_j from ``delay`` steps ago (0 turns it off).
+    """
+
+    kind: Literal["leave", "join", "link_down", "link_up", "informed", "noise", "delay"] = "leave"
+    step: int | None = None
+    time: float | None = None
+    arm: int | None = None
+    edge: tuple[int, int] | None = None
+    informed: tuple[int, ...] = ()
+    sigma: float = 0.0
+    delay: int = 0
+
+    def at_step(self, dt: float) -> int:
+        """The step [1, 2, …] after which the event fires."""
+        return self.step if self.step is not None else max(1, int(round(self.time / dt)))
+
+    def describe(self) -> str:
+        if self.kind in ("leave", "join"):
+            return f"arm_{self.arm} {self.kind}s"
+        if self.kind in ("link_down", "link_up"):
+            return f"link {list(self.edge)} {'drops' if self.kind == 'link_down' else 'returns'}"
+        if self.kind == "informed":
+            return f"informed set becomes {list(self.informed)}"
+        if self.kind == "noise":
+            return f"message noise σ = {self.sigma} m"
+        return f"message delay = {self.delay} steps"
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    """Controller gains of SPEC §2 (used by the QP policy and the observations).
+
+    c0 [1/s] consensus rate; c1 manipulability weight; ``manipulability`` objective variant;
+    kappa1 [1/s] and epsilon [rad] joint-limit damper; kappa2 [1/s], d_safe [m] and
+    d_influence [m] obstacle damper; slack_weight λ of the elastic equality.
+    """
+
+    c0: float = 5.0
+    c1: float = 5.0
+    manipulability: Literal["yoshikawa", "log"] = "yoshikawa"
+    kappa1: float = 4.0
+    epsilon: float = 0.1
+    kappa2: float = 2.0
+    d_safe: float = 0.05
+    d_influence: float = 0.3
+    slack_weight: float = 1.0e4
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    """Per-agent reward weights; ``mode="team"`` gives every agent the team mean."""
+
+    mode: Literal["individual", "team"] = "individual"
+    w_error: float = 1.0
+    w_manipulability: float = 0.1
+    w_effort: float = 0.01
+    w_limit: float = 1.0
+    w_intrusion: float = 1.0
+    w_collision: float = 10.0
+
+
+@dataclass(frozen=True)
+class DynamicsSpec:
+    """Dynamic-mode physics: sub-steps per env step, gravity [m/s²], and model mismatch.
+
+    ``actuator_lag`` [s] first-order time constant of the velocity motors; ``joint_friction``
+    joint damping [N·m·s/rad]; ``payload`` [kg] added to the tool link; ``sensor_noise`` [rad]
+    standard deviation on measured joint angles (and /dt on velocities).
+    """
+
+    substeps: int = 2
+    gravity: float = -9.81
+    actuator_lag: float = 0.0
+    joint_friction: float = 0.0
+    payload: float = 0.0
+    sensor_noise: float = 0.0
+
+
+@dataclass(frozen=True)
+class InitSpec:
+    """Initial joint angles: ``home`` plus uniform noise of ±``q_noise`` [rad] from the seed."""
+
+    q_noise: float = 0.2
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """``rgb_array`` camera: image size [px], look-at ``target`` [m], distance [m], yaw/pitch [deg]."""
+
+    width: int = 320
+    height: int = 240
+    target: Vec3 | None = None
+    distance: float | None = None
+    yaw: float = 30.0
+    pitch: float = -35.0
+
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ScenarioError(message)
+
+
+def check_gains(g: GainSpec, dt: float) -> None:
+    """Raise ScenarioError unless the controller gains are usable at control period dt [s]."""
+    for key in ("c0", "kappa1", "kappa2", "epsilon", "d_influence", "slack_weight"):
+        _require(getattr(g, key) > 0, f"gains.{key} = {getattr(g, key)} must be > 0")
+    _require(g.c1 >= 0, f"gains.c1 = {g.c1} must be >= 0 (0 gives the minimum-norm controller)")
+    _require(g.d_safe >= 0, f"gains.d_safe = {g.d_safe} must be >= 0 [m]")
+    _require(
+        g.d_influence > g.d_safe,
+        f"gains.d_influence = {g.d_influence} must exceed d_safe = {g.d_safe} [m]",
+    )
+    _require(
+        g.c0 * dt < 1.0,
+        f"c0·dt = {g.c0}·{dt} = {g.c0 * dt:g} must be < 1 for a stable discrete consensus "
+        "step; lower c0 or dt",
+    )
+    _require(
+        g.kappa1 * dt < 1.0,
+        f"kappa1·dt = {g.kappa1 * dt:g} must be < 1 so the joint-limit damper cannot overshoot; "
+        "lower kappa1 or dt",
+    )
+    _require(
+        g.kappa2 * dt < 1.0,
+        f"kappa2·dt = {g.kappa2 * dt:g} must be < 1 so the obstacle damper cannot overshoot; "
+        "lower kappa2 or dt",
+    )
+
+

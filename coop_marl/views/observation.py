@@ -1,0 +1,110 @@
+"""The flat per-agent observation (SPEC §3): its named layout and its assembly from a step's
+:class:`~coop_marl.views.records.Snapshot`, for every arm at once.
+
+The compiled kernel (:func:`coop_marl.sim.kernels.obs_kernel`) fills the rows when numba is
+there; :func:`assemble_numpy` is its reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim import kernels
+from .records import NeighbourTables, Snapshot
+
+__all__ = ["assemble", "assemble_numpy", "consensus_error", "kernel_offsets", "layout", "nearest_obstacle", "template"]
+
+# Fields the kernel fills, in the order of its offsets argument.
+_KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
+                  "reference_error", "reference_velocity", "neighbor_delta")
+
+
+def layout(dof: int, slots: int) -> dict[str, slice]:
+    """Name → slice of the flat observation for an arm of ``dof`` joints and ``slots``
+    neighbour slots."""
+    sizes = [
+        ("q", dof), ("dq", dof), ("lower_margin", dof), ("upper_margin", dof), ("manipulability", 1),
+        ("consensus_error", 3), ("rho", 1), ("reference_error", 3), ("reference_velocity", 3),
+        ("neighbor_mask", slots), ("neighbor_delta", 3 * slots), ("obstacle_distance", 1),
+        ("obstacle_direction", 3),
+    ]
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def template(lay: dict[str, slice], tables: NeighbourTables, d_influence: float) -> np.ndarray:
+    """(N, dim) observations with the columns that stay constant while the communication state
+    does: ρ, the neighbour mask, and the "no obstacle" distance."""
+    n, dim = len(tables.rho), max(s.stop for s in lay.values())
+    t = np.zeros((n, dim), dtype=np.float32)
+    t[:, lay["rho"]] = tables.rho[:, None]
+    t[:, lay["neighbor_mask"]] = tables.slot_mask
+    t[:, lay["obstacle_distance"]] = d_influence
+    return t
+
+
+def consensus_error(snap: Snapshot, tables: NeighbourTables) -> np.ndarray:
+    """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
+    own, heard = snap.measured_delta, snap.received
+    # A_ii δ_i is the arm's own current δ; the other terms are messages.
+    total = tables.A_off @ heard + own + tables.rho_col * snap.reference
+    return total * tables.inv_weight - own
+
+
+def kernel_offsets(lay: dict[str, slice]) -> np.ndarray:
+    """Where the compiled kernel writes each of its fields (computed once per layout)."""
+    return np.array([lay[k].start for k in _KERNEL_FIELDS], dtype=np.int64)
+
+
+def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap: Snapshot,
+             tables: NeighbourTables, lower: np.ndarray, upper: np.ndarray, d_influence: float) -> np.ndarray:
+    """(N, dim) float32 observations of every arm for this step (``offsets``: :func:`kernel_offsets`)."""
+    out = tmpl.copy()  # rho and neighbour mask are already in place
+    if kernels.AVAILABLE:
+        meas = snap.measured
+        kernels.obs_kernel(
+            out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta,
+            snap.received, tables.A_off, tables.inv_weight[:, 0], tables.rho_col[:, 0], snap.reference,
+            snap.reference_velocity, tables.slots, tables.slot_mask,
+        )
+    else:
+        assemble_numpy(out, lay, snap, tables, lower, upper)
+    if len(snap.proximity):
+        dist, direction = nearest_obstacle(snap, d_influence)
+        out[:, lay["obstacle_distance"]] = dist[:, None]
+        out[:, lay["obstacle_direction"]] = direction
+    return out
+
+
+def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables,
+                   lower: np.ndarray, upper: np.ndarray) -> None:
+    """The numpy reference of the compiled observation kernel (fills ``out`` in place)."""
+    n, meas = len(out), snap.measured
+    out[:, lay["q"]] = meas.q
+    out[:, lay["dq"]] = meas.dq
+    out[:, lay["lower_margin"]] = meas.q - lower
+    out[:, lay["upper_margin"]] = upper - meas.q
+    out[:, lay["manipulability"]] = meas.manipulability[:, None]
+    out[:, lay["consensus_error"]] = consensus_error(snap, tables)
+    out[:, lay["reference_error"]] = tables.rho_col * (snap.reference - snap.measured_delta)
+    out[:, lay["reference_velocity"]] = tables.rho_col * snap.reference_velocity
+    rel = snap.received[tables.slots] - snap.measured_delta[:, None]
+    out[:, lay["neighbor_delta"]] = (rel * tables.slot_mask[..., None]).reshape(n, -1)
+
+
+def nearest_obstacle(snap: Snapshot, d_influence: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest-obstacle distance (capped at d_influence [m]) and unit direction per arm."""
+    n = len(snap.delta)
+    dist = np.full(n, d_influence)
+    direction = np.zeros((n, 3))
+    prox = snap.proximity
+    if len(prox):
+        order = np.lexsort((prox.distance, prox.arm))
+        first = order[np.r_[True, prox.arm[order][1:] != prox.arm[order][:-1]]]
+        arms = prox.arm[first]
+        dist[arms] = np.minimum(prox.distance[first], dist[arms])
+        direction[arms] = prox.normal[first]
+    return dist, direction

@@ -1,0 +1,138 @@
+"""The records an arm's knowledge and the env's state travel in (world frame, SI units).
+
+:class:`LocalView` is what one arm may know at one step, :class:`ObstaclePoint` one pair of
+its local sensing; :class:`Snapshot` is everything the env computes once per step;
+:class:`NeighbourTables` the communication state that events change; :class:`EnvState` a
+saved episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..sim.kinematics import KinematicState
+from ..sim.world import Proximity
+from ..specs import GainSpec
+
+__all__ = ["EnvState", "LocalView", "NeighbourTables", "ObstaclePoint", "Snapshot"]
+
+
+@dataclass(frozen=True, eq=False)
+class ObstaclePoint:
+    """One closest-point pair between a link of this arm and something else (world frame).
+
+    ``distance`` [m]; ``normal`` unit vector from the other body to the arm point; ``jacobian``
+    (3×m) of the arm point; ``velocity`` [m/s] of the other body's point; ``other`` its name.
+    """
+
+    distance: float
+    normal: np.ndarray
+    jacobian: np.ndarray
+    velocity: np.ndarray
+    point: np.ndarray
+    other: str
+
+
+@dataclass(frozen=True, eq=False)
+class LocalView:
+    """What arm i may know: its own state, its neighbours' messages, its local sensing.
+
+    World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
+    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour. The arrays
+    are read-only views of the step's state: copy them before changing them.
+    """
+
+    agent: str
+    q: np.ndarray
+    dq: np.ndarray
+    ee_position: np.ndarray
+    offset: np.ndarray
+    delta: np.ndarray
+    jacobian: np.ndarray
+    manipulability: float
+    manipulability_gradient: np.ndarray
+    neighbor_deltas: Mapping[str, np.ndarray]
+    rho: int
+    reference: np.ndarray | None
+    reference_velocity: np.ndarray | None
+    joint_limits: tuple[np.ndarray, np.ndarray]
+    velocity_limits: np.ndarray
+    obstacle_points: tuple[ObstaclePoint, ...]
+    dt: float
+    gains: GainSpec
+    feedforward: bool
+
+
+@dataclass(frozen=True, eq=False)
+class EnvState:
+    """A saved episode state (see :meth:`CoopArmsEnv.save_state`)."""
+
+    bullet: int
+    q: np.ndarray
+    dq: np.ndarray
+    command: np.ndarray
+    t: float
+    steps: int
+    agents: tuple[str, ...]
+    schedule: tuple
+    sent: tuple
+    rng: dict
+    snapshot: Snapshot
+    fired: tuple
+    annotations: dict
+
+
+@dataclass(slots=True, eq=False)
+class Snapshot:
+    """Everything computed once per step (true state and what the agents measure)."""
+
+    t: float
+    true: KinematicState
+    measured: KinematicState
+    delta: np.ndarray  # (N, 3) true δ_i = r_i − r_i^rp
+    measured_delta: np.ndarray  # (N, 3) δ_i from measured joint angles (what is sent)
+    received: np.ndarray  # (N, 3) δ_j as neighbours receive it (delay and noise applied)
+    reference: np.ndarray  # (3,)
+    reference_velocity: np.ndarray  # (3,)
+    tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
+    proximity: Proximity
+    min_distance: np.ndarray  # (N,)
+
+
+@dataclass(frozen=True, eq=False)
+class NeighbourTables:
+    """The communication state in force (events change it), in the forms the step needs.
+
+    ``A`` the weight matrix (N×N, A_ii = 1), ``rho`` the informed flags (N,), ``neighbors``
+    each arm's current neighbours; ``slots``/``slot_mask`` (N, D) neighbour j of each
+    observation slot and whether it is used; ``A_off`` = A − I, ``rho_col`` = ρ as a float
+    column and ``inv_weight`` = 1 / (Σ_j A_ij + ρ_i) as a column: the constants of eq. (1).
+    """
+
+    A: np.ndarray
+    rho: np.ndarray
+    neighbors: tuple[tuple[int, ...], ...]
+    slots: np.ndarray
+    slot_mask: np.ndarray
+    A_off: np.ndarray
+    rho_col: np.ndarray
+    inv_weight: np.ndarray
+
+    @classmethod
+    def build(cls, A: np.ndarray, rho: np.ndarray, num_slots: int) -> NeighbourTables:
+        n = len(A)
+        slots = np.zeros((n, num_slots), dtype=int)
+        mask = np.zeros((n, num_slots), dtype=bool)
+        neighbors = []
+        for i in range(n):
+            nb = tuple(int(j) for j in np.flatnonzero(A[i]) if j != i)
+            neighbors.append(nb)
+            slots[i, : len(nb)] = nb
+            mask[i, : len(nb)] = True
+        return cls(
+            A=A, rho=rho, neighbors=tuple(neighbors), slots=slots, slot_mask=mask, A_off=A - np.eye(n),
+            rho_col=rho[:, None].astype(float), inv_weight=1.0 / (A.sum(axis=1) + rho)[:, None],
+        )

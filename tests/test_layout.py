@@ -1,0 +1,90 @@
+"""The package's layers: no two modules import each other, directly or around a loop, at module
+level or inside functions; and the import paths from before the layered tree still work."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+import coop_marl
+
+PACKAGE = Path(coop_marl.__file__).resolve().parent
+
+
+def modules_of(root: Path) -> dict[str, Path]:
+    """Dotted module name → file, for every module of the package at ``root``."""
+    out = {}
+    for path in root.rglob("*.py"):
+        parts = path.relative_to(root.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def import_graph(modules: dict[str, Path]) -> nx.DiGraph:
+    """Edges module → module of the package for every import statement anywhere in a file."""
+    g = nx.DiGraph()
+    g.add_nodes_from(modules)
+    for name, path in modules.items():
+        is_pkg = path.name == "__init__.py"
+        here = name.split(".") if is_pkg else name.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = ".".join(here[: len(here) - node.level + 1] + ([node.module] if node.module else []))
+                else:
+                    base = node.module or ""
+                # `from pkg import sub` imports the submodule; `from mod import name`, the module.
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
+            for t in targets:
+                while t and t not in modules and "." in t:  # `import coop_marl.sim.world as w`
+                    t = t.rpartition(".")[0]
+                if t in modules and t != name:
+                    g.add_edge(name, t)
+    return g
+
+
+def test_the_import_graph_is_read_as_python_resolves_it(tmp_path):
+    """The parser the cycle test relies on: relative levels, submodules, plain imports."""
+    pkg = tmp_path / "coop_marl"
+    (pkg / "sub").mkdir(parents=True)
+    files = {
+        "__init__.py": "from .sub import leaf\n",
+        "top.py": "def f():\n    from . import other\n",
+        "other.py": "import coop_marl.sub.leaf as L\n",
+        "sub/__init__.py": "",
+        "sub/leaf.py": "from ..top import f\n",
+    }
+    for rel, text in files.items():
+        (pkg / rel).write_text(text)
+    g = import_graph(modules_of(pkg))
+    assert set(g.edges) == {
+        ("coop_marl", "coop_marl.sub.leaf"),
+        ("coop_marl.top", "coop_marl.other"),
+        ("coop_marl.other", "coop_marl.sub.leaf"),
+        ("coop_marl.sub.leaf", "coop_marl.top"),
+    }
+    assert [sorted(c) for c in nx.simple_cycles(g)] == [["coop_marl.other", "coop_marl.sub.leaf", "coop_marl.top"]]
+
+
+def test_no_import_cycles():
+    g = import_graph(modules_of(PACKAGE))
+    assert g.number_of_edges() > 40  # the parser sees the package's imports
+    cycles = [c for c in nx.simple_cycles(g)]
+    assert not cycles, "import cycles: " + "; ".join(" → ".join(c + [c[0]]) for c in cycles)
+
+
+@pytest.mark.parametrize("old, new", [
+    ("coop_marl.terms", "coop_marl.control.terms"),
+    ("coop_marl.training", "coop_marl.learning.training"),
+    ("coop_marl.wrappers", "coop_marl.learning.wrappers"),
+])
+def test_import_paths_of_the_flat_tree_still_work(old, new):
+    import importlib
+
+    assert importlib.import_module(old) is importlib.import_module(new)
