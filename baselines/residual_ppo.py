@@ -38,11 +38,15 @@ class Args:
     gamma: float = 0.98
     log_std_init: float = -1.0
     mode: str = "residual"  # "residual" (on the QP) or "scratch" (PPO from scratch, projected)
+    base: str = "qp"  # the residual's QP: "qp" (the patent's) or "qp_observer" (with the reference observer)
     progress: bool = True
 
     @property
     def run_name(self) -> str:
-        return f"{'residual_ppo' if self.mode == 'residual' else 'ppo'}_{Path(self.scenario).stem}_s{self.seed}"
+        if self.mode != "residual":
+            return f"ppo_{Path(self.scenario).stem}_s{self.seed}"
+        on = "" if self.base == "qp" else f"_{self.base}"
+        return f"residual_ppo{on}_{Path(self.scenario).stem}_s{self.seed}"
 
 
 def train(args: Args) -> Path:
@@ -55,7 +59,8 @@ def train(args: Args) -> Path:
     from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
 
     run = Path(args.out) / args.run_name
-    vec = make_vec_env(args.scenario, args.mode, args.num_envs, args.num_cpus, args.scale)
+    base = args.base if args.mode == "residual" else None
+    vec = make_vec_env(args.scenario, args.mode, args.num_envs, args.num_cpus, args.scale, base)
     model = PPO(
         "MlpPolicy", vec, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
         n_epochs=args.n_epochs, gamma=args.gamma, seed=args.seed, device=args.device, verbose=0,
@@ -70,7 +75,7 @@ def train(args: Args) -> Path:
     elapsed = time.perf_counter() - t0
     spaces = {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)}
     config = {
-        "algorithm": "ppo", "mode": args.mode, "scale": args.scale, "scenario": args.scenario,
+        "algorithm": "ppo", "mode": args.mode, "base": base or "zero", "scale": args.scale, "scenario": args.scenario,
         "spaces": spaces, "args": dataclasses.asdict(args), "agent_steps": int(model.num_timesteps),
         "train_seconds": elapsed, "agent_steps_per_second": model.num_timesteps / elapsed,
     }

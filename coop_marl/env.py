@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import copy
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
@@ -17,6 +17,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from .control import observer
 from .errors import ActionError, ScenarioError
 from .sim.kinematics import compute_state, point_jacobian
 from .sim.robots import get_robot
@@ -156,7 +157,7 @@ class CoopArmsEnv(ParallelEnv):
             q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
             self.world.reset(q0, 0.0)
             self._sent = []
-            self._snapshot = self._observe_world()
+            self._snapshot = self._observe_world("reset")
             if self._snapshot.min_distance.min() >= s.gains.d_safe:
                 break
         else:
@@ -191,7 +192,7 @@ class CoopArmsEnv(ParallelEnv):
             left = [f"arm_{ev.arm}" for ev in fired if ev.kind == "leave"]
             joined = [f"arm_{ev.arm}" for ev in fired if ev.kind == "join"]
         self._fired = tuple(ev.describe() for ev in fired)
-        self._snapshot = snap = self._observe_world()
+        self._snapshot = snap = self._observe_world("step")
         if s.physics == "kinematic":
             joint_violation = stopped.any(axis=1)
             u = self.world.dq
@@ -271,7 +272,9 @@ class CoopArmsEnv(ParallelEnv):
         return np.clip(u, -self._vmax, self._vmax), violation
 
     # --- once-per-step computation ------------------------------------------------------------
-    def _observe_world(self) -> Snapshot:
+    def _observe_world(self, estimate: Literal["reset", "step", "hold"]) -> Snapshot:
+        """This step's snapshot. ``estimate``: start the reference observer afresh, advance it
+        one period, or keep the current estimates (time did not advance)."""
         s, w = self.scenario, self.world
         q, dq = w.q, w.dq
         true = compute_state(self.robot.chain, self.bases, q, dq)
@@ -285,26 +288,51 @@ class CoopArmsEnv(ParallelEnv):
         prox = w.proximity(true.origins, true.ee, s.gains.d_influence)
         r_d, v_d = self.reference(self._t)
         delta = true.ee - self.offsets
+        measured_delta = measured.ee - self.offsets
+        est = self._estimate(estimate, measured_delta, r_d, v_d)
         for state in (true, measured):  # local views hand out slices of these
             for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
                 arr.flags.writeable = False
+        n = s.num_arms
+        received = self._messages(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1))
         err = delta - r_d
         return Snapshot(
             t=self._t,
             true=true,
             measured=measured,
             delta=delta,
-            measured_delta=measured.ee - self.offsets,
-            received=self._messages(measured.ee - self.offsets),
+            measured_delta=measured_delta,
+            received=np.ascontiguousarray(received[:, :3]),
             reference=r_d,
             reference_velocity=v_d,
             tracking_error=np.sqrt(np.einsum("ij,ij->i", err, err)),
             proximity=prox,
-            min_distance=prox.min_distance(s.num_arms),
+            min_distance=prox.min_distance(n),
+            estimate=est,
+            received_estimate=received[:, 3:].reshape(n, 3, 3),
         )
 
+    def _estimate(self, mode: str, delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) reference estimates (r̂, v̂, â) of every arm (:mod:`coop_marl.control.observer`)."""
+        prev, dt = self._snapshot, self.scenario.dt
+        if mode == "hold":
+            return prev.estimate
+        if mode == "reset":
+            est, accel = observer.initial_estimate(delta), np.zeros(3)
+        else:
+            est = observer.observer_step(prev.estimate, prev.received_estimate, self.comm.A_off, self.scenario.observer.gain, dt)
+            accel = (v_d - prev.reference_velocity) / dt
+        absent = ~self.schedule.active
+        if absent.any():  # an arm outside the system knows nothing
+            est[absent] = observer.initial_estimate(delta[absent])
+        informed = self.rho.astype(bool)
+        est[informed] = np.stack([r_d, v_d, accel])
+        est.flags.writeable = False
+        return est
+
     def _messages(self, sent: np.ndarray) -> np.ndarray:
-        """What neighbours receive of each δ_j: ``delay`` steps old, plus noise of σ [m]."""
+        """What neighbours receive of each arm's message (δ_j, r̂_j, v̂_j, â_j), (N, 12):
+        ``delay`` steps old, plus noise of σ (in each field's unit: [m], [m/s], [m/s²])."""
         sch = self.schedule
         self._sent.append(sent)
         keep = max((ev.delay for ev in self.scenario.events if ev.kind == "delay"), default=0) + 1
@@ -398,6 +426,8 @@ class CoopArmsEnv(ParallelEnv):
             manipulability=float(meas.manipulability[i]),
             manipulability_gradient=meas.manipulability_gradient[i],
             neighbor_deltas=MappingProxyType({self.possible_agents[j]: snap.received[j] for j in heard}),
+            reference_estimate=snap.estimate[i],
+            neighbor_estimates=MappingProxyType({self.possible_agents[j]: snap.received_estimate[j] for j in heard}),
             rho=int(informed),
             reference=snap.reference if informed else None,
             reference_velocity=snap.reference_velocity if informed else None,
@@ -454,7 +484,7 @@ class CoopArmsEnv(ParallelEnv):
         q_all[i] = q
         dq_all[i] = 0.0 if dq is None else dq
         self.world.set_joint_state(q_all, dq_all)
-        self._snapshot = self._observe_world()
+        self._snapshot = self._observe_world("hold")
 
     def annotate(self, agent: str, info: dict[str, Any]) -> None:
         """Add entries to ``agent``'s info of the next ``step`` (how a policy reports, e.g. QP status)."""

@@ -20,6 +20,7 @@ __all__ = [
     "GainSpec",
     "InitSpec",
     "LayoutSpec",
+    "ObserverSpec",
     "ObstacleSpec",
     "ReferenceSpec",
     "RewardSpec",
@@ -170,6 +171,18 @@ class GainSpec:
     d_safe: float = 0.05
     d_influence: float = 0.3
     slack_weight: float = 1.0e4
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """The neighbour-only reference observer every arm runs (:mod:`coop_marl.control.observer`).
+
+    ``gain`` g: the consensus weight of one step (dimensionless). Stable iff g·λ_max < 2 for the
+    graph's observer modes (checked when the scenario loads); any 0 < g ≤ 1 is stable on every
+    graph, and 1 converges fastest on the bundled ones.
+    """
+
+    gain: float = 1.0
 
 
 @dataclass(frozen=True)

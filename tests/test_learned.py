@@ -68,10 +68,11 @@ def _joint_trajectory(env, policy, seed):
     return np.array(out)
 
 
-def test_zero_residual_reproduces_the_qp_exactly():
+@pytest.mark.parametrize("base", ["qp", "qp_observer"])
+def test_zero_residual_reproduces_the_qp_exactly(base):
     raw = coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120)
-    ref = _joint_trajectory(raw, policies.make("qp", raw), seed=3)
-    wrapped = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120))
+    ref = _joint_trajectory(raw, policies.make(base, raw), seed=3)
+    wrapped = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=120), base=base)
     obs, _ = wrapped.reset(seed=3)
     got = []
     while wrapped.agents:
@@ -139,23 +140,25 @@ def test_loaded_policies_act_on_a_fresh_env(trained, name, mode):
         assert not any(i["velocity_limit_violation"] or i["joint_limit_violation"] for i in infos.values())
 
 
-def test_untrained_residual_model_acts_as_the_qp(tmp_path):
-    """The zero-initialised last layer: deterministic residual = 0, so the run starts as the QP."""
+@pytest.mark.parametrize("base", ["qp", "qp_observer"])
+def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
+    """The zero-initialised last layer: deterministic residual = 0, so the run starts as its QP."""
     rp = _baseline("residual_ppo")
     from stable_baselines3 import PPO
 
     from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
 
-    vec = make_vec_env("ring4", "residual", 1)
+    vec = make_vec_env("ring4", "residual", 1, base=base)
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=16, seed=0, device="cpu")
     zero_last_layer(model)
-    save_checkpoint(model, tmp_path, {"mode": "residual", "scale": 0.2, "scenario": "ring4"})
+    save_checkpoint(model, tmp_path, {"mode": "residual", "base": base, "scale": 0.2, "scenario": "ring4"})
     env = coop_marl.parallel_env("ring4", max_cycles=40)
     a = _joint_trajectory(env, policies.make("residual_ppo", env, path=str(tmp_path)), seed=0)
     ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
-    b = _joint_trajectory(ref_env, policies.make("qp", ref_env), seed=0)
+    b = _joint_trajectory(ref_env, policies.make(base, ref_env), seed=0)
     np.testing.assert_array_equal(a, b)
     assert rp.Args().run_name == "residual_ppo_ring4_s0"
+    assert rp.Args(base="qp_observer").run_name == "residual_ppo_qp_observer_ring4_s0"
 
 
 def test_checkpoint_errors(trained, tmp_path):

@@ -1,4 +1,4 @@
-"""The patent's distributed QP controller: the claims of SPEC §2 as measured facts."""
+"""The patent's distributed QP controller: the properties P1–P6 of SPEC §2 as measured facts."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def series(history, key, agent=None):
     return np.array([step[agent][key] for step in history])
 
 
-def test_claim1_static_reference_converges_at_the_predicted_rate():
+def test_p1_static_reference_converges_at_the_predicted_rate():
     env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900)
     history = run(env, policies.make("qp", env))
     err = series(history, "tracking_error")
@@ -49,7 +49,7 @@ def test_claim1_static_reference_converges_at_the_predicted_rate():
     assert all(s == "optimal" for s in series(history[5:], "qp_status").ravel())
 
 
-def test_claim2_locality_of_the_command():
+def test_p2_locality_of_the_command():
     """ring4: arm_2 is not a neighbour of arm_0, arm_1 is."""
     env = coop_marl.parallel_env("ring4")
     env.reset(seed=0)
@@ -62,7 +62,7 @@ def test_claim2_locality_of_the_command():
     assert np.abs(make_qp().command(env.local_view("arm_0"))[0] - base).max() > 1e-3
 
 
-def test_claim4_manipulability_term_raises_mu_at_the_same_accuracy():
+def test_p4_manipulability_term_raises_mu_at_the_same_accuracy():
     env = coop_marl.parallel_env("ring4", reference="static", max_cycles=900)
     with_mu = run(env, policies.make("qp", env))
     without = run(env, policies.make("qp_minnorm", env))
@@ -88,7 +88,7 @@ OBSTACLES = [
     ],
     ids=["iiwa", "panda", "obstacles", "panda-obstacles-dynamic"],
 )
-def test_claim5_no_limit_violation_and_no_intrusion(kwargs):
+def test_p5_no_limit_violation_and_no_intrusion(kwargs):
     scenario = kwargs.pop("scenario")
     env = coop_marl.parallel_env(scenario, max_cycles=300, **kwargs)
     d_safe = env.scenario.gains.d_safe

@@ -120,10 +120,11 @@ def test_bad_schedules_are_refused_at_load_time(events, message):
         coop_marl.load_scenario("ring4", events=events)
 
 
-def test_claim6_faults8_reconverges_after_every_event():
+@pytest.mark.parametrize("name", ["qp", "qp_observer"])
+def test_p6_faults8_reconverges_after_every_event(name):
     """Stated times: back below 1e-3 m within 8 s of the join, 6 s of any other event."""
     env = coop_marl.parallel_env("faults8")
-    policy = policies.make("qp", env)
+    policy = policies.make(name, env)
     obs, _ = env.reset(seed=0)
     worst, fired, violations = [], [], 0
     d_safe = env.scenario.gains.d_safe

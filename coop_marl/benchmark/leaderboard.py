@@ -32,7 +32,7 @@ from .rollout import EpisodeResult, Job, is_violation, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
 
-DEFAULT_POLICIES = ("qp", "qp_minnorm", "qp_central", "zero", "random")
+DEFAULT_POLICIES = ("qp", "qp_observer", "qp_minnorm", "qp_central", "zero", "random")
 QUICK_MAX_CYCLES = 300
 
 #: metric → (column title, format, higher is better)

@@ -18,7 +18,17 @@ import numpy as np
 
 from ..specs import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, solve
-from .terms import Box, Equality, Inequality, Objective, consensus_equality, joint_box, manipulability_objective, obstacle_inequality
+from .terms import (
+    Box,
+    Equality,
+    Inequality,
+    Objective,
+    consensus_equality,
+    joint_box,
+    manipulability_objective,
+    observer_equality,
+    obstacle_inequality,
+)
 
 __all__ = ["DistributedQP", "QPReport", "QPTerms"]
 
@@ -58,6 +68,9 @@ class DistributedQP:
     Args:
         gains: c0, c1, κ1, ε, κ2, d_s, d_influence, λ (SPEC §2).
         feedforward: add ρ_i ṙ_d to eq. (1) for informed arms.
+        observer: use eq. (1)'s observer form, towards the arm's reference estimate with its
+            feed-forward (:func:`coop_marl.control.terms.observer_equality`); ``feedforward``
+            then has no effect.
         solver: any backend of :func:`coop_marl.solver.available_solvers`.
         warm_start: start each solve from the previous command; None: only where it pays
             (osqp; daqp on these 7-variable problems is 2 µs slower with a primal start).
@@ -68,6 +81,7 @@ class DistributedQP:
     feedforward: bool = False
     solver: str = DEFAULT_SOLVER
     warm_start: bool | None = None
+    observer: bool = False
     solver_options: dict = field(default_factory=dict)
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _workspace: dict = field(default_factory=dict, init=False, repr=False)
@@ -76,7 +90,7 @@ class DistributedQP:
         g = self.gains
         return QPTerms(
             manipulability_objective(view, g.c1, g.manipulability),
-            consensus_equality(view, g.c0, self.feedforward),
+            observer_equality(view, g.c0) if self.observer else consensus_equality(view, g.c0, self.feedforward),
             obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence),
             joint_box(view, g.kappa1, g.epsilon),
         )

@@ -76,6 +76,8 @@ class QPPolicy(Policy):
         solver: QP backend (None: the default, :data:`coop_marl.solver.DEFAULT_SOLVER`).
         centralised: use the all-to-all view (every arm hears every arm and the reference).
         feedforward: add ρ_i ṙ_d for informed arms (None: the scenario's setting).
+        observer: command towards each arm's reference estimate with its feed-forward
+            (``qp_observer``; :mod:`coop_marl.control.observer`) instead of eq. (1)'s r_d.
         **gains: any other :class:`~coop_marl.scenario.GainSpec` field (c0, kappa1, …).
 
     Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
@@ -84,7 +86,8 @@ class QPPolicy(Policy):
     name = "qp"
 
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
-                 feedforward: bool | None = None, warm_start: bool | None = None, **gains: Any):
+                 feedforward: bool | None = None, warm_start: bool | None = None, observer: bool = False,
+                 **gains: Any):
         super().__init__(env)
         base = env.unwrapped
         valid = {f.name for f in dataclasses.fields(GainSpec)}
@@ -98,7 +101,7 @@ class QPPolicy(Policy):
         self.centralised = centralised
         ff = base.scenario.reference.feedforward if feedforward is None else feedforward
         self.controllers = {
-            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start) for a in base.possible_agents
+            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer) for a in base.possible_agents
         }
         self.last_reports: dict[str, QPReport] = {}
 
@@ -122,6 +125,7 @@ BASE_POLICIES = {
     "qp": QPPolicy,
     "qp_minnorm": lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}),
     "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
+    "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
     "zero": ZeroPolicy,
     "random": RandomPolicy,
 }

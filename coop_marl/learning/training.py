@@ -1,8 +1,8 @@
 """Environment factories and checkpoint handling for learned policies (the ``rl`` extra).
 
 A learned policy acts through :class:`~coop_marl.learning.wrappers.ResidualAdapter`: residual PPO on
-the QP (``base="qp"``, u = Π(u_qp + α·a⊙θ̇_max)) or PPO from scratch (``base="zero"``, α = 1,
-u = Π(a⊙θ̇_max)); training and evaluation apply the same projection.
+a QP (``base="qp"`` or ``"qp_observer"``, u = Π(u_base + α·a⊙θ̇_max)) or PPO from scratch
+(``base="zero"``, α = 1, u = Π(a⊙θ̇_max)); training and evaluation apply the same projection.
 """
 
 from __future__ import annotations
@@ -20,22 +20,36 @@ from .wrappers import ResidualAdapter, ResidualWrapper, black_death
 __all__ = ["LearnedPolicy", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
 
 MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
+#: the QPs a residual policy can learn on
+RESIDUAL_BASES = ("qp", "qp_observer")
 
 
-def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, **overrides: Any):
-    """The wrapped ParallelEnv a learned policy trains on."""
+def _resolve_base(mode: str, base: str | None) -> tuple[str, float | None]:
     if mode not in MODES:
         raise CoopMarlError(f"mode {mode!r}; expected one of {sorted(MODES)}")
-    base, fixed_scale = MODES[mode]
+    default, fixed_scale = MODES[mode]
+    if base is None or mode == "scratch":
+        if mode == "scratch" and base not in (None, "zero"):
+            raise CoopMarlError(f"base {base!r} with mode 'scratch': PPO from scratch acts alone (base 'zero')")
+        return default, fixed_scale
+    if base not in RESIDUAL_BASES:
+        raise CoopMarlError(f"residual base {base!r}; expected one of {list(RESIDUAL_BASES)}")
+    return base, fixed_scale
+
+
+def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, base: str | None = None,
+                  **overrides: Any):
+    """The wrapped ParallelEnv a learned policy trains on (``base``: the residual's QP, default ``"qp"``)."""
+    base, fixed_scale = _resolve_base(mode, base)
     return ResidualWrapper(parallel_env(scenario, **overrides), base=base, scale=fixed_scale or scale)
 
 
 def make_vec_env(scenario: str = "ring4", mode: str = "residual", num_envs: int = 1, num_cpus: int = 0,
-                 scale: float = 0.2, **overrides: Any):
+                 scale: float = 0.2, base: str | None = None, **overrides: Any):
     """SB3 VecEnv over every agent of ``num_envs`` copies (parameter sharing), via SuperSuit."""
     import supersuit as ss
 
-    env = black_death(make_parallel(scenario, mode, scale, **overrides))
+    env = black_death(make_parallel(scenario, mode, scale, base, **overrides))
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="stable_baselines3")
     inner = vec.venv
@@ -112,7 +126,7 @@ class LearnedPolicy(_ResidualPolicy):
         model_path, self.config = load_config(path)
         if expect_mode is not None and self.config.get("mode") != expect_mode:
             raise PolicyError(f"checkpoint {str(path)!r} is a {self.config.get('mode')!r} run; expected {expect_mode!r}")
-        base, fixed = MODES[self.config["mode"]]
+        base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
         self.model = PPO.load(model_path, device="cpu")
         want, have = self.model.observation_space.shape, self.adapter.observation_space.shape
@@ -139,7 +153,7 @@ def rllib_env_creator(config: dict):
     """RLlib env factory: ``ParallelPettingZooEnv`` over the same wrapped env as SB3 training."""
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    return ParallelPettingZooEnv(make_parallel(config["scenario"], config["mode"], config["scale"]))
+    return ParallelPettingZooEnv(make_parallel(config["scenario"], config["mode"], config["scale"], config.get("base")))
 
 
 class RLlibPolicy(_ResidualPolicy):
@@ -156,7 +170,7 @@ class RLlibPolicy(_ResidualPolicy):
             raise CoopMarlError(f"RLlib checkpoint {str(path)!r} not found: expected a folder with coop_marl.json")
         self.env, self.name, self._torch = env, "rllib", torch
         self.config = json.loads(cfg_file.read_text(encoding="utf-8"))
-        base, fixed = MODES[self.config["mode"]]
+        base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
         module_dir = run / "learner_group" / "learner" / "rl_module" / self.config["policy_id"]
         self.module = RLModule.from_checkpoint(module_dir)

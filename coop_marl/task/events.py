@@ -92,6 +92,18 @@ class EventSchedule:
         elif ev.kind == "delay":
             self.delay = ev.delay
 
+    def communication_states(self):
+        """Yield ``(when, A, rho)`` for the start and after every step that has events."""
+        self.reset()
+        try:
+            yield "at the start", self.adjacency(), self.rho()
+            for step in sorted(self.by_step):
+                for _, ev in self.by_step[step]:
+                    self._apply(ev)
+                yield f"after step {step}", self.adjacency(), self.rho()
+        finally:
+            self.reset()
+
     def check(self) -> None:
         """Simulate the whole schedule; raise ScenarioError at the first event that breaks it."""
         self.reset()

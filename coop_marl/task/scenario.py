@@ -26,6 +26,7 @@ from ..specs import (
     GainSpec,
     InitSpec,
     LayoutSpec,
+    ObserverSpec,
     ObstacleSpec,
     ReferenceSpec,
     RewardSpec,
@@ -34,7 +35,7 @@ from ..specs import (
     check_gains,
 )
 from .events import EventSchedule
-from .topology import check_informed
+from .topology import build_graph, check_informed, observer_modes
 from .trajectory import Reference, base_transforms, formation_offsets
 
 if sys.version_info >= (3, 11):
@@ -50,6 +51,7 @@ __all__ = [
     "GainSpec",
     "InitSpec",
     "LayoutSpec",
+    "ObserverSpec",
     "ObstacleSpec",
     "ReferenceSpec",
     "RewardSpec",
@@ -83,6 +85,7 @@ class Scenario:
     obstacles: tuple[ObstacleSpec, ...] = ()
     events: tuple[EventSpec, ...] = ()
     gains: GainSpec = field(default_factory=GainSpec)
+    observer: ObserverSpec = field(default_factory=ObserverSpec)
     reward: RewardSpec = field(default_factory=RewardSpec)
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     init: InitSpec = field(default_factory=InitSpec)
@@ -273,6 +276,7 @@ def _validate(s: Scenario) -> None:
         if ob.motion == "circle":
             _require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
     _validate_events(s)
+    _validate_observer(s)
     _validate_geometry(s, robot)
     c = s.camera
     _require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
@@ -318,6 +322,22 @@ def _validate_geometry(s: Scenario, robot) -> None:
             f"nearest target is {dist.min():.2f} m from its base, the {robot.name} reaches {robot.reach:.2f} m; "
             "move reference.center or the formation",
         )
+
+
+def _validate_observer(s: Scenario) -> None:
+    """The reference observer's discrete stability, g·λ_max < 2, in every communication state."""
+    g = s.observer.gain
+    _require(g > 0, f"observer.gain = {g} must be > 0 (1 is stable on every graph)")
+    t = s.topology
+    topo = build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub)
+    for when, A, rho in EventSchedule(s, topo).communication_states():
+        modes = observer_modes(A, rho)
+        if len(modes) and g * modes[-1] >= 2.0:
+            raise ScenarioError(
+                f"observer.gain = {g} is unstable {when}: g·λ_max = {g * modes[-1]:.3g} must be < 2 "
+                f"(λ_max = {modes[-1]:.3g} of the graph's observer modes); lower observer.gain "
+                "(any value in (0, 1] is stable on every graph)"
+            )
 
 
 def _validate_events(s: Scenario) -> None:

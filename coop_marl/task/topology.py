@@ -1,4 +1,4 @@
-"""Communication graphs between arms (SPEC §2, claim 3), built on networkx.
+"""Communication graphs between arms (SPEC §2; the weights of the patent's claim 3), built on networkx.
 
 Arms are the nodes ``0 … N−1``; an undirected edge is one communication link. The weight
 matrix ``A`` has ``A_ii = 1`` and ``A_ij = 1`` for neighbours.
@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import TopologyError
 
-__all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed"]
+__all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed", "observer_modes"]
 
 TOPOLOGY_KINDS = ("ring", "line", "star", "complete", "grid", "random", "edges")
 
@@ -108,6 +108,25 @@ class Topology:
 
     def __repr__(self) -> str:
         return f"Topology({self.name!r}, arms={self.num_arms}, links={self.num_links})"
+
+
+def observer_modes(A: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Eigenvalues λ of (I + D)⁻¹ L_u, the reference observer's error modes (ascending).
+
+    ``A`` (N×N, A_ii = 1) and ``rho`` (N,) as in force; L_u is the Laplacian of A restricted to
+    the uninformed arms that are linked to anything, D their degrees. The observer of
+    :mod:`coop_marl.control.observer` with gain g contracts each mode by |1 − g λ| per step:
+    stable iff g λ_max < 2, and the slowest mode decays as (1 − g λ_min)^k.
+    """
+    A = np.asarray(A, dtype=float)
+    adj = A - np.diag(np.diag(A))
+    degree = adj.sum(axis=1)
+    keep = np.flatnonzero((np.asarray(rho) == 0) & (degree > 0))
+    if len(keep) == 0:
+        return np.zeros(0)
+    L = (np.diag(degree) - adj)[np.ix_(keep, keep)]
+    scaled = L / np.sqrt(1.0 + degree[keep])[:, None] / np.sqrt(1.0 + degree[keep])[None, :]  # symmetric similar
+    return np.sort(np.linalg.eigvalsh(scaled))
 
 
 def _grid_shape(n: int, rows: int | None) -> tuple[int, int]:

@@ -12,7 +12,7 @@ import numpy as np
 from ..sim import kernels
 from .records import NeighbourTables, Snapshot
 
-__all__ = ["assemble", "assemble_numpy", "consensus_error", "kernel_offsets", "layout", "nearest_obstacle", "template"]
+__all__ = ["assemble", "assemble_numpy", "consensus_error", "fill_estimates", "kernel_offsets", "layout", "nearest_obstacle", "template"]
 
 # Fields the kernel fills, in the order of its offsets argument.
 _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
@@ -21,12 +21,23 @@ _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "
 
 def layout(dof: int, slots: int) -> dict[str, slice]:
     """Name → slice of the flat observation for an arm of ``dof`` joints and ``slots``
-    neighbour slots."""
+    neighbour slots.
+
+    Own state: ``q``, ``dq`` [rad, rad/s], margins to the angle limits, μ; ``consensus_error``
+    the right side of eq. (1) over c0 [m]; ``rho`` and, if informed, ``reference_error``
+    (r_d − δ_i) and ``reference_velocity``; ``estimate_error`` (r̂_i − δ_i) and
+    ``estimate_velocity`` (v̂_i), the arm's reference observer. Per neighbour slot (``neighbor_mask``
+    1 where used): ``neighbor_delta`` (δ_j − δ_i), ``neighbor_estimate`` (r̂_j − r̂_i) and
+    ``neighbor_estimate_velocity`` (v̂_j − v̂_i), as received. Nearest obstacle: distance
+    (d_influence when none) and unit direction.
+    """
     sizes = [
         ("q", dof), ("dq", dof), ("lower_margin", dof), ("upper_margin", dof), ("manipulability", 1),
         ("consensus_error", 3), ("rho", 1), ("reference_error", 3), ("reference_velocity", 3),
-        ("neighbor_mask", slots), ("neighbor_delta", 3 * slots), ("obstacle_distance", 1),
-        ("obstacle_direction", 3),
+        ("estimate_error", 3), ("estimate_velocity", 3),
+        ("neighbor_mask", slots), ("neighbor_delta", 3 * slots),
+        ("neighbor_estimate", 3 * slots), ("neighbor_estimate_velocity", 3 * slots),
+        ("obstacle_distance", 1), ("obstacle_direction", 3),
     ]
     out, start = {}, 0
     for name, size in sizes:
@@ -72,6 +83,7 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
         )
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)
+    fill_estimates(out, lay, snap, tables)
     if len(snap.proximity):
         dist, direction = nearest_obstacle(snap, d_influence)
         out[:, lay["obstacle_distance"]] = dist[:, None]
@@ -93,6 +105,16 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
     out[:, lay["reference_velocity"]] = tables.rho_col * snap.reference_velocity
     rel = snap.received[tables.slots] - snap.measured_delta[:, None]
     out[:, lay["neighbor_delta"]] = (rel * tables.slot_mask[..., None]).reshape(n, -1)
+
+
+def fill_estimates(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
+    """The observer's columns: own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
+    n, est = len(out), snap.estimate
+    out[:, lay["estimate_error"]] = est[:, 0] - snap.measured_delta
+    out[:, lay["estimate_velocity"]] = est[:, 1]
+    rel = (snap.received_estimate[tables.slots][:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
+    out[:, lay["neighbor_estimate"]] = rel[:, :, 0].reshape(n, -1)
+    out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)
 
 
 def nearest_obstacle(snap: Snapshot, d_influence: float) -> tuple[np.ndarray, np.ndarray]:

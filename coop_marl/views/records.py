@@ -41,8 +41,11 @@ class LocalView:
     """What arm i may know: its own state, its neighbours' messages, its local sensing.
 
     World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
-    unless the arm is informed (ρ_i = 1). Nothing here comes from a non-neighbour. The arrays
-    are read-only views of the step's state: copy them before changing them.
+    unless the arm is informed (ρ_i = 1). ``reference_estimate`` is the arm's own observer
+    estimate (3×3, rows r̂_i [m], v̂_i [m/s], â_i [m/s²]; :mod:`coop_marl.control.observer`) and
+    ``neighbor_estimates`` its neighbours' as received, beside their ``neighbor_deltas``.
+    Nothing here comes from a non-neighbour. The arrays are read-only views of the step's
+    state: copy them before changing them.
     """
 
     agent: str
@@ -55,6 +58,8 @@ class LocalView:
     manipulability: float
     manipulability_gradient: np.ndarray
     neighbor_deltas: Mapping[str, np.ndarray]
+    reference_estimate: np.ndarray
+    neighbor_estimates: Mapping[str, np.ndarray]
     rho: int
     reference: np.ndarray | None
     reference_velocity: np.ndarray | None
@@ -100,6 +105,8 @@ class Snapshot:
     tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
     proximity: Proximity
     min_distance: np.ndarray  # (N,)
+    estimate: np.ndarray  # (N, 3, 3) each arm's reference estimate, rows r̂ [m], v̂ [m/s], â [m/s²]
+    received_estimate: np.ndarray  # (N, 3, 3) the estimates as neighbours receive them
 
 
 @dataclass(frozen=True, eq=False)

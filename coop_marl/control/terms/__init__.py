@@ -15,7 +15,7 @@ projection stacks the very same obstacle and box terms.
 from __future__ import annotations
 
 from .base import Box, Equality, Inequality, Objective
-from .consensus import consensus_equality
+from .consensus import consensus_equality, observer_equality
 from .joint_limits import joint_box
 from .manipulability import manipulability_objective
 from .obstacles import obstacle_inequality
@@ -28,5 +28,6 @@ __all__ = [
     "consensus_equality",
     "joint_box",
     "manipulability_objective",
+    "observer_equality",
     "obstacle_inequality",
 ]

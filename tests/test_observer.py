@@ -1,0 +1,247 @@
+"""The neighbour-only reference observer and ``qp_observer`` (SPEC §2, beyond the patent)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.control.observer import initial_estimate, observer_step, predict
+from coop_marl.task.topology import build_graph, observer_modes
+
+MOVING = ["ring4", "panda4", "star6", "grid9", "obstacles6", "mismatch4"]
+#: written for this test, none of the bundled ones: five Pandas on a line graph, informed at one
+#: end (four hops to the far arm), a circle reference.
+PANDA_LINE5 = dict(robot="panda", num_arms=5, layout={"kind": "line", "spacing": 0.9}, topology="line",
+                   informed=[0], reference={"kind": "circle", "radius": 0.08, "period": 20.0, "height": 0.45},
+                   max_cycles=600)
+
+
+def episode(env, policy, seed=0):
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    errors, violations, min_dist = [], 0, np.inf
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy(obs))
+        errors.append([infos[a]["tracking_error"] for a in env.possible_agents])
+        for i in infos.values():
+            violations += i["joint_limit_violation"] + i["velocity_limit_violation"]
+            min_dist = min(min_dist, i["min_obstacle_distance"])
+    return np.array(errors), violations, min_dist
+
+
+@pytest.mark.parametrize("name, overrides", [(n, {}) for n in MOVING] + [("ring4", PANDA_LINE5)],
+                         ids=[*MOVING, "panda_line5"])
+def test_qp_observer_tracks_a_moving_reference_below_a_millimetre(name, overrides):
+    results = {}
+    for pol in ("qp", "qp_observer"):
+        env = coop_marl.parallel_env(name, **overrides)
+        errors, violations, min_dist = episode(env, policies.make(pol, env))
+        tail = errors[int(0.8 * len(errors)):]
+        results[pol] = tail.mean(axis=0).max()  # the worst arm's mean over the last 20%
+        assert violations == 0 and min_dist >= env.scenario.gains.d_safe, pol
+    assert results["qp_observer"] < 1e-3, results
+    assert results["qp"] > 10 * results["qp_observer"], results  # the lag the observer removes
+
+
+def test_the_estimates_follow_the_reference_and_informed_arms_measure_it():
+    env = coop_marl.parallel_env("grid9", max_cycles=400)
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=1)
+    for _ in range(400):
+        obs, *_ = env.step(policy(obs))
+    r_d, v_d = env.reference(env._t)
+    for a in env.possible_agents:
+        est = env.local_view(a).reference_estimate
+        np.testing.assert_allclose(est[0], r_d, atol=2e-5)
+        np.testing.assert_allclose(est[1], v_d, atol=1e-4)
+    informed = env.local_view("arm_4")
+    assert np.array_equal(informed.reference_estimate[0], r_d) and np.array_equal(informed.reference_estimate[1], v_d)
+
+
+def test_observations_carry_the_exchanged_estimates():
+    env = coop_marl.parallel_env("star6")
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(30):
+        obs, *_ = env.step(policy(obs))
+    L = env.obs_layout
+    for a in env.possible_agents:
+        view, o = env.local_view(a), obs[a]
+        est = view.reference_estimate
+        np.testing.assert_allclose(o[L["estimate_error"]], est[0] - view.delta, atol=1e-6)
+        np.testing.assert_allclose(o[L["estimate_velocity"]], est[1], atol=1e-6)
+        rel = o[L["neighbor_estimate"]].reshape(-1, 3)
+        rel_v = o[L["neighbor_estimate_velocity"]].reshape(-1, 3)
+        mask = o[L["neighbor_mask"]]
+        for k, theirs in enumerate(view.neighbor_estimates.values()):
+            assert mask[k] == 1
+            np.testing.assert_allclose(rel[k], theirs[0] - est[0], atol=1e-6)
+            np.testing.assert_allclose(rel_v[k], theirs[1] - est[1], atol=1e-6)
+        assert np.all(rel[len(view.neighbor_estimates):] == 0) and mask[len(view.neighbor_estimates):].sum() == 0
+
+
+# --- locality -------------------------------------------------------------------------------
+def test_the_estimate_update_reads_only_neighbours():
+    topo = build_graph("ring", 6)
+    A_off = topo.adjacency.astype(float) - np.eye(6)
+    rng = np.random.default_rng(0)
+    est, received = rng.normal(size=(6, 3, 3)), rng.normal(size=(6, 3, 3))
+    base = observer_step(est, received, A_off, 1.0, 0.02)
+    far = received.copy()
+    far[3] += 1.0  # arm_3 is no neighbour of arm_0 on a ring of 6
+    assert np.array_equal(observer_step(est, far, A_off, 1.0, 0.02)[0], base[0])
+    near = received.copy()
+    near[1, 1] += 1.0  # a neighbour's velocity estimate
+    assert np.abs(observer_step(est, near, A_off, 1.0, 0.02)[0] - base[0]).max() > 1e-3
+
+
+def test_the_command_of_qp_observer_reads_only_neighbours():
+    """ring4: arm_2 is not a neighbour of arm_0, arm_1 is."""
+    env = coop_marl.parallel_env("ring4")
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = env.step(policy(obs))
+    make = lambda: policies.make("qp_observer", env, warm_start=False).controllers["arm_0"]
+    base = make().command(env.local_view("arm_0"))[0]
+    env.set_arm_state("arm_2", env.world.q[2] + 0.3)
+    assert np.array_equal(make().command(env.local_view("arm_0"))[0], base)
+    env.set_arm_state("arm_1", env.world.q[1] + 0.3)
+    assert np.abs(make().command(env.local_view("arm_0"))[0] - base).max() > 1e-3
+
+
+def test_the_command_uses_the_estimate_and_its_feedforward():
+    """d = v̂ + (dt/2) â + c0 · consensus towards r̂ (the equality the QP meets)."""
+    from coop_marl.control.terms import observer_equality
+
+    env = coop_marl.parallel_env("ring4")
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = env.step(policy(obs))
+    view = env.local_view("arm_2")
+    est, c0, dt = view.reference_estimate, view.gains.c0, view.dt
+    known = [view.delta, *view.neighbor_deltas.values(), est[0]]
+    expected = est[1] + 0.5 * dt * est[2] + c0 * (np.mean(known, axis=0) - view.delta)
+    np.testing.assert_allclose(observer_equality(view, c0).d, expected, rtol=1e-12, atol=1e-15)
+    u, report = policy.controllers["arm_2"].command(view)
+    assert report.status == "optimal"
+    np.testing.assert_allclose(view.jacobian @ u, expected, atol=1e-7)
+
+
+# --- stability ------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind, n, informed", [("ring", 6, [0]), ("line", 8, [0]), ("star", 6, [1]), ("grid", 9, [4])])
+def test_the_error_decays_at_the_rate_of_the_slowest_observer_mode(kind, n, informed):
+    """Static reference, zero initial velocity: e ← M e exactly, rate max|1 − g λ|."""
+    topo = build_graph(kind, n)
+    A = topo.adjacency.astype(float)
+    rho = np.zeros(n)
+    rho[informed] = 1
+    A_off = A - np.eye(n)
+    gain = 0.8
+    modes = observer_modes(A, rho)
+    rate = np.max(np.abs(1 - gain * modes))
+    est = initial_estimate(np.random.default_rng(1).normal(size=(n, 3)))
+    est[informed] = 0.0  # the reference is the origin
+    errors = []
+    for _ in range(60):
+        est = observer_step(est, est, A_off, gain, 0.02)
+        est[informed] = 0.0
+        errors.append(np.abs(est[:, 0]).max())
+    measured = (errors[-1] / errors[-21]) ** (1 / 20)
+    assert measured == pytest.approx(rate, rel=0.02), (measured, rate)
+
+
+def test_a_gain_beyond_the_bound_diverges_and_is_refused_at_load_time():
+    topo = build_graph("complete", 6)
+    A, rho = topo.adjacency.astype(float), np.eye(6)[0]
+    lam = observer_modes(A, rho)[-1]
+    A_off = A - np.eye(6)
+
+    def growth(gain):
+        est = initial_estimate(np.random.default_rng(0).normal(size=(6, 3)))
+        est[0] = 0.0
+        for _ in range(200):
+            est = observer_step(est, est, A_off, gain, 0.02)
+            est[0] = 0.0
+        return np.abs(est).max()
+
+    assert growth(0.98 * 2 / lam) < 1.0 < growth(1.02 * 2 / lam)
+    kw = dict(topology="complete", num_arms=6, layout={"kind": "circle", "radius": 1.5})
+    coop_marl.load_scenario("ring4", observer={"gain": 0.98 * 2 / lam}, **kw)
+    with pytest.raises(coop_marl.ScenarioError, match=r"observer.gain = .* is unstable at the start: g·λ_max = .* must be < 2"):
+        coop_marl.load_scenario("ring4", observer={"gain": 1.02 * 2 / lam}, **kw)
+    with pytest.raises(coop_marl.ScenarioError, match="observer.gain = 0.0 must be > 0"):
+        coop_marl.load_scenario("ring4", observer={"gain": 0.0})
+
+
+def test_the_prediction_is_exact_for_constant_acceleration():
+    est = np.zeros((1, 3, 3))
+    est[0] = [[1.0, 2.0, 3.0], [0.5, -1.0, 0.0], [2.0, 0.0, -4.0]]
+    dt = 0.1
+    out = predict(est, dt)[0]
+    np.testing.assert_allclose(out[0], est[0, 0] + dt * est[0, 1] + 0.5 * dt**2 * est[0, 2])
+    np.testing.assert_allclose(out[1], est[0, 1] + dt * est[0, 2])
+    np.testing.assert_array_equal(out[2], est[0, 2])
+
+
+# --- the message path and the episode state -----------------------------------------------------
+def test_delay_and_noise_reach_the_exchanged_estimates():
+    env = coop_marl.parallel_env("ring4", events=[{"kind": "delay", "step": 5, "delay": 3}])
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    own = []
+    for _ in range(12):
+        obs, *_ = env.step(policy(obs))
+        own.append(env.local_view("arm_1").reference_estimate.copy())
+    heard = env.local_view("arm_0").neighbor_estimates["arm_1"]
+    assert np.array_equal(heard, own[-4]) and not np.array_equal(heard, own[-1])
+    noisy = coop_marl.parallel_env("ring4", events=[{"kind": "noise", "step": 2, "sigma": 0.01}])
+    obs, _ = noisy.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = noisy.step({a: np.zeros(7) for a in noisy.agents})
+    diff = noisy.local_view("arm_0").neighbor_estimates["arm_1"] - noisy.local_view("arm_1").reference_estimate
+    assert 1e-4 < np.abs(diff).max() < 0.1
+
+
+def test_save_restore_and_seeded_replay_include_the_estimates():
+    env = coop_marl.parallel_env("faults8", max_cycles=60, events=[{"kind": "noise", "step": 2, "sigma": 0.001}])
+    policy = policies.make("qp_observer", env)
+
+    def roll(k):
+        nonlocal obs
+        out = []
+        for _ in range(k):
+            obs, *_ = env.step(policy(obs))
+            out.append(np.stack([env.local_view(a).reference_estimate for a in env.possible_agents]))
+        return out
+
+    obs, _ = env.reset(seed=3)
+    roll(10)
+    token, saved_obs = env.save_state(), obs
+    first = roll(20)
+    env.restore_state(token)
+    obs = saved_obs
+    second = roll(20)
+    assert all(np.array_equal(a, b) for a, b in zip(first, second))
+    obs, _ = env.reset(seed=3)
+    replay = roll(30)
+    assert all(np.array_equal(a, b) for a, b in zip(replay[10:], first))
+
+
+def test_faults8_an_arm_that_joins_learns_the_reference():
+    env = coop_marl.parallel_env("faults8")
+    policy = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    join = next(ev.at_step(env.scenario.dt) for ev in env.scenario.events if ev.kind == "join")
+    errors = []
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        if env._steps >= join:
+            errors.append(np.linalg.norm(env.local_view("arm_7").reference_estimate[0] - env.reference(env._t)[0]))
+    errors = np.array(errors)
+    assert errors[0] > 1e-2  # it starts from its own δ, knowing nothing
+    within = int(2.0 / env.scenario.dt)
+    assert errors[within:].max() < 1e-6
