@@ -3,9 +3,10 @@ learning a correction a ∈ [−1, 1]^m with u = Π(u_qp + α·a⊙θ̇_max).
 
     python baselines/residual_ppo.py --scenario mismatch4 --total-steps 200000 --out runs
 
-Writes ``<out>/<run name>/model.zip``, ``config.json`` and ``progress.csv``; evaluate with
-``coop_marl.policies.make("residual_ppo", env, path="<out>/<run name>")`` or
-``coop-marl leaderboard --policies qp residual_ppo=<out>/<run name>``.
+Writes ``<out>/<run name>/policy.json`` and ``policy.safetensors`` (the data-only checkpoint
+that evaluation reads), ``model.zip`` and ``config.json`` (SB3's, for resuming) and
+``progress.csv``; evaluate with ``coop_marl.policies.make("residual_ppo", env, path="<out>/<run
+name>")`` or ``coop-marl leaderboard --policies qp residual_ppo=<out>/<run name>``.
 """
 
 from __future__ import annotations
@@ -73,8 +74,12 @@ def train(args: Args) -> Path:
     t0 = time.perf_counter()
     model.learn(total_timesteps=args.total_steps, progress_bar=args.progress)
     elapsed = time.perf_counter() - t0
+    import coop_marl
+
     spaces = {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)}
     config = {
+        "package_version": coop_marl.__version__, "scenario_digest": coop_marl.load_scenario(args.scenario).digest(),
+        "seed": args.seed,
         "algorithm": "ppo", "mode": args.mode, "base": base or "zero", "scale": args.scale, "scenario": args.scenario,
         "spaces": spaces, "args": dataclasses.asdict(args), "agent_steps": int(model.num_timesteps),
         "train_seconds": elapsed, "agent_steps_per_second": model.num_timesteps / elapsed,

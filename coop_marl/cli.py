@@ -37,6 +37,19 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _checkpoint(args: argparse.Namespace) -> int:
+    from .errors import CoopMarlError
+    from .learning.training import convert_checkpoint
+
+    try:
+        out = convert_checkpoint(args.src, args.out)
+    except (CoopMarlError, OSError) as e:
+        print(f"coop-marl checkpoint convert: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {out / 'policy.json'} and {out / 'policy.safetensors'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="coop-marl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -58,6 +71,15 @@ def main(argv: list[str] | None = None) -> int:
 
     bench_arguments(bench)
     bench.set_defaults(func=bench_main)
+
+    ckpt = sub.add_parser("checkpoint", help="checkpoint tools: convert a trusted SB3 run to the data-only format")
+    ckpt_sub = ckpt.add_subparsers(dest="action", required=True)
+    convert = ckpt_sub.add_parser(
+        "convert", help="write policy.json + policy.safetensors from an SB3 run (model.zip + config.json); "
+        "this unpickles model.zip, so run it only on files you trust")
+    convert.add_argument("src", help="the SB3 run folder or its model.zip")
+    convert.add_argument("--out", default=None, help="folder for the converted checkpoint (default: the run's own)")
+    convert.set_defaults(func=_checkpoint)
 
     render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF or MP4")
     render.add_argument("--scenario", default="ring4")

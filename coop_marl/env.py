@@ -317,16 +317,14 @@ class CoopArmsEnv(ParallelEnv):
         prev, dt = self._snapshot, self.scenario.dt
         if mode == "hold":
             return prev.estimate
-        if mode == "reset":
-            est, accel = observer.initial_estimate(delta), np.zeros(3)
-        else:
-            est = observer.observer_step(prev.estimate, prev.received_estimate, self.comm.A_off, self.scenario.observer.gain, dt)
-            accel = (v_d - prev.reference_velocity) / dt
-        absent = ~self.schedule.active
-        if absent.any():  # an arm outside the system knows nothing
-            est[absent] = observer.initial_estimate(delta[absent])
         informed = self.rho.astype(bool)
-        est[informed] = np.stack([r_d, v_d, accel])
+        if mode == "reset":
+            est = observer.initial_estimate(delta)
+            est[informed] = np.stack([r_d, v_d, np.zeros(3)])
+        else:
+            c = self.comm
+            est = observer.advance(prev.estimate, prev.received_estimate, c.slots, c.slot_mask, self.scenario.observer.gain,
+                                   dt, informed, self.schedule.active, delta, r_d, v_d, (v_d - prev.reference_velocity) / dt)
         est.flags.writeable = False
         return est
 

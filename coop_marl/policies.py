@@ -34,7 +34,8 @@ for _name, _factory in BASE_POLICIES.items():
 def _learned(mode: str):
     def factory(env, path=None, **kw):
         if path is None:
-            raise PolicyError("a learned policy needs its checkpoint: make(name, env, path='runs/…/model.zip')")
+            raise PolicyError("a learned policy needs its checkpoint: make(name, env, path='runs/<run>') in Python, "
+                              "name=PATH on the command line (--policies residual_ppo=runs/<run>)")
         from .learning.training import LearnedPolicy
 
         return LearnedPolicy(env, path, expect_mode=mode, **kw)
@@ -44,7 +45,8 @@ def _learned(mode: str):
 
 def _rllib(env, path=None, **kw):
     if path is None:
-        raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…')")
+        raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…', trust=True) "
+                          "in Python, rllib=PATH with --trust-checkpoint on the command line")
     from .learning.training import RLlibPolicy
 
     return RLlibPolicy(env, path, **kw)
@@ -53,6 +55,8 @@ def _rllib(env, path=None, **kw):
 register("rllib", _rllib)
 register("residual_ppo", _learned("residual"))
 register("ppo", _learned("scratch"))
+#: the registered policies that load a checkpoint (``name=PATH`` on the command line)
+LEARNED = ("residual_ppo", "ppo", "rllib")
 
 
 def make(name: str, env, **kwargs: Any) -> Policy:

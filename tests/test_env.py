@@ -257,7 +257,7 @@ def test_compiled_observations_equal_the_numpy_reference(name):
         fast = np.stack(list(env._observations().values()))
         ref = env._obs_template.copy()
         observation.assemble_numpy(ref, env.obs_layout, env._snapshot, env.comm, env._lower, env._upper)
-        observation.fill_estimates(ref, env.obs_layout, env._snapshot, env.comm)
+        observation.fill_estimates_numpy(ref, env.obs_layout, env._snapshot, env.comm)
         if len(env._snapshot.proximity):
             d, direction = observation.nearest_obstacle(env._snapshot, env.scenario.gains.d_influence)
             ref[:, env.obs_layout["obstacle_distance"]] = d[:, None]

@@ -70,7 +70,7 @@ def test_a_broken_policy_is_a_failed_row(tmp_path):
     policies.register("broken", Broken)
     try:
         assert cli(["leaderboard", "--scenarios", "ring4", "--policies", "zero", "broken", "--seeds", "0",
-                    "--max-cycles", "20", "--out", str(tmp_path), "--no-progress"]) == 0
+                    "--max-cycles", "20", "--out", str(tmp_path), "--no-progress"]) == 1  # a failed episode: non-zero
     finally:
         policies.POLICIES.pop("broken")
     table = (tmp_path / "leaderboard.md").read_text()

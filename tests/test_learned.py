@@ -122,7 +122,8 @@ def trained(tmp_path_factory):
 
 def test_training_writes_checkpoints(trained):
     for run in trained.values():
-        assert (run / "model.zip").is_file() and (run / "config.json").is_file() and (run / "progress.csv").is_file()
+        for f in ("policy.json", "policy.safetensors", "model.zip", "config.json", "progress.csv"):
+            assert (run / f).is_file(), f
     assert trained["residual"].name == "residual_ppo_ring4_s0" and trained["scratch"].name == "ppo_ring4_s0"
 
 
@@ -166,9 +167,159 @@ def test_checkpoint_errors(trained, tmp_path):
     with pytest.raises(policies.PolicyError, match="trained on 'ring4' with observations"):
         policies.make("residual_ppo", other, path=str(trained["residual"]))
     env = coop_marl.parallel_env("ring4")
-    with pytest.raises(coop_marl.CoopMarlError, match="not found"):
+    with pytest.raises(coop_marl.CoopMarlError, match="does not exist"):
         policies.make("residual_ppo", env, path=str(tmp_path / "nothing"))
     with pytest.raises(policies.PolicyError, match="is a 'scratch' run; expected 'residual'"):
         policies.make("residual_ppo", env, path=str(trained["scratch"]))
     with pytest.raises(policies.PolicyError, match="needs its checkpoint"):
         policies.make("ppo", env)
+
+
+# --- checkpoints are data (coop_marl.learning.checkpoint) ------------------------------------------
+class _SideEffect:
+    """Unpickling this creates ``path``: what a hostile checkpoint would do instead."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _hostile_sb3_zip(run: Path, out: Path, marker: Path) -> Path:
+    """A copy of a real SB3 zip whose ``data`` field and ``policy.pth`` member carry pickles
+    that create ``marker`` when unpickled."""
+    import base64
+    import io
+    import json
+    import pickle
+    import zipfile
+
+    import torch
+
+    src = zipfile.ZipFile(run / "model.zip")
+    hostile = out / "model.zip"
+    with zipfile.ZipFile(hostile, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "data":
+                fields = json.loads(data)
+                payload = base64.b64encode(pickle.dumps(_SideEffect(marker))).decode()
+                fields["learning_rate"] = {":type:": "<class 'function'>", ":serialized:": payload}
+                data = json.dumps(fields).encode()
+            if item.filename == "policy.pth":
+                buf = io.BytesIO()
+                torch.save({"weights": _SideEffect(marker)}, buf)
+                data = buf.getvalue()
+            dst.writestr(item, data)
+    (out / "config.json").write_text((run / "config.json").read_text())
+    return hostile
+
+
+def test_a_hostile_sb3_zip_is_refused_without_running_its_code(trained, tmp_path):
+    marker = tmp_path / "pwned"
+    folder = tmp_path / "hostile"
+    folder.mkdir()
+    hostile = _hostile_sb3_zip(trained["residual"], folder, marker)
+    env = coop_marl.parallel_env("ring4", max_cycles=5)
+    for path in (hostile, folder):
+        with pytest.raises(policies.PolicyError, match=r"is a pickle: loading it runs whatever code.*coop-marl checkpoint convert"):
+            policies.make("residual_ppo", env, path=str(path))
+    assert not marker.exists()
+    import subprocess
+
+    out = tmp_path / "board"
+    proc = subprocess.run([sys.executable, "-m", "coop_marl.cli", "leaderboard", "--scenarios", "ring4", "--seeds", "0",
+                           "--policies", "qp", f"residual_ppo={hostile}", "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "is a pickle" in proc.stderr and "--trust-checkpoint" in proc.stderr
+    assert not marker.exists() and not (out / "results.json").exists()  # refused before any episode
+    # The same file with the explicit trust flag is unpickled: that is what the flag means.
+    try:
+        policies.make("residual_ppo", env, path=str(hostile), trust=True)
+    except Exception:  # whatever the payload breaks next: the side effect has happened
+        pass
+    assert marker.exists()
+
+
+def test_a_weights_file_with_a_pickle_inside_is_refused(trained, tmp_path):
+    import shutil
+
+    import torch
+
+    marker = tmp_path / "pwned"
+    folder = tmp_path / "run"
+    shutil.copytree(trained["residual"], folder)
+    (folder / "model.zip").unlink()
+    torch.save({"hidden.0.weight": _SideEffect(marker)}, folder / "policy.safetensors")
+    env = coop_marl.parallel_env("ring4", max_cycles=5)
+    with pytest.raises(policies.PolicyError, match=r"policy.safetensors: not a safetensors file"):
+        policies.make("residual_ppo", env, path=str(folder))
+    assert not marker.exists()
+
+
+def _actions(env, policy, seed=2):
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    out = []
+    while env.agents:
+        act = policy(obs)
+        out.append(np.stack([act[a] for a in sorted(act)]))
+        obs, *_ = env.step(act)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", ["residual", "scratch"])
+def test_a_converted_checkpoint_acts_as_the_sb3_one_bit_for_bit(trained, tmp_path, mode):
+    from coop_marl.training import convert_checkpoint
+
+    name = "residual_ppo" if mode == "residual" else "ppo"
+    run = trained[mode]
+    converted = convert_checkpoint(run / "model.zip", tmp_path / "converted")
+    runs = {"sb3 (trusted)": dict(path=str(run / "model.zip"), trust=True), "written by training": dict(path=str(run)),
+            "converted": dict(path=str(converted))}
+    got = {}
+    for label, kw in runs.items():
+        env = coop_marl.parallel_env("ring4", max_cycles=40)
+        got[label] = _actions(env, policies.make(name, env, **kw))
+    ref = got.pop("sb3 (trusted)")
+    assert np.abs(ref).max() > 0
+    for label, actions in got.items():
+        assert np.array_equal(actions, ref), label
+
+
+def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
+    import json
+    import shutil
+
+    from safetensors.numpy import load_file, save_file
+
+    env = coop_marl.parallel_env("ring4", max_cycles=5)
+
+    def broken(edit_meta=None, edit_tensors=None):
+        folder = tmp_path / f"case{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(trained["residual"], folder)
+        meta = json.loads((folder / "policy.json").read_text())
+        tensors = load_file(str(folder / "policy.safetensors"))
+        if edit_meta:
+            edit_meta(meta)
+        if edit_tensors:
+            edit_tensors(tensors)
+        (folder / "policy.json").write_text(json.dumps(meta))
+        save_file(tensors, str(folder / "policy.safetensors"))
+        return str(folder)
+
+    cases = [
+        (dict(edit_meta=lambda m: m.update(format="other/9")), r"policy.json: field 'format' is 'other/9'"),
+        (dict(edit_meta=lambda m: m.update(mode="imitation")), r"policy.json: field 'mode' is 'imitation'"),
+        (dict(edit_meta=lambda m: m.update(base="mpc")), r"policy.json: field 'base' is 'mpc'"),
+        (dict(edit_meta=lambda m: m["architecture"].update(hidden=[64, 128])), r"tensor 'hidden.0.weight' has shape \(128, \d+\); the architecture .* needs \(64, \d+\)"),
+        (dict(edit_meta=lambda m: m["architecture"].update(activation="gelu")), r"field 'architecture.activation' is 'gelu'"),
+        (dict(edit_tensors=lambda t: t.update({"action.bias": np.full_like(t["action.bias"], np.nan)})), r"tensor 'action.bias' holds non-finite values"),
+        (dict(edit_tensors=lambda t: t.pop("log_std")), r"missing \['log_std'\]"),
+        (dict(edit_tensors=lambda t: t.update({"action.bias": t["action.bias"].astype(np.float64)})), r"tensor 'action.bias' has dtype float64"),
+        (dict(edit_meta=lambda m: m.update(observation_dim=m["observation_dim"] + 1)), r"tensor 'hidden.0.weight' has shape"),
+    ]
+    for kw, message in cases:
+        with pytest.raises(policies.PolicyError, match=message):
+            policies.make("residual_ppo", env, path=broken(**kw))

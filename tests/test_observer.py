@@ -245,3 +245,23 @@ def test_faults8_an_arm_that_joins_learns_the_reference():
     assert errors[0] > 1e-2  # it starts from its own δ, knowing nothing
     within = int(2.0 / env.scenario.dt)
     assert errors[within:].max() < 1e-6
+
+
+def test_the_compiled_advance_equals_the_numpy_reference(monkeypatch):
+    import coop_marl.control.observer as obs_mod
+
+    if obs_mod._advance_loop is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(4)
+    tables = coop_marl.parallel_env("faults8").comm
+    n = len(tables.rho)
+    args = dict(est=rng.normal(size=(n, 3, 3)), received=rng.normal(size=(n, 3, 3)), slots=tables.slots,
+                slot_mask=tables.slot_mask, gain=0.7, dt=0.02, informed=tables.rho.astype(bool),
+                active=np.array([True] * 5 + [False] + [True] * 2), delta=rng.normal(size=(n, 3)),
+                r_d=rng.normal(size=3), v_d=rng.normal(size=3), accel=rng.normal(size=3))
+    fast = obs_mod.advance(**args)
+    monkeypatch.setattr(obs_mod, "_advance_loop", None)
+    ref = obs_mod.advance(**args)
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(ref[5], np.stack([args["delta"][5], np.zeros(3), np.zeros(3)]))  # absent: knows nothing
+    assert np.array_equal(ref[0], np.stack([args["r_d"], args["v_d"], args["accel"]]))  # informed: measures

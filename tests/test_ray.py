@@ -35,7 +35,9 @@ def test_rllib_trains_on_ray_and_the_checkpoint_restores(tmp_path):
     run = rp.train(args)
     assert (run / "coop_marl.json").is_file()
     env = coop_marl.parallel_env("ring4", max_cycles=20)
-    policy = policies.make("rllib", env, path=str(run))
+    with pytest.raises(policies.PolicyError, match="is a pickle"):
+        policies.make("rllib", env, path=str(run))  # RLlib modules unpickle: only when trusted
+    policy = policies.make("rllib", env, path=str(run), trust=True)
     obs, _ = env.reset(seed=0)
     policy.reset(0)
     while env.agents:

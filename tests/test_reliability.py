@@ -108,7 +108,7 @@ def test_bad_actions_leave_the_env_usable(case):
     [
         (lambda env: policies.make("ppo2", env), "unknown policy 'ppo2'; registered policies are"),
         (lambda env: policies.make("qp", env, solver="gurobi"), None),
-        (lambda env: policies.make("residual_ppo", env, path="/nonexistent/run"), "checkpoint '/nonexistent/run' not found"),
+        (lambda env: policies.make("residual_ppo", env, path="/nonexistent/run"), "checkpoint '/nonexistent/run' does not exist"),
         (lambda env: env.local_view("arm_9"), r"unknown agent 'arm_9'"),
         (lambda env: env.restore_state(3), "takes a token from save_state"),
     ],

@@ -162,6 +162,21 @@ def qp_split(env, steps: int) -> dict[str, float]:
             "overhead": med(commands) - med(terms) - med(solves), "bare_solve": med(bare)}
 
 
+def observer_cost(steps: int, rounds: int = 5) -> dict[str, float]:
+    """Controller time per agent-step [s] of ``qp`` and ``qp_observer`` on ring4, measured in
+    alternating rounds (so that a slow spell of the machine hits both)."""
+    times: dict[str, list[float]] = {"qp": [], "qp_observer": []}
+    for _ in range(rounds):
+        for name in times:
+            env = parallel_env("ring4", max_cycles=10**9)
+            _, t = env_rate(env, steps, policies.make(name, env))
+            times[name].append(t / len(env.possible_agents))
+            env.close()
+    out = {name: float(np.median(v)) for name, v in times.items()}
+    out["ratio"] = out["qp_observer"] / out["qp"]
+    return out
+
+
 def _big_env_rss(n_big: int) -> tuple[float, float]:
     """In a fresh process: RSS added by an n-arm env after 20 steps, and the peak RSS [MB]."""
     before = _rss_mb()
@@ -228,6 +243,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
             env.close()
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
+    report["observer"] = observer_cost(50 if quick else 300)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
     import multiprocessing
 
@@ -258,6 +274,8 @@ def goals(r: dict) -> list[dict]:
     for name, x in (("kinematic", k), ("dynamic", d)):
         goal(f"{name} env step / PyBullet floor", x["step_s"] / x["floor_s"], "≤ 2", x["step_s"] / x["floor_s"] <= 2)
     goal("QP command / bare daqp solve", q["command"] / q["bare_solve"], "≤ 4", q["command"] / q["bare_solve"] <= 4)
+    if "observer" in r:
+        goal("qp_observer controller / qp controller (ring4)", r["observer"]["ratio"], "≤ 1.2", r["observer"]["ratio"] <= 1.2)
     by = {row["arms"]: row for row in r["scaling"]}
     if 4 in by and max(by) >= 64:
         big = max(by)
@@ -289,6 +307,8 @@ def _markdown(r: dict) -> str:
           f"| {us(q['local_view'])} | {us(q['terms'])} | {us(q['solve'])} | {us(q['overhead'])} | {us(q['command'])} | {us(q['bare_solve'])} | {q['command'] / q['bare_solve']:.1f} |",
           "", "Backends through `coop_marl.control.solver.solve` on the same QPs (median µs per solve): "
           + ", ".join(f"{k} {us(v)}" for k, v in sorted(q["backends"].items(), key=lambda kv: kv[1])),
+          "", f"qp_observer against qp, controller per agent-step on ring4 (alternating rounds): {us(r['observer']['qp_observer'])} µs "
+          f"against {us(r['observer']['qp'])} µs, ratio {r['observer']['ratio']:.2f}",
           "", "## Scaling (line of N arms 3 m apart; per arm [µs])", "",
           "| N | kinematic step | floor | dynamic step | floor | QP control (kinematic) | env steps/s (kinematic) |", "|---:|---:|---:|---:|---:|---:|---:|"]
     for row in r["scaling"]:

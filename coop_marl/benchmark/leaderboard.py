@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..env import parallel_env
 from ..task.scenario import list_scenarios, load_scenario
 from .distributed import run_on_ray
 from .rollout import EpisodeResult, Job, is_violation, run_episode
@@ -96,14 +97,19 @@ def run_leaderboard(
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
+    trust: bool = False,
 ) -> list[EpisodeResult]:
-    """Run every policy on every scenario for every seed; write the reports into ``out``."""
+    """Run every policy on every scenario for every seed; write the reports into ``out``.
+
+    Every policy is checked on every scenario before the first episode (:func:`check_policies`).
+    """
     specs = []
     for p in policies:
         name, _, ckpt = p.partition("=")
         specs.append((name, ckpt or None))
+    check_policies(specs, scenarios, trust)
     work = [
-        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles)
+        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles, trust)
         for sc in scenarios
         for name, ckpt in specs
         for seed in seeds
@@ -122,6 +128,32 @@ def run_leaderboard(
     _write_markdown(results, scenarios, [n for n, _ in specs], out)
     _write_plots(results, scenarios, [n for n, _ in specs], out)
     return results
+
+
+def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False) -> None:
+    """Raise PolicyError, before any episode, for a policy that cannot run: an unknown name, a
+    checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario."""
+    from .. import policies as registry
+    from ..control.policy import BASE_POLICIES
+    from ..errors import CoopMarlError, PolicyError
+
+    for name, ckpt in specs:
+        if name not in registry.POLICIES:
+            raise PolicyError(f"--policies: unknown policy {name!r}; registered policies are {sorted(registry.POLICIES)}")
+        if name in BASE_POLICIES and ckpt is not None:
+            raise PolicyError(f"--policies: {name}={ckpt}: {name!r} takes no checkpoint; pass it as {name}")
+        if name not in registry.LEARNED:
+            continue
+        if ckpt is None:
+            raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
+        for sc in scenarios:
+            env = parallel_env(sc, max_cycles=1)
+            try:
+                registry.make(name, env, path=ckpt, **({"trust": True} if trust else {}))
+            except CoopMarlError as e:
+                raise PolicyError(f"--policies {name}={ckpt} on {sc}: {e}") from None
+            finally:
+                env.close()
 
 
 def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None) -> list[EpisodeResult]:
@@ -255,7 +287,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-cycles", type=int, default=None, help="cap every episode at this many steps")
     parser.add_argument("--backend", choices=["local", "ray"], default="local", help="run episodes here or as Ray tasks")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--trust-checkpoint", action="store_true",
+                        help="allow checkpoints that are pickles (SB3 model.zip, RLlib folders): loading one runs its "
+                        "author's code, so only for files you trust (default: data-only checkpoints only)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -264,9 +299,17 @@ def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else [0, 1, 2])
     max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
     t0 = time.perf_counter()
-    results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
-                              not args.no_progress, args.backend, args.address)
-    failed = sum(r.failed is not None for r in results)
+    from ..errors import CoopMarlError
+
+    try:
+        results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
+                                  not args.no_progress, args.backend, args.address, args.trust_checkpoint)
+    except CoopMarlError as e:
+        print(f"coop-marl leaderboard: {e}", file=sys.stderr)
+        return 2
+    failed = [r for r in results if r.failed is not None]
     print((args.out / "leaderboard.md").read_text(encoding="utf-8"))
-    print(f"{len(results)} episodes ({failed} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")
-    return 0
+    print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")
+    for r in failed:
+        print(f"failed: {r.job.policy} on {r.job.scenario}, seed {r.job.seed}: {r.failed}", file=sys.stderr)
+    return 1 if failed else 0

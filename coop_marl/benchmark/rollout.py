@@ -29,6 +29,7 @@ class Job:
     seed: int
     checkpoint: str | None = None
     max_cycles: int | None = None
+    trust: bool = False
 
 
 @dataclass
@@ -64,6 +65,8 @@ def run_episode(job: Job) -> EpisodeResult:
         overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
         env = parallel_env(job.scenario, **overrides)
         kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
+        if job.trust:
+            kwargs["trust"] = True
         if job.policy == "random":
             kwargs["seed"] = job.seed
         policy = policies.make(job.policy, env, **kwargs)

@@ -29,7 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["initial_estimate", "observer_step"]
+from ..sim.kernels import numba
+
+__all__ = ["advance", "initial_estimate", "observer_step", "predict"]
 
 
 def initial_estimate(delta: np.ndarray) -> np.ndarray:
@@ -66,3 +68,60 @@ def observer_step(est: np.ndarray, received: np.ndarray, A_off: np.ndarray, gain
     n = len(est)
     pull = (A_off @ heard.reshape(n, 9)).reshape(n, 3, 3) - degree[:, None, None] * own
     return own + (gain / (1.0 + degree))[:, None, None] * pull
+
+
+def advance(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
+    """Every arm's next estimate, (N, 3, 3): :func:`observer_step` over each arm's neighbour
+    slots (``slots``/``slot_mask`` of :class:`~coop_marl.views.records.NeighbourTables`), then
+    the informed arms' measurement (r_d, ṙ_d, ``accel``) and the absent arms' (δ_i, 0, 0).
+
+    One compiled pass when numba is there (a dozen numpy calls on 3×3 blocks cost several
+    times the loop); the numpy form is the reference and the tests compare the two.
+    """
+    out = np.empty_like(est)
+    if _advance_loop is not None:
+        _advance_loop(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out)
+        return out
+    A_off = np.zeros((len(est), len(est)))
+    rows = np.repeat(np.arange(len(est)), slots.shape[1])
+    A_off[rows[slot_mask.ravel()], slots.ravel()[slot_mask.ravel()]] = 1.0
+    out[:] = observer_step(est, received, A_off, gain, dt)
+    out[~active] = initial_estimate(delta[~active])
+    out[informed] = np.stack([r_d, v_d, accel])
+    return out
+
+
+def _advance(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
+    n, width = slots.shape
+    h = 0.5 * dt * dt
+    for i in range(n):
+        if informed[i]:
+            for a in range(3):
+                out[i, 0, a], out[i, 1, a], out[i, 2, a] = r_d[a], v_d[a], accel[a]
+            continue
+        if not active[i]:
+            for a in range(3):
+                out[i, 0, a], out[i, 1, a], out[i, 2, a] = delta[i, a], 0.0, 0.0
+            continue
+        degree = 0
+        for k in range(width):
+            if slot_mask[i, k]:
+                degree += 1
+        w = gain / (1.0 + degree)
+        for a in range(3):
+            p0 = est[i, 0, a] + dt * est[i, 1, a] + h * est[i, 2, a]
+            p1 = est[i, 1, a] + dt * est[i, 2, a]
+            p2 = est[i, 2, a]
+            s0 = s1 = s2 = 0.0
+            for k in range(width):
+                if slot_mask[i, k]:
+                    j = slots[i, k]
+                    s0 += received[j, 0, a] + dt * received[j, 1, a] + h * received[j, 2, a] - p0
+                    s1 += received[j, 1, a] + dt * received[j, 2, a] - p1
+                    s2 += received[j, 2, a] - p2
+            out[i, 0, a] = p0 + w * s0
+            out[i, 1, a] = p1 + w * s1
+            out[i, 2, a] = p2 + w * s2
+
+
+_advance_loop = numba.njit(cache=True, nogil=True)(_advance) if numba is not None else None

@@ -15,9 +15,10 @@ import numpy as np
 
 from ..env import parallel_env
 from ..errors import CoopMarlError, PolicyError
+from . import checkpoint
 from .wrappers import ResidualAdapter, ResidualWrapper, black_death
 
-__all__ = ["LearnedPolicy", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
+__all__ = ["LearnedPolicy", "convert_checkpoint", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
 
 MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
 #: the QPs a residual policy can learn on
@@ -70,11 +71,27 @@ def zero_last_layer(model) -> None:
 
 
 def save_checkpoint(model, out: Path, config: dict) -> Path:
-    """``out/model.zip`` and ``out/config.json`` (what it was trained on)."""
+    """The run folder ``out``: the data-only checkpoint that evaluation reads (``policy.json``,
+    ``policy.safetensors``; :mod:`coop_marl.learning.checkpoint`), and for resuming training
+    SB3's ``model.zip`` with ``config.json``. Returns ``out``."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "model.zip")
     (out / "config.json").write_text(json.dumps(config, indent=1), encoding="utf-8")
-    return out / "model.zip"
+    checkpoint.export_sb3(model, out, config)
+    return out
+
+
+def convert_checkpoint(src: str | Path, out: str | Path | None = None) -> Path:
+    """Write the data-only checkpoint of a trusted SB3 run (``model.zip`` + ``config.json``).
+
+    This unpickles ``model.zip``: run it only on files you trust. ``out`` defaults to the
+    run's own folder."""
+    from stable_baselines3 import PPO
+
+    model_path, config = load_config(src)
+    model = PPO.load(model_path, device="cpu")
+    return checkpoint.export_sb3(model, Path(out) if out is not None else model_path.parent, config)
 
 
 def load_config(path: str | Path) -> tuple[Path, dict]:
@@ -115,30 +132,64 @@ class _ResidualPolicy:
         return out
 
 
+UNTRUSTED = (
+    "{what} {path!r} is a pickle: loading it runs whatever code its author put in it. Evaluate the "
+    "data-only format instead (convert a checkpoint you trust: coop-marl checkpoint convert {path}), or "
+    "pass trust=True (--trust-checkpoint on the command line) if you trust the file"
+)
+
+
 class LearnedPolicy(_ResidualPolicy):
-    """A saved SB3 PPO acting through the same residual map and projection as in training."""
+    """A learned PPO actor acting through the same residual map and projection as in training.
 
-    def __init__(self, env, path: str | Path, expect_mode: str | None = None):
-        from stable_baselines3 import PPO
+    ``path``: a run folder with ``policy.json`` and ``policy.safetensors`` (data only, see
+    :mod:`coop_marl.learning.checkpoint`). An SB3 ``model.zip`` is unpickled only with
+    ``trust=True``.
+    """
 
+    def __init__(self, env, path: str | Path, expect_mode: str | None = None, trust: bool = False):
         self.env = env
         self.name = "learned"
+        kind, where = checkpoint.find(path)
+        if kind == "rllib":
+            raise PolicyError(f"checkpoint {str(path)!r} is an RLlib run; evaluate it as rllib={path} (with trust)")
+        if kind == "sb3":
+            if not trust:
+                raise PolicyError(UNTRUSTED.format(what="SB3 checkpoint", path=str(path)))
+            self._init_trusted_sb3(path, expect_mode)
+            return
+        ckpt = checkpoint.read(where)
+        self.config = ckpt.meta
+        if expect_mode is not None and ckpt.meta["mode"] != expect_mode:
+            raise PolicyError(f"checkpoint {str(path)!r} is a {ckpt.meta['mode']!r} run; expected {expect_mode!r}")
+        base, fixed = _resolve_base(ckpt.meta["mode"], ckpt.meta["base"])
+        self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"])
+        self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
+        self._actor = ckpt.actor()
+
+    def _init_trusted_sb3(self, path, expect_mode) -> None:
+        from stable_baselines3 import PPO
+
         model_path, self.config = load_config(path)
         if expect_mode is not None and self.config.get("mode") != expect_mode:
             raise PolicyError(f"checkpoint {str(path)!r} is a {self.config.get('mode')!r} run; expected {expect_mode!r}")
         base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
-        self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
-        self.model = PPO.load(model_path, device="cpu")
-        want, have = self.model.observation_space.shape, self.adapter.observation_space.shape
-        if want != have or self.model.action_space.shape != self.adapter.action_space.shape:
+        self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"])
+        model = PPO.load(model_path, device="cpu")
+        self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
+        self._actor = lambda batch: model.predict(batch, deterministic=True)[0]
+
+    def _check_spaces(self, path, obs_shape, act_shape) -> None:
+        have, have_act = self.adapter.observation_space.shape, self.adapter.action_space.shape
+        if tuple(obs_shape) != have or tuple(act_shape) != have_act:
             raise PolicyError(
-                f"checkpoint {str(path)!r} was trained on {self.config.get('scenario')!r} with observations {want} and "
-                f"actions {self.model.action_space.shape}; this env ({env.unwrapped.scenario.id}) has {have} and "
-                f"{self.adapter.action_space.shape}. Train on this scenario or evaluate on the checkpoint's"
+                f"checkpoint {str(path)!r} was trained on {self.config.get('scenario') or self.config.get('provenance', {}).get('scenario')!r} "
+                f"with observations {tuple(obs_shape)} and actions {tuple(act_shape)}; this env ({self.env.unwrapped.scenario.id}) "
+                f"has {have} and {have_act}. Train on this scenario or evaluate on the checkpoint's"
             )
 
     def _predict(self, batch: np.ndarray) -> np.ndarray:
-        return self.model.predict(batch, deterministic=True)[0]
+        return self._actor(batch)
 
 
 SHARED_POLICY = "shared"
@@ -160,7 +211,10 @@ class RLlibPolicy(_ResidualPolicy):
     """An RLlib PPO checkpoint (``baselines/rllib_ppo.py``) acting through the same residual map
     and projection as in training; inference runs here, without a Ray runtime."""
 
-    def __init__(self, env, path: str | Path):
+    def __init__(self, env, path: str | Path, trust: bool = False):
+        if not trust:
+            raise PolicyError(UNTRUSTED.format(what="RLlib checkpoint", path=str(path)).replace(
+                "convert a checkpoint you trust: coop-marl checkpoint convert", "RLlib modules have no converter yet:"))
         import torch
         from ray.rllib.core.rl_module.rl_module import RLModule
 

@@ -92,6 +92,15 @@ class Scenario:
     camera: CameraSpec = field(default_factory=CameraSpec)
     source: str | None = None
 
+    def digest(self) -> str:
+        """A short hash of the scenario's content (every field but ``source``): what a result or a
+        checkpoint was made on, whatever the file was called."""
+        import hashlib
+        import json
+
+        data = {k: v for k, v in self.to_dict().items() if k != "source"}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
     @property
     def id(self) -> str:
         """Versioned name, e.g. ``ring4-v0``."""

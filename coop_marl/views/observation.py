@@ -12,7 +12,7 @@ import numpy as np
 from ..sim import kernels
 from .records import NeighbourTables, Snapshot
 
-__all__ = ["assemble", "assemble_numpy", "consensus_error", "fill_estimates", "kernel_offsets", "layout", "nearest_obstacle", "template"]
+__all__ = ["assemble", "assemble_numpy", "consensus_error", "fill_estimates", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "template"]
 
 # Fields the kernel fills, in the order of its offsets argument.
 _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
@@ -109,12 +109,38 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
 
 def fill_estimates(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
     """The observer's columns: own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
+    if _fill_loop is not None:
+        offsets = [lay[k].start for k in ("estimate_error", "estimate_velocity", "neighbor_estimate", "neighbor_estimate_velocity")]
+        _fill_loop(out, *offsets, snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
+        return
+    fill_estimates_numpy(out, lay, snap, tables)
+
+
+def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
+    """The numpy reference of :func:`fill_estimates`."""
     n, est = len(out), snap.estimate
     out[:, lay["estimate_error"]] = est[:, 0] - snap.measured_delta
     out[:, lay["estimate_velocity"]] = est[:, 1]
     rel = (snap.received_estimate[tables.slots][:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
     out[:, lay["neighbor_estimate"]] = rel[:, :, 0].reshape(n, -1)
     out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)
+
+
+def _fill(out, o_err, o_vel, o_nbr, o_nvel, est, received, own, slots, mask):
+    n, width = slots.shape
+    for i in range(n):
+        for a in range(3):
+            out[i, o_err + a] = est[i, 0, a] - own[i, a]
+            out[i, o_vel + a] = est[i, 1, a]
+        for k in range(width):
+            if mask[i, k]:
+                j = slots[i, k]
+                for a in range(3):
+                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
+                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
+
+
+_fill_loop = kernels.numba.njit(cache=True, nogil=True)(_fill) if kernels.AVAILABLE else None
 
 
 def nearest_obstacle(snap: Snapshot, d_influence: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,222 @@
+"""Checkpoints that are data: a learned policy's weights in safetensors, all else in JSON.
+
+    <run>/policy.json          format, architecture, spaces, residual mode/base/scale, provenance
+    <run>/policy.safetensors   the actor's float32 tensors: ``hidden.K.weight``/``hidden.K.bias``
+                               for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``
+
+Loading one never runs code from the file: JSON and safetensors hold numbers and strings only,
+and the network is rebuilt here from the declared architecture (an MLP) after every tensor's
+shape, dtype and finiteness has been checked against it and against the env's spaces. SB3 zips
+(``model.zip``, kept beside for resuming training) and RLlib checkpoints are pickles: unpickling
+runs whatever the file's author put in it, so evaluation refuses them unless the caller says it
+trusts the file (``trust=True``, ``--trust-checkpoint``); ``coop-marl checkpoint convert``
+turns a trusted SB3 checkpoint into this format.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import PolicyError
+
+__all__ = ["FORMAT", "META_FILE", "WEIGHTS_FILE", "PolicyCheckpoint", "export_sb3", "find", "read"]
+
+FORMAT = "coop_marl.policy/1"
+META_FILE = "policy.json"
+WEIGHTS_FILE = "policy.safetensors"
+ACTIVATIONS = ("tanh", "relu")
+MODES = ("residual", "scratch")
+BASES = ("qp", "qp_observer", "zero")
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyCheckpoint:
+    """A validated checkpoint: its metadata and its tensors (float32 numpy arrays)."""
+
+    folder: Path
+    meta: dict[str, Any]
+    tensors: dict[str, np.ndarray]
+
+    @property
+    def observation_dim(self) -> int:
+        return int(self.meta["observation_dim"])
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.meta["action_dim"])
+
+    def actor(self):
+        """The deterministic actor rebuilt in torch: (k, obs) float32 → (k, act) in [−1, 1]."""
+        import torch
+
+        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[self.meta["architecture"]["activation"]]
+        layers: list = []
+        for k in range(len(self.meta["architecture"]["hidden"])):
+            w = self.tensors[f"hidden.{k}.weight"]
+            lin = torch.nn.Linear(w.shape[1], w.shape[0])
+            lin.weight.data = torch.from_numpy(w.copy())
+            lin.bias.data = torch.from_numpy(self.tensors[f"hidden.{k}.bias"].copy())
+            layers += [lin, act()]
+        w = self.tensors["action.weight"]
+        head = torch.nn.Linear(w.shape[1], w.shape[0])
+        head.weight.data = torch.from_numpy(w.copy())
+        head.bias.data = torch.from_numpy(self.tensors["action.bias"].copy())
+        net = torch.nn.Sequential(*layers, head).eval()
+
+        def predict(batch: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                out = net(torch.as_tensor(np.asarray(batch, dtype=np.float32))).numpy()
+            return np.clip(out, -1.0, 1.0)
+
+        return predict
+
+
+def find(path: str | Path) -> tuple[str, Path]:
+    """What ``path`` holds: ``("coop_marl", folder)``, ``("sb3", model.zip)``, ``("rllib", folder)``.
+
+    Raises PolicyError when it is none of them.
+    """
+    p = Path(path)
+    if p.is_file() and p.name in (META_FILE, WEIGHTS_FILE):
+        p = p.parent
+    if p.is_dir() and (p / META_FILE).is_file():
+        return "coop_marl", p
+    if p.is_file() and p.suffix == ".zip":
+        return "sb3", p
+    if p.is_dir() and (p / "model.zip").is_file():
+        return "sb3", p / "model.zip"
+    if p.is_dir() and (p / "coop_marl.json").is_file():
+        return "rllib", p
+    if not p.exists():
+        raise PolicyError(f"checkpoint {str(path)!r} does not exist; pass a run folder holding {META_FILE} and {WEIGHTS_FILE}")
+    raise PolicyError(f"checkpoint {str(path)!r} is not a coop_marl run folder: expected {META_FILE} and {WEIGHTS_FILE} in it")
+
+
+def read(folder: str | Path) -> PolicyCheckpoint:
+    """Read and validate a checkpoint folder; every failure names the file and the field."""
+    folder = Path(folder)
+    meta_file, weights_file = folder / META_FILE, folder / WEIGHTS_FILE
+    try:
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise PolicyError(f"{meta_file}: not readable as JSON ({e})") from None
+    _check_meta(meta, meta_file)
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    try:
+        tensors = load_file(str(weights_file))
+    except (OSError, SafetensorError, ValueError) as e:
+        raise PolicyError(f"{weights_file}: not a safetensors file ({e}); a checkpoint's weights must be safetensors") from None
+    _check_tensors(tensors, meta, weights_file)
+    return PolicyCheckpoint(folder, meta, tensors)
+
+
+def _check_meta(meta: Any, where: Path) -> None:
+    def fail(field: str, msg: str):
+        raise PolicyError(f"{where}: field {field!r} {msg}")
+
+    if not isinstance(meta, dict):
+        raise PolicyError(f"{where}: expected a JSON object, got {type(meta).__name__}")
+    if meta.get("format") != FORMAT:
+        fail("format", f"is {meta.get('format')!r}; this package reads {FORMAT!r}")
+    if meta.get("mode") not in MODES:
+        fail("mode", f"is {meta.get('mode')!r}; expected one of {list(MODES)}")
+    if meta.get("base") not in BASES:
+        fail("base", f"is {meta.get('base')!r}; expected one of {list(BASES)}")
+    scale = meta.get("scale")
+    if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not (0.0 < scale <= 2.0):
+        fail("scale", f"is {scale!r}; expected a number in (0, 2]")
+    for key in ("observation_dim", "action_dim"):
+        v = meta.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            fail(key, f"is {v!r}; expected a positive integer")
+    arch = meta.get("architecture")
+    if not isinstance(arch, dict) or arch.get("kind") != "mlp":
+        fail("architecture", f"is {arch!r}; expected {{'kind': 'mlp', 'hidden': [...], 'activation': ...}}")
+    hidden = arch.get("hidden")
+    if not isinstance(hidden, list) or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden):
+        fail("architecture.hidden", f"is {hidden!r}; expected a list of positive layer widths")
+    if arch.get("activation") not in ACTIVATIONS:
+        fail("architecture.activation", f"is {arch.get('activation')!r}; expected one of {list(ACTIVATIONS)}")
+
+
+def _expected_shapes(meta: dict) -> dict[str, tuple[int, ...]]:
+    widths = [meta["observation_dim"], *meta["architecture"]["hidden"]]
+    shapes = {}
+    for k in range(len(widths) - 1):
+        shapes[f"hidden.{k}.weight"] = (widths[k + 1], widths[k])
+        shapes[f"hidden.{k}.bias"] = (widths[k + 1],)
+    shapes["action.weight"] = (meta["action_dim"], widths[-1])
+    shapes["action.bias"] = (meta["action_dim"],)
+    shapes["log_std"] = (meta["action_dim"],)
+    return shapes
+
+
+def _check_tensors(tensors: dict[str, np.ndarray], meta: dict, where: Path) -> None:
+    want = _expected_shapes(meta)
+    missing, extra = sorted(set(want) - set(tensors)), sorted(set(tensors) - set(want))
+    if missing or extra:
+        raise PolicyError(f"{where}: tensors {sorted(tensors)} do not match the declared architecture "
+                          f"(missing {missing}, unexpected {extra})")
+    for name, shape in want.items():
+        t = tensors[name]
+        if t.dtype != np.float32:
+            raise PolicyError(f"{where}: tensor {name!r} has dtype {t.dtype}; expected float32")
+        if t.shape != shape:
+            raise PolicyError(f"{where}: tensor {name!r} has shape {t.shape}; the architecture in {META_FILE} needs {shape}")
+        if not np.all(np.isfinite(t)):
+            raise PolicyError(f"{where}: tensor {name!r} holds non-finite values")
+
+
+def export_sb3(model, folder: str | Path, config: dict) -> Path:
+    """Write an SB3 PPO ``MlpPolicy``'s actor as ``policy.safetensors`` + ``policy.json``.
+
+    ``config`` must hold ``mode``, ``base`` (or none for a residual on ``qp``) and ``scale``;
+    everything in it is kept as provenance. Returns the folder.
+    """
+    from safetensors.numpy import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    pol = model.policy
+    sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in pol.state_dict().items()}
+    linear = sorted({int(k.split(".")[2]) for k in sd if k.startswith("mlp_extractor.policy_net.") and k.endswith(".weight")})
+    tensors = {}
+    for k, idx in enumerate(linear):
+        tensors[f"hidden.{k}.weight"] = sd[f"mlp_extractor.policy_net.{idx}.weight"]
+        tensors[f"hidden.{k}.bias"] = sd[f"mlp_extractor.policy_net.{idx}.bias"]
+    tensors["action.weight"], tensors["action.bias"] = sd["action_net.weight"], sd["action_net.bias"]
+    tensors["log_std"] = sd["log_std"]
+    act = type(pol.activation_fn()).__name__.lower()
+    mode = config["mode"]
+    meta = {
+        "format": FORMAT,
+        "mode": mode,
+        "base": config.get("base") or ("qp" if mode == "residual" else "zero"),
+        "scale": 1.0 if mode == "scratch" else float(config["scale"]),
+        "observation_dim": int(model.observation_space.shape[0]),
+        "action_dim": int(model.action_space.shape[0]),
+        "architecture": {"kind": "mlp", "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))],
+                         "activation": act},
+        "provenance": {k: v for k, v in config.items() if _jsonable(v)},
+    }
+    _check_meta(meta, folder / META_FILE)
+    _check_tensors(tensors, meta, folder / WEIGHTS_FILE)
+    save_file(tensors, str(folder / WEIGHTS_FILE))
+    (folder / META_FILE).write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    return folder
+
+
+def _jsonable(v: Any) -> bool:
+    try:
+        json.dumps(v)
+    except (TypeError, ValueError):
+        return False
+    return not (isinstance(v, float) and not math.isfinite(v))
