@@ -121,3 +121,14 @@ def test_bench_quick_writes_a_finite_report(tmp_path):
     assert qp["measured"] == report["qp_split"]["command"] / report["qp_split"]["bare_solve"]
     assert qp["met"] == (qp["measured"] <= 4) and "## Goals" in (tmp_path / "bench.md").read_text()
     assert not any(name.startswith("per-arm") for name in goals)
+
+
+def test_stdout_carries_only_what_the_command_prints():
+    """PyBullet's banner and its argv[0]= line per connection stay off stdout."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "coop_marl.cli", "demo", "--steps", "3"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0
+    assert "argv[0]" not in proc.stdout and "pybullet build time" not in proc.stdout
+    assert proc.stdout.splitlines()[0].startswith("ring4-v0: 4 iiwa arms")

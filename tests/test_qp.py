@@ -216,9 +216,18 @@ def test_terms_are_what_the_spec_says():
     lo, hi = view.joint_limits
     np.testing.assert_allclose(box.lower, np.maximum(g.kappa1 * (lo + g.epsilon - view.q), -view.velocity_limits))
     np.testing.assert_allclose(box.upper, np.minimum(g.kappa1 * (hi - g.epsilon - view.q), view.velocity_limits))
-    ineq = obstacle_inequality(view, g.kappa2, g.d_safe)
-    for row, p in zip(ineq.G, [p for p in view.obstacle_points if np.any(p.normal @ p.jacobian)]):
-        np.testing.assert_allclose(row, -(p.normal @ p.jacobian))
+    # The obstacle rows on every random view that has any (test_numbers.py checks them where
+    # avoidance is forced, with moving obstacles): −nᵀJ_c θ̇ ≤ κ2 (d − d_s) − nᵀv.
+    with_rows = 0
+    for v in _random_views():
+        ineq = obstacle_inequality(v, g.kappa2, g.d_safe)
+        points = [p for p in v.obstacle_points if np.any(p.normal @ p.jacobian)]
+        assert len(ineq) == len(points)
+        for row, h, p in zip(ineq.G, ineq.h, points):
+            np.testing.assert_allclose(row, -(p.normal @ p.jacobian))
+            assert h == pytest.approx(g.kappa2 * (p.distance - g.d_safe) - p.normal @ p.velocity)
+        with_rows += len(points) > 0
+    assert with_rows >= 1
 
 
 def test_log_manipulability_variant_is_the_gradient_of_log_det():

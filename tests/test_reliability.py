@@ -166,11 +166,21 @@ def test_random_scenarios_and_actions_never_break(kw, seed, data):
     _check_step(env, obs, infos)
     scale = data.draw(st.sampled_from([0.1, 1.0, 3.0]))  # 3.0: beyond the limits, clipped and reported
     rng = np.random.default_rng(seed)
+    vmax, lo, hi = env.robot.velocity_array, env.robot.lower_array, env.robot.upper_array
     while env.agents:
-        actions = {a: scale * rng.uniform(-1, 1, 7) * env.robot.velocity_array for a in env.agents}
+        actions = {a: scale * rng.uniform(-1, 1, 7) * vmax for a in env.agents}
         obs, rewards, term, trunc, infos = env.step(actions)
         _check_step(env, obs, infos)
         assert all(np.isfinite(r) for r in rewards.values())
+        snap = env._snapshot
+        for a in env.agents if env.agents else infos:
+            i = env.agent_index[a]
+            # the flag is exactly "some joint was asked beyond its limit"
+            assert infos[a]["velocity_limit_violation"] == bool(np.any(np.abs(actions[a]) > vmax + 1e-9))
+            err = np.linalg.norm(snap.true.ee[i] - env.offsets[i] - env.reference(env._t)[0])
+            assert infos[a]["tracking_error"] == pytest.approx(err, abs=1e-12)
+            if env.scenario.physics == "kinematic":  # joints stop at their limits
+                assert np.all(env.world.q[i] >= lo - 1e-9) and np.all(env.world.q[i] <= hi + 1e-9)
     env.close()
 
 

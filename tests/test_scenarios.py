@@ -40,7 +40,15 @@ def test_every_scenario_runs_fifty_qp_steps(name):
     policy = policies.make("qp", env)
     obs, _ = env.reset(seed=0)
     for _ in range(50):
-        obs, _, _, _, infos = env.step(policy(obs))
+        views = {a: env.local_view(a) for a in env.agents}
+        actions = policy(obs)
+        for a, u in actions.items():  # each command solves its QP: equality met when optimal, box and rows always
+            t, report = policy.controllers[a].terms(views[a]), policy.last_reports[a]
+            assert np.all(u >= t.box.lower - 1e-9) and np.all(u <= t.box.upper + 1e-9)
+            assert np.all(t.inequality.G @ u <= t.inequality.h + 1e-7)
+            if report.status == "optimal":
+                np.testing.assert_allclose(t.equality.C @ u, t.equality.d, atol=1e-6)
+        obs, _, _, _, infos = env.step(actions)
         assert all(np.isfinite(o).all() for o in obs.values())
         assert all(i["qp_status"] in ("optimal", "elastic") for i in infos.values())
     env.close()

@@ -6,14 +6,16 @@ one process never share state; bodies are looked up by name (``"arm_3"``, ``"obs
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import sys
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import pybullet
-import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial import cKDTree
 
 from ..errors import WorldError
@@ -21,6 +23,36 @@ from ..specs import DynamicsSpec, ObstacleSpec
 from . import kernels
 from .paths import obstacle_motion
 from .robots import RobotSpec
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Keep PyBullet's C-level banner ("pybullet build time …") and its ``argv[0]=`` line per
+    connection off stdout, which belongs to the command that uses the package."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (some notebooks)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            yield
+            _LIBC.fflush(None)  # C stdio buffers what PyBullet printed: flush it into devnull
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+_LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+
+
+with _quiet_stdout():
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
 
 __all__ = ["Proximity", "World"]
 
@@ -97,7 +129,8 @@ class World:
         self.bases = np.array(bases, dtype=float)
         self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
         self.obstacle_specs = tuple(obstacles)
-        self._client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        with _quiet_stdout():
+            self._client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._closed = False
         c = self._client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())

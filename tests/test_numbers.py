@@ -1,0 +1,161 @@
+"""Wrong numbers, not only crashes: obstacle rows where avoidance is forced, the leaderboard's
+metrics and ranking on episodes with known answers, and every step's infos and rewards against
+values recomputed independently of the env's own code path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.benchmark import leaderboard
+from coop_marl.benchmark.rollout import EpisodeResult, Job, run_episode
+from coop_marl.sim import kinematics as K
+from coop_marl.terms import obstacle_inequality
+
+#: a sphere circling through the ring4 arms' workspace: avoidance is forced every lap
+CROSSING = dict(obstacles=[{"shape": "sphere", "size": [0.08], "position": [0.0, 0.0, 0.55], "motion": "circle",
+                            "radius": 0.5, "period": 5.0}])
+
+
+# --- obstacle rows ------------------------------------------------------------------------------
+def test_obstacle_rows_are_the_velocity_damper_and_keep_every_distance():
+    env = coop_marl.parallel_env("ring4", max_cycles=250, **CROSSING)
+    policy = policies.make("qp", env)
+    g = env.scenario.gains
+    obs, _ = env.reset(seed=0)
+    rows = moving_rows = active = 0
+    min_dist = math.inf
+    while env.agents:
+        for a in env.agents:
+            view = env.local_view(a)
+            ineq = obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence)
+            points = [p for p in view.obstacle_points if p.distance < g.d_influence and np.any(p.normal @ p.jacobian)]
+            assert len(ineq) == len(points)
+            for row, h, p in zip(ineq.G, ineq.h, points):
+                # SPEC eq. (3): ḋ = nᵀ(J_c θ̇ − v) ≥ −κ2 (d − d_s)  ⇔  −nᵀJ_c θ̇ ≤ κ2 (d − d_s) − nᵀv
+                np.testing.assert_allclose(row, -(p.normal @ p.jacobian), rtol=1e-12, atol=1e-14)
+                assert h == pytest.approx(g.kappa2 * (p.distance - g.d_safe) - p.normal @ p.velocity, rel=1e-12, abs=1e-15)
+                rows += 1
+                moving_rows += abs(p.normal @ p.velocity) > 1e-3
+            if len(ineq):
+                u, report = policy.controllers[a].command(view)
+                assert report.status in ("optimal", "elastic")  # elastic relaxes the equality only
+                assert np.all(ineq.G @ u <= ineq.h + 1e-7)
+                active += np.any(ineq.G @ u > ineq.h - 1e-6)  # the damper is what bends the motion
+        obs, _, _, _, infos = env.step(policy(obs))
+        min_dist = min(min_dist, *(i["min_obstacle_distance"] for i in infos.values()))
+    assert rows > 100 and moving_rows > 50 and active > 10, (rows, moving_rows, active)
+    assert g.d_safe <= min_dist < g.d_safe + 0.05  # forced close, never inside d_s
+
+
+def test_without_the_obstacle_rows_the_same_episode_intrudes():
+    """The check above is not vacuous: the QP with the rows switched off goes inside d_s."""
+    env = coop_marl.parallel_env("ring4", max_cycles=250, **CROSSING)
+    policy = policies.make("qp", env, d_influence=1e-6 + env.scenario.gains.d_safe)  # no point within reach of a row
+    obs, _ = env.reset(seed=0)
+    min_dist = math.inf
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy(obs))
+        min_dist = min(min_dist, *(i["min_obstacle_distance"] for i in infos.values()))
+    assert min_dist < env.scenario.gains.d_safe
+
+
+# --- leaderboard metrics and ranking ------------------------------------------------------------
+class _Overspeed(policies.Policy):
+    """arm_0 commands twice its velocity limit for the first five steps; every arm else holds still."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.k = 0
+
+    def __call__(self, observations):
+        base = self.env.unwrapped
+        out = {a: np.zeros(base.robot.dof) for a in self.env.agents}
+        if self.k < 5:
+            out["arm_0"] = 2.0 * base.robot.velocity_array
+        self.k += 1
+        return out
+
+
+def test_the_episode_counts_every_violating_agent_step():
+    policies.register("overspeed", _Overspeed)
+    try:
+        result = run_episode(Job("overspeed", "ring4", 0, max_cycles=20))
+    finally:
+        policies.POLICIES.pop("overspeed")
+    assert result.failed is None
+    assert result.metrics["violations"] == 5.0
+    assert result.metrics["links"] == 4.0 and len(result.error_curve) == 20
+
+
+def _result(policy, seed, ret, violations=0.0, failed=None):
+    metrics = {m: 1.0 for m in leaderboard.METRICS}
+    metrics.update(team_return=ret, violations=violations)
+    return EpisodeResult(Job(policy, "sc", seed), {} if failed else metrics, [1e-3, 1e-3], [0.1, 0.1], failed)
+
+
+def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
+    results = [
+        _result("a", 0, -1.0, 2), _result("a", 1, -3.0, 4),  # mean −2
+        _result("b", 0, -10.0), _result("b", 1, -10.0),       # mean −10
+        _result("c", 0, -2.0), _result("c", 1, -2.0),         # mean −2: ties with a, listed after it
+        _result("d", 0, 0.0, failed="RuntimeError: boom"), _result("d", 1, 0.0),
+        _result("e", 0, -0.5), _result("e", 1, -0.5),         # the best
+    ]
+    leaderboard._write_markdown(results, ["sc"], ["a", "b", "c", "d", "e"], tmp_path)
+    rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
+    ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
+    assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
+    cols = ["rank", "policy", *[t for t, _, _ in leaderboard.METRICS.values()]]
+    a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
+    assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
+
+
+# --- infos and rewards at every step --------------------------------------------------------------
+def test_infos_and_rewards_equal_an_independent_recomputation():
+    w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)
+    env = coop_marl.parallel_env("ring4", max_cycles=200, reward=w, gains={"d_safe": 0.06, "d_influence": 0.3}, **CROSSING)
+    s, robot = env.scenario, env.robot
+    obs, _ = env.reset(seed=7)
+    rng = np.random.default_rng(7)
+    vmax = robot.velocity_array
+    centre, radius, omega = env.reference.center, s.reference.radius, 2 * np.pi / s.reference.period
+    seen = {"intrusion": 0, "velocity": 0, "collision": 0}
+    for k in range(1, s.max_cycles + 1):
+        actions = {a: 0.15 * rng.uniform(-1, 1, robot.dof) * vmax for a in env.agents}
+        if k % 7 == 0:
+            actions["arm_1"] = 1.5 * vmax  # beyond the limit: clipped, reported, penalised
+        q_before = env.world.q.copy()
+        obs, rewards, _, _, infos = env.step(actions)
+        t = k * s.dt
+        r_d = centre + radius * np.array([np.cos(omega * t), np.sin(omega * t), 0.0])
+        _, axes, tool = K.forward(robot.chain, env.bases, env.world.q)
+        for i, a in enumerate(env.possible_agents):
+            info = infos[a]
+            err = np.linalg.norm(tool[i] - env.offsets[i] - r_d)
+            assert info["tracking_error"] == pytest.approx(err, abs=1e-9), (k, a)
+            frames, _, _ = K.forward(robot.chain, env.bases[i : i + 1], env.world.q[i : i + 1])
+            J = K.jacobian(axes[i : i + 1], frames[:, :, :3, 3], tool[i : i + 1])[0]
+            mu = math.sqrt(np.linalg.det(J @ J.T))
+            assert info["manipulability"] == pytest.approx(mu, rel=1e-9)
+            u = (env.world.q[i] - q_before[i]) / s.dt  # what the kinematic world applied
+            if not info["joint_limit_violation"]:  # else a joint stopped at its limit
+                np.testing.assert_allclose(u, np.clip(actions[a], -vmax, vmax), atol=1e-9)
+            over = bool(np.any(np.abs(actions[a]) > vmax))
+            assert info["velocity_limit_violation"] == over
+            d = info["min_obstacle_distance"]
+            intrusion = max((s.gains.d_safe - d) / s.gains.d_safe, 0.0)
+            collision = d <= 0.0
+            assert info["collision"] == collision
+            expected = (-w["w_error"] * err + w["w_manipulability"] * mu - w["w_effort"] * float(u @ u)
+                        - w["w_limit"] * (info["joint_limit_violation"] + over) - w["w_intrusion"] * intrusion
+                        - w["w_collision"] * collision)
+            assert rewards[a] == pytest.approx(expected, rel=1e-9, abs=1e-12), (k, a)
+            seen["intrusion"] += intrusion > 0
+            seen["velocity"] += over
+            seen["collision"] += collision
+    assert seen["intrusion"] > 10 and seen["velocity"] > 10, seen  # every penalty's sign was exercised
