@@ -18,10 +18,10 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .control import observer
-from .errors import ActionError, ScenarioError
+from .errors import ActionError, ScenarioError, WorldError
 from .sim.kinematics import compute_state, point_jacobian
 from .sim.robots import get_robot
-from .sim.world import World
+from .sim.world import World, display_available
 from .task.events import EventSchedule
 from .task.scenario import Scenario, load_scenario
 from .task.topology import Topology, build_graph
@@ -32,6 +32,9 @@ from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
 
 _TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
+#: "human" (PyBullet's GUI) only where a display exists: checkers that try every offered mode
+#: (gymnasium's check_env) must pass headless.
+RENDER_MODES = ["rgb_array", "human"] if display_available() else ["rgb_array"]
 _INIT_ATTEMPTS = 100
 
 
@@ -48,12 +51,17 @@ class CoopArmsEnv(ParallelEnv):
     no longer in :attr:`agents` are ignored (PettingZoo convention).
     """
 
-    metadata = {"name": "coop_marl_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True}
+    metadata = {"name": "coop_marl_v0", "render_modes": RENDER_MODES, "is_parallelizable": True}
 
     def __init__(self, scenario: Scenario, render_mode: str | None = None):
         if render_mode not in (None, "human", "rgb_array"):
             raise ScenarioError(
                 f"render_mode = {render_mode!r} is not supported; expected None, 'human' or 'rgb_array'"
+            )
+        if render_mode == "human" and not display_available():
+            raise WorldError(
+                "render_mode = 'human' opens PyBullet's GUI, but this machine has no display (DISPLAY is not set); "
+                "use render_mode='rgb_array' (frames as arrays, headless) or run under a display (e.g. xvfb-run)"
             )
         self.scenario = scenario
         self.render_mode = render_mode
@@ -128,6 +136,12 @@ class CoopArmsEnv(ParallelEnv):
 
     def _make_obs_template(self) -> None:
         self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
+
+    @property
+    def fired_events(self) -> tuple[str, ...]:
+        """What the scheduled events of the last step did, in words (``"arm_5 leaves"``); kept
+        out of ``info`` so that infos stay numeric."""
+        return self._fired
 
     def current_neighbors(self, i: int) -> tuple[int, ...]:
         """Arm i's neighbours now (the topology's, less dropped links and absent arms)."""
@@ -362,7 +376,7 @@ class CoopArmsEnv(ParallelEnv):
         return r.astype(float)
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
-        snap = self._snapshot
+        snap, d_safe = self._snapshot, self.scenario.gains.d_safe
         error = snap.tracking_error
         return {
             a: {
@@ -372,7 +386,7 @@ class CoopArmsEnv(ParallelEnv):
                 "joint_limit_violation": bool(joint_violation[i]),
                 "velocity_limit_violation": bool(vel_violation[i]),
                 "collision": bool(collision[i]),
-                "events": self._fired,
+                "cost": float(joint_violation[i]) + float(vel_violation[i]) + float(snap.min_distance[i] < d_safe),
             }
             for i, a in enumerate(self.possible_agents)
         }
@@ -545,7 +559,7 @@ class CentralizedEnv(gymnasium.Env):
     truncated at ``max_cycles``.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"]}
+    metadata = {"render_modes": RENDER_MODES}
 
     def __init__(self, scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any):
         self.par = parallel_env(scenario, render_mode=render_mode, **overrides)

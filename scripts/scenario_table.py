@@ -17,6 +17,7 @@ import numpy as np
 import coop_marl
 from coop_marl import policies
 from coop_marl.benchmark.leaderboard import is_violation
+from coop_marl.control.controller import QP_STATUS
 
 
 def episode(name: str, seed: int) -> dict:
@@ -32,8 +33,8 @@ def episode(name: str, seed: int) -> dict:
         for i in infos.values():
             mu.append(i["manipulability"])
             violations += is_violation(i, d_safe)
-            elastic += i.get("qp_status") == "elastic"
-            failed += i.get("qp_status") == "failed"
+            elastic += i.get("qp_status") == QP_STATUS.index("elastic")
+            failed += i.get("qp_status") == QP_STATUS.index("failed")
         last = {**last, **infos}
     wall = time.perf_counter() - t0
     active = [a for a, on in zip(env.possible_agents, env.schedule.active) if on]

@@ -18,6 +18,7 @@ import coop_marl
 from coop_marl import policies
 from coop_marl.benchmark.bench import _rss_mb
 from coop_marl.benchmark.leaderboard import is_violation
+from coop_marl.control.controller import QP_STATUS
 
 
 def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> dict:
@@ -37,8 +38,8 @@ def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> di
             counts["nan"] += sum(not np.all(np.isfinite(o)) for o in obs.values()) + sum(not np.isfinite(r) for r in rewards.values())
             for i in infos.values():
                 counts["violations"] += is_violation(i, d_safe)
-                counts["elastic"] += i.get("qp_status") == "elastic"
-                counts["failed"] += i.get("qp_status") == "failed"
+                counts["elastic"] += i.get("qp_status") == QP_STATUS.index("elastic")
+                counts["failed"] += i.get("qp_status") == QP_STATUS.index("failed")
         episode += 1
         counts["episodes"] = episode
         rss.append((counts["agent_steps"], _rss_mb()))

@@ -263,3 +263,19 @@ def test_compiled_observations_equal_the_numpy_reference(name):
             ref[:, env.obs_layout["obstacle_distance"]] = d[:, None]
             ref[:, env.obs_layout["obstacle_direction"]] = direction
         np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-7)
+
+
+def test_gymnasium_check_env_passes_headless_and_human_mode_says_why_not(monkeypatch):
+    """The checker tries every offered render mode; "human" without a display would exit the process."""
+    import subprocess
+    import sys
+
+    code = ("import gymnasium; from gymnasium.utils.env_checker import check_env; "
+            "env = gymnasium.make('coop_marl:coop_marl/CoopArms-v0'); check_env(env.unwrapped); print('passed')")
+    env_vars = {k: v for k, v in __import__("os").environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env_vars)
+    assert proc.returncode == 0 and "passed" in proc.stdout, proc.stderr[-2000:]
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(coop_marl.WorldError, match="no display .* use render_mode='rgb_array'"):
+        coop_marl.parallel_env("ring4", render_mode="human")

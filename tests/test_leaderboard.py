@@ -132,3 +132,16 @@ def test_stdout_carries_only_what_the_command_prints():
     assert proc.returncode == 0
     assert "argv[0]" not in proc.stdout and "pybullet build time" not in proc.stdout
     assert proc.stdout.splitlines()[0].startswith("ring4-v0: 4 iiwa arms")
+
+
+def test_a_scenario_given_as_a_path_is_named_by_its_name_inside_out(tmp_path, monkeypatch):
+    scenario_file = tmp_path / "elsewhere" / "my5.toml"
+    scenario_file.parent.mkdir()
+    scenario_file.write_text('name = "mine"\nnum_arms = 3\nmax_cycles = 5\n[layout]\nkind = "circle"\nradius = 1.0\n')
+    monkeypatch.chdir(tmp_path)
+    for given in (str(scenario_file), "elsewhere/my5.toml"):
+        out = tmp_path / f"out_{len(given)}"
+        assert cli(["leaderboard", "--scenarios", given, "--policies", "zero", "--seeds", "0", "--out", str(out), "--no-progress"]) == 0
+        assert "## mine" in (out / "leaderboard.md").read_text()
+        assert (out / "plots" / "mine.png").is_file()
+    assert sorted(p.name for p in scenario_file.parent.iterdir()) == ["my5.toml"]  # nothing written beside it

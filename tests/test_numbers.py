@@ -95,7 +95,7 @@ def test_the_episode_counts_every_violating_agent_step():
 def _result(policy, seed, ret, violations=0.0, failed=None):
     metrics = {m: 1.0 for m in leaderboard.METRICS}
     metrics.update(team_return=ret, violations=violations)
-    return EpisodeResult(Job(policy, "sc", seed), {} if failed else metrics, [1e-3, 1e-3], [0.1, 0.1], failed)
+    return EpisodeResult(Job(policy, "ring4", seed), {} if failed else metrics, [1e-3, 1e-3], [0.1, 0.1], failed)
 
 
 def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
@@ -106,7 +106,7 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
         _result("d", 0, 0.0, failed="RuntimeError: boom"), _result("d", 1, 0.0),
         _result("e", 0, -0.5), _result("e", 1, -0.5),         # the best
     ]
-    leaderboard._write_markdown(results, ["sc"], ["a", "b", "c", "d", "e"], tmp_path)
+    leaderboard._write_markdown(results, ["ring4"], ["a", "b", "c", "d", "e"], tmp_path)
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
@@ -151,6 +151,9 @@ def test_infos_and_rewards_equal_an_independent_recomputation():
             intrusion = max((s.gains.d_safe - d) / s.gains.d_safe, 0.0)
             collision = d <= 0.0
             assert info["collision"] == collision
+            # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
+            assert info["cost"] == info["joint_limit_violation"] + over + (d < s.gains.d_safe)
+            assert all(isinstance(v, (bool, int, float)) for v in info.values())  # numeric infos (TorchRL)
             expected = (-w["w_error"] * err + w["w_manipulability"] * mu - w["w_effort"] * float(u @ u)
                         - w["w_limit"] * (info["joint_limit_violation"] + over) - w["w_intrusion"] * intrusion
                         - w["w_collision"] * collision)
@@ -159,3 +162,10 @@ def test_infos_and_rewards_equal_an_independent_recomputation():
             seen["velocity"] += over
             seen["collision"] += collision
     assert seen["intrusion"] > 10 and seen["velocity"] > 10, seen  # every penalty's sign was exercised
+
+
+def test_intervals_respect_the_quantity_bounds():
+    mean, lo, hi = leaderboard._interval([0.0, 0.0, 6.0])  # a count: never below zero
+    assert mean == 2.0 and 0.0 <= lo <= mean <= hi <= 6.0 and lo < hi
+    assert leaderboard._interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
+    assert leaderboard._fmt("violations", *leaderboard._interval([0.0, 0.0, 6.0])).startswith("2 [0, ")

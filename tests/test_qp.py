@@ -9,7 +9,7 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.control.controller import DistributedQP
+from coop_marl.control.controller import QP_STATUS, DistributedQP
 from coop_marl.control.solver import QPProblem, available_solvers, solve
 from coop_marl.terms import consensus_equality, joint_box, obstacle_inequality
 
@@ -46,7 +46,7 @@ def test_p1_static_reference_converges_at_the_predicted_rate():
     slope = -np.polyfit(t[window], np.log(worst[window]), 1)[0]
     predicted = env.topology.consensus_rate(env.rho, env.scenario.gains.c0, env.scenario.dt)
     assert slope == pytest.approx(predicted, rel=0.05), (slope, predicted)
-    assert all(s == "optimal" for s in series(history[5:], "qp_status").ravel())
+    assert all(s == QP_STATUS.index("optimal") for s in series(history[5:], "qp_status").ravel())
 
 
 def test_p2_locality_of_the_command():
@@ -157,7 +157,7 @@ def test_unreachable_reference_is_elastic_not_an_exception():
     env = coop_marl.parallel_env("ring4", reference={"kind": "static", "center": [1.6, 0.0, 0.6]}, max_cycles=150)
     history = run(env, policies.make("qp", env))
     status = series(history, "qp_status")
-    assert (status[-50:, 2] == "elastic").all()
+    assert (status[-50:, 2] == QP_STATUS.index("elastic")).all()
     assert np.all(series(history, "qp_slack")[-50:, 2] > 0)
     assert not series(history, "velocity_limit_violation").any()
     assert not series(history, "joint_limit_violation").any()
@@ -263,7 +263,7 @@ def test_native_osqp_with_a_kept_workspace_agrees_with_daqp():
     env = coop_marl.parallel_env("ring4", obstacles=OBSTACLES, max_cycles=60)
     history = run(env, policies.make("qp", env, solver="osqp"))
     assert not series(history, "velocity_limit_violation").any()
-    assert set(series(history, "qp_status").ravel()) <= {"optimal", "elastic"}
+    assert set(series(history, "qp_status").ravel()) <= {QP_STATUS.index("optimal"), QP_STATUS.index("elastic")}
 
 
 def test_daqp_only_reads_its_inputs():

@@ -152,7 +152,7 @@ def scenarios(draw, moving=True):
 
 
 def _check_step(env, obs, infos):
-    keys = {"tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation", "collision", "events"}
+    keys = {"tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation", "collision", "cost"}
     for a in env.agents:
         assert np.all(np.isfinite(obs[a])) and env.observation_space(a).contains(obs[a])
         assert keys <= set(infos[a])
@@ -197,7 +197,7 @@ def test_qp_policy_keeps_limits_and_distance_on_random_scenarios(kw, seed):
         for i in infos.values():
             assert not i["joint_limit_violation"] and not i["velocity_limit_violation"]
             assert i["min_obstacle_distance"] >= d_safe - 1e-3
-            assert i["qp_status"] in ("optimal", "elastic")
+            assert i["qp_status"] in (0, 1)  # optimal or elastic
     env.close()
 
 

@@ -50,7 +50,7 @@ def test_every_scenario_runs_fifty_qp_steps(name):
                 np.testing.assert_allclose(t.equality.C @ u, t.equality.d, atol=1e-6)
         obs, _, _, _, infos = env.step(actions)
         assert all(np.isfinite(o).all() for o in obs.values())
-        assert all(i["qp_status"] in ("optimal", "elastic") for i in infos.values())
+        assert all(i["qp_status"] in (0, 1) for i in infos.values())  # optimal or elastic
     env.close()
 
 
@@ -71,9 +71,8 @@ def test_events_fire_in_info_and_follow_pettingzoo_conventions():
     frozen = None
     for step in range(1, 26):
         obs, _, term, trunc, infos = env.step(policy(obs))
-        for info in infos.values():
-            for e in info["events"]:
-                seen.setdefault(e, step)
+        for e in env.fired_events:
+            seen.setdefault(e, step)
         if step == 10:
             assert term["arm_5"] and "arm_5" not in env.agents
             assert 5 not in env.current_neighbors(4) and 5 not in env.current_neighbors(6)
@@ -140,9 +139,8 @@ def test_p6_faults8_reconverges_after_every_event(name):
         obs, _, _, _, infos = env.step(policy(obs))
         live = [a for a, on in zip(env.possible_agents, env.schedule.active) if on and a in infos]
         worst.append(max(infos[a]["tracking_error"] for a in live))
-        any_info = next(iter(infos.values()))
-        if any_info["events"]:
-            fired.append((len(worst), any_info["events"][0]))
+        if env.fired_events:
+            fired.append((len(worst), env.fired_events[0]))
         violations += sum(i["joint_limit_violation"] + i["velocity_limit_violation"] + (i["min_obstacle_distance"] < d_safe) for i in infos.values())
     worst = np.array(worst)
     dt = env.scenario.dt

@@ -51,25 +51,44 @@ METRICS: dict[str, tuple[str, str, bool]] = {
 }
 
 
-def _ci95(values: list[float]) -> tuple[float, float]:
-    """Mean and half-width of the 95% t confidence interval (0 for one value)."""
+def _interval(values: list[float]) -> tuple[float, float, float]:
+    """Mean over episodes and its 95% percentile-bootstrap interval (scipy.stats.bootstrap, seeded).
+
+    A percentile interval stays within the values' range, so a count or a distance never gets a
+    negative bound; with one value, or equal values, the interval is the mean itself.
+    """
     x = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
     if len(x) == 0:
-        return math.nan, math.nan
-    if len(x) == 1 or np.all(x == x[0]):
-        return float(x.mean()), 0.0
+        return math.nan, math.nan, math.nan
+    mean = float(x.mean())
+    if len(x) == 1 or np.all(x == x[0]) or not np.all(np.isfinite(x)):
+        return mean, mean, mean
     from scipy import stats
 
-    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+    ci = stats.bootstrap((x,), np.mean, confidence_level=0.95, method="percentile", n_resamples=2000, rng=0).confidence_interval
+    return mean, float(ci.low), float(ci.high)
 
 
-def _fmt(metric: str, mean: float, half: float) -> str:
+def _fmt(metric: str, mean: float, lo: float, hi: float) -> str:
     if math.isnan(mean):
         return "–"
     if math.isinf(mean):
         return "∞" if mean > 0 else "-∞"
     f = METRICS[metric][1]
-    return f.format(mean) if half == 0 or math.isnan(half) else f"{f.format(mean)} ± {f.format(half)}"
+    return f.format(mean) if lo == hi else f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
+
+
+#: what each column means, printed under every table
+COLUMN_NOTES = (
+    "team return: sum over the episode of the mean reward of the live arms; final / mean error: "
+    "‖δ_i − r_d‖ at the last step (arms in the system) and over the episode; mean μ: Yoshikawa "
+    "manipulability; min distance: closest approach of any arm link to an obstacle or another arm "
+    "(∞: none within the influence distance; negative: penetration); violations: agent-steps that "
+    "broke a joint-angle or joint-velocity limit or came closer than d_safe; links: messages' edges "
+    "(all-to-all for qp_central, 0 for policies that do not communicate); controller: wall-clock time "
+    "of the policy per agent-step; QP elastic / failed: share of agent-steps whose QP relaxed its "
+    "equality or found no solution."
+)
 
 
 def _git_revision() -> str | None:
@@ -194,10 +213,21 @@ def _write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None
             w.writerow(rec)
 
 
+def scenario_label(sc: str) -> str:
+    """How a scenario is named in tables and plot files: its own ``name`` (a path's file name
+    never reaches a heading or a plot's path)."""
+    return sc if sc in list_scenarios() else load_scenario(sc).name
+
+
 def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
-    lines = ["# coop_marl leaderboard", "", "Mean ± 95% confidence interval over seeds; ranked by team return.", ""]
+    seeds = sorted({r.job.seed for r in results})
+    caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
+    steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
+    lines = ["# coop_marl leaderboard", "",
+             f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
+             "percentile-bootstrap interval of the mean in brackets; ranked by team return.", ""]
     for sc in scenarios:
-        lines += [f"## {sc}", "", "| rank | policy | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
+        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
                   "|---:|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
@@ -206,13 +236,13 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
             if bad:
                 rows.append((-math.inf, f"| – | {p} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
                 continue
-            cells = [_fmt(m, *_ci95([r.metrics[m] for r in mine])) for m in METRICS]
-            rows.append((_ci95([r.metrics["team_return"] for r in mine])[0], cells, p))
+            cells = [_fmt(m, *_interval([r.metrics[m] for r in mine])) for m in METRICS]
+            rows.append((_interval([r.metrics["team_return"] for r in mine])[0], cells, p))
         ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
         for k, (_, cells, p) in enumerate(ranked, 1):
             lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
         lines += [r[1] for r in rows if len(r) == 2]
-        lines.append("")
+        lines += ["", COLUMN_NOTES, ""]
     (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
 
 
@@ -236,11 +266,12 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
             mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
             ax_e.semilogy(t, np.maximum(err, 1e-9), label=p)
             ax_m.plot(t, mu, label=p)
-        ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{sc}: tracking error")
-        ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{sc}: manipulability")
+        name = scenario_label(sc)
+        ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")
+        ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
         ax_e.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(plots / f"{sc}.png", dpi=90)
+        fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     width = 0.8 / max(len(policies), 1)
@@ -251,7 +282,7 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
             vals.append(np.mean(mine) if mine else np.nan)
         ax.bar(np.arange(len(scenarios)) + k * width, np.maximum(vals, 1e-6), width, label=p)
     ax.set_yscale("log")
-    ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, scenarios, rotation=30, ha="right")
+    ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
     ax.legend(fontsize=8)
     fig.tight_layout()

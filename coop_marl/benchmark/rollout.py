@@ -15,9 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import policies
+from ..control.controller import QP_STATUS
 from ..env import parallel_env
 
 __all__ = ["EpisodeResult", "Job", "is_violation", "run_episode"]
+
+_ELASTIC, _FAILED = QP_STATUS.index("elastic"), QP_STATUS.index("failed")
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,8 @@ def run_episode(job: Job) -> EpisodeResult:
             for i in infos.values():
                 min_dist = min(min_dist, i["min_obstacle_distance"])
                 violations += is_violation(i, d_safe)
-                elastic += i.get("qp_status") == "elastic"
-                failed += i.get("qp_status") == "failed"
+                elastic += i.get("qp_status") == _ELASTIC
+                failed += i.get("qp_status") == _FAILED
             last.update(infos)
         active = [a for a, on in zip(env.possible_agents, env.schedule.active) if on]
         is_qp = policy.name.startswith("qp") or job.policy.startswith("residual")

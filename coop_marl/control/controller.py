@@ -30,9 +30,12 @@ from .terms import (
     obstacle_inequality,
 )
 
-__all__ = ["DistributedQP", "QPReport", "QPTerms"]
+__all__ = ["QP_STATUS", "DistributedQP", "QPReport", "QPTerms"]
 
 Status = Literal["optimal", "elastic", "failed"]
+#: ``info["qp_status"]`` is the index of the status in this tuple (infos stay numeric, as
+#: TorchRL and vectorised clients need): 0 optimal, 1 elastic, 2 failed.
+QP_STATUS: tuple[Status, ...] = ("optimal", "elastic", "failed")
 
 #: Backends warm-started unless the caller says otherwise (measured by ``coop-marl bench``).
 WARM_BY_DEFAULT = frozenset({"osqp"})
@@ -50,7 +53,9 @@ class QPTerms:
 
 @dataclass(slots=True)
 class QPReport:
-    """What one solve did: status, slack ‖J x − d‖ [m/s], time in the solver [s], backend."""
+    """What one solve did: status, slack ‖J x − d‖ [m/s], time in the solver [s], backend.
+
+    :meth:`info` is what reaches ``info[agent]``: the status as its code in :data:`QP_STATUS`."""
 
     status: Status
     slack: float
@@ -58,7 +63,7 @@ class QPReport:
     solver: str
 
     def info(self) -> dict[str, float | str]:
-        return {"qp_status": self.status, "qp_slack": self.slack, "qp_solve_time": self.solve_time}
+        return {"qp_status": QP_STATUS.index(self.status), "qp_slack": self.slack, "qp_solve_time": self.solve_time}
 
 
 @dataclass

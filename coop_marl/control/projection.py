@@ -31,6 +31,14 @@ class ProjectionResult:
     correction: float
     status: str  # "unchanged", "projected" or "failed" (then u is the request clipped to the box)
 
+    def info(self) -> dict[str, float | int]:
+        """``projection_correction`` [rad/s] and ``projection_status`` as its code in :data:`PROJECTION_STATUS`."""
+        return {"projection_correction": self.correction, "projection_status": PROJECTION_STATUS.index(self.status)}
+
+
+#: ``info["projection_status"]`` codes: 0 unchanged, 1 projected, 2 failed.
+PROJECTION_STATUS = ("unchanged", "projected", "failed")
+
 
 class Projection:
     """Π(u_d) for one arm's local view, with the gains of the QP (κ1, ε, κ2, d_s, d_influence)."""

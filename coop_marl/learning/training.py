@@ -128,7 +128,7 @@ class _ResidualPolicy:
         for a, act in zip(agents, self._predict(np.stack([ext[a] for a in agents]))):
             result = self.adapter.command(a, act)
             out[a] = result.u
-            base.annotate(a, {"projection_correction": result.correction, "projection_status": result.status})
+            base.annotate(a, result.info())
         return out
 
 

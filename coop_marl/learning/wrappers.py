@@ -82,7 +82,7 @@ class SafetyWrapper(BaseParallelWrapper):
                 continue
             result = self.projection(base.local_view(agent), _finite_action(agent, a))
             safe[agent] = result.u
-            base.annotate(agent, {"projection_correction": result.correction, "projection_status": result.status})
+            base.annotate(agent, result.info())
         return self.env.step(safe)
 
 
@@ -162,7 +162,7 @@ class ResidualWrapper(BaseParallelWrapper):
                 raise ActionError(f"no action for live agent {agent}; give every agent in env.agents an action")
             result = self.adapter.command(agent, actions[agent])
             commands[agent] = result.u
-            base.annotate(agent, {"projection_correction": result.correction, "projection_status": result.status})
+            base.annotate(agent, result.info())
         obs, rewards, terms, truncs, infos = self.env.step(commands)
         return self.adapter.augment(obs) if base.agents else {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
 

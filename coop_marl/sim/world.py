@@ -54,7 +54,15 @@ with _quiet_stdout():
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient
 
-__all__ = ["Proximity", "World"]
+__all__ = ["Proximity", "World", "display_available"]
+
+
+def display_available() -> bool:
+    """Whether PyBullet's GUI can open here: always on macOS and Windows, with an X or Wayland
+    display elsewhere (PyBullet's GUI exits the whole process when it cannot connect)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 _ARM_COLORS = (
     (0.90, 0.45, 0.10, 1.0),
