@@ -169,3 +169,8 @@ def test_intervals_respect_the_quantity_bounds():
     assert mean == 2.0 and 0.0 <= lo <= mean <= hi <= 6.0 and lo < hi
     assert leaderboard._interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
     assert leaderboard._fmt("violations", *leaderboard._interval([0.0, 0.0, 6.0])).startswith("2 [0, ")
+
+
+def test_one_policy_with_two_checkpoints_gets_two_rows():
+    rows = leaderboard._row_names([("qp", None), ("residual_ppo", "runs/a_s0"), ("residual_ppo", "runs/b_s0"), ("ppo", "runs/c")])
+    assert rows == ["qp", "residual_ppo:a_s0", "residual_ppo:b_s0", "ppo"]

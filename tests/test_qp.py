@@ -319,3 +319,11 @@ def test_joint_box_at_angles_inside_and_outside_the_margins():
         np.testing.assert_allclose(box.lower, np.clip(g.kappa1 * (lo + g.epsilon - q), -vmax, vmax), rtol=0, atol=1e-15)
         np.testing.assert_allclose(box.upper, np.clip(g.kappa1 * (hi - g.epsilon - q), -vmax, vmax), rtol=0, atol=1e-15)
         assert np.all(box.lower <= box.upper)
+
+
+def test_the_shared_no_obstacle_rows_are_read_only():
+    """Every arm far from obstacles shares one (0, m) block: nobody may write into it."""
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    ineq = obstacle_inequality(env.local_view("arm_0"), 2.0, 0.05)
+    assert len(ineq) == 0 and not ineq.G.flags.writeable and not ineq.h.flags.writeable

@@ -127,10 +127,11 @@ def run_leaderboard(
         name, _, ckpt = p.partition("=")
         specs.append((name, ckpt or None))
     check_policies(specs, scenarios, trust)
+    rows = _row_names(specs)
     work = [
-        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles, trust)
+        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles, trust, row)
         for sc in scenarios
-        for name, ckpt in specs
+        for (name, ckpt), row in zip(specs, rows)
         for seed in seeds
         for ep in range(episodes)
     ]
@@ -144,9 +145,15 @@ def run_leaderboard(
         "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
     }
     _write_json_csv(results, meta, out)
-    _write_markdown(results, scenarios, [n for n, _ in specs], out)
-    _write_plots(results, scenarios, [n for n, _ in specs], out)
+    _write_markdown(results, scenarios, rows, out)
+    _write_plots(results, scenarios, rows, out)
     return results
+
+
+def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
+    """A row name per policy: its name, or ``name:run`` when one name comes with several checkpoints."""
+    names = [n for n, _ in specs]
+    return [f"{n}:{Path(c).name}" if c and names.count(n) > 1 else n for n, c in specs]
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False) -> None:
@@ -199,7 +206,7 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
 def _write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None:
     records = []
     for r in results:
-        base = {"policy": r.job.policy, "scenario": r.job.scenario, "seed": r.job.seed}
+        base = {"policy": r.job.row, "scenario": r.job.scenario, "seed": r.job.seed}
         if r.failed:
             records.append({**base, "metric": "failed", "value": None, "error": r.failed})
             continue
@@ -231,7 +238,7 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
                   "|---:|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
-            mine = [r for r in results if r.job.scenario == sc and r.job.policy == p]
+            mine = [r for r in results if r.job.scenario == sc and r.job.row == p]
             bad = [r for r in mine if r.failed]
             if bad:
                 rows.append((-math.inf, f"| – | {p} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
@@ -257,7 +264,7 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
     for sc in scenarios:
         fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
         for p in policies:
-            mine = [r for r in results if r.job.scenario == sc and r.job.policy == p and not r.failed]
+            mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
             if not mine:
                 continue
             length = min(len(r.error_curve) for r in mine)
@@ -278,7 +285,7 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
     for k, p in enumerate(policies):
         vals = []
         for sc in scenarios:
-            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.policy == p and not r.failed]
+            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
             vals.append(np.mean(mine) if mine else np.nan)
         ax.bar(np.arange(len(scenarios)) + k * width, np.maximum(vals, 1e-6), width, label=p)
     ax.set_yscale("log")
@@ -342,5 +349,5 @@ def main(args: argparse.Namespace) -> int:
     print((args.out / "leaderboard.md").read_text(encoding="utf-8"))
     print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")
     for r in failed:
-        print(f"failed: {r.job.policy} on {r.job.scenario}, seed {r.job.seed}: {r.failed}", file=sys.stderr)
+        print(f"failed: {r.job.row} on {r.job.scenario}, seed {r.job.seed}: {r.failed}", file=sys.stderr)
     return 1 if failed else 0

@@ -33,6 +33,11 @@ class Job:
     checkpoint: str | None = None
     max_cycles: int | None = None
     trust: bool = False
+    label: str | None = None  # the row's name in the reports (default: the policy's)
+
+    @property
+    def row(self) -> str:
+        return self.label or self.policy
 
 
 @dataclass

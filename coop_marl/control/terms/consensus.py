@@ -9,7 +9,7 @@ import numpy as np
 from .base import Equality
 
 
-def consensus_target(view, scale: float = 1.0, reference: np.ndarray | None = None) -> np.ndarray:
+def consensus_target(view, scale: float, reference: np.ndarray | None = None) -> np.ndarray:
     """scale · [(Σ_{j∈N̄(i)} A_ij δ_j + ρ_i r_d) / (Σ_{j∈N̄(i)} A_ij + ρ_i) − δ_i] [m], from the local view.
 
     N̄(i) holds i itself (A_ii = 1) and the graph neighbours whose δ_j the view received.
