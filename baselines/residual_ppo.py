@@ -1,5 +1,5 @@
-"""Residual PPO on the patent's QP: parameter-shared SB3 PPO over all arms (via SuperSuit),
-learning a correction a ∈ [−1, 1]^m with u = Π(u_qp + α·a⊙θ̇_max).
+"""Residual PPO on the patent's QP: parameter-shared SB3 PPO over all arms of several scenario
+copies (``coop_marl.vector_env``), learning a correction a ∈ [−1, 1]^m with u = Π(u_qp + α·a⊙θ̇_max).
 
     python baselines/residual_ppo.py --scenario mismatch4 --total-steps 200000 --out runs
 
@@ -26,8 +26,8 @@ class Args:
     scenario: str = "ring4"  # bundled name or TOML path
     total_steps: int = 200_000  # agent-steps (each vector step counts every arm of every env)
     seed: int = 0
-    num_envs: int = 2  # copies of the scenario, concatenated (× arms = SB3 envs)
-    num_cpus: int = 0  # worker processes for the copies (0: in this process)
+    num_envs: int = 2  # copies of the scenario (× arms = SB3 envs)
+    num_cpus: int = 0  # worker processes for the copies (0: all in this process)
     torch_threads: int = 1  # small MLPs: more threads only contend with the simulation
     out: str = "runs"  # output folder
     device: str = "cpu"
@@ -57,11 +57,31 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.logger import configure
 
     torch.set_num_threads(args.torch_threads)
-    from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    import coop_marl
+    from coop_marl.training import save_checkpoint, zero_last_layer
+
+    class Clock(BaseCallback):
+        """Wall time spent collecting rollouts (the rest of learn() is learning)."""
+
+        def __init__(self):
+            super().__init__()
+            self.collecting, self._t = 0.0, 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._t = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.collecting += time.perf_counter() - self._t
+
+        def _on_step(self) -> bool:
+            return True
 
     run = Path(args.out) / args.run_name
     base = args.base if args.mode == "residual" else None
-    vec = make_vec_env(args.scenario, args.mode, args.num_envs, args.num_cpus, args.scale, base)
+    vec = coop_marl.vector_env(args.scenario, args.num_envs, args.mode, scale=args.scale, base=base,
+                               workers=args.num_cpus, seed=args.seed)
     model = PPO(
         "MlpPolicy", vec, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
         n_epochs=args.n_epochs, gamma=args.gamma, seed=args.seed, device=args.device, verbose=0,
@@ -71,11 +91,10 @@ def train(args: Args) -> Path:
         zero_last_layer(model)  # the run starts as the QP
     run.mkdir(parents=True, exist_ok=True)
     model.set_logger(configure(str(run), ["csv"]))
+    clock = Clock()
     t0 = time.perf_counter()
-    model.learn(total_timesteps=args.total_steps, progress_bar=args.progress)
+    model.learn(total_timesteps=args.total_steps, progress_bar=args.progress, callback=clock)
     elapsed = time.perf_counter() - t0
-    import coop_marl
-
     spaces = {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)}
     config = {
         "package_version": coop_marl.__version__, "scenario_digest": coop_marl.load_scenario(args.scenario).digest(),
@@ -83,6 +102,8 @@ def train(args: Args) -> Path:
         "algorithm": "ppo", "mode": args.mode, "base": base or "zero", "scale": args.scale, "scenario": args.scenario,
         "spaces": spaces, "args": dataclasses.asdict(args), "agent_steps": int(model.num_timesteps),
         "train_seconds": elapsed, "agent_steps_per_second": model.num_timesteps / elapsed,
+        "collection_seconds": clock.collecting, "learning_seconds": elapsed - clock.collecting,
+        "collection_agent_steps_per_second": model.num_timesteps / max(clock.collecting, 1e-9),
     }
     save_checkpoint(model, run, config)
     vec.close()

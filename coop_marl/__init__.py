@@ -41,7 +41,18 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "parallel_env",
+    "vector_env",
 ]
+
+
+def vector_env(scenario: str | Scenario = "ring4", num_envs: int = 1, mode: str = "residual", **kwargs: Any):
+    """K copies of a scenario as one SB3 ``VecEnv`` over all their arms (the ``rl`` extra).
+
+    See :func:`coop_marl.learning.vector.vector_env` for the modes and options.
+    """
+    from .learning.vector import vector_env as make
+
+    return make(scenario, num_envs, mode, **kwargs)
 
 
 def env(scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any):

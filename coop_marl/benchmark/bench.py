@@ -177,6 +177,68 @@ def observer_cost(steps: int, rounds: int = 5) -> dict[str, float]:
     return out
 
 
+def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
+    """Agent-steps/s on ring4 in one sitting: the ParallelEnv under the ``qp`` policy (the
+    reference), the package's vector env in residual mode with zero residuals (env + QP +
+    projection + plumbing), the same through SuperSuit, and residual PPO training through the
+    vector env with the training script's defaults (collection and learning apart).
+    None without the ``rl`` extra."""
+    try:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.callbacks import BaseCallback
+    except ImportError:
+        return None
+    from ..learning.training import make_vec_env
+    from ..learning.vector import vector_env
+
+    out: dict[str, float] = {}
+    env = parallel_env("ring4", max_cycles=10**9)
+    t_step, t_pol = env_rate(env, steps, policies.make("qp", env))
+    out["parallel_qp"] = len(env.possible_agents) / (t_step + t_pol)
+    env.close()
+    for name, vec in (("vector_env", vector_env("ring4", 2, "residual", seed=0)),
+                      ("supersuit", make_vec_env("ring4", "residual", 2))):
+        vec.reset()
+        zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
+        for _ in range(5):
+            vec.step(zeros)
+        t0 = time.perf_counter()
+        for _ in range(steps // 2):
+            vec.step(zeros)
+        out[name] = vec.num_envs * (steps // 2) / (time.perf_counter() - t0)
+        vec.close()
+
+    class Clock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.collecting, self._t = 0.0, 0.0
+
+        def _on_rollout_start(self):
+            self._t = time.perf_counter()
+
+        def _on_rollout_end(self):
+            self.collecting += time.perf_counter() - self._t
+
+        def _on_step(self):
+            return True
+
+    import torch
+
+    torch.set_num_threads(1)
+    vec = vector_env("ring4", 2, "residual", seed=0)
+    model = PPO("MlpPolicy", vec, n_steps=256, batch_size=512, n_epochs=5, device="cpu", seed=0,
+                policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.0})
+    clock = Clock()
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=learn_steps, callback=clock)
+    total = time.perf_counter() - t0
+    vec.close()
+    out["training"] = model.num_timesteps / total
+    out["training_collection"] = model.num_timesteps / clock.collecting
+    out["training_learning_share"] = (total - clock.collecting) / total
+    return out
+
+
 def _big_env_rss(n_big: int) -> tuple[float, float]:
     """In a fresh process: RSS added by an n-arm env after 20 steps, and the peak RSS [MB]."""
     before = _rss_mb()
@@ -244,6 +306,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
     report["observer"] = observer_cost(50 if quick else 300)
+    report["training"] = training_rates(200 if quick else 2000, 4096 if quick else 20480)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
     import multiprocessing
 
@@ -274,6 +337,12 @@ def goals(r: dict) -> list[dict]:
     for name, x in (("kinematic", k), ("dynamic", d)):
         goal(f"{name} env step / PyBullet floor", x["step_s"] / x["floor_s"], "≤ 2", x["step_s"] / x["floor_s"] <= 2)
     goal("QP command / bare daqp solve", q["command"] / q["bare_solve"], "≤ 4", q["command"] / q["bare_solve"] <= 4)
+    tr = r.get("training")
+    if tr:
+        goal("vector env, zero residual / ParallelEnv + qp [agent-steps/s]", tr["vector_env"] / tr["parallel_qp"], "≥ 0.85",
+             tr["vector_env"] / tr["parallel_qp"] >= 0.85)
+        goal("residual PPO training / ParallelEnv + qp [agent-steps/s]", tr["training"] / tr["parallel_qp"], "≥ 0.6",
+             tr["training"] / tr["parallel_qp"] >= 0.6)
     if "observer" in r:
         goal("qp_observer controller / qp controller (ring4)", r["observer"]["ratio"], "≤ 1.2", r["observer"]["ratio"] <= 1.2)
     by = {row["arms"]: row for row in r["scaling"]}
@@ -288,6 +357,20 @@ def goals(r: dict) -> list[dict]:
     goal(f"RSS growth over {m['resets']} resets [MB]", m["rss_growth_mb"], "flat (< 1)", abs(m["rss_growth_mb"]) < 1)
     goal("two envs in one process, each / alone", t["ratio"], "≥ 0.9", t["ratio"] >= 0.9)
     return out
+
+
+def _training_lines(tr: dict | None) -> list[str]:
+    if not tr:
+        return ["Training rows: not measured (install the rl extra)."]
+    ref = tr["parallel_qp"]
+    return ["## Training plumbing and training (ring4, agent-steps/s, one sitting)", "",
+            "| path | agent-steps/s | / ParallelEnv + qp |", "|---|---:|---:|",
+            f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
+            f"| coop_marl.vector_env, residual, zero actions (2 copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
+            f"| SuperSuit vec env, residual, zero actions (2 copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
+            f"| residual PPO training (collection + learning) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
+            f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
+            "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout)."]
 
 
 def _markdown(r: dict) -> str:
@@ -309,6 +392,7 @@ def _markdown(r: dict) -> str:
           + ", ".join(f"{k} {us(v)}" for k, v in sorted(q["backends"].items(), key=lambda kv: kv[1])),
           "", f"qp_observer against qp, controller per agent-step on ring4 (alternating rounds): {us(r['observer']['qp_observer'])} µs "
           f"against {us(r['observer']['qp'])} µs, ratio {r['observer']['ratio']:.2f}",
+          ""] + _training_lines(r.get("training")) + [
           "", "## Scaling (line of N arms 3 m apart; per arm [µs])", "",
           "| N | kinematic step | floor | dynamic step | floor | QP control (kinematic) | env steps/s (kinematic) |", "|---:|---:|---:|---:|---:|---:|---:|"]
     for row in r["scaling"]:

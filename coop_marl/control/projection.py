@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sim.kernels import numba
 from ..specs import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .terms import joint_box, obstacle_inequality
@@ -20,6 +21,26 @@ from .terms import joint_box, obstacle_inequality
 __all__ = ["Projection", "ProjectionResult"]
 
 _FEASIBLE_TOL = 1e-9
+
+
+def feasible(u, lower, upper, G, h, tol) -> bool:
+    """lower − tol ≤ u ≤ upper + tol and G u ≤ h + tol, one pass (compiled when numba is there:
+    the common case of a learned command that needs no projection costs a few numpy calls else)."""
+    m = u.shape[0]
+    for p in range(m):
+        if u[p] < lower[p] - tol or u[p] > upper[p] + tol:
+            return False
+    for r in range(G.shape[0]):
+        acc = 0.0
+        for p in range(m):
+            acc += G[r, p] * u[p]
+        if acc > h[r] + tol:
+            return False
+    return True
+
+
+if numba is not None:
+    feasible = numba.njit(cache=True, nogil=True)(feasible)
 
 
 @dataclass(frozen=True)
@@ -52,8 +73,7 @@ class Projection:
         u_d = np.asarray(u_desired, dtype=float)
         box = joint_box(view, g.kappa1, g.epsilon)
         rows = obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence)
-        inside = np.all(u_d >= box.lower - _FEASIBLE_TOL) and np.all(u_d <= box.upper + _FEASIBLE_TOL)
-        if inside and (not len(rows) or np.all(rows.G @ u_d <= rows.h + _FEASIBLE_TOL)):
+        if feasible(u_d, box.lower, box.upper, rows.G, rows.h, _FEASIBLE_TOL):
             return ProjectionResult(u_d, False, 0.0, "unchanged")
         if not len(rows):  # a box alone: the projection is the clip
             u = np.minimum(np.maximum(u_d, box.lower), box.upper)

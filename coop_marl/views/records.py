@@ -9,7 +9,7 @@ saved episode.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -69,6 +69,9 @@ class LocalView:
     dt: float
     gains: GainSpec
     feedforward: bool
+    #: terms already built from this view (the QP's box and obstacle rows, which the residual
+    #: projection of the same step needs again): see :func:`coop_marl.control.terms.base.memoised`
+    memo: dict = field(default_factory=dict, repr=False)
 
 
 @dataclass(frozen=True, eq=False)

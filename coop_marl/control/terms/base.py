@@ -6,7 +6,9 @@ frozen dataclasses cost about 4× as much to build. Treat them as values.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -44,3 +46,15 @@ class Box:
 
     lower: np.ndarray
     upper: np.ndarray
+
+
+def memoised(view, key: tuple, build: Callable[[], Any]) -> Any:
+    """``build()`` once per view and key: a view is one arm's state at one step, so a term built
+    from it (the box, the obstacle rows) is the same for every caller of that step. Views
+    without a ``memo`` (hand-made ones) are built every time."""
+    memo = getattr(view, "memo", None)
+    if memo is None:
+        return build()
+    if key not in memo:
+        memo[key] = build()
+    return memo[key]

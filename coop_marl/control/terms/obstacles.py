@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Inequality
+from .base import Inequality, memoised
 
 
 def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float | None = None):
@@ -18,6 +18,10 @@ def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float |
 
     Points on links that no joint moves (the base) give no row: the arm cannot act on them.
     """
+    return memoised(view, ("obstacles", kappa2, d_safe, d_influence), lambda: _rows(view, kappa2, d_safe, d_influence))
+
+
+def _rows(view, kappa2: float, d_safe: float, d_influence: float | None):
     m = len(view.q)
     rows, rhs = [], []
     for p in view.obstacle_points:
@@ -30,7 +34,9 @@ def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float |
         rhs.append(kappa2 * (p.distance - d_safe) - p.normal @ p.velocity)
     if not rows:
         return Inequality(_empty_rows(m), _EMPTY_RHS)
-    return Inequality(np.array(rows), np.array(rhs))
+    G, h = np.array(rows), np.array(rhs)
+    G.flags.writeable = h.flags.writeable = False  # shared by the QP and the projection of the step
+    return Inequality(G, h)
 
 
 _EMPTY_RHS = np.zeros(0)

@@ -1,0 +1,114 @@
+"""coop_marl.vector_env: the native SB3 VecEnv over the arms of K scenario copies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl.wrappers import ResidualWrapper
+
+pytest.importorskip("stable_baselines3")
+
+EVENTS = [{"kind": "leave", "step": 4, "arm": 5}, {"kind": "join", "step": 7, "arm": 7}]
+
+
+def _zeros(vec):
+    return np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
+
+
+def test_each_copy_is_the_wrapped_env_with_its_own_seed():
+    vec = coop_marl.vector_env("ring4", 3, "residual", seed=10, max_cycles=50)
+    obs = vec.reset()
+    assert obs.shape == (12, vec.observation_space.shape[0])
+    for c in range(3):
+        ref = ResidualWrapper(coop_marl.parallel_env("ring4", max_cycles=50))
+        first, _ = ref.reset(seed=10 + c)
+        assert np.array_equal(obs[4 * c : 4 * c + 4], np.stack([first[a] for a in ref.possible_agents]))
+    assert not np.array_equal(obs[0:4], obs[4:8])  # different seeds, different starts
+    got = []
+    for _ in range(6):
+        o, r, d, _ = vec.step(_zeros(vec))
+        got.append((o[4:8], r[4:8]))
+    ref = ResidualWrapper(coop_marl.parallel_env("ring4", max_cycles=50))
+    ref.reset(seed=11)
+    for o, r in got:
+        ro, rr, *_ = ref.step({a: np.zeros(7) for a in ref.agents})
+        assert np.array_equal(o, np.stack([ro[a] for a in ref.possible_agents]))
+        assert np.array_equal(r, np.array([rr[a] for a in ref.possible_agents], dtype=np.float32))
+    vec.close()
+
+
+def test_auto_reset_reports_the_terminal_observation_and_truncation():
+    vec = coop_marl.vector_env("ring4", 2, "scratch", seed=0, max_cycles=5)
+    vec.reset()
+    ref = ResidualWrapper(coop_marl.parallel_env("ring4", max_cycles=5), base="zero", scale=1.0)
+    ref.reset(seed=1)
+    for k in range(5):
+        obs, _, dones, infos = vec.step(_zeros(vec))
+        ro, *_ = ref.step({a: np.zeros(7) for a in ref.agents})
+        if k < 4:
+            assert not dones.any()
+    assert dones.all()
+    for i, a in enumerate(ref.possible_agents):
+        assert np.array_equal(infos[4 + i]["terminal_observation"], ro[a])
+        assert infos[4 + i]["TimeLimit.truncated"] is True
+    first, _ = ref.reset()  # the copy's RNG continues: the same next episode
+    assert np.array_equal(obs[4:8], np.stack([first[a] for a in ref.possible_agents]))
+    vec.close()
+
+
+def test_arms_that_leave_and_join_are_dead_sub_envs_between():
+    vec = coop_marl.vector_env("faults8", 1, "residual", seed=0, events=EVENTS, max_cycles=10)
+    obs = vec.reset()
+    assert np.all(obs[7] == 0) and np.any(obs[5] != 0)  # arm_7 joins later
+    for step in range(1, 11):
+        obs, rewards, dones, infos = vec.step(_zeros(vec))
+        if step < 4:
+            assert not dones.any() and np.all(obs[7] == 0) and rewards[7] == 0
+        if step == 4:  # arm_5 leaves: its episode ends with its last real observation
+            assert dones[5] and np.any(infos[5]["terminal_observation"] != 0) and not infos[5]["TimeLimit.truncated"]
+            assert np.all(obs[5] == 0) and dones.sum() == 1
+        if 4 < step < 7:
+            assert np.all(obs[5] == 0) and rewards[5] == 0 and not dones.any()
+        if step == 7:  # arm_7 joins: its dead stretch ends, its first real observation follows
+            assert dones[7] and np.all(infos[7]["terminal_observation"] == 0) and np.any(obs[7] != 0)
+            assert dones.sum() == 1
+    assert dones.all()  # truncation at max_cycles ends every sub-env, the dead arm_5 too
+    vec.close()
+
+
+def test_worker_processes_give_the_same_steps():
+    kw = dict(seed=3, max_cycles=6, events=EVENTS)
+    here, there = coop_marl.vector_env("faults8", 3, "residual", **kw), coop_marl.vector_env("faults8", 3, "residual", workers=2, **kw)
+    assert np.array_equal(here.reset(), there.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(8):  # across an auto-reset
+        a = rng.uniform(-1, 1, (here.num_envs, 7)).astype(np.float32)
+        x, y = here.step(a), there.step(a)
+        for u, v in zip(x[:3], y[:3]):
+            assert np.array_equal(u, v)
+    assert there.env_method("state")[0].shape == here.env_method("state")[0].shape
+    here.close()
+    there.close()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(mode="magic"), r"mode = 'magic'; expected one of"),
+    (dict(num_envs=0), r"num_envs = 0 must be a positive integer"),
+    (dict(workers=5, num_envs=2), r"workers = 5 must be an integer in 0..num_envs \(2\)"),
+    (dict(mode="safety", base="qp_observer"), r"base = 'qp_observer' is for mode 'residual'"),
+])
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(coop_marl.CoopMarlError, match=message):
+        coop_marl.vector_env("ring4", **{"num_envs": 1, **kwargs})
+
+
+def test_ppo_trains_on_it():
+    from stable_baselines3 import PPO
+
+    vec = coop_marl.vector_env("ring4", 2, "residual", base="qp_observer", seed=0, max_cycles=20)
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=256)
+    assert model.num_timesteps >= 256
+    vec.close()
