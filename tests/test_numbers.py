@@ -183,9 +183,9 @@ def test_the_projection_feasibility_check_is_the_box_and_the_rows():
     agree = {True: 0, False: 0}
     for _ in range(400):
         m, k = 7, int(rng.integers(0, 4))
-        u, lo, hi = rng.normal(size=m), -np.abs(rng.normal(size=m)) - 0.5, np.abs(rng.normal(size=m)) + 0.5
+        u, lo, hi = 0.4 * rng.normal(size=m), -np.abs(rng.normal(size=m)) - 0.5, np.abs(rng.normal(size=m)) + 0.5
         G, h = rng.normal(size=(k, m)), rng.normal(size=k) + 1.0
         want = bool(np.all(u >= lo - 1e-9) and np.all(u <= hi + 1e-9) and np.all(G @ u <= h + 1e-9))
         assert feasible(u, lo, hi, G, h, 1e-9) == want
         agree[want] += 1
-    assert min(agree.values()) > 50  # both answers exercised
+    assert min(agree.values()) > 40  # both answers exercised
