@@ -32,8 +32,23 @@ def _demo(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     from .benchmark.render import render_episode
 
-    path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=args.steps, every=args.every)
+    path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=args.steps, every=args.every,
+                          progress=not args.no_progress)
     print(f"wrote {path}")
+    return 0
+
+
+def _scenario(args: argparse.Namespace) -> int:
+    import json
+
+    from .task import schema
+    from .task.scenario import load_scenario
+
+    if args.action == "schema":
+        print(json.dumps(schema.json_schema(), indent=1) if args.json else schema.markdown())
+        return 0
+    s = load_scenario(args.name)
+    print(json.dumps({k: v for k, v in s.to_dict().items()}, indent=1))
     return 0
 
 
@@ -51,12 +66,13 @@ def _checkpoint(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="coop-marl", description=__doc__)
+    parser = argparse.ArgumentParser(prog="coop-marl", description="coop_marl: cooperating robot arms as a PettingZoo "
+                                     "environment; benchmark, train and inspect from the command line.")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="a short seeded rollout of a scenario, printing its metrics")
-    demo.add_argument("--scenario", default="ring4")
-    demo.add_argument("--steps", type=int, default=200)
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
+    demo.add_argument("--steps", type=int, default=200, help="steps to run (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=0, help="reset seed (default: %(default)s)")
     demo.set_defaults(func=_demo)
     board = sub.add_parser("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
     from .benchmark.leaderboard import add_arguments
@@ -82,15 +98,32 @@ def main(argv: list[str] | None = None) -> int:
     convert.set_defaults(func=_checkpoint)
 
     render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF or MP4")
-    render.add_argument("--scenario", default="ring4")
-    render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint")
-    render.add_argument("--seed", type=int, default=0)
-    render.add_argument("--steps", type=int, default=300)
-    render.add_argument("--every", type=int, default=3, help="keep one frame in this many steps")
-    render.add_argument("--out", type=str, default="episode.gif", help=".gif, or .mp4 with imageio-ffmpeg installed")
+    render.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
+    render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint (default: %(default)s)")
+    render.add_argument("--seed", type=int, default=0, help="reset seed (default: %(default)s)")
+    render.add_argument("--steps", type=int, default=300, help="episode length in steps (default: %(default)s)")
+    render.add_argument("--every", type=int, default=3, help="keep one frame in this many steps (default: %(default)s)")
+    render.add_argument("--out", type=str, default="episode.gif",
+                        help="output file: .gif (animated), .png (an animated PNG), or .mp4 with imageio-ffmpeg installed "
+                        "(default: %(default)s)")
+    render.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     render.set_defaults(func=_render)
+    scen = sub.add_parser("scenario", help="scenario files: the schema of their keys, or a scenario resolved")
+    scen_sub = scen.add_subparsers(dest="action", required=True)
+    sch = scen_sub.add_parser("schema", help="every table and key with its type and default (Markdown, or --json)")
+    sch.add_argument("--json", action="store_true", help="a JSON Schema for TOML editors instead of Markdown")
+    sch.set_defaults(func=_scenario)
+    show = scen_sub.add_parser("show", help="a scenario with every default filled in, as JSON")
+    show.add_argument("name", help="a bundled name or a .toml path")
+    show.set_defaults(func=_scenario)
     args = parser.parse_args(argv)
-    return args.func(args)
+    from .errors import CoopMarlError
+
+    try:
+        return args.func(args)
+    except CoopMarlError as e:  # a user's mistake: its message, not a traceback
+        print(f"coop-marl {args.command}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

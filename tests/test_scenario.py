@@ -104,3 +104,28 @@ def test_scenarios_are_found_from_an_installed_wheel(tmp_path):
         [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True
     ).stdout.split()
     assert out[0].startswith(str(target)) and out[1].startswith(str(target / "coop_marl" / "envs"))
+
+
+def test_keys_that_do_nothing_where_they_stand_are_errors():
+    sphere = {"shape": "sphere", "position": [0.0, 0.0, 0.5]}
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]: \['radius'\] do nothing for motion = 'static' \(the size of a sphere is size = \[radius\]\)"):
+        load_scenario("ring4", obstacles=[{**sphere, "radius": 0.1}])
+    with pytest.raises(ScenarioError, match=r"\['speed'\] do nothing for motion = 'circle'; they are for motion 'path'"):
+        Scenario.from_dict({"obstacles": [{**sphere, "motion": "circle", "speed": 0.2}]})
+    s = load_scenario("obstacles6")  # complete dicts of a loaded scenario are fine when overriding
+    assert s.with_overrides(max_cycles=5).obstacles == s.obstacles
+
+
+def test_the_schema_is_generated_from_the_dataclasses():
+    import dataclasses
+
+    from coop_marl.task import schema
+    from coop_marl.task.scenario import GainSpec
+
+    js = schema.json_schema()
+    assert js["additionalProperties"] is False and set(js["properties"]) == {f.name for f in dataclasses.fields(Scenario)} - {"source"}
+    gains = js["properties"]["gains"]["properties"]
+    assert gains["c0"] == {"type": "number", "default": GainSpec().c0}
+    assert js["properties"]["physics"]["enum"] == ["kinematic", "dynamic"]
+    md = schema.markdown()
+    assert "## `[gains]`" in md and "## `[[obstacles]]`" in md and "| `c0` | float | 5.0 |" in md and "| `iiwa` | 7 |" in md

@@ -11,8 +11,10 @@ from .. import policies
 from ..env import parallel_env
 
 
-def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, steps: int = 300, every: int = 3) -> Path:
-    """Roll out ``policy`` on ``scenario`` for ``steps`` steps and save every ``every``-th frame."""
+def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, steps: int = 300, every: int = 3,
+                   progress: bool = False) -> Path:
+    """Roll out ``policy`` on ``scenario`` for ``steps`` steps and save every ``every``-th frame
+    (``.gif``, ``.png`` as an animated PNG, or ``.mp4``); ``progress``: a bar on stderr."""
     import imageio.v2 as imageio
     import matplotlib
 
@@ -26,13 +28,18 @@ def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, s
     pol.reset(seed)
     frames, errors, mus = [], [], []
     k = 0
+    from tqdm import tqdm
+
+    bar = tqdm(total=steps, desc="render", disable=not progress, file=__import__("sys").stderr)
     while env.agents:
         obs, _, _, _, infos = env.step(pol(obs))
+        bar.update()
         errors.append(np.mean([i["tracking_error"] for i in infos.values()]))
         mus.append(np.mean([i["manipulability"] for i in infos.values()]))
         if k % every == 0:
             frames.append(_compose(env.render(), errors, mus, env.scenario.dt, steps, plt))
         k += 1
+    bar.close()
     env.close()
     out = Path(out)
     if out.suffix == ".mp4":

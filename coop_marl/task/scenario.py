@@ -115,6 +115,7 @@ class Scenario:
         data = dict(data)
         if source is not None:
             data.setdefault("source", source)
+        _refuse_idle_obstacle_keys(data.get("obstacles"))
         return _build(cls, data, "scenario")
 
     def to_dict(self) -> dict[str, Any]:
@@ -146,10 +147,35 @@ class Scenario:
                 valid = sorted(top | set().union(*routed.values()))
                 raise ScenarioError(f"unknown override {key!r}; valid keys are {valid}")
             data[owner[0]][key] = value
-        return Scenario.from_dict(data)
+        _refuse_idle_obstacle_keys(overrides.get("obstacles"))  # the rest of data is complete by construction
+        return _build(Scenario, data, "scenario")
 
 
 _TABLES = {"layout", "topology", "formation", "reference"}
+
+
+#: the obstacle keys that mean something only for one kind of motion
+_MOTION_KEYS = {"static": (), "circle": ("radius", "period"), "path": ("points", "speed")}
+
+
+def _refuse_idle_obstacle_keys(obstacles: Any) -> None:
+    """A key that does nothing where it stands is an error, not a silent default: ``radius`` on a
+    static sphere is a motion radius, not the sphere's (that is ``size = [r]``)."""
+    if not isinstance(obstacles, (list, tuple)):
+        return
+    for k, ob in enumerate(obstacles):
+        if not isinstance(ob, dict):
+            continue
+        motion = ob.get("motion", "static")
+        if motion not in _MOTION_KEYS:
+            continue
+        idle = sorted(key for other, keys in _MOTION_KEYS.items() if other != motion for key in keys if key in ob)
+        if idle:
+            hint = " (the size of a sphere is size = [radius])" if "radius" in idle else ""
+            raise ScenarioError(
+                f"obstacles[{k}]: {idle} do nothing for motion = {motion!r}{hint}; they are for motion "
+                + " or ".join(repr(m) for m, keys in _MOTION_KEYS.items() if set(idle) & set(keys))
+            )
 
 
 def _type_name(tp: Any) -> str:
