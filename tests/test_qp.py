@@ -327,3 +327,14 @@ def test_the_shared_no_obstacle_rows_are_read_only():
     env.reset(seed=0)
     ineq = obstacle_inequality(env.local_view("arm_0"), 2.0, 0.05)
     assert len(ineq) == 0 and not ineq.G.flags.writeable and not ineq.h.flags.writeable
+
+
+def test_log_manipulability_is_finite_at_a_singular_configuration():
+    """μ = 0 (a singular arm): the log variant's gradient is floored, never inf or nan."""
+    import dataclasses
+
+    from coop_marl.terms import manipulability_objective
+
+    view = dataclasses.replace(_random_views(1)[0], manipulability=0.0)
+    q = manipulability_objective(view, 1.0, "log").q
+    assert np.all(np.isfinite(q)) and np.abs(q).max() > 0

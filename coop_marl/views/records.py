@@ -70,8 +70,9 @@ class LocalView:
     gains: GainSpec
     feedforward: bool
     #: terms already built from this view (the QP's box and obstacle rows, which the residual
-    #: projection of the same step needs again): see :func:`coop_marl.control.terms.base.memoised`
-    memo: dict = field(default_factory=dict, repr=False)
+    #: projection of the same step needs again): see :func:`coop_marl.control.terms.base.memoised`.
+    #: Not an init field: a view made with ``dataclasses.replace`` starts with an empty memo.
+    memo: dict = field(default_factory=dict, repr=False, init=False, compare=False)
 
 
 @dataclass(frozen=True, eq=False)
