@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroPolicy
+from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroPolicy, build
 from .errors import PolicyError
 
 __all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make", "register"]
@@ -61,10 +61,4 @@ LEARNED = ("residual_ppo", "ppo", "rllib")
 
 def make(name: str, env, **kwargs: Any) -> Policy:
     """The policy registered as ``name``, bound to ``env``."""
-    try:
-        factory = POLICIES[name]
-    except KeyError:
-        raise PolicyError(f"unknown policy {name!r}; registered policies are {sorted(POLICIES)}") from None
-    policy = factory(env, **kwargs)
-    policy.name = name
-    return policy
+    return build(POLICIES, name, env, **kwargs)

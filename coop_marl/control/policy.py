@@ -18,7 +18,7 @@ from ..specs import GainSpec, check_gains
 from .controller import DistributedQP, QPReport
 from .solver import DEFAULT_SOLVER
 
-__all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make_base"]
+__all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "build", "make_base"]
 
 
 class Policy:
@@ -131,12 +131,17 @@ BASE_POLICIES = {
 }
 
 
-def make_base(name: str, env, **kwargs: Any) -> Policy:
-    """The hand-written policy ``name`` bound to ``env``."""
+def build(registry: dict, name: str, env, kind: str = "policy", **kwargs: Any) -> Policy:
+    """``registry[name](env, **kwargs)``, named ``name``; an unknown name lists the known ones."""
     try:
-        factory = BASE_POLICIES[name]
+        factory = registry[name]
     except KeyError:
-        raise PolicyError(f"unknown base policy {name!r}; expected one of {sorted(BASE_POLICIES)}") from None
+        raise PolicyError(f"unknown {kind} {name!r}; registered policies are {sorted(registry)}") from None
     policy = factory(env, **kwargs)
     policy.name = name
     return policy
+
+
+def make_base(name: str, env, **kwargs: Any) -> Policy:
+    """The hand-written policy ``name`` bound to ``env``."""
+    return build(BASE_POLICIES, name, env, "base policy", **kwargs)
