@@ -145,3 +145,19 @@ def test_a_scenario_given_as_a_path_is_named_by_its_name_inside_out(tmp_path, mo
         assert "## mine" in (out / "leaderboard.md").read_text()
         assert (out / "plots" / "mine.png").is_file()
     assert sorted(p.name for p in scenario_file.parent.iterdir()) == ["my5.toml"]  # nothing written beside it
+
+
+@pytest.mark.parametrize("policy, message", [
+    ("nosuch", r"unknown policy 'nosuch'; registered policies are"),
+    ("ppo", r"'ppo' is a learned policy and needs its checkpoint; pass ppo=PATH"),
+    ("qp=nosuchdir", r"qp=nosuchdir: 'qp' takes no checkpoint; pass it as qp"),
+    ("residual_ppo=/nonexistent/run", r"residual_ppo=/nonexistent/run on ring4: checkpoint '/nonexistent/run' does not exist"),
+])
+def test_policies_are_checked_before_the_first_episode(tmp_path, capsys, policy, message):
+    import re
+
+    assert cli(["leaderboard", "--scenarios", "ring4", "--policies", "qp", policy, "--seeds", "0", "--out", str(tmp_path / "o"),
+                "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert not (tmp_path / "o").exists()  # nothing ran, nothing written
