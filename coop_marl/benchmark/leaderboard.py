@@ -261,9 +261,13 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
 
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
+    # Curves that coincide (qp and qp_minnorm track alike) stay apart by line style and marker.
+    styles = [dict(linestyle=ls, marker=mk, markevery=0.1, markersize=4)
+              for ls, mk in zip(["-", "--", ":", "-.", "-", "--", ":", "-."], ["o", "s", "^", "v", "D", "x", "+", "*"])]
     for sc in scenarios:
         fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
-        for p in policies:
+        for k, p in enumerate(policies):
+            style = styles[k % len(styles)]
             mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
             if not mine:
                 continue
@@ -271,8 +275,8 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
             t = np.arange(1, length + 1) * mine[0].dt
             err = np.mean([r.error_curve[:length] for r in mine], axis=0)
             mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
-            ax_e.semilogy(t, np.maximum(err, 1e-9), label=p)
-            ax_m.plot(t, mu, label=p)
+            ax_e.semilogy(t, np.maximum(err, 1e-9), label=p, **style)
+            ax_m.plot(t, mu, label=p, **style)
         name = scenario_label(sc)
         ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")
         ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
@@ -291,7 +295,7 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over one
     fig.tight_layout()
     fig.savefig(plots / "summary.png", dpi=90)
     plt.close(fig)
