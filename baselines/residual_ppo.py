@@ -112,7 +112,7 @@ def train(args: Args) -> Path:
 
 def parse(argv=None, defaults: Args | None = None) -> Args:
     defaults = defaults or Args()
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()).replace("``", ""))
     for f in dataclasses.fields(Args):
         value = getattr(defaults, f.name)
         flag = "--" + f.name.replace("_", "-")
