@@ -57,26 +57,8 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.logger import configure
 
     torch.set_num_threads(args.torch_threads)
-    from stable_baselines3.common.callbacks import BaseCallback
-
     import coop_marl
-    from coop_marl.training import save_checkpoint, zero_last_layer
-
-    class Clock(BaseCallback):
-        """Wall time spent collecting rollouts (the rest of learn() is learning)."""
-
-        def __init__(self):
-            super().__init__()
-            self.collecting, self._t = 0.0, 0.0
-
-        def _on_rollout_start(self) -> None:
-            self._t = time.perf_counter()
-
-        def _on_rollout_end(self) -> None:
-            self.collecting += time.perf_counter() - self._t
-
-        def _on_step(self) -> bool:
-            return True
+    from coop_marl.training import rollout_clock, save_checkpoint, zero_last_layer
 
     run = Path(args.out) / args.run_name
     base = args.base if args.mode == "residual" else None
@@ -91,7 +73,7 @@ def train(args: Args) -> Path:
         zero_last_layer(model)  # the run starts as the QP
     run.mkdir(parents=True, exist_ok=True)
     model.set_logger(configure(str(run), ["csv"]))
-    clock = Clock()
+    clock = rollout_clock()
     t0 = time.perf_counter()
     model.learn(total_timesteps=args.total_steps, progress_bar=args.progress, callback=clock)
     elapsed = time.perf_counter() - t0

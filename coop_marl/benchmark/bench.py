@@ -185,10 +185,9 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     None without the ``rl`` extra."""
     try:
         from stable_baselines3 import PPO
-        from stable_baselines3.common.callbacks import BaseCallback
     except ImportError:
         return None
-    from ..learning.training import make_vec_env
+    from ..learning.training import make_vec_env, rollout_clock
     from ..learning.vector import vector_env
 
     out: dict[str, float] = {}
@@ -208,27 +207,13 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
         out[name] = vec.num_envs * (steps // 2) / (time.perf_counter() - t0)
         vec.close()
 
-    class Clock(BaseCallback):
-        def __init__(self):
-            super().__init__()
-            self.collecting, self._t = 0.0, 0.0
-
-        def _on_rollout_start(self):
-            self._t = time.perf_counter()
-
-        def _on_rollout_end(self):
-            self.collecting += time.perf_counter() - self._t
-
-        def _on_step(self):
-            return True
-
     import torch
 
     torch.set_num_threads(1)
     vec = vector_env("ring4", 2, "residual", seed=0)
     model = PPO("MlpPolicy", vec, n_steps=256, batch_size=512, n_epochs=5, device="cpu", seed=0,
                 policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.0})
-    clock = Clock()
+    clock = rollout_clock()
     t0 = time.perf_counter()
     model.learn(total_timesteps=learn_steps, callback=clock)
     total = time.perf_counter() - t0

@@ -8,15 +8,17 @@ a QP (``base="qp"`` or ``"qp_observer"``, u = Π(u_base + α·a⊙θ̇_max)) or 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..env import parallel_env
 from ..errors import CoopMarlError, PolicyError
+from ..task.scenario import load_scenario
 from . import checkpoint
-from .wrappers import ResidualAdapter, ResidualWrapper, black_death
+from .vector import make_copy
+from .wrappers import ResidualAdapter, black_death
 
 __all__ = ["LearnedPolicy", "convert_checkpoint", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
 
@@ -41,8 +43,30 @@ def _resolve_base(mode: str, base: str | None) -> tuple[str, float | None]:
 def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, base: str | None = None,
                   **overrides: Any):
     """The wrapped ParallelEnv a learned policy trains on (``base``: the residual's QP, default ``"qp"``)."""
-    base, fixed_scale = _resolve_base(mode, base)
-    return ResidualWrapper(parallel_env(scenario, **overrides), base=base, scale=fixed_scale or scale)
+    _resolve_base(mode, base)  # the checks and messages of the learned modes
+    return make_copy(load_scenario(scenario, **overrides), mode, scale, base)
+
+
+def rollout_clock():
+    """An SB3 callback adding up the wall time spent collecting rollouts (the rest of
+    ``learn()`` is learning): ``clock.collecting`` [s]. Needs the ``rl`` extra."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RolloutClock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.collecting, self._t = 0.0, 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._t = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.collecting += time.perf_counter() - self._t
+
+        def _on_step(self) -> bool:
+            return True
+
+    return RolloutClock()
 
 
 def make_vec_env(scenario: str = "ring4", mode: str = "residual", num_envs: int = 1, num_cpus: int = 0,
