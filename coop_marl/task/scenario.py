@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
+from .. import specs
 from ..errors import ScenarioError
 from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
@@ -43,25 +44,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = [
-    "CameraSpec",
-    "DynamicsSpec",
-    "EventSpec",
-    "FormationSpec",
-    "GainSpec",
-    "InitSpec",
-    "LayoutSpec",
-    "ObserverSpec",
-    "ObstacleSpec",
-    "ReferenceSpec",
-    "RewardSpec",
-    "Scenario",
-    "TopologySpec",
-    "check_gains",
-    "list_scenarios",
-    "load_scenario",
-    "scenario_dir",
-]
+# The spec records are re-exported: a scenario's parts are imported from here as before.
+__all__ = ["Scenario", "list_scenarios", "load_scenario", "scenario_dir", *specs.__all__]
+
 
 @dataclass(frozen=True)
 class Scenario:
