@@ -94,6 +94,8 @@ class CoopArmsEnv(ParallelEnv):
         self._vmax = self.robot.velocity_array
         for arr in (self._lower, self._upper, self._vmax, self.offsets):
             arr.flags.writeable = False
+        #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
+        self.num_slots = observation.slots_for(scenario.neighbor_slots, self.topology.max_degree)
         self._build_layout()
         self._build_neighbour_tables()
         self._make_obs_template()
@@ -122,14 +124,14 @@ class CoopArmsEnv(ParallelEnv):
         return self._action_spaces[agent]
 
     def _build_layout(self) -> None:
-        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.topology.max_degree)
+        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots)
         self.obs_dim = max(s.stop for s in self.obs_layout.values())
         self._obs_offsets = observation.kernel_offsets(self.obs_layout)
 
     def _build_neighbour_tables(self) -> None:
         """Neighbour slots, A and the observation template from the current communication state
         (events change it)."""
-        self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.topology.max_degree)
+        self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
         self.rho = self.comm.rho
         if hasattr(self, "obs_layout"):
             self._make_obs_template()

@@ -163,9 +163,9 @@ def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
 
 
 def test_checkpoint_errors(trained, tmp_path):
-    other = coop_marl.parallel_env("star6")  # 2 neighbour slots more than ring4: other spaces
-    with pytest.raises(policies.PolicyError, match="trained on 'ring4' with observations"):
-        policies.make("residual_ppo", other, path=str(trained["residual"]))
+    for other in (coop_marl.parallel_env("ring4", neighbor_slots=8), coop_marl.parallel_env("panda4")):
+        with pytest.raises(policies.PolicyError, match="trained on 'ring4' with observations"):
+            policies.make("residual_ppo", other, path=str(trained["residual"]))
     env = coop_marl.parallel_env("ring4")
     with pytest.raises(coop_marl.CoopMarlError, match="does not exist"):
         policies.make("residual_ppo", env, path=str(tmp_path / "nothing"))

@@ -69,10 +69,12 @@ def test_arms_that_leave_and_join_are_dead_sub_envs_between():
         if step == 4:  # arm_5 leaves: its episode ends with its last real observation
             assert dones[5] and np.any(infos[5]["terminal_observation"] != 0) and not infos[5]["TimeLimit.truncated"]
             assert np.all(obs[5] == 0) and dones.sum() == 1
+            assert infos[5]["episode"]["l"] == 4  # its life: steps 1..4
         if 4 < step < 7:
             assert np.all(obs[5] == 0) and rewards[5] == 0 and not dones.any()
         if step == 7:  # arm_7 joins: its dead stretch ends, its first real observation follows
             assert dones[7] and np.all(infos[7]["terminal_observation"] == 0) and np.any(obs[7] != 0)
+            assert "episode" not in infos[7]  # a dead stretch is no episode
             assert dones.sum() == 1
     assert dones.all()  # truncation at max_cycles ends every sub-env, the dead arm_5 too
     vec.close()
@@ -91,6 +93,42 @@ def test_worker_processes_give_the_same_steps():
     assert there.env_method("state")[0].shape == here.env_method("state")[0].shape
     here.close()
     there.close()
+
+
+def test_a_mix_of_scenarios_steps_each_copy_as_its_own_scenario():
+    kw = dict(seed=5, max_cycles=4)
+    vec = coop_marl.vector_env(["ring4", "star6"], 3, "residual", workers=2, **kw)  # ring4, star6, ring4
+    assert vec.sizes == [4, 6, 4] and vec.num_envs == 14 and list(vec.offsets) == [0, 4, 10, 14]
+    obs = vec.reset()
+    refs = [ResidualWrapper(coop_marl.parallel_env(name, max_cycles=4)) for name in ("ring4", "star6", "ring4")]
+    returns = np.zeros(14)
+    for c, ref in enumerate(refs):
+        first, _ = ref.reset(seed=5 + c)
+        assert np.array_equal(obs[vec.offsets[c] : vec.offsets[c + 1]], np.stack([first[a] for a in ref.possible_agents]))
+    rng = np.random.default_rng(1)
+    for t in range(4):
+        act = rng.uniform(-1, 1, (14, 7)).astype(np.float32)
+        obs, rew, dones, infos = vec.step(act)
+        for c, ref in enumerate(refs):
+            lo = vec.offsets[c]
+            ro, rr, *_ = ref.step({a: act[lo + k] for k, a in enumerate(ref.possible_agents)})
+            assert np.array_equal(rew[lo : vec.offsets[c + 1]], np.array([rr[a] for a in ref.possible_agents], dtype=np.float32))
+        returns += rew
+        assert dones.all() == (t == 3)
+    # SB3's Monitor record at each arm's episode end: the rewards summed, the steps counted
+    for k in range(14):
+        assert infos[k]["episode"]["l"] == 4
+        assert infos[k]["episode"]["r"] == pytest.approx(returns[k], rel=1e-6)
+    assert vec.env_method("state", indices=[5])[0].shape == refs[1].unwrapped.state().shape
+    vec.close()
+
+
+def test_a_mix_must_share_the_robot_and_the_slots():
+    with pytest.raises(coop_marl.CoopMarlError, match="share one robot: 'ring4' has the iiwa, 'panda4' the panda"):
+        coop_marl.vector_env(["ring4", "panda4"], 2)
+    star = coop_marl.load_scenario("star6", neighbor_slots=7)
+    with pytest.raises(coop_marl.CoopMarlError, match="'ring4' has 6 neighbour slots, 'star6' 7"):
+        coop_marl.vector_env(["ring4", star], 2)
 
 
 @pytest.mark.parametrize("kwargs, message", [

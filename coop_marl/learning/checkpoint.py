@@ -1,6 +1,7 @@
 """Checkpoints that are data: a learned policy's weights in safetensors, all else in JSON.
 
-    <run>/policy.json          format, architecture, spaces, residual mode/base/scale, provenance
+    <run>/policy.json          format, architecture, spaces, robot and neighbour slots, residual
+                               mode/base/scale, provenance
     <run>/policy.safetensors   the actor's float32 tensors: ``hidden.K.weight``/``hidden.K.bias``
                                for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``
 
@@ -27,7 +28,10 @@ from ..errors import PolicyError
 
 __all__ = ["FORMAT", "META_FILE", "WEIGHTS_FILE", "PolicyCheckpoint", "export_sb3", "find", "read"]
 
-FORMAT = "coop_marl.policy/1"
+FORMAT = "coop_marl.policy/2"
+#: what changed since each older format (why this package cannot read it)
+_OLD_FORMATS = {"coop_marl.policy/1": "observations as wide as the training graph's largest degree, before the "
+                                      "fixed neighbour slots of format 2; retrain it (coop-marl train)"}
 META_FILE = "policy.json"
 WEIGHTS_FILE = "policy.safetensors"
 ACTIVATIONS = ("tanh", "relu")
@@ -52,27 +56,18 @@ class PolicyCheckpoint:
         return int(self.meta["action_dim"])
 
     def actor(self):
-        """The deterministic actor rebuilt in torch: (k, obs) float32 → (k, act) in [−1, 1]."""
-        import torch
-
-        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[self.meta["architecture"]["activation"]]
-        layers: list = []
-        for k in range(len(self.meta["architecture"]["hidden"])):
-            w = self.tensors[f"hidden.{k}.weight"]
-            lin = torch.nn.Linear(w.shape[1], w.shape[0])
-            lin.weight.data = torch.from_numpy(w.copy())
-            lin.bias.data = torch.from_numpy(self.tensors[f"hidden.{k}.bias"].copy())
-            layers += [lin, act()]
-        w = self.tensors["action.weight"]
-        head = torch.nn.Linear(w.shape[1], w.shape[0])
-        head.weight.data = torch.from_numpy(w.copy())
-        head.bias.data = torch.from_numpy(self.tensors["action.bias"].copy())
-        net = torch.nn.Sequential(*layers, head).eval()
+        """The deterministic actor, a float32 MLP in numpy (no torch needed): (k, obs) → (k, act)
+        in [−1, 1], the mean action clipped to the action box as SB3's ``predict`` does."""
+        act = {"tanh": np.tanh, "relu": lambda h: np.maximum(h, 0.0)}[self.meta["architecture"]["activation"]]
+        layers = [(self.tensors[f"hidden.{k}.weight"].T.copy(), self.tensors[f"hidden.{k}.bias"])
+                  for k in range(len(self.meta["architecture"]["hidden"]))]
+        head = (self.tensors["action.weight"].T.copy(), self.tensors["action.bias"])
 
         def predict(batch: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                out = net(torch.as_tensor(np.asarray(batch, dtype=np.float32))).numpy()
-            return np.clip(out, -1.0, 1.0)
+            h = np.asarray(batch, dtype=np.float32)
+            for w, b in layers:
+                h = act(h @ w + b)
+            return np.clip(h @ head[0] + head[1], -1.0, 1.0)
 
         return predict
 
@@ -125,7 +120,13 @@ def _check_meta(meta: Any, where: Path) -> None:
     if not isinstance(meta, dict):
         raise PolicyError(f"{where}: expected a JSON object, got {type(meta).__name__}")
     if meta.get("format") != FORMAT:
-        fail("format", f"is {meta.get('format')!r}; this package reads {FORMAT!r}")
+        why = _OLD_FORMATS.get(meta.get("format"))
+        fail("format", f"is {meta.get('format')!r}; this package reads {FORMAT!r}" + (f" ({why})" if why else ""))
+    if not isinstance(meta.get("robot"), str):
+        fail("robot", f"is {meta.get('robot')!r}; expected the robot's name the policy was trained on (e.g. 'iiwa')")
+    slots = meta.get("neighbor_slots")
+    if not isinstance(slots, int) or isinstance(slots, bool) or slots < 1:
+        fail("neighbor_slots", f"is {slots!r}; expected the observation's positive number of neighbour slots")
     if meta.get("mode") not in MODES:
         fail("mode", f"is {meta.get('mode')!r}; expected one of {list(MODES)}")
     if meta.get("base") not in BASES:
@@ -178,8 +179,8 @@ def _check_tensors(tensors: dict[str, np.ndarray], meta: dict, where: Path) -> N
 def export_sb3(model, folder: str | Path, config: dict) -> Path:
     """Write an SB3 PPO ``MlpPolicy``'s actor as ``policy.safetensors`` + ``policy.json``.
 
-    ``config`` must hold ``mode``, ``base`` (or none for a residual on ``qp``) and ``scale``;
-    everything in it is kept as provenance. Returns the folder.
+    ``config`` must hold ``mode``, ``base`` (or none for a residual on ``qp``), ``scale``,
+    ``robot`` and ``neighbor_slots``; everything in it is kept as provenance. Returns the folder.
     """
     from safetensors.numpy import save_file
 
@@ -201,6 +202,8 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
         "mode": mode,
         "base": config.get("base") or ("qp" if mode == "residual" else "zero"),
         "scale": 1.0 if mode == "scratch" else float(config["scale"]),
+        "robot": config["robot"],
+        "neighbor_slots": int(config["neighbor_slots"]),
         "observation_dim": int(model.observation_space.shape[0]),
         "action_dim": int(model.action_space.shape[0]),
         "architecture": {"kind": "mlp", "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))],

@@ -187,6 +187,16 @@ class LearnedPolicy(_ResidualPolicy):
         if expect_mode is not None and ckpt.meta["mode"] != expect_mode:
             raise PolicyError(f"checkpoint {str(path)!r} is a {ckpt.meta['mode']!r} run; expected {expect_mode!r}")
         base, fixed = _resolve_base(ckpt.meta["mode"], ckpt.meta["base"])
+        raw = env.unwrapped
+        trained_on = ckpt.meta.get("provenance", {}).get("scenario")
+        if ckpt.meta["robot"] != raw.robot.name:
+            raise PolicyError(f"checkpoint {str(path)!r} was trained on the {ckpt.meta['robot']} (scenario {trained_on!r}); "
+                              f"this env ({raw.scenario.id}) has the {raw.robot.name}: evaluate it on a {ckpt.meta['robot']} "
+                              "scenario or train one for this robot (coop-marl train)")
+        if ckpt.meta["neighbor_slots"] != raw.num_slots:
+            raise PolicyError(f"checkpoint {str(path)!r} observes {ckpt.meta['neighbor_slots']} neighbour slots; this env "
+                              f"({raw.scenario.id}) has {raw.num_slots}: make it with neighbor_slots={ckpt.meta['neighbor_slots']} "
+                              "(possible when its graph's largest degree is not more)")
         self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"])
         self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
         self._actor = ckpt.actor()

@@ -3,7 +3,8 @@
     vec = coop_marl.vector_env("ring4", num_envs=8, mode="residual")   # 8 copies × 4 arms = 32 sub-envs
     model = PPO("MlpPolicy", vec)
 
-Sub-env ``c·N + i`` is arm i of copy c. The copies are stepped together, in this process or
+Sub-env ``c·N + i`` is arm i of copy c (``vec.offsets[c] + i`` when a mix of scenarios gives
+copies of different sizes). The copies are stepped together, in this process or
 spread over ``workers`` processes; no SuperSuit layer sits between SB3 and the env.
 
 SB3's conventions: when a copy's episode ends, every arm of it reports ``done`` with its
@@ -13,7 +14,9 @@ or joins later: ``faults8``) is a "dead" sub-env: zero observation, zero reward.
 system is one SB3 episode: ``done`` when it leaves (terminal observation: its last real one) and
 ``done`` again when it joins or the copy's episode ends (ending the dead stretch, terminal
 observation zeros). Copy c's first reset is seeded with ``seed + c``; later resets continue
-each copy's own RNG, so a seeded run is reproducible.
+each copy's own RNG, so a seeded run is reproducible. When an arm's life ends, its info holds
+SB3's Monitor record ``info["episode"] = {"r": return, "l": length, "t": seconds}``, so SB3
+logs ``rollout/ep_rew_mean`` (a dead stretch is no episode and has none).
 
 Modes (what the policy's action means):
 
@@ -27,6 +30,7 @@ Modes (what the policy's action means):
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 from typing import Any
 
 import numpy as np
@@ -54,68 +58,84 @@ def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | Non
 
 
 class _Copies:
-    """K copies stepped in one process: the engine of :class:`ArmsVecEnv` and of each worker."""
+    """Copies stepped in one process (each of its own scenario, the same spaces): the engine of
+    :class:`ArmsVecEnv` and of each worker. Sub-env ``offsets[c] + i`` is arm i of copy c."""
 
-    def __init__(self, scenario: Scenario, count: int, mode: str, scale: float, base: str | None):
-        self.envs = [make_copy(scenario, mode, scale, base) for _ in range(count)]
+    def __init__(self, scenarios: list[Scenario], mode: str, scale: float, base: str | None):
+        self.envs = [make_copy(s, mode, scale, base) for s in scenarios]
         first = self.envs[0]
-        self.agents = list(first.possible_agents)
-        self.n = len(self.agents)
-        self.obs_space = first.observation_space(self.agents[0])
-        self.act_space = first.action_space(self.agents[0])
+        self.obs_space = first.observation_space(first.possible_agents[0])
+        self.act_space = first.action_space(first.possible_agents[0])
+        self.sizes = [len(env.possible_agents) for env in self.envs]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
+        self.total = int(self.offsets[-1])
         self._zeros = np.zeros(self.obs_space.shape, dtype=np.float32)
-        self.alive = np.zeros((count, self.n), dtype=bool)
+        self.alive = np.zeros(self.total, dtype=bool)
+        # each arm's life so far (SB3's Monitor record, ``info["episode"]``, when it ends)
+        self._return = np.zeros(self.total)
+        self._length = np.zeros(self.total, dtype=int)
+        self._t0 = time.perf_counter()
 
     def reset(self, seeds: list[int | None]) -> np.ndarray:
-        out = np.zeros((len(self.envs), self.n, *self.obs_space.shape), dtype=np.float32)
+        out = np.zeros((self.total, *self.obs_space.shape), dtype=np.float32)
         for c, (env, seed) in enumerate(zip(self.envs, seeds)):
-            out[c] = self._reset_copy(c, env, seed)
-        return out.reshape(len(self.envs) * self.n, -1)
+            out[self.offsets[c] : self.offsets[c + 1]] = self._reset_copy(c, env, seed)
+        return out
 
     def _reset_copy(self, c: int, env, seed: int | None) -> np.ndarray:
         obs, _ = env.reset(seed=seed)
-        rows = np.zeros((self.n, *self.obs_space.shape), dtype=np.float32)
-        self.alive[c] = False
-        for k, a in enumerate(self.agents):
+        rows = np.zeros((self.sizes[c], *self.obs_space.shape), dtype=np.float32)
+        lo = self.offsets[c]
+        for k, a in enumerate(env.possible_agents):
+            self.alive[lo + k] = a in obs
             if a in obs:
                 rows[k] = obs[a]
-                self.alive[c, k] = True
+        self._return[lo : lo + len(rows)] = 0.0
+        self._length[lo : lo + len(rows)] = 0
         return rows
 
+    def _end_life(self, k: int, info: dict) -> None:
+        info["episode"] = {"r": float(self._return[k]), "l": int(self._length[k]),
+                           "t": round(time.perf_counter() - self._t0, 6)}
+        self._return[k], self._length[k] = 0.0, 0
+
     def step(self, actions: np.ndarray):
-        count, n = len(self.envs), self.n
-        actions = actions.reshape(count, n, -1)
-        obs_out = np.zeros((count, n, *self.obs_space.shape), dtype=np.float32)
-        rewards = np.zeros((count, n), dtype=np.float32)
-        dones = np.zeros((count, n), dtype=bool)
-        infos: list[dict] = [{} for _ in range(count * n)]
+        actions = actions.reshape(self.total, -1)
+        obs_out = np.zeros((self.total, *self.obs_space.shape), dtype=np.float32)
+        rewards = np.zeros(self.total, dtype=np.float32)
+        dones = np.zeros(self.total, dtype=bool)
+        infos: list[dict] = [{} for _ in range(self.total)]
         for c, env in enumerate(self.envs):
-            live = env.unwrapped.agents
+            lo = self.offsets[c]
             index = env.unwrapped.agent_index
-            obs, rew, term, trunc, info = env.step({a: actions[c, index[a]] for a in live})
+            obs, rew, term, trunc, info = env.step({a: actions[lo + index[a]] for a in env.unwrapped.agents})
             for a, o in obs.items():
-                k = index[a]
-                obs_out[c, k] = o
-                rewards[c, k] = rew[a]
-                infos[c * n + k] = dict(info[a])
-                if not self.alive[c, k]:  # it joined: its dead stretch ends here
-                    dones[c, k] = True
-                    infos[c * n + k]["terminal_observation"] = self._zeros
-                    self.alive[c, k] = True
+                k = lo + index[a]
+                obs_out[k] = o
+                rewards[k] = rew[a]
+                infos[k] = dict(info[a])
+                if not self.alive[k]:  # it joined: its dead stretch ends here
+                    dones[k] = True
+                    infos[k]["terminal_observation"] = self._zeros
+                    self.alive[k] = True
+                self._return[k] += rew[a]
+                self._length[k] += 1
             for a in list(term):
-                k = index[a]
+                k = lo + index[a]
                 if term[a] or trunc[a]:
-                    dones[c, k] = True
-                    infos[c * n + k]["terminal_observation"] = obs_out[c, k].copy()
-                    infos[c * n + k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
-                    self.alive[c, k] = False
-                    obs_out[c, k] = 0.0
+                    dones[k] = True
+                    infos[k]["terminal_observation"] = obs_out[k].copy()
+                    infos[k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
+                    self._end_life(k, infos[k])
+                    self.alive[k] = False
+                    obs_out[k] = 0.0
             if not env.unwrapped.agents:  # the copy's episode is over: every dead stretch ends too
-                for k in np.flatnonzero(~dones[c]):
-                    dones[c, k] = True
-                    infos[c * n + k]["terminal_observation"] = self._zeros
-                obs_out[c] = self._reset_copy(c, env, None)
-        return obs_out.reshape(count * n, -1), rewards.ravel(), dones.ravel(), infos
+                hi = self.offsets[c + 1]
+                for k in lo + np.flatnonzero(~dones[lo:hi]):
+                    dones[k] = True
+                    infos[k]["terminal_observation"] = self._zeros
+                obs_out[lo:hi] = self._reset_copy(c, env, None)
+        return obs_out, rewards, dones, infos
 
     def call(self, method: str, *args, **kwargs) -> list:
         return [getattr(env.unwrapped, method)(*args, **kwargs) for env in self.envs]
@@ -125,10 +145,10 @@ class _Copies:
             env.close()
 
 
-def _worker(remote, parent, scenario, count, mode, scale, base) -> None:
+def _worker(remote, parent, scenarios, mode, scale, base) -> None:
     parent.close()
-    copies = _Copies(scenario, count, mode, scale, base)
-    remote.send((copies.n, copies.obs_space, copies.act_space))
+    copies = _Copies(scenarios, mode, scale, base)
+    remote.send((copies.total, copies.obs_space, copies.act_space))
     try:
         while True:
             cmd, arg = remote.recv()
@@ -153,9 +173,13 @@ def _vec_env_base():
 
 
 class ArmsVecEnv(_vec_env_base()):
-    """SB3 VecEnv over the arms of ``num_envs`` copies of a scenario; build it with :func:`vector_env`."""
+    """SB3 VecEnv over the arms of ``num_envs`` scenario copies; build it with :func:`vector_env`.
 
-    def __init__(self, scenario: Scenario, num_envs: int, mode: str = "residual", scale: float = 0.2,
+    ``scenarios``: one scenario, or several that copy c cycles through (``scenarios[c % S]``):
+    a mix must share the robot and the observation width (the neighbour slots).
+    """
+
+    def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float = 0.2,
                  base: str | None = None, workers: int = 0):
         if mode not in MODES:
             raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
@@ -165,41 +189,62 @@ class ArmsVecEnv(_vec_env_base()):
             raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
         if not isinstance(workers, int) or not 0 <= workers <= num_envs:
             raise CoopMarlError(f"workers = {workers!r} must be an integer in 0..num_envs ({num_envs}); 0 steps every copy here")
-        self.copies_count, self.scenario = num_envs, scenario
+        mix = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
+        if not mix:
+            raise CoopMarlError("vector_env got no scenario; pass a name, a path, a Scenario or a list of them")
+        _check_mix(mix)
+        self.scenarios = mix
+        self.scenario = mix[0]
+        per_copy = [mix[c % len(mix)] for c in range(num_envs)]
+        self.copies_count = num_envs
+        #: the number of arms of each copy and where its sub-envs start
+        self.sizes = [s.num_arms for s in per_copy]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
         self._local: _Copies | None = None
         self._remotes: list = []
         self._procs: list = []
         if workers == 0:
-            self._local = _Copies(scenario, num_envs, mode, scale, base)
-            n, obs_space, act_space = self._local.n, self._local.obs_space, self._local.act_space
+            self._local = _Copies(per_copy, mode, scale, base)
+            obs_space, act_space = self._local.obs_space, self._local.act_space
             self._split = [num_envs]
         else:
             ctx = mp.get_context("spawn")
             self._split = [len(part) for part in np.array_split(np.arange(num_envs), workers)]
+            start = 0
             for count in self._split:
                 remote, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, remote, scenario, count, mode, scale, base), daemon=True)
+                proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base),
+                                   daemon=True)
+                start += count
                 proc.start()
                 child.close()
                 self._remotes.append(remote)
                 self._procs.append(proc)
-            n, obs_space, act_space = self._remotes[0].recv()
+            _, obs_space, act_space = self._remotes[0].recv()
             for r in self._remotes[1:]:
                 r.recv()
-        self.arms = n
         self._actions: np.ndarray | None = None
-        super().__init__(num_envs * n, obs_space, act_space)
+        self._seeds_per_copy: list[int | None] = [None] * num_envs
+        super().__init__(int(self.offsets[-1]), obs_space, act_space)
+
+    @property
+    def arms(self) -> int:
+        """Arms per copy (one scenario; a mix of sizes has :attr:`sizes`)."""
+        if len(set(self.sizes)) > 1:
+            raise CoopMarlError(f"the copies have {sorted(set(self.sizes))} arms; read vec.sizes and vec.offsets")
+        return self.sizes[0]
 
     # --- the VecEnv interface ------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> list[int]:
         """Copy c's next reset uses ``seed + c`` (one seed per copy, shared by its arms)."""
         if seed is None:
             seed = int(np.random.randint(0, 2**31 - self.copies_count))
-        self._seeds = [seed + i // self.arms for i in range(self.num_envs)]
-        return [seed + c for c in range(self.copies_count)]
+        self._seeds_per_copy = [seed + c for c in range(self.copies_count)]
+        self._seeds = [seed + c for c, n in enumerate(self.sizes) for _ in range(n)]
+        return list(self._seeds_per_copy)
 
     def reset(self):
-        seeds = [self._seeds[c * self.arms] for c in range(self.copies_count)]
+        seeds, self._seeds_per_copy = self._seeds_per_copy, [None] * self.copies_count
         self._reset_seeds()
         if self._local is not None:
             return self._local.reset(seeds)
@@ -213,13 +258,13 @@ class ArmsVecEnv(_vec_env_base()):
         self._actions = np.asarray(actions)
 
     def step_wait(self):
-        actions = self._actions.reshape(self.copies_count, self.arms, -1)
+        actions = self._actions.reshape(self.num_envs, -1)
         if self._local is not None:
-            obs, rewards, dones, infos = self._local.step(actions)
-            return obs, rewards, dones, infos
+            return self._local.step(actions)
         start = 0
         for remote, count in zip(self._remotes, self._split):
-            remote.send(("step", actions[start : start + count]))
+            lo, hi = self.offsets[start], self.offsets[start + count]
+            remote.send(("step", actions[lo:hi]))
             start += count
         parts = [r.recv() for r in self._remotes]
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
@@ -252,7 +297,8 @@ class ArmsVecEnv(_vec_env_base()):
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
         per_copy = self.copy_method(method_name, *method_args, **method_kwargs)
-        return [per_copy[i // self.arms] for i in self._get_indices(indices)]
+        copy_of = np.searchsorted(self.offsets, np.arange(self.num_envs), side="right") - 1
+        return [per_copy[copy_of[i]] for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
@@ -261,13 +307,35 @@ class ArmsVecEnv(_vec_env_base()):
         return [None for _ in range(self.num_envs)]
 
 
-def vector_env(scenario: str | Scenario = "ring4", num_envs: int = 1, mode: str = "residual", *, scale: float = 0.2,
+def _check_mix(mix: list[Scenario]) -> None:
+    """The scenarios of one vector env share the robot and the observation's neighbour slots."""
+    from ..sim.robots import get_robot
+    from ..task.topology import build_graph
+    from ..views.observation import slots_for
+
+    def slots(s: Scenario) -> int:
+        t = s.topology
+        return slots_for(s.neighbor_slots, build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p,
+                                                      seed=t.seed, hub=t.hub).max_degree)
+
+    first, first_slots = mix[0], slots(mix[0])
+    for s in mix[1:]:
+        if get_robot(s.robot).name != get_robot(first.robot).name:
+            raise CoopMarlError(f"a vector env's scenarios share one robot: {first.name!r} has the {first.robot}, "
+                                f"{s.name!r} the {s.robot}; train one policy per robot")
+        if slots(s) != first_slots:
+            raise CoopMarlError(f"a vector env's scenarios share the observation width: {first.name!r} has "
+                                f"{first_slots} neighbour slots, {s.name!r} {slots(s)}; set neighbor_slots to one value")
+
+
+def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mode: str = "residual", *, scale: float = 0.2,
                base: str | None = None, workers: int = 0, seed: int | None = None, **overrides: Any) -> ArmsVecEnv:
     """K = ``num_envs`` copies of ``scenario`` as one SB3 VecEnv of K·N sub-envs (one per arm).
 
     Args:
-        scenario: a bundled name, a TOML path or a Scenario; ``overrides`` as for
-            :func:`coop_marl.parallel_env`.
+        scenario: a bundled name, a TOML path or a Scenario, or a list of them (copy c runs
+            ``scenario[c % len(scenario)]``: a mix, same robot); ``overrides`` as for
+            :func:`coop_marl.parallel_env`, applied to each.
         num_envs: K, the number of copies.
         mode: ``"residual"``, ``"scratch"``, ``"safety"`` or ``"raw"`` (module docstring).
         scale: α of the residual (``"residual"`` only).
@@ -275,7 +343,8 @@ def vector_env(scenario: str | Scenario = "ring4", num_envs: int = 1, mode: str 
         workers: processes to spread the copies over (0: step them all in this process).
         seed: copy c's first reset uses ``seed + c`` (also settable with ``vec.seed``).
     """
-    vec = ArmsVecEnv(load_scenario(scenario, **overrides), num_envs, mode, scale, base, workers)
+    items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    vec = ArmsVecEnv([load_scenario(s, **overrides) for s in items], num_envs, mode, scale, base, workers)
     if seed is not None:
         vec.seed(seed)
     return vec

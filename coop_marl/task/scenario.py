@@ -50,7 +50,14 @@ __all__ = ["Scenario", "list_scenarios", "load_scenario", "scenario_dir", *specs
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete, validated scenario. Build with :func:`load_scenario` or :meth:`from_dict`."""
+    """A complete, validated scenario. Build with :func:`load_scenario` or :meth:`from_dict`.
+
+    ``neighbor_slots``: the neighbour slots of every arm's observation (SPEC §3), empty ones
+    masked. It fixes the observation's width whatever the graph, so that a policy trained on one
+    scenario acts on any scenario of the same robot. Left out: 6 (the bundled scenarios' largest
+    degree is 5), or the graph's largest degree where that is more (a dense graph then has wider
+    observations than the bundled policies take). Set, it must be at least the largest degree.
+    """
 
     name: str = "custom"
     version: int = 0
@@ -63,6 +70,7 @@ class Scenario:
     max_cycles: int = 500
     informed: tuple[int, ...] = (0,)
     terminate_on_collision: bool = False
+    neighbor_slots: int | None = None
     layout: LayoutSpec = field(default_factory=LayoutSpec)
     topology: TopologySpec = field(default_factory=TopologySpec)
     formation: FormationSpec = field(default_factory=FormationSpec)
@@ -345,11 +353,19 @@ def _validate_geometry(s: Scenario, robot) -> None:
 
 
 def _validate_observer(s: Scenario) -> None:
-    """The reference observer's discrete stability, g·λ_max < 2, in every communication state."""
+    """The observation's neighbour slots cover the graph; the reference observer's discrete
+    stability, g·λ_max < 2, in every communication state."""
     g = s.observer.gain
     _require(g > 0, f"observer.gain = {g} must be > 0 (1 is stable on every graph)")
     t = s.topology
     topo = build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub)
+    degree = topo.max_degree
+    _require(
+        s.neighbor_slots is None or (isinstance(s.neighbor_slots, int) and s.neighbor_slots >= max(degree, 1)),
+        f"neighbor_slots = {s.neighbor_slots!r}: the {t.kind} graph of {s.num_arms} arms has an arm with {degree} "
+        f"neighbours, so every observation needs at least {max(degree, 1)} neighbour slots; set neighbor_slots >= "
+        f"{max(degree, 1)} (a policy trained with other slots cannot act on this scenario)",
+    )
     for when, A, rho in EventSchedule(s, topo).communication_states():
         modes = observer_modes(A, rho)
         if len(modes) and g * modes[-1] >= 2.0:

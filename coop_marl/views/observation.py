@@ -12,7 +12,17 @@ import numpy as np
 from ..sim import kernels
 from .records import NeighbourTables, Snapshot
 
-__all__ = ["assemble", "assemble_numpy", "consensus_error", "fill_estimates", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "template"]
+__all__ = ["DEFAULT_SLOTS", "assemble", "assemble_numpy", "consensus_error", "fill_estimates", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "slots_for", "template"]
+
+#: neighbour slots of a scenario that leaves ``neighbor_slots`` out (more if its graph needs them)
+DEFAULT_SLOTS = 6
+
+
+def slots_for(neighbor_slots: int | None, max_degree: int) -> int:
+    """The observation's neighbour slots: the scenario's ``neighbor_slots``, or by default
+    :data:`DEFAULT_SLOTS` widened to the graph's largest degree."""
+    return neighbor_slots if neighbor_slots is not None else max(DEFAULT_SLOTS, max_degree)
+
 
 # Fields the kernel fills, in the order of its offsets argument.
 _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
