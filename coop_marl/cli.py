@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -65,6 +66,45 @@ def _checkpoint(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    import ast
+
+    from .benchmark.leaderboard import resolve_scenarios
+    from .errors import CoopMarlError
+    from .learning.train import ALGORITHMS, KEYS, RunSpec, plot_curves, train
+
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or key not in KEYS:
+            raise CoopMarlError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(KEYS)}")
+        try:
+            overrides[key] = ast.literal_eval(value.replace("_", ""))
+        except (ValueError, SyntaxError):
+            raise CoopMarlError(f"--set {item!r}: {value!r} is not a number or a list of numbers") from None
+    if args.steps is not None:
+        overrides["total_steps"] = args.steps
+    unknown = [a for a in args.algorithms if a not in ALGORITHMS]
+    if unknown:
+        raise CoopMarlError(f"--algorithms {unknown}: expected some of {list(ALGORITHMS)}")
+    scenarios = resolve_scenarios(args.scenarios, False)
+    groups = [scenarios] if args.mix else [[s] for s in scenarios]
+    specs = [RunSpec.make(a, g, seed, args.hyperparams, **overrides) for g in groups for a in args.algorithms for seed in args.seeds]
+    runs = []
+    for k, spec in enumerate(specs, 1):
+        print(f"[{k}/{len(specs)}] {spec.name}: {spec.params['total_steps']} agent-steps", file=sys.stderr, flush=True)
+        runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress))
+    curves = plot_curves(runs, args.out / "curves.png")
+    import json
+
+    for run in runs:
+        c = json.loads((run / "config.json").read_text(encoding="utf-8"))
+        print(f"{run}: {c['agent_steps']} agent-steps, {c['train_seconds']:.0f} s, "
+              f"{c['agent_steps_per_second']:.0f} agent-steps/s ({c['learning_share']:.0%} learning)")
+    print(f"learning curves: {curves}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="coop-marl", description="coop_marl: cooperating robot arms as a PettingZoo "
                                      "environment; benchmark, train and inspect from the command line.")
@@ -87,6 +127,24 @@ def main(argv: list[str] | None = None) -> int:
 
     bench_arguments(bench)
     bench.set_defaults(func=bench_main)
+
+    tr = sub.add_parser("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO) per "
+                        "scenario or on a mix, resumable, with learning curves")
+    tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths or tags (default: %(default)s)")
+    tr.add_argument("--algorithms", nargs="+", default=["residual_ppo", "residual_ppo_observer", "ppo"],
+                    help="residual_ppo (on qp), residual_ppo_observer (on qp_observer), ppo (default: all three)")
+    tr.add_argument("--seeds", nargs="+", type=int, default=[0], help="training seeds (default: %(default)s)")
+    tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
+                    "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario")
+    tr.add_argument("--steps", type=int, default=None, help="agent-steps per run (default: total_steps of the hyper-parameter file)")
+    tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="override hyper-parameters of the file, e.g. --set num_envs=4 learning_rate=1e-4")
+    tr.add_argument("--hyperparams", type=Path, default=None,
+                    help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
+    tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
+    tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    tr.set_defaults(func=_train)
 
     ckpt = sub.add_parser("checkpoint", help="checkpoint tools: convert a trusted SB3 run to the data-only format")
     ckpt_sub = ckpt.add_subparsers(dest="action", required=True)

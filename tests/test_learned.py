@@ -111,18 +111,18 @@ def test_projection_keeps_any_action_safe(kind, wrap):
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    rp = _baseline("residual_ppo")
+    from coop_marl.learning.train import RunSpec, train
+
     runs = {}
-    for mode in ("residual", "scratch"):
-        args = rp.Args(scenario="ring4", total_steps=1024, n_steps=64, batch_size=128, n_epochs=1, num_envs=2,
-                       out=str(out), mode=mode, progress=False)
-        runs[mode] = rp.train(args)
+    for mode, algorithm in (("residual", "residual_ppo"), ("scratch", "ppo")):
+        spec = RunSpec.make(algorithm, ["ring4"], total_steps=1024, n_steps=64, batch_size=128, n_epochs=1, num_envs=2)
+        runs[mode] = train(spec, out, progress=False)
     return runs
 
 
 def test_training_writes_checkpoints(trained):
     for run in trained.values():
-        for f in ("policy.json", "policy.safetensors", "model.zip", "config.json", "progress.csv"):
+        for f in ("policy.json", "policy.safetensors", "model.zip", "config.json", "curve.csv", "curve.png"):
             assert (run / f).is_file(), f
     assert trained["residual"].name == "residual_ppo_ring4_s0" and trained["scratch"].name == "ppo_ring4_s0"
 
@@ -144,7 +144,6 @@ def test_loaded_policies_act_on_a_fresh_env(trained, name, mode):
 @pytest.mark.parametrize("base", ["qp", "qp_observer"])
 def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
     """The zero-initialised last layer: deterministic residual = 0, so the run starts as its QP."""
-    rp = _baseline("residual_ppo")
     from stable_baselines3 import PPO
 
     from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
@@ -152,20 +151,20 @@ def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
     vec = make_vec_env("ring4", "residual", 1, base=base)
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=16, seed=0, device="cpu")
     zero_last_layer(model)
-    save_checkpoint(model, tmp_path, {"mode": "residual", "base": base, "scale": 0.2, "scenario": "ring4"})
+    save_checkpoint(model, tmp_path, {"mode": "residual", "base": base, "scale": 0.2, "scenario": "ring4", "robot": "iiwa",
+                                      "neighbor_slots": 6})
     env = coop_marl.parallel_env("ring4", max_cycles=40)
     a = _joint_trajectory(env, policies.make("residual_ppo", env, path=str(tmp_path)), seed=0)
     ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
     b = _joint_trajectory(ref_env, policies.make(base, ref_env), seed=0)
     np.testing.assert_array_equal(a, b)
-    assert rp.Args().run_name == "residual_ppo_ring4_s0"
-    assert rp.Args(base="qp_observer").run_name == "residual_ppo_qp_observer_ring4_s0"
 
 
 def test_checkpoint_errors(trained, tmp_path):
-    for other in (coop_marl.parallel_env("ring4", neighbor_slots=8), coop_marl.parallel_env("panda4")):
-        with pytest.raises(policies.PolicyError, match="trained on 'ring4' with observations"):
-            policies.make("residual_ppo", other, path=str(trained["residual"]))
+    with pytest.raises(policies.PolicyError, match="observes 6 neighbour slots; this env .* has 8: make it with neighbor_slots=6"):
+        policies.make("residual_ppo", coop_marl.parallel_env("ring4", neighbor_slots=8), path=str(trained["residual"]))
+    with pytest.raises(policies.PolicyError, match="trained on the iiwa .* this env \\(panda4-v0\\) has the panda"):
+        policies.make("residual_ppo", coop_marl.parallel_env("panda4"), path=str(trained["residual"]))
     env = coop_marl.parallel_env("ring4")
     with pytest.raises(coop_marl.CoopMarlError, match="does not exist"):
         policies.make("residual_ppo", env, path=str(tmp_path / "nothing"))
@@ -270,7 +269,9 @@ def _actions(env, policy, seed=2):
 
 
 @pytest.mark.parametrize("mode", ["residual", "scratch"])
-def test_a_converted_checkpoint_acts_as_the_sb3_one_bit_for_bit(trained, tmp_path, mode):
+def test_a_converted_checkpoint_acts_as_the_sb3_one(trained, tmp_path, mode):
+    """The numpy actor of the data-only checkpoint computes SB3's torch actor to float32
+    rounding; the checkpoint written by training and the converted one act bit for bit alike."""
     from coop_marl.training import convert_checkpoint
 
     name = "residual_ppo" if mode == "residual" else "ppo"
@@ -285,7 +286,8 @@ def test_a_converted_checkpoint_acts_as_the_sb3_one_bit_for_bit(trained, tmp_pat
     ref = got.pop("sb3 (trusted)")
     assert np.abs(ref).max() > 0
     for label, actions in got.items():
-        assert np.array_equal(actions, ref), label
+        np.testing.assert_allclose(actions, ref, atol=1e-5, err_msg=label)
+    assert np.array_equal(got["written by training"], got["converted"])
 
 
 def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
@@ -319,6 +321,9 @@ def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
         (dict(edit_tensors=lambda t: t.pop("log_std")), r"missing \['log_std'\]"),
         (dict(edit_tensors=lambda t: t.update({"action.bias": t["action.bias"].astype(np.float64)})), r"tensor 'action.bias' has dtype float64"),
         (dict(edit_meta=lambda m: m.update(observation_dim=m["observation_dim"] + 1)), r"tensor 'hidden.0.weight' has shape"),
+        (dict(edit_meta=lambda m: m.update(format="coop_marl.policy/1")), r"reads 'coop_marl.policy/2' \(observations as wide as .* retrain"),
+        (dict(edit_meta=lambda m: m.pop("robot")), r"field 'robot' is None"),
+        (dict(edit_meta=lambda m: m.update(neighbor_slots=0)), r"field 'neighbor_slots' is 0"),
     ]
     for kw, message in cases:
         with pytest.raises(policies.PolicyError, match=message):

@@ -1,0 +1,286 @@
+"""Training the learned baselines: what ``coop-marl train`` and the baseline scripts run.
+
+    coop-marl train --scenarios ring4 star6 --algorithms residual_ppo ppo --seeds 0 1
+    coop-marl train --scenarios ring4 star6 grid9 --mix           # one generalist over the three
+
+Algorithms (:data:`ALGORITHMS`): ``residual_ppo`` learns a correction on the patent's QP,
+``residual_ppo_observer`` on the QP with the reference observer, ``ppo`` acts alone; all act
+through the same safety projection (:mod:`coop_marl.learning.wrappers`). Hyper-parameters come
+from ``hyperparams.toml`` beside this module (per algorithm, overridden per run label; see its
+header). A run folder ``<out>/<algorithm>_<label>_s<seed>/`` holds the data-only checkpoint
+(``policy.json``, ``policy.safetensors``) that evaluation reads, SB3's ``model.zip`` and
+``config.json`` for resuming, ``curve.csv`` (the learning curve) and ``curve.png``. A run is
+saved every ``save_every`` agent-steps; started again, it resumes from its last save (this
+unpickles its own ``model.zip``) and skips when it is complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import CoopMarlError
+from ..task.scenario import Scenario, load_scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["ALGORITHMS", "HYPERPARAMS", "RunSpec", "hyperparameters", "plot_curves", "read_curve", "run_label", "train"]
+
+#: algorithm → (mode, base) of the residual map (see :mod:`coop_marl.learning.training`)
+ALGORITHMS = {"residual_ppo": ("residual", "qp"), "residual_ppo_observer": ("residual", "qp_observer"),
+              "ppo": ("scratch", "zero")}
+HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
+#: every hyper-parameter key and its type
+KEYS: dict[str, type] = {"total_steps": int, "num_envs": int, "workers": int, "n_steps": int, "batch_size": int,
+                         "n_epochs": int, "learning_rate": float, "gamma": float, "gae_lambda": float,
+                         "log_std_init": float, "net_arch": list, "scale": float, "save_every": int}
+#: what may change when a run resumes (the rest is the run's own)
+RESUMABLE = ("total_steps", "save_every", "workers")
+CURVE_FIELDS = ("agent_steps", "episodes", "return_mean", "seconds")
+
+
+def hyperparameters(algorithm: str, label: str, path: str | Path | None = None) -> tuple[int, dict[str, Any]]:
+    """(file version, values) for ``algorithm`` on run ``label``: ``[algorithm]`` updated by
+    ``[algorithm.<label>]``."""
+    if algorithm not in ALGORITHMS:
+        raise CoopMarlError(f"algorithm {algorithm!r}; expected one of {list(ALGORITHMS)}")
+    path = Path(path) if path is not None else HYPERPARAMS
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise CoopMarlError(f"hyper-parameter file {str(path)!r}: {e}") from None
+    table = data.get(algorithm)
+    if not isinstance(table, dict):
+        raise CoopMarlError(f"hyper-parameter file {str(path)!r} has no [{algorithm}] table")
+    values = {k: v for k, v in table.items() if not isinstance(v, dict)}
+    override = table.get(label, {})
+    values.update(override if isinstance(override, dict) else {})
+    return int(data.get("version", 0)), check_values(values, f"{path} [{algorithm}]")
+
+
+def check_values(values: dict[str, Any], where: str) -> dict[str, Any]:
+    """Every key known, of its type, and positive where a count; returns ``values``."""
+    unknown = sorted(set(values) - set(KEYS))
+    if unknown:
+        raise CoopMarlError(f"{where}: unknown hyper-parameter(s) {unknown}; valid keys are {sorted(KEYS)}")
+    missing = sorted(set(KEYS) - set(values))
+    if missing:
+        raise CoopMarlError(f"{where}: missing hyper-parameter(s) {missing}")
+    for key, kind in KEYS.items():
+        v = values[key]
+        ok = isinstance(v, kind) and not isinstance(v, bool) if kind is not float else isinstance(v, (int, float)) and not isinstance(v, bool)
+        if kind is list:
+            ok = isinstance(v, list) and len(v) > 0 and all(isinstance(h, int) and h > 0 for h in v)
+        if not ok or (kind is int and key != "workers" and v < 1) or (key == "workers" and v < 0):
+            raise CoopMarlError(f"{where}: {key} = {v!r}; expected {'a list of positive widths' if kind is list else kind.__name__}"
+                                f"{' >= 1' if kind is int and key != 'workers' else ''}")
+    return values
+
+
+def run_label(scenarios: list[Scenario]) -> str:
+    """A run's label: the scenario's name, or a mix's names joined by ``+``."""
+    return "+".join(s.name for s in scenarios)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One training run: an algorithm on one scenario (or a mix), one seed, its hyper-parameters."""
+
+    algorithm: str
+    scenarios: tuple[Scenario, ...]
+    seed: int
+    params: dict
+    version: int
+
+    @property
+    def label(self) -> str:
+        return run_label(list(self.scenarios))
+
+    @property
+    def name(self) -> str:
+        return f"{self.algorithm}_{self.label}_s{self.seed}"
+
+    @classmethod
+    def make(cls, algorithm: str, scenarios: list[str | Scenario], seed: int = 0, hyperparams: str | Path | None = None,
+             **overrides: Any) -> RunSpec:
+        """The run of ``algorithm`` on ``scenarios`` (one, or a mix) with the file's values and
+        ``overrides`` (any hyper-parameter key)."""
+        loaded = tuple(load_scenario(s) for s in scenarios)
+        if not loaded:
+            raise CoopMarlError("a training run needs at least one scenario")
+        version, params = hyperparameters(algorithm, run_label(list(loaded)), hyperparams)
+        params = check_values({**params, **overrides}, "hyper-parameter overrides")
+        return cls(algorithm, loaded, int(seed), params, version)
+
+
+def _callbacks(run: Path, spec: RunSpec, save):
+    """SB3 callbacks: the rollout clock, the learning curve (``curve.csv``, appended), saving."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .training import rollout_clock
+
+    class Curve(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.returns: list[float] = []
+            self.t0 = time.perf_counter()
+            self.next_save = 0
+
+        def _on_training_start(self) -> None:
+            self.next_save = self.num_timesteps + spec.params["save_every"]
+
+        def _on_step(self) -> bool:
+            self.returns.extend(i["episode"]["r"] for i in self.locals["infos"] if "episode" in i)
+            return True
+
+        def _on_rollout_end(self) -> None:
+            path = run / "curve.csv"
+            new = not path.is_file()
+            with path.open("a", newline="", encoding="utf-8") as f:
+                w = csv.writer(f)
+                if new:
+                    w.writerow(CURVE_FIELDS)
+                mean = sum(self.returns) / len(self.returns) if self.returns else float("nan")
+                w.writerow([self.num_timesteps, len(self.returns), f"{mean:.6g}", f"{time.perf_counter() - self.t0:.3f}"])
+            self.returns = []
+            if self.num_timesteps >= self.next_save:
+                save(self.model)
+                self.next_save = self.num_timesteps + spec.params["save_every"]
+
+    return [rollout_clock(), Curve()]
+
+
+def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progress: bool = True,
+          torch_threads: int = 1, device: str = "cpu") -> Path:
+    """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
+    returns the run folder."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from .. import __version__
+    from ..env import parallel_env
+    from .training import save_checkpoint, zero_last_layer
+    from .vector import vector_env
+
+    torch.set_num_threads(torch_threads)
+    p = spec.params
+    mode, base = ALGORITHMS[spec.algorithm]
+    run = Path(out) / spec.name
+    digests = [s.digest() for s in spec.scenarios]
+    previous = _previous(run, spec, digests) if resume else None
+    if previous is not None and previous["agent_steps"] >= p["total_steps"]:
+        return run  # complete
+    if not resume and run.exists():
+        for f in ("model.zip", "curve.csv", "config.json"):
+            (run / f).unlink(missing_ok=True)
+    vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
+                     workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0))
+    probe = parallel_env(spec.scenarios[0])
+    robot, slots = probe.unwrapped.robot.name, probe.unwrapped.num_slots
+    probe.close()
+    ppo_kw = dict(learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"], n_epochs=p["n_epochs"],
+                  gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=spec.seed, device=device, verbose=0)
+    if previous is not None:
+        model = PPO.load(run / "model.zip", env=vec, device=device)  # our own run: trusted
+    else:
+        model = PPO("MlpPolicy", vec, policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"])},
+                    **ppo_kw)
+        if mode == "residual":
+            zero_last_layer(model)  # the run starts as its QP
+    run.mkdir(parents=True, exist_ok=True)
+    before = previous or {"agent_steps": 0, "train_seconds": 0.0, "collection_seconds": 0.0}
+    t0, start_steps = time.perf_counter(), int(model.num_timesteps)
+
+    def config(model) -> dict:
+        elapsed = time.perf_counter() - t0
+        collecting = clock.collecting
+        steps = int(model.num_timesteps) - start_steps
+        return {
+            "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": base,
+            "scale": p["scale"] if mode == "residual" else 1.0, "robot": robot, "neighbor_slots": slots,
+            "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
+            "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
+            "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
+            "agent_steps": int(model.num_timesteps),
+            "train_seconds": before["train_seconds"] + elapsed,
+            "collection_seconds": before["collection_seconds"] + collecting,
+            "agent_steps_per_second": steps / max(elapsed, 1e-9),
+            "collection_agent_steps_per_second": steps / max(collecting, 1e-9),
+            "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
+        }
+
+    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m)))
+    clock = callbacks[0]
+    remaining = p["total_steps"] - int(model.num_timesteps)
+    model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
+                reset_num_timesteps=previous is None)
+    save_checkpoint(model, run, config(model))
+    vec.close()
+    plot_curves([run], run / "curve.png")
+    return run
+
+
+def _previous(run: Path, spec: RunSpec, digests: list[str]) -> dict | None:
+    """The saved state of an earlier run of ``spec`` in ``run``, or None to start afresh."""
+    cfg = run / "config.json"
+    if not (cfg.is_file() and (run / "model.zip").is_file()):
+        return None
+    saved = json.loads(cfg.read_text(encoding="utf-8"))
+    if saved.get("scenario_digests") != digests or saved.get("algorithm") != spec.algorithm:
+        raise CoopMarlError(
+            f"run {str(run)!r} was trained on other scenario content or another algorithm (digests "
+            f"{saved.get('scenario_digests')} against {digests} now); pass --restart to train it afresh, or --out "
+            "another folder"
+        )
+    changed = {k: (saved["hyperparams"].get(k), v) for k, v in spec.params.items()
+               if k not in RESUMABLE and saved["hyperparams"].get(k) != v}
+    if changed:
+        raise CoopMarlError(
+            f"run {str(run)!r} was trained with other hyper-parameters ({', '.join(f'{k}: {a!r} then, {b!r} now' for k, (a, b) in changed.items())}); "
+            "a resumed run keeps its own: pass --restart to train afresh with the new ones, or --out another folder"
+        )
+    return saved
+
+
+def read_curve(run: str | Path) -> dict[str, list[float]]:
+    """A run's ``curve.csv`` as columns (:data:`CURVE_FIELDS`)."""
+    path = Path(run) / "curve.csv"
+    if not path.is_file():
+        raise CoopMarlError(f"{str(path)!r} not found: not a run folder of coop-marl train")
+    with path.open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    return {k: [float(r[k]) for r in rows] for k in CURVE_FIELDS}
+
+
+def plot_curves(runs: list[Path], out: str | Path) -> Path:
+    """Learning curves (mean arm's episode return against agent-steps), one panel per run label,
+    one line per run; written to ``out`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[str, list[tuple[str, dict]]] = {}
+    for run in runs:
+        cfg = json.loads((Path(run) / "config.json").read_text(encoding="utf-8"))
+        groups.setdefault(cfg["scenario"], []).append((f"{cfg['algorithm']} s{cfg['seed']}", read_curve(run)))
+    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), squeeze=False)
+    for ax, (label, lines) in zip(axes[0], groups.items()):
+        for name, curve in lines:
+            ax.plot(curve["agent_steps"], curve["return_mean"], label=name)
+        ax.set_title(f"trained on {label}")
+        ax.set_xlabel("agent-steps")
+        ax.set_ylabel("mean episode return per arm")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return Path(out)

@@ -1,0 +1,135 @@
+"""coop-marl train: the hyper-parameter file, resumable runs, learning curves, provenance."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.cli import main
+from coop_marl.learning import train as tr
+
+pytest.importorskip("stable_baselines3")
+TINY = ["--set", "n_steps=32", "batch_size=64", "n_epochs=1", "save_every=256", "num_envs=1", "--no-progress"]
+
+
+def _config(run):
+    return json.loads((run / "config.json").read_text())
+
+
+def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
+                 "--steps", "300", "--out", str(out), *TINY]) == 0
+    run = out / "residual_ppo_observer_ring4+star6_s0"
+    cfg = _config(run)
+    # a mix: copy 0 is ring4 (4 arms); 32 steps per rollout, so 128 agent-steps a rollout, 3 rollouts
+    assert cfg["agent_steps"] == 384 and cfg["trained_on"] == ["ring4", "star6"]
+    assert cfg["scenario_digests"] == [coop_marl.load_scenario(n).digest() for n in ("ring4", "star6")]
+    assert cfg["base"] == "qp_observer" and cfg["robot"] == "iiwa" and cfg["neighbor_slots"] == 6
+    assert cfg["hyperparams_version"] == tr.hyperparameters("residual_ppo_observer", "x")[0]
+    assert cfg["hyperparams"]["n_steps"] == 32 and cfg["agent_steps_per_second"] > 0
+    curve = tr.read_curve(run)
+    assert curve["agent_steps"] == [128.0, 256.0, 384.0]
+    assert (run / "curve.png").is_file() and (out / "curves.png").is_file()
+
+    # resuming continues the step count and appends to the curve; a complete run is skipped
+    assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
+                 "--steps", "600", "--out", str(out), *TINY]) == 0
+    cfg2 = _config(run)
+    assert cfg2["agent_steps"] == 640
+    assert tr.read_curve(run)["agent_steps"] == [128.0, 256.0, 384.0, 512.0, 640.0]
+    assert cfg2["train_seconds"] > cfg["train_seconds"]
+    mtime = (run / "model.zip").stat().st_mtime_ns
+    assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
+                 "--steps", "600", "--out", str(out), *TINY]) == 0
+    assert (run / "model.zip").stat().st_mtime_ns == mtime
+
+    # the leaderboard evaluates it on a scenario it was not trained on
+    capsys.readouterr()
+    board = tmp_path / "board"
+    assert main(["leaderboard", "--scenarios", "grid9", "--policies", f"residual_ppo={run}", "--seeds", "0",
+                 "--max-cycles", "20", "--out", str(board), "--no-progress"]) == 0
+    records = json.loads((board / "results.json").read_text())["records"]
+    assert {(r["policy"], r["scenario"]) for r in records} == {("residual_ppo", "grid9")}
+
+
+def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):
+    out = tmp_path / "runs"
+    base = ["train", "--scenarios", "ring4", "--algorithms", "ppo", "--steps", "100", "--out", str(out)]
+    assert main([*base, *TINY]) == 0
+    capsys.readouterr()
+    assert main([*base, "--set", "n_steps=64", "batch_size=64", "n_epochs=1", "num_envs=1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "other hyper-parameters (n_steps: 32 then, 64 now" in err and "--restart" in err
+    assert main([*base, "--restart", "--set", "n_steps=64", "batch_size=64", "n_epochs=1", "num_envs=1", "--no-progress"]) == 0
+    assert _config(out / "ppo_ring4_s0")["agent_steps"] == 256  # one rollout of 64 steps × 4 arms
+    assert tr.read_curve(out / "ppo_ring4_s0")["agent_steps"] == [256.0]  # the old curve went with the old run
+
+
+def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
+    text = tr.HYPERPARAMS.read_text().replace("version = 1", "version = 7")
+    text += "\n[ppo.ring4]\nlearning_rate = 1.0e-3\nnum_envs = 3\n"
+    path = tmp_path / "hp.toml"
+    path.write_text(text)
+    version, ring = tr.hyperparameters("ppo", "ring4", path)
+    _, star = tr.hyperparameters("ppo", "star6", path)
+    assert version == 7 and ring["learning_rate"] == 1.0e-3 and ring["num_envs"] == 3
+    assert star["learning_rate"] == 3.0e-4 and star["num_envs"] == 2
+    spec = tr.RunSpec.make("ppo", ["ring4"], seed=4, hyperparams=path, n_epochs=2)
+    assert spec.params["n_epochs"] == 2 and spec.params["num_envs"] == 3 and spec.name == "ppo_ring4_s4"
+
+
+@pytest.mark.parametrize("edit, message", [
+    ("\n[ppo.ring4]\nlearnig_rate = 1.0\n", r"unknown hyper-parameter\(s\) \['learnig_rate'\]"),
+    ("\n[ppo.ring4]\nnum_envs = 0\n", r"num_envs = 0; expected int >= 1"),
+    ("\n[ppo.ring4]\nnet_arch = []\n", r"net_arch = \[\]; expected a list of positive widths"),
+    ("\n[ppo.ring4]\ngamma = 'high'\n", r"gamma = 'high'; expected float"),
+])
+def test_bad_hyper_parameters_are_named(tmp_path, edit, message):
+    path = tmp_path / "hp.toml"
+    path.write_text(tr.HYPERPARAMS.read_text() + edit)
+    with pytest.raises(coop_marl.CoopMarlError, match=message):
+        tr.hyperparameters("ppo", "ring4", path)
+
+
+def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):
+    assert main(["train", "--algorithms", "sac", "--out", str(tmp_path)]) == 2
+    assert "--algorithms ['sac']: expected some of ['residual_ppo', 'residual_ppo_observer', 'ppo']" in capsys.readouterr().err
+    assert main(["train", "--set", "lr=1", "--out", str(tmp_path)]) == 2
+    assert "--set 'lr=1': expected KEY=VALUE" in capsys.readouterr().err
+    assert main(["train", "--scenarios", "ring4", "panda4", "--mix", "--out", str(tmp_path)]) == 2
+    assert "share one robot" in capsys.readouterr().err
+
+
+def test_a_policy_trained_on_ring4_acts_on_other_graphs_and_sizes(tmp_path):
+    spec = tr.RunSpec.make("residual_ppo", ["ring4"], total_steps=128, n_steps=32, batch_size=64, n_epochs=1, num_envs=1)
+    run = tr.train(spec, tmp_path, progress=False)
+    for name in ("star6", "grid9", "line100"):
+        env = coop_marl.parallel_env(name, max_cycles=3)
+        policy = policies.make("residual_ppo", env, path=str(run))
+        obs, _ = env.reset(seed=0)
+        acts = policy(obs)
+        assert sorted(acts) == sorted(env.agents) and all(np.all(np.isfinite(a)) for a in acts.values())
+        env.step(acts)
+
+
+def test_the_baseline_script_is_the_same_run(tmp_path):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "baselines" / "residual_ppo.py"
+    spec = importlib.util.spec_from_file_location("residual_ppo", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["residual_ppo"] = module
+    spec.loader.exec_module(module)
+    args = module.parse(["--base", "qp_observer", "--total-steps", "128", "--n-steps", "32", "--batch-size", "64",
+                         "--n-epochs", "1", "--num-envs", "1", "--net-arch", "16,16", "--out", str(tmp_path), "--no-progress"])
+    run = module.run(args)
+    cfg = _config(run)
+    assert run.name == "residual_ppo_observer_ring4_s0" and cfg["base"] == "qp_observer"
+    assert cfg["hyperparams"]["net_arch"] == [16, 16] and cfg["agent_steps"] == 128
