@@ -2,6 +2,8 @@
 :mod:`coop_marl.control.policy` and the learned ones of :mod:`coop_marl.learning`.
 
 A policy is bound to one env: ``policy(observations) -> actions`` (dicts keyed by agent).
+The learned ones (``residual_ppo`` on ``qp``, ``residual_ppo_observer`` on ``qp_observer``,
+``ppo``) load the bundled model zoo's checkpoint for the env's robot, or ``path=`` one's own.
 
     policy = coop_marl.policies.make("qp", env)
     obs, _ = env.reset(seed=0)
@@ -31,14 +33,17 @@ for _name, _factory in BASE_POLICIES.items():
     register(_name, _factory)
 
 
-def _learned(mode: str):
+def _learned(algorithm: str):
     def factory(env, path=None, **kw):
-        if path is None:
-            raise PolicyError("a learned policy needs its checkpoint: make(name, env, path='runs/<run>') in Python, "
-                              "name=PATH on the command line (--policies residual_ppo=runs/<run>)")
+        from .learning.train import ALGORITHMS
         from .learning.training import LearnedPolicy
 
-        return LearnedPolicy(env, path, expect_mode=mode, **kw)
+        if path is None:
+            from .learning import zoo
+
+            path = zoo.find(algorithm, env.unwrapped.robot.name)
+        mode, base = ALGORITHMS[algorithm]
+        return LearnedPolicy(env, path, expect_mode=mode, expect_base=base, **kw)
 
     return factory
 
@@ -53,10 +58,11 @@ def _rllib(env, path=None, **kw):
 
 
 register("rllib", _rllib)
-register("residual_ppo", _learned("residual"))
-register("ppo", _learned("scratch"))
-#: the registered policies that load a checkpoint (``name=PATH`` on the command line)
-LEARNED = ("residual_ppo", "ppo", "rllib")
+for _name in ("residual_ppo", "residual_ppo_observer", "ppo"):
+    register(_name, _learned(_name))
+#: the registered policies that load a checkpoint (``name=PATH`` on the command line; without a
+#: path, the first three load the model zoo's for the env's robot)
+LEARNED = ("residual_ppo", "residual_ppo_observer", "ppo", "rllib")
 
 
 def make(name: str, env, **kwargs: Any) -> Policy:

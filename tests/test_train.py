@@ -48,13 +48,28 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
                  "--steps", "600", "--out", str(out), *TINY]) == 0
     assert (run / "model.zip").stat().st_mtime_ns == mtime
 
-    # the leaderboard evaluates it on a scenario it was not trained on
+    # the leaderboard evaluates it, says what it was trained on, and where it transfers
     capsys.readouterr()
     board = tmp_path / "board"
-    assert main(["leaderboard", "--scenarios", "grid9", "--policies", f"residual_ppo={run}", "--seeds", "0",
-                 "--max-cycles", "20", "--out", str(board), "--no-progress"]) == 0
-    records = json.loads((board / "results.json").read_text())["records"]
-    assert {(r["policy"], r["scenario"]) for r in records} == {("residual_ppo", "grid9")}
+    assert main(["leaderboard", "--scenarios", "ring4", "--policies", f"residual_ppo={run}", "--out", str(board)]) == 2
+    assert "not on 'qp'; evaluate it as residual_ppo_observer=" in capsys.readouterr().err  # and nothing ran
+    assert not board.exists()
+    assert main(["leaderboard", "--scenarios", "ring4", "grid9", "--policies", "qp_observer", f"residual_ppo_observer={run}",
+                 "--seeds", "0", "--max-cycles", "20", "--out", str(board), "--no-progress"]) == 0
+    data = json.loads((board / "results.json").read_text())
+    assert {(r["policy"], r["scenario"]) for r in data["records"]} == {
+        (p, s) for p in ("qp_observer", "residual_ppo_observer") for s in ("ring4", "grid9")}
+    assert data["meta"]["trained_on"] == {"residual_ppo_observer": {"ring4": ["ring4", "star6"], "grid9": ["ring4", "star6"]}}
+    table = (board / "leaderboard.md").read_text()
+    ring4, grid9 = table.split("## grid9")[0], table.split("## grid9")[1].split("## Transfer")[0]
+    assert "| residual_ppo_observer | this + 1 others |" in ring4 and "| qp_observer | – |" in ring4
+    assert "| residual_ppo_observer | 2 others |" in grid9
+    transfer = table.split("## Transfer")[1]
+    final = {r["policy"]: r["value"] for r in data["records"] if r["scenario"] == "grid9" and r["metric"] == "final_error_mm"}
+    line = next(x for x in transfer.splitlines() if x.startswith("| grid9 |"))
+    assert line.startswith(f"| grid9 | residual_ppo_observer | ring4, star6 | {final['residual_ppo_observer']:.3g} | "
+                           f"{final['qp_observer']:.3g} | qp_observer |")
+    assert "| ring4 |" not in transfer  # trained there: not a transfer
 
 
 def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):

@@ -150,3 +150,16 @@ def test_ppo_trains_on_it():
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256
     vec.close()
+
+
+def test_the_core_install_imports_without_sb3_and_says_what_the_vector_env_needs():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['stable_baselines3'] = None\n"
+            "import coop_marl\n"
+            "env = coop_marl.parallel_env('ring4', max_cycles=2); env.reset(seed=0)\n"
+            "try:\n    coop_marl.vector_env('ring4', 1)\nexcept coop_marl.CoopMarlError as e:\n    print('ERR', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "ERR coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'" in out.stdout

@@ -33,7 +33,8 @@ from .rollout import EpisodeResult, Job, is_violation, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
 
-DEFAULT_POLICIES = ("qp", "qp_observer", "qp_minnorm", "qp_central", "zero", "random")
+DEFAULT_POLICIES = ("qp", "qp_observer", "qp_minnorm", "qp_central", "residual_ppo", "residual_ppo_observer", "ppo",
+                    "zero", "random")
 QUICK_MAX_CYCLES = 300
 
 #: metric → (column title, format, higher is better)
@@ -126,8 +127,9 @@ def run_leaderboard(
     for p in policies:
         name, _, ckpt = p.partition("=")
         specs.append((name, ckpt or None))
-    check_policies(specs, scenarios, trust)
+    trained_on = check_policies(specs, scenarios, trust)
     rows = _row_names(specs)
+    trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
     work = [
         Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles, trust, row)
         for sc in scenarios
@@ -143,9 +145,10 @@ def run_leaderboard(
         "scenario_hashes": {s: _scenario_hash(s) for s in scenarios},
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
         "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
+        "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
     }
     _write_json_csv(results, meta, out)
-    _write_markdown(results, scenarios, rows, out)
+    _write_markdown(results, scenarios, rows, out, trained)
     _write_plots(results, scenarios, rows, out)
     return results
 
@@ -156,30 +159,39 @@ def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
     return [f"{n}:{Path(c).name}" if c and names.count(n) > 1 else n for n, c in specs]
 
 
-def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False) -> None:
+def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False
+                   ) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
     """Raise PolicyError, before any episode, for a policy that cannot run: an unknown name, a
-    checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario."""
+    checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario.
+
+    Returns what each learned policy was trained on, per scenario (a learned name without a path
+    takes the model zoo's policy for the scenario's robot); empty for the hand-written ones."""
     from .. import policies as registry
     from ..control.policy import BASE_POLICIES
     from ..errors import CoopMarlError, PolicyError
 
+    trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     for name, ckpt in specs:
+        trained[(name, ckpt)] = {}
         if name not in registry.POLICIES:
             raise PolicyError(f"--policies: unknown policy {name!r}; registered policies are {sorted(registry.POLICIES)}")
         if name in BASE_POLICIES and ckpt is not None:
             raise PolicyError(f"--policies: {name}={ckpt}: {name!r} takes no checkpoint; pass it as {name}")
         if name not in registry.LEARNED:
             continue
-        if ckpt is None:
+        if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
         for sc in scenarios:
             env = parallel_env(sc, max_cycles=1)
             try:
-                registry.make(name, env, path=ckpt, **({"trust": True} if trust else {}))
+                policy = registry.make(name, env, path=ckpt, **({"trust": True} if trust else {}))
             except CoopMarlError as e:
-                raise PolicyError(f"--policies {name}={ckpt} on {sc}: {e}") from None
+                given = f"{name}={ckpt}" if ckpt else f"{name} (the model zoo's)"
+                raise PolicyError(f"--policies {given} on {sc}: {e}") from None
             finally:
                 env.close()
+            trained[(name, ckpt)][sc] = tuple(getattr(policy, "trained_on", ()))
+    return trained
 
 
 def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None) -> list[EpisodeResult]:
@@ -226,31 +238,80 @@ def scenario_label(sc: str) -> str:
     return sc if sc in list_scenarios() else load_scenario(sc).name
 
 
-def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
+def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
+    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy."""
+    if not trained_on:
+        return "–"
+    label = scenario_label(sc)
+    if len(trained_on) == 1:
+        return "this scenario" if trained_on[0] == label else trained_on[0]
+    others = len(trained_on) - (label in trained_on)
+    return f"this + {others} others" if label in trained_on else f"{others} others"
+
+
+#: the hand-written policy a learned one acts on (for the transfer section's comparison)
+LEARNED_BASE = {"residual_ppo": "qp", "residual_ppo_observer": "qp_observer"}
+
+
+def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
+                    trained: dict[str, dict[str, tuple[str, ...]]] | None = None) -> None:
+    trained = trained or {}
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
     lines = ["# coop_marl leaderboard", "",
              f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
              "percentile-bootstrap interval of the mean in brackets; ranked by team return.", ""]
+    sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
-                  "|---:|---|" + "---:|" * len(METRICS)]
+        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
+                  "|---:|---|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
+            on = trained.get(p, {}).get(sc, ())
+            if on:
+                sets[(p, on)] = None
             mine = [r for r in results if r.job.scenario == sc and r.job.row == p]
             bad = [r for r in mine if r.failed]
             if bad:
-                rows.append((-math.inf, f"| – | {p} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
+                rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
                 continue
-            cells = [_fmt(m, *_interval([r.metrics[m] for r in mine])) for m in METRICS]
+            cells = [_trained_cell(on, sc)] + [_fmt(m, *_interval([r.metrics[m] for r in mine])) for m in METRICS]
             rows.append((_interval([r.metrics["team_return"] for r in mine])[0], cells, p))
         ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
         for k, (_, cells, p) in enumerate(ranked, 1):
             lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
         lines += [r[1] for r in rows if len(r) == 2]
         lines += ["", COLUMN_NOTES, ""]
+    if sets:
+        lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
+    lines += _transfer_section(results, scenarios, policies, trained)
     (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def _transfer_section(results: list[EpisodeResult], scenarios: list[str], policies: list[str],
+                      trained: dict[str, dict[str, tuple[str, ...]]]) -> list[str]:
+    """Learned policies on the scenarios they were not trained on, beside the QP they act on."""
+
+    def mean(row: str, sc: str, metric: str) -> str:
+        mine = [r for r in results if r.job.scenario == sc and r.job.row == row and not r.failed]
+        return _fmt(metric, *_interval([r.metrics[metric] for r in mine])) if mine else "–"
+
+    body = []
+    for sc in scenarios:
+        for p in policies:
+            on = trained.get(p, {}).get(sc, ())
+            if not on or scenario_label(sc) in on:
+                continue
+            base = LEARNED_BASE.get(p.split(":")[0])
+            body.append(f"| {scenario_label(sc)} | {p} | {', '.join(on)} | {mean(p, sc, 'final_error_mm')} | "
+                        f"{mean(base, sc, 'final_error_mm') if base in policies else '–'} | {base or '–'} | "
+                        f"{mean(p, sc, 'team_return')} | {mean(p, sc, 'violations')} |")
+    if not body:
+        return []
+    return ["## Transfer: learned policies on scenarios they were not trained on", "",
+            "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",
+            "|---|---|---|---:|---:|---|---:|---:|", *body, ""]
 
 
 def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:

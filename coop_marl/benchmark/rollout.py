@@ -73,10 +73,10 @@ def run_episode(job: Job) -> EpisodeResult:
         overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
         env = parallel_env(job.scenario, **overrides)
         kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
-        if job.checkpoint is not None:
+        if job.trust:  # an SB3 or RLlib actor in torch: a small MLP, more threads only contend
             import torch
 
-            torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the simulation
+            torch.set_num_threads(1)
         if job.trust:
             kwargs["trust"] = True
         if job.policy == "random":

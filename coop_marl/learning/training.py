@@ -171,9 +171,11 @@ class LearnedPolicy(_ResidualPolicy):
     ``trust=True``.
     """
 
-    def __init__(self, env, path: str | Path, expect_mode: str | None = None, trust: bool = False):
+    def __init__(self, env, path: str | Path, expect_mode: str | None = None, trust: bool = False,
+                 expect_base: str | None = None):
         self.env = env
         self.name = "learned"
+        self._expect_base = expect_base
         kind, where = checkpoint.find(path)
         if kind == "rllib":
             raise PolicyError(f"checkpoint {str(path)!r} is an RLlib run; evaluate it as rllib={path} (with trust)")
@@ -184,8 +186,9 @@ class LearnedPolicy(_ResidualPolicy):
             return
         ckpt = checkpoint.read(where)
         self.config = ckpt.meta
-        if expect_mode is not None and ckpt.meta["mode"] != expect_mode:
-            raise PolicyError(f"checkpoint {str(path)!r} is a {ckpt.meta['mode']!r} run; expected {expect_mode!r}")
+        self._check_kind(path, ckpt.meta["mode"], ckpt.meta["base"], expect_mode)
+        #: the scenarios the policy was trained on (from its provenance)
+        self.trained_on = tuple(ckpt.meta["provenance"].get("trained_on") or [ckpt.meta["provenance"].get("scenario", "?")])
         base, fixed = _resolve_base(ckpt.meta["mode"], ckpt.meta["base"])
         raw = env.unwrapped
         trained_on = ckpt.meta.get("provenance", {}).get("scenario")
@@ -205,13 +208,21 @@ class LearnedPolicy(_ResidualPolicy):
         from stable_baselines3 import PPO
 
         model_path, self.config = load_config(path)
-        if expect_mode is not None and self.config.get("mode") != expect_mode:
-            raise PolicyError(f"checkpoint {str(path)!r} is a {self.config.get('mode')!r} run; expected {expect_mode!r}")
+        self._check_kind(path, self.config.get("mode"), self.config.get("base") or "qp", expect_mode)
+        self.trained_on = tuple(self.config.get("trained_on") or [self.config.get("scenario", "?")])
         base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"])
         model = PPO.load(model_path, device="cpu")
         self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]
+
+    def _check_kind(self, path, mode, base, expect_mode) -> None:
+        if expect_mode is not None and mode != expect_mode:
+            raise PolicyError(f"checkpoint {str(path)!r} is a {mode!r} run; expected {expect_mode!r}")
+        if self._expect_base is not None and mode == "residual" and base != self._expect_base:
+            right = {"qp": "residual_ppo", "qp_observer": "residual_ppo_observer"}.get(base, "?")
+            raise PolicyError(f"checkpoint {str(path)!r} is a residual on {base!r}, not on {self._expect_base!r}; "
+                              f"evaluate it as {right}={path}")
 
     def _check_spaces(self, path, obs_shape, act_shape) -> None:
         have, have_act = self.adapter.observation_space.shape, self.adapter.action_space.shape

@@ -167,8 +167,11 @@ def _worker(remote, parent, scenarios, mode, scale, base) -> None:
 
 
 def _vec_env_base():
-    from stable_baselines3.common.vec_env import VecEnv
-
+    """SB3's VecEnv; without SB3 (the core install) a placeholder, so that the package imports."""
+    try:
+        from stable_baselines3.common.vec_env import VecEnv
+    except ImportError:
+        return object
     return VecEnv
 
 
@@ -181,6 +184,8 @@ class ArmsVecEnv(_vec_env_base()):
 
     def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float = 0.2,
                  base: str | None = None, workers: int = 0):
+        if type(self).__mro__[1] is object:
+            raise CoopMarlError("coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'")
         if mode not in MODES:
             raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
         if base is not None and mode != "residual":

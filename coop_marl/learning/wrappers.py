@@ -6,7 +6,9 @@
   SuperSuit ≤ 3.11 with two gaps closed: an episode ends when every live agent is terminated
   *or* truncated (the release tests *and*, so a truncated episode never ends: SuperSuit issue
   #254, fixed upstream by PR #265), and agents absent at reset (arms that join later) get
-  zero observations from the start, not only after they leave.
+  zero observations from the start, not only after they leave;
+* :class:`AllArms` — the same idea without SuperSuit, for clients that need every possible
+  agent in every step with the same info keys (TorchRL's ``PettingZooWrapper``, BenchMARL).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
 from ..errors import ActionError
 
-__all__ = ["ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
+__all__ = ["AllArms", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
 
 
 def black_death(env):
@@ -55,6 +57,45 @@ def black_death(env):
             return out_obs, out_rew, dones, dones, out_info
 
     return _BlackDeath(env)
+
+
+class AllArms(BaseParallelWrapper):
+    """Every possible agent in every step: an arm outside the system (it left, or joins later)
+    has a zero observation, zero reward and the infos of a present arm with every value zero;
+    ``info["active"]`` is 1 for an arm in the system, 0 otherwise. The episode ends for all
+    arms together, when it ends for the live ones.
+
+    For clients that fix their agents and info keys at reset (TorchRL's ``PettingZooWrapper``,
+    hence BenchMARL): ``PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8")))``.
+    """
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.env.possible_agents)
+        first = next(iter(infos.values()))
+        self._blank = {k: np.zeros_like(np.asarray(v)) for k, v in first.items()}
+        return self._fill(obs, infos)
+
+    def _fill(self, obs, infos):
+        out_obs, out_info = {}, {}
+        for a in self.agents:
+            if a in obs:
+                out_obs[a], out_info[a] = obs[a], {**{k: infos[a].get(k, z) for k, z in self._blank.items()}, "active": 1.0}
+            else:
+                out_obs[a] = np.zeros(self.observation_space(a).shape, dtype=self.observation_space(a).dtype)
+                out_info[a] = {**self._blank, "active": 0.0}
+        return out_obs, out_info
+
+    def step(self, actions):
+        obs, rewards, terms, truncs, infos = self.env.step({a: actions[a] for a in self.env.agents})
+        out_obs, out_info = self._fill(obs, infos)
+        done = not self.env.agents
+        term = dict.fromkeys(self.agents, done and any(terms.values()) and all(terms.values()))
+        trunc = dict.fromkeys(self.agents, done and not term[self.agents[0]])
+        out_rew = {a: float(rewards.get(a, 0.0)) for a in self.agents}
+        if done:
+            self.agents = []
+        return out_obs, out_rew, term, trunc, out_info
 
 
 class SafetyWrapper(BaseParallelWrapper):

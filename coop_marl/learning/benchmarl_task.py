@@ -1,0 +1,111 @@
+"""coop_marl scenarios as BenchMARL tasks (the ``benchmarl`` extra: BenchMARL 1.5.2, TorchRL 0.11.1).
+
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+    from coop_marl.learning.benchmarl_task import task
+
+    experiment = Experiment(task=task("ring4"), algorithm_config=MappoConfig.get_from_yaml(),
+                            model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(),
+                            seed=0, config=ExperimentConfig.get_from_yaml())
+    experiment.run()
+
+Each env is TorchRL's ``PettingZooWrapper`` over :class:`~coop_marl.learning.wrappers.AllArms`
+of the scenario (TorchRL fixes its agents and info keys at reset, so arms that join later need
+AllArms; ``info["active"]`` says which arms are in the system). One group, ``"arm"``, shares the
+policy; actions are joint velocities [rad/s] in the env's box; the state (``env.state()``) is
+the critic's input when ``return_state`` is left on. ``mode="residual"`` (or ``"scratch"``,
+``"safety"``) trains through the package's wrappers and their safety projection instead.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from benchmarl.environments.common import Task, TaskClass
+from torchrl.data import Composite
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+from ..task.scenario import list_scenarios, load_scenario
+from .vector import make_copy
+from .wrappers import AllArms
+
+__all__ = ["CoopArmsClass", "CoopArmsTask", "make_env", "task"]
+
+
+def make_env(config: dict[str, Any], seed: int | None = None, device="cpu") -> PettingZooWrapper:
+    """The TorchRL env of a task config: ``scenario``, optional ``mode`` (default ``"raw"``),
+    ``scale``, ``base``, ``return_state`` and any scenario override."""
+    config = dict(config)
+    scenario = config.pop("scenario")
+    mode, scale, base = config.pop("mode", "raw"), config.pop("scale", 0.2), config.pop("base", None)
+    return_state = config.pop("return_state", True)
+    env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base))
+    return PettingZooWrapper(env=env, use_mask=False, categorical_actions=False, return_state=return_state,
+                             seed=seed, device=device)
+
+
+class CoopArmsClass(TaskClass):
+    """A coop_marl scenario as a BenchMARL task; its config as for :func:`make_env`."""
+
+    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device):
+        config = copy.deepcopy(self.config)
+        return lambda: make_env(config, seed=seed, device=device)
+
+    def supports_continuous_actions(self) -> bool:
+        return True
+
+    def supports_discrete_actions(self) -> bool:
+        return False
+
+    def has_render(self, env) -> bool:
+        return False
+
+    def max_steps(self, env) -> int:
+        return int(self.config.get("max_cycles", load_scenario(self.config["scenario"]).max_cycles))
+
+    def group_map(self, env) -> dict[str, list[str]]:
+        return env.group_map
+
+    def state_spec(self, env):
+        return Composite({"state": env.observation_spec["state"].clone()}) if "state" in env.observation_spec.keys() else None
+
+    def action_mask_spec(self, env):
+        return None
+
+    def observation_spec(self, env) -> Composite:
+        return self._only(env, "observation")
+
+    def info_spec(self, env):
+        return self._only(env, "info")
+
+    @staticmethod
+    def _only(env, keep: str) -> Composite:
+        spec = env.observation_spec.clone()
+        for group in env.group_map:
+            for key in list(spec[group].keys()):
+                if key != keep:
+                    del spec[group][key]
+        if "state" in spec.keys():
+            del spec["state"]
+        return spec
+
+    def action_spec(self, env) -> Composite:
+        return env.full_action_spec
+
+    @staticmethod
+    def env_name() -> str:
+        return "coop_marl"
+
+
+def task(scenario: str = "ring4", **config: Any) -> CoopArmsClass:
+    """The BenchMARL task of ``scenario`` (a bundled name or a TOML path); ``config`` as for
+    :func:`make_env` (``mode``, ``scale``, ``base``, ``return_state``, scenario overrides)."""
+    name = load_scenario(scenario).name
+    return CoopArmsClass(name=name.upper(), config={"scenario": scenario, **config})
+
+
+# BenchMARL's task enum: one member per bundled scenario (CoopArmsTask.RING4.get_task(config)).
+CoopArmsTask = Task("CoopArmsTask", {name.upper(): None for name in list_scenarios()})
+CoopArmsTask.associated_class = staticmethod(lambda: CoopArmsClass)

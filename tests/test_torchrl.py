@@ -1,0 +1,103 @@
+"""TorchRL's PettingZooWrapper across events and absent arms, and a BenchMARL MAPPO iteration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl.wrappers import AllArms
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+# every arm present at reset; then a link drops, a delay starts, one arm leaves (no noise and no
+# initial noise: the episode is the same whatever seed TorchRL resets with)
+EVENTS = [{"kind": "link_down", "step": 2, "edge": [0, 1]}, {"kind": "delay", "step": 3, "delay": 2},
+          {"kind": "leave", "step": 5, "arm": 2}]
+JOIN = [{"kind": "leave", "step": 4, "arm": 5}, {"kind": "join", "step": 7, "arm": 7}]
+
+
+def _zero_policy(td):
+    td.set(("arm", "action"), torch.zeros(td["arm", "observation"].shape[:-1] + (7,)))
+    return td
+
+
+def _direct(env, steps, seed):
+    """Observations and rewards of the coop_marl env itself under zero actions."""
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        obs, rew, *_ = env.step({a: np.zeros(7, dtype=np.float32) for a in env.agents})
+        out.append((obs, rew, set(env.agents)))
+    return out
+
+
+def test_torchrl_rolls_out_across_events_and_matches_the_env():
+    kw = dict(num_arms=6, topology="complete", max_cycles=8, events=EVENTS, init={"q_noise": 0.0})
+    noisy = {**kw, "events": [*EVENTS, {"kind": "noise", "step": 3, "sigma": 0.01}], "init": {"q_noise": 0.1}}
+    check_env_specs(PettingZooWrapper(env=coop_marl.parallel_env("ring4", **noisy), use_mask=True, categorical_actions=False))
+    ref = _direct(coop_marl.parallel_env("ring4", **kw), 8, seed=3)
+    assert "arm_2" not in ref[5][2] and "arm_2" in ref[3][2]
+    agents = [f"arm_{i}" for i in range(6)]
+
+    # TorchRL's own wrapper: right up to the leave, but a done agent makes its rollout reset the
+    # whole env (every arm is back the step after), so an episode with a leave needs AllArms
+    plain = PettingZooWrapper(env=coop_marl.parallel_env("ring4", **kw), use_mask=True, categorical_actions=False, seed=3)
+    td = plain.rollout(8, policy=_zero_policy, break_when_any_done=False)
+    for t in range(4):
+        assert np.array_equal(td["next", "arm", "observation"][t].numpy(), np.stack([ref[t][0][a] for a in agents]))
+    assert not td["next", "arm", "mask"][4, 2] and td["next", "arm", "mask"][5].all()
+
+    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("ring4", **kw)), categorical_actions=False, seed=3)
+    check_env_specs(env)
+    td = env.rollout(8, policy=_zero_policy, break_when_any_done=False)
+    for t, (obs, rew, live) in enumerate(ref):
+        active = td["next", "arm", "info", "active"][t].numpy()
+        assert list(active) == [float(a in obs) for a in agents]  # arm_2's last step is 5
+        for k, a in enumerate(agents):
+            if a in obs:
+                assert np.array_equal(td["next", "arm", "observation"][t, k].numpy(), obs[a])
+                assert td["next", "arm", "reward"][t, k, 0].item() == pytest.approx(rew[a], rel=1e-6)
+    assert td["next", "arm", "info", "tracking_error"].dtype == torch.float32  # infos numeric: no string ever
+    assert td["next", "done"].numpy().ravel().tolist() == [False] * 7 + [True]
+
+
+def test_arms_absent_at_reset_need_all_arms_and_it_reports_them():
+    scenario = dict(max_cycles=10, events=JOIN)
+    with pytest.raises(KeyError, match="arm_7"):  # TorchRL reads every possible agent's infos at reset
+        PettingZooWrapper(env=coop_marl.parallel_env("faults8", **scenario), use_mask=True, categorical_actions=False)
+    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8", **scenario)), categorical_actions=False, seed=0)
+    check_env_specs(env)
+    td = env.rollout(10, policy=_zero_policy, break_when_any_done=False)
+    active = td["next", "arm", "info", "active"].numpy()
+    obs = td["next", "arm", "observation"].numpy()
+    steps = np.arange(1, 11)
+    np.testing.assert_array_equal(active[:, 5], (steps <= 4).astype(np.float32))  # leaves at step 4, its last
+    np.testing.assert_array_equal(active[:, 7], (steps >= 7).astype(np.float32))  # joins at step 7
+    assert np.all(obs[active == 0] == 0) and np.all(np.any(obs[active == 1] != 0, axis=-1))
+    assert np.all(td["next", "arm", "reward"].numpy()[..., 0][active == 0] == 0)
+    assert td["next", "done"].numpy().ravel().tolist() == [False] * 9 + [True]
+
+
+def test_a_benchmarl_mappo_iteration_runs_on_a_scenario_with_events(tmp_path):
+    pytest.importorskip("benchmarl")
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from coop_marl.learning.benchmarl_task import CoopArmsTask, task
+
+    assert CoopArmsTask.FAULTS8.get_task({"scenario": "faults8"}).max_steps(None) == coop_marl.load_scenario("faults8").max_cycles
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames, cfg.on_policy_collected_frames_per_batch = 200, 100
+    cfg.on_policy_n_envs_per_worker, cfg.on_policy_minibatch_size, cfg.on_policy_n_minibatch_iters = 1, 50, 1
+    cfg.loggers, cfg.evaluation, cfg.render, cfg.create_json = [], False, False, False
+    cfg.checkpoint_interval, cfg.checkpoint_at_end, cfg.save_folder = 0, False, str(tmp_path)
+    cfg.train_device = cfg.sampling_device = "cpu"
+    exp = Experiment(task=task("faults8", max_cycles=50, events=JOIN), algorithm_config=MappoConfig.get_from_yaml(),
+                     model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)
+    exp.run()
+    assert exp.total_frames == 200 and exp.n_iters_performed == 2

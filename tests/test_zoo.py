@@ -1,0 +1,62 @@
+"""The model zoo: bundled data-only checkpoints loaded by name, for every bundled scenario."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import coop_marl
+from coop_marl import policies
+from coop_marl.learning import zoo
+from coop_marl.learning.train import ALGORITHMS, hyperparameters
+from coop_marl.task.scenario import list_scenarios
+
+ROBOTS = ("iiwa", "panda")
+
+
+def test_the_zoo_has_every_algorithm_for_every_robot_and_stays_small():
+    have = zoo.available()
+    assert set(have) == {(a, r) for a in ALGORITHMS for r in ROBOTS}
+    size = sum(f.stat().st_size for f in zoo.ZOO_DIR.rglob("*") if f.is_file())
+    assert size < 4e6, f"the zoo is {size / 1e6:.1f} MB"
+
+
+@pytest.mark.parametrize("algorithm, robot", [(a, r) for a in ALGORITHMS for r in ROBOTS])
+def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
+    meta = json.loads((zoo.find(algorithm, robot) / "policy.json").read_text())
+    prov = meta["provenance"]
+    mode, base = ALGORITHMS[algorithm]
+    assert meta["robot"] == robot and meta["mode"] == mode and meta["base"] == base and prov["algorithm"] == algorithm
+    # trained on today's scenario content with today's hyper-parameter file (else: retrain, see zoo/README.md)
+    assert prov["scenario_digests"] == [coop_marl.load_scenario(s).digest() for s in prov["trained_on"]]
+    version, params = hyperparameters(algorithm, prov["scenario"])
+    assert prov["hyperparams_version"] == version and prov["hyperparams"] == params
+    assert prov["agent_steps"] >= params["total_steps"]
+
+
+@pytest.mark.parametrize("scenario", list_scenarios())
+def test_the_zoo_loads_by_name_and_acts_safely_on_every_bundled_scenario(scenario):
+    env = coop_marl.parallel_env(scenario, max_cycles=3)
+    obs, _ = env.reset(seed=0)
+    made = {name: policies.make(name, env) for name in ALGORITHMS}
+    for name, policy in made.items():
+        assert policy.config["robot"] == env.robot.name, name
+        acts = policy(obs)
+        assert sorted(acts) == sorted(env.agents)
+        vmax = env.robot.velocity_array
+        assert all(np.all(np.abs(u) <= vmax + 1e-9) for u in acts.values()), name
+    obs, _, _, _, infos = env.step(made["residual_ppo"](obs))
+    assert not any(i["joint_limit_violation"] or i["velocity_limit_violation"] for i in infos.values())
+
+
+def test_a_robot_without_a_bundled_policy_names_the_fix():
+    with pytest.raises(policies.PolicyError, match=r"no 'ppo' policy for the ur5; bundled: .*coop-marl train --algorithms ppo"):
+        zoo.find("ppo", "ur5")
+
+
+def test_a_checkpoint_on_the_wrong_base_names_the_right_policy():
+    env = coop_marl.parallel_env("ring4", max_cycles=2)
+    with pytest.raises(policies.PolicyError, match=r"is a residual on 'qp_observer', not on 'qp'; evaluate it as residual_ppo_observer="):
+        policies.make("residual_ppo", env, path=zoo.find("residual_ppo_observer", "iiwa"))
