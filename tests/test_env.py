@@ -279,3 +279,22 @@ def test_gymnasium_check_env_passes_headless_and_human_mode_says_why_not(monkeyp
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(coop_marl.WorldError, match="no display .* use render_mode='rgb_array'"):
         coop_marl.parallel_env("ring4", render_mode="human")
+
+
+def test_all_arms_keeps_every_arm_with_the_same_info_keys_and_passes_the_api_test():
+    from coop_marl.wrappers import AllArms
+
+    events = [{"kind": "leave", "step": 3, "arm": 5}, {"kind": "join", "step": 6, "arm": 7}]
+    parallel_api_test(AllArms(coop_marl.parallel_env("faults8", max_cycles=12, events=events)), num_cycles=12)
+    env = AllArms(coop_marl.parallel_env("faults8", max_cycles=8, events=events))
+    obs, infos = env.reset(seed=0)
+    keys = set(infos["arm_0"])
+    assert list(obs) == env.possible_agents and all(set(i) == keys for i in infos.values())
+    assert infos["arm_7"]["active"] == 0.0 and np.all(obs["arm_7"] == 0) and infos["arm_7"]["tracking_error"] == 0.0
+    for step in range(1, 9):
+        obs, rew, term, trunc, infos = env.step({a: np.zeros(7) for a in env.possible_agents})
+        assert list(obs) == env.possible_agents and all(set(i) == keys for i in infos.values())
+        assert infos["arm_5"]["active"] == float(step <= 3) and infos["arm_7"]["active"] == float(step >= 6)
+        assert (rew["arm_5"] == 0.0) == (step > 3) and (infos["arm_5"]["tracking_error"] > 0) == (step <= 3)
+        assert all(term[a] is False for a in term) and all(t == (step == 8) for t in trunc.values())
+    assert env.agents == []

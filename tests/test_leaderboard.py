@@ -74,7 +74,7 @@ def test_a_broken_policy_is_a_failed_row(tmp_path):
     finally:
         policies.POLICIES.pop("broken")
     table = (tmp_path / "leaderboard.md").read_text()
-    assert "| – | broken | failed: RuntimeError: boom" in table and "| 1 | zero |" in table
+    assert "| – | broken | – | failed: RuntimeError: boom" in table and "| 1 | zero | – |" in table
     recs = json.loads((tmp_path / "results.json").read_text())["records"]
     assert any(r["policy"] == "broken" and r["metric"] == "failed" for r in recs)
 

@@ -290,6 +290,21 @@ def test_a_converted_checkpoint_acts_as_the_sb3_one(trained, tmp_path, mode):
     assert np.array_equal(got["written by training"], got["converted"])
 
 
+def test_converting_a_run_from_before_format_2_names_the_fix(trained, tmp_path):
+    import json
+    import shutil
+
+    from coop_marl.training import convert_checkpoint
+
+    old = tmp_path / "old"
+    shutil.copytree(trained["residual"], old)
+    cfg = json.loads((old / "config.json").read_text())
+    del cfg["robot"], cfg["neighbor_slots"]
+    (old / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(policies.PolicyError, match=r"no \['robot', 'neighbor_slots'\]: it predates format 2 .* retrain"):
+        convert_checkpoint(old / "model.zip", tmp_path / "converted")
+
+
 def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
     import json
     import shutil

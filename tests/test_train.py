@@ -148,3 +148,24 @@ def test_the_baseline_script_is_the_same_run(tmp_path):
     cfg = _config(run)
     assert run.name == "residual_ppo_observer_ring4_s0" and cfg["base"] == "qp_observer"
     assert cfg["hyperparams"]["net_arch"] == [16, 16] and cfg["agent_steps"] == 128
+
+
+def test_one_leaderboard_row_over_several_training_seeds(tmp_path, capsys):
+    runs = [tr.train(tr.RunSpec.make("residual_ppo", [name], seed=seed, total_steps=128, n_steps=32, batch_size=64,
+                                     n_epochs=1, num_envs=1, learning_rate=0.05), tmp_path / "runs", progress=False)
+            for name, seed in (("ring4", 0), ("ring4", 1), ("star6", 0))]
+
+    def board(policy, seeds, out):
+        assert main(["leaderboard", "--scenarios", "ring4", "--policies", policy, "--seeds", *map(str, seeds),
+                     "--max-cycles", "15", "--out", str(tmp_path / out), "--no-progress"]) == 0
+        recs = json.loads((tmp_path / out / "results.json").read_text())["records"]
+        return {(r["seed"], r["metric"]): r["value"] for r in recs if r["metric"] != "controller_us"}
+
+    both = board(f"residual_ppo={runs[0]},{runs[1]}", [0, 1], "both")
+    first, second = board(f"residual_ppo={runs[0]}", [0], "first"), board(f"residual_ppo={runs[1]}", [1], "second")
+    assert both == {**first, **second}  # evaluation seed 0 on the seed-0 run, seed 1 on the seed-1 run
+    assert first[(0, "final_error_mm")] != board(f"residual_ppo={runs[1]}", [0], "swap")[(0, "final_error_mm")]
+    capsys.readouterr()
+    assert main(["leaderboard", "--scenarios", "ring4", "--policies", f"residual_ppo={runs[0]},{runs[2]}",
+                 "--out", str(tmp_path / "mixed")]) == 2
+    assert "must share their training scenarios" in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import coop_marl
 from coop_marl.sim import kinematics as K
 
 
@@ -149,3 +150,43 @@ def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
                 slow = world._near_pairs(st.origins, st.ee, margin)
             assert sorted(map(tuple, fast[0])) == sorted(map(tuple, slow[0]))
             assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
+
+
+def _episode(env, lazy: bool, steps: int, seed: int):
+    """Observations, rewards and infos of one seeded random-command episode, and how many arm
+    poses were written to PyBullet."""
+    env.world.lazy_sync = lazy
+    writes = []
+    inner = env.world._reset_joints
+    env.world._reset_joints = lambda *a: (writes.append(a[0]), inner(*a))[1]
+    obs, infos = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    vmax = env.robot.velocity_array
+    out = [(obs, {}, infos)]
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, rew, _, _, infos = env.step({a: rng.uniform(-0.6, 0.6, env.robot.dof) * vmax for a in env.agents})
+        out.append((obs, rew, infos))
+    return out, len(writes)
+
+
+@pytest.mark.parametrize("name, fields, skips", [
+    ("obstacles6", {}, True),  # moving obstacles crossing the arms' space
+    ("ring4", {"layout": {"kind": "circle", "radius": 0.8}}, False),  # arms close together: always near
+    ("line8", {"obstacles": [{"shape": "box", "size": [0.1, 0.1, 0.1], "position": [0.0, 0.4, 0.6], "motion": "path",
+                              "points": [[-1.5, 0.4, 0.6], [1.5, 0.4, 0.6]], "speed": 0.8}]}, True),
+])
+def test_lazy_pybullet_sync_gives_the_always_synced_episode_bit_for_bit(name, fields, skips):
+    lazy, n_lazy = _episode(coop_marl.parallel_env(name, max_cycles=120, **fields), True, 120, seed=4)
+    always, n_always = _episode(coop_marl.parallel_env(name, max_cycles=120, **fields), False, 120, seed=4)
+    assert len(lazy) == len(always)
+    near = 0
+    for (o1, r1, i1), (o2, r2, i2) in zip(lazy, always):
+        assert o1.keys() == o2.keys() and r1 == r2 and i1 == i2
+        for a in o1:
+            assert np.array_equal(o1[a], o2[a]), a
+        near += sum(i["min_obstacle_distance"] < 0.3 for i in i1.values())
+    assert near > 0  # the episode did bring links within the influence distance of something
+    # the lazy world skipped poses nobody asked for (none where every arm is always near another)
+    assert n_lazy < n_always if skips else n_lazy == n_always

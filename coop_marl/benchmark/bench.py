@@ -181,22 +181,27 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     """Agent-steps/s on ring4 in one sitting: the ParallelEnv under the ``qp`` policy (the
     reference), the package's vector env in residual mode with zero residuals (env + QP +
     projection + plumbing), the same through SuperSuit, and residual PPO training through the
-    vector env with the training script's defaults (collection and learning apart).
+    vector env with ``coop-marl train``'s settings for ring4 (the hyper-parameter file:
+    copies, rollout, batch, epochs, network; one torch thread), collection and learning apart.
     None without the ``rl`` extra."""
     try:
         from stable_baselines3 import PPO
     except ImportError:
         return None
+    from ..learning.train import hyperparameters
     from ..learning.training import make_vec_env, rollout_clock
     from ..learning.vector import vector_env
+
+    _, hp = hyperparameters("residual_ppo", "ring4")
+    copies = hp["num_envs"]
 
     out: dict[str, float] = {}
     env = parallel_env("ring4", max_cycles=10**9)
     t_step, t_pol = env_rate(env, steps, policies.make("qp", env))
     out["parallel_qp"] = len(env.possible_agents) / (t_step + t_pol)
     env.close()
-    for name, vec in (("vector_env", vector_env("ring4", 2, "residual", seed=0)),
-                      ("supersuit", make_vec_env("ring4", "residual", 2))):
+    for name, vec in (("vector_env", vector_env("ring4", copies, "residual", seed=0)),
+                      ("supersuit", make_vec_env("ring4", "residual", copies))):
         vec.reset()
         zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
         for _ in range(5):
@@ -210,9 +215,10 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     import torch
 
     torch.set_num_threads(1)
-    vec = vector_env("ring4", 2, "residual", seed=0)
-    model = PPO("MlpPolicy", vec, n_steps=256, batch_size=512, n_epochs=5, device="cpu", seed=0,
-                policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.0})
+    vec = vector_env("ring4", copies, "residual", scale=hp["scale"], seed=0, workers=hp["workers"])
+    model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
+                learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
+                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]})
     clock = rollout_clock()
     t0 = time.perf_counter()
     model.learn(total_timesteps=learn_steps, callback=clock)
@@ -221,6 +227,52 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     out["training"] = model.num_timesteps / total
     out["training_collection"] = model.num_timesteps / clock.collecting
     out["training_learning_share"] = (total - clock.collecting) / total
+    out["copies"] = copies
+    return out
+
+
+def panda_gym_rate(steps: int) -> float | None:
+    """Steps/s of panda-gym's PandaReachJoints-v3 (one Panda, joint actions) under random
+    actions, or None when panda-gym is not installed (``pip install 'coop-marl[bench]'``)."""
+    try:
+        import gymnasium
+        import panda_gym  # noqa: F401 (registers the envs)
+    except ImportError:
+        return None
+    from ..sim.world import _quiet_stdout
+
+    with _quiet_stdout():
+        env = gymnasium.make("PandaReachJoints-v3")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    pool = [env.action_space.sample() for _ in range(32)]
+    k = [0]
+
+    def one():
+        _, _, term, trunc, _ = env.step(pool[k[0] % 32])
+        k[0] += 1
+        if term or trunc:
+            env.reset()
+
+    rate = 1.0 / _median_rate(one, max(steps // 5, 10))
+    env.close()
+    return rate
+
+
+def lazy_sync(steps: int) -> dict[str, dict[str, float]]:
+    """Kinematic env step [s] with lazy PyBullet syncing (the default) and with every arm
+    synced every step, random actions: ring4 and a line of 100 arms 3 m apart."""
+    out = {}
+    for name, make in (("ring4", lambda: parallel_env("ring4", max_cycles=10**9)), ("line100", lambda: _line_env(100, "kinematic"))):
+        row = {}
+        for lazy in (True, False, True, False):  # alternating rounds
+            env = make()
+            env.world.lazy_sync = lazy
+            t, _ = env_rate(env, steps if name == "ring4" else max(steps // 10, 10))
+            row.setdefault("lazy_s" if lazy else "always_s", []).append(t)
+            env.close()
+        out[name] = {k: float(min(v)) for k, v in row.items()}
+        out[name]["ratio"] = out[name]["always_s"] / out[name]["lazy_s"]
     return out
 
 
@@ -292,6 +344,8 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
     report["observer"] = observer_cost(50 if quick else 300)
     report["training"] = training_rates(200 if quick else 2000, 4096 if quick else 20480)
+    report["lazy_sync"] = lazy_sync(steps * 2)
+    report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
     import multiprocessing
 
@@ -318,7 +372,12 @@ def goals(r: dict) -> list[dict]:
         out.append({"goal": name, "measured": value, "target": target, "met": bool(met)})
 
     k, d, q = r["ring4_kinematic"], r["ring4_dynamic"], r["qp_split"]
-    goal("kinematic ring4, random actions [env steps/s]", k["steps_per_s"], "≥ 5,000", k["steps_per_s"] >= 5000)
+    pg = r.get("panda_gym_steps_per_s")
+    if pg:
+        goal("kinematic ring4 arm-steps/s / panda-gym PandaReachJoints-v3 steps/s", k["arm_steps_per_s"] / pg, "≥ 60",
+             k["arm_steps_per_s"] / pg >= 60)
+        goal("dynamic ring4 arm-steps/s / panda-gym PandaReachJoints-v3 steps/s", d["arm_steps_per_s"] / pg, "≥ 10",
+             d["arm_steps_per_s"] / pg >= 10)
     for name, x in (("kinematic", k), ("dynamic", d)):
         goal(f"{name} env step / PyBullet floor", x["step_s"] / x["floor_s"], "≤ 2", x["step_s"] / x["floor_s"] <= 2)
     goal("QP command / bare daqp solve", q["command"] / q["bare_solve"], "≤ 4", q["command"] / q["bare_solve"] <= 4)
@@ -335,9 +394,7 @@ def goals(r: dict) -> list[dict]:
         big = max(by)
         for key, label in (("kinematic_step_s", "kinematic step"), ("dynamic_step_s", "dynamic step"), ("kinematic_qp_control_s", "QP control")):
             ratio = (by[big][key] / big) / (by[4][key] / 4)
-            goal(f"per-arm {label}, N={big} / N=4", ratio, "≤ 1.5", ratio <= 1.5)
-        ms = by[big]["kinematic_qp_control_s"] * 1e3
-        goal(f"{big}-arm QP control step [ms]", ms, "≤ 4", ms <= 4)
+            goal(f"per-arm {label}, N={big} / N=4", ratio, "≤ 1.0", ratio <= 1.0)
     m, t = r["memory"], r["two_envs"]
     goal(f"RSS growth over {m['resets']} resets [MB]", m["rss_growth_mb"], "flat (< 1)", abs(m["rss_growth_mb"]) < 1)
     goal("two envs in one process, each / alone", t["ratio"], "≥ 0.9", t["ratio"] >= 0.9)
@@ -351,8 +408,8 @@ def _training_lines(tr: dict | None) -> list[str]:
     return ["## Training plumbing and training (ring4, agent-steps/s, one sitting)", "",
             "| path | agent-steps/s | / ParallelEnv + qp |", "|---|---:|---:|",
             f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
-            f"| coop_marl.vector_env, residual, zero actions (2 copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
-            f"| SuperSuit vec env, residual, zero actions (2 copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
+            f"| coop_marl.vector_env, residual, zero actions ({tr['copies']} copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
+            f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
             f"| residual PPO training (collection + learning) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
             "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout)."]
@@ -364,6 +421,14 @@ def _markdown(r: dict) -> str:
          + (" (quick run)" if r["quick"] else ""), "", "## Goals", "", "| goal | measured | target | met |", "|---|---:|---:|---|"]
     L += [f"| {g['goal']} | {g['measured']:,.{0 if abs(g['measured']) >= 100 else 2}f} | {g['target']} | {'yes' if g['met'] else '**no**'} |"
           for g in r["goals"]]
+    pg = r.get("panda_gym_steps_per_s")
+    L += ["", f"panda-gym PandaReachJoints-v3 in this run: {pg:,.0f} steps/s (one Panda arm)." if pg else
+          "panda-gym is not installed: the comparisons with it need `pip install 'coop-marl[bench]'`."]
+    lz = r.get("lazy_sync")
+    if lz:
+        L += ["", "## Lazy PyBullet sync (kinematic, random actions; env step [µs])", "",
+              "| scenario | lazy (default) | every arm synced every step | ratio |", "|---|---:|---:|---:|"]
+        L += [f"| {name} | {us(x['lazy_s'])} | {us(x['always_s'])} | {x['ratio']:.2f} |" for name, x in lz.items()]
     L += ["", "## ring4, random actions (one process)", "",
          "| physics | env steps/s | arm-steps/s | step [µs] | PyBullet floor [µs] | step / floor |", "|---|---:|---:|---:|---:|---:|"]
     for physics in ("kinematic", "dynamic"):

@@ -130,11 +130,12 @@ def run_leaderboard(
     trained_on = check_policies(specs, scenarios, trust)
     rows = _row_names(specs)
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
+    # name=A,B,C: several training seeds in one row, the k-th evaluation seed on checkpoint k mod 3
     work = [
-        Job(name, sc, seed + 100_000 * ep, ckpt, max_cycles, trust, row)
+        Job(name, sc, seed + 100_000 * ep, ckpt.split(",")[k % len(ckpt.split(","))] if ckpt else None, max_cycles, trust, row)
         for sc in scenarios
         for (name, ckpt), row in zip(specs, rows)
-        for seed in seeds
+        for k, seed in enumerate(seeds)
         for ep in range(episodes)
     ]
     results = _execute(work, jobs, progress, backend, address)
@@ -154,9 +155,10 @@ def run_leaderboard(
 
 
 def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
-    """A row name per policy: its name, or ``name:run`` when one name comes with several checkpoints."""
+    """A row name per policy: its name, or ``name:run`` when one name comes with several checkpoints
+    (the first run's folder name when a row has several)."""
     names = [n for n, _ in specs]
-    return [f"{n}:{Path(c).name}" if c and names.count(n) > 1 else n for n, c in specs]
+    return [f"{n}:{Path(c.split(',')[0]).name}" if c and names.count(n) > 1 else n for n, c in specs]
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False
@@ -182,15 +184,20 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
         if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
         for sc in scenarios:
-            env = parallel_env(sc, max_cycles=1)
-            try:
-                policy = registry.make(name, env, path=ckpt, **({"trust": True} if trust else {}))
-            except CoopMarlError as e:
-                given = f"{name}={ckpt}" if ckpt else f"{name} (the model zoo's)"
-                raise PolicyError(f"--policies {given} on {sc}: {e}") from None
-            finally:
-                env.close()
-            trained[(name, ckpt)][sc] = tuple(getattr(policy, "trained_on", ()))
+            for path in ckpt.split(",") if ckpt else [None]:
+                env = parallel_env(sc, max_cycles=1)
+                try:
+                    policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
+                except CoopMarlError as e:
+                    given = f"{name}={path}" if path else f"{name} (the model zoo's)"
+                    raise PolicyError(f"--policies {given} on {sc}: {e}") from None
+                finally:
+                    env.close()
+                on = tuple(getattr(policy, "trained_on", ()))
+                seen = trained[(name, ckpt)].setdefault(sc, on)
+                if seen != on:
+                    raise PolicyError(f"--policies {name}={ckpt}: one row's checkpoints must share their training "
+                                      f"scenarios; {path} was trained on {list(on)}, the first on {list(seen)}")
     return trained
 
 
@@ -381,7 +388,9 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", nargs="*", help="names, paths or tags (default: tag 'benchmark', or 'quick')")
-    parser.add_argument("--policies", nargs="*", default=None, help=f"names, learned ones as name=checkpoint (default: {' '.join(DEFAULT_POLICIES)})")
+    parser.add_argument("--policies", nargs="*", default=None, help="names; learned ones take the model zoo's checkpoint, or name=RUN for your own, or "
+                        "name=RUN1,RUN2,... for one row over several training seeds (evaluation seed k on run k mod "
+                        f"the count) (default: {' '.join(DEFAULT_POLICIES)})")
     parser.add_argument("--seeds", nargs="*", type=int, default=None, help="seeds (default: 0 1 2; --quick: 0 1)")
     parser.add_argument("--episodes", type=int, default=1, help="episodes per seed")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")

@@ -184,6 +184,10 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
     """
     from safetensors.numpy import save_file
 
+    missing = [k for k in ("mode", "robot", "neighbor_slots") if k not in config]
+    if missing:
+        raise PolicyError(f"the run's config has no {missing}: it predates format 2 (observations with fixed neighbour "
+                          "slots) or was not written by coop-marl train; retrain it with coop-marl train")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     pol = model.policy

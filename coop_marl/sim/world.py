@@ -193,6 +193,9 @@ class World:
         self._closest = c.getClosestPoints
         n = self.num_arms
         self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
+        #: kinematic mode: move an arm in PyBullet only when a query needs its pose (see :meth:`sync`)
+        self.lazy_sync = physics == "kinematic" and not gui
+        self._stale = np.zeros(n, dtype=bool)  # arms whose PyBullet pose lags self.q
 
     # --- construction helpers -------------------------------------------------------------
     def _init_joint_tables(self) -> None:
@@ -250,6 +253,22 @@ class World:
         self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
         for arm, qrow, dqrow in zip(self.arm_ids, self.q.tolist(), self.dq.tolist()):
             self._reset_joints(arm, self.joint_indices, [[v] for v in qrow], [[v] for v in dqrow])
+        self._stale[:] = False
+
+    def sync(self, arms=None) -> None:
+        """Bring the PyBullet poses of ``arms`` (default: all) up to :attr:`q`.
+
+        In kinematic mode with :attr:`lazy_sync` a step only updates ``q``; an arm's pose
+        reaches PyBullet when a closest-point query involves it (its padded box is within the
+        influence distance of an obstacle or another arm), and every arm's before rendering or
+        saving state. PyBullet's answers are the same as with every arm moved every step (a
+        test compares whole episodes bit for bit). Reading :attr:`client_id` to query PyBullet
+        yourself syncs every arm and turns lazy syncing off.
+        """
+        stale = np.flatnonzero(self._stale) if arms is None else [i for i in arms if self._stale[i]]
+        for i in stale:
+            self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
+        self._stale[stale] = False
 
     def move_obstacles(self, t: float) -> None:
         """Put every obstacle where its path says at time ``t`` [s]."""
@@ -286,8 +305,9 @@ class World:
                 self.dq = np.array(u, dtype=float)
             self.q = q
             # Only poses matter without stepSimulation; the velocities live in self.dq.
-            for arm, qrow in zip(self.arm_ids, q.tolist()):
-                self._reset_joints(arm, self.joint_indices, [[v] for v in qrow])
+            self._stale[:] = True
+            if not self.lazy_sync:
+                self.sync()
             return stopped
         c, d = self._client, self.dynamics
         sub_dt = self.dt / d.substeps
@@ -318,6 +338,7 @@ class World:
         """World positions (L, 3) and quaternions (L, 4) of an arm's URDF link frames, from
         PyBullet's own forward kinematics (single precision; for checks and debugging)."""
         self._check_open()
+        self.sync([arm])
         links = list(self.joint_indices if links is None else links)
         states = self._client.getLinkStates(self.arm_ids[arm], links, computeForwardKinematics=1)
         return np.array([s[4] for s in states]), np.array([s[5] for s in states])
@@ -334,6 +355,7 @@ class World:
     def save(self) -> int:
         """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
         self._check_open()
+        self.sync()
         return self._client.saveState()
 
     def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
@@ -341,6 +363,7 @@ class World:
         self._check_open()
         self._client.restoreState(stateId=state_id)
         self.q, self.dq, self._command = q.copy(), dq.copy(), command.copy()
+        self._stale[:] = False  # saved in sync (save() syncs first)
 
     # --- distances --------------------------------------------------------------------------
     def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
@@ -352,6 +375,8 @@ class World:
         """
         self._check_open()
         arm_pairs, obstacle_pairs = self._near_pairs(origins, tools, influence)
+        if self._stale.any():
+            self.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
         rows: dict[tuple[int, int, str], tuple] = {}
 
         def keep(arm, link, other, dist, normal, point, vel):
@@ -421,6 +446,7 @@ class World:
     def render(self, width: int, height: int, target, distance: float, yaw: float, pitch: float) -> np.ndarray:
         """An (height, width, 3) uint8 image from the TinyRenderer (works headless)."""
         self._check_open()
+        self.sync()
         c = self._client
         view = c.computeViewMatrixFromYawPitchRoll(list(target), distance, yaw, pitch, 0.0, 2)
         proj = c.computeProjectionMatrixFOV(60.0, width / height, 0.05, 100.0)
@@ -430,6 +456,10 @@ class World:
     # --- lifetime ---------------------------------------------------------------------------
     @property
     def client_id(self) -> int:
+        """PyBullet's client id, for querying the world yourself: syncs every arm and turns
+        :attr:`lazy_sync` off, so that what PyBullet holds is always the current pose."""
+        self.sync()
+        self.lazy_sync = False
         return self._client._client
 
     @property
