@@ -54,7 +54,7 @@ def test_torchrl_rolls_out_across_events_and_matches_the_env():
     env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("ring4", **kw)), categorical_actions=False, seed=3)
     check_env_specs(env)
     td = env.rollout(8, policy=_zero_policy, break_when_any_done=False)
-    for t, (obs, rew, live) in enumerate(ref):
+    for t, (obs, rew, _) in enumerate(ref):
         active = td["next", "arm", "info", "active"][t].numpy()
         assert list(active) == [float(a in obs) for a in agents]  # arm_2's last step is 5
         for k, a in enumerate(agents):
