@@ -149,7 +149,7 @@ def test_a_scenario_given_as_a_path_is_named_by_its_name_inside_out(tmp_path, mo
 
 @pytest.mark.parametrize("policy, message", [
     ("nosuch", r"unknown policy 'nosuch'; registered policies are"),
-    ("ppo", r"'ppo' is a learned policy and needs its checkpoint; pass ppo=PATH"),
+    ("rllib", r"'rllib' is a learned policy and needs its checkpoint; pass rllib=PATH"),
     ("qp=nosuchdir", r"qp=nosuchdir: 'qp' takes no checkpoint; pass it as qp"),
     ("residual_ppo=/nonexistent/run", r"residual_ppo=/nonexistent/run on ring4: checkpoint '/nonexistent/run' does not exist"),
 ])

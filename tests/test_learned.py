@@ -154,7 +154,8 @@ def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
     save_checkpoint(model, tmp_path, {"mode": "residual", "base": base, "scale": 0.2, "scenario": "ring4", "robot": "iiwa",
                                       "neighbor_slots": 6})
     env = coop_marl.parallel_env("ring4", max_cycles=40)
-    a = _joint_trajectory(env, policies.make("residual_ppo", env, path=str(tmp_path)), seed=0)
+    name = {"qp": "residual_ppo", "qp_observer": "residual_ppo_observer"}[base]
+    a = _joint_trajectory(env, policies.make(name, env, path=str(tmp_path)), seed=0)
     ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
     b = _joint_trajectory(ref_env, policies.make(base, ref_env), seed=0)
     np.testing.assert_array_equal(a, b)
@@ -171,7 +172,7 @@ def test_checkpoint_errors(trained, tmp_path):
     with pytest.raises(policies.PolicyError, match="is a 'scratch' run; expected 'residual'"):
         policies.make("residual_ppo", env, path=str(trained["scratch"]))
     with pytest.raises(policies.PolicyError, match="needs its checkpoint"):
-        policies.make("ppo", env)
+        policies.make("rllib", env)
 
 
 # --- checkpoints are data (coop_marl.learning.checkpoint) ------------------------------------------

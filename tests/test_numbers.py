@@ -110,7 +110,7 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
-    cols = ["rank", "policy", *[t for t, _, _ in leaderboard.METRICS.values()]]
+    cols = ["rank", "policy", "trained on", *[t for t, _, _ in leaderboard.METRICS.values()]]
     a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 

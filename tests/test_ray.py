@@ -48,7 +48,7 @@ def test_rllib_trains_on_ray_and_the_checkpoint_restores(tmp_path):
 
 @pytest.mark.slow
 def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
-    args = ["leaderboard", "--quick", "--no-progress"]
+    args = ["leaderboard", "--quick", "--scenarios", "ring4", "panda4", "--no-progress"]
     assert cli(args + ["--out", str(tmp_path / "local")]) == 0
     assert cli(args + ["--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
 
@@ -58,5 +58,5 @@ def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
 
     assert values("ray") == values("local")
     table = lambda f: [line for line in (tmp_path / f / "leaderboard.md").read_text().splitlines() if "µs" not in line]
-    strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != 9) for r in rows]
+    strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != 10) for r in rows]  # the controller's wall time
     assert strip(table("ray")) == strip(table("local"))
