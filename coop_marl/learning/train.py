@@ -262,7 +262,7 @@ def read_curve(run: str | Path) -> dict[str, list[float]]:
 
 def plot_curves(runs: list[Path], out: str | Path) -> Path:
     """Learning curves (mean arm's episode return against agent-steps), one panel per run label,
-    one line per run; written to ``out`` (PNG)."""
+    one line per run; written to ``out`` (PNG). A point is a rollout in which episodes ended."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -274,8 +274,9 @@ def plot_curves(runs: list[Path], out: str | Path) -> Path:
         groups.setdefault(cfg["scenario"], []).append((f"{cfg['algorithm']} s{cfg['seed']}", read_curve(run)))
     fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), squeeze=False)
     for ax, (label, lines) in zip(axes[0], groups.items()):
-        for name, curve in lines:
-            ax.plot(curve["agent_steps"], curve["return_mean"], label=name)
+        for name, curve in lines:  # rollouts in which no episode ended have no point
+            pts = [(x, y) for x, y in zip(curve["agent_steps"], curve["return_mean"]) if y == y]
+            ax.plot([x for x, _ in pts], [y for _, y in pts], label=name)
         ax.set_title(f"trained on {label}")
         ax.set_xlabel("agent-steps")
         ax.set_ylabel("mean episode return per arm")
