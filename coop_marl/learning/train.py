@@ -166,9 +166,9 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     from stable_baselines3 import PPO
 
     from .. import __version__
-    from ..env import parallel_env
+    from ..sim.robots import get_robot
     from .training import save_checkpoint, zero_last_layer
-    from .vector import vector_env
+    from .vector import neighbor_slots, vector_env
 
     torch.set_num_threads(torch_threads)
     p = spec.params
@@ -183,9 +183,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             (run / f).unlink(missing_ok=True)
     vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
                      workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0))
-    probe = parallel_env(spec.scenarios[0])
-    robot, slots = probe.unwrapped.robot.name, probe.unwrapped.num_slots
-    probe.close()
+    robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])
     ppo_kw = dict(learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"], n_epochs=p["n_epochs"],
                   gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=spec.seed, device=device, verbose=0)
     if previous is not None:

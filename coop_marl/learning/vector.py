@@ -312,17 +312,21 @@ class ArmsVecEnv(_vec_env_base()):
         return [None for _ in range(self.num_envs)]
 
 
-def _check_mix(mix: list[Scenario]) -> None:
-    """The scenarios of one vector env share the robot and the observation's neighbour slots."""
-    from ..sim.robots import get_robot
+def neighbor_slots(s: Scenario) -> int:
+    """The neighbour slots of ``s``'s observations (as its env computes them)."""
     from ..task.topology import build_graph
     from ..views.observation import slots_for
 
-    def slots(s: Scenario) -> int:
-        t = s.topology
-        return slots_for(s.neighbor_slots, build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p,
-                                                      seed=t.seed, hub=t.hub).max_degree)
+    t = s.topology
+    return slots_for(s.neighbor_slots, build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p,
+                                                  seed=t.seed, hub=t.hub).max_degree)
 
+
+def _check_mix(mix: list[Scenario]) -> None:
+    """The scenarios of one vector env share the robot and the observation's neighbour slots."""
+    from ..sim.robots import get_robot
+
+    slots = neighbor_slots
     first, first_slots = mix[0], slots(mix[0])
     for s in mix[1:]:
         if get_robot(s.robot).name != get_robot(first.robot).name:
