@@ -50,10 +50,16 @@ def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, s
 
 
 def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
+    from matplotlib.ticker import NullFormatter
+
     h, w, _ = frame.shape
     fig, (a, b) = plt.subplots(2, 1, figsize=(w / 100, h / 100), dpi=100)
     t = np.arange(1, len(errors) + 1) * dt
-    a.semilogy(t, np.maximum(errors, 1e-9))
+    err = np.maximum(errors, 1e-9)
+    a.plot(t, err)
+    if err.max() > 10 * err.min():  # a log axis where the error spans decades, labelled at decades only
+        a.set_yscale("log")
+        a.yaxis.set_minor_formatter(NullFormatter())
     a.set_xlim(0, steps * dt)
     a.set_ylabel("error [m]", fontsize=7)
     b.plot(t, mus)
@@ -61,7 +67,7 @@ def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
     b.set_ylabel("μ", fontsize=7)
     b.set_xlabel("time [s]", fontsize=7)
     for ax in (a, b):
-        ax.tick_params(labelsize=6)
+        ax.tick_params(which="both", labelsize=6)
     fig.tight_layout()
     fig.canvas.draw()
     plot = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
