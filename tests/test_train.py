@@ -86,14 +86,14 @@ def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):
 
 
 def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
-    text = tr.HYPERPARAMS.read_text().replace("version = 1", "version = 7")
+    text = tr.HYPERPARAMS.read_text().replace("version = 2", "version = 7")
     text += "\n[ppo.ring4]\nlearning_rate = 1.0e-3\nnum_envs = 3\n"
     path = tmp_path / "hp.toml"
     path.write_text(text)
     version, ring = tr.hyperparameters("ppo", "ring4", path)
     _, star = tr.hyperparameters("ppo", "star6", path)
     assert version == 7 and ring["learning_rate"] == 1.0e-3 and ring["num_envs"] == 3
-    assert star["learning_rate"] == 3.0e-4 and star["num_envs"] == 2
+    assert star["learning_rate"] == 3.0e-4 and star["num_envs"] == 8
     spec = tr.RunSpec.make("ppo", ["ring4"], seed=4, hyperparams=path, n_epochs=2)
     assert spec.params["n_epochs"] == 2 and spec.params["num_envs"] == 3 and spec.name == "ppo_ring4_s4"
 

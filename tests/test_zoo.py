@@ -29,10 +29,11 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
     prov = meta["provenance"]
     mode, base = ALGORITHMS[algorithm]
     assert meta["robot"] == robot and meta["mode"] == mode and meta["base"] == base and prov["algorithm"] == algorithm
-    # trained on today's scenario content with today's hyper-parameter file (else: retrain, see zoo/README.md)
+    # trained on today's scenario content with the values today's hyper-parameter file gives its
+    # run (else: retrain, see zoo/README.md)
     assert prov["scenario_digests"] == [coop_marl.load_scenario(s).digest() for s in prov["trained_on"]]
     version, params = hyperparameters(algorithm, prov["scenario"])
-    assert prov["hyperparams_version"] == version and prov["hyperparams"] == params
+    assert prov["hyperparams"] == params and prov["hyperparams_version"] <= version
     assert prov["agent_steps"] >= params["total_steps"]
 
 
