@@ -161,3 +161,21 @@ def test_policies_are_checked_before_the_first_episode(tmp_path, capsys, policy,
     err = capsys.readouterr().err
     assert re.search(message, err), err
     assert not (tmp_path / "o").exists()  # nothing ran, nothing written
+
+
+def test_the_render_error_axis_is_logarithmic_only_across_decades_and_labels_no_minor_ticks():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
+
+    from coop_marl.benchmark.render import error_axis
+
+    t = np.arange(100) * 0.02
+    fig, (wide, narrow) = plt.subplots(2)
+    error_axis(wide, t, np.geomspace(0.2, 1e-6, 100))
+    error_axis(narrow, t, np.linspace(0.03, 0.02, 100))
+    assert wide.get_yscale() == "log" and isinstance(wide.yaxis.get_minor_formatter(), NullFormatter)
+    assert narrow.get_yscale() == "linear"
+    plt.close(fig)

@@ -49,17 +49,23 @@ def render_episode(scenario: str, policy: str, out: str | Path, seed: int = 0, s
     return out
 
 
-def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
+def error_axis(ax, t, errors) -> None:
+    """The tracking error against time: a log axis where it spans more than a decade, labelled at
+    decades only (minor labels overlap), a linear one otherwise."""
     from matplotlib.ticker import NullFormatter
 
+    err = np.maximum(errors, 1e-9)
+    ax.plot(t, err)
+    if err.max() > 10 * err.min():
+        ax.set_yscale("log")
+        ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
     h, w, _ = frame.shape
     fig, (a, b) = plt.subplots(2, 1, figsize=(w / 100, h / 100), dpi=100)
     t = np.arange(1, len(errors) + 1) * dt
-    err = np.maximum(errors, 1e-9)
-    a.plot(t, err)
-    if err.max() > 10 * err.min():  # a log axis where the error spans decades, labelled at decades only
-        a.set_yscale("log")
-        a.yaxis.set_minor_formatter(NullFormatter())
+    error_axis(a, t, errors)
     a.set_xlim(0, steps * dt)
     a.set_ylabel("error [m]", fontsize=7)
     b.plot(t, mus)
