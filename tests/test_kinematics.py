@@ -141,3 +141,36 @@ def test_compiled_kernel_equals_the_numpy_reference(name):
     ref = K.compute_state_numpy(robot.chain, bases, q, q)
     for field in ("origins", "axes", "ee", "jacobian", "manipulability", "manipulability_gradient"):
         np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=1e-12, atol=1e-12, err_msg=field)
+
+
+def _rotation(rng) -> np.ndarray:
+    """A random 4×4 rotation (no translation)."""
+    Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] = -Q[:, 0]
+    P = np.eye(4)
+    P[:3, :3] = Q
+    return P
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_joints_about_any_axis_give_the_same_arm(name):
+    """The same arm described with every joint frame turned by a random rotation P_k (axis
+    P_k⁻¹z, offsets P_{k−1}⁻¹ O_k P_k, tool P_m⁻¹ T): the general-axis (Rodrigues) path must
+    give the z-axis path's joint origins, world axes and tool point."""
+    chain = get_robot(name).chain
+    rng = np.random.default_rng(7)
+    P = [_rotation(rng) for _ in range(chain.dof)]
+    inv = [np.linalg.inv(p) for p in P]
+    offsets = np.array([chain.offsets[k] @ P[k] if k == 0 else inv[k - 1] @ chain.offsets[k] @ P[k] for k in range(chain.dof)])
+    axes = np.array([(inv[k][:3, :3] @ np.array([0.0, 0.0, 1.0])) for k in range(chain.dof)])
+    turned = K.Chain(chain.joint_names, offsets, axes, inv[-1] @ chain.tool)
+    assert chain.z_axes and not turned.z_axes
+    bases = _random_bases(rng, 3)
+    q = rng.uniform(-2.0, 2.0, (3, chain.dof))
+    f0, a0, t0 = K.forward(chain, bases, q)
+    f1, a1, t1 = K.forward(turned, bases, q)
+    np.testing.assert_allclose(f1[..., :3, 3], f0[..., :3, 3], atol=1e-12)
+    np.testing.assert_allclose(a1, a0, atol=1e-12)
+    np.testing.assert_allclose(t1, t0, atol=1e-12)

@@ -114,9 +114,7 @@ class Chain:
         return bool(np.all(self.local_axes == np.array([0.0, 0.0, 1.0])))
 
     @classmethod
-    def from_urdf(
-        cls, path: str | Path, tool_link: str, tool_offset=(0.0, 0.0, 0.0)
-    ) -> Chain:
+    def from_urdf(cls, path: str | Path, tool_link: str, tool_offset) -> Chain:
         """Parse the chain from the URDF root to ``tool_link``, plus a tool offset [m] in that link."""
         root = ET.parse(path).getroot()
         by_child = {}
