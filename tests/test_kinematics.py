@@ -174,3 +174,11 @@ def test_joints_about_any_axis_give_the_same_arm(name):
     np.testing.assert_allclose(f1[..., :3, 3], f0[..., :3, 3], atol=1e-12)
     np.testing.assert_allclose(a1, a0, atol=1e-12)
     np.testing.assert_allclose(t1, t0, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(4, 7, 3), (100, 7, 3)])  # the einsum branch and the component branch
+def test_cross_is_numpys_cross_product(shape):
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=shape), rng.normal(size=shape)
+    np.testing.assert_allclose(K.cross(a, b), np.cross(a, b), atol=1e-14)
+    np.testing.assert_allclose(K.cross(a, b[0, 0]), np.cross(a, b[0, 0]), atol=1e-14)  # broadcasting
