@@ -182,3 +182,20 @@ def test_cross_is_numpys_cross_product(shape):
     a, b = rng.normal(size=shape), rng.normal(size=shape)
     np.testing.assert_allclose(K.cross(a, b), np.cross(a, b), atol=1e-14)
     np.testing.assert_allclose(K.cross(a, b[0, 0]), np.cross(a, b[0, 0]), atol=1e-14)  # broadcasting
+
+
+def test_one_exactly_singular_arm_leaves_the_others_inverse_exact():
+    """numpy's batched inverse fails for the whole batch when one J Jᵀ is singular; the
+    adjugate fallback must still give the regular arms their true inverse (and the singular
+    one zeros)."""
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(3, 3, 7))
+    J[1] = 0.0
+    J[1, 0] = rng.normal(size=7)  # rank 1: J Jᵀ exactly singular
+    J[1, 1] = 2.0 * J[1, 0]
+    mu, M_inv = K.manipulability(J)
+    assert mu[1] == 0.0 and np.all(M_inv[1] == 0.0)
+    for i in (0, 2):
+        M = J[i] @ J[i].T
+        np.testing.assert_allclose(M_inv[i], np.linalg.inv(M), rtol=1e-9, atol=1e-12)
+        assert mu[i] == pytest.approx(np.sqrt(np.linalg.det(M)), rel=1e-12)
