@@ -113,9 +113,12 @@ class RunSpec:
              **overrides: Any) -> RunSpec:
         """The run of ``algorithm`` on ``scenarios`` (one, or a mix) with the file's values and
         ``overrides`` (any hyper-parameter key)."""
+        from .vector import check_mix
+
         loaded = tuple(load_scenario(s) for s in scenarios)
         if not loaded:
             raise CoopMarlError("a training run needs at least one scenario")
+        check_mix(list(loaded))  # before any run starts: one robot, one observation width
         version, params = hyperparameters(algorithm, run_label(list(loaded)), hyperparams)
         params = check_values({**params, **overrides}, "hyper-parameter overrides")
         return cls(algorithm, loaded, int(seed), params, version)

@@ -197,7 +197,7 @@ class ArmsVecEnv(_vec_env_base()):
         mix = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
         if not mix:
             raise CoopMarlError("vector_env got no scenario; pass a name, a path, a Scenario or a list of them")
-        _check_mix(mix)
+        check_mix(mix)
         self.scenarios = mix
         self.scenario = mix[0]
         per_copy = [mix[c % len(mix)] for c in range(num_envs)]
@@ -322,7 +322,7 @@ def neighbor_slots(s: Scenario) -> int:
                                                   seed=t.seed, hub=t.hub).max_degree)
 
 
-def _check_mix(mix: list[Scenario]) -> None:
+def check_mix(mix: list[Scenario]) -> None:
     """The scenarios of one vector env share the robot and the observation's neighbour slots."""
     from ..sim.robots import get_robot
 
