@@ -115,6 +115,19 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 
 
+def test_the_summary_bars_are_each_rows_mean_final_error_floored_for_the_log_axis():
+    def res(policy, scenario, err, failed=None):
+        metrics = {m: 1.0 for m in leaderboard.METRICS} | {"final_error_mm": err}
+        return EpisodeResult(Job(policy, scenario, 0), {} if failed else metrics, [1e-3], [0.1], failed)
+
+    results = [res("a", "ring4", 2.0), res("a", "ring4", 4.0), res("a", "star6", 0.0),
+               res("b", "ring4", 30.0), res("b", "star6", 5.0), res("b", "star6", 99.0, failed="boom"),
+               res("c", "star6", 7.0, failed="boom")]
+    heights = leaderboard.summary_heights(results, ["ring4", "star6"], ["a", "b", "c"])
+    np.testing.assert_array_equal(heights[:2], [[3.0, 1e-6], [30.0, 5.0]])  # means; a zero floored; failed left out
+    assert np.isnan(heights[2]).all()  # no episode: no bar
+
+
 # --- infos and rewards at every step --------------------------------------------------------------
 def test_infos_and_rewards_equal_an_independent_recomputation():
     w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)

@@ -321,6 +321,19 @@ def _transfer_section(results: list[EpisodeResult], scenarios: list[str], polici
             "|---|---|---|---:|---:|---|---:|---:|", *body, ""]
 
 
+def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies: list[str]) -> np.ndarray:
+    """The summary plot's bars, (policies × scenarios): each row's mean final error [mm] over its
+    episodes that did not fail, floored at 1e-6 mm (a zero error still shows on the log axis);
+    NaN (no bar) where every episode failed or none ran."""
+    out = np.full((len(policies), len(scenarios)), np.nan)
+    for k, p in enumerate(policies):
+        for j, sc in enumerate(scenarios):
+            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
+            if mine:
+                out[k, j] = max(float(np.mean(mine)), 1e-6)
+    return out
+
+
 def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
     import matplotlib
 
@@ -354,12 +367,8 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     width = 0.8 / max(len(policies), 1)
-    for k, p in enumerate(policies):
-        vals = []
-        for sc in scenarios:
-            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
-            vals.append(np.mean(mine) if mine else np.nan)
-        ax.bar(np.arange(len(scenarios)) + k * width, np.maximum(vals, 1e-6), width, label=p)
+    for k, (p, heights) in enumerate(zip(policies, summary_heights(results, scenarios, policies))):
+        ax.bar(np.arange(len(scenarios)) + k * width, heights, width, label=p)
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
