@@ -19,6 +19,7 @@ from pettingzoo import ParallelEnv
 
 from .control import observer
 from .errors import ActionError, ScenarioError, WorldError
+from .sim import kernels
 from .sim.kinematics import compute_state, point_jacobian
 from .sim.robots import get_robot
 from .sim.world import World, display_available
@@ -94,6 +95,11 @@ class CoopArmsEnv(ParallelEnv):
         self._vmax = self.robot.velocity_array
         for arr in (self._lower, self._upper, self._vmax, self.offsets):
             arr.flags.writeable = False
+        self._all_rows = np.arange(n)
+        w = scenario.reward
+        self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision])
+        #: messages kept for the longest delay event
+        self._keep = max((ev.delay for ev in scenario.events if ev.kind == "delay"), default=0) + 1
         #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
         self.num_slots = observation.slots_for(scenario.neighbor_slots, self.topology.max_degree)
         self._build_layout()
@@ -133,6 +139,7 @@ class CoopArmsEnv(ParallelEnv):
         (events change it)."""
         self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
         self.rho = self.comm.rho
+        self._informed = self.rho.astype(bool)
         if hasattr(self, "obs_layout"):
             self._make_obs_template()
 
@@ -210,7 +217,7 @@ class CoopArmsEnv(ParallelEnv):
         self._fired = tuple(ev.describe() for ev in fired)
         self._snapshot = snap = self._observe_world("step")
         if s.physics == "kinematic":
-            joint_violation = stopped.any(axis=1)
+            joint_violation = stopped
             u = self.world.dq
         else:
             joint_violation = ((snap.true.q < self._lower - _TOL) | (snap.true.q > self._upper + _TOL)).any(axis=1)
@@ -257,16 +264,14 @@ class CoopArmsEnv(ParallelEnv):
                 f"no action for live agents {missing}; give every agent in env.agents an action "
                 "(zeros to hold still)"
             )
-        u = np.zeros((n, m))
+        u, over = np.zeros((n, m)), np.zeros(n, dtype=bool)
         try:  # fast path: one array for all live agents
             stacked = np.array([actions[a] for a in self.agents])
         except (TypeError, ValueError):
             stacked = None
         if (stacked is not None and stacked.dtype.kind in "iuf" and stacked.shape == (len(self.agents), m)
-                and np.isfinite(stacked).all()):
-            u[self._live_index] = stacked
-            violation = (np.abs(u) > self._vmax + _TOL).any(axis=1)
-            return np.clip(u, -self._vmax, self._vmax), violation
+                and kernels.clip_commands(stacked.astype(float, copy=False), self._live_index, self._vmax, _TOL, u, over)):
+            return u, over
         for agent in self.agents:
             a = actions[agent]
             try:
@@ -284,8 +289,8 @@ class CoopArmsEnv(ParallelEnv):
             if not np.all(np.isfinite(arr)):
                 raise ActionError(f"action of {agent} is not finite: {arr.tolist()}; the world was not changed")
             u[self.agent_index[agent]] = arr
-        violation = (np.abs(u) > self._vmax + _TOL).any(axis=1)
-        return np.clip(u, -self._vmax, self._vmax), violation
+        kernels.clip_commands(u.copy(), self._all_rows, self._vmax, _TOL, u, over)
+        return u, over
 
     # --- once-per-step computation ------------------------------------------------------------
     def _observe_world(self, estimate: Literal["reset", "step", "hold"]) -> Snapshot:
@@ -303,15 +308,15 @@ class CoopArmsEnv(ParallelEnv):
             measured = compute_state(self.robot.chain, self.bases, qn, dqn)
         prox = w.proximity(true.origins, true.ee, s.gains.d_influence)
         r_d, v_d = self.reference(self._t)
-        delta = true.ee - self.offsets
-        measured_delta = measured.ee - self.offsets
+        n = s.num_arms
+        delta, error = np.empty((n, 3)), np.empty(n)
+        kernels.tracking(true.ee, self.offsets, r_d, delta, error)
+        measured_delta = delta if measured is true else measured.ee - self.offsets
         est = self._estimate(estimate, measured_delta, r_d, v_d)
-        for state in (true, measured):  # local views hand out slices of these
+        for state in (true,) if measured is true else (true, measured):  # local views hand out slices of these
             for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
                 arr.flags.writeable = False
-        n = s.num_arms
         received = self._messages(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1))
-        err = delta - r_d
         return Snapshot(
             t=self._t,
             true=true,
@@ -321,7 +326,7 @@ class CoopArmsEnv(ParallelEnv):
             received=np.ascontiguousarray(received[:, :3]),
             reference=r_d,
             reference_velocity=v_d,
-            tracking_error=np.sqrt(np.einsum("ij,ij->i", err, err)),
+            tracking_error=error,
             proximity=prox,
             min_distance=prox.min_distance(n),
             estimate=est,
@@ -333,7 +338,7 @@ class CoopArmsEnv(ParallelEnv):
         prev, dt = self._snapshot, self.scenario.dt
         if mode == "hold":
             return prev.estimate
-        informed = self.rho.astype(bool)
+        informed = self._informed
         if mode == "reset":
             est = observer.initial_estimate(delta)
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
@@ -349,7 +354,7 @@ class CoopArmsEnv(ParallelEnv):
         ``delay`` steps old, plus noise of σ (in each field's unit: [m], [m/s], [m/s²])."""
         sch = self.schedule
         self._sent.append(sent)
-        keep = max((ev.delay for ev in self.scenario.events if ev.kind == "delay"), default=0) + 1
+        keep = self._keep
         if len(self._sent) > keep:
             del self._sent[: len(self._sent) - keep]
         received = self._sent[max(0, len(self._sent) - 1 - sch.delay)]
@@ -363,34 +368,34 @@ class CoopArmsEnv(ParallelEnv):
         return {a: out[i] for i, a in enumerate(self.possible_agents)}
 
     def _rewards(self, u, joint_violation, vel_violation, collision) -> np.ndarray:
-        snap, w, g = self._snapshot, self.scenario.reward, self.scenario.gains
-        intrusion = np.maximum((g.d_safe - snap.min_distance) / max(g.d_safe, 1e-9), 0.0)
-        r = (
-            -w.w_error * snap.tracking_error
-            + w.w_manipulability * snap.true.manipulability
-            - w.w_effort * np.einsum("ij,ij->i", u, u)
-            - w.w_limit * (joint_violation.astype(float) + vel_violation)
-            - w.w_intrusion * intrusion
-            - w.w_collision * collision
-        )
-        if w.mode == "team":
+        """Every arm's reward (:func:`coop_marl.sim.kernels.step_rewards`); ``mode="team"``: the live arms' mean."""
+        snap = self._snapshot
+        r = np.empty(len(u))
+        kernels.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+                             snap.min_distance, self.scenario.gains.d_safe, self._reward_weights, r)
+        if self.scenario.reward.mode == "team":
             r = np.full_like(r, r[self._live].mean() if self._live.any() else 0.0)
-        return r.astype(float)
+        return r
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
-        snap, d_safe = self._snapshot, self.scenario.gains.d_safe
-        error = snap.tracking_error
+        snap = self._snapshot
+        unsafe = snap.min_distance < self.scenario.gains.d_safe
+        # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
+        cost = joint_violation.astype(float) + vel_violation + unsafe
+        columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
+                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(),
+                      cost.tolist())
         return {
             a: {
-                "tracking_error": float(error[i]),
-                "manipulability": float(snap.true.manipulability[i]),
-                "min_obstacle_distance": float(snap.min_distance[i]),
-                "joint_limit_violation": bool(joint_violation[i]),
-                "velocity_limit_violation": bool(vel_violation[i]),
-                "collision": bool(collision[i]),
-                "cost": float(joint_violation[i]) + float(vel_violation[i]) + float(snap.min_distance[i] < d_safe),
+                "tracking_error": e,
+                "manipulability": mu,
+                "min_obstacle_distance": d,
+                "joint_limit_violation": jv,
+                "velocity_limit_violation": vv,
+                "collision": c,
+                "cost": k,
             }
-            for i, a in enumerate(self.possible_agents)
+            for a, e, mu, d, jv, vv, c, k in columns
         }
 
     # --- structured access --------------------------------------------------------------------

@@ -230,3 +230,82 @@ if AVAILABLE:
     obs_kernel = numba.njit(cache=True, nogil=True)(_obs_kernel)
 else:  # pragma: no cover
     obs_kernel = None
+
+
+# --- the env step's per-arm numbers --------------------------------------------------------------
+# One implementation each: compiled when numba is there, else the same loops interpreted. A few
+# 7-joint arms make every numpy call cost more than its arithmetic; these replace a dozen calls.
+def compiled(fn):
+    """``fn`` compiled by numba when it is installed, else ``fn`` itself."""
+    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+
+
+@compiled
+def clip_commands(stacked, rows, vmax, tol, u, over):
+    """u[rows[r]] ← stacked[r] clipped to ±vmax; over[rows[r]] ← some |stacked[r, k]| > vmax[k] + tol.
+
+    Returns False, having written nothing past that row, when a value is NaN or infinite."""
+    m = vmax.shape[0]
+    for r in range(stacked.shape[0]):
+        i = rows[r]
+        flag = False
+        for k in range(m):
+            x = stacked[r, k]
+            if not np.isfinite(x):
+                return False
+            v = vmax[k]
+            if abs(x) > v + tol:
+                flag = True
+            u[i, k] = min(max(x, -v), v)
+        over[i] = flag
+    return True
+
+
+@compiled
+def integrate(q, u, dt, lower, upper, q_out, dq_out, stopped):
+    """θ ← θ + u·dt, a joint past its limit stopped there (its velocity then what it moved over
+    dt); ``stopped[i]``: some joint of arm i hit an end stop."""
+    n, m = q.shape
+    for i in range(n):
+        hit = False
+        for k in range(m):
+            x = q[i, k] + u[i, k] * dt
+            if x < lower[k] or x > upper[k]:
+                x = min(max(x, lower[k]), upper[k])
+                dq_out[i, k] = (x - q[i, k]) / dt
+                hit = True
+            else:
+                dq_out[i, k] = u[i, k]
+            q_out[i, k] = x
+        stopped[i] = hit
+
+
+@compiled
+def tracking(ee, offsets, r_d, delta, error):
+    """δ_i = p_i − o_i and the tracking error ‖δ_i − r_d‖ of every arm."""
+    for i in range(ee.shape[0]):
+        s = 0.0
+        for a in range(3):
+            d = ee[i, a] - offsets[i, a]
+            delta[i, a] = d
+            e = d - r_d[a]
+            s += e * e
+        error[i] = np.sqrt(s)
+
+
+@compiled
+def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance, d_safe, weights, out):
+    """r_i = −w_error e_i + w_manipulability μ_i − w_effort ‖u_i‖² − w_limit (joint + velocity
+    violation) − w_intrusion max((d_s − d_i)/d_s, 0) − w_collision [d_i ≤ 0] of every arm;
+    ``weights``: (w_error, w_manipulability, w_effort, w_limit, w_intrusion, w_collision)."""
+    n, m = u.shape
+    scale = max(d_safe, 1e-9)
+    for i in range(n):
+        effort = 0.0
+        for k in range(m):
+            effort += u[i, k] * u[i, k]
+        intrusion = max((d_safe - min_distance[i]) / scale, 0.0)
+        limit = (1.0 if joint_violation[i] else 0.0) + (1.0 if velocity_violation[i] else 0.0)
+        collision = 1.0 if min_distance[i] <= 0.0 else 0.0
+        out[i] = (-weights[0] * error[i] + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
+                  - weights[4] * intrusion - weights[5] * collision)

@@ -288,22 +288,16 @@ class World:
         URDF limits). Obstacles move to ``t_next`` first.
 
         Returns:
-            (N, m) bool: joints that hit an end stop this step (kinematic mode; all False in
-            dynamic mode).
+            (N,) bool: arms with a joint that hit an end stop this step (kinematic mode; all
+            False in dynamic mode).
         """
         self._check_open()
         if self._moving:
             self.move_obstacles(t_next)
         if self.physics == "kinematic":
-            q = self.q + u * self.dt
-            stopped = (q < self._lower) | (q > self._upper)
-            if stopped.any():
-                q_new = np.clip(q, self._lower, self._upper)
-                self.dq = np.where(stopped, (q_new - self.q) / self.dt, u)
-                q = q_new
-            else:
-                self.dq = np.array(u, dtype=float)
-            self.q = q
+            q, dq, stopped = np.empty_like(self.q), np.empty_like(self.q), np.empty(len(self.q), dtype=bool)
+            kernels.integrate(self.q, np.asarray(u, dtype=float), self.dt, self._lower, self._upper, q, dq, stopped)
+            self.q, self.dq = q, dq
             # Only poses matter without stepSimulation; the velocities live in self.dq.
             self._stale[:] = True
             if not self.lazy_sync:
@@ -324,7 +318,7 @@ class World:
                     )
             c.stepSimulation()
         self.read_joint_state()
-        return np.zeros(self.q.shape, dtype=bool)
+        return np.zeros(len(self.q), dtype=bool)
 
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
@@ -375,6 +369,8 @@ class World:
         """
         self._check_open()
         arm_pairs, obstacle_pairs = self._near_pairs(origins, tools, influence)
+        if not arm_pairs and not obstacle_pairs:
+            return _EMPTY
         if self._stale.any():
             self.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
         rows: dict[tuple[int, int, str], tuple] = {}

@@ -94,12 +94,12 @@ class Reference:
         if s.kind == "static":
             return self.center.copy(), np.zeros(3)
         w = 2 * np.pi / s.period
-        if s.kind == "circle":
-            p = self.center + s.radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
-            v = s.radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0])
-            return p, v
+        (cx, cy, cz), r = self.center.tolist(), s.radius
+        if s.kind == "circle":  # scalar maths: a handful of numpy calls on 3-vectors cost more
+            c, sn = math.cos(w * t), math.sin(w * t)
+            return np.array([cx + r * c, cy + r * sn, cz + r * 0.0]), np.array([r * w * -sn, r * w * c, 0.0])
         if s.kind == "figure8":
-            p = self.center + s.radius * np.array([np.sin(w * t), 0.5 * np.sin(2 * w * t), 0.0])
-            v = s.radius * w * np.array([np.cos(w * t), np.cos(2 * w * t), 0.0])
-            return p, v
+            s1, s2 = math.sin(w * t), 0.5 * math.sin(2 * w * t)
+            return (np.array([cx + r * s1, cy + r * s2, cz + r * 0.0]),
+                    np.array([r * w * math.cos(w * t), r * w * math.cos(2 * w * t), 0.0]))
         return along_path(self._points, self._cum, s.speed * t, s.speed, s.loop)
