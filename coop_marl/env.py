@@ -247,6 +247,7 @@ class CoopArmsEnv(ParallelEnv):
 
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents
+        self._agent_set = set(agents)
         self._live_index = np.array([self.agent_index[a] for a in agents], dtype=int)
         self._live = np.zeros(len(self.possible_agents), dtype=bool)
         self._live[self._live_index] = True
@@ -255,15 +256,16 @@ class CoopArmsEnv(ParallelEnv):
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
         n, m = self.scenario.num_arms, self.robot.dof
-        unknown = [a for a in actions if a not in self.agent_index]
-        if unknown:
-            raise ActionError(f"actions for unknown agents {unknown}; agents are {self.possible_agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ActionError(
-                f"no action for live agents {missing}; give every agent in env.agents an action "
-                "(zeros to hold still)"
-            )
+        if actions.keys() != self._agent_set:  # the common case: exactly the live agents
+            unknown = [a for a in actions if a not in self.agent_index]
+            if unknown:
+                raise ActionError(f"actions for unknown agents {unknown}; agents are {self.possible_agents}")
+            missing = [a for a in self.agents if a not in actions]
+            if missing:
+                raise ActionError(
+                    f"no action for live agents {missing}; give every agent in env.agents an action "
+                    "(zeros to hold still)"
+                )
         u, over = np.zeros((n, m)), np.zeros(n, dtype=bool)
         try:  # fast path: one array for all live agents
             stacked = np.array([actions[a] for a in self.agents])
@@ -313,9 +315,6 @@ class CoopArmsEnv(ParallelEnv):
         kernels.tracking(true.ee, self.offsets, r_d, delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
         est = self._estimate(estimate, measured_delta, r_d, v_d)
-        for state in (true,) if measured is true else (true, measured):  # local views hand out slices of these
-            for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
-                arr.flags.writeable = False
         received = self._messages(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1))
         return Snapshot(
             t=self._t,
@@ -323,7 +322,7 @@ class CoopArmsEnv(ParallelEnv):
             measured=measured,
             delta=delta,
             measured_delta=measured_delta,
-            received=np.ascontiguousarray(received[:, :3]),
+            received=received[:, :3],
             reference=r_d,
             reference_velocity=v_d,
             tracking_error=error,
@@ -346,7 +345,6 @@ class CoopArmsEnv(ParallelEnv):
             c = self.comm
             est = observer.advance(prev.estimate, prev.received_estimate, c.slots, c.slot_mask, self.scenario.observer.gain,
                                    dt, informed, self.schedule.active, delta, r_d, v_d, (v_d - prev.reference_velocity) / dt)
-        est.flags.writeable = False
         return est
 
     def _messages(self, sent: np.ndarray) -> np.ndarray:
@@ -365,7 +363,7 @@ class CoopArmsEnv(ParallelEnv):
     def _observations(self) -> dict[str, np.ndarray]:
         out = observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self._snapshot, self.comm,
                                    self._lower, self._upper, self.scenario.gains.d_influence)
-        return {a: out[i] for i, a in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, out))
 
     def _rewards(self, u, joint_violation, vel_violation, collision) -> np.ndarray:
         """Every arm's reward (:func:`coop_marl.sim.kernels.step_rewards`); ``mode="team"``: the live arms' mean."""
@@ -378,13 +376,9 @@ class CoopArmsEnv(ParallelEnv):
         return r
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
-        snap = self._snapshot
-        unsafe = snap.min_distance < self.scenario.gains.d_safe
-        # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
-        cost = joint_violation.astype(float) + vel_violation + unsafe
+        snap, d_safe = self._snapshot, self.scenario.gains.d_safe
         columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
-                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(),
-                      cost.tolist())
+                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist())
         return {
             a: {
                 "tracking_error": e,
@@ -393,9 +387,10 @@ class CoopArmsEnv(ParallelEnv):
                 "joint_limit_violation": jv,
                 "velocity_limit_violation": vv,
                 "collision": c,
-                "cost": k,
+                # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
+                "cost": float(jv + vv + (d < d_safe)),
             }
-            for a, e, mu, d, jv, vv, c, k in columns
+            for a, e, mu, d, jv, vv, c in columns
         }
 
     # --- structured access --------------------------------------------------------------------
@@ -413,6 +408,7 @@ class CoopArmsEnv(ParallelEnv):
         # the QP) gets the same one.
         if self._views_of is not self._snapshot:
             self._views_of, self._views = self._snapshot, {}
+            _freeze(self._snapshot)
         key = (agent, centralised)
         if key not in self._views:
             self._views[key] = self._local_view(agent, centralised)
@@ -548,6 +544,16 @@ class CoopArmsEnv(ParallelEnv):
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scenario"], state["render_mode"])
+
+
+def _freeze(snap: Snapshot) -> None:
+    """Make the snapshot arrays that local views hand out slices of read-only (done once per
+    step, when the first view is asked for: a step nobody looks into costs nothing)."""
+    for state in (snap.true, snap.measured):
+        for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
+            arr.flags.writeable = False
+    for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity):
+        arr.flags.writeable = False
 
 
 def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any) -> CoopArmsEnv:

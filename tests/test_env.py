@@ -107,6 +107,27 @@ def test_local_view_holds_only_neighbours():
     env.close()
 
 
+def test_local_views_are_read_only_and_a_step_leaves_the_last_ones_unchanged():
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    env.step({a: np.full(7, 0.1) for a in env.agents})
+    view = env.local_view("arm_1")
+    kept = {k: np.array(getattr(view, k)) for k in ("q", "dq", "delta", "jacobian", "reference_estimate")}
+    nbr = {a: d.copy() for a, d in view.neighbor_deltas.items()}
+    for name in kept:
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(view, name)[0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        next(iter(view.neighbor_deltas.values()))[0] = 1.0
+    env.step({a: np.full(7, -0.2) for a in env.agents})
+    for name, before in kept.items():  # the old view still holds its step's numbers
+        np.testing.assert_array_equal(getattr(view, name), before)
+    for a, d in view.neighbor_deltas.items():
+        np.testing.assert_array_equal(d, nbr[a])
+    assert not np.array_equal(env.local_view("arm_1").q, kept["q"])
+    env.close()
+
+
 def _rollout(env, steps, perturb=None, seed=0):
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)

@@ -196,6 +196,9 @@ class World:
         #: kinematic mode: move an arm in PyBullet only when a query needs its pose (see :meth:`sync`)
         self.lazy_sync = physics == "kinematic" and not gui
         self._stale = np.zeros(n, dtype=bool)  # arms whose PyBullet pose lags self.q
+        # the broad phase's output buffers (its pairs are copied out as lists every step)
+        self._arm_pair_buf = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+        self._obstacle_pair_buf = np.empty((n * len(self.obstacle_ids), 2), dtype=np.int64)
 
     # --- construction helpers -------------------------------------------------------------
     def _init_joint_tables(self) -> None:
@@ -299,7 +302,7 @@ class World:
             kernels.integrate(self.q, np.asarray(u, dtype=float), self.dt, self._lower, self._upper, q, dq, stopped)
             self.q, self.dq = q, dq
             # Only poses matter without stepSimulation; the velocities live in self.dq.
-            self._stale[:] = True
+            self._stale.fill(True)
             if not self.lazy_sync:
                 self.sync()
             return stopped
@@ -413,12 +416,10 @@ class World:
         olo = self.obstacle_position - self._obstacle_extent
         ohi = self.obstacle_position + self._obstacle_extent
         if kernels.AVAILABLE:
-            n, k = self.num_arms, len(self.obstacle_ids)
-            arm_pairs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
-            obs_pairs = np.empty((n * k, 2), dtype=np.int64)
+            arm_pairs, obs_pairs = self._arm_pair_buf, self._obstacle_pair_buf
             na, no = kernels.prune_kernel(self._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
                                            pad, olo, ohi, influence, arm_pairs, obs_pairs)
-            return arm_pairs[:na].tolist(), obs_pairs[:no].tolist()
+            return (arm_pairs[:na].tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
         pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
         lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
         obstacle_pairs = []

@@ -81,6 +81,7 @@ class Reference:
             [default_center[0], default_center[1], spec.height]
         )
         self.center = c
+        self._center = tuple(c.tolist())  # for the scalar maths of __call__
         if spec.kind == "waypoints":
             pts = np.asarray(spec.points, dtype=float)
             if spec.loop and len(pts) > 1:
@@ -94,7 +95,7 @@ class Reference:
         if s.kind == "static":
             return self.center.copy(), np.zeros(3)
         w = 2 * np.pi / s.period
-        (cx, cy, cz), r = self.center.tolist(), s.radius
+        (cx, cy, cz), r = self._center, s.radius
         if s.kind == "circle":  # scalar maths: a handful of numpy calls on 3-vectors cost more
             c, sn = math.cos(w * t), math.sin(w * t)
             return np.array([cx + r * c, cy + r * sn, cz + r * 0.0]), np.array([r * w * -sn, r * w * c, 0.0])

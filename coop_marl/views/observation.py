@@ -26,7 +26,8 @@ def slots_for(neighbor_slots: int | None, max_degree: int) -> int:
 
 # Fields the kernel fills, in the order of its offsets argument.
 _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "consensus_error",
-                  "reference_error", "reference_velocity", "neighbor_delta")
+                  "reference_error", "reference_velocity", "neighbor_delta",
+                  "estimate_error", "estimate_velocity", "neighbor_estimate", "neighbor_estimate_velocity")
 
 
 def layout(dof: int, slots: int) -> dict[str, slice]:
@@ -91,9 +92,10 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
             snap.received, tables.A_off, tables.inv_weight[:, 0], tables.rho_col[:, 0], snap.reference,
             snap.reference_velocity, tables.slots, tables.slot_mask,
         )
+        _fill_loop(out, offsets[9:], snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)
-    fill_estimates(out, lay, snap, tables)
+        fill_estimates_numpy(out, lay, snap, tables)
     if len(snap.proximity):
         dist, direction = nearest_obstacle(snap, d_influence)
         out[:, lay["obstacle_distance"]] = dist[:, None]
@@ -120,8 +122,8 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
 def fill_estimates(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
     """The observer's columns: own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
     if _fill_loop is not None:
-        offsets = [lay[k].start for k in ("estimate_error", "estimate_velocity", "neighbor_estimate", "neighbor_estimate_velocity")]
-        _fill_loop(out, *offsets, snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
+        offsets = kernel_offsets(lay)[9:]
+        _fill_loop(out, offsets, snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
         return
     fill_estimates_numpy(out, lay, snap, tables)
 
@@ -136,7 +138,8 @@ def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot,
     out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)
 
 
-def _fill(out, o_err, o_vel, o_nbr, o_nvel, est, received, own, slots, mask):
+def _fill(out, offs, est, received, own, slots, mask):
+    o_err, o_vel, o_nbr, o_nvel = offs[0], offs[1], offs[2], offs[3]
     n, width = slots.shape
     for i in range(n):
         for a in range(3):
