@@ -191,6 +191,9 @@ class World:
         self._reset_joints = c.resetJointStatesMultiDof
         self._get_joints = c.getJointStates
         self._closest = c.getClosestPoints
+        self._motors, self._step_simulation = c.setJointMotorControlArray, c.stepSimulation
+        self._velocity_control = c.VELOCITY_CONTROL
+        self._forces = list(robot.force_limits)
         n = self.num_arms
         self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
         #: kinematic mode: move an arm in PyBullet only when a query needs its pose (see :meth:`sync`)
@@ -306,9 +309,8 @@ class World:
             if not self.lazy_sync:
                 self.sync()
             return stopped
-        c, d = self._client, self.dynamics
+        d, motors, mode, joints, forces = self.dynamics, self._motors, self._velocity_control, self.joint_indices, self._forces
         sub_dt = self.dt / d.substeps
-        forces = list(self.robot.force_limits)
         for sub in range(d.substeps):
             if d.actuator_lag > 0:  # first-order lag: the motor target moves towards u
                 self._command = self._command + (sub_dt / (d.actuator_lag + sub_dt)) * (u - self._command)
@@ -316,10 +318,8 @@ class World:
                 self._command = np.asarray(u, dtype=float)
             if d.actuator_lag > 0 or sub == 0:
                 for arm, row in zip(self.arm_ids, self._command.tolist()):
-                    c.setJointMotorControlArray(
-                        arm, self.joint_indices, c.VELOCITY_CONTROL, targetVelocities=row, forces=forces
-                    )
-            c.stepSimulation()
+                    motors(arm, joints, mode, targetVelocities=row, forces=forces)
+            self._step_simulation()
         self.read_joint_state()
         return np.zeros(len(self.q), dtype=bool)
 
