@@ -549,7 +549,7 @@ class CoopArmsEnv(ParallelEnv):
 def _freeze(snap: Snapshot) -> None:
     """Make the snapshot arrays that local views hand out slices of read-only (done once per
     step, when the first view is asked for: a step nobody looks into costs nothing)."""
-    for state in (snap.true, snap.measured):
+    for state in (snap.true,) if snap.measured is snap.true else (snap.true, snap.measured):
         for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
             arr.flags.writeable = False
     for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity):

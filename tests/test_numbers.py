@@ -128,6 +128,42 @@ def test_the_summary_bars_are_each_rows_mean_final_error_floored_for_the_log_axi
     assert np.isnan(heights[2]).all()  # no episode: no bar
 
 
+def test_the_scenario_plot_curves_are_the_rows_mean_over_its_episodes_cut_to_the_shortest():
+    def res(policy, scenario, err, mu, failed=None):
+        return EpisodeResult(Job(policy, scenario, 0), {}, err, mu, failed, dt=0.5)
+
+    results = [res("a", "ring4", [4.0, 0.0, 5.0], [1.0, 1.0, 1.0]), res("a", "ring4", [2.0, 0.0], [3.0, 5.0]),
+               res("a", "star6", [9.0, 9.0], [9.0, 9.0]), res("b", "ring4", [7.0, 7.0], [7.0, 7.0]),
+               res("a", "ring4", [100.0, 100.0], [100.0, 100.0], failed="boom")]
+    t, err, mu = leaderboard.mean_curves(results, "ring4", "a")
+    np.testing.assert_array_equal(t, [0.5, 1.0])
+    np.testing.assert_array_equal(err, [3.0, 1e-9])  # a zero error floored for the log axis
+    np.testing.assert_array_equal(mu, [2.0, 3.0])
+    assert leaderboard.mean_curves(results, "star6", "b") is None
+
+
+def test_each_episode_of_a_seed_has_its_own_seed_and_training_seeds_cycle():
+    jobs = leaderboard.episode_jobs([("qp", None), ("residual_ppo", "r0,r1")], ["qp", "residual_ppo=r0,r1"],
+                                    ["ring4"], [0, 1, 2], episodes=2, max_cycles=30)
+    qp = [(j.seed, j.checkpoint) for j in jobs if j.policy == "qp"]
+    assert qp == [(0, None), (100_000, None), (1, None), (100_001, None), (2, None), (100_002, None)]
+    learned = [(j.seed, j.checkpoint, j.row) for j in jobs if j.policy == "residual_ppo"]
+    assert [c for _, c, _ in learned] == ["r0", "r0", "r1", "r1", "r0", "r0"]  # evaluation seed k on run k mod 2
+    assert {r for _, _, r in learned} == {"residual_ppo=r0,r1"} and all(j.max_cycles == 30 for j in jobs)
+
+
+def test_the_table_states_the_episode_cap_only_when_every_episode_had_the_same_one(tmp_path):
+    def res(cap):
+        metrics = {m: 1.0 for m in leaderboard.METRICS}
+        return EpisodeResult(Job("qp", "ring4", 0, max_cycles=cap), metrics, [1e-3], [0.1])
+
+    leaderboard._write_markdown([res(20), res(20)], ["ring4"], ["qp"], tmp_path)
+    assert "episodes capped at 20 steps" in (tmp_path / "leaderboard.md").read_text()
+    leaderboard._write_markdown([res(20), res(30)], ["ring4"], ["qp"], tmp_path)
+    text = (tmp_path / "leaderboard.md").read_text()
+    assert "capped" not in text and "each scenario's full episode length" in text
+
+
 # --- infos and rewards at every step --------------------------------------------------------------
 def test_infos_and_rewards_equal_an_independent_recomputation():
     w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)
@@ -181,6 +217,8 @@ def test_intervals_respect_the_quantity_bounds():
     mean, lo, hi = leaderboard._interval([0.0, 0.0, 6.0])  # a count: never below zero
     assert mean == 2.0 and 0.0 <= lo <= mean <= hi <= 6.0 and lo < hi
     assert leaderboard._interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
+    mean, lo, hi = leaderboard._interval([6.0, 0.0, 0.0])  # the first value the largest: still an interval
+    assert mean == 2.0 and 0.0 <= lo < mean < hi <= 6.0
     assert leaderboard._fmt("violations", *leaderboard._interval([0.0, 0.0, 6.0])).startswith("2 [0, ")
 
 

@@ -106,6 +106,20 @@ def _scenario_hash(name: str) -> str:
     return hashlib.sha256(Path(source).read_bytes()).hexdigest()[:16] if source else ""
 
 
+def episode_jobs(specs: list[tuple[str, str | None]], rows: list[str], scenarios: list[str], seeds: list[int],
+                 episodes: int, max_cycles: int | None = None, trust: bool = False) -> list[Job]:
+    """Every (scenario, row, seed, episode) job. Episode e of seed s runs with seed s + 100000·e;
+    ``name=A,B,C`` (several training seeds in one row) runs the k-th evaluation seed on
+    checkpoint k mod 3."""
+    return [
+        Job(name, sc, seed + 100_000 * ep, ckpt.split(",")[k % len(ckpt.split(","))] if ckpt else None, max_cycles, trust, row)
+        for sc in scenarios
+        for (name, ckpt), row in zip(specs, rows)
+        for k, seed in enumerate(seeds)
+        for ep in range(episodes)
+    ]
+
+
 def run_leaderboard(
     scenarios: list[str],
     policies: list[str],
@@ -130,14 +144,7 @@ def run_leaderboard(
     trained_on = check_policies(specs, scenarios, trust)
     rows = _row_names(specs)
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
-    # name=A,B,C: several training seeds in one row, the k-th evaluation seed on checkpoint k mod 3
-    work = [
-        Job(name, sc, seed + 100_000 * ep, ckpt.split(",")[k % len(ckpt.split(","))] if ckpt else None, max_cycles, trust, row)
-        for sc in scenarios
-        for (name, ckpt), row in zip(specs, rows)
-        for k, seed in enumerate(seeds)
-        for ep in range(episodes)
-    ]
+    work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust)
     results = _execute(work, jobs, progress, backend, address)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -321,6 +328,20 @@ def _transfer_section(results: list[EpisodeResult], scenarios: list[str], polici
             "|---|---|---|---:|---:|---|---:|---:|", *body, ""]
 
 
+def mean_curves(results: list[EpisodeResult], scenario: str, row: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A scenario plot's curves of one row: time [s], mean tracking error [m] (floored at 1e-9
+    for the log axis) and mean μ over its episodes that did not fail, cut to the shortest
+    episode; None when there is none."""
+    mine = [r for r in results if r.job.scenario == scenario and r.job.row == row and not r.failed]
+    if not mine:
+        return None
+    length = min(len(r.error_curve) for r in mine)
+    t = np.arange(1, length + 1) * mine[0].dt
+    err = np.mean([r.error_curve[:length] for r in mine], axis=0)
+    mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
+    return t, np.maximum(err, 1e-9), mu
+
+
 def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies: list[str]) -> np.ndarray:
     """The summary plot's bars, (policies × scenarios): each row's mean final error [mm] over its
     episodes that did not fail, floored at 1e-6 mm (a zero error still shows on the log axis);
@@ -349,14 +370,11 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
         fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
         for k, p in enumerate(policies):
             style = styles[k % len(styles)]
-            mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
-            if not mine:
+            curves = mean_curves(results, sc, p)
+            if curves is None:
                 continue
-            length = min(len(r.error_curve) for r in mine)
-            t = np.arange(1, length + 1) * mine[0].dt
-            err = np.mean([r.error_curve[:length] for r in mine], axis=0)
-            mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
-            ax_e.semilogy(t, np.maximum(err, 1e-9), label=p, **style)
+            t, err, mu = curves
+            ax_e.semilogy(t, err, label=p, **style)
             ax_m.plot(t, mu, label=p, **style)
         name = scenario_label(sc)
         ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")

@@ -9,7 +9,7 @@ solve from the same solver layer (:mod:`coop_marl.solver`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,9 +43,9 @@ if numba is not None:
     feasible = numba.njit(cache=True, nogil=True)(feasible)
 
 
-@dataclass(frozen=True)
-class ProjectionResult:
-    """``u`` [rad/s]; ``moved``: whether it differs from the request; ``correction`` ‖u − u_d‖."""
+class ProjectionResult(NamedTuple):
+    """``u`` [rad/s]; ``moved``: whether it differs from the request; ``correction`` ‖u − u_d‖.
+    (A named tuple: made once per agent-step, and a frozen dataclass costs several times as much.)"""
 
     u: np.ndarray
     moved: bool

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from gymnasium import spaces
@@ -157,18 +158,36 @@ class ResidualAdapter:
         self.base_command = {}
 
     def augment(self, observations: dict) -> dict:
-        """Compute u_base for the current state and append it to every observation."""
-        self.base_command = self.base(observations)
-        return {
-            a: np.concatenate([o, (self.base_command[a] / self.vmax).astype(np.float32)]) if a in self.base_command
-            else np.concatenate([o, np.zeros(len(self.vmax), np.float32)])
-            for a, o in observations.items()
-        }
+        """Compute u_base for the current state and append it to every observation (one
+        array for all agents: per-agent numpy calls cost more than their arithmetic)."""
+        self.base_command = base = self.base(observations)
+        if not observations:
+            return {}
+        agents = list(observations)
+        tail = np.zeros((len(agents), len(self.vmax)))
+        for k, a in enumerate(agents):
+            if a in base:
+                tail[k] = base[a]
+        rows = np.concatenate([np.stack([observations[a] for a in agents]), (tail / self.vmax).astype(np.float32)], axis=1)
+        return dict(zip(agents, rows))
 
     def command(self, agent: str, action) -> ProjectionResult:
-        a = np.clip(_finite_action(agent, action), -1.0, 1.0)
-        u = self.base_command[agent] + self.scale * a * self.vmax
-        return self.projection(self.env.unwrapped.local_view(agent), u)
+        return self.commands([agent], [action])[0]
+
+    def commands(self, agents: list[str], actions) -> list[ProjectionResult]:
+        """Π(u_base + α · clip(a, −1, 1) ⊙ θ̇_max) of each agent, ``actions`` in the same order."""
+        if not len(agents):
+            return []
+        m = len(self.vmax)
+        try:
+            a = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != (len(agents), m) or not math.isfinite(a.sum()):  # a sum is finite iff every term is (or it overflowed)
+            a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
+        u = np.array([self.base_command[agent] for agent in agents]) + self.scale * np.minimum(np.maximum(a, -1.0), 1.0) * self.vmax
+        view = self.env.unwrapped.local_view
+        return [self.projection(view(agent), row) for agent, row in zip(agents, u)]
 
 
 class ResidualWrapper(BaseParallelWrapper):
@@ -197,11 +216,12 @@ class ResidualWrapper(BaseParallelWrapper):
 
     def step(self, actions):
         base = self.env.unwrapped
-        commands = {}
-        for agent in base.agents:
+        agents = base.agents
+        for agent in agents:
             if agent not in actions:
                 raise ActionError(f"no action for live agent {agent}; give every agent in env.agents an action")
-            result = self.adapter.command(agent, actions[agent])
+        commands = {}
+        for agent, result in zip(agents, self.adapter.commands(agents, [actions[a] for a in agents])):
             commands[agent] = result.u
             base.annotate(agent, result.info())
         obs, rewards, terms, truncs, infos = self.env.step(commands)
@@ -211,8 +231,13 @@ class ResidualWrapper(BaseParallelWrapper):
         return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
 
 
-def _finite_action(agent: str, a) -> np.ndarray:
-    arr = np.asarray(a, dtype=float)
+def _finite_action(agent: str, a, m: int | None = None) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ActionError(f"action of {agent} is not a real number array: {a!r}") from None
+    if m is not None and arr.shape != (m,):
+        raise ActionError(f"action of {agent} has shape {arr.shape}; expected ({m},), one residual in [-1, 1] per joint")
     if not np.all(np.isfinite(arr)):
         raise ActionError(f"action of {agent} is not finite: {arr.tolist()}")
     return arr
