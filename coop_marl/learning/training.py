@@ -149,7 +149,7 @@ class _ResidualPolicy:
             return {}
         base = self.env.unwrapped
         out = {}
-        for a, result in zip(agents, self.adapter.commands(agents, self._predict(np.stack([ext[a] for a in agents])))):
+        for a, result in zip(agents, self.adapter.commands(agents, self._predict(np.array([ext[a] for a in agents])))):
             out[a] = result.u
             base.annotate(a, result.info())
         return out

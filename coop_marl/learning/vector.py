@@ -72,8 +72,8 @@ class _Copies:
         self._zeros = np.zeros(self.obs_space.shape, dtype=np.float32)
         self.alive = np.zeros(self.total, dtype=bool)
         # each arm's life so far (SB3's Monitor record, ``info["episode"]``, when it ends)
-        self._return = np.zeros(self.total)
-        self._length = np.zeros(self.total, dtype=int)
+        self._return = [0.0] * self.total  # lists: a scalar update of a numpy array costs 20× as much
+        self._length = [0] * self.total
         self._t0 = time.perf_counter()
 
     def reset(self, seeds: list[int | None]) -> np.ndarray:
@@ -90,8 +90,8 @@ class _Copies:
             self.alive[lo + k] = a in obs
             if a in obs:
                 rows[k] = obs[a]
-        self._return[lo : lo + len(rows)] = 0.0
-        self._length[lo : lo + len(rows)] = 0
+        self._return[lo : lo + len(rows)] = [0.0] * len(rows)
+        self._length[lo : lo + len(rows)] = [0] * len(rows)
         return rows
 
     def _end_life(self, k: int, info: dict) -> None:
@@ -113,7 +113,7 @@ class _Copies:
                 k = lo + index[a]
                 obs_out[k] = o
                 rewards[k] = rew[a]
-                infos[k] = dict(info[a])
+                infos[k] = info[a]  # a fresh dict every step: ours to extend
                 if not self.alive[k]:  # it joined: its dead stretch ends here
                     dones[k] = True
                     infos[k]["terminal_observation"] = self._zeros

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from gymnasium import spaces
@@ -24,6 +23,7 @@ from ..control.policy import make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
 from ..errors import ActionError
+from ..sim import kernels
 
 __all__ = ["AllArms", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
 
@@ -152,23 +152,27 @@ class ResidualAdapter:
         )
         self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
         self.base_command: dict[str, np.ndarray] = {}
+        self._rows: list[str] = []  # the agents of the last augment, in the order of _base_rows
+        self._base_rows = np.zeros((0, m))
 
     def reset(self, seed=None):
         self.base.reset(seed)
-        self.base_command = {}
+        self.base_command, self._rows = {}, []
 
     def augment(self, observations: dict) -> dict:
         """Compute u_base for the current state and append it to every observation (one
         array for all agents: per-agent numpy calls cost more than their arithmetic)."""
         self.base_command = base = self.base(observations)
-        if not observations:
+        self._rows = agents = list(observations)
+        if not agents:
             return {}
-        agents = list(observations)
-        tail = np.zeros((len(agents), len(self.vmax)))
+        self._base_rows = tail = np.zeros((len(agents), len(self.vmax)))
         for k, a in enumerate(agents):
             if a in base:
                 tail[k] = base[a]
-        rows = np.concatenate([np.stack([observations[a] for a in agents]), (tail / self.vmax).astype(np.float32)], axis=1)
+        obs = np.array([observations[a] for a in agents])  # (np.stack costs 3× as much here)
+        rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
+        kernels.append_columns(obs, tail, self.vmax, rows)
         return dict(zip(agents, rows))
 
     def command(self, agent: str, action) -> ProjectionResult:
@@ -183,9 +187,11 @@ class ResidualAdapter:
             a = np.asarray(actions, dtype=float)
         except (TypeError, ValueError):
             a = None
-        if a is None or a.shape != (len(agents), m) or not math.isfinite(a.sum()):  # a sum is finite iff every term is (or it overflowed)
+        base = self._base_rows if agents == self._rows else np.array([self.base_command[agent] for agent in agents])
+        u = np.empty((len(agents), m))
+        if a is None or a.shape != (len(agents), m) or not kernels.residual_commands(a, base, self.scale, self.vmax, u):
             a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
-        u = np.array([self.base_command[agent] for agent in agents]) + self.scale * np.minimum(np.maximum(a, -1.0), 1.0) * self.vmax
+            kernels.residual_commands(a, base, self.scale, self.vmax, u)
         view = self.env.unwrapped.local_view
         return [self.projection(view(agent), row) for agent, row in zip(agents, u)]
 

@@ -309,3 +309,29 @@ def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance
         collision = 1.0 if min_distance[i] <= 0.0 else 0.0
         out[i] = (-weights[0] * error[i] + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
                   - weights[4] * intrusion - weights[5] * collision)
+
+
+@compiled
+def residual_commands(a, base, scale, vmax, out):
+    """out ← base + scale · clip(a, −1, 1) ⊙ vmax, row by row (the residual map before Π);
+    False, having written nothing past that row, when an action is NaN or infinite."""
+    n, m = a.shape
+    for r in range(n):
+        for k in range(m):
+            x = a[r, k]
+            if not np.isfinite(x):
+                return False
+            out[r, k] = base[r, k] + scale * min(max(x, -1.0), 1.0) * vmax[k]
+    return True
+
+
+@compiled
+def append_columns(obs, extra, scale, out):
+    """out ← [obs | extra / scale] row by row (float32 out: an observation with u_base/θ̇_max appended)."""
+    n, d = obs.shape
+    m = extra.shape[1]
+    for r in range(n):
+        for k in range(d):
+            out[r, k] = obs[r, k]
+        for k in range(m):
+            out[r, d + k] = extra[r, k] / scale[k]
