@@ -48,13 +48,14 @@ class Box:
     upper: np.ndarray
 
 
-def memoised(view, key: tuple, build: Callable[[], Any]) -> Any:
-    """``build()`` once per view and key: a view is one arm's state at one step, so a term built
-    from it (the box, the obstacle rows) is the same for every caller of that step. Views
-    without a ``memo`` (hand-made ones) are built every time."""
+def memoised(view, key: tuple, build: Callable[..., Any], *args: Any) -> Any:
+    """``build(view, *args)`` once per view and key: a view is one arm's state at one step, so a
+    term built from it (the box, the obstacle rows) is the same for every caller of that step.
+    Views without a ``memo`` (hand-made ones) are built every time."""
     memo = getattr(view, "memo", None)
     if memo is None:
-        return build()
-    if key not in memo:
-        memo[key] = build()
-    return memo[key]
+        return build(view, *args)
+    found = memo.get(key)
+    if found is None:
+        found = memo[key] = build(view, *args)
+    return found

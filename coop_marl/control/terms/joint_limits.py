@@ -18,13 +18,14 @@ def joint_box(view, kappa1: float, epsilon: float):
     pushed outside its ε margin returns at most at full speed; the clip is monotone, so
     ξ⁻ ≤ ξ⁺ whenever the angle range exceeds 2ε (checked when the scenario loads).
     """
-    def build():
-        lower, upper = view.joint_limits
-        bounds = box_bounds(view.q, lower, upper, view.velocity_limits, kappa1, epsilon)
-        bounds.flags.writeable = False  # shared by the QP and the projection of the step
-        return Box(bounds[0], bounds[1])
+    return memoised(view, ("joint_box", kappa1, epsilon), _build_box, kappa1, epsilon)
 
-    return memoised(view, ("joint_box", kappa1, epsilon), build)
+
+def _build_box(view, kappa1: float, epsilon: float) -> Box:
+    lower, upper = view.joint_limits
+    bounds = box_bounds(view.q, lower, upper, view.velocity_limits, kappa1, epsilon)
+    bounds.flags.writeable = False  # shared by the QP and the projection of the step
+    return Box(bounds[0], bounds[1])
 
 
 def box_bounds(q, lower, upper, vmax, kappa1, epsilon):

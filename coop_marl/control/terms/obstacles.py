@@ -18,7 +18,7 @@ def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float |
 
     Points on links that no joint moves (the base) give no row: the arm cannot act on them.
     """
-    return memoised(view, ("obstacles", kappa2, d_safe, d_influence), lambda: _rows(view, kappa2, d_safe, d_influence))
+    return memoised(view, ("obstacles", kappa2, d_safe, d_influence), _rows, kappa2, d_safe, d_influence)
 
 
 def _rows(view, kappa2: float, d_safe: float, d_influence: float | None):
