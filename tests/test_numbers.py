@@ -164,6 +164,21 @@ def test_the_table_states_the_episode_cap_only_when_every_episode_had_the_same_o
     assert "capped" not in text and "each scenario's full episode length" in text
 
 
+def test_the_trained_on_cell_names_the_scenario_or_counts_the_others():
+    assert leaderboard._trained_cell((), "ring4") == "–"
+    assert leaderboard._trained_cell(("ring4",), "ring4") == "this scenario"
+    assert leaderboard._trained_cell(("star6",), "ring4") == "star6"
+    assert leaderboard._trained_cell(("ring4", "star6", "grid9"), "ring4") == "this + 2 others"
+    assert leaderboard._trained_cell(("star6", "grid9"), "ring4") == "2 others"
+
+
+def test_the_all_to_all_baseline_counts_every_pair_as_a_link():
+    central = run_episode(Job("qp_central", "ring4", 0, max_cycles=3))
+    local = run_episode(Job("qp", "star6", 0, max_cycles=3))
+    assert central.failed is None and central.metrics["links"] == 6.0  # 4 arms: 4·3/2 pairs
+    assert local.metrics["links"] == 5.0  # the star's own edges
+
+
 # --- infos and rewards at every step --------------------------------------------------------------
 def test_infos_and_rewards_equal_an_independent_recomputation():
     w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)
