@@ -16,32 +16,36 @@ import tempfile
 
 from coop_marl.learning.train import RunSpec, train
 
+#: (label, hyper-parameters changed, torch threads while learning; None: train()'s default)
 SETTINGS = [
-    ("the file's setting", {}),
-    ("4 copies", {"num_envs": 4}),
-    ("8 copies", {"num_envs": 8}),
-    ("n_steps 128", {"n_steps": 128}),
-    ("n_steps 512", {"n_steps": 512}),
-    ("batch 256", {"batch_size": 256}),
-    ("batch 2048", {"batch_size": 2048}),
-    ("3 epochs", {"n_epochs": 3}),
+    ("the file's setting", {}, None),
+    ("workers 0 (copies in the training process)", {"workers": 0}, None),
+    ("workers 1", {"workers": 1}, None),
+    ("learning on 1 thread", {}, 1),
+    ("4 copies", {"num_envs": 4}, None),
+    ("16 copies", {"num_envs": 16}, None),
+    ("n_steps 128", {"n_steps": 128}, None),
+    ("n_steps 512", {"n_steps": 512}, None),
+    ("batch 512", {"batch_size": 512}, None),
+    ("batch 1024", {"batch_size": 1024}, None),
+    ("batch 4096", {"batch_size": 4096}, None),
+    ("3 epochs", {"n_epochs": 3}, None),
 ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=30_000, help="agent-steps per setting (default: %(default)s)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as out:
-        for k, (label, change) in enumerate(SETTINGS):
+        for k, (label, change, threads) in enumerate(SETTINGS):
             spec = RunSpec.make("residual_ppo", ["ring4"], seed=k, total_steps=args.steps, save_every=10**9, **change)
-            run = train(spec, out, progress=False, torch_threads=args.threads, resume=False)
+            run = train(spec, out, progress=False, learn_threads=threads, resume=False)
             c = json.loads((run / "config.json").read_text())
             rows.append((label, c["agent_steps_per_second"], c["collection_agent_steps_per_second"], c["learning_share"]))
     ref = rows[0][1]
-    print(f"| setting (ring4, residual_ppo, {args.threads} torch thread(s)) | agent-steps/s | / file's | collection only | learning share |")
+    print("| setting (ring4, residual_ppo) | agent-steps/s | / file's | collection only | learning share |")
     print("|---|---:|---:|---:|---:|")
     for label, rate, coll, share in rows:
         print(f"| {label} | {rate:,.0f} | {rate / ref:.2f} | {coll:,.0f} | {share:.0%} |")

@@ -86,7 +86,7 @@ def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):
 
 
 def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
-    text = tr.HYPERPARAMS.read_text().replace("version = 2", "version = 7")
+    text = tr.HYPERPARAMS.read_text().replace("version = 3", "version = 7")
     text += "\n[ppo.ring4]\nlearning_rate = 1.0e-3\nnum_envs = 3\n"
     path = tmp_path / "hp.toml"
     path.write_text(text)

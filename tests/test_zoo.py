@@ -10,7 +10,7 @@ import pytest
 import coop_marl
 from coop_marl import policies
 from coop_marl.learning import zoo
-from coop_marl.learning.train import ALGORITHMS, hyperparameters
+from coop_marl.learning.train import ALGORITHMS, RESUMABLE, hyperparameters
 from coop_marl.task.scenario import list_scenarios
 
 ROBOTS = ("iiwa", "panda")
@@ -33,7 +33,8 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
     # run (else: retrain, see zoo/README.md)
     assert prov["scenario_digests"] == [coop_marl.load_scenario(s).digest() for s in prov["trained_on"]]
     version, params = hyperparameters(algorithm, prov["scenario"])
-    assert prov["hyperparams"] == params and prov["hyperparams_version"] <= version
+    shaping = lambda hp: {k: v for k, v in hp.items() if k not in RESUMABLE}  # workers, save_every: speed and bookkeeping only
+    assert shaping(prov["hyperparams"]) == shaping(params) and prov["hyperparams_version"] <= version
     assert prov["agent_steps"] >= params["total_steps"]
 
 

@@ -182,7 +182,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     reference), the package's vector env in residual mode with zero residuals (env + QP +
     projection + plumbing), the same through SuperSuit, and residual PPO training through the
     vector env with ``coop-marl train``'s settings for ring4 (the hyper-parameter file:
-    copies, rollout, batch, epochs, network; one torch thread), collection and learning apart.
+    copies, worker processes, rollout, batch, epochs, network; one torch thread collecting and the
+    cores learning), collection and learning apart.
     None without the ``rl`` extra."""
     try:
         from stable_baselines3 import PPO
@@ -215,11 +216,12 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     import torch
 
     torch.set_num_threads(1)
-    vec = vector_env("ring4", copies, "residual", scale=hp["scale"], seed=0, workers=hp["workers"])
+    vec = vector_env("ring4", copies, "residual", scale=hp["scale"], seed=0, workers=min(hp["workers"], copies))
+    learn_threads = min(4, os.cpu_count() or 1)  # as coop-marl train: one thread collecting, these learning
     model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
                 learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
                 policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]})
-    clock = rollout_clock()
+    clock = rollout_clock(learn_threads)
     t0 = time.perf_counter()
     model.learn(total_timesteps=learn_steps, callback=clock)
     total = time.perf_counter() - t0
@@ -227,7 +229,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     out["training"] = model.num_timesteps / total
     out["training_collection"] = model.num_timesteps / clock.collecting
     out["training_learning_share"] = (total - clock.collecting) / total
-    out["copies"] = copies
+    out["copies"], out["workers"], out["learn_threads"] = copies, hp["workers"], learn_threads
     return out
 
 
@@ -410,9 +412,10 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
             f"| coop_marl.vector_env, residual, zero actions ({tr['copies']} copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
-            f"| residual PPO training (collection + learning) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
+            f"| residual PPO training (collection + learning; {tr['workers']} worker processes) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
-            "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout)."]
+            "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout, "
+            f"{tr['learn_threads']} torch threads; collection on one)."]
 
 
 def _markdown(r: dict) -> str:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -124,7 +125,7 @@ class RunSpec:
         return cls(algorithm, loaded, int(seed), params, version)
 
 
-def _callbacks(run: Path, spec: RunSpec, save):
+def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None):
     """SB3 callbacks: the rollout clock, the learning curve (``curve.csv``, appended), saving."""
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -158,13 +159,14 @@ def _callbacks(run: Path, spec: RunSpec, save):
                 save(self.model)
                 self.next_save = self.num_timesteps + spec.params["save_every"]
 
-    return [rollout_clock(), Curve()]
+    return [rollout_clock(learn_threads), Curve()]
 
 
 def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progress: bool = True,
-          torch_threads: int = 1, device: str = "cpu") -> Path:
+          learn_threads: int | None = None, device: str = "cpu") -> Path:
     """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
-    returns the run folder."""
+    returns the run folder. Rollouts are collected with one torch thread and learned from with
+    ``learn_threads`` (default: the machine's cores, at most 4; see :func:`rollout_clock`)."""
     import torch
     from stable_baselines3 import PPO
 
@@ -173,7 +175,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     from .training import save_checkpoint, zero_last_layer
     from .vector import neighbor_slots, vector_env
 
-    torch.set_num_threads(torch_threads)
+    learn_threads = learn_threads or min(4, os.cpu_count() or 1)
+    torch.set_num_threads(1)
     p = spec.params
     mode, base = ALGORITHMS[spec.algorithm]
     run = Path(out) / spec.name
@@ -185,7 +188,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         for f in ("model.zip", "curve.csv", "config.json"):
             (run / f).unlink(missing_ok=True)
     vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
-                     workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0))
+                     workers=min(p["workers"], p["num_envs"]), seed=spec.seed + (previous["agent_steps"] if previous else 0))
     robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])
     ppo_kw = dict(learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"], n_epochs=p["n_epochs"],
                   gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=spec.seed, device=device, verbose=0)
@@ -218,7 +221,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
         }
 
-    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m)))
+    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m)), learn_threads)
     clock = callbacks[0]
     remaining = p["total_steps"] - int(model.num_timesteps)
     model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,

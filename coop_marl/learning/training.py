@@ -47,9 +47,14 @@ def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float 
     return make_copy(load_scenario(scenario, **overrides), mode, scale, base)
 
 
-def rollout_clock():
+def rollout_clock(learn_threads: int | None = None):
     """An SB3 callback adding up the wall time spent collecting rollouts (the rest of
-    ``learn()`` is learning): ``clock.collecting`` [s]. Needs the ``rl`` extra."""
+    ``learn()`` is learning): ``clock.collecting`` [s]. Needs the ``rl`` extra.
+
+    ``learn_threads``: torch threads while learning (PPO's epochs over the rollout), one while
+    collecting (a forward pass over a few dozen observations is slower on two threads than on
+    one, and the env's worker processes want the other cores then); None leaves torch alone.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class RolloutClock(BaseCallback):
@@ -58,10 +63,18 @@ def rollout_clock():
             self.collecting, self._t = 0.0, 0.0
 
         def _on_rollout_start(self) -> None:
+            if learn_threads is not None:
+                import torch
+
+                torch.set_num_threads(1)
             self._t = time.perf_counter()
 
         def _on_rollout_end(self) -> None:
             self.collecting += time.perf_counter() - self._t
+            if learn_threads is not None:
+                import torch
+
+                torch.set_num_threads(learn_threads)
 
         def _on_step(self) -> bool:
             return True
