@@ -214,7 +214,9 @@ class CoopArmsEnv(ParallelEnv):
             self._build_neighbour_tables()
             left = [f"arm_{ev.arm}" for ev in fired if ev.kind == "leave"]
             joined = [f"arm_{ev.arm}" for ev in fired if ev.kind == "join"]
-        self._fired = tuple(ev.describe() for ev in fired)
+            self._fired = tuple(ev.describe() for ev in fired)
+        else:
+            self._fired = ()
         self._snapshot = snap = self._observe_world("step")
         if s.physics == "kinematic":
             joint_violation = stopped
@@ -239,7 +241,7 @@ class CoopArmsEnv(ParallelEnv):
             self._annotations = {}
         if len(agents) < len(self.possible_agents):  # report live agents only
             obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
-        rewards = {a: rewards[self.agent_index[a]] for a in agents}
+        rewards = dict(zip(self.possible_agents, rewards)) if len(agents) == len(rewards) else {a: rewards[self.agent_index[a]] for a in agents}
         done = [a for a in agents if terminated[a] or truncated[a]]
         if done or joined:
             self._set_agents([a for a in agents if a not in done])

@@ -335,3 +335,12 @@ def append_columns(obs, extra, scale, out):
             out[r, k] = obs[r, k]
         for k in range(m):
             out[r, d + k] = extra[r, k] / scale[k]
+
+
+@compiled
+def min_at(out, index, values):
+    """out[index[k]] ← min(out[index[k]], values[k]) for every k (numpy's ``minimum.at``, which is slow)."""
+    for k in range(index.shape[0]):
+        i = index[k]
+        if values[k] < out[i]:
+            out[i] = values[k]

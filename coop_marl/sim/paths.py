@@ -3,6 +3,9 @@ piecewise-linear walk that waypoint references share. World frame, [m], [s]."""
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 
 from ..specs import ObstacleSpec
@@ -28,16 +31,21 @@ def along_path(points, cum, distance, speed, loop) -> tuple[np.ndarray, np.ndarr
 
 def obstacle_motion(spec: ObstacleSpec, t: float) -> tuple[np.ndarray, np.ndarray]:
     """Centre position [m] and velocity [m/s] of an obstacle at time ``t`` [s]."""
-    c = np.asarray(spec.position, dtype=float)
     if spec.motion == "static":
-        return c, np.zeros(3)
-    if spec.motion == "circle":
-        w = 2 * np.pi / spec.period
-        return (
-            c + spec.radius * np.array([np.cos(w * t), np.sin(w * t), 0.0]),
-            spec.radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]),
-        )
-    pts = np.asarray(spec.points, dtype=float)
+        return np.asarray(spec.position, dtype=float), np.zeros(3)
+    if spec.motion == "circle":  # scalar maths: numpy calls on 3-vectors cost more
+        (cx, cy, cz), r, w = spec.position, spec.radius, 2 * np.pi / spec.period
+        c, s = math.cos(w * t), math.sin(w * t)
+        return np.array([cx + r * c, cy + r * s, cz + r * 0.0]), np.array([r * w * -s, r * w * c, 0.0])
+    pts, cum = _closed_polyline(tuple(map(tuple, spec.points)))
+    return along_path(pts, cum, spec.speed * t, spec.speed, True)
+
+
+@functools.lru_cache(maxsize=256)
+def _closed_polyline(points: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The waypoints closed into a loop and their cumulative lengths (read-only, shared)."""
+    pts = np.asarray(points, dtype=float)
     pts = np.vstack([pts, pts[:1]])
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    return along_path(pts, cum, spec.speed * t, spec.speed, True)
+    pts.flags.writeable = cum.flags.writeable = False
+    return pts, cum

@@ -102,7 +102,7 @@ class Proximity:
         """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance."""
         out = np.full(num_arms, np.inf)
         if len(self.arm):
-            np.minimum.at(out, self.arm, self.distance)
+            kernels.min_at(out, self.arm, self.distance)
         return out
 
 
@@ -278,12 +278,13 @@ class World:
 
     def move_obstacles(self, t: float) -> None:
         """Put every obstacle where its path says at time ``t`` [s]."""
-        c = self._client
+        reset = self._client.resetBasePositionAndOrientation
         for k, ob in enumerate(self.obstacle_specs):
+            if ob.motion == "static":  # where it was made, at rest
+                continue
             p, v = obstacle_motion(ob, t)
             self.obstacle_position[k], self.obstacle_velocity[k] = p, v
-            if ob.motion != "static":
-                c.resetBasePositionAndOrientation(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
+            reset(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
 
     def apply(self, u: np.ndarray, t_next: float) -> np.ndarray:
         """Advance one control period under joint-velocity commands ``u`` (N, m) [rad/s].
