@@ -92,6 +92,36 @@ def floor_step(env) -> float:
     return _median_rate(one, 50)
 
 
+def pybullet_time(env, steps: int) -> float:
+    """Seconds per env step spent inside PyBullet itself (stepping, motors, joint reads and
+    resets, closest points) while stepping ``env`` under random actions: the part of the step no
+    change of ours can remove."""
+    w = env.world
+    names = ("_step_simulation", "_motors", "_get_joints", "_reset_joints", "_closest")
+    spent, originals = [0.0], {name: getattr(w, name) for name in names}
+    for name, f in originals.items():
+
+        def timed(*args, _f=f, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return _f(*args, **kwargs)
+            finally:
+                spent[0] += time.perf_counter() - t0
+
+        setattr(w, name, timed)
+    try:
+        rng = np.random.default_rng(0)
+        pool = _actions(env, rng)
+        env.reset(seed=0)
+        spent[0] = 0.0
+        for k in range(steps):
+            env.step(pool[k % len(pool)])
+    finally:
+        for name, f in originals.items():
+            setattr(w, name, f)
+    return spent[0] / steps
+
+
 def env_rate(env, steps: int, policy=None) -> tuple[float, float]:
     """(seconds per env step, seconds per policy call) under random actions or ``policy``."""
     rng = np.random.default_rng(0)
@@ -330,7 +360,8 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         env = parallel_env("ring4", physics=physics, max_cycles=10**9)
         t, _ = env_rate(env, steps * 5)
         env.reset(seed=0)
-        report[f"ring4_{physics}"] = {"steps_per_s": 1 / t, "arm_steps_per_s": 4 / t, "floor_s": floor_step(env), "step_s": t}
+        report[f"ring4_{physics}"] = {"steps_per_s": 1 / t, "arm_steps_per_s": 4 / t, "floor_s": floor_step(env), "step_s": t,
+                                      "pybullet_s": pybullet_time(env, steps * 2)}
         env.close()
     for n in sizes:
         row = {"arms": n}
@@ -339,6 +370,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
             t, _ = env_rate(env, steps)
             env.reset(seed=0)
             row[f"{physics}_step_s"], row[f"{physics}_floor_s"] = t, floor_step(env)
+            row[f"{physics}_pybullet_s"] = pybullet_time(env, steps)
             ts, tp = env_rate(env, steps, policies.make("qp", env))
             row[f"{physics}_qp_step_s"], row[f"{physics}_qp_control_s"] = ts, tp
             env.close()
@@ -433,10 +465,16 @@ def _markdown(r: dict) -> str:
               "| scenario | lazy (default) | every arm synced every step | ratio |", "|---|---:|---:|---:|"]
         L += [f"| {name} | {us(x['lazy_s'])} | {us(x['always_s'])} | {x['ratio']:.2f} |" for name, x in lz.items()]
     L += ["", "## ring4, random actions (one process)", "",
-         "| physics | env steps/s | arm-steps/s | step [µs] | PyBullet floor [µs] | step / floor |", "|---|---:|---:|---:|---:|---:|"]
+         "| physics | env steps/s | arm-steps/s | step [µs] | PyBullet floor [µs] | step / floor | inside PyBullet [µs] | arm-steps/s / panda-gym if the step were PyBullet alone |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for physics in ("kinematic", "dynamic"):
         x = r[f"ring4_{physics}"]
-        L.append(f"| {physics} | {x['steps_per_s']:,.0f} | {x['arm_steps_per_s']:,.0f} | {us(x['step_s'])} | {us(x['floor_s'])} | {x['step_s'] / x['floor_s']:.2f} |")
+        alone = f"{4 / x['pybullet_s'] / pg:,.1f}" if pg and x["pybullet_s"] > 0 else "–"
+        L.append(f"| {physics} | {x['steps_per_s']:,.0f} | {x['arm_steps_per_s']:,.0f} | {us(x['step_s'])} | {us(x['floor_s'])} | "
+                 f"{x['step_s'] / x['floor_s']:.2f} | {us(x['pybullet_s'])} | {alone} |")
+    L += ["", "The floor is the PyBullet calls a step would make without our kinematics (reset, read, Jacobian, "
+          "closest points for every arm); \"inside PyBullet\" is the time the env's step spends in PyBullet calls under "
+          "random actions (kinematic ring4: none, no pair is within the influence distance)."]
     q = r["qp_split"]
     L += ["", "## QP policy per agent-step (ring4)", "",
           "| local view | terms | solve (ours) | controller rest | command total | bare native daqp | command / bare |", "|---:|---:|---:|---:|---:|---:|---:|",
@@ -455,7 +493,7 @@ def _markdown(r: dict) -> str:
     by = {row["arms"]: row for row in r["scaling"]}
     if 4 in by and max(by) >= 64:
         big = max(by)
-        for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s"):
+        for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s", "dynamic_pybullet_s", "dynamic_floor_s"):
             L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (by[4][key] / 4):.2f}")
         L.append(f"\n{big}-arm QP control step: {by[big]['kinematic_qp_control_s'] * 1e3:.2f} ms")
     m, t = r["memory"], r["two_envs"]

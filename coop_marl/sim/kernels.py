@@ -158,10 +158,13 @@ if AVAILABLE:  # compiled before the kernel that calls it
     _box_gap2 = numba.njit(cache=True, nogil=True, inline="always")(_box_gap2)
 
 
-def _prune_kernel(base_pos, origins, tools, pad, obs_lo, obs_hi, margin, arm_pairs, obs_pairs):
+def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
     """Boxes around every arm (base, joint origins, tool; padded) against each other and the
-    obstacles' boxes; writes the pairs closer than ``margin`` and returns their counts."""
+    obstacles' boxes (centre ± half extent); writes the pairs closer than ``margin`` and returns
+    their counts."""
     n, m, _ = origins.shape
+    obs_lo = obs_pos - obs_extent
+    obs_hi = obs_pos + obs_extent
     lo = np.empty((n, 3))
     hi = np.empty((n, 3))
     for i in range(n):
@@ -198,7 +201,29 @@ else:  # pragma: no cover
     prune_kernel = None
 
 
-def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask):
+def _estimate_columns(out, offs, est, received, own, slots, mask):
+    """The observer's columns (``offs[9:13]``): own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
+    o_err, o_vel, o_nbr, o_nvel = offs[9], offs[10], offs[11], offs[12]
+    n, width = slots.shape
+    for i in range(n):
+        for a in range(3):
+            out[i, o_err + a] = est[i, 0, a] - own[i, a]
+            out[i, o_vel + a] = est[i, 1, a]
+        for k in range(width):
+            if mask[i, k]:
+                j = slots[i, k]
+                for a in range(3):
+                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
+                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
+
+
+if AVAILABLE:  # compiled before the kernel that calls it
+    estimate_columns = numba.njit(cache=True, nogil=True)(_estimate_columns)
+else:  # pragma: no cover
+    estimate_columns = None
+
+
+def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask, est, received_est):
     """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
     (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets."""
     n, m = q.shape
@@ -224,6 +249,7 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rh
                 j = nbr[i, s]
                 for a in range(3):
                     out[i, o_nd + 3 * s + a] = heard[j, a] - own[i, a]
+    estimate_columns(out, offs, est, received_est, own, nbr, nbr_mask)
 
 
 if AVAILABLE:

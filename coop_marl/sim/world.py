@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import os
 import sys
 from collections.abc import Iterator, Sequence
@@ -99,10 +100,12 @@ class Proximity:
         return len(self.arm)
 
     def min_distance(self, num_arms: int) -> np.ndarray:
-        """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance."""
+        """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance
+        (then a shared read-only array)."""
+        if not len(self.arm):
+            return _far(num_arms)
         out = np.full(num_arms, np.inf)
-        if len(self.arm):
-            kernels.min_at(out, self.arm, self.distance)
+        kernels.min_at(out, self.arm, self.distance)
         return out
 
 
@@ -414,13 +417,13 @@ class World:
     def _near_pairs(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> tuple[list, list]:
         """(arm i, arm j) and (arm i, obstacle k) pairs whose padded boxes are within ``influence``."""
         pad = self.robot.link_radius
-        olo = self.obstacle_position - self._obstacle_extent
-        ohi = self.obstacle_position + self._obstacle_extent
         if kernels.AVAILABLE:
             arm_pairs, obs_pairs = self._arm_pair_buf, self._obstacle_pair_buf
             na, no = kernels.prune_kernel(self._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
-                                           pad, olo, ohi, influence, arm_pairs, obs_pairs)
+                                           pad, self.obstacle_position, self._obstacle_extent, influence, arm_pairs, obs_pairs)
             return (arm_pairs[:na].tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
+        olo = self.obstacle_position - self._obstacle_extent
+        ohi = self.obstacle_position + self._obstacle_extent
         pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
         lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
         obstacle_pairs = []
@@ -497,6 +500,13 @@ def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float, all_pairs:
     gap = np.maximum(0.0, np.maximum(lo[j] - hi[i], lo[i] - hi[j]))
     keep = np.einsum("ij,ij->i", gap, gap) < margin * margin
     return cand[keep].tolist()
+
+
+@functools.lru_cache(maxsize=64)
+def _far(num_arms: int) -> np.ndarray:
+    out = np.full(num_arms, np.inf)
+    out.flags.writeable = False
+    return out
 
 
 _EMPTY = Proximity(

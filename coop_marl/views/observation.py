@@ -90,9 +90,8 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
         kernels.obs_kernel(
             out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta,
             snap.received, tables.A_off, tables.inv_weight[:, 0], tables.rho_col[:, 0], snap.reference,
-            snap.reference_velocity, tables.slots, tables.slot_mask,
+            snap.reference_velocity, tables.slots, tables.slot_mask, snap.estimate, snap.received_estimate,
         )
-        _fill_loop(out, offsets[9:], snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)
         fill_estimates_numpy(out, lay, snap, tables)
@@ -121,9 +120,9 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
 
 def fill_estimates(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
     """The observer's columns: own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
-    if _fill_loop is not None:
-        offsets = kernel_offsets(lay)[9:]
-        _fill_loop(out, offsets, snap.estimate, snap.received_estimate, snap.measured_delta, tables.slots, tables.slot_mask)
+    if kernels.AVAILABLE:
+        kernels.estimate_columns(out, kernel_offsets(lay), snap.estimate, snap.received_estimate, snap.measured_delta,
+                                 tables.slots, tables.slot_mask)
         return
     fill_estimates_numpy(out, lay, snap, tables)
 
@@ -136,24 +135,6 @@ def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot,
     rel = (snap.received_estimate[tables.slots][:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
     out[:, lay["neighbor_estimate"]] = rel[:, :, 0].reshape(n, -1)
     out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)
-
-
-def _fill(out, offs, est, received, own, slots, mask):
-    o_err, o_vel, o_nbr, o_nvel = offs[0], offs[1], offs[2], offs[3]
-    n, width = slots.shape
-    for i in range(n):
-        for a in range(3):
-            out[i, o_err + a] = est[i, 0, a] - own[i, a]
-            out[i, o_vel + a] = est[i, 1, a]
-        for k in range(width):
-            if mask[i, k]:
-                j = slots[i, k]
-                for a in range(3):
-                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
-                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
-
-
-_fill_loop = kernels.numba.njit(cache=True, nogil=True)(_fill) if kernels.AVAILABLE else None
 
 
 def nearest_obstacle(snap: Snapshot, d_influence: float) -> tuple[np.ndarray, np.ndarray]:
