@@ -217,7 +217,15 @@ def test_bad_action_dicts(actions, message):
         env.step(actions)
 
 
-@pytest.mark.parametrize("bad, message", [(np.zeros(6), r"shape \(6,\)"), (np.full(7, np.nan), "not finite"), ("x", "not a real number array")])
+class _Unconvertible:
+    """An action numpy cannot turn into an array (its __array__ raises TypeError)."""
+
+    def __array__(self, *args, **kwargs):
+        raise TypeError("not an array")
+
+
+@pytest.mark.parametrize("bad, message", [(np.zeros(6), r"shape \(6,\)"), (np.full(7, np.nan), "not finite"), ("x", "not a real number array"),
+                                          (_Unconvertible(), "not a real number array")])
 def test_bad_actions_name_the_agent_and_leave_the_world_unchanged(bad, message):
     env = coop_marl.parallel_env()
     env.reset(seed=0)
