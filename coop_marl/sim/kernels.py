@@ -225,7 +225,8 @@ else:  # pragma: no cover
 
 def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask, est, received_est):
     """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
-    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets."""
+    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``inv_w`` and
+    ``rho`` are the (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
     n, m = q.shape
     o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
     d = nbr.shape[1]
@@ -237,13 +238,13 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rh
             out[i, o_hi + k] = upper[k] - q[i, k]
         out[i, o_mu] = mu[i]
         for a in range(3):
-            total = own[i, a] + rho[i] * ref[a]
+            total = own[i, a] + rho[i, 0] * ref[a]
             for j in range(n):
                 if A_off[i, j] != 0.0:
                     total += A_off[i, j] * heard[j, a]
-            out[i, o_ce + a] = total * inv_w[i] - own[i, a]
-            out[i, o_re + a] = rho[i] * (ref[a] - own[i, a])
-            out[i, o_rv + a] = rho[i] * ref_vel[a]
+            out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
+            out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
+            out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
         for s in range(d):
             if nbr_mask[i, s]:
                 j = nbr[i, s]

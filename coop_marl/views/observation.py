@@ -89,7 +89,7 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
         meas = snap.measured
         kernels.obs_kernel(
             out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta,
-            snap.received, tables.A_off, tables.inv_weight[:, 0], tables.rho_col[:, 0], snap.reference,
+            snap.received, tables.A_off, tables.inv_weight, tables.rho_col, snap.reference,
             snap.reference_velocity, tables.slots, tables.slot_mask, snap.estimate, snap.received_estimate,
         )
     else:
