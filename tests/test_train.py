@@ -169,3 +169,33 @@ def test_one_leaderboard_row_over_several_training_seeds(tmp_path, capsys):
     assert main(["leaderboard", "--scenarios", "ring4", "--policies", f"residual_ppo={runs[0]},{runs[2]}",
                  "--out", str(tmp_path / "mixed")]) == 2
     assert "must share their training scenarios" in capsys.readouterr().err
+
+
+def test_rollouts_are_collected_on_one_torch_thread_and_learned_from_on_the_given_number():
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from coop_marl.learning.training import rollout_clock
+
+    seen = {"collecting": set(), "learning": set()}
+
+    class Probe(BaseCallback):
+        def _on_step(self) -> bool:
+            seen["collecting"].add(torch.get_num_threads())
+            return True
+
+        def _on_rollout_end(self) -> None:  # after the clock's: what PPO's epochs will run on
+            seen["learning"].add(torch.get_num_threads())
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(3)
+        vec = coop_marl.vector_env("ring4", 1, "residual", seed=0)
+        model = PPO("MlpPolicy", vec, n_steps=8, batch_size=32, n_epochs=1, device="cpu", seed=0)
+        clock = rollout_clock(learn_threads=2)
+        model.learn(total_timesteps=64, callback=[clock, Probe()])
+        vec.close()
+    finally:
+        torch.set_num_threads(before)
+    assert seen == {"collecting": {1}, "learning": {2}} and clock.collecting > 0
