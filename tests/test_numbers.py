@@ -255,3 +255,21 @@ def test_the_projection_feasibility_check_is_the_box_and_the_rows():
         assert feasible(u, lo, hi, G, h, 1e-9) == want
         agree[want] += 1
     assert min(agree.values()) > 40  # both answers exercised
+
+
+def test_sensor_noise_has_the_documented_spread_on_angles_and_velocities():
+    sigma = 0.002
+    env = coop_marl.parallel_env("ring4", physics="dynamic", dynamics={"sensor_noise": sigma}, max_cycles=60)
+    lay = env.obs_layout
+    obs, _ = env.reset(seed=3)
+    dq_err, q_err = [], []
+    while env.agents:
+        obs, *_ = env.step({a: np.zeros(env.robot.dof) for a in env.agents})
+        rows = np.array([obs[a] for a in env.possible_agents], dtype=float)
+        q_err.append(rows[:, lay["q"]] - env.world.q)
+        dq_err.append(rows[:, lay["dq"]] - env.world.dq)
+    q_err, dq_err = np.concatenate(q_err).ravel(), np.concatenate(dq_err).ravel()  # 60 steps × 4 arms × 7 joints
+    dt = env.scenario.dt
+    assert abs(q_err.mean()) < 0.1 * sigma and q_err.std() == pytest.approx(sigma, rel=0.1)
+    assert abs(dq_err.mean()) < 0.1 * sigma / dt and dq_err.std() == pytest.approx(sigma / dt, rel=0.1)
+    env.close()
