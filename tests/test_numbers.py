@@ -234,6 +234,8 @@ def test_intervals_respect_the_quantity_bounds():
     assert leaderboard._interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
     mean, lo, hi = leaderboard._interval([6.0, 0.0, 0.0])  # the first value the largest: still an interval
     assert mean == 2.0 and 0.0 <= lo < mean < hi <= 6.0
+    mean, lo, hi = leaderboard._interval([1.0, 3.0])  # two values: an interval too
+    assert mean == 2.0 and 1.0 <= lo < mean < hi <= 3.0
     assert leaderboard._fmt("violations", *leaderboard._interval([0.0, 0.0, 6.0])).startswith("2 [0, ")
 
 
@@ -273,3 +275,20 @@ def test_sensor_noise_has_the_documented_spread_on_angles_and_velocities():
     assert abs(q_err.mean()) < 0.1 * sigma and q_err.std() == pytest.approx(sigma, rel=0.1)
     assert abs(dq_err.mean()) < 0.1 * sigma / dt and dq_err.std() == pytest.approx(sigma / dt, rel=0.1)
     env.close()
+
+
+def test_controller_time_is_the_policy_calls_time_per_agent_step(monkeypatch):
+    from coop_marl.benchmark import rollout
+
+    class Clock:  # each reading 123 µs after the last: every policy call takes 123 µs
+        now = 0.0
+
+        @classmethod
+        def perf_counter(cls):
+            cls.now += 123e-6
+            return cls.now
+
+    monkeypatch.setattr(rollout, "time", Clock)
+    result = run_episode(Job("zero", "ring4", 0, max_cycles=10))
+    assert result.failed is None
+    assert result.metrics["controller_us"] == pytest.approx(123.0 * 10 / 40, rel=1e-9)  # 10 calls over 40 agent-steps
