@@ -82,6 +82,27 @@ def test_zero_residual_reproduces_the_qp_exactly(base):
     np.testing.assert_array_equal(np.array(got), ref)
 
 
+def test_the_residual_map_is_the_base_command_plus_the_scaled_clipped_action_through_the_projection():
+    env = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES, max_cycles=30), scale=0.3)
+    raw, adapter = env.unwrapped, env.adapter
+    vmax, tail, project = raw.robot.velocity_array, env.obs_layout["base_command"], Projection(raw.scenario.gains)
+    obs, _ = env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    moved = 0
+    while env.agents:
+        base = {a: adapter.base_command[a].copy() for a in env.agents}
+        for a in env.agents:  # the observation ends with u_base / θ̇_max
+            np.testing.assert_array_equal(obs[a][tail], (base[a] / vmax).astype(np.float32))
+        act = {a: rng.uniform(-1.5, 1.5, 7) for a in env.agents}  # beyond ±1 on purpose: clipped
+        want = {a: project(raw.local_view(a), base[a] + 0.3 * np.clip(act[a], -1.0, 1.0) * vmax) for a in env.agents}
+        obs, _, _, _, infos = env.step(act)
+        for a, res in want.items():  # kinematic: the world moved each arm by exactly its command
+            np.testing.assert_allclose(raw.world.dq[raw.agent_index[a]], res.u, rtol=0, atol=1e-12)
+            assert infos[a]["projection_correction"] == pytest.approx(res.correction, abs=1e-12)
+            moved += res.moved
+    assert moved > 0  # some commands were projected
+
+
 @pytest.mark.parametrize("kind", ["random", "max", "min", "alternating"])
 @pytest.mark.parametrize("wrap", ["safety", "residual"])
 def test_projection_keeps_any_action_safe(kind, wrap):
