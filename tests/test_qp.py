@@ -230,6 +230,19 @@ def test_terms_are_what_the_spec_says():
     assert with_rows >= 1
 
 
+def test_points_out_of_reach_or_on_the_base_give_no_row_and_stop_no_later_point():
+    view = next(v for v in _random_views() if any(np.any(p.normal @ p.jacobian) for p in v.obstacle_points))
+    g = view.gains
+    real = next(p for p in view.obstacle_points if np.any(p.normal @ p.jacobian))
+    far = dataclasses.replace(real, distance=g.d_influence + 0.05)  # beyond the influence distance
+    base = dataclasses.replace(real, jacobian=np.zeros_like(real.jacobian))  # on a link no joint moves
+    for points in ((far, real), (base, real), (far, base, real, far)):
+        ineq = obstacle_inequality(dataclasses.replace(view, obstacle_points=points), g.kappa2, g.d_safe, g.d_influence)
+        assert len(ineq) == 1, points  # the real point's row, whatever came before it
+        np.testing.assert_allclose(ineq.G[0], -(real.normal @ real.jacobian))
+        assert ineq.h[0] == pytest.approx(g.kappa2 * (real.distance - g.d_safe) - real.normal @ real.velocity)
+
+
 def test_log_manipulability_variant_is_the_gradient_of_log_det():
     from coop_marl.terms import manipulability_objective
 
