@@ -57,6 +57,19 @@ def test_projection_is_the_closest_feasible_command():
     assert checked > 0  # the obstacle did come near
 
 
+def test_a_command_on_the_edge_of_the_tolerance_band_is_feasible_and_one_beyond_it_is_not():
+    from coop_marl.control.projection import feasible
+
+    lower, upper, tol = np.array([-1.0, -2.0]), np.array([1.0, 2.0]), 1e-9
+    G, h = np.array([[1.0, 1.0]]), np.array([2.5])
+    for u in (lower - tol, upper + tol - np.array([0.0, 0.5]), np.array([0.5, 2.0 + tol])):
+        assert feasible(u, lower, upper, np.zeros((0, 2)), np.zeros(0), tol), u  # the band is closed
+    assert feasible(np.array([0.5, 2.0]), lower, upper, G, h + tol, tol)  # a row met with equality
+    for u in (np.array([-1.0 - 3 * tol, 0.0]), np.array([0.0, 2.0 + 3 * tol])):
+        assert not feasible(u, lower, upper, np.zeros((0, 2)), np.zeros(0), tol), u
+    assert not feasible(np.array([0.9, 1.9]), lower, upper, G, h, tol)  # 2.8 > 2.5
+
+
 def _joint_trajectory(env, policy, seed):
     """Joint angles of every arm after each step of one episode under ``policy``."""
     obs, _ = env.reset(seed=seed)
