@@ -474,7 +474,8 @@ def _markdown(r: dict) -> str:
                  f"{x['step_s'] / x['floor_s']:.2f} | {us(x['pybullet_s'])} | {alone} |")
     L += ["", "The floor is the PyBullet calls a step would make without our kinematics (reset, read, Jacobian, "
           "closest points for every arm); \"inside PyBullet\" is the time the env's step spends in PyBullet calls under "
-          "random actions (kinematic ring4: none, no pair is within the influence distance)."]
+          "random actions (kinematic: only the closest-point queries of pairs within the influence distance and the "
+          "poses they need)."]
     q = r["qp_split"]
     L += ["", "## QP policy per agent-step (ring4)", "",
           "| local view | terms | solve (ours) | controller rest | command total | bare native daqp | command / bare |", "|---:|---:|---:|---:|---:|---:|---:|",
