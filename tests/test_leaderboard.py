@@ -128,12 +128,11 @@ def test_the_time_inside_pybullet_is_part_of_the_step_and_leaves_the_world_as_it
 
     env = coop_marl.parallel_env("ring4", physics="dynamic", max_cycles=10**6)
     before = {name: getattr(env.world, name) for name in ("_step_simulation", "_motors", "_get_joints")}
-    inside = bench.pybullet_time(env, 20)
-    step, _ = bench.env_rate(env, 20)
-    assert 0.0 < inside < step  # stepping the physics is most, never all, of a dynamic step
+    inside, step = bench.pybullet_time(env, 20)
+    assert 0.0 < inside < step  # stepping the physics is part, never all, of a dynamic step
     assert all(getattr(env.world, name) == f for name, f in before.items())
     kinematic = coop_marl.parallel_env("line8", max_cycles=10**6)  # arms far apart, no obstacle: PyBullet is never asked
-    assert bench.pybullet_time(kinematic, 20) == 0.0
+    assert bench.pybullet_time(kinematic, 20)[0] == 0.0
     env.close()
     kinematic.close()
 

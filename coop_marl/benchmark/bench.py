@@ -92,10 +92,10 @@ def floor_step(env) -> float:
     return _median_rate(one, 50)
 
 
-def pybullet_time(env, steps: int) -> float:
-    """Seconds per env step spent inside PyBullet itself (stepping, motors, joint reads and
-    resets, closest points) while stepping ``env`` under random actions: the part of the step no
-    change of ours can remove."""
+def pybullet_time(env, steps: int) -> tuple[float, float]:
+    """(seconds per env step spent inside PyBullet itself — stepping, motors, joint reads and
+    resets, closest points —, seconds per whole step) while stepping ``env`` under random
+    actions, both from the same steps: the first is the part no change of ours can remove."""
     w = env.world
     names = ("_step_simulation", "_motors", "_get_joints", "_reset_joints", "_closest")
     spent, originals = [0.0], {name: getattr(w, name) for name in names}
@@ -114,12 +114,14 @@ def pybullet_time(env, steps: int) -> float:
         pool = _actions(env, rng)
         env.reset(seed=0)
         spent[0] = 0.0
+        t0 = time.perf_counter()
         for k in range(steps):
             env.step(pool[k % len(pool)])
+        whole = time.perf_counter() - t0
     finally:
         for name, f in originals.items():
             setattr(w, name, f)
-    return spent[0] / steps
+    return spent[0] / steps, whole / steps
 
 
 def env_rate(env, steps: int, policy=None) -> tuple[float, float]:
@@ -361,7 +363,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         t, _ = env_rate(env, steps * 5)
         env.reset(seed=0)
         report[f"ring4_{physics}"] = {"steps_per_s": 1 / t, "arm_steps_per_s": 4 / t, "floor_s": floor_step(env), "step_s": t,
-                                      "pybullet_s": pybullet_time(env, steps * 2)}
+                                      "pybullet_s": pybullet_time(env, steps * 2)[0]}
         env.close()
     for n in sizes:
         row = {"arms": n}
@@ -370,7 +372,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
             t, _ = env_rate(env, steps)
             env.reset(seed=0)
             row[f"{physics}_step_s"], row[f"{physics}_floor_s"] = t, floor_step(env)
-            row[f"{physics}_pybullet_s"] = pybullet_time(env, steps)
+            row[f"{physics}_pybullet_s"] = pybullet_time(env, steps)[0]
             ts, tp = env_rate(env, steps, policies.make("qp", env))
             row[f"{physics}_qp_step_s"], row[f"{physics}_qp_control_s"] = ts, tp
             env.close()
