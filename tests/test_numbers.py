@@ -184,10 +184,14 @@ def test_infos_and_rewards_equal_an_independent_recomputation():
     w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)
     env = coop_marl.parallel_env("ring4", max_cycles=200, reward=w, gains={"d_safe": 0.06, "d_influence": 0.3}, **CROSSING)
     s, robot = env.scenario, env.robot
-    obs, _ = env.reset(seed=7)
+    obs, infos = env.reset(seed=7)
     rng = np.random.default_rng(7)
     vmax = robot.velocity_array
     centre, radius, omega = env.reference.center, s.reference.radius, 2 * np.pi / s.reference.period
+    _, _, tool = K.forward(robot.chain, env.bases, env.world.q)
+    for i, a in enumerate(env.possible_agents):  # at reset the reference is r_d(0)
+        r0 = centre + radius * np.array([1.0, 0.0, 0.0])
+        assert infos[a]["tracking_error"] == pytest.approx(np.linalg.norm(tool[i] - env.offsets[i] - r0), abs=1e-9)
     seen = {"intrusion": 0, "velocity": 0, "collision": 0}
     for k in range(1, s.max_cycles + 1):
         actions = {a: 0.15 * rng.uniform(-1, 1, robot.dof) * vmax for a in env.agents}
@@ -292,3 +296,22 @@ def test_controller_time_is_the_policy_calls_time_per_agent_step(monkeypatch):
     result = run_episode(Job("zero", "ring4", 0, max_cycles=10))
     assert result.failed is None
     assert result.metrics["controller_us"] == pytest.approx(123.0 * 10 / 40, rel=1e-9)  # 10 calls over 40 agent-steps
+
+
+def test_dynamic_mode_reports_a_joint_limit_violation_exactly_when_an_angle_is_beyond_its_limit():
+    env = coop_marl.parallel_env("ring4", physics="dynamic", max_cycles=150)
+    lower, upper, tol = env.robot.lower_array, env.robot.upper_array, 1e-9
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    seen = {True: 0, False: 0}
+    while env.agents:
+        push = rng.choice([-1.0, 1.0], size=7)  # drive joints into their limits now and then
+        actions = {a: (push if rng.random() < 0.5 else rng.uniform(-1, 1, 7)) * env.robot.velocity_array for a in env.agents}
+        _, _, _, _, infos = env.step(actions)
+        for i, a in enumerate(env.possible_agents):
+            q = env.world.q[i]
+            beyond = bool(np.any(q < lower - tol) or np.any(q > upper + tol))
+            assert infos[a]["joint_limit_violation"] == beyond, (a, q - lower, upper - q)
+            seen[beyond] += 1
+    assert seen[False] > 0
+    env.close()
