@@ -123,6 +123,9 @@ def test_the_summary_bars_are_each_rows_mean_final_error_floored_for_the_log_axi
     results = [res("a", "ring4", 2.0), res("a", "ring4", 4.0), res("a", "star6", 0.0),
                res("b", "ring4", 30.0), res("b", "star6", 5.0), res("b", "star6", 99.0, failed="boom"),
                res("c", "star6", 7.0, failed="boom")]
+    x, width = leaderboard.bar_layout(2, 3)  # two scenarios, three policies
+    assert width == pytest.approx(0.8 / 3)
+    np.testing.assert_allclose(x, [[0.0, 1.0], [width, 1.0 + width], [2 * width, 1.0 + 2 * width]])  # side by side, in order
     heights = leaderboard.summary_heights(results, ["ring4", "star6"], ["a", "b", "c"])
     np.testing.assert_array_equal(heights[:2], [[3.0, 1e-6], [30.0, 5.0]])  # means; a zero floored; failed left out
     assert np.isnan(heights[2]).all()  # no episode: no bar
@@ -150,6 +153,13 @@ def test_each_episode_of_a_seed_has_its_own_seed_and_training_seeds_cycle():
     learned = [(j.seed, j.checkpoint, j.row) for j in jobs if j.policy == "residual_ppo"]
     assert [c for _, c, _ in learned] == ["r0", "r0", "r1", "r1", "r0", "r0"]  # evaluation seed k on run k mod 2
     assert {r for _, _, r in learned} == {"residual_ppo=r0,r1"} and all(j.max_cycles == 30 for j in jobs)
+
+
+def test_a_failed_row_shows_its_first_failure(tmp_path):
+    results = [_result("a", 0, -1.0), _result("b", 0, 0.0, failed="RuntimeError: first"), _result("b", 1, 0.0, failed="ValueError: second")]
+    leaderboard._write_markdown(results, ["ring4"], ["a", "b"], tmp_path)
+    row = next(line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| – | b |"))
+    assert "failed: RuntimeError: first" in row and "second" not in row
 
 
 def test_the_table_states_the_episode_cap_only_when_every_episode_had_the_same_one(tmp_path):

@@ -342,6 +342,13 @@ def mean_curves(results: list[EpisodeResult], scenario: str, row: str) -> tuple[
     return t, np.maximum(err, 1e-9), mu
 
 
+def bar_layout(num_scenarios: int, num_policies: int) -> tuple[np.ndarray, float]:
+    """The summary plot's bar centres (policies × scenarios) and width: each scenario's group of
+    bars side by side, one per policy in order, filling 0.8 of the unit its scenario owns."""
+    width = 0.8 / max(num_policies, 1)
+    return np.arange(num_scenarios)[None, :] + width * np.arange(num_policies)[:, None], width
+
+
 def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies: list[str]) -> np.ndarray:
     """The summary plot's bars, (policies × scenarios): each row's mean final error [mm] over its
     episodes that did not fail, floored at 1e-6 mm (a zero error still shows on the log axis);
@@ -384,9 +391,9 @@ def _write_plots(results: list[EpisodeResult], scenarios: list[str], policies: l
         fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
-    width = 0.8 / max(len(policies), 1)
-    for k, (p, heights) in enumerate(zip(policies, summary_heights(results, scenarios, policies))):
-        ax.bar(np.arange(len(scenarios)) + k * width, heights, width, label=p)
+    x, width = bar_layout(len(scenarios), len(policies))
+    for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):
+        ax.bar(left, heights, width, label=p)
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
