@@ -82,7 +82,7 @@ def check_values(values: dict[str, Any], where: str) -> dict[str, Any]:
             ok = isinstance(v, list) and len(v) > 0 and all(isinstance(h, int) and h > 0 for h in v)
         if not ok or (kind is int and key != "workers" and v < 1) or (key == "workers" and v < 0):
             raise CoopMarlError(f"{where}: {key} = {v!r}; expected {'a list of positive widths' if kind is list else kind.__name__}"
-                                f"{' >= 1' if kind is int and key != 'workers' else ''}")
+                                f"{(' >= 0 (0 steps the copies in the training process)' if key == 'workers' else ' >= 1') if kind is int else ''}")
     return values
 
 
