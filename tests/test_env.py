@@ -327,3 +327,16 @@ def test_all_arms_keeps_every_arm_with_the_same_info_keys_and_passes_the_api_tes
         assert (rew["arm_5"] == 0.0) == (step > 3) and (infos["arm_5"]["tracking_error"] > 0) == (step <= 3)
         assert all(term[a] is False for a in term) and all(t == (step == 8) for t in trunc.values())
     assert env.agents == []
+
+
+def test_observations_have_six_neighbour_slots_unless_the_graph_needs_more():
+    # 7 joints: q, dq, both limit margins (4 × 7), μ, consensus, reference error and velocity
+    # (1 + 3 × 3), estimate error and velocity (6), ρ (1), nearest obstacle (4), and per slot
+    # δ_j − δ_i, r̂_j − r̂_i, v̂_j − v̂_i and the mask (10)
+    for name, slots in (("ring4", 6), ("star6", 6), ("grid9", 6)):
+        env = coop_marl.parallel_env(name)
+        assert env.num_slots == slots and env.obs_dim == 28 + 10 + 6 + 1 + 4 + 10 * slots == 109, name
+    dense = coop_marl.parallel_env(num_arms=9, topology="complete")  # degree 8: wider, by as much as it needs
+    assert dense.num_slots == 8 and dense.obs_dim == 49 + 10 * 8
+    with pytest.raises(coop_marl.ScenarioError, match="neighbor_slots"):
+        coop_marl.parallel_env(num_arms=9, topology="complete", neighbor_slots=6)
