@@ -325,3 +325,13 @@ def test_dynamic_mode_reports_a_joint_limit_violation_exactly_when_an_angle_is_b
             seen[beyond] += 1
     assert seen[False] > 0
     env.close()
+
+
+def test_scenarios_resolve_by_name_or_tag_and_an_unknown_one_is_named():
+    from coop_marl.task.scenario import list_scenarios
+
+    assert leaderboard.resolve_scenarios(None, quick=True) == list_scenarios("quick")
+    assert leaderboard.resolve_scenarios(["ring4", "large"], quick=False) == ["ring4", *list_scenarios("large")]
+    assert len(list_scenarios("large")) > 0
+    with pytest.raises(SystemExit, match="'nonsense' is neither a scenario, a file nor a tag"):
+        leaderboard.resolve_scenarios(["nonsense"], quick=False)
