@@ -224,7 +224,7 @@ class CoopArmsEnv(ParallelEnv):
         else:
             joint_violation = ((snap.true.q < self._lower - _TOL) | (snap.true.q > self._upper + _TOL)).any(axis=1)
         collision = snap.min_distance <= 0.0
-        rewards = self._rewards(u, joint_violation, vel_violation, collision).tolist()
+        rewards = self._rewards(u, joint_violation, vel_violation).tolist()
         agents = self.agents + joined if joined else self.agents
         if s.terminate_on_collision:
             terminated = {a: bool(collision[self.agent_index[a]]) for a in agents}
@@ -367,7 +367,7 @@ class CoopArmsEnv(ParallelEnv):
                                    self._lower, self._upper, self.scenario.gains.d_influence)
         return dict(zip(self.possible_agents, out))
 
-    def _rewards(self, u, joint_violation, vel_violation, collision) -> np.ndarray:
+    def _rewards(self, u, joint_violation, vel_violation) -> np.ndarray:
         """Every arm's reward (:func:`coop_marl.sim.kernels.step_rewards`); ``mode="team"``: the live arms' mean."""
         snap = self._snapshot
         r = np.empty(len(u))
