@@ -68,6 +68,25 @@ def test_centralised_gymnasium_env_passes_check_env():
     env.close()
 
 
+def test_centralised_env_maps_the_flat_action_to_the_arms_and_averages_the_rewards():
+    central = coop_marl.CentralizedEnv("ring4", max_cycles=5)
+    twin = coop_marl.parallel_env("ring4", max_cycles=5)
+    flat, _ = central.reset(seed=3)
+    obs, _ = twin.reset(seed=3)
+    np.testing.assert_array_equal(flat, np.concatenate([obs[a] for a in twin.possible_agents]))
+    m, n = twin.robot.dof, twin.num_agents
+    action = np.random.default_rng(0).uniform(-0.3, 0.3, n * m)
+    flat, reward, done, trunc, info = central.step(action)
+    obs, rewards, *_ = twin.step({a: action[k * m:(k + 1) * m] for k, a in enumerate(twin.possible_agents)})
+    np.testing.assert_array_equal(flat, np.concatenate([obs[a] for a in twin.possible_agents]))
+    assert reward == pytest.approx(np.mean(list(rewards.values())), rel=1e-12)
+    assert not done and not trunc and set(info["agents"]) == set(twin.possible_agents)
+    for bad in (action[:-1], np.append(action, 0.0), action.reshape(n, m)):
+        with pytest.raises(ActionError, match=rf"action has shape \({bad.shape[0]},"):
+            central.step(bad)
+    central.close(), twin.close()
+
+
 def test_spaces_layout_and_infos():
     env = coop_marl.parallel_env()
     obs, infos = env.reset(seed=0)
