@@ -232,7 +232,8 @@ class CoopArmsEnv(ParallelEnv):
             terminated = dict.fromkeys(agents, False)
         for a in left:
             terminated[a] = True
-        truncated = dict.fromkeys(agents, self._steps >= self.max_cycles)
+        out_of_time = self._steps >= self.max_cycles
+        truncated = dict.fromkeys(agents, out_of_time)
         obs = self._observations()
         infos = self._infos(joint_violation, vel_violation, collision)
         if self._annotations:
@@ -242,7 +243,12 @@ class CoopArmsEnv(ParallelEnv):
         if len(agents) < len(self.possible_agents):  # report live agents only
             obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
         rewards = dict(zip(self.possible_agents, rewards)) if len(agents) == len(rewards) else {a: rewards[self.agent_index[a]] for a in agents}
-        done = [a for a in agents if terminated[a] or truncated[a]]
+        if out_of_time:
+            done = agents
+        elif left or s.terminate_on_collision:
+            done = [a for a in agents if terminated[a]]
+        else:
+            done = []
         if done or joined:
             self._set_agents([a for a in agents if a not in done])
         return obs, rewards, terminated, truncated, infos
@@ -257,7 +263,7 @@ class CoopArmsEnv(ParallelEnv):
     def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
-        n, m = self.scenario.num_arms, self.robot.dof
+        n, m = self.scenario.num_arms, len(self._vmax)
         if actions.keys() != self._agent_set:  # the common case: exactly the live agents
             unknown = [a for a in actions if a not in self.agent_index]
             if unknown:
@@ -352,12 +358,14 @@ class CoopArmsEnv(ParallelEnv):
     def _messages(self, sent: np.ndarray) -> np.ndarray:
         """What neighbours receive of each arm's message (δ_j, r̂_j, v̂_j, â_j), (N, 12):
         ``delay`` steps old, plus noise of σ (in each field's unit: [m], [m/s], [m/s²])."""
-        sch = self.schedule
-        self._sent.append(sent)
-        keep = self._keep
-        if len(self._sent) > keep:
-            del self._sent[: len(self._sent) - keep]
-        received = self._sent[max(0, len(self._sent) - 1 - sch.delay)]
+        sch, keep = self.schedule, self._keep
+        if keep == 1:  # no delay event in the scenario: neighbours hear this step's message
+            received = sent
+        else:
+            self._sent.append(sent)
+            if len(self._sent) > keep:
+                del self._sent[: len(self._sent) - keep]
+            received = self._sent[max(0, len(self._sent) - 1 - sch.delay)]
         if sch.sigma > 0:
             received = received + self.np_random.normal(0.0, sch.sigma, received.shape)
         return received
