@@ -315,6 +315,10 @@ def test_dynamic_mode_reports_a_joint_limit_violation_exactly_when_an_angle_is_b
     rng = np.random.default_rng(0)
     seen = {True: 0, False: 0}
     while env.agents:
+        if rng.random() < 0.1:  # PyBullet keeps its limits: put a joint past one now and then
+            q, k = env.world.q.copy(), rng.integers(7)
+            q[rng.integers(len(q)), k] = (lower[k] - 0.05) if rng.random() < 0.5 else (upper[k] + 0.05)
+            env.world.set_joint_state(q, env.world.dq)
         push = rng.choice([-1.0, 1.0], size=7)  # drive joints into their limits now and then
         actions = {a: (push if rng.random() < 0.5 else rng.uniform(-1, 1, 7)) * env.robot.velocity_array for a in env.agents}
         _, _, _, _, infos = env.step(actions)
@@ -323,7 +327,7 @@ def test_dynamic_mode_reports_a_joint_limit_violation_exactly_when_an_angle_is_b
             beyond = bool(np.any(q < lower - tol) or np.any(q > upper + tol))
             assert infos[a]["joint_limit_violation"] == beyond, (a, q - lower, upper - q)
             seen[beyond] += 1
-    assert seen[False] > 0
+    assert seen[False] > 0 and seen[True] > 0, seen
     env.close()
 
 
