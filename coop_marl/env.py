@@ -222,7 +222,8 @@ class CoopArmsEnv(ParallelEnv):
             joint_violation = stopped
             u = self.world.dq
         else:
-            joint_violation = ((snap.true.q < self._lower - _TOL) | (snap.true.q > self._upper + _TOL)).any(axis=1)
+            joint_violation = np.empty(len(u), dtype=bool)
+            kernels.outside_limits(snap.true.q, self._lower, self._upper, _TOL, joint_violation)
         collision = snap.min_distance <= 0.0
         rewards = self._rewards(u, joint_violation, vel_violation).tolist()
         agents = self.agents + joined if joined else self.agents

@@ -308,6 +308,18 @@ def integrate(q, u, dt, lower, upper, q_out, dq_out, stopped):
 
 
 @compiled
+def outside_limits(q, lower, upper, tol, out):
+    """``out[i]``: some joint angle of arm i is below lower − tol or above upper + tol."""
+    n, m = q.shape
+    for i in range(n):
+        hit = False
+        for k in range(m):
+            if q[i, k] < lower[k] - tol or q[i, k] > upper[k] + tol:
+                hit = True
+        out[i] = hit
+
+
+@compiled
 def tracking(ee, offsets, r_d, delta, error):
     """δ_i = p_i − o_i and the tracking error ‖δ_i − r_d‖ of every arm."""
     for i in range(ee.shape[0]):

@@ -330,9 +330,10 @@ class World:
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
         self._check_open()
-        rows = [self._get_joints(arm, self.joint_indices) for arm in self.arm_ids]
-        self.q = np.array([[s[0] for s in r] for r in rows])
-        self.dq = np.array([[s[1] for s in r] for r in rows])
+        get, joints, shape = self._get_joints, self.joint_indices, (len(self.arm_ids), len(self.joint_indices))
+        states = [s for arm in self.arm_ids for s in get(arm, joints)]
+        self.q = np.array([s[0] for s in states]).reshape(shape)
+        self.dq = np.array([s[1] for s in states]).reshape(shape)
         return self.q, self.dq
 
     def link_frames(self, arm: int, links: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
