@@ -26,16 +26,20 @@ def test_each_copy_is_the_wrapped_env_with_its_own_seed():
         first, _ = ref.reset(seed=10 + c)
         assert np.array_equal(obs[4 * c : 4 * c + 4], np.stack([first[a] for a in ref.possible_agents]))
     assert not np.array_equal(obs[0:4], obs[4:8])  # different seeds, different starts
-    got = []
+    got, rng = [], np.random.default_rng(0)
     for _ in range(6):
-        o, r, d, _ = vec.step(_zeros(vec))
-        got.append((o[4:8], r[4:8]))
+        act = rng.uniform(-1, 1, _zeros(vec).shape).astype(np.float32)
+        o, r, d, info = vec.step(act)
+        got.append((act[4:8], o[4:8], r[4:8], info[4:8]))
     ref = ResidualWrapper(coop_marl.parallel_env("ring4", max_cycles=50))
     ref.reset(seed=11)
-    for o, r in got:
-        ro, rr, *_ = ref.step({a: np.zeros(7) for a in ref.agents})
+    for act, o, r, info in got:
+        ro, rr, _, _, ri = ref.step({a: act[i] for i, a in enumerate(ref.possible_agents)})
         assert np.array_equal(o, np.stack([ro[a] for a in ref.possible_agents]))
         assert np.array_equal(r, np.array([rr[a] for a in ref.possible_agents], dtype=np.float32))
+        timeless = [{k: v for k, v in d.items() if k != "qp_solve_time"} for d in (*info, *(ri[a] for a in ref.possible_agents))]
+        assert timeless[:4] == timeless[4:]  # the wrapper's infos, each its arm's (but the clock)
+        assert info[0]["qp_status"] == 0 and "projection_correction" in info[0]
     vec.close()
 
 
