@@ -193,3 +193,20 @@ def test_the_render_error_axis_is_logarithmic_only_across_decades_and_labels_no_
     assert wide.get_yscale() == "log" and isinstance(wide.yaxis.get_minor_formatter(), NullFormatter)
     assert narrow.get_yscale() == "linear"
     plt.close(fig)
+
+
+def test_interleaved_rates_count_agent_steps_over_the_time_each_loop_took():
+    from coop_marl.benchmark import bench
+
+    now, order = [0.0], []
+
+    def loop(name, cost):
+        def step():
+            order.append(name)
+            now[0] += cost
+        return step
+
+    loops = {"a": (loop("a", 2e-4), 4, 5), "b": (loop("b", 1e-4), 1, 10)}
+    rates = bench.interleaved_rates(loops, blocks=3, clock=lambda: now[0])
+    assert order == (["a"] * 5 + ["b"] * 10) * 3  # alternating blocks
+    assert rates["a"] == pytest.approx(4 / 2e-4) and rates["b"] == pytest.approx(1 / 1e-4)

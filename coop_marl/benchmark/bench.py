@@ -8,7 +8,8 @@ a PyBullet-based env needs for the same work — per arm ``resetJointStatesMulti
 motors + ``stepSimulation`` × sub-steps), ``getJointStates``, ``getLinkStates`` (FK) and
 ``calculateJacobian``, plus the ``getClosestPoints`` calls of the pairs within the influence
 distance — and the bare native daqp solve of the same QPs. Wall-clock figures are medians of
-several batches; ratios are taken within the run.
+several batches, except the training table's loop rates: whole loops by wall clock, timed in
+alternating blocks (:func:`interleaved_rates`). Ratios are taken within the run.
 """
 
 from __future__ import annotations
@@ -209,11 +210,26 @@ def observer_cost(steps: int, rounds: int = 5) -> dict[str, float]:
     return out
 
 
+def interleaved_rates(loops: dict[str, tuple], blocks: int = 10, clock=time.perf_counter) -> dict[str, float]:
+    """Agent-steps/s of each loop by wall clock, the loops timed in alternating blocks (so a
+    drift of the machine's speed during the run falls on all of them alike). ``loops``: name →
+    (a callable making one step of the loop, the agent-steps one call makes, calls per block)."""
+    spent = dict.fromkeys(loops, 0.0)
+    for _ in range(blocks):
+        for name, (step, _, calls) in loops.items():
+            t0 = clock()
+            for _ in range(calls):
+                step()
+            spent[name] += clock() - t0
+    return {name: agents * calls * blocks / spent[name] for name, (_, agents, calls) in loops.items()}
+
+
 def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     """Agent-steps/s on ring4 in one sitting: the ParallelEnv under the ``qp`` policy (the
-    reference), the package's vector env in residual mode with zero residuals (env + QP +
-    projection + plumbing), the same through SuperSuit, and residual PPO training through the
-    vector env with ``coop-marl train``'s settings for ring4 (the hyper-parameter file:
+    reference: observation → policy → step), the package's vector env in residual mode with
+    zero residuals (env + QP + projection + plumbing), the same through SuperSuit — these three
+    by wall clock in alternating blocks (:func:`interleaved_rates`) — and residual PPO training
+    through the vector env with ``coop-marl train``'s settings for ring4 (the hyper-parameter file:
     copies, worker processes, rollout, batch, epochs, network; one torch thread collecting and the
     cores learning), collection and learning apart.
     None without the ``rl`` extra."""
@@ -228,21 +244,27 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     _, hp = hyperparameters("residual_ppo", "ring4")
     copies = hp["num_envs"]
 
-    out: dict[str, float] = {}
     env = parallel_env("ring4", max_cycles=10**9)
-    t_step, t_pol = env_rate(env, steps, policies.make("qp", env))
-    out["parallel_qp"] = len(env.possible_agents) / (t_step + t_pol)
-    env.close()
-    for name, vec in (("vector_env", vector_env("ring4", copies, "residual", seed=0)),
-                      ("supersuit", make_vec_env("ring4", "residual", copies))):
+    policy = policies.make("qp", env)
+    state = {"obs": env.reset(seed=0)[0]}
+    policy.reset(0)
+
+    def reference_step():
+        state["obs"] = env.step(policy(state["obs"]))[0]
+
+    blocks, n = 10, len(env.possible_agents)
+    loops = {"parallel_qp": (reference_step, n, max(1, steps // blocks))}
+    vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "supersuit": make_vec_env("ring4", "residual", copies)}
+    for name, vec in vecs.items():
         vec.reset()
         zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
+        loops[name] = (lambda vec=vec, zeros=zeros: vec.step(zeros), vec.num_envs, max(1, steps * n // (blocks * vec.num_envs)))
+    for step, _, _ in loops.values():  # warm up
         for _ in range(5):
-            vec.step(zeros)
-        t0 = time.perf_counter()
-        for _ in range(steps // 2):
-            vec.step(zeros)
-        out[name] = vec.num_envs * (steps // 2) / (time.perf_counter() - t0)
+            step()
+    out: dict[str, float] = interleaved_rates(loops, blocks)
+    env.close()
+    for vec in vecs.values():
         vec.close()
 
     import torch
@@ -448,6 +470,8 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
             f"| residual PPO training (collection + learning; {tr['workers']} worker processes) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
+            "", "The first three rows are wall-clock rates of whole loops (observation → policy → step for the "
+            "reference), timed in alternating blocks in one sitting; training is timed right after them.",
             "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout, "
             f"{tr['learn_threads']} torch threads; collection on one)."]
 
