@@ -268,6 +268,11 @@ def test_a_hostile_sb3_zip_is_refused_without_running_its_code(trained, tmp_path
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode != 0 and "is a pickle" in proc.stderr and "--trust-checkpoint" in proc.stderr
     assert not marker.exists() and not (out / "results.json").exists()  # refused before any episode
+    from coop_marl.benchmark.leaderboard import check_policies
+
+    with pytest.raises(policies.PolicyError, match="is a pickle"):  # the library call refuses too unless told
+        check_policies([("residual_ppo", str(hostile))], ["ring4"])
+    assert not marker.exists()
     # The same file with the explicit trust flag is unpickled: that is what the flag means.
     try:
         policies.make("residual_ppo", env, path=str(hostile), trust=True)

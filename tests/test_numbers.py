@@ -160,6 +160,8 @@ def test_a_failed_row_shows_its_first_failure(tmp_path):
     leaderboard._write_markdown(results, ["ring4"], ["a", "b"], tmp_path)
     row = next(line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| – | b |"))
     assert "failed: RuntimeError: first" in row and "second" not in row
+    header = next(line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| rank |"))
+    assert row.count("|") == header.count("|")  # as many cells as the header: the table stays a table
 
 
 def test_the_table_states_the_episode_cap_only_when_every_episode_had_the_same_one(tmp_path):
@@ -339,3 +341,28 @@ def test_scenarios_resolve_by_name_or_tag_and_an_unknown_one_is_named():
     assert len(list_scenarios("large")) > 0
     with pytest.raises(SystemExit, match="'nonsense' is neither a scenario, a file nor a tag"):
         leaderboard.resolve_scenarios(["nonsense"], quick=False)
+
+
+def test_a_violation_is_a_limit_broken_or_a_distance_below_d_safe():
+    from coop_marl.benchmark.rollout import is_violation
+
+    ok = {"joint_limit_violation": False, "velocity_limit_violation": False, "min_obstacle_distance": 0.2}
+    assert not is_violation(ok, 0.1) and not is_violation({**ok, "min_obstacle_distance": 0.1}, 0.1)  # d_safe itself is safe
+    assert is_violation({**ok, "min_obstacle_distance": 0.05}, 0.1) and is_violation({**ok, "min_obstacle_distance": 0.0}, 0.1)
+    assert is_violation({**ok, "joint_limit_violation": True}, 0.1) and is_violation({**ok, "velocity_limit_violation": True}, 0.1)
+
+
+def test_plots_are_written_again_into_an_existing_folder(tmp_path):
+    results = [_result("a", 0, -1.0), _result("b", 0, -2.0)]
+    for _ in range(2):  # a second run into the same --out replaces the plots
+        leaderboard._write_plots(results, ["ring4"], ["a", "b"], tmp_path)
+    assert (tmp_path / "plots" / "ring4.png").stat().st_size > 1000
+
+
+def test_checking_policies_refuses_a_pickle_checkpoint_unless_told_to_trust_it(tmp_path):
+    from coop_marl.errors import PolicyError
+
+    fake = tmp_path / "model.zip"  # any SB3 zip is a pickle; this one is not even a zip
+    fake.write_bytes(b"not a zip")
+    with pytest.raises(PolicyError, match=r"is a pickle.*--trust-checkpoint"):
+        leaderboard.check_policies([("residual_ppo", str(fake))], ["ring4"])
