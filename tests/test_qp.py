@@ -212,6 +212,14 @@ def test_terms_are_what_the_spec_says():
     eq = consensus_equality(view, g.c0)
     known = [view.delta, *view.neighbor_deltas.values()] + ([view.reference] if view.rho else [])
     np.testing.assert_allclose(eq.d, g.c0 * (np.mean(known, axis=0) - view.delta))
+    # a reference given in place of r_d (the observer's r̂_i) counts with weight 1, informed or not
+    from coop_marl.control.terms.consensus import consensus_target
+
+    for v in _random_views(4):
+        stand_in = v.delta + np.array([0.3, -0.2, 0.1])
+        mean = np.mean([v.delta, *v.neighbor_deltas.values(), stand_in], axis=0)
+        np.testing.assert_allclose(consensus_target(v, 2.0, stand_in), 2.0 * (mean - v.delta), rtol=1e-12, atol=1e-15)
+    assert {v.rho for v in _random_views(4)} == {0, 1}
     box = joint_box(view, g.kappa1, g.epsilon)
     lo, hi = view.joint_limits
     np.testing.assert_allclose(box.lower, np.maximum(g.kappa1 * (lo + g.epsilon - view.q), -view.velocity_limits))
