@@ -7,6 +7,16 @@ import sys
 from pathlib import Path
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return value
+
+
 def _demo(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -93,7 +103,7 @@ def _train(args: argparse.Namespace) -> int:
     runs = []
     for k, spec in enumerate(specs, 1):
         print(f"[{k}/{len(specs)}] {spec.name}: {spec.params['total_steps']} agent-steps", file=sys.stderr, flush=True)
-        runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress))
+        runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress, learn_threads=args.learn_threads))
     curves = plot_curves(runs, args.out / "curves.png")
     import json
 
@@ -142,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--hyperparams", type=Path, default=None,
                     help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
     tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
+    tr.add_argument("--learn-threads", type=_positive_int, default=None, metavar="N",
+                    help="torch threads while learning (default: the cores this process may use, at most 4; "
+                    "give 1 to trainings run side by side)")
     tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     tr.set_defaults(func=_train)

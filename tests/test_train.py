@@ -200,3 +200,16 @@ def test_rollouts_are_collected_on_one_torch_thread_and_learned_from_on_the_give
     finally:
         torch.set_num_threads(before)
     assert seen == {"collecting": {1}, "learning": {2}} and clock.collecting > 0
+
+
+def test_learning_threads_default_to_the_cores_this_process_may_use(monkeypatch):
+    from coop_marl.learning import training
+    from coop_marl.learning.train import RunSpec, train
+
+    for cores, expected in (({0}, 1), ({0, 1, 2}, 3), (set(range(16)), 4)):
+        monkeypatch.setattr(training.os, "sched_getaffinity", lambda pid, c=cores: c, raising=False)
+        assert training.default_learn_threads() == expected
+    spec = RunSpec.make("residual_ppo", ["ring4"], 0, None, total_steps=64)
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match=rf"learn_threads = {bad!r}: expected a whole number >= 1"):
+            train(spec, "unused", learn_threads=bad)

@@ -238,7 +238,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     except ImportError:
         return None
     from ..learning.train import hyperparameters
-    from ..learning.training import make_vec_env, rollout_clock
+    from ..learning.training import default_learn_threads, make_vec_env, rollout_clock
     from ..learning.vector import vector_env
 
     _, hp = hyperparameters("residual_ppo", "ring4")
@@ -271,7 +271,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
 
     torch.set_num_threads(1)
     vec = vector_env("ring4", copies, "residual", scale=hp["scale"], seed=0, workers=min(hp["workers"], copies))
-    learn_threads = min(4, os.cpu_count() or 1)  # as coop-marl train: one thread collecting, these learning
+    learn_threads = default_learn_threads()  # as coop-marl train: one thread collecting, these learning
     model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
                 learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
                 policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]})

@@ -19,7 +19,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -166,16 +165,19 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
           learn_threads: int | None = None, device: str = "cpu") -> Path:
     """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
     returns the run folder. Rollouts are collected with one torch thread and learned from with
-    ``learn_threads`` (default: the machine's cores, at most 4; see :func:`rollout_clock`)."""
+    ``learn_threads`` (default: :func:`~coop_marl.learning.training.default_learn_threads`;
+    see :func:`~coop_marl.learning.training.rollout_clock`)."""
     import torch
     from stable_baselines3 import PPO
 
     from .. import __version__
     from ..sim.robots import get_robot
-    from .training import save_checkpoint, zero_last_layer
+    from .training import default_learn_threads, save_checkpoint, zero_last_layer
     from .vector import neighbor_slots, vector_env
 
-    learn_threads = learn_threads or min(4, os.cpu_count() or 1)
+    if learn_threads is not None and (isinstance(learn_threads, bool) or not isinstance(learn_threads, int) or learn_threads < 1):
+        raise ValueError(f"learn_threads = {learn_threads!r}: expected a whole number >= 1 (torch threads while learning), or None")
+    learn_threads = learn_threads or default_learn_threads()
     torch.set_num_threads(1)
     p = spec.params
     mode, base = ALGORITHMS[spec.algorithm]

@@ -8,6 +8,7 @@ a QP (``base="qp"`` or ``"qp_observer"``, u = Π(u_base + α·a⊙θ̇_max)) or 
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,18 @@ def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float 
     """The wrapped ParallelEnv a learned policy trains on (``base``: the residual's QP, default ``"qp"``)."""
     _resolve_base(mode, base)  # the checks and messages of the learned modes
     return make_copy(load_scenario(scenario, **overrides), mode, scale, base)
+
+
+def default_learn_threads() -> int:
+    """Torch threads for learning: the cores this process may run on (``taskset`` and cgroups
+    count), at most 4. Trainings side by side should share the cores out (``--learn-threads``):
+    measured here, PPO's epochs on 2 threads took 1.3× less time than on 1 on a quiet 2-core
+    machine, and 37× more with the other core busy (threads waiting on each other)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(4, cores))
 
 
 def rollout_clock(learn_threads: int | None = None):
