@@ -208,7 +208,7 @@ class CoopArmsEnv(ParallelEnv):
         self._t = (self._steps + 1) * s.dt
         stopped = self.world.apply(u, self._t)
         self._steps += 1
-        fired = self.schedule.fire(self._steps)
+        fired = self.schedule.fire(self._steps) if self.schedule.by_step else ()
         left, joined = [], []
         if fired:
             self._build_neighbour_tables()
