@@ -110,7 +110,7 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
-    cols = ["rank", "policy", "trained on", *[t for t, _, _ in leaderboard.METRICS.values()]]
+    cols = ["rank", "policy", "trained on", *[t for t, _ in leaderboard.METRICS.values()]]
     a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 
@@ -366,3 +366,36 @@ def test_checking_policies_refuses_a_pickle_checkpoint_unless_told_to_trust_it(t
     fake.write_bytes(b"not a zip")
     with pytest.raises(PolicyError, match=r"is a pickle.*--trust-checkpoint"):
         leaderboard.check_policies([("residual_ppo", str(fake))], ["ring4"])
+
+
+def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(tmp_path):
+    """Every cell of a small board: formats, ranks, trained-on cells, the training sets, the
+    transfer section (a learned row on a scenario it was not trained on, beside its base)."""
+    def ep(policy, scenario, seed, **values):
+        metrics = dict(team_return=-14.0, final_error_mm=33.0, mean_error_mm=12.34, mean_mu=0.14263, min_distance_mm=math.inf,
+                       violations=2.0, links=4.0, controller_us=180.3, elastic_rate=0.015, failed_rate=0.0) | values
+        return EpisodeResult(Job(policy, scenario, seed, max_cycles=50), metrics, [1e-3], [0.1])
+
+    results = [ep(p, sc, s, **v) for s in (0, 1) for p, sc, v in [
+        ("qp", "ring4", {}), ("residual_ppo", "ring4", dict(team_return=-3.0, final_error_mm=4.1, links=0.0)),
+        ("qp", "star6", dict(team_return=-12.0, final_error_mm=28.0, min_distance_mm=91.6)),
+        ("residual_ppo", "star6", dict(team_return=-15.5, final_error_mm=40.0, violations=0.0)),
+    ]]
+    trained = {"residual_ppo": {"ring4": ("ring4",), "star6": ("ring4",)}}
+    leaderboard._write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained)
+    text = (tmp_path / "leaderboard.md").read_text()
+    head = "| rank | policy | trained on | " + " | ".join(t for t, _ in leaderboard.METRICS.values()) + " |"
+    rule = "|---:|---|---|" + "---:|" * len(leaderboard.METRICS)
+    assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
+    ring4 = ["## ring4", "", head, rule,
+             "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 180.3 | 1.5% | 0.0% |", "", leaderboard.COLUMN_NOTES, ""]
+    star6 = ["## star6", "", head, rule,
+             "| 1 | qp | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 180.3 | 1.5% | 0.0% |", "", leaderboard.COLUMN_NOTES, ""]
+    rest = ["Learned policies' training sets: residual_ppo: ring4.", "",
+            "## Transfer: learned policies on scenarios they were not trained on", "",
+            "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",
+            "|---|---|---|---:|---:|---|---:|---:|", "| star6 | residual_ppo | ring4 | 40 | 28 | qp | -15.5 | 0 |", ""]
+    body = text.split("\n")[4:]
+    assert body == ring4 + star6 + rest

@@ -37,18 +37,18 @@ DEFAULT_POLICIES = ("qp", "qp_observer", "qp_minnorm", "qp_central", "residual_p
                     "zero", "random")
 QUICK_MAX_CYCLES = 300
 
-#: metric → (column title, format, higher is better)
-METRICS: dict[str, tuple[str, str, bool]] = {
-    "team_return": ("team return", "{:.1f}", True),
-    "final_error_mm": ("final error [mm]", "{:.3g}", False),
-    "mean_error_mm": ("mean error [mm]", "{:.3g}", False),
-    "mean_mu": ("mean μ", "{:.4f}", True),
-    "min_distance_mm": ("min distance [mm]", "{:.0f}", True),
-    "violations": ("violations", "{:.0f}", False),
-    "links": ("links", "{:.0f}", False),
-    "controller_us": ("controller [µs/agent-step]", "{:.1f}", False),
-    "elastic_rate": ("QP elastic", "{:.1%}", False),
-    "failed_rate": ("QP failed", "{:.1%}", False),
+#: metric → (column title, format of a value); rows are ranked by team return
+METRICS: dict[str, tuple[str, str]] = {
+    "team_return": ("team return", "{:.1f}"),
+    "final_error_mm": ("final error [mm]", "{:.3g}"),
+    "mean_error_mm": ("mean error [mm]", "{:.3g}"),
+    "mean_mu": ("mean μ", "{:.4f}"),
+    "min_distance_mm": ("min distance [mm]", "{:.0f}"),
+    "violations": ("violations", "{:.0f}"),
+    "links": ("links", "{:.0f}"),
+    "controller_us": ("controller [µs/agent-step]", "{:.1f}"),
+    "elastic_rate": ("QP elastic", "{:.1%}"),
+    "failed_rate": ("QP failed", "{:.1%}"),
 }
 
 
@@ -278,7 +278,7 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
              "percentile-bootstrap interval of the mean in brackets; ranked by team return.", ""]
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(t for t, _, _ in METRICS.values()) + " |",
+        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(t for t, _ in METRICS.values()) + " |",
                   "|---:|---|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
