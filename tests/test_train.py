@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -195,11 +196,14 @@ def test_rollouts_are_collected_on_one_torch_thread_and_learned_from_on_the_give
         vec = coop_marl.vector_env("ring4", 1, "residual", seed=0)
         model = PPO("MlpPolicy", vec, n_steps=8, batch_size=32, n_epochs=1, device="cpu", seed=0)
         clock = rollout_clock(learn_threads=2)
+        t0 = time.perf_counter()
         model.learn(total_timesteps=64, callback=[clock, Probe()])
+        end = time.perf_counter()
         vec.close()
     finally:
         torch.set_num_threads(before)
     assert seen == {"collecting": {1}, "learning": {2}} and clock.collecting > 0
+    assert t0 < clock.first_start and clock.collecting < end - clock.first_start  # learning after the last rollout
 
 
 def test_learning_threads_default_to_the_cores_this_process_may_use(monkeypatch):

@@ -278,11 +278,13 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     clock = rollout_clock(learn_threads)
     t0 = time.perf_counter()
     model.learn(total_timesteps=learn_steps, callback=clock)
-    total = time.perf_counter() - t0
+    end = time.perf_counter()
     vec.close()
+    total = end - clock.first_start  # steady state: learn()'s one-time first reset of every copy left out
     out["training"] = model.num_timesteps / total
     out["training_collection"] = model.num_timesteps / clock.collecting
     out["training_learning_share"] = (total - clock.collecting) / total
+    out["training_setup_s"] = clock.first_start - t0
     out["copies"], out["workers"], out["learn_threads"] = copies, hp["workers"], learn_threads
     return out
 
@@ -473,7 +475,9 @@ def _training_lines(tr: dict | None) -> list[str]:
             "", "The first three rows are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
             "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout, "
-            f"{tr['learn_threads']} torch threads; collection on one)."]
+            f"{tr['learn_threads']} torch threads; collection on one). The training rows are from the first rollout on: "
+            f"`learn()`'s one-time set-up before it (the first reset of every copy, {tr.get('training_setup_s', float('nan')):.2f} s "
+            "here) is left out, as a long run spreads it over hundreds of rollouts."]
 
 
 def _markdown(r: dict) -> str:

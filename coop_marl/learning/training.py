@@ -62,7 +62,9 @@ def default_learn_threads() -> int:
 
 def rollout_clock(learn_threads: int | None = None):
     """An SB3 callback adding up the wall time spent collecting rollouts (the rest of
-    ``learn()`` is learning): ``clock.collecting`` [s]. Needs the ``rl`` extra.
+    ``learn()`` is learning): ``clock.collecting`` [s]; ``clock.first_start``: the
+    ``time.perf_counter()`` when the first rollout began (after ``learn()``'s one-time set-up,
+    the first reset of every copy). Needs the ``rl`` extra.
 
     ``learn_threads``: torch threads while learning (PPO's epochs over the rollout), one while
     collecting (a forward pass over a few dozen observations is slower on two threads than on
@@ -73,7 +75,7 @@ def rollout_clock(learn_threads: int | None = None):
     class RolloutClock(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.collecting, self._t = 0.0, 0.0
+            self.collecting, self._t, self.first_start = 0.0, 0.0, None
 
         def _on_rollout_start(self) -> None:
             if learn_threads is not None:
@@ -81,6 +83,8 @@ def rollout_clock(learn_threads: int | None = None):
 
                 torch.set_num_threads(1)
             self._t = time.perf_counter()
+            if self.first_start is None:
+                self.first_start = self._t
 
         def _on_rollout_end(self) -> None:
             self.collecting += time.perf_counter() - self._t
