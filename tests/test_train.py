@@ -217,3 +217,18 @@ def test_learning_threads_default_to_the_cores_this_process_may_use(monkeypatch)
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match=rf"learn_threads = {bad!r}: expected a whole number >= 1"):
             train(spec, "unused", learn_threads=bad)
+
+
+def test_the_foreach_adam_of_coop_marl_train_learns_the_same_numbers_as_the_default():
+    import torch
+    from stable_baselines3 import PPO
+
+    params = []
+    for optimizer_kwargs in ({}, {"foreach": True}):
+        vec = coop_marl.vector_env("ring4", 1, "residual", seed=0)
+        model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, n_epochs=2, device="cpu", seed=0,
+                    policy_kwargs={"net_arch": [32, 32], "optimizer_kwargs": optimizer_kwargs})
+        model.learn(total_timesteps=128)
+        vec.close()
+        params.append(torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
+    assert not torch.equal(params[0], torch.zeros_like(params[0])) and torch.equal(params[0], params[1])

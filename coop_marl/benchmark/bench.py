@@ -274,7 +274,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     learn_threads = default_learn_threads()  # as coop-marl train: one thread collecting, these learning
     model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
                 learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
-                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]})
+                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"], "optimizer_kwargs": {"foreach": True}})
     clock = rollout_clock(learn_threads)
     t0 = time.perf_counter()
     model.learn(total_timesteps=learn_steps, callback=clock)
