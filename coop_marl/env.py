@@ -618,9 +618,10 @@ class CentralizedEnv(gymnasium.Env):
         per = action.reshape(len(self.par.possible_agents), self._m)
         actions = {a: per[self.par.agent_index[a]] for a in self.par.agents}
         obs, rewards, terminated, truncated, infos = self.par.step(actions)
-        reward = float(np.mean(list(rewards.values()))) if rewards else 0.0
-        done = bool(terminated) and all(terminated.values())
-        trunc = bool(truncated) and any(truncated.values()) and not done
+        # ``par.step`` refuses a step without live agents, so every dict here has one entry at least
+        reward = float(np.mean(list(rewards.values())))
+        done = all(terminated.values())
+        trunc = any(truncated.values()) and not done
         return self._flat(obs), reward, done, trunc, {"agents": infos}
 
     def render(self):

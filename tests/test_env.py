@@ -84,6 +84,8 @@ def test_centralised_env_maps_the_flat_action_to_the_arms_and_averages_the_rewar
     for bad in (action[:-1], np.append(action, 0.0), action.reshape(n, m)):
         with pytest.raises(ActionError, match=rf"action has shape \({bad.shape[0]},"):
             central.step(bad)
+    ends = [central.step(np.zeros(n * m))[2:4] for _ in range(4)]  # max_cycles = 5: truncated at the fifth step
+    assert ends == [(False, False)] * 3 + [(False, True)]
     central.close(), twin.close()
 
 
