@@ -49,7 +49,7 @@ def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float 
 
 
 def default_learn_threads() -> int:
-    """Torch threads for learning: the cores this process may run on (``taskset`` and cgroups
+    """Torch threads for learning: the cores this process may run on (``taskset`` and cpusets
     count), at most 4. Trainings side by side should share the cores out (``--learn-threads``):
     measured here, PPO's epochs on 2 threads took 1.3× less time than on 1 on a quiet 2-core
     machine, and 37× more with the other core busy (threads waiting on each other)."""
