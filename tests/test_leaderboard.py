@@ -126,15 +126,20 @@ def test_bench_quick_writes_a_finite_report(tmp_path):
 def test_the_time_inside_pybullet_is_part_of_the_step_and_leaves_the_world_as_it_was():
     from coop_marl.benchmark import bench
 
-    env = coop_marl.parallel_env("ring4", physics="dynamic", max_cycles=10**6)
-    before = {name: getattr(env.world, name) for name in ("_step_simulation", "_motors", "_get_joints")}
-    inside, step = bench.pybullet_time(env, 20)
-    assert 0.0 < inside < step  # stepping the physics is part, never all, of a dynamic step
-    assert all(getattr(env.world, name) == f for name, f in before.items())
     kinematic = coop_marl.parallel_env("line8", max_cycles=10**6)  # arms far apart, no obstacle: PyBullet is never asked
     assert bench.pybullet_time(kinematic, 20)[0] == 0.0
-    env.close()
     kinematic.close()
+    envs = [coop_marl.parallel_env("ring4", physics="dynamic", max_cycles=10**6)]
+    with bench.physics_worlds(3):  # line8's arms 3 m apart cannot touch: three PyBullet clients step them
+        envs.append(coop_marl.parallel_env("line8", physics="dynamic", max_cycles=10**6, layout={"kind": "line", "spacing": 3.0}))
+    assert [len(e.world._physics) for e in envs] == [1, 3]
+    for env in envs:
+        w = env.world
+        before = [(p, name, getattr(p, name)) for p in w._physics for name in ("step", "motors", "get_joints")]
+        inside, step = bench.pybullet_time(env, 20)
+        assert 0.0 < inside < step  # stepping the physics is part, never all, of a dynamic step
+        assert all(getattr(obj, name) == f for obj, name, f in before)
+        env.close()
 
 
 def test_stdout_carries_only_what_the_command_prints():

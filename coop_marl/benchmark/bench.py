@@ -15,6 +15,7 @@ alternating blocks (:func:`interleaved_rates`). Ratios are taken within the run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -28,6 +29,7 @@ from .. import policies
 from ..control.controller import DistributedQP
 from ..control.solver import QPProblem, available_solvers, solve
 from ..env import parallel_env
+from ..sim import world as world_module
 
 __all__ = ["main", "run_bench"]
 
@@ -53,6 +55,17 @@ def _line_env(n: int, physics: str, **kw):
                                   physics=physics, reference="static", max_cycles=10**9, informed=[0], **kw)
 
 
+@contextlib.contextmanager
+def physics_worlds(most: int):
+    """Make the envs made inside step at most ``most`` arms per PyBullet client (0: one client)."""
+    saved = world_module.ARMS_PER_WORLD
+    world_module.ARMS_PER_WORLD = most
+    try:
+        yield
+    finally:
+        world_module.ARMS_PER_WORLD = saved
+
+
 def _actions(env, rng, count=32):
     v = env.robot.velocity_array
     return [{a: rng.uniform(-v, v) for a in env.possible_agents} for _ in range(count)]
@@ -61,32 +74,36 @@ def _actions(env, rng, count=32):
 def floor_step(env) -> float:
     """Seconds of the bare PyBullet calls of one env step (see the module docstring)."""
     w = env.world
-    c, joints, arms = w._client, w.joint_indices, w.arm_ids
-    reset, get_j, get_l, jac, closest = c.resetJointStatesMultiDof, c.getJointStates, c.getLinkStates, c.calculateJacobian, c.getClosestPoints
+    c, joints = w._client, w.joint_indices
+    dynamic = env.scenario.physics == "dynamic"
+    # dynamic mode: the calls go to the clients that step the arms (one, or one per group)
+    worlds = [(p.client, p.arm_ids, p.arms) for p in w._physics] if dynamic else [(c, w.arm_ids, list(range(w.num_arms)))]
     targets = [[[v] for v in row] for row in w.q.tolist()]
     zeros = [0.0] * len(joints)
     tool = w.tool_link
     snap = env._snapshot
     pairs = sorted({(int(i), o) for i, o in zip(snap.proximity.arm, snap.proximity.other)})
-    ids = w.bodies
+    ids, arms, closest = w.bodies, w.arm_ids, c.getClosestPoints
     g = env.scenario.gains.d_influence
-    dynamic = env.scenario.physics == "dynamic"
     sub = env.scenario.dynamics.substeps
     forces = list(env.robot.force_limits)
 
     def one():
-        for arm, t in zip(arms, targets):
-            if dynamic:
-                c.setJointMotorControlArray(arm, joints, c.VELOCITY_CONTROL, targetVelocities=zeros, forces=forces)
-            else:
-                reset(arm, joints, t)
+        for client, bodies, index in worlds:
+            for arm, i in zip(bodies, index):
+                if dynamic:
+                    client.setJointMotorControlArray(arm, joints, client.VELOCITY_CONTROL, targetVelocities=zeros, forces=forces)
+                else:
+                    client.resetJointStatesMultiDof(arm, joints, targets[i])
         if dynamic:
             for _ in range(sub):
-                c.stepSimulation()
-        for arm, t in zip(arms, targets):
-            get_j(arm, joints)
-            get_l(arm, joints, computeForwardKinematics=1)
-            jac(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in t], zeros, zeros)
+                for client, _, _ in worlds:
+                    client.stepSimulation()
+        for client, bodies, index in worlds:
+            for arm, i in zip(bodies, index):
+                client.getJointStates(arm, joints)
+                client.getLinkStates(arm, joints, computeForwardKinematics=1)
+                client.calculateJacobian(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in targets[i]], zeros, zeros)
         for i, other in pairs:
             closest(arms[i], ids[other], g)
 
@@ -98,9 +115,10 @@ def pybullet_time(env, steps: int) -> tuple[float, float]:
     resets, closest points —, seconds per whole step) while stepping ``env`` under random
     actions, both from the same steps: the first is the part no change of ours can remove."""
     w = env.world
-    names = ("_step_simulation", "_motors", "_get_joints", "_reset_joints", "_closest")
-    spent, originals = [0.0], {name: getattr(w, name) for name in names}
-    for name, f in originals.items():
+    calls = [(w, "_reset_joints"), (w, "_closest")]
+    calls += [(p, name) for p in w._physics for name in ("step", "motors", "get_joints", "reset_joints")]
+    spent, originals = [0.0], [(obj, name, getattr(obj, name)) for obj, name in calls]
+    for obj, name, f in originals:
 
         def timed(*args, _f=f, **kwargs):
             t0 = time.perf_counter()
@@ -109,7 +127,7 @@ def pybullet_time(env, steps: int) -> tuple[float, float]:
             finally:
                 spent[0] += time.perf_counter() - t0
 
-        setattr(w, name, timed)
+        setattr(obj, name, timed)
     try:
         rng = np.random.default_rng(0)
         pool = _actions(env, rng)
@@ -120,8 +138,8 @@ def pybullet_time(env, steps: int) -> tuple[float, float]:
             env.step(pool[k % len(pool)])
         whole = time.perf_counter() - t0
     finally:
-        for name, f in originals.items():
-            setattr(w, name, f)
+        for obj, name, f in originals:
+            setattr(obj, name, f)
     return spent[0] / steps, whole / steps
 
 
@@ -399,6 +417,13 @@ def run_bench(out: Path, quick: bool = False) -> dict:
             row[f"{physics}_pybullet_s"] = pybullet_time(env, steps)[0]
             ts, tp = env_rate(env, steps, policies.make("qp", env))
             row[f"{physics}_qp_step_s"], row[f"{physics}_qp_control_s"] = ts, tp
+            if physics == "dynamic":
+                row["dynamic_worlds"] = len(env.world._physics)
+            env.close()
+        if row["dynamic_worlds"] > 1:  # the same arms in one PyBullet world, for comparison
+            with physics_worlds(0):
+                env = _line_env(n, "dynamic")
+            row["dynamic_one_world_step_s"], _ = env_rate(env, steps)
             env.close()
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
@@ -516,16 +541,24 @@ def _markdown(r: dict) -> str:
           f"against {us(r['observer']['qp'])} µs, ratio {r['observer']['ratio']:.2f}",
           ""] + _training_lines(r.get("training")) + [
           "", "## Scaling (line of N arms 3 m apart; per arm [µs])", "",
-          "| N | kinematic step | floor | dynamic step | floor | QP control (kinematic) | env steps/s (kinematic) |", "|---:|---:|---:|---:|---:|---:|---:|"]
+          "| N | kinematic step | floor | dynamic step | floor | PyBullet worlds | dynamic step, one world | QP control (kinematic) | env steps/s (kinematic) |",
+          "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for row in r["scaling"]:
         n = row["arms"]
+        one = row.get("dynamic_one_world_step_s")
         L.append(f"| {n} | {us(row['kinematic_step_s'] / n)} | {us(row['kinematic_floor_s'] / n)} | {us(row['dynamic_step_s'] / n)} | "
-                 f"{us(row['dynamic_floor_s'] / n)} | {us(row['kinematic_qp_control_s'] / n)} | {1 / row['kinematic_step_s']:,.0f} |")
+                 f"{us(row['dynamic_floor_s'] / n)} | {row.get('dynamic_worlds', 1)} | {us(one / n) if one else '–'} | "
+                 f"{us(row['kinematic_qp_control_s'] / n)} | {1 / row['kinematic_step_s']:,.0f} |")
+    L += ["", "Dynamic mode steps arms that cannot touch each other in separate PyBullet worlds of at most "
+          f"`coop_marl.sim.world.ARMS_PER_WORLD` arms ({world_module.ARMS_PER_WORLD} here); \"one world\" is the same env "
+          "with every arm in one PyBullet world (`ARMS_PER_WORLD = 0`)."]
     by = {row["arms"]: row for row in r["scaling"]}
     if 4 in by and max(by) >= 64:
         big = max(by)
-        for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s", "dynamic_pybullet_s", "dynamic_floor_s"):
-            L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (by[4][key] / 4):.2f}")
+        for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s", "dynamic_pybullet_s", "dynamic_floor_s",
+                    "dynamic_one_world_step_s"):
+            if key in by[big]:
+                L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (by[4][key] / 4):.2f}")
         L.append(f"\n{big}-arm QP control step: {by[big]['kinematic_qp_control_s'] * 1e3:.2f} ms")
     m, t = r["memory"], r["two_envs"]
     L += ["", "## Memory and isolation", "",

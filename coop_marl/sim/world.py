@@ -2,6 +2,15 @@
 
 One :class:`~pybullet_utils.bullet_client.BulletClient` per world, so that several envs in
 one process never share state; bodies are looked up by name (``"arm_3"``, ``"obstacle_0"``).
+
+A dynamic world of many arms spread out is stepped in several PyBullet clients ("physics
+worlds", :data:`ARMS_PER_WORLD` arms at most), each holding groups of arms that cannot
+touch an arm of another client (:func:`physics_groups`), with the ground plane and every
+obstacle. Bullet's multibody island callback scans the sorted constraint list once per island,
+so its step grows as islands × constraints: in a py-spy profile of 100 iiwa arms in one world,
+46% of ``stepSimulation``'s samples were island-id lookups, and bare PyBullet took 174 µs per
+arm and step against 99 µs in clients of 16 arms (``scripts/physics_worlds.py``). The main
+client then only mirrors the poses, for distance queries, rendering and :attr:`World.client_id`.
 """
 
 from __future__ import annotations
@@ -12,10 +21,12 @@ import ctypes.util
 import functools
 import os
 import sys
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -55,7 +66,16 @@ with _quiet_stdout():
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient
 
-__all__ = ["Proximity", "World", "display_available"]
+__all__ = ["ARMS_PER_WORLD", "Proximity", "World", "display_available", "interaction_radius", "physics_groups"]
+
+#: Dynamic mode: the most arms one PyBullet client steps when the arms fall into groups that
+#: cannot touch each other (a larger group keeps a client of its own); 0 steps every arm in one
+#: client. The default of worlds made without ``arms_per_world`` (set it before making an env).
+#: Separate clients change the order in which Bullet's solver visits constraints, not the model.
+ARMS_PER_WORLD = 16
+#: Extra distance [m] two arms' reach spheres must keep apart to go into different physics
+#: worlds (Bullet makes contacts within its 0.02 m breaking threshold; AABBs add margins).
+_CONTACT_MARGIN = 0.1
 
 
 def display_available() -> bool:
@@ -109,6 +129,93 @@ class Proximity:
         return out
 
 
+@dataclass(slots=True, eq=False)
+class _Physics:
+    """One PyBullet client stepping the arms ``arms`` (indices into the world's arms)."""
+
+    client: BulletClient
+    arms: list[int]
+    arm_ids: list[int]  # their body ids in ``client``
+    obstacle_ids: list[int]
+    motors: object = None
+    step: object = None
+    get_joints: object = None
+    reset_joints: object = None
+
+    def __post_init__(self):
+        # Bound calls for the hot path (BulletClient builds a partial on every access).
+        c = self.client
+        self.motors, self.step = c.setJointMotorControlArray, c.stepSimulation
+        self.get_joints, self.reset_joints = c.getJointStates, c.resetJointStatesMultiDof
+
+
+def interaction_radius(robot: RobotSpec) -> float:
+    """An upper bound [m] of the distance from an arm's root link origin to any point of its
+    collision geometry, over every joint configuration.
+
+    Each link's frame is at most the summed lengths of the URDF joint origins (and prismatic
+    travel) on its path from the root away from the root origin; its geometry lies within the
+    farthest corner of its PyBullet AABB from its frame (measured once, at the home pose).
+    """
+    root = ET.parse(robot.urdf_path).getroot()
+    path_length = {}
+    parent_of = {}
+    for joint in root.iter("joint"):
+        origin = joint.find("origin")
+        xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]) if origin is not None else np.zeros(3)
+        travel = 0.0
+        if joint.get("type") == "prismatic":
+            limit = joint.find("limit")
+            travel = max(abs(float(limit.get("lower", 0.0))), abs(float(limit.get("upper", 0.0)))) if limit is not None else np.inf
+        parent_of[joint.find("child").get("link")] = (joint.find("parent").get("link"), float(np.linalg.norm(xyz)) + travel)
+
+    def length(link: str) -> float:
+        if link not in path_length:
+            parent, step = parent_of.get(link, (None, 0.0))
+            path_length[link] = step + (length(parent) if parent is not None else 0.0)
+        return path_length[link]
+
+    with _quiet_stdout():
+        c = BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        c.setAdditionalSearchPath(pybullet_data.getDataPath())
+        body = c.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=c.URDF_USE_INERTIA_FROM_FILE)
+        names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
+        for name, v in zip(robot.joint_names, robot.home):
+            c.resetJointState(body, names.index(name), v)
+        radius = 0.0
+        for link in range(-1, c.getNumJoints(body)):
+            if link < 0:
+                frame, name = np.zeros(3), c.getBodyInfo(body)[0].decode()
+            else:
+                frame, name = np.array(c.getLinkState(body, link, computeForwardKinematics=1)[4]), c.getJointInfo(body, link)[12].decode()
+            lo, hi = (np.array(v) for v in c.getAABB(body, link))
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            radius = max(radius, length(name) + float(np.linalg.norm(corners - frame, axis=1).max()))
+    finally:
+        c.disconnect()
+    return radius
+
+
+def physics_groups(bases: np.ndarray, radius: float, max_arms: int) -> list[list[int]]:
+    """Arms (by index) split into groups that cannot touch each other: arms whose root origins
+    are within 2·``radius`` + a contact margin share a group (transitively); whole groups are
+    then packed in index order into lists of at most ``max_arms`` arms (one list when 0)."""
+    n = len(bases)
+    if max_arms <= 0 or n <= max_arms:
+        return [list(range(n))]
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    graph.add_edges_from(cKDTree(bases[:, :3, 3]).query_pairs(2 * radius + _CONTACT_MARGIN))
+    out: list[list[int]] = []
+    for group in sorted((sorted(c) for c in nx.connected_components(graph)), key=lambda g: g[0]):
+        if out and len(out[-1]) + len(group) <= max_arms:
+            out[-1].extend(group)
+        else:
+            out.append(group)
+    return [sorted(g) for g in out]
+
+
 class World:
     """N copies of one robot, a ground plane and obstacles in a private PyBullet client.
 
@@ -120,6 +227,10 @@ class World:
         dt: control period [s].
         dynamics: sub-steps, gravity and model-mismatch options of dynamic mode.
         gui: open the PyBullet GUI instead of a headless ``DIRECT`` client.
+        arms_per_world: dynamic mode: step groups of arms that cannot touch each other in
+            separate PyBullet clients of at most this many arms (0: one client; default
+            :data:`ARMS_PER_WORLD`). With one group, or at most this many arms, or the GUI, the
+            main client steps every arm as before.
     """
 
     def __init__(
@@ -131,6 +242,7 @@ class World:
         dt: float = 0.02,
         dynamics: DynamicsSpec = DynamicsSpec(),
         gui: bool = False,
+        arms_per_world: int | None = None,
     ):
         self.robot = robot
         self.physics = physics
@@ -149,13 +261,7 @@ class World:
         self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
         self.arm_ids: list[int] = []
         for i, T in enumerate(self.bases):
-            body = c.loadURDF(
-                str(robot.urdf_path),
-                basePosition=T[:3, 3].tolist(),
-                baseOrientation=_matrix_to_quaternion(T[:3, :3]),
-                useFixedBase=True,
-                flags=c.URDF_USE_INERTIA_FROM_FILE,
-            )
+            body = _load_arm(c, robot, T)
             self.bodies[f"arm_{i}"] = body
             self.arm_ids.append(body)
             color = _ARM_COLORS[i % len(_ARM_COLORS)]
@@ -164,13 +270,7 @@ class World:
         self._init_joint_tables()
         self.obstacle_ids: list[int] = []
         for k, ob in enumerate(self.obstacle_specs):
-            if ob.shape == "sphere":
-                col = c.createCollisionShape(c.GEOM_SPHERE, radius=ob.size[0])
-                vis = c.createVisualShape(c.GEOM_SPHERE, radius=ob.size[0], rgbaColor=ob.color)
-            else:
-                col = c.createCollisionShape(c.GEOM_BOX, halfExtents=list(ob.size))
-                vis = c.createVisualShape(c.GEOM_BOX, halfExtents=list(ob.size), rgbaColor=ob.color)
-            body = c.createMultiBody(0.0, col, vis, basePosition=list(ob.position))
+            body = _obstacle_body(c, ob, visual=True)
             self.bodies[f"obstacle_{k}"] = body
             self.obstacle_ids.append(body)
         self._obstacle_extent = np.array(
@@ -186,25 +286,42 @@ class World:
         self.q = np.zeros((self.num_arms, m))
         self.dq = np.zeros((self.num_arms, m))
         self._command = np.zeros((self.num_arms, m))  # lagged motor command (dynamic mode)
+        # dynamic mode: arms that cannot touch each other may be stepped in separate clients
+        # (the GUI shows the main client, so there it steps them all)
+        most = ARMS_PER_WORLD if arms_per_world is None else arms_per_world
+        if isinstance(most, bool) or not isinstance(most, (int, np.integer)) or most < 0:
+            raise WorldError(f"arms_per_world = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
+        groups = [list(range(self.num_arms))]
+        if physics == "dynamic" and not gui and 0 < most < self.num_arms:
+            groups = physics_groups(self.bases, interaction_radius(robot), most)
+        if len(groups) == 1:  # the main client steps every arm
+            self._physics = [_Physics(c, groups[0], self.arm_ids, self.obstacle_ids)]
+        else:
+            self._physics = [self._physics_world(g) for g in groups]
+        #: the arms in the order the physics worlds read them (None: 0..N-1)
+        order = [i for p in self._physics for i in p.arms]
+        self._read_order = None if order == list(range(self.num_arms)) else np.array(order)
         if physics == "dynamic":
-            c.setGravity(0, 0, dynamics.gravity)
-            c.setTimeStep(self.dt / dynamics.substeps)
-            self._configure_dynamics()
+            for p in self._physics:
+                p.client.setGravity(0, 0, dynamics.gravity)
+                p.client.setTimeStep(self.dt / dynamics.substeps)
+                self._configure_dynamics(p)
         # Cached bound calls for the hot path (BulletClient builds a partial on every access).
         self._reset_joints = c.resetJointStatesMultiDof
-        self._get_joints = c.getJointStates
         self._closest = c.getClosestPoints
-        self._motors, self._step_simulation = c.setJointMotorControlArray, c.stepSimulation
         self._velocity_control = c.VELOCITY_CONTROL
         self._forces = list(robot.force_limits)
         n = self.num_arms
         self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
-        #: kinematic mode: move an arm in PyBullet only when a query needs its pose (see :meth:`sync`)
-        self.lazy_sync = physics == "kinematic" and not gui
+        #: the main client only mirrors poses: kinematic mode, or dynamic mode stepped elsewhere
+        self._mirror = physics == "kinematic" or self._physics[0].client is not c
+        #: move an arm in the main client only when a query needs its pose (see :meth:`sync`)
+        self.lazy_sync = self._mirror and not gui
         self._stale = np.zeros(n, dtype=bool)  # arms whose PyBullet pose lags self.q
         # the broad phase's output buffers (its pairs are copied out as lists every step)
         self._arm_pair_buf = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
         self._obstacle_pair_buf = np.empty((n * len(self.obstacle_ids), 2), dtype=np.int64)
+        self._saved: dict[int, list[int]] = {}  # main-client state id → the physics worlds' ids
 
     # --- construction helpers -------------------------------------------------------------
     def _init_joint_tables(self) -> None:
@@ -233,9 +350,22 @@ class World:
             for j, v in self._fixed_joints.items():
                 c.resetJointState(arm, j, v)
 
-    def _configure_dynamics(self) -> None:
-        c, d = self._client, self.dynamics
-        for arm in self.arm_ids:
+    def _physics_world(self, arms: list[int]) -> _Physics:
+        """A headless client with the plane, every obstacle and the arms ``arms``, for stepping."""
+        with _quiet_stdout():
+            c = BulletClient(connection_mode=pybullet.DIRECT)
+        c.setAdditionalSearchPath(pybullet_data.getDataPath())
+        c.loadURDF("plane.urdf")
+        ids = [_load_arm(c, self.robot, self.bases[i]) for i in arms]
+        for body in ids:
+            for j, v in self._fixed_joints.items():
+                c.resetJointState(body, j, v)
+        obstacles = [_obstacle_body(c, ob, visual=False) for ob in self.obstacle_specs]
+        return _Physics(c, list(arms), ids, obstacles)
+
+    def _configure_dynamics(self, p: _Physics) -> None:
+        c, d = p.client, self.dynamics
+        for arm in p.arm_ids:
             for j in self.joint_indices:
                 c.changeDynamics(arm, j, linearDamping=0.0, angularDamping=0.0, jointDamping=d.joint_friction)
             if d.payload > 0:
@@ -260,8 +390,13 @@ class World:
         """Overwrite joint angles (N, m) [rad] and velocities [rad/s] of every arm."""
         self._check_open()
         self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
-        for arm, qrow, dqrow in zip(self.arm_ids, self.q.tolist(), self.dq.tolist()):
+        qs, dqs = self.q.tolist(), self.dq.tolist()
+        for arm, qrow, dqrow in zip(self.arm_ids, qs, dqs):
             self._reset_joints(arm, self.joint_indices, [[v] for v in qrow], [[v] for v in dqrow])
+        if self._physics[0].client is not self._client:
+            for p in self._physics:
+                for i, arm in zip(p.arms, p.arm_ids):
+                    p.reset_joints(arm, self.joint_indices, [[v] for v in qs[i]], [[v] for v in dqs[i]])
         self._stale[:] = False
 
     def sync(self, arms=None) -> None:
@@ -275,8 +410,13 @@ class World:
         yourself syncs every arm and turns lazy syncing off.
         """
         stale = np.flatnonzero(self._stale) if arms is None else [i for i in arms if self._stale[i]]
-        for i in stale:
-            self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
+        if self.physics == "dynamic":  # the mirror of a world stepped elsewhere: velocities too
+            for i in stale:
+                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()],
+                                   [[v] for v in self.dq[i].tolist()])
+        else:
+            for i in stale:
+                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
         self._stale[stale] = False
 
     def move_obstacles(self, t: float) -> None:
@@ -288,6 +428,9 @@ class World:
             p, v = obstacle_motion(ob, t)
             self.obstacle_position[k], self.obstacle_velocity[k] = p, v
             reset(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
+            if self._physics[0].client is not self._client:
+                for w in self._physics:
+                    w.client.resetBasePositionAndOrientation(w.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
 
     def apply(self, u: np.ndarray, t_next: float) -> np.ndarray:
         """Advance one control period under joint-velocity commands ``u`` (N, m) [rad/s].
@@ -313,27 +456,37 @@ class World:
             if not self.lazy_sync:
                 self.sync()
             return stopped
-        d, motors, mode, joints, forces = self.dynamics, self._motors, self._velocity_control, self.joint_indices, self._forces
+        d, mode, joints, forces = self.dynamics, self._velocity_control, self.joint_indices, self._forces
         sub_dt = self.dt / d.substeps
         for sub in range(d.substeps):
             if d.actuator_lag > 0:  # first-order lag: the motor target moves towards u
                 self._command = self._command + (sub_dt / (d.actuator_lag + sub_dt)) * (u - self._command)
             elif sub == 0:
                 self._command = np.asarray(u, dtype=float)
-            if d.actuator_lag > 0 or sub == 0:
-                for arm, row in zip(self.arm_ids, self._command.tolist()):
-                    motors(arm, joints, mode, targetVelocities=row, forces=forces)
-            self._step_simulation()
+            rows = self._command.tolist() if d.actuator_lag > 0 or sub == 0 else None
+            for p in self._physics:
+                if rows is not None:
+                    motors = p.motors
+                    for i, arm in zip(p.arms, p.arm_ids):
+                        motors(arm, joints, mode, targetVelocities=rows[i], forces=forces)
+                p.step()
         self.read_joint_state()
+        if self._mirror:
+            self._stale.fill(True)
+            if not self.lazy_sync:
+                self.sync()
         return np.zeros(len(self.q), dtype=bool)
 
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
         self._check_open()
-        get, joints, shape = self._get_joints, self.joint_indices, (len(self.arm_ids), len(self.joint_indices))
-        states = [s for arm in self.arm_ids for s in get(arm, joints)]
-        self.q = np.array([s[0] for s in states]).reshape(shape)
-        self.dq = np.array([s[1] for s in states]).reshape(shape)
+        joints, shape = self.joint_indices, (len(self.arm_ids), len(self.joint_indices))
+        states = [s for p in self._physics for arm in p.arm_ids for s in p.get_joints(arm, joints)]
+        q = np.array([s[0] for s in states]).reshape(shape)
+        dq = np.array([s[1] for s in states]).reshape(shape)
+        if self._read_order is not None:  # rows are in the physics worlds' order
+            q[self._read_order], dq[self._read_order] = q.copy(), dq.copy()
+        self.q, self.dq = q, dq
         return self.q, self.dq
 
     def link_frames(self, arm: int, links: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -358,12 +511,17 @@ class World:
         """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
         self._check_open()
         self.sync()
-        return self._client.saveState()
+        state = self._client.saveState()
+        if self._physics[0].client is not self._client:
+            self._saved[state] = [p.client.saveState() for p in self._physics]
+        return state
 
     def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
         """Restore a :meth:`save` and the world's own joint state and lagged motor command."""
         self._check_open()
         self._client.restoreState(stateId=state_id)
+        for p, sid in zip(self._physics, self._saved.get(state_id, ())):
+            p.client.restoreState(stateId=sid)
         self.q, self.dq, self._command = q.copy(), dq.copy(), command.copy()
         self._stale[:] = False  # saved in sync (save() syncs first)
 
@@ -472,10 +630,11 @@ class World:
         """Disconnect the PyBullet client. Safe to call more than once."""
         if not self._closed:
             self._closed = True
-            try:
-                self._client.disconnect()
-            except pybullet.error:  # pragma: no cover - already gone
-                pass
+            for c in [self._client] + [p.client for p in self._physics if p.client is not self._client]:
+                try:
+                    c.disconnect()
+                except pybullet.error:  # pragma: no cover - already gone
+                    pass
 
     def __del__(self):
         try:
@@ -520,6 +679,23 @@ _EMPTY = Proximity(
     point=np.zeros((0, 3)),
     other_velocity=np.zeros((0, 3)),
 )
+
+
+def _load_arm(c: BulletClient, robot: RobotSpec, T: np.ndarray) -> int:
+    """Load one fixed-base arm with its root link at pose ``T`` (4, 4); returns its body id."""
+    return c.loadURDF(str(robot.urdf_path), basePosition=T[:3, 3].tolist(), baseOrientation=_matrix_to_quaternion(T[:3, :3]),
+                      useFixedBase=True, flags=c.URDF_USE_INERTIA_FROM_FILE)
+
+
+def _obstacle_body(c: BulletClient, ob: ObstacleSpec, visual: bool) -> int:
+    """A static (mass 0) sphere or box where ``ob`` starts; with its colour when ``visual``."""
+    if ob.shape == "sphere":
+        col = c.createCollisionShape(c.GEOM_SPHERE, radius=ob.size[0])
+        vis = c.createVisualShape(c.GEOM_SPHERE, radius=ob.size[0], rgbaColor=ob.color) if visual else -1
+    else:
+        col = c.createCollisionShape(c.GEOM_BOX, halfExtents=list(ob.size))
+        vis = c.createVisualShape(c.GEOM_BOX, halfExtents=list(ob.size), rgbaColor=ob.color) if visual else -1
+    return c.createMultiBody(0.0, col, vis, basePosition=list(ob.position))
 
 
 def _matrix_to_quaternion(R: np.ndarray) -> list[float]:
