@@ -76,8 +76,12 @@ def floor_step(env) -> float:
     w = env.world
     c, joints = w._client, w.joint_indices
     dynamic = env.scenario.physics == "dynamic"
-    # dynamic mode: the calls go to the clients that step the arms (one, or one per group)
-    worlds = [(p.client, p.arm_ids, p.arms) for p in w._physics] if dynamic else [(c, w.arm_ids, list(range(w.num_arms)))]
+    # dynamic mode: the calls go to the clients that step the arms (one, or one per group); each
+    # client's calls bound once, as the world binds them (BulletClient builds a partial per access)
+    clients = [(p.client, p.arm_ids, p.arms) for p in w._physics] if dynamic else [(c, w.arm_ids, list(range(w.num_arms)))]
+    worlds = [(cl.setJointMotorControlArray, cl.resetJointStatesMultiDof, cl.stepSimulation, cl.getJointStates, cl.getLinkStates,
+               cl.calculateJacobian, bodies, index) for cl, bodies, index in clients]
+    velocity = c.VELOCITY_CONTROL
     targets = [[[v] for v in row] for row in w.q.tolist()]
     zeros = [0.0] * len(joints)
     tool = w.tool_link
@@ -89,21 +93,21 @@ def floor_step(env) -> float:
     forces = list(env.robot.force_limits)
 
     def one():
-        for client, bodies, index in worlds:
+        for motors, reset, _, _, _, _, bodies, index in worlds:
             for arm, i in zip(bodies, index):
                 if dynamic:
-                    client.setJointMotorControlArray(arm, joints, client.VELOCITY_CONTROL, targetVelocities=zeros, forces=forces)
+                    motors(arm, joints, velocity, targetVelocities=zeros, forces=forces)
                 else:
-                    client.resetJointStatesMultiDof(arm, joints, targets[i])
+                    reset(arm, joints, targets[i])
         if dynamic:
             for _ in range(sub):
-                for client, _, _ in worlds:
-                    client.stepSimulation()
-        for client, bodies, index in worlds:
+                for world in worlds:
+                    world[2]()
+        for _, _, _, get_j, get_l, jac, bodies, index in worlds:
             for arm, i in zip(bodies, index):
-                client.getJointStates(arm, joints)
-                client.getLinkStates(arm, joints, computeForwardKinematics=1)
-                client.calculateJacobian(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in targets[i]], zeros, zeros)
+                get_j(arm, joints)
+                get_l(arm, joints, computeForwardKinematics=1)
+                jac(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in targets[i]], zeros, zeros)
         for i, other in pairs:
             closest(arms[i], ids[other], g)
 
@@ -557,8 +561,9 @@ def _markdown(r: dict) -> str:
         big = max(by)
         for key in ("kinematic_step_s", "kinematic_qp_control_s", "dynamic_step_s", "dynamic_pybullet_s", "dynamic_floor_s",
                     "dynamic_one_world_step_s"):
-            if key in by[big]:
-                L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (by[4][key] / 4):.2f}")
+            if key in by[big]:  # (at N = 4 the arms share one world: its step is the reference of both)
+                small = by[4].get(key, by[4]["dynamic_step_s"] if key == "dynamic_one_world_step_s" else None)
+                L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (small / 4):.2f}")
         L.append(f"\n{big}-arm QP control step: {by[big]['kinematic_qp_control_s'] * 1e3:.2f} ms")
     m, t = r["memory"], r["two_envs"]
     L += ["", "## Memory and isolation", "",

@@ -356,7 +356,7 @@ class World:
             c = BulletClient(connection_mode=pybullet.DIRECT)
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         c.loadURDF("plane.urdf")
-        ids = [_load_arm(c, self.robot, self.bases[i]) for i in arms]
+        ids = [_load_arm(c, self.robot, self.bases[i], visual=False) for i in arms]
         for body in ids:
             for j, v in self._fixed_joints.items():
                 c.resetJointState(body, j, v)
@@ -681,10 +681,12 @@ _EMPTY = Proximity(
 )
 
 
-def _load_arm(c: BulletClient, robot: RobotSpec, T: np.ndarray) -> int:
-    """Load one fixed-base arm with its root link at pose ``T`` (4, 4); returns its body id."""
+def _load_arm(c: BulletClient, robot: RobotSpec, T: np.ndarray, visual: bool = True) -> int:
+    """Load one fixed-base arm with its root link at pose ``T`` (4, 4); returns its body id.
+    Without ``visual`` its meshes for rendering are not loaded (a client that only steps)."""
+    flags = c.URDF_USE_INERTIA_FROM_FILE | (0 if visual else c.URDF_IGNORE_VISUAL_SHAPES)
     return c.loadURDF(str(robot.urdf_path), basePosition=T[:3, 3].tolist(), baseOrientation=_matrix_to_quaternion(T[:3, :3]),
-                      useFixedBase=True, flags=c.URDF_USE_INERTIA_FROM_FILE)
+                      useFixedBase=True, flags=flags)
 
 
 def _obstacle_body(c: BulletClient, ob: ObstacleSpec, visual: bool) -> int:
