@@ -12,7 +12,7 @@ from coop_marl.sim import kinematics as K
 from coop_marl.sim import world as world_module
 from coop_marl.sim.robots import RobotSpec, get_robot
 from coop_marl.sim.world import World, interaction_radius, physics_groups
-from coop_marl.specs import DynamicsSpec
+from coop_marl.specs import DynamicsSpec, ObstacleSpec
 from coop_marl.task.scenario import Scenario
 from coop_marl.task.trajectory import base_transforms
 
@@ -124,7 +124,11 @@ def test_a_world_in_several_clients_moves_like_the_one_client_world(robot, xs, m
     assert len({p.client._client for p in split._physics} | {split._client._client}) == len(groups) + 1
     # every client that steps arms has the world's gravity, time step and payload (added once)
     d = DynamicsSpec(**dynamics)
-    mass = split._client.getDynamicsInfo(split.arm_ids[0], split.tool_link)[0]  # the mirror's: as loaded
+    c = pybullet.connect(pybullet.DIRECT)
+    body = pybullet.loadURDF(str(one.robot.urdf_path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+    mass = pybullet.getDynamicsInfo(body, split.tool_link, physicsClientId=c)[0]  # as loaded
+    pybullet.disconnect(c)
+    assert split.arm_ids == [] and len(one.arm_ids) == n  # a split world's main client gets its arms when asked
     for w in [*one._physics, *split._physics]:
         params = w.client.getPhysicsEngineParameters()
         assert params["gravityAccelerationZ"] == d.gravity and params["fixedTimeStep"] == pytest.approx(0.02 / d.substeps)
@@ -171,19 +175,20 @@ def test_save_and_restore_cover_every_physics_client():
 
 
 def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_one(monkeypatch):
-    sweep = {"shape": "sphere", "size": [0.12], "position": [0.0, 0.5, 0.7], "motion": "path",
-             "points": [[-10.0, 0.5, 0.7], [10.0, 0.5, 0.7]], "speed": 2.0}
-    fields = {"layout": {"kind": "line", "spacing": 3.0}, "obstacles": [sweep], "physics": "dynamic", "max_cycles": 80}
+    # two spheres sweeping past arms of the second and third clients (arms 3 and 6)
+    sweeps = [{"shape": "sphere", "size": [0.12], "position": [x0, 0.5, 0.7], "motion": "path",
+               "points": [[x0, 0.5, 0.7], [x0 + 4.0, 0.5, 0.7]], "speed": 2.5} for x0 in (-3.5, 5.5)]
+    fields = {"layout": {"kind": "line", "spacing": 3.0}, "obstacles": sweeps, "physics": "dynamic", "max_cycles": 80}
     monkeypatch.setattr(world_module, "ARMS_PER_WORLD", 0)  # the default of new worlds
     one = coop_marl.parallel_env("line8", **fields)
     monkeypatch.setattr(world_module, "ARMS_PER_WORLD", 3)
     split = coop_marl.parallel_env("line8", **fields)
-    assert len(one.world._physics) == 1 and len(split.world._physics) == 3
+    assert len(one.world._physics) == 1 and [p.arms for p in split.world._physics] == [[0, 1, 2], [3, 4, 5], [6, 7]]
     rng = np.random.default_rng(2)
     v = one.robot.velocity_array
     o1, _ = one.reset(seed=3)
     o2, _ = split.reset(seed=3)
-    near = 0
+    near_arms = set()
     for _ in range(80):
         if not one.agents:
             break
@@ -191,16 +196,20 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
         o1, r1, _, _, i1 = one.step(actions)
         o2, r2, _, _, i2 = split.step(actions)
         assert o1.keys() == o2.keys()
+        # a sphere sweeping through an arm makes contacts, which Bullet's solver visits in
+        # another order in another client: the joint angles then differ by about 1e-5 rad
+        np.testing.assert_allclose(split.world.q, one.world.q, rtol=0, atol=1e-4)
         for a in o1:
-            np.testing.assert_allclose(o2[a], o1[a], rtol=0, atol=1e-9)
-            assert r2[a] == pytest.approx(r1[a], abs=1e-9)
-            assert i2[a]["min_obstacle_distance"] == pytest.approx(i1[a]["min_obstacle_distance"], abs=1e-9)
-        near += sum(i["min_obstacle_distance"] < 0.3 for i in i1.values())
-        # the obstacle moves in every physics client (the arms would hit it there)
+            np.testing.assert_allclose(o2[a], o1[a], rtol=0, atol=1e-2)
+            assert r2[a] == pytest.approx(r1[a], abs=1e-3)
+            assert i2[a]["min_obstacle_distance"] == pytest.approx(i1[a]["min_obstacle_distance"], abs=1e-4)
+        # the obstacles move in every physics client (the arms would hit it there)
         for p in split.world._physics:
-            pos, _ = p.client.getBasePositionAndOrientation(p.obstacle_ids[0])
-            np.testing.assert_allclose(pos, split.world.obstacle_position[0], atol=1e-12)
-    assert near > 0  # the sphere did pass within the influence distance of the arms
+            for k in (0, 1):
+                pos, _ = p.client.getBasePositionAndOrientation(p.obstacle_ids[k])
+                np.testing.assert_allclose(pos, split.world.obstacle_position[k], atol=1e-12)
+        near_arms |= {a for a in i1 if i1[a]["min_obstacle_distance"] < 0.3}
+    assert {"arm_3", "arm_6"} <= near_arms  # the spheres passed arms of the second and third clients
     one.close()
     split.close()
 
@@ -210,3 +219,69 @@ def test_a_bad_arms_per_world_is_named(bad):
     robot = get_robot("iiwa")
     with pytest.raises(WorldError, match=rf"arms_per_world = {bad!r} must be a whole number >= 0"):
         World(robot, _bases([0.0, 3.0]), physics="dynamic", arms_per_world=bad)
+
+
+def test_a_split_world_renders_what_the_one_client_world_renders():
+    xs = [0.0, 3.0, 6.0]
+    one, split = _world_at("iiwa", xs, 0), _world_at("iiwa", xs, 1)
+    u = np.tile(0.5 * one.robot.velocity_array, (3, 1))
+    for _ in range(10):
+        one.apply(u, 0.0)
+        split.apply(u, 0.0)
+    assert split.arm_ids == []
+    view = ((3.0, 0.0, 0.5), 6.0, 30.0, -30.0)
+    np.testing.assert_array_equal(split.render(96, 64, *view), one.render(96, 64, *view))
+    assert len(split.arm_ids) == 3  # loaded for the picture
+    split.apply(-u, 0.0)
+    one.apply(-u, 0.0)
+    np.testing.assert_array_equal(split.render(96, 64, *view), one.render(96, 64, *view))  # and kept up to date
+    q = np.tile(np.array(one.robot.home) + 0.4, (3, 1))
+    for w in (one, split):
+        w.set_joint_state(q, np.zeros_like(q))
+    np.testing.assert_array_equal(split.render(96, 64, *view), one.render(96, 64, *view))
+    one.close()
+    split.close()
+
+
+def test_distances_between_arms_of_two_clients_match_the_one_client_world():
+    # arm 1 hangs upside down 2.85 m above arm 0: they cannot touch (two clients), but stretched
+    # towards each other their tips come within the influence distance: asked of the main client
+    robot = get_robot("iiwa")
+    bases = _bases([0.0, 0.0, 20.0])
+    bases[1, :3, 3] = [0.0, 0.0, 2.85]
+    bases[1, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    worlds = []
+    for most in (0, 1):
+        w = World(robot, bases, physics="dynamic", arms_per_world=most)
+        w.reset(np.zeros((3, 7)))  # every arm straight along its own z axis
+        worlds.append(w)
+    one, split = worlds
+    assert [p.arms for p in split._physics] == [[0], [1], [2]]
+    st = K.compute_state(robot.chain, bases, one.q, one.dq)
+    near_one = one.proximity(st.origins, st.ee, 0.3)
+    assert split.arm_ids == []
+    near_split = split.proximity(st.origins, st.ee, 0.3)
+    assert len(near_one) > 0 and set(near_one.other) == {"arm_0", "arm_1"}
+    assert near_split.other == near_one.other and np.array_equal(near_split.arm, near_one.arm)
+    np.testing.assert_array_equal(near_split.distance, near_one.distance)
+    np.testing.assert_array_equal(near_split.normal, near_one.normal)
+    assert len(split.arm_ids) == 3  # the main client received the arms for that question
+    one.close()
+    split.close()
+
+
+def test_each_arm_is_asked_about_obstacles_in_its_own_client():
+    # arms 0 and 3 can touch, so they share a client: the clients hold the arms out of index order
+    robot = get_robot("iiwa")
+    xs = [0.0, 6.0, 9.0, 1.9]
+    obstacles = [ObstacleSpec(shape="sphere", size=(0.1,), position=(x, 0.35, 0.9)) for x in (1.9, 9.0, 6.0)]
+    one, split = (World(robot, _bases(xs), obstacles, physics="dynamic", arms_per_world=most) for most in (0, 2))
+    assert [p.arms for p in split._physics] == [[0, 3], [1, 2]]
+    for w in (one, split):
+        w.reset(np.tile(robot.home, (4, 1)))
+    st = K.compute_state(robot.chain, one.bases, one.q, one.dq)
+    a, b = one.proximity(st.origins, st.ee, 0.3), split.proximity(st.origins, st.ee, 0.3)
+    assert {f"obstacle_{k}" for k in range(3)} <= set(a.other)
+    assert a.other == b.other and np.array_equal(a.arm, b.arm) and np.array_equal(a.distance, b.distance)
+    one.close()
+    split.close()

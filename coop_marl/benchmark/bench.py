@@ -87,7 +87,16 @@ def floor_step(env) -> float:
     tool = w.tool_link
     snap = env._snapshot
     pairs = sorted({(int(i), o) for i, o in zip(snap.proximity.arm, snap.proximity.other)})
-    ids, arms, closest = w.bodies, w.arm_ids, c.getClosestPoints
+    queries = []  # each pair asked of the client that holds both (as World.proximity asks)
+    for i, other in pairs:
+        (wi, bi), (kind, _, j) = w._home[i], other.partition("_")
+        if kind == "obstacle":
+            queries.append((w._physics[wi].closest, bi, w._physics[wi].obstacle_ids[int(j)]))
+        elif w._home[int(j)][0] == wi:
+            queries.append((w._physics[wi].closest, bi, w._home[int(j)][1]))
+        else:
+            w.sync([i, int(j)])
+            queries.append((w._closest, w.arm_ids[i], w.arm_ids[int(j)]))
     g = env.scenario.gains.d_influence
     sub = env.scenario.dynamics.substeps
     forces = list(env.robot.force_limits)
@@ -108,8 +117,8 @@ def floor_step(env) -> float:
                 get_j(arm, joints)
                 get_l(arm, joints, computeForwardKinematics=1)
                 jac(arm, tool, [0.0, 0.0, 0.0], [x[0] for x in targets[i]], zeros, zeros)
-        for i, other in pairs:
-            closest(arms[i], ids[other], g)
+        for closest, a, b in queries:
+            closest(a, b, g)
 
     return _median_rate(one, 50)
 
@@ -120,7 +129,7 @@ def pybullet_time(env, steps: int) -> tuple[float, float]:
     actions, both from the same steps: the first is the part no change of ours can remove."""
     w = env.world
     calls = [(w, "_reset_joints"), (w, "_closest")]
-    calls += [(p, name) for p in w._physics for name in ("step", "motors", "get_joints", "reset_joints")]
+    calls += [(p, name) for p in w._physics for name in ("step", "motors", "get_joints", "reset_joints", "closest")]
     spent, originals = [0.0], [(obj, name, getattr(obj, name)) for obj, name in calls]
     for obj, name, f in originals:
 

@@ -9,8 +9,10 @@ touch an arm of another client (:func:`physics_groups`), with the ground plane a
 obstacle. Bullet's multibody island callback scans the sorted constraint list once per island,
 so its step grows as islands × constraints: in a py-spy profile of 100 iiwa arms in one world,
 46% of ``stepSimulation``'s samples were island-id lookups, and bare PyBullet took 174 µs per
-arm and step against 99 µs in clients of 16 arms (``scripts/physics_worlds.py``). The main
-client then only mirrors the poses, for distance queries, rendering and :attr:`World.client_id`.
+arm and step against 99 µs in clients of 16 arms (``scripts/physics_worlds.py``). Distances
+are asked of those clients too; the main client receives the arms only when rendering,
+:meth:`World.link_frames`, :attr:`World.client_id` or a distance between arms of two clients
+needs them.
 """
 
 from __future__ import annotations
@@ -141,12 +143,13 @@ class _Physics:
     step: object = None
     get_joints: object = None
     reset_joints: object = None
+    closest: object = None
 
     def __post_init__(self):
         # Bound calls for the hot path (BulletClient builds a partial on every access).
         c = self.client
         self.motors, self.step = c.setJointMotorControlArray, c.stepSimulation
-        self.get_joints, self.reset_joints = c.getJointStates, c.resetJointStatesMultiDof
+        self.get_joints, self.reset_joints, self.closest = c.getJointStates, c.resetJointStatesMultiDof, c.getClosestPoints
 
 
 def interaction_radius(robot: RobotSpec) -> float:
@@ -259,16 +262,32 @@ class World:
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0) if gui else None
         self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
+        # dynamic mode: arms that cannot touch each other may be stepped in separate clients
+        # (the GUI shows the main client, so there it steps them all)
+        most = ARMS_PER_WORLD if arms_per_world is None else arms_per_world
+        if isinstance(most, bool) or not isinstance(most, (int, np.integer)) or most < 0:
+            raise WorldError(f"arms_per_world = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
+        groups = [list(range(self.num_arms))]
+        if physics == "dynamic" and not gui and 0 < most < self.num_arms:
+            groups = physics_groups(self.bases, interaction_radius(robot), most)
+        #: several clients step the arms; the main one receives them only when asked (:meth:`sync`)
+        self._split = len(groups) > 1
         self.arm_ids: list[int] = []
-        for i, T in enumerate(self.bases):
-            body = _load_arm(c, robot, T)
-            self.bodies[f"arm_{i}"] = body
-            self.arm_ids.append(body)
-            color = _ARM_COLORS[i % len(_ARM_COLORS)]
-            for link in range(-1, c.getNumJoints(body)):
-                c.changeVisualShape(body, link, rgbaColor=color)
-        self._init_joint_tables()
         self.obstacle_ids: list[int] = []
+        if self._split:
+            self._physics = [self._physics_world(g) for g in groups]
+            self._init_joint_tables(self._physics[0].client, self._physics[0].arm_ids[0])
+            for w in self._physics:
+                for body in w.arm_ids:
+                    for j, v in self._fixed_joints.items():
+                        w.client.resetJointState(body, j, v)
+        else:
+            self._load_arms()
+            self._init_joint_tables(c, self.arm_ids[0])
+            for body in self.arm_ids:
+                for j, v in self._fixed_joints.items():
+                    c.resetJointState(body, j, v)
+            self._physics = [_Physics(c, groups[0], self.arm_ids, self.obstacle_ids)]
         for k, ob in enumerate(self.obstacle_specs):
             body = _obstacle_body(c, ob, visual=True)
             self.bodies[f"obstacle_{k}"] = body
@@ -286,21 +305,12 @@ class World:
         self.q = np.zeros((self.num_arms, m))
         self.dq = np.zeros((self.num_arms, m))
         self._command = np.zeros((self.num_arms, m))  # lagged motor command (dynamic mode)
-        # dynamic mode: arms that cannot touch each other may be stepped in separate clients
-        # (the GUI shows the main client, so there it steps them all)
-        most = ARMS_PER_WORLD if arms_per_world is None else arms_per_world
-        if isinstance(most, bool) or not isinstance(most, (int, np.integer)) or most < 0:
-            raise WorldError(f"arms_per_world = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
-        groups = [list(range(self.num_arms))]
-        if physics == "dynamic" and not gui and 0 < most < self.num_arms:
-            groups = physics_groups(self.bases, interaction_radius(robot), most)
-        if len(groups) == 1:  # the main client steps every arm
-            self._physics = [_Physics(c, groups[0], self.arm_ids, self.obstacle_ids)]
-        else:
-            self._physics = [self._physics_world(g) for g in groups]
         #: the arms in the order the physics worlds read them (None: 0..N-1)
         order = [i for p in self._physics for i in p.arms]
         self._read_order = None if order == list(range(self.num_arms)) else np.array(order)
+        #: arm i's physics world (an index into them) and its body there
+        home = {i: (k, body) for k, p in enumerate(self._physics) for i, body in zip(p.arms, p.arm_ids)}
+        self._home = [home[i] for i in range(self.num_arms)]
         if physics == "dynamic":
             for p in self._physics:
                 p.client.setGravity(0, 0, dynamics.gravity)
@@ -313,20 +323,34 @@ class World:
         self._forces = list(robot.force_limits)
         n = self.num_arms
         self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
-        #: the main client only mirrors poses: kinematic mode, or dynamic mode stepped elsewhere
-        self._mirror = physics == "kinematic" or self._physics[0].client is not c
-        #: move an arm in the main client only when a query needs its pose (see :meth:`sync`)
-        self.lazy_sync = self._mirror and not gui
-        self._stale = np.zeros(n, dtype=bool)  # arms whose PyBullet pose lags self.q
+        #: move an arm in the main client only when something needs its pose (see :meth:`sync`):
+        #: kinematic mode, or a dynamic world split over clients
+        self.lazy_sync = (physics == "kinematic" or self._split) and not gui
+        self._stale = np.zeros(n, dtype=bool)  # arms whose main-client pose lags self.q
         # the broad phase's output buffers (its pairs are copied out as lists every step)
         self._arm_pair_buf = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
-        self._obstacle_pair_buf = np.empty((n * len(self.obstacle_ids), 2), dtype=np.int64)
-        self._saved: dict[int, list[int]] = {}  # main-client state id → the physics worlds' ids
+        self._obstacle_pair_buf = np.empty((n * len(self.obstacle_specs), 2), dtype=np.int64)
+        self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
 
     # --- construction helpers -------------------------------------------------------------
-    def _init_joint_tables(self) -> None:
-        c, robot = self._client, self.robot
-        body = self.arm_ids[0]
+    def _load_arms(self) -> None:
+        """Load every arm into the main client, in its colour (a split world: on first need)."""
+        c = self._client
+        for i, T in enumerate(self.bases):
+            body = _load_arm(c, self.robot, T)
+            self.bodies[f"arm_{i}"] = body
+            self.arm_ids.append(body)
+            color = _ARM_COLORS[i % len(_ARM_COLORS)]
+            for link in range(-1, c.getNumJoints(body)):
+                c.changeVisualShape(body, link, rgbaColor=color)
+        if self._split:
+            for body in self.arm_ids:
+                for j, v in self._fixed_joints.items():
+                    c.resetJointState(body, j, v)
+            self._stale[:] = True
+
+    def _init_joint_tables(self, c: BulletClient, body: int) -> None:
+        robot = self.robot
         names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
         try:
             self.joint_indices = [names.index(n) for n in robot.joint_names]
@@ -346,9 +370,6 @@ class World:
         self._joints_moving_link = np.array([0] + [counts[j] for j in range(len(names))])
         link_names = [c.getJointInfo(body, j)[12].decode() for j in range(len(names))]
         self._tool_link = link_names.index(robot.tool_link) if robot.tool_link in link_names else -1
-        for arm in self.arm_ids:
-            for j, v in self._fixed_joints.items():
-                c.resetJointState(arm, j, v)
 
     def _physics_world(self, arms: list[int]) -> _Physics:
         """A headless client with the plane, every obstacle and the arms ``arms``, for stepping."""
@@ -357,9 +378,6 @@ class World:
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         c.loadURDF("plane.urdf")
         ids = [_load_arm(c, self.robot, self.bases[i], visual=False) for i in arms]
-        for body in ids:
-            for j, v in self._fixed_joints.items():
-                c.resetJointState(body, j, v)
         obstacles = [_obstacle_body(c, ob, visual=False) for ob in self.obstacle_specs]
         return _Physics(c, list(arms), ids, obstacles)
 
@@ -391,13 +409,12 @@ class World:
         self._check_open()
         self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
         qs, dqs = self.q.tolist(), self.dq.tolist()
-        for arm, qrow, dqrow in zip(self.arm_ids, qs, dqs):
-            self._reset_joints(arm, self.joint_indices, [[v] for v in qrow], [[v] for v in dqrow])
-        if self._physics[0].client is not self._client:
-            for p in self._physics:
-                for i, arm in zip(p.arms, p.arm_ids):
-                    p.reset_joints(arm, self.joint_indices, [[v] for v in qs[i]], [[v] for v in dqs[i]])
-        self._stale[:] = False
+        for p in self._physics:  # (without a split: the main client)
+            for i, arm in zip(p.arms, p.arm_ids):
+                p.reset_joints(arm, self.joint_indices, [[v] for v in qs[i]], [[v] for v in dqs[i]])
+        self._stale[:] = self._split  # a split world's main client catches up on demand
+        if self._split and not self.lazy_sync:
+            self.sync()
 
     def sync(self, arms=None) -> None:
         """Bring the PyBullet poses of ``arms`` (default: all) up to :attr:`q`.
@@ -408,9 +425,16 @@ class World:
         saving state. PyBullet's answers are the same as with every arm moved every step (a
         test compares whole episodes bit for bit). Reading :attr:`client_id` to query PyBullet
         yourself syncs every arm and turns lazy syncing off.
+
+        A dynamic world split over several clients asks the clients that step the arms for
+        distances; its main client receives every arm (poses and velocities; no contacts) when
+        rendering, :meth:`link_frames`, :attr:`client_id` or a distance between arms of two
+        clients first needs them.
         """
+        if self._split and not self.arm_ids:
+            self._load_arms()
         stale = np.flatnonzero(self._stale) if arms is None else [i for i in arms if self._stale[i]]
-        if self.physics == "dynamic":  # the mirror of a world stepped elsewhere: velocities too
+        if self.physics == "dynamic":  # the copy of a world stepped elsewhere: velocities too
             for i in stale:
                 self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()],
                                    [[v] for v in self.dq[i].tolist()])
@@ -428,7 +452,7 @@ class World:
             p, v = obstacle_motion(ob, t)
             self.obstacle_position[k], self.obstacle_velocity[k] = p, v
             reset(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
-            if self._physics[0].client is not self._client:
+            if self._split:
                 for w in self._physics:
                     w.client.resetBasePositionAndOrientation(w.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
 
@@ -471,7 +495,7 @@ class World:
                         motors(arm, joints, mode, targetVelocities=rows[i], forces=forces)
                 p.step()
         self.read_joint_state()
-        if self._mirror:
+        if self._split:
             self._stale.fill(True)
             if not self.lazy_sync:
                 self.sync()
@@ -480,7 +504,7 @@ class World:
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
         self._check_open()
-        joints, shape = self.joint_indices, (len(self.arm_ids), len(self.joint_indices))
+        joints, shape = self.joint_indices, (self.num_arms, len(self.joint_indices))
         states = [s for p in self._physics for arm in p.arm_ids for s in p.get_joints(arm, joints)]
         q = np.array([s[0] for s in states]).reshape(shape)
         dq = np.array([s[1] for s in states]).reshape(shape)
@@ -510,20 +534,25 @@ class World:
     def save(self) -> int:
         """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
         self._check_open()
+        if self._split:  # the state lives in the clients that step the arms
+            key = len(self._saved)
+            self._saved[key] = [p.client.saveState() for p in self._physics]
+            return key
         self.sync()
-        state = self._client.saveState()
-        if self._physics[0].client is not self._client:
-            self._saved[state] = [p.client.saveState() for p in self._physics]
-        return state
+        return self._client.saveState()
 
     def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
         """Restore a :meth:`save` and the world's own joint state and lagged motor command."""
         self._check_open()
-        self._client.restoreState(stateId=state_id)
-        for p, sid in zip(self._physics, self._saved.get(state_id, ())):
-            p.client.restoreState(stateId=sid)
+        if self._split:
+            for p, sid in zip(self._physics, self._saved[state_id]):
+                p.client.restoreState(stateId=sid)
+        else:
+            self._client.restoreState(stateId=state_id)
         self.q, self.dq, self._command = q.copy(), dq.copy(), command.copy()
-        self._stale[:] = False  # saved in sync (save() syncs first)
+        self._stale[:] = self._split  # (saved in sync: save() syncs first)
+        if self._split and not self.lazy_sync:
+            self.sync()
 
     # --- distances --------------------------------------------------------------------------
     def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
@@ -537,7 +566,8 @@ class World:
         arm_pairs, obstacle_pairs = self._near_pairs(origins, tools, influence)
         if not arm_pairs and not obstacle_pairs:
             return _EMPTY
-        if self._stale.any():
+        split = self._split
+        if not split and self._stale.any():
             self.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
         rows: dict[tuple[int, int, str], tuple] = {}
 
@@ -546,13 +576,27 @@ class World:
             if key not in rows or dist < rows[key][0]:
                 rows[key] = (dist, normal, point, vel)
 
+        def arm_and_obstacle(i, k):
+            if not split:
+                return self._closest(self.arm_ids[i], self.obstacle_ids[k], influence)
+            w, body = self._home[i]  # every physics world has every obstacle
+            return self._physics[w].closest(body, self._physics[w].obstacle_ids[k], influence)
+
+        def two_arms(i, j):
+            if split:
+                (wi, bi), (wj, bj) = self._home[i], self._home[j]
+                if wi == wj:
+                    return self._physics[wi].closest(bi, bj, influence)
+                self.sync([i, j])  # arms of two clients: asked of the main one
+            return self._closest(self.arm_ids[i], self.arm_ids[j], influence)
+
         for i, k in obstacle_pairs:
             name, vel = f"obstacle_{k}", self.obstacle_velocity[k]
-            for p in self._closest(self.arm_ids[i], self.obstacle_ids[k], influence):
+            for p in arm_and_obstacle(i, k):
                 keep(i, p[3], name, p[8], p[7], p[5], vel)
         zero = np.zeros(3)
         for i, j in arm_pairs:
-            for p in self._closest(self.arm_ids[i], self.arm_ids[j], influence):
+            for p in two_arms(i, j):
                 n = np.asarray(p[7])
                 keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
                 keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
