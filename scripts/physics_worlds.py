@@ -7,9 +7,9 @@ within the speed limits, two sub-steps per step. Measured in one run, per arm an
 
 * bare PyBullet: the N arms in one client, then split over clients of S arms (motors +
   ``stepSimulation`` only), with the largest joint-angle gap to the one-client run;
-* ``World.apply`` for ``dynamics.arms_per_world`` = 0 (one world) and S.
+* ``World.apply`` with ``arms_per_world`` = 0 (one world) and S.
 
-This is the measurement behind the default ``arms_per_world = 16``.
+This is the measurement behind ``coop_marl.sim.world.ARMS_PER_WORLD = 16``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from pybullet_utils.bullet_client import BulletClient
 
 from coop_marl.sim.robots import get_robot
 from coop_marl.sim.world import World
-from coop_marl.specs import DynamicsSpec
 
 
 def _bare(bases, groups, commands, robot):
@@ -58,7 +57,7 @@ def _bare(bases, groups, commands, robot):
 def _world(bases, most, commands, robot):
     T = np.tile(np.eye(4), (len(bases), 1, 1))
     T[:, :3, 3] = bases
-    w = World(robot, T, physics="dynamic", dynamics=DynamicsSpec(arms_per_world=most))
+    w = World(robot, T, physics="dynamic", arms_per_world=most)
     w.reset(np.tile(robot.home, (len(bases), 1)))
     t0 = time.perf_counter()
     for u in commands:

@@ -285,3 +285,16 @@ def test_each_arm_is_asked_about_obstacles_in_its_own_client():
     assert a.other == b.other and np.array_equal(a.arm, b.arm) and np.array_equal(a.distance, b.distance)
     one.close()
     split.close()
+
+
+def test_the_measurement_script_runs():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "physics_worlds.py"
+    proc = subprocess.run([sys.executable, str(script), "--arms", "6", "--steps", "3", "--sizes", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line.split("|")[1].strip() for line in proc.stdout.splitlines() if line.startswith("| ") and "---" not in line]
+    assert rows == ["arms per world", "6 (one)", "2"]
