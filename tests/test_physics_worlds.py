@@ -215,10 +215,13 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
 
 
 @pytest.mark.parametrize("bad", [-1, 2.5, "4", True])
-def test_a_bad_arms_per_world_is_named(bad):
+def test_a_bad_arms_per_world_is_named(bad, monkeypatch):
     robot = get_robot("iiwa")
-    with pytest.raises(WorldError, match=rf"arms_per_world = {bad!r} must be a whole number >= 0"):
+    with pytest.raises(WorldError, match=rf"^arms_per_world = {bad!r} must be a whole number >= 0"):
         World(robot, _bases([0.0, 3.0]), physics="dynamic", arms_per_world=bad)
+    monkeypatch.setattr(world_module, "ARMS_PER_WORLD", bad)  # the default, set for the process
+    with pytest.raises(WorldError, match=rf"^coop_marl.sim.world.ARMS_PER_WORLD = {bad!r} must be"):
+        World(robot, _bases([0.0, 3.0]), physics="dynamic")
 
 
 def test_a_split_world_renders_what_the_one_client_world_renders():

@@ -266,7 +266,8 @@ class World:
         # (the GUI shows the main client, so there it steps them all)
         most = ARMS_PER_WORLD if arms_per_world is None else arms_per_world
         if isinstance(most, bool) or not isinstance(most, (int, np.integer)) or most < 0:
-            raise WorldError(f"arms_per_world = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
+            where = "arms_per_world" if arms_per_world is not None else "coop_marl.sim.world.ARMS_PER_WORLD"
+            raise WorldError(f"{where} = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
         groups = [list(range(self.num_arms))]
         if physics == "dynamic" and not gui and 0 < most < self.num_arms:
             groups = physics_groups(self.bases, interaction_radius(robot), most)
