@@ -279,15 +279,11 @@ class World:
             self._physics = [self._physics_world(g) for g in groups]
             self._init_joint_tables(self._physics[0].client, self._physics[0].arm_ids[0])
             for w in self._physics:
-                for body in w.arm_ids:
-                    for j, v in self._fixed_joints.items():
-                        w.client.resetJointState(body, j, v)
+                self._hold_fixed_joints(w.client, w.arm_ids)
         else:
             self._load_arms()
             self._init_joint_tables(c, self.arm_ids[0])
-            for body in self.arm_ids:
-                for j, v in self._fixed_joints.items():
-                    c.resetJointState(body, j, v)
+            self._hold_fixed_joints(c, self.arm_ids)
             self._physics = [_Physics(c, groups[0], self.arm_ids, self.obstacle_ids)]
         for k, ob in enumerate(self.obstacle_specs):
             body = _obstacle_body(c, ob, visual=True)
@@ -345,10 +341,14 @@ class World:
             for link in range(-1, c.getNumJoints(body)):
                 c.changeVisualShape(body, link, rgbaColor=color)
         if self._split:
-            for body in self.arm_ids:
-                for j, v in self._fixed_joints.items():
-                    c.resetJointState(body, j, v)
+            self._hold_fixed_joints(c, self.arm_ids)
             self._stale[:] = True
+
+    def _hold_fixed_joints(self, c: BulletClient, bodies: list[int]) -> None:
+        """Put the uncontrolled joints (grippers) of ``bodies`` in client ``c`` where the robot holds them."""
+        for body in bodies:
+            for j, v in self._fixed_joints.items():
+                c.resetJointState(body, j, v)
 
     def _init_joint_tables(self, c: BulletClient, body: int) -> None:
         robot = self.robot
