@@ -118,7 +118,7 @@ def _random_views(n=12):
 
 def _strict_problem(view):
     qp = DistributedQP(view.gains)
-    t = qp.terms(view)
+    t = qp.stacked(view)
     G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
     return t, QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper)
 
@@ -144,7 +144,7 @@ def test_commands_satisfy_their_own_constraints():
     for view in _random_views():
         qp = DistributedQP(view.gains)
         x, report = qp.command(view)
-        t = qp.terms(view)
+        t = qp.stacked(view)
         assert np.all(x >= t.box.lower) and np.all(x <= t.box.upper)
         if len(t.inequality):
             assert np.all(t.inequality.G @ x <= t.inequality.h + 1e-7)

@@ -43,7 +43,7 @@ def test_every_scenario_runs_fifty_qp_steps(name):
         views = {a: env.local_view(a) for a in env.agents}
         actions = policy(obs)
         for a, u in actions.items():  # each command solves its QP: equality met when optimal, box and rows always
-            t, report = policy.controllers[a].terms(views[a]), policy.last_reports[a]
+            t, report = policy.controllers[a].stacked(views[a]), policy.last_reports[a]
             assert np.all(u >= t.box.lower - 1e-9) and np.all(u <= t.box.upper + 1e-9)
             assert np.all(t.inequality.G @ u <= t.inequality.h + 1e-7)
             if report.status == "optimal":

@@ -189,7 +189,7 @@ def qp_split(env, steps: int) -> dict[str, float]:
     terms, solves, commands, bare = [], [], [], []
     for v in views:
         t0 = time.perf_counter()
-        t = qp.terms(v)
+        t = qp.stacked(v)
         terms.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         _, report = qp.command(v)
@@ -212,7 +212,7 @@ def qp_split(env, steps: int) -> dict[str, float]:
         sample = views[:: max(1, len(views) // (200 if name in ("daqp", "quadprog") else 40))]
         times = []
         for v in sample:
-            t = qp.terms(v)
+            t = qp.stacked(v)
             G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
             times.append(solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper), name).solve_time)
         backends[name] = med(times)

@@ -1,8 +1,9 @@
-"""The patent's distributed QP controller (SPEC §2, eqs. 7–9), one arm at a time.
+"""The patent's distributed QP controller (``docs/maths.md``, eqs. 7–9), one arm at a time.
 
     minimise ½ xᵀx − c1 (∂μ/∂θ)ᵀx   s.t.  J x = d (eq. 1),  B x ≤ e (eq. 3),  ξ⁻ ≤ x ≤ ξ⁺ (eqs. 4–5)
 
-with x = θ̇_i. When the equality cannot be met inside the box and the obstacle rows, the
+with x = θ̇_i: the stack of whatever terms (:mod:`coop_marl.control.terms`) the gains switch on;
+those four with the default gains. When the equality cannot be met inside the box and the obstacle rows, the
 controller solves the elastic form — the equality moved into the objective with weight λ,
 ½ xᵀx + qᵀx + ½ λ ‖J x − d‖² — and reports ``"elastic"`` and the slack ‖J x − d‖. If even
 that has no solution (obstacle rows that contradict the box), it returns the command nearest
@@ -17,20 +18,10 @@ from typing import Literal
 import numpy as np
 
 from ..specs import GainSpec
-from .solver import DEFAULT_SOLVER, QPProblem, solve
-from .terms import (
-    Box,
-    Equality,
-    Inequality,
-    Objective,
-    consensus_equality,
-    joint_box,
-    manipulability_objective,
-    observer_equality,
-    obstacle_inequality,
-)
+from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
+from .terms import Box, Equality, Inequality, Objective, Term, Variant, configured_terms
 
-__all__ = ["QP_STATUS", "DistributedQP", "QPReport", "QPTerms"]
+__all__ = ["QP_STATUS", "DistributedQP", "QPReport", "QPTerms", "stack"]
 
 Status = Literal["optimal", "elastic", "failed"]
 #: ``info["qp_status"]`` is the index of the status in this tuple (infos stay numeric, as
@@ -43,12 +34,45 @@ WARM_BY_DEFAULT = frozenset({"osqp"})
 
 @dataclass(slots=True, eq=False)
 class QPTerms:
-    """The stacked pieces of one arm's QP."""
+    """The stacked pieces of one arm's QP (``equality`` None when no term adds one)."""
 
     objective: Objective
-    equality: Equality
+    equality: Equality | None
     inequality: Inequality
     box: Box
+
+
+def stack(terms: tuple[Term, ...], view) -> QPTerms:
+    """Every term's matrices for ``view``, stacked: objectives added, equality and inequality rows
+    stacked, boxes intersected. Without an objective term the objective is ½‖x‖²; without a box,
+    the view's velocity limits. One term of a kind is passed on as it is (no copy)."""
+    parts: dict[str, list] = {"objective": [], "equality": [], "inequality": [], "box": []}
+    for term in terms:
+        parts[term.kind].append(term(view))
+    objectives, equalities, inequalities, boxes = parts["objective"], parts["equality"], parts["inequality"], parts["box"]
+    m = len(view.q)
+    if len(objectives) == 1:
+        objective = objectives[0]
+    elif objectives:
+        objective = Objective(sum(o.P for o in objectives), sum(o.q for o in objectives))
+    else:
+        objective = Objective(identity(m), np.zeros(m))
+    if len(equalities) <= 1:
+        equality = equalities[0] if equalities else None
+    else:
+        equality = Equality(np.vstack([e.C for e in equalities]), np.concatenate([e.d for e in equalities]))
+    if len(inequalities) == 1:
+        inequality = inequalities[0]
+    else:
+        inequality = Inequality(np.vstack([i.G for i in inequalities] or [np.zeros((0, m))]),
+                                np.concatenate([i.h for i in inequalities] or [np.zeros(0)]))
+    if len(boxes) == 1:
+        box = boxes[0]
+    elif boxes:
+        box = Box(np.max([b.lower for b in boxes], axis=0), np.min([b.upper for b in boxes], axis=0))
+    else:
+        box = Box(-view.velocity_limits, view.velocity_limits)
+    return QPTerms(objective, equality, inequality, box)
 
 
 @dataclass(slots=True)
@@ -71,7 +95,7 @@ class DistributedQP:
     """Arm i's controller: builds the terms from its local view, stacks them, solves.
 
     Args:
-        gains: c0, c1, κ1, ε, κ2, d_s, d_influence, λ (SPEC §2).
+        gains: c0, c1, κ1, ε, κ2, d_s, d_influence, λ (``docs/maths.md``).
         feedforward: add ρ_i ṙ_d to eq. (1) for informed arms.
         observer: use eq. (1)'s observer form, towards the arm's reference estimate with its
             feed-forward (:func:`coop_marl.control.terms.observer_equality`); ``feedforward``
@@ -80,6 +104,8 @@ class DistributedQP:
         warm_start: start each solve from the previous command; None: only where it pays
             (osqp; daqp on these 7-variable problems is 2 µs slower with a primal start).
         solver_options: passed through to the backend.
+        terms: the terms to stack (None: every registered term the gains and the variant
+            switch on, :func:`~coop_marl.control.terms.configured_terms`).
     """
 
     gains: GainSpec
@@ -88,32 +114,34 @@ class DistributedQP:
     warm_start: bool | None = None
     observer: bool = False
     solver_options: dict = field(default_factory=dict)
+    terms: tuple[Term, ...] | None = None
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _workspace: dict = field(default_factory=dict, init=False, repr=False)
 
-    def terms(self, view) -> QPTerms:
-        g = self.gains
-        return QPTerms(
-            manipulability_objective(view, g.c1, g.manipulability),
-            observer_equality(view, g.c0) if self.observer else consensus_equality(view, g.c0, self.feedforward),
-            obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence),
-            joint_box(view, g.kappa1, g.epsilon),
-        )
+    def __post_init__(self) -> None:
+        if self.terms is None:
+            self.terms = configured_terms(self.gains, Variant(self.observer, self.feedforward))
+        else:
+            self.terms = tuple(self.terms)
+
+    def stacked(self, view) -> QPTerms:
+        """This controller's terms for ``view``, stacked (:func:`stack`)."""
+        return stack(self.terms, view)
 
     def command(self, view) -> tuple[np.ndarray, QPReport]:
         """Joint-velocity command [rad/s] for this view, and the report of the solve."""
-        t = self.terms(view)
-        ineq, box = t.inequality, t.box
+        t = stack(self.terms, view)
+        ineq, box, eq = t.inequality, t.box, t.equality
         G, h = (ineq.G, ineq.h) if len(ineq.h) else (None, None)
         warm = self.warm_start if self.warm_start is not None else self.solver in WARM_BY_DEFAULT
         init = self._last if warm else None
-        strict = QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, box.lower, box.upper)
+        C, d = (eq.C, eq.d) if eq is not None else (None, None)
+        strict = QPProblem(t.objective.P, t.objective.q, C, d, G, h, box.lower, box.upper)
         sol = solve(strict, self.solver, init, self._workspace, **self.solver_options)
         solve_time = sol.solve_time
         status: Status = "optimal"
-        if not sol.found:
+        if not sol.found and eq is not None:
             lam = self.gains.slack_weight
-            C, d = t.equality.C, t.equality.d
             elastic = QPProblem(t.objective.P + lam * C.T @ C, t.objective.q - lam * C.T @ d, None, None, G, h, box.lower, box.upper)
             sol = solve(elastic, self.solver, init, self._workspace, **self.solver_options)
             solve_time += sol.solve_time
@@ -125,8 +153,8 @@ class DistributedQP:
             status = "failed"
         self._last = x
         slack = 0.0
-        if status != "optimal":
-            r = t.equality.C @ x - t.equality.d
+        if status != "optimal" and eq is not None:
+            r = C @ x - d
             slack = float(np.sqrt(r @ r))
         return x, QPReport(status, slack, solve_time, sol.solver)
 

@@ -3,8 +3,10 @@ QP's own obstacle rows (eq. 3) and merged joint box (eqs. 4–5).
 
     minimise ½ ‖u − u_d‖²   s.t.  B u ≤ e,  ξ⁻ ≤ u ≤ ξ⁺
 
-The rows come from the same term modules as the controller's (:mod:`coop_marl.terms`) and the
-solve from the same solver layer (:mod:`coop_marl.solver`).
+B, e and ξ are the stack of the QP terms marked ``safety`` (:mod:`coop_marl.control.terms`:
+the obstacle rows and the joint box, and any safety term added there), built from the same
+gains as the controller's, and the solve goes through the same solver layer
+(:mod:`coop_marl.control.solver`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 from ..sim.kernels import numba
 from ..specs import GainSpec
 from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
-from .terms import joint_box, obstacle_inequality
+from .controller import stack
+from .terms import Variant, configured_terms
 
 __all__ = ["Projection", "ProjectionResult"]
 
@@ -62,17 +65,21 @@ PROJECTION_STATUS = ("unchanged", "projected", "failed")
 
 
 class Projection:
-    """Π(u_d) for one arm's local view, with the gains of the QP (κ1, ε, κ2, d_s, d_influence)."""
+    """Π(u_d) for one arm's local view, with the safety terms of the QP's gains (κ1, ε, κ2, d_s,
+    d_influence for the bundled ones)."""
 
     def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER):
         self.gains = gains
         self.solver = solver
+        self.terms = configured_terms(gains, Variant(), safety_only=True)
+        kinds = sorted({t.kind for t in self.terms} - {"inequality", "box"})
+        if kinds:
+            raise TypeError(f"safety terms of kind {kinds}: the projection stacks inequalities and boxes only")
 
     def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
-        g = self.gains
         u_d = np.asarray(u_desired, dtype=float)
-        box = joint_box(view, g.kappa1, g.epsilon)
-        rows = obstacle_inequality(view, g.kappa2, g.d_safe, g.d_influence)
+        t = stack(self.terms, view)
+        box, rows = t.box, t.inequality
         if feasible(u_d, box.lower, box.upper, rows.G, rows.h, _FEASIBLE_TOL):
             return ProjectionResult(u_d, False, 0.0, "unchanged")
         if not len(rows):  # a box alone: the projection is the clip

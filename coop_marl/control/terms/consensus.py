@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Equality
+from .base import Equality, Term, Variant
 
 
 def consensus_target(view, scale: float, reference: np.ndarray | None = None) -> np.ndarray:
@@ -53,3 +53,35 @@ def observer_equality(view, c0: float):
     d += est[1]
     d += (0.5 * view.dt) * est[2]
     return Equality(view.jacobian, d)
+
+
+class Consensus(Term):
+    """Eq. (1) as the patent writes it (with ρ_i ṙ_d when the variant asks for feed-forward)."""
+
+    name, kind = "consensus", "equality"
+
+    def __init__(self, c0: float, feedforward: bool = False):
+        self.c0, self.feedforward = c0, feedforward
+
+    @classmethod
+    def configure(cls, gains, variant: Variant):
+        return None if variant.observer else cls(gains.c0, variant.feedforward)
+
+    def __call__(self, view) -> Equality:
+        return consensus_equality(view, self.c0, self.feedforward)
+
+
+class ObserverConsensus(Term):
+    """Eq. (1) towards the arm's reference estimate (``qp_observer``)."""
+
+    name, kind = "observer_consensus", "equality"
+
+    def __init__(self, c0: float):
+        self.c0 = c0
+
+    @classmethod
+    def configure(cls, gains, variant: Variant):
+        return cls(gains.c0) if variant.observer else None
+
+    def __call__(self, view) -> Equality:
+        return observer_equality(view, self.c0)

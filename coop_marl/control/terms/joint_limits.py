@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...sim.kernels import numba
-from .base import Box, memoised
+from .base import Box, Term, Variant, memoised
 
 
 def joint_box(view, kappa1: float, epsilon: float):
@@ -42,3 +42,19 @@ def box_bounds(q, lower, upper, vmax, kappa1, epsilon):
 
 if numba is not None:
     box_bounds = numba.njit(cache=True, nogil=True)(box_bounds)
+
+
+class JointBox(Term):
+    """The merged joint box of eqs. (4)–(5); the safety projection stacks it too."""
+
+    name, kind, safety = "joint_box", "box", True
+
+    def __init__(self, kappa1: float, epsilon: float):
+        self.kappa1, self.epsilon = kappa1, epsilon
+
+    @classmethod
+    def configure(cls, gains, variant: Variant):
+        return cls(gains.kappa1, gains.epsilon)
+
+    def __call__(self, view) -> Box:
+        return joint_box(view, self.kappa1, self.epsilon)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Inequality, memoised
+from .base import Inequality, Term, Variant, memoised
 
 
 def obstacle_inequality(view, kappa2: float, d_safe: float, d_influence: float | None = None):
@@ -50,3 +50,19 @@ def _empty_rows(m: int) -> np.ndarray:
         _EMPTY[m] = np.zeros((0, m))
         _EMPTY[m].flags.writeable = False
     return _EMPTY[m]
+
+
+class Obstacles(Term):
+    """Eq. (3)'s velocity-damper rows; the safety projection stacks them too."""
+
+    name, kind, safety = "obstacles", "inequality", True
+
+    def __init__(self, kappa2: float, d_safe: float, d_influence: float | None = None):
+        self.kappa2, self.d_safe, self.d_influence = kappa2, d_safe, d_influence
+
+    @classmethod
+    def configure(cls, gains, variant: Variant):
+        return cls(gains.kappa2, gains.d_safe, gains.d_influence)
+
+    def __call__(self, view) -> Inequality:
+        return obstacle_inequality(view, self.kappa2, self.d_safe, self.d_influence)
