@@ -17,8 +17,8 @@ import numpy as np
 
 from ..sim.kernels import numba
 from ..specs import GainSpec
-from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .controller import stack
+from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .terms import Variant, configured_terms
 
 __all__ = ["Projection", "ProjectionResult"]
