@@ -17,7 +17,8 @@ import argparse
 import json
 import sys
 
-from coop_marl.learning.train import KEYS, RunSpec, hyperparameters, train
+from coop_marl.learning.algorithms import get
+from coop_marl.learning.train import RunSpec, hyperparameters, train
 
 ALGORITHM = {"qp": "residual_ppo", "qp_observer": "residual_ppo_observer"}
 HELP = {
@@ -45,18 +46,18 @@ def parse(argv=None, algorithm: str | None = None) -> argparse.Namespace:
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar on stderr")
     parser.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
     _, defaults = hyperparameters(algorithm or "residual_ppo", "")
-    for key, kind in KEYS.items():
+    for key, kind in get(algorithm or "residual_ppo").all_keys.items():
         parse_value = (lambda v: [int(x) for x in v.split(",")]) if kind is list else kind
         shown = ",".join(map(str, defaults[key])) if kind is list else defaults[key]
         parser.add_argument("--" + key.replace("_", "-"), type=parse_value, default=None,
-                            help=f"{HELP[key]} (default: {shown}, from the hyper-parameter file)")
+                            help=f"{HELP.get(key, 'see hyperparams.toml')} (default: {shown}, from the hyper-parameter file)")
     args = parser.parse_args(argv)
     args.algorithm = algorithm or ALGORITHM[args.base]
     return args
 
 
 def run(args: argparse.Namespace):
-    overrides = {k: getattr(args, k) for k in KEYS if getattr(args, k) is not None}
+    overrides = {k: getattr(args, k) for k in get(args.algorithm).all_keys if getattr(args, k) is not None}
     spec = RunSpec.make(args.algorithm, [args.scenario], args.seed, **overrides)
     return train(spec, args.out, resume=not args.restart, progress=args.progress)
 

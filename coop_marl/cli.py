@@ -81,25 +81,28 @@ def _train(args: argparse.Namespace) -> int:
 
     from .benchmark.leaderboard import resolve_scenarios
     from .errors import CoopMarlError
-    from .learning.train import ALGORITHMS, KEYS, RunSpec, plot_curves, train
+    from .learning.algorithms import ALGORITHMS
+    from .learning.train import RunSpec, plot_curves, train
 
+    unknown = [a for a in args.algorithms if a not in ALGORITHMS]
+    if unknown:
+        raise CoopMarlError(f"--algorithms {unknown}: expected some of {list(ALGORITHMS)}")
+    keys = {k for a in args.algorithms for k in ALGORITHMS[a].all_keys}
     overrides = {}
     for item in args.set:
         key, sep, value = item.partition("=")
-        if not sep or key not in KEYS:
-            raise CoopMarlError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(KEYS)}")
+        if not sep or key not in keys:
+            raise CoopMarlError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(keys)} (the hyper-parameters of {args.algorithms})")
         try:
             overrides[key] = ast.literal_eval(value.replace("_", ""))
         except (ValueError, SyntaxError):
             raise CoopMarlError(f"--set {item!r}: {value!r} is not a number or a list of numbers") from None
     if args.steps is not None:
         overrides["total_steps"] = args.steps
-    unknown = [a for a in args.algorithms if a not in ALGORITHMS]
-    if unknown:
-        raise CoopMarlError(f"--algorithms {unknown}: expected some of {list(ALGORITHMS)}")
     scenarios = resolve_scenarios(args.scenarios, False)
     groups = [scenarios] if args.mix else [[s] for s in scenarios]
-    specs = [RunSpec.make(a, g, seed, args.hyperparams, **overrides) for g in groups for a in args.algorithms for seed in args.seeds]
+    specs = [RunSpec.make(a, g, seed, args.hyperparams, **{k: v for k, v in overrides.items() if k in ALGORITHMS[a].all_keys})
+             for g in groups for a in args.algorithms for seed in args.seeds]
     runs = []
     for k, spec in enumerate(specs, 1):
         print(f"[{k}/{len(specs)}] {spec.name}: {spec.params['total_steps']} agent-steps", file=sys.stderr, flush=True)
@@ -138,11 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     bench_arguments(bench)
     bench.set_defaults(func=bench_main)
 
-    tr = sub.add_parser("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO) per "
+    from .learning.algorithms import ALGORITHMS
+
+    tr = sub.add_parser("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
                         "scenario or on a mix, resumable, with learning curves")
     tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths or tags (default: %(default)s)")
-    tr.add_argument("--algorithms", nargs="+", default=["residual_ppo", "residual_ppo_observer", "ppo"],
-                    help="residual_ppo (on qp), residual_ppo_observer (on qp_observer), ppo (default: all three)")
+    tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
+                    help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
     tr.add_argument("--seeds", nargs="+", type=int, default=[0], help="training seeds (default: %(default)s)")
     tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
                     "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario")

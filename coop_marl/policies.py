@@ -2,8 +2,8 @@
 :mod:`coop_marl.control.policy` and the learned ones of :mod:`coop_marl.learning`.
 
 A policy is bound to one env: ``policy(observations) -> actions`` (dicts keyed by agent).
-The learned ones (``residual_ppo`` on ``qp``, ``residual_ppo_observer`` on ``qp_observer``,
-``ppo``) load the bundled model zoo's checkpoint for the env's robot, or ``path=`` one's own.
+The learned ones (one per algorithm of :mod:`coop_marl.learning.algorithms`: ``residual_ppo``
+on ``qp``, ``residual_ppo_observer`` on ``qp_observer``, ``ppo``, …) load the bundled model zoo's checkpoint for the env's robot, or ``path=`` one's own.
 
     policy = coop_marl.policies.make("qp", env)
     obs, _ = env.reset(seed=0)
@@ -17,6 +17,7 @@ from typing import Any
 
 from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroPolicy, build
 from .errors import PolicyError
+from .learning.algorithms import ALGORITHMS, Algorithm
 
 __all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make", "register"]
 
@@ -33,17 +34,15 @@ for _name, _factory in BASE_POLICIES.items():
     register(_name, _factory)
 
 
-def _learned(algorithm: str):
+def _learned(algorithm: Algorithm):
     def factory(env, path=None, **kw):
-        from .learning.train import ALGORITHMS
         from .learning.training import LearnedPolicy
 
         if path is None:
             from .learning import zoo
 
-            path = zoo.find(algorithm, env.unwrapped.robot.name)
-        mode, base = ALGORITHMS[algorithm]
-        return LearnedPolicy(env, path, expect_mode=mode, expect_base=base, **kw)
+            path = zoo.find(algorithm.name, env.unwrapped.robot.name)
+        return LearnedPolicy(env, path, expect_mode=algorithm.mode, expect_base=algorithm.base, **kw)
 
     return factory
 
@@ -58,11 +57,11 @@ def _rllib(env, path=None, **kw):
 
 
 register("rllib", _rllib)
-for _name in ("residual_ppo", "residual_ppo_observer", "ppo"):
-    register(_name, _learned(_name))
+for _algorithm in ALGORITHMS.values():
+    register(_algorithm.name, _learned(_algorithm))
 #: the registered policies that load a checkpoint (``name=PATH`` on the command line; without a
-#: path, the first three load the model zoo's for the env's robot)
-LEARNED = ("residual_ppo", "residual_ppo_observer", "ppo", "rllib")
+#: path, every algorithm's loads the model zoo's for the env's robot)
+LEARNED = (*ALGORITHMS, "rllib")
 
 
 def make(name: str, env, **kwargs: Any) -> Policy:

@@ -33,8 +33,20 @@ from .rollout import EpisodeResult, Job, is_violation, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
 
-DEFAULT_POLICIES = ("qp", "qp_observer", "qp_minnorm", "qp_central", "residual_ppo", "residual_ppo_observer", "ppo",
-                    "zero", "random")
+
+
+def default_policies() -> tuple[str, ...]:
+    """The board without ``--policies``: the QP family, every registered algorithm that the model
+    zoo holds a checkpoint of (for any robot; scenarios of a robot it lacks skip that row, and the
+    board says so), and the trivial policies."""
+    from ..learning import zoo
+    from ..learning.algorithms import ALGORITHMS
+
+    bundled = {a for a, _ in zoo.available()}
+    return ("qp", "qp_observer", "qp_minnorm", "qp_central", *(a for a in ALGORITHMS if a in bundled), "zero", "random")
+
+
+DEFAULT_POLICIES = default_policies()
 QUICK_MAX_CYCLES = 300
 
 #: metric → (column title, format of a value); rows are ranked by team return
@@ -107,14 +119,17 @@ def _scenario_hash(name: str) -> str:
 
 
 def episode_jobs(specs: list[tuple[str, str | None]], rows: list[str], scenarios: list[str], seeds: list[int],
-                 episodes: int, max_cycles: int | None = None, trust: bool = False) -> list[Job]:
-    """Every (scenario, row, seed, episode) job. Episode e of seed s runs with seed s + 100000·e;
-    ``name=A,B,C`` (several training seeds in one row) runs the k-th evaluation seed on
-    checkpoint k mod 3."""
+                 episodes: int, max_cycles: int | None = None, trust: bool = False,
+                 skipped: dict[tuple[str, str], str] | None = None) -> list[Job]:
+    """Every (scenario, row, seed, episode) job but the (row, scenario) cells in ``skipped``.
+    Episode e of seed s runs with seed s + 100000·e; ``name=A,B,C`` (several training seeds in one
+    row) runs the k-th evaluation seed on checkpoint k mod 3."""
+    skipped = skipped or {}
     return [
         Job(name, sc, seed + 100_000 * ep, ckpt.split(",")[k % len(ckpt.split(","))] if ckpt else None, max_cycles, trust, row)
         for sc in scenarios
         for (name, ckpt), row in zip(specs, rows)
+        if (row, sc) not in skipped
         for k, seed in enumerate(seeds)
         for ep in range(episodes)
     ]
@@ -132,19 +147,24 @@ def run_leaderboard(
     backend: str = "local",
     address: str | None = None,
     trust: bool = False,
+    skip_missing_zoo: bool = False,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
     Every policy is checked on every scenario before the first episode (:func:`check_policies`).
+    ``skip_missing_zoo``: a learned policy named without a checkpoint skips the scenarios whose
+    robot the model zoo has no checkpoint of (the board says so) instead of stopping the run.
     """
     specs = []
     for p in policies:
         name, _, ckpt = p.partition("=")
         specs.append((name, ckpt or None))
-    trained_on = check_policies(specs, scenarios, trust)
+    skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
+    trained_on = check_policies(specs, scenarios, trust, skipped_specs if skip_missing_zoo else None)
     rows = _row_names(specs)
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
-    work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust)
+    skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
+    work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
     results = _execute(work, jobs, progress, backend, address)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -156,7 +176,8 @@ def run_leaderboard(
         "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
     }
     _write_json_csv(results, meta, out)
-    _write_markdown(results, scenarios, rows, out, trained)
+    meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
+    _write_markdown(results, scenarios, rows, out, trained, skipped)
     _write_plots(results, scenarios, rows, out)
     return results
 
@@ -168,16 +189,19 @@ def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
     return [f"{n}:{Path(c.split(',')[0]).name}" if c and names.count(n) > 1 else n for n, c in specs]
 
 
-def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False
-                   ) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
+def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
+                   skipped: dict | None = None) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
     """Raise PolicyError, before any episode, for a policy that cannot run: an unknown name, a
     checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario.
 
     Returns what each learned policy was trained on, per scenario (a learned name without a path
-    takes the model zoo's policy for the scenario's robot); empty for the hand-written ones."""
+    takes the model zoo's policy for the scenario's robot); empty for the hand-written ones.
+    ``skipped``: a dict that receives ``(spec, scenario) → why`` for a learned name without a path
+    on a scenario whose robot the zoo lacks, instead of an error."""
     from .. import policies as registry
     from ..control.policy import BASE_POLICIES
     from ..errors import CoopMarlError, PolicyError
+    from ..learning import zoo
 
     trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     for name, ckpt in specs:
@@ -191,6 +215,10 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
         if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
         for sc in scenarios:
+            robot = load_scenario(sc).robot
+            if skipped is not None and ckpt is None and (name, robot) not in zoo.available():
+                skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
+                continue
             for path in ckpt.split(",") if ckpt else [None]:
                 env = parallel_env(sc, max_cycles=1)
                 try:
@@ -263,13 +291,18 @@ def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
     return f"this + {others} others" if label in trained_on else f"{others} others"
 
 
-#: the hand-written policy a learned one acts on (for the transfer section's comparison)
-LEARNED_BASE = {"residual_ppo": "qp", "residual_ppo_observer": "qp_observer"}
+def learned_base(row: str) -> str | None:
+    """The hand-written policy a learned row acts on (for the transfer section's comparison)."""
+    from ..learning.algorithms import ALGORITHMS
+
+    algorithm = ALGORITHMS.get(row.split(":")[0])
+    return algorithm.base if algorithm is not None and algorithm.mode == "residual" else None
 
 
 def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
-                    trained: dict[str, dict[str, tuple[str, ...]]] | None = None) -> None:
-    trained = trained or {}
+                    trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
+                    skipped: dict[tuple[str, str], str] | None = None) -> None:
+    trained, skipped = trained or {}, skipped or {}
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
@@ -282,6 +315,8 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
                   "|---:|---|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
+            if (p, sc) in skipped:
+                continue
             on = trained.get(p, {}).get(sc, ())
             if on:
                 sets[(p, on)] = None
@@ -296,6 +331,10 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
         for k, (_, cells, p) in enumerate(ranked, 1):
             lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
         lines += [r[1] for r in rows if len(r) == 2]
+        gone = [(p, why) for p in policies if (why := skipped.get((p, sc)))]
+        if gone:
+            lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
+                                                     for p, why in gone) + "."]
         lines += ["", COLUMN_NOTES, ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
@@ -317,7 +356,7 @@ def _transfer_section(results: list[EpisodeResult], scenarios: list[str], polici
             on = trained.get(p, {}).get(sc, ())
             if not on or scenario_label(sc) in on:
                 continue
-            base = LEARNED_BASE.get(p.split(":")[0])
+            base = learned_base(p)
             body.append(f"| {scenario_label(sc)} | {p} | {', '.join(on)} | {mean(p, sc, 'final_error_mm')} | "
                         f"{mean(base, sc, 'final_error_mm') if base in policies else '–'} | {base or '–'} | "
                         f"{mean(p, sc, 'team_return')} | {mean(p, sc, 'violations')} |")
@@ -441,7 +480,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     scenarios = resolve_scenarios(args.scenarios, args.quick)
-    policies = args.policies or list(DEFAULT_POLICIES)
+    policies = args.policies or list(default_policies())
     seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else [0, 1, 2])
     max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
     t0 = time.perf_counter()
@@ -449,7 +488,8 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
-                                  not args.no_progress, args.backend, args.address, args.trust_checkpoint)
+                                  not args.no_progress, args.backend, args.address, args.trust_checkpoint,
+                                  skip_missing_zoo=args.policies is None)
     except CoopMarlError as e:
         print(f"coop-marl leaderboard: {e}", file=sys.stderr)
         return 2

@@ -3,9 +3,10 @@
     coop-marl train --scenarios ring4 star6 --algorithms residual_ppo ppo --seeds 0 1
     coop-marl train --scenarios ring4 star6 grid9 --mix           # one generalist over the three
 
-Algorithms (:data:`ALGORITHMS`): ``residual_ppo`` learns a correction on the patent's QP,
-``residual_ppo_observer`` on the QP with the reference observer, ``ppo`` acts alone; all act
-through the same safety projection (:mod:`coop_marl.learning.wrappers`). Hyper-parameters come
+Algorithms are the records of :mod:`coop_marl.learning.algorithms` (``residual_ppo`` learns a
+correction on the patent's QP, ``residual_ppo_observer`` on the QP with the reference observer,
+``ppo`` acts alone, …); all act through the same safety projection
+(:mod:`coop_marl.learning.wrappers`). Hyper-parameters come
 from ``hyperparams.toml`` beside this module (per algorithm, overridden per run label; see its
 header). A run folder ``<out>/<algorithm>_<label>_s<seed>/`` holds the data-only checkpoint
 (``policy.json``, ``policy.safetensors``) that evaluation reads, SB3's ``model.zip`` and
@@ -26,22 +27,16 @@ from typing import Any
 
 from ..errors import CoopMarlError
 from ..task.scenario import Scenario, load_scenario
+from . import algorithms
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["ALGORITHMS", "HYPERPARAMS", "RunSpec", "hyperparameters", "plot_curves", "read_curve", "run_label", "train"]
+__all__ = ["HYPERPARAMS", "RunSpec", "hyperparameters", "plot_curves", "read_curve", "run_label", "train"]
 
-#: algorithm → (mode, base) of the residual map (see :mod:`coop_marl.learning.training`)
-ALGORITHMS = {"residual_ppo": ("residual", "qp"), "residual_ppo_observer": ("residual", "qp_observer"),
-              "ppo": ("scratch", "zero")}
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
-#: every hyper-parameter key and its type
-KEYS: dict[str, type] = {"total_steps": int, "num_envs": int, "workers": int, "n_steps": int, "batch_size": int,
-                         "n_epochs": int, "learning_rate": float, "gamma": float, "gae_lambda": float,
-                         "log_std_init": float, "net_arch": list, "scale": float, "save_every": int}
 #: what may change when a run resumes (the rest is the run's own)
 RESUMABLE = ("total_steps", "save_every", "workers")
 CURVE_FIELDS = ("agent_steps", "episodes", "return_mean", "seconds")
@@ -50,8 +45,7 @@ CURVE_FIELDS = ("agent_steps", "episodes", "return_mean", "seconds")
 def hyperparameters(algorithm: str, label: str, path: str | Path | None = None) -> tuple[int, dict[str, Any]]:
     """(file version, values) for ``algorithm`` on run ``label``: ``[algorithm]`` updated by
     ``[algorithm.<label>]``."""
-    if algorithm not in ALGORITHMS:
-        raise CoopMarlError(f"algorithm {algorithm!r}; expected one of {list(ALGORITHMS)}")
+    keys = algorithms.get(algorithm).all_keys
     path = Path(path) if path is not None else HYPERPARAMS
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -63,18 +57,18 @@ def hyperparameters(algorithm: str, label: str, path: str | Path | None = None) 
     values = {k: v for k, v in table.items() if not isinstance(v, dict)}
     override = table.get(label, {})
     values.update(override if isinstance(override, dict) else {})
-    return int(data.get("version", 0)), check_values(values, f"{path} [{algorithm}]")
+    return int(data.get("version", 0)), check_values(values, f"{path} [{algorithm}]", keys)
 
 
-def check_values(values: dict[str, Any], where: str) -> dict[str, Any]:
-    """Every key known, of its type, and positive where a count; returns ``values``."""
-    unknown = sorted(set(values) - set(KEYS))
+def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> dict[str, Any]:
+    """Every key of ``keys`` there and no other, of its type, and positive where a count; returns ``values``."""
+    unknown = sorted(set(values) - set(keys))
     if unknown:
-        raise CoopMarlError(f"{where}: unknown hyper-parameter(s) {unknown}; valid keys are {sorted(KEYS)}")
-    missing = sorted(set(KEYS) - set(values))
+        raise CoopMarlError(f"{where}: unknown hyper-parameter(s) {unknown}; valid keys are {sorted(keys)}")
+    missing = sorted(set(keys) - set(values))
     if missing:
         raise CoopMarlError(f"{where}: missing hyper-parameter(s) {missing}")
-    for key, kind in KEYS.items():
+    for key, kind in keys.items():
         v = values[key]
         ok = isinstance(v, kind) and not isinstance(v, bool) if kind is not float else isinstance(v, (int, float)) and not isinstance(v, bool)
         if kind is list:
@@ -120,7 +114,7 @@ class RunSpec:
             raise CoopMarlError("a training run needs at least one scenario")
         check_mix(list(loaded))  # before any run starts: one robot, one observation width
         version, params = hyperparameters(algorithm, run_label(list(loaded)), hyperparams)
-        params = check_values({**params, **overrides}, "hyper-parameter overrides")
+        params = check_values({**params, **overrides}, f"hyper-parameter overrides of {algorithm}", algorithms.get(algorithm).all_keys)
         return cls(algorithm, loaded, int(seed), params, version)
 
 
@@ -168,7 +162,6 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     ``learn_threads`` (default: :func:`~coop_marl.learning.training.default_learn_threads`;
     see :func:`~coop_marl.learning.training.rollout_clock`)."""
     import torch
-    from stable_baselines3 import PPO
 
     from .. import __version__
     from ..sim.robots import get_robot
@@ -180,7 +173,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     learn_threads = learn_threads or default_learn_threads()
     torch.set_num_threads(1)
     p = spec.params
-    mode, base = ALGORITHMS[spec.algorithm]
+    algorithm = algorithms.get(spec.algorithm)
+    mode, base = algorithm.mode, algorithm.base
     run = Path(out) / spec.name
     digests = [s.digest() for s in spec.scenarios]
     previous = _previous(run, spec, digests) if resume else None
@@ -192,14 +186,10 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
                      workers=min(p["workers"], p["num_envs"]), seed=spec.seed + (previous["agent_steps"] if previous else 0))
     robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])
-    ppo_kw = dict(learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"], n_epochs=p["n_epochs"],
-                  gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=spec.seed, device=device, verbose=0)
     if previous is not None:
-        model = PPO.load(run / "model.zip", env=vec, device=device)  # our own run: trusted
+        model = algorithm.load(run / "model.zip", vec, device)  # our own run: trusted
     else:
-        # Adam's update in torch's foreach form: the same numbers (checked bit for bit here), 4% less learning time
-        model = PPO("MlpPolicy", vec, policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"]),
-                                                     "optimizer_kwargs": {"foreach": True}}, **ppo_kw)
+        model = algorithm.build(vec, p, spec.seed, device)
         if mode == "residual":
             zero_last_layer(model)  # the run starts as its QP
     run.mkdir(parents=True, exist_ok=True)
@@ -224,12 +214,12 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
         }
 
-    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m)), learn_threads)
+    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m), algorithm.export), learn_threads)
     clock = callbacks[0]
     remaining = p["total_steps"] - int(model.num_timesteps)
     model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
                 reset_num_timesteps=previous is None)
-    save_checkpoint(model, run, config(model))
+    save_checkpoint(model, run, config(model), algorithm.export)
     vec.close()
     plot_curves([run], run / "curve.png")
     return run

@@ -124,15 +124,15 @@ def zero_last_layer(model) -> None:
         model.policy.action_net.bias.zero_()
 
 
-def save_checkpoint(model, out: Path, config: dict) -> Path:
+def save_checkpoint(model, out: Path, config: dict, export=checkpoint.export_sb3) -> Path:
     """The run folder ``out``: the data-only checkpoint that evaluation reads (``policy.json``,
-    ``policy.safetensors``; :mod:`coop_marl.learning.checkpoint`), and for resuming training
-    SB3's ``model.zip`` with ``config.json``. Returns ``out``."""
+    ``policy.safetensors``, written by ``export``; :mod:`coop_marl.learning.checkpoint`), and for
+    resuming training SB3's ``model.zip`` with ``config.json``. Returns ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "model.zip")
     (out / "config.json").write_text(json.dumps(config, indent=1), encoding="utf-8")
-    checkpoint.export_sb3(model, out, config)
+    export(model, out, config)
     return out
 
 
@@ -141,11 +141,21 @@ def convert_checkpoint(src: str | Path, out: str | Path | None = None) -> Path:
 
     This unpickles ``model.zip``: run it only on files you trust. ``out`` defaults to the
     run's own folder."""
-    from stable_baselines3 import PPO
-
     model_path, config = load_config(src)
-    model = PPO.load(model_path, device="cpu")
-    return checkpoint.export_sb3(model, Path(out) if out is not None else model_path.parent, config)
+    algorithm = _algorithm_of(config, src)
+    model = algorithm.load(model_path, None, "cpu")
+    return algorithm.export(model, Path(out) if out is not None else model_path.parent, config)
+
+
+def _algorithm_of(config: dict, path):
+    """The algorithm record a run's ``config.json`` names (runs before the records: PPO)."""
+    from .algorithms import ALGORITHMS
+
+    name = config.get("algorithm") or ("ppo" if config.get("mode") == "scratch" else "residual_ppo")
+    if name not in ALGORITHMS:
+        raise PolicyError(f"checkpoint {str(path)!r} was trained by {name!r}, which is not a registered algorithm "
+                          f"({list(ALGORITHMS)}); install the package version that trained it")
+    return ALGORITHMS[name]
 
 
 def load_config(path: str | Path) -> tuple[Path, dict]:
@@ -234,14 +244,12 @@ class LearnedPolicy(_ResidualPolicy):
         self._actor = ckpt.actor()
 
     def _init_trusted_sb3(self, path, expect_mode) -> None:
-        from stable_baselines3 import PPO
-
         model_path, self.config = load_config(path)
         self._check_kind(path, self.config.get("mode"), self.config.get("base") or "qp", expect_mode)
         self.trained_on = tuple(self.config.get("trained_on") or [self.config.get("scenario", "?")])
         base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"])
-        model = PPO.load(model_path, device="cpu")
+        model = _algorithm_of(self.config, path).load(model_path, None, "cpu")
         self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]
 
@@ -249,7 +257,11 @@ class LearnedPolicy(_ResidualPolicy):
         if expect_mode is not None and mode != expect_mode:
             raise PolicyError(f"checkpoint {str(path)!r} is a {mode!r} run; expected {expect_mode!r}")
         if self._expect_base is not None and mode == "residual" and base != self._expect_base:
-            right = {"qp": "residual_ppo", "qp_observer": "residual_ppo_observer"}.get(base, "?")
+            from .algorithms import ALGORITHMS
+
+            recorded = self.config.get("algorithm") or self.config.get("provenance", {}).get("algorithm")
+            right = recorded if recorded in ALGORITHMS else " or ".join(
+                a.name for a in ALGORITHMS.values() if a.mode == "residual" and a.base == base) or "?"
             raise PolicyError(f"checkpoint {str(path)!r} is a residual on {base!r}, not on {self._expect_base!r}; "
                               f"evaluate it as {right}={path}")
 

@@ -1,6 +1,7 @@
 """Robot specifications: URDF, controlled joints, limits from the manufacturers, tool point.
 
-A new robot is one more :class:`RobotSpec` in :data:`ROBOTS`.
+A new robot is its :class:`RobotSpec` passed to :func:`register_robot` (here, or in a module of
+one's own imported before the env is made) plus its URDF (``docs/extending.md``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import pybullet_data
 from ..errors import RobotError
 from .kinematics import Chain, forward
 
-__all__ = ["ROBOTS", "RobotSpec", "get_robot"]
+__all__ = ["ROBOTS", "RobotSpec", "get_robot", "register_robot"]
 
 
 @dataclass(frozen=True)
@@ -24,7 +25,7 @@ class RobotSpec:
 
     Attributes:
         name: registry key (``"iiwa"``, ``"panda"``).
-        urdf: path relative to ``pybullet_data``.
+        urdf: path relative to ``pybullet_data``, or an absolute path to one's own URDF.
         joint_names: the controlled revolute joints, base to tip.
         tool_link: URDF link carrying the tool point; ``tool_offset`` [m] in that link's frame.
         lower, upper: joint angle limits [rad].
@@ -132,6 +133,24 @@ PANDA = RobotSpec(
 ROBOTS: dict[str, RobotSpec] = {r.name: r for r in (IIWA, PANDA)}
 
 
+def register_robot(spec: RobotSpec) -> RobotSpec:
+    """Make ``robot = "<spec.name>"`` usable in scenarios. The URDF must exist and name every
+    joint of ``spec`` (checked when the first env is built); a name taken is an error."""
+    if not isinstance(spec, RobotSpec):
+        raise RobotError(f"register_robot() takes a RobotSpec; got {type(spec).__name__}")
+    if spec.name in ROBOTS and ROBOTS[spec.name] != spec:
+        raise RobotError(f"robot {spec.name!r} is registered already; give the new one another name")
+    if not spec.urdf_path.is_file():
+        raise RobotError(f"robot {spec.name!r}: URDF {str(spec.urdf_path)!r} not found; give a path relative to "
+                         "pybullet_data or an absolute one")
+    n = len(spec.joint_names)
+    for field_name in ("lower", "upper", "velocity_limits", "force_limits", "home"):
+        if len(getattr(spec, field_name)) != n:
+            raise RobotError(f"robot {spec.name!r}: {field_name} has {len(getattr(spec, field_name))} values for {n} joints")
+    ROBOTS[spec.name] = spec
+    return spec
+
+
 def get_robot(name: str | RobotSpec) -> RobotSpec:
     """The :class:`RobotSpec` registered under ``name``."""
     if isinstance(name, RobotSpec):
@@ -141,5 +160,5 @@ def get_robot(name: str | RobotSpec) -> RobotSpec:
     except KeyError:
         raise RobotError(
             f"unknown robot {name!r}; expected one of {sorted(ROBOTS)} "
-            "(add a RobotSpec to coop_marl.robots.ROBOTS for a new one)"
+            "(register a new one with coop_marl.sim.robots.register_robot before making the env)"
         ) from None

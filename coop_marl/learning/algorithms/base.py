@@ -1,0 +1,90 @@
+"""The record every learned baseline is: what ``coop-marl train``, ``policies.make``, the CLI, the
+leaderboard and the checkpoint code read about an algorithm.
+
+An algorithm is one :class:`Algorithm` passed to :func:`register` in a module of this package
+(every module here is imported with it), plus its ``[name]`` section in ``hyperparams.toml``
+(``docs/extending.md``). Importing a module here must stay cheap: the model factories import
+their RL library when they are called.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal
+
+from ...errors import CoopMarlError
+from .. import checkpoint
+
+__all__ = ["ALGORITHMS", "COMMON_KEYS", "Algorithm", "get", "register"]
+
+#: the hyper-parameters every algorithm has (the vector env's and the run's), with their types;
+#: ``scale`` is α, the residual's reach as a fraction of the velocity limits (1 from scratch)
+COMMON_KEYS: Mapping[str, type] = MappingProxyType({
+    "total_steps": int, "num_envs": int, "workers": int, "n_steps": int, "learning_rate": float, "gamma": float,
+    "log_std_init": float, "net_arch": list, "scale": float, "save_every": int,
+})
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One learned baseline.
+
+    Args:
+        name: the registry name (``coop-marl train --algorithms NAME``, ``policies.make(NAME, env)``,
+            the zoo folder ``NAME-<robot>``, the section ``[NAME]`` of ``hyperparams.toml``).
+        mode: ``"residual"`` (u = Π(u_base + α·a⊙θ̇_max)) or ``"scratch"`` (u = Π(a⊙θ̇_max)).
+        base: the hand-written policy a residual acts on (``"qp"``, ``"qp_observer"``); ``"zero"``
+            from scratch.
+        build: ``build(vec_env, params, seed, device)`` → a fresh model to train (its actor an SB3
+            ``ActorCriticPolicy`` MLP, or give ``export`` for another layout).
+        load: ``load(model_zip, vec_env_or_None, device)`` → the saved model (unpickles: trusted
+            files only — a resumed run of one's own, or ``trust=True``).
+        keys: its own hyper-parameters and their types, beyond :data:`COMMON_KEYS`.
+        export: writes the model's actor as the data-only checkpoint (default: an SB3
+            ``ActorCriticPolicy`` MLP, :func:`~coop_marl.learning.checkpoint.export_sb3`).
+        summary: one line for ``--help`` and the docs.
+    """
+
+    name: str
+    mode: Literal["residual", "scratch"]
+    base: str
+    build: Callable[[Any, dict, int, str], Any]
+    load: Callable[[Path, Any, str], Any]
+    keys: Mapping[str, type] = field(default_factory=dict)
+    export: Callable[[Any, Path, dict], Path] = checkpoint.export_sb3
+    summary: str = ""
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("residual", "scratch"):
+            raise CoopMarlError(f"algorithm {self.name!r}: mode {self.mode!r}; expected 'residual' or 'scratch'")
+        if self.base not in checkpoint.BASES or (self.mode == "scratch") != (self.base == "zero"):
+            raise CoopMarlError(f"algorithm {self.name!r}: base {self.base!r} with mode {self.mode!r}; a residual acts on "
+                                f"one of {[b for b in checkpoint.BASES if b != 'zero']}, a policy from scratch on 'zero'")
+
+    @property
+    def all_keys(self) -> dict[str, type]:
+        """Every hyper-parameter of a run of this algorithm and its type."""
+        return {**COMMON_KEYS, **self.keys}
+
+
+#: every registered algorithm by name, in registration order
+ALGORITHMS: dict[str, Algorithm] = {}
+
+
+def register(algorithm: Algorithm) -> Algorithm:
+    """Add ``algorithm`` to :data:`ALGORITHMS` (a name registered twice is an error)."""
+    if algorithm.name in ALGORITHMS:
+        raise CoopMarlError(f"algorithm {algorithm.name!r} is registered twice")
+    ALGORITHMS[algorithm.name] = algorithm
+    return algorithm
+
+
+def get(name: str) -> Algorithm:
+    """The algorithm registered as ``name``; CoopMarlError listing the registered ones."""
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        raise CoopMarlError(f"algorithm {name!r}; expected one of {list(ALGORITHMS)}") from None
