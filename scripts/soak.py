@@ -17,7 +17,7 @@ import numpy as np
 import coop_marl
 from coop_marl import policies
 from coop_marl.benchmark.bench import _rss_mb
-from coop_marl.benchmark.leaderboard import is_violation
+from coop_marl.benchmark.metrics import is_violation
 from coop_marl.control.controller import QP_STATUS
 
 

@@ -12,6 +12,7 @@ import pytest
 import coop_marl
 from coop_marl import policies
 from coop_marl.benchmark import leaderboard
+from coop_marl.benchmark.metrics import column_notes
 from coop_marl.benchmark.rollout import EpisodeResult, Job, run_episode
 from coop_marl.sim import kinematics as K
 from coop_marl.terms import obstacle_inequality
@@ -110,7 +111,7 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
-    cols = ["rank", "policy", "trained on", *[t for t, _ in leaderboard.METRICS.values()]]
+    cols = ["rank", "policy", "trained on", *[m.title for m in leaderboard.METRICS.values()]]
     a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 
@@ -344,7 +345,7 @@ def test_scenarios_resolve_by_name_or_tag_and_an_unknown_one_is_named():
 
 
 def test_a_violation_is_a_limit_broken_or_a_distance_below_d_safe():
-    from coop_marl.benchmark.rollout import is_violation
+    from coop_marl.benchmark.metrics import is_violation
 
     ok = {"joint_limit_violation": False, "velocity_limit_violation": False, "min_obstacle_distance": 0.2}
     assert not is_violation(ok, 0.1) and not is_violation({**ok, "min_obstacle_distance": 0.1}, 0.1)  # d_safe itself is safe
@@ -384,15 +385,15 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     trained = {"residual_ppo": {"ring4": ("ring4",), "star6": ("ring4",)}}
     leaderboard._write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained)
     text = (tmp_path / "leaderboard.md").read_text()
-    head = "| rank | policy | trained on | " + " | ".join(t for t, _ in leaderboard.METRICS.values()) + " |"
+    head = "| rank | policy | trained on | " + " | ".join(m.title for m in leaderboard.METRICS.values()) + " |"
     rule = "|---:|---|---|" + "---:|" * len(leaderboard.METRICS)
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
     ring4 = ["## ring4", "", head, rule,
              "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 180.3 | 1.5% | 0.0% |", "", leaderboard.COLUMN_NOTES, ""]
+             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
     star6 = ["## star6", "", head, rule,
              "| 1 | qp | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 180.3 | 1.5% | 0.0% |", "", leaderboard.COLUMN_NOTES, ""]
+             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
     rest = ["Learned policies' training sets: residual_ppo: ring4.", "",
             "## Transfer: learned policies on scenarios they were not trained on", "",
             "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",

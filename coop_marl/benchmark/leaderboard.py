@@ -29,9 +29,10 @@ from .. import __version__
 from ..env import parallel_env
 from ..task.scenario import list_scenarios, load_scenario
 from .distributed import run_on_ray
-from .rollout import EpisodeResult, Job, is_violation, run_episode
+from .metrics import METRICS, column_notes
+from .rollout import EpisodeResult, Job, run_episode
 
-__all__ = ["DEFAULT_POLICIES", "Job", "is_violation", "main", "run_episode", "run_leaderboard"]
+__all__ = ["DEFAULT_POLICIES", "default_policies", "main", "run_leaderboard"]
 
 
 
@@ -49,19 +50,8 @@ def default_policies() -> tuple[str, ...]:
 DEFAULT_POLICIES = default_policies()
 QUICK_MAX_CYCLES = 300
 
-#: metric → (column title, format of a value); rows are ranked by team return
-METRICS: dict[str, tuple[str, str]] = {
-    "team_return": ("team return", "{:.1f}"),
-    "final_error_mm": ("final error [mm]", "{:.3g}"),
-    "mean_error_mm": ("mean error [mm]", "{:.3g}"),
-    "mean_mu": ("mean μ", "{:.4f}"),
-    "min_distance_mm": ("min distance [mm]", "{:.0f}"),
-    "violations": ("violations", "{:.0f}"),
-    "links": ("links", "{:.0f}"),
-    "controller_us": ("controller [µs/agent-step]", "{:.1f}"),
-    "elastic_rate": ("QP elastic", "{:.1%}"),
-    "failed_rate": ("QP failed", "{:.1%}"),
-}
+#: the metric rows are ranked by unless the caller names another
+RANK_BY = "team_return"
 
 
 def _interval(values: list[float]) -> tuple[float, float, float]:
@@ -87,21 +77,8 @@ def _fmt(metric: str, mean: float, lo: float, hi: float) -> str:
         return "–"
     if math.isinf(mean):
         return "∞" if mean > 0 else "-∞"
-    f = METRICS[metric][1]
+    f = METRICS[metric].fmt
     return f.format(mean) if lo == hi else f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
-
-
-#: what each column means, printed under every table
-COLUMN_NOTES = (
-    "team return: sum over the episode of the mean reward of the live arms; final / mean error: "
-    "‖δ_i − r_d‖ at the last step (arms in the system) and over the episode; mean μ: Yoshikawa "
-    "manipulability; min distance: closest approach of any arm link to an obstacle or another arm "
-    "(∞: none within the influence distance; negative: penetration); violations: agent-steps that "
-    "broke a joint-angle or joint-velocity limit or came closer than d_safe; links: messages' edges "
-    "(all-to-all for qp_central, 0 for policies that do not communicate); controller: wall-clock time "
-    "of the policy per agent-step; QP elastic / failed: share of agent-steps whose QP relaxed its "
-    "equality or found no solution."
-)
 
 
 def _git_revision() -> str | None:
@@ -148,13 +125,16 @@ def run_leaderboard(
     address: str | None = None,
     trust: bool = False,
     skip_missing_zoo: bool = False,
+    rank_by: str = RANK_BY,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
     Every policy is checked on every scenario before the first episode (:func:`check_policies`).
     ``skip_missing_zoo``: a learned policy named without a checkpoint skips the scenarios whose
     robot the model zoo has no checkpoint of (the board says so) instead of stopping the run.
+    ``rank_by``: the key of a metric with a direction (:mod:`coop_marl.benchmark.metrics`).
     """
+    check_rank_by(rank_by)
     specs = []
     for p in policies:
         name, _, ckpt = p.partition("=")
@@ -177,7 +157,7 @@ def run_leaderboard(
     }
     _write_json_csv(results, meta, out)
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
-    _write_markdown(results, scenarios, rows, out, trained, skipped)
+    _write_markdown(results, scenarios, rows, out, trained, skipped, rank_by)
     _write_plots(results, scenarios, rows, out)
     return results
 
@@ -301,17 +281,20 @@ def learned_base(row: str) -> str | None:
 
 def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
                     trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
-                    skipped: dict[tuple[str, str], str] | None = None) -> None:
+                    skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY) -> None:
     trained, skipped = trained or {}, skipped or {}
+    ranking = METRICS[rank_by]
+    sign = 1.0 if ranking.higher_is_better else -1.0
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
     lines = ["# coop_marl leaderboard", "",
              f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
-             "percentile-bootstrap interval of the mean in brackets; ranked by team return.", ""]
+             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranking.title} "
+             f"({'higher' if ranking.higher_is_better else 'lower'} is better).", ""]
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(t for t, _ in METRICS.values()) + " |",
+        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |",
                   "|---:|---|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
@@ -326,7 +309,8 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
                 rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
                 continue
             cells = [_trained_cell(on, sc)] + [_fmt(m, *_interval([r.metrics[m] for r in mine])) for m in METRICS]
-            rows.append((_interval([r.metrics["team_return"] for r in mine])[0], cells, p))
+            score = _interval([r.metrics[rank_by] for r in mine])[0]
+            rows.append((-math.inf if math.isnan(score) else sign * score, cells, p))
         ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
         for k, (_, cells, p) in enumerate(ranked, 1):
             lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
@@ -335,7 +319,7 @@ def _write_markdown(results: list[EpisodeResult], scenarios: list[str], policies
         if gone:
             lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
                                                      for p, why in gone) + "."]
-        lines += ["", COLUMN_NOTES, ""]
+        lines += ["", column_notes(), ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
     lines += _transfer_section(results, scenarios, policies, trained)
@@ -459,6 +443,15 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     return out
 
 
+def check_rank_by(key: str) -> None:
+    """CoopMarlError unless ``key`` is a metric with a direction to rank by."""
+    from ..errors import CoopMarlError
+
+    rankable = [k for k, m in METRICS.items() if m.higher_is_better is not None]
+    if key not in rankable:
+        raise CoopMarlError(f"--rank-by {key!r}: expected a metric with a direction, one of {rankable}")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", nargs="*", help="names, paths or tags (default: tag 'benchmark', or 'quick')")
     parser.add_argument("--policies", nargs="*", default=None, help="names; learned ones take the model zoo's checkpoint, or name=RUN for your own, or "
@@ -475,6 +468,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trust-checkpoint", action="store_true",
                         help="allow checkpoints that are pickles (SB3 model.zip, RLlib folders): loading one runs its "
                         "author's code, so only for files you trust (default: data-only checkpoints only)")
+    parser.add_argument("--rank-by", default=RANK_BY, metavar="METRIC",
+                        help="the metric the rows are ranked by (default: %(default)s; the metrics' keys are in results.csv)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
@@ -489,7 +484,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
                                   not args.no_progress, args.backend, args.address, args.trust_checkpoint,
-                                  skip_missing_zoo=args.policies is None)
+                                  skip_missing_zoo=args.policies is None, rank_by=args.rank_by)
     except CoopMarlError as e:
         print(f"coop-marl leaderboard: {e}", file=sys.stderr)
         return 2
