@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from coop_marl.training import SHARED_POLICY as POLICY_ID
+from coop_marl.learning.envs import SHARED_POLICY as POLICY_ID
 
 
 @dataclass
@@ -50,7 +50,7 @@ def build_config(args: Args):
     from ray.tune.registry import register_env
 
     # Both live in the package so that Ray workers can import them.
-    from coop_marl.training import rllib_env_creator, shared_policy
+    from coop_marl.learning.envs import rllib_env_creator, shared_policy
 
     register_env("coop_marl", rllib_env_creator)
     return (

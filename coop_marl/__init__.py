@@ -7,25 +7,18 @@
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 import gymnasium
 
-__version__ = "0.1.0"
-
-from .control import terms
 from .env import CentralizedEnv, CoopArmsEnv, parallel_env
 from .errors import ActionError, CoopMarlError, PolicyError, RobotError, ScenarioError, TopologyError, WorldError
-from .learning import training, wrappers
 from .task.scenario import Scenario, list_scenarios, load_scenario
+from .version import __version__
 from .views import LocalView
 
-# The import paths of the flat tree before the layered one: the same module objects.
-for _old, _module in (("terms", terms), ("training", training), ("wrappers", wrappers)):
-    sys.modules[f"{__name__}.{_old}"] = _module
-
 __all__ = [
+    "__version__",
     "ActionError",
     "CentralizedEnv",
     "CoopArmsEnv",

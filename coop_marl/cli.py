@@ -65,7 +65,7 @@ def _scenario(args: argparse.Namespace) -> int:
 
 def _checkpoint(args: argparse.Namespace) -> int:
     from .errors import CoopMarlError
-    from .learning.training import convert_checkpoint
+    from .learning.learned import convert_checkpoint
 
     try:
         out = convert_checkpoint(args.src, args.out)

@@ -1,4 +1,4 @@
-"""The PettingZoo ``ParallelEnv`` over one PyBullet world of N arms (SPEC §3).
+"""The PettingZoo ``ParallelEnv`` over one PyBullet world of N arms (``docs/environment.md``).
 
 A thin adapter: it maps agent names to arm indices and composes the robot spec, the world,
 the task and the topology. The kinematic state is computed once per step (a
@@ -17,7 +17,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .control import observer
+from .comm.channel import Channel
 from .errors import ActionError, ScenarioError, WorldError
 from .sim import kernels
 from .sim.kinematics import compute_state, point_jacobian
@@ -30,7 +30,7 @@ from .task.trajectory import Reference, base_transforms, formation_offsets
 from .views import observation
 from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, Snapshot
 
-__all__ = ["CentralizedEnv", "CoopArmsEnv", "LocalView", "ObstaclePoint", "Snapshot", "parallel_env"]
+__all__ = ["CentralizedEnv", "CoopArmsEnv", "parallel_env"]
 
 _TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
 #: "human" (PyBullet's GUI) only where a display exists: checkers that try every offered mode
@@ -98,8 +98,7 @@ class CoopArmsEnv(ParallelEnv):
         self._all_rows = np.arange(n)
         w = scenario.reward
         self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision])
-        #: messages kept for the longest delay event
-        self._keep = max((ev.delay for ev in scenario.events if ev.kind == "delay"), default=0) + 1
+        self.channel = Channel(max((ev.delay for ev in scenario.events if ev.kind == "delay"), default=0))
         #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
         self.num_slots = observation.slots_for(scenario.neighbor_slots, self.topology.max_degree)
         self._build_layout()
@@ -172,14 +171,14 @@ class CoopArmsEnv(ParallelEnv):
         self._annotations = {}
         self.schedule.reset()
         self._build_neighbour_tables()
-        self._sent: list[np.ndarray] = []
+        self.channel.reset()
         self._fired: tuple[str, ...] = ()
         # Draw initial configurations until no arm starts closer than d_safe to anything.
         for _ in range(_INIT_ATTEMPTS):
             noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
             q0 = np.clip(np.asarray(self.robot.home) + noise, self._lower + margin, self._upper - margin)
             self.world.reset(q0, 0.0)
-            self._sent = []
+            self.channel.reset()
             self._snapshot = self._observe_world("reset")
             if self._snapshot.min_distance.min() >= s.gains.d_safe:
                 break
@@ -323,8 +322,11 @@ class CoopArmsEnv(ParallelEnv):
         delta, error = np.empty((n, 3)), np.empty(n)
         kernels.tracking(true.ee, self.offsets, r_d, delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
-        est = self._estimate(estimate, measured_delta, r_d, v_d)
-        received = self._messages(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1))
+        est = self.channel.estimates(estimate, self._snapshot, self.comm, s.observer.gain, s.dt, self._informed,
+                                     self.schedule.active, measured_delta, r_d, v_d)
+        sch = self.schedule
+        received = self.channel.transmit(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1), sch.delay, sch.sigma,
+                                         self.np_random)
         return Snapshot(
             t=self._t,
             true=true,
@@ -340,36 +342,6 @@ class CoopArmsEnv(ParallelEnv):
             estimate=est,
             received_estimate=received[:, 3:].reshape(n, 3, 3),
         )
-
-    def _estimate(self, mode: str, delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
-        """(N, 3, 3) reference estimates (r̂, v̂, â) of every arm (:mod:`coop_marl.control.observer`)."""
-        prev, dt = self._snapshot, self.scenario.dt
-        if mode == "hold":
-            return prev.estimate
-        informed = self._informed
-        if mode == "reset":
-            est = observer.initial_estimate(delta)
-            est[informed] = np.stack([r_d, v_d, np.zeros(3)])
-        else:
-            c = self.comm
-            est = observer.advance(prev.estimate, prev.received_estimate, c.slots, c.slot_mask, self.scenario.observer.gain,
-                                   dt, informed, self.schedule.active, delta, r_d, v_d, (v_d - prev.reference_velocity) / dt)
-        return est
-
-    def _messages(self, sent: np.ndarray) -> np.ndarray:
-        """What neighbours receive of each arm's message (δ_j, r̂_j, v̂_j, â_j), (N, 12):
-        ``delay`` steps old, plus noise of σ (in each field's unit: [m], [m/s], [m/s²])."""
-        sch, keep = self.schedule, self._keep
-        if keep == 1:  # no delay event in the scenario: neighbours hear this step's message
-            received = sent
-        else:
-            self._sent.append(sent)
-            if len(self._sent) > keep:
-                del self._sent[: len(self._sent) - keep]
-            received = self._sent[max(0, len(self._sent) - 1 - sch.delay)]
-        if sch.sigma > 0:
-            received = received + self.np_random.normal(0.0, sch.sigma, received.shape)
-        return received
 
     def _observations(self) -> dict[str, np.ndarray]:
         out = observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self._snapshot, self.comm,
@@ -477,7 +449,7 @@ class CoopArmsEnv(ParallelEnv):
             q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world._command.copy(),
             t=self._t, steps=self._steps, agents=tuple(self.agents),
             schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.delay),
-            sent=tuple(self._sent), rng=copy.deepcopy(self.np_random.bit_generator.state),
+            sent=tuple(self.channel.history), rng=copy.deepcopy(self.np_random.bit_generator.state),
             snapshot=self._snapshot, fired=self._fired, annotations=copy.deepcopy(self._annotations),
         )
 
@@ -491,7 +463,7 @@ class CoopArmsEnv(ParallelEnv):
         active, left, down, sch.informed, sch.sigma, sch.delay = token.schedule
         sch.active, sch.ever_left, sch.down = active.copy(), set(left), set(down)
         self._build_neighbour_tables()
-        self._sent = list(token.sent)
+        self.channel.history = list(token.sent)
         self.np_random.bit_generator.state = copy.deepcopy(token.rng)
         self._snapshot, self._fired = token.snapshot, token.fired
         self._annotations = copy.deepcopy(token.annotations)

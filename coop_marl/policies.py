@@ -19,9 +19,10 @@ from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroP
 from .errors import PolicyError
 from .learning.algorithms import ALGORITHMS, Algorithm
 
-__all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "make", "register"]
+__all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "is_learned", "make", "names", "register"]
 
-
+#: the hand-written policies and the ones registered by hand; every algorithm of
+#: :mod:`coop_marl.learning.algorithms` is a policy too, looked up there when made
 POLICIES: dict[str, Callable[..., Policy]] = {}
 
 
@@ -36,7 +37,7 @@ for _name, _factory in BASE_POLICIES.items():
 
 def _learned(algorithm: Algorithm):
     def factory(env, path=None, **kw):
-        from .learning.training import LearnedPolicy
+        from .learning.learned import LearnedPolicy
 
         if path is None:
             from .learning import zoo
@@ -51,19 +52,29 @@ def _rllib(env, path=None, **kw):
     if path is None:
         raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…', trust=True) "
                           "in Python, rllib=PATH with --trust-checkpoint on the command line")
-    from .learning.training import RLlibPolicy
+    from .learning.learned import RLlibPolicy
 
     return RLlibPolicy(env, path, **kw)
 
 
 register("rllib", _rllib)
-for _algorithm in ALGORITHMS.values():
-    register(_algorithm.name, _learned(_algorithm))
-#: the registered policies that load a checkpoint (``name=PATH`` on the command line; without a
-#: path, every algorithm's loads the model zoo's for the env's robot)
-LEARNED = (*ALGORITHMS, "rllib")
+
+
+def _registry() -> dict[str, Callable[..., Policy]]:
+    return {**POLICIES, **{name: _learned(a) for name, a in ALGORITHMS.items() if name not in POLICIES}}
+
+
+def names() -> list[str]:
+    """Every policy ``make`` knows: the registered ones and every algorithm's."""
+    return sorted(_registry())
+
+
+def is_learned(name: str) -> bool:
+    """Whether ``name`` loads a checkpoint (``name=PATH`` on the command line; without a path, an
+    algorithm's policy loads the model zoo's for the env's robot)."""
+    return name in ALGORITHMS or name == "rllib"
 
 
 def make(name: str, env, **kwargs: Any) -> Policy:
-    """The policy registered as ``name``, bound to ``env``."""
-    return build(POLICIES, name, env, **kwargs)
+    """The policy registered as ``name`` (or the algorithm of that name's), bound to ``env``."""
+    return build(_registry(), name, env, **kwargs)

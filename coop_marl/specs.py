@@ -50,7 +50,7 @@ class LayoutSpec:
 
 @dataclass(frozen=True)
 class TopologySpec:
-    """The communication graph; see :func:`coop_marl.topology.build_graph`."""
+    """The communication graph; see :func:`coop_marl.task.topology.build_graph`."""
 
     kind: Literal["ring", "line", "star", "complete", "grid", "random", "edges"] = "ring"
     edges: tuple[tuple[int, int], ...] = ()
@@ -155,7 +155,7 @@ class EventSpec:
 
 @dataclass(frozen=True)
 class GainSpec:
-    """Controller gains of SPEC §2 (used by the QP policy and the observations).
+    """Controller gains of ``docs/maths.md`` (used by the QP policy and the observations).
 
     c0 [1/s] consensus rate; c1 manipulability weight; ``manipulability`` objective variant;
     kappa1 [1/s] and epsilon [rad] joint-limit damper; kappa2 [1/s], d_safe [m] and

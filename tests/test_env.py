@@ -332,7 +332,7 @@ def test_gymnasium_check_env_passes_headless_and_human_mode_says_why_not(monkeyp
 
 
 def test_all_arms_keeps_every_arm_with_the_same_info_keys_and_passes_the_api_test():
-    from coop_marl.wrappers import AllArms
+    from coop_marl.learning.wrappers import AllArms
 
     events = [{"kind": "leave", "step": 3, "arm": 5}, {"kind": "join", "step": 6, "arm": 7}]
     parallel_api_test(AllArms(coop_marl.parallel_env("faults8", max_cycles=12, events=events)), num_cycles=12)

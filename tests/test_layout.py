@@ -1,5 +1,5 @@
-"""The package's layers: no two modules import each other, directly or around a loop, at module
-level or inside functions; and the import paths from before the layered tree still work."""
+"""The package's layers: imports point down the layer order only, and no two modules import each
+other, directly or around a loop, at module level or inside functions."""
 
 from __future__ import annotations
 
@@ -79,12 +79,59 @@ def test_no_import_cycles():
     assert not cycles, "import cycles: " + "; ".join(" → ".join(c + [c[0]]) for c in cycles)
 
 
-@pytest.mark.parametrize("old, new", [
-    ("coop_marl.terms", "coop_marl.control.terms"),
-    ("coop_marl.training", "coop_marl.learning.training"),
-    ("coop_marl.wrappers", "coop_marl.learning.wrappers"),
-])
-def test_import_paths_of_the_flat_tree_still_work(old, new):
+#: the layers, bottom first: a module imports only from its own layer's package or a lower layer
+LAYERS = (
+    ("errors", "version"),
+    ("specs",),
+    ("sim",),
+    ("task",),
+    ("control", "views"),
+    ("comm",),
+    ("env",),
+    ("learning",),
+    ("policies",),
+    ("benchmark",),
+    ("cli",),
+    ("",),  # coop_marl/__init__.py: the public face, over everything
+)
+RANK = {name: k for k, layer in enumerate(LAYERS) for name in layer}
+
+
+def layer_of(module: str) -> str:
+    """``coop_marl.control.terms.base`` → ``control``; the package itself → ``""``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def upward_imports(g: nx.DiGraph) -> list[tuple[str, str]]:
+    """The edges that point up the layer order, or across to another package of the same layer."""
+    bad = []
+    for a, b in g.edges:
+        la, lb = layer_of(a), layer_of(b)
+        if la != lb and RANK[lb] >= RANK[la]:
+            bad.append((a, b))
+    return bad
+
+
+def test_every_module_belongs_to_a_layer():
+    assert {layer_of(m) for m in modules_of(PACKAGE)} <= set(RANK)
+
+
+def test_imports_only_point_down_the_layers():
+    bad = upward_imports(import_graph(modules_of(PACKAGE)))
+    assert not bad, "imports up the layer order: " + "; ".join(f"{a} → {b}" for a, b in bad)
+
+
+def test_the_layer_check_sees_an_upward_and_a_sideways_import():
+    g = nx.DiGraph([("coop_marl.sim.world", "coop_marl.task.scenario"), ("coop_marl.views.records", "coop_marl.control.policy"),
+                    ("coop_marl.env", "coop_marl.sim.world"), ("coop_marl.control.terms.base", "coop_marl.control.solver")])
+    assert upward_imports(g) == [("coop_marl.sim.world", "coop_marl.task.scenario"),
+                                 ("coop_marl.views.records", "coop_marl.control.policy")]
+
+
+def test_the_flat_tree_paths_are_gone():
     import importlib
 
-    assert importlib.import_module(old) is importlib.import_module(new)
+    for old in ("coop_marl.terms", "coop_marl.training", "coop_marl.wrappers", "coop_marl.learning.training"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(old)

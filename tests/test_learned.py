@@ -13,8 +13,8 @@ import coop_marl
 from coop_marl import policies
 from coop_marl.control.projection import Projection
 from coop_marl.control.solver import QPProblem, solve
-from coop_marl.terms import joint_box, obstacle_inequality
-from coop_marl.wrappers import ResidualWrapper, SafetyWrapper
+from coop_marl.control.terms import joint_box, obstacle_inequality
+from coop_marl.learning.wrappers import ResidualWrapper, SafetyWrapper
 
 pytest.importorskip("stable_baselines3")
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,7 +180,8 @@ def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
     """The zero-initialised last layer: deterministic residual = 0, so the run starts as its QP."""
     from stable_baselines3 import PPO
 
-    from coop_marl.training import make_vec_env, save_checkpoint, zero_last_layer
+    from coop_marl.learning.envs import make_vec_env
+    from coop_marl.learning.train import save_checkpoint, zero_last_layer
 
     vec = make_vec_env("ring4", "residual", 1, base=base)
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=16, seed=0, device="cpu")
@@ -312,7 +313,7 @@ def _actions(env, policy, seed=2):
 def test_a_converted_checkpoint_acts_as_the_sb3_one(trained, tmp_path, mode):
     """The numpy actor of the data-only checkpoint computes SB3's torch actor to float32
     rounding; the checkpoint written by training and the converted one act bit for bit alike."""
-    from coop_marl.training import convert_checkpoint
+    from coop_marl.learning.learned import convert_checkpoint
 
     name = "residual_ppo" if mode == "residual" else "ppo"
     run = trained[mode]
@@ -334,7 +335,7 @@ def test_converting_a_run_from_before_format_2_names_the_fix(trained, tmp_path):
     import json
     import shutil
 
-    from coop_marl.training import convert_checkpoint
+    from coop_marl.learning.learned import convert_checkpoint
 
     old = tmp_path / "old"
     shutil.copytree(trained["residual"], old)

@@ -14,8 +14,8 @@ from coop_marl import policies
 from coop_marl.benchmark import leaderboard
 from coop_marl.benchmark.metrics import column_notes
 from coop_marl.benchmark.rollout import EpisodeResult, Job, run_episode
+from coop_marl.control.terms import obstacle_inequality
 from coop_marl.sim import kinematics as K
-from coop_marl.terms import obstacle_inequality
 
 #: a sphere circling through the ring4 arms' workspace: avoidance is forced every lap
 CROSSING = dict(obstacles=[{"shape": "sphere", "size": [0.08], "position": [0.0, 0.0, 0.55], "motion": "circle",
@@ -37,7 +37,7 @@ def test_obstacle_rows_are_the_velocity_damper_and_keep_every_distance():
             points = [p for p in view.obstacle_points if p.distance < g.d_influence and np.any(p.normal @ p.jacobian)]
             assert len(ineq) == len(points)
             for row, h, p in zip(ineq.G, ineq.h, points):
-                # SPEC eq. (3): ḋ = nᵀ(J_c θ̇ − v) ≥ −κ2 (d − d_s)  ⇔  −nᵀJ_c θ̇ ≤ κ2 (d − d_s) − nᵀv
+                # eq. (3): ḋ = nᵀ(J_c θ̇ − v) ≥ −κ2 (d − d_s)  ⇔  −nᵀJ_c θ̇ ≤ κ2 (d − d_s) − nᵀv
                 np.testing.assert_allclose(row, -(p.normal @ p.jacobian), rtol=1e-12, atol=1e-14)
                 assert h == pytest.approx(g.kappa2 * (p.distance - g.d_safe) - p.normal @ p.velocity, rel=1e-12, abs=1e-15)
                 rows += 1

@@ -1,4 +1,4 @@
-"""The neighbour-only reference observer and ``qp_observer`` (SPEC §2, beyond the patent)."""
+"""The neighbour-only reference observer and ``qp_observer`` (docs/maths.md, beyond the patent)."""
 
 from __future__ import annotations
 

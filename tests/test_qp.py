@@ -1,4 +1,4 @@
-"""The patent's distributed QP controller: the properties P1–P6 of SPEC §2 as measured facts."""
+"""The patent's distributed QP controller: the properties P1–P6 of docs/maths.md as measured facts."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import coop_marl
 from coop_marl import policies
 from coop_marl.control.controller import QP_STATUS, DistributedQP
 from coop_marl.control.solver import QPProblem, available_solvers, solve
-from coop_marl.terms import consensus_equality, joint_box, obstacle_inequality
+from coop_marl.control.terms import consensus_equality, joint_box, obstacle_inequality
 
 #: backends checked against each other (proxqp: see the note in coop_marl.control.solver)
 BACKENDS = [s for s in ("daqp", "quadprog", "osqp", "clarabel", "piqp", "proxqp") if s in available_solvers()]
@@ -252,7 +252,7 @@ def test_points_out_of_reach_or_on_the_base_give_no_row_and_stop_no_later_point(
 
 
 def test_log_manipulability_variant_is_the_gradient_of_log_det():
-    from coop_marl.terms import manipulability_objective
+    from coop_marl.control.terms import manipulability_objective
 
     view = _random_views(1)[0]
     yo = manipulability_objective(view, 2.0, "yoshikawa")
@@ -354,7 +354,7 @@ def test_log_manipulability_is_finite_at_a_singular_configuration():
     """μ = 0 (a singular arm): the log variant's gradient is floored, never inf or nan."""
     import dataclasses
 
-    from coop_marl.terms import manipulability_objective
+    from coop_marl.control.terms import manipulability_objective
 
     view = dataclasses.replace(_random_views(1)[0], manipulability=0.0)
     q = manipulability_objective(view, 1.0, "log").q

@@ -119,8 +119,8 @@ def test_keys_that_do_nothing_where_they_stand_are_errors():
 def test_the_schema_is_generated_from_the_dataclasses():
     import dataclasses
 
+    from coop_marl.specs import GainSpec
     from coop_marl.task import schema
-    from coop_marl.task.scenario import GainSpec
 
     js = schema.json_schema()
     assert js["additionalProperties"] is False and set(js["properties"]) == {f.name for f in dataclasses.fields(Scenario)} - {"source"}
@@ -129,3 +129,16 @@ def test_the_schema_is_generated_from_the_dataclasses():
     assert js["properties"]["physics"]["enum"] == ["kinematic", "dynamic"]
     md = schema.markdown()
     assert "## `[gains]`" in md and "## `[[obstacles]]`" in md and "| `c0` | float | 5.0 |" in md and "| `iiwa` | 7 |" in md
+
+
+def test_the_digest_covers_what_makes_an_episode_and_not_what_describes_it():
+    from coop_marl.task.scenario import UNDIGESTED
+
+    ring4 = load_scenario("ring4")
+    same = [ring4.with_overrides(description="reworded"), ring4.with_overrides(tags=["other"]),
+            ring4.with_overrides(camera={"yaw": 90.0})]
+    assert all(s.digest() == ring4.digest() for s in same)
+    other = [ring4.with_overrides(c0=9.0), ring4.with_overrides(max_cycles=499), ring4.with_overrides(informed=[1]),
+             ring4.with_overrides(name="ring4b")]
+    assert all(s.digest() != ring4.digest() for s in other)
+    assert UNDIGESTED == {"source", "description", "tags", "camera"}

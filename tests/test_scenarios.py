@@ -156,7 +156,7 @@ def test_p6_faults8_reconverges_after_every_event(name):
 
 def test_supersuit_black_death_vectorises_arms_that_leave_and_join():
     ss = pytest.importorskip("supersuit")
-    from coop_marl.wrappers import black_death
+    from coop_marl.learning.wrappers import black_death
 
     env = coop_marl.parallel_env("faults8", events=FAST_EVENTS, max_cycles=40)
     vec = ss.pettingzoo_env_to_vec_env_v1(black_death(env))

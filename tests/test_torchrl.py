@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import coop_marl
-from coop_marl.wrappers import AllArms
+from coop_marl.learning.wrappers import AllArms
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")

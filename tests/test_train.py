@@ -178,7 +178,7 @@ def test_rollouts_are_collected_on_one_torch_thread_and_learned_from_on_the_give
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from coop_marl.learning.training import rollout_clock
+    from coop_marl.learning.train import rollout_clock
 
     seen = {"collecting": set(), "learning": set()}
 
@@ -207,7 +207,7 @@ def test_rollouts_are_collected_on_one_torch_thread_and_learned_from_on_the_give
 
 
 def test_learning_threads_default_to_the_cores_this_process_may_use(monkeypatch):
-    from coop_marl.learning import training
+    from coop_marl.learning import train as training
     from coop_marl.learning.train import RunSpec, train
 
     for cores, expected in (({0}, 1), ({0, 1, 2}, 3), (set(range(16)), 4)):

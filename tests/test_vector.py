@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import coop_marl
-from coop_marl.wrappers import ResidualWrapper
+from coop_marl.learning.wrappers import ResidualWrapper
 
 pytest.importorskip("stable_baselines3")
 

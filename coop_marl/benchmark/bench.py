@@ -268,8 +268,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
         from stable_baselines3 import PPO
     except ImportError:
         return None
-    from ..learning.train import hyperparameters
-    from ..learning.training import default_learn_threads, make_vec_env, rollout_clock
+    from ..learning.envs import make_vec_env
+    from ..learning.train import default_learn_threads, hyperparameters, rollout_clock
     from ..learning.vector import vector_env
 
     _, hp = hyperparameters("residual_ppo", "ring4")

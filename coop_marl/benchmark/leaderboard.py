@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..env import parallel_env
 from ..task.scenario import list_scenarios, load_scenario
+from ..version import __version__
 from .distributed import run_on_ray
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult, Job, run_episode
@@ -186,11 +186,11 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     for name, ckpt in specs:
         trained[(name, ckpt)] = {}
-        if name not in registry.POLICIES:
-            raise PolicyError(f"--policies: unknown policy {name!r}; registered policies are {sorted(registry.POLICIES)}")
+        if name not in registry.names():
+            raise PolicyError(f"--policies: unknown policy {name!r}; registered policies are {registry.names()}")
         if name in BASE_POLICIES and ckpt is not None:
             raise PolicyError(f"--policies: {name}={ckpt}: {name!r} takes no checkpoint; pass it as {name}")
-        if name not in registry.LEARNED:
+        if not registry.is_learned(name):
             continue
         if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")

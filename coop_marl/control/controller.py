@@ -100,9 +100,9 @@ class DistributedQP:
         observer: use eq. (1)'s observer form, towards the arm's reference estimate with its
             feed-forward (:func:`coop_marl.control.terms.observer_equality`); ``feedforward``
             then has no effect.
-        solver: any backend of :func:`coop_marl.solver.available_solvers`.
+        solver: any backend of :func:`coop_marl.control.solver.available_solvers`.
         warm_start: start each solve from the previous command; None: only where it pays
-            (osqp; daqp on these 7-variable problems is 2 µs slower with a primal start).
+            (osqp; daqp is slower with a primal start on these small problems, ``coop-marl bench``).
         solver_options: passed through to the backend.
         terms: the terms to stack (None: every registered term the gains and the variant
             switch on, :func:`~coop_marl.control.terms.configured_terms`).

@@ -1,4 +1,4 @@
-"""A neighbour-only observer of the reference (beyond the patent; SPEC §2, paragraph [0037]).
+"""A neighbour-only observer of the reference (beyond the patent, after its paragraph [0037]; ``docs/maths.md``).
 
 Eq. (1) pulls δ_i towards what arm i knows, so an arm with ρ_i = 0 never learns ṙ_d and lags a
 moving reference. Here each arm keeps x̂_i = (r̂_i, v̂_i, â_i), its estimate of the reference

@@ -68,17 +68,17 @@ class RandomPolicy(Policy):
 
 
 class QPPolicy(Policy):
-    """The patent's distributed QP (SPEC §2) for every arm, each from its own local view.
+    """The patent's distributed QP (``docs/maths.md``) for every arm, each from its own local view.
 
     Args:
         env: the env (or a wrapper of it).
         c1: manipulability weight (None: the scenario's).
-        solver: QP backend (None: the default, :data:`coop_marl.solver.DEFAULT_SOLVER`).
+        solver: QP backend (None: the default, :data:`coop_marl.control.solver.DEFAULT_SOLVER`).
         centralised: use the all-to-all view (every arm hears every arm and the reference).
         feedforward: add ρ_i ṙ_d for informed arms (None: the scenario's setting).
         observer: command towards each arm's reference estimate with its feed-forward
             (``qp_observer``; :mod:`coop_marl.control.observer`) instead of eq. (1)'s r_d.
-        **gains: any other :class:`~coop_marl.scenario.GainSpec` field (c0, kappa1, …).
+        **gains: any other :class:`~coop_marl.specs.GainSpec` field (c0, kappa1, …).
 
     Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
     """

@@ -20,7 +20,7 @@ import qpsolvers
 
 from ..errors import CoopMarlError
 
-__all__ = ["DEFAULT_SOLVER", "NoSolutionFound", "QPProblem", "QPSolution", "available_solvers", "identity", "solve"]
+__all__ = ["DEFAULT_SOLVER", "QPProblem", "QPSolution", "available_solvers", "identity", "solve"]
 
 #: The fastest backend that passes the tests, measured by ``coop-marl bench`` (its backends line).
 DEFAULT_SOLVER = "daqp"
@@ -36,10 +36,6 @@ DEFAULT_OPTIONS: dict[str, dict] = {
 
 #: Backends whose warm start is trusted here (proxsuite 0.8's was seen to return wrong answers).
 WARM_START_SOLVERS = frozenset({"daqp", "osqp"})
-
-
-class NoSolutionFound(CoopMarlError):
-    """The backend reported no solution (infeasible, or it gave up)."""
 
 
 @dataclass(slots=True, eq=False)
@@ -81,8 +77,8 @@ def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray
     runs natively, updating a set-up solver and warm-starting it.
 
     Raises:
-        coop_marl.errors.CoopMarlError: for an unknown or uninstalled backend
-        (see :func:`solve_or_raise` for an exception when no solution is found).
+        coop_marl.errors.CoopMarlError: for an unknown or uninstalled backend (no solution is
+        not an error: ``found`` is False and ``detail`` says why).
     """
     if solver == "daqp":
         return _solve_daqp(problem, initvals, workspace, **options)
@@ -106,14 +102,6 @@ def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray
     elapsed = time.perf_counter() - t0
     found = bool(sol.found) and sol.x is not None and bool(np.all(np.isfinite(sol.x)))
     return QPSolution(np.asarray(sol.x) if found else None, found, elapsed, solver)
-
-
-def solve_or_raise(problem: QPProblem, solver: str = DEFAULT_SOLVER, **options) -> np.ndarray:
-    """Like :func:`solve` but returns x and raises :class:`NoSolutionFound` when there is none."""
-    sol = solve(problem, solver, **options)
-    if not sol.found:
-        raise NoSolutionFound(f"{solver} found no solution {sol.detail}".strip())
-    return sol.x
 
 
 _DAQP_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}

@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -27,14 +28,15 @@ from typing import Any
 
 from ..errors import CoopMarlError
 from ..task.scenario import Scenario, load_scenario
-from . import algorithms
+from . import algorithms, checkpoint
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["HYPERPARAMS", "RunSpec", "hyperparameters", "plot_curves", "read_curve", "run_label", "train"]
+__all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "hyperparameters", "plot_curves", "read_curve", "rollout_clock",
+           "run_label", "save_checkpoint", "train", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
 #: what may change when a run resumes (the rest is the run's own)
@@ -118,11 +120,81 @@ class RunSpec:
         return cls(algorithm, loaded, int(seed), params, version)
 
 
+def default_learn_threads() -> int:
+    """Torch threads for learning: the cores this process may run on (``taskset`` and cpusets
+    count), at most 4. Trainings side by side should share the cores out (``--learn-threads``):
+    torch threads that wait on a busy core slow the epochs down many times over
+    (``docs/learning.md`` has the measurement)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(4, cores))
+
+
+def rollout_clock(learn_threads: int | None = None):
+    """An SB3 callback adding up the wall time spent collecting rollouts (the rest of
+    ``learn()`` is learning): ``clock.collecting`` [s]; ``clock.first_start``: the
+    ``time.perf_counter()`` when the first rollout began (after ``learn()``'s one-time set-up,
+    the first reset of every copy). Needs the ``rl`` extra.
+
+    ``learn_threads``: torch threads while learning (PPO's epochs over the rollout), one while
+    collecting (a forward pass over a few dozen observations is slower on two threads than on
+    one, and the env's worker processes want the other cores then); None leaves torch alone.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RolloutClock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.collecting, self._t, self.first_start = 0.0, 0.0, None
+
+        def _on_rollout_start(self) -> None:
+            if learn_threads is not None:
+                import torch
+
+                torch.set_num_threads(1)
+            self._t = time.perf_counter()
+            if self.first_start is None:
+                self.first_start = self._t
+
+        def _on_rollout_end(self) -> None:
+            self.collecting += time.perf_counter() - self._t
+            if learn_threads is not None:
+                import torch
+
+                torch.set_num_threads(learn_threads)
+
+        def _on_step(self) -> bool:
+            return True
+
+    return RolloutClock()
+
+
+def zero_last_layer(model) -> None:
+    """Make the policy's mean action exactly zero: a residual run starts as the QP."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
+def save_checkpoint(model, out: Path, config: dict, export=checkpoint.export_sb3) -> Path:
+    """The run folder ``out``: the data-only checkpoint that evaluation reads (``policy.json``,
+    ``policy.safetensors``, written by ``export``; :mod:`coop_marl.learning.checkpoint`), and for
+    resuming training SB3's ``model.zip`` with ``config.json``. Returns ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.zip")
+    (out / "config.json").write_text(json.dumps(config, indent=1), encoding="utf-8")
+    export(model, out, config)
+    return out
+
+
 def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None):
     """SB3 callbacks: the rollout clock, the learning curve (``curve.csv``, appended), saving."""
     from stable_baselines3.common.callbacks import BaseCallback
-
-    from .training import rollout_clock
 
     class Curve(BaseCallback):
         def __init__(self):
@@ -159,13 +231,12 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
           learn_threads: int | None = None, device: str = "cpu") -> Path:
     """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
     returns the run folder. Rollouts are collected with one torch thread and learned from with
-    ``learn_threads`` (default: :func:`~coop_marl.learning.training.default_learn_threads`;
-    see :func:`~coop_marl.learning.training.rollout_clock`)."""
+    ``learn_threads`` (default: :func:`default_learn_threads`;
+    see :func:`rollout_clock`)."""
     import torch
 
-    from .. import __version__
     from ..sim.robots import get_robot
-    from .training import default_learn_threads, save_checkpoint, zero_last_layer
+    from ..version import __version__
     from .vector import neighbor_slots, vector_env
 
     if learn_threads is not None and (isinstance(learn_threads, bool) or not isinstance(learn_threads, int) or learn_threads < 1):

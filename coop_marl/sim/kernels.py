@@ -1,6 +1,6 @@
-"""Compiled (numba) form of :func:`coop_marl.kinematics.compute_state`.
+"""Compiled (numba) form of :func:`coop_marl.sim.kinematics.compute_state`.
 
-The numpy implementation in :mod:`coop_marl.kinematics` is the reference and is what the
+The numpy implementation in :mod:`coop_marl.sim.kinematics` is the reference and is what the
 finite-difference tests read; this kernel computes the same quantities in one pass per arm,
 without numpy's per-call overhead, which dominates for a few 7-joint arms. Tests check that
 both agree to 1e-12. Set ``COOP_MARL_NO_NUMBA=1`` to use numpy only.

@@ -303,7 +303,7 @@ class KinematicState:
 def compute_state(chain: Chain, bases: np.ndarray, q: np.ndarray, dq: np.ndarray) -> KinematicState:
     """Forward kinematics, J, μ and ∂μ/∂θ of all arms in one batched pass.
 
-    Uses the compiled kernel of :mod:`coop_marl._kernels` when numba is available, else
+    Uses the compiled kernel of :mod:`coop_marl.sim.kernels` when numba is available, else
     :func:`compute_state_numpy`; both give the same numbers (tested to 1e-12).
     """
     if not kernels.AVAILABLE:

@@ -7,9 +7,8 @@ A dynamic world of many arms spread out is stepped in several PyBullet clients (
 worlds", :data:`ARMS_PER_WORLD` arms at most), each holding groups of arms that cannot
 touch an arm of another client (:func:`physics_groups`), with the ground plane and every
 obstacle. Bullet's multibody island callback scans the sorted constraint list once per island,
-so its step grows as islands × constraints: in a py-spy profile of 100 iiwa arms in one world,
-46% of ``stepSimulation``'s samples were island-id lookups, and bare PyBullet took 174 µs per
-arm and step against 99 µs in clients of 16 arms (``scripts/physics_worlds.py``). Distances
+so its step grows as islands × constraints (``scripts/physics_worlds.py`` measures the step per
+arm against the arms per client; ``docs/performance.md`` has the figures). Distances
 are asked of those clients too; the main client receives the arms only when rendering,
 :meth:`World.link_frames`, :attr:`World.client_id` or a distance between arms of two clients
 needs them.
@@ -560,7 +559,7 @@ class World:
         """Closest points between arm links and obstacles, and between arms, within ``influence`` [m].
 
         ``origins`` (N, m, 3) and ``tools`` (N, 3) are the current joint origins and tool points
-        (from :func:`coop_marl.kinematics.forward`); they bound each arm by a padded box so that
+        (from :func:`coop_marl.sim.kinematics.forward`); they bound each arm by a padded box so that
         PyBullet is only asked about pairs that can be within ``influence``.
         """
         self._check_open()

@@ -1,4 +1,4 @@
-"""Scheduled events (SPEC §3, beyond the patent): arms leave and join, links drop and return,
+"""Scheduled events (``docs/scenarios.md``, beyond the patent): arms leave and join, links drop and return,
 the informed set changes, messages get noisy or delayed.
 
 :class:`EventSchedule` holds the communication state that events change. The env asks it

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
-from .. import specs
 from ..errors import ScenarioError
 from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
@@ -44,15 +43,17 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-# The spec records are re-exported: a scenario's parts are imported from here as before.
-__all__ = ["Scenario", "list_scenarios", "load_scenario", "scenario_dir", *specs.__all__]
+__all__ = ["UNDIGESTED", "Scenario", "list_scenarios", "load_scenario", "scenario_dir"]
+
+#: the fields :meth:`Scenario.digest` leaves out: they change no episode
+UNDIGESTED = frozenset({"source", "description", "tags", "camera"})
 
 
 @dataclass(frozen=True)
 class Scenario:
     """A complete, validated scenario. Build with :func:`load_scenario` or :meth:`from_dict`.
 
-    ``neighbor_slots``: the neighbour slots of every arm's observation (SPEC §3), empty ones
+    ``neighbor_slots``: the neighbour slots of every arm's observation (``docs/environment.md``), empty ones
     masked. It fixes the observation's width whatever the graph, so that a policy trained on one
     scenario acts on any scenario of the same robot. Left out: 6 (the bundled scenarios' largest
     degree is 5), or the graph's largest degree where that is more (a dense graph then has wider
@@ -86,12 +87,13 @@ class Scenario:
     source: str | None = None
 
     def digest(self) -> str:
-        """A short hash of the scenario's content (every field but ``source``): what a result or a
-        checkpoint was made on, whatever the file was called."""
+        """A short hash of what makes the scenario's episodes: every field but those that change no
+        episode (:data:`UNDIGESTED`: the file's path, the description, the tags and the camera).
+        What a result or a checkpoint was made on, whatever the file was called or said of itself."""
         import hashlib
         import json
 
-        data = {k: v for k, v in self.to_dict().items() if k != "source"}
+        data = {k: v for k, v in self.to_dict().items() if k not in UNDIGESTED}
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
     @property

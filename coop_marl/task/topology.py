@@ -1,4 +1,4 @@
-"""Communication graphs between arms (SPEC §2; the weights of the patent's claim 3), built on networkx.
+"""Communication graphs between arms (``docs/maths.md``; the weights of the patent's claim 3), built on networkx.
 
 Arms are the nodes ``0 … N−1``; an undirected edge is one communication link. The weight
 matrix ``A`` has ``A_ii = 1`` and ``A_ij = 1`` for neighbours.
@@ -92,7 +92,7 @@ class Topology:
         return float(np.sort(nx.laplacian_spectrum(self.graph))[1])
 
     def consensus_rate(self, rho, c0: float, dt: float | None = None) -> float:
-        """Predicted exponential decay rate [1/s] of the formation error under SPEC eq. (1).
+        """Predicted exponential decay rate [1/s] of the formation error under eq. (1) (``docs/maths.md``).
 
         With the equality met exactly, e = δ − r_d obeys ė = −c0 (I − W⁻¹A) e, where
         W = diag(Σ_j A_ij + ρ_i); the slowest mode decays at c0·λ_min(I − W⁻¹A). With a control

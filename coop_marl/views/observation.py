@@ -1,4 +1,4 @@
-"""The flat per-agent observation (SPEC §3): its named layout and its assembly from a step's
+"""The flat per-agent observation (``docs/environment.md``): its named layout and its assembly from a step's
 :class:`~coop_marl.views.records.Snapshot`, for every arm at once.
 
 The compiled kernel (:func:`coop_marl.sim.kernels.obs_kernel`) fills the rows when numba is
@@ -12,7 +12,7 @@ import numpy as np
 from ..sim import kernels
 from .records import NeighbourTables, Snapshot
 
-__all__ = ["DEFAULT_SLOTS", "assemble", "assemble_numpy", "consensus_error", "fill_estimates", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "slots_for", "template"]
+__all__ = ["DEFAULT_SLOTS", "assemble", "assemble_numpy", "consensus_error", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "slots_for", "template"]
 
 #: neighbour slots of a scenario that leaves ``neighbor_slots`` out (more if its graph needs them)
 DEFAULT_SLOTS = 6
@@ -69,7 +69,7 @@ def template(lay: dict[str, slice], tables: NeighbourTables, d_influence: float)
 
 
 def consensus_error(snap: Snapshot, tables: NeighbourTables) -> np.ndarray:
-    """(N, 3) right side of SPEC eq. (1) divided by c0, from the messages each arm receives."""
+    """(N, 3) right side of eq. (1) divided by c0, from the messages each arm receives."""
     own, heard = snap.measured_delta, snap.received
     # A_ii δ_i is the arm's own current δ; the other terms are messages.
     total = tables.A_off @ heard + own + tables.rho_col * snap.reference
@@ -118,17 +118,9 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
     out[:, lay["neighbor_delta"]] = (rel * tables.slot_mask[..., None]).reshape(n, -1)
 
 
-def fill_estimates(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
-    """The observer's columns: own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
-    if kernels.AVAILABLE:
-        kernels.estimate_columns(out, kernel_offsets(lay), snap.estimate, snap.received_estimate, snap.measured_delta,
-                                 tables.slots, tables.slot_mask)
-        return
-    fill_estimates_numpy(out, lay, snap, tables)
-
-
 def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, tables: NeighbourTables) -> None:
-    """The numpy reference of :func:`fill_estimates`."""
+    """The observer's columns (numpy reference of the compiled kernel): own r̂_i − δ_i and v̂_i,
+    neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
     n, est = len(out), snap.estimate
     out[:, lay["estimate_error"]] = est[:, 0] - snap.measured_delta
     out[:, lay["estimate_velocity"]] = est[:, 1]

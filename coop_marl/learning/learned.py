@@ -1,139 +1,21 @@
-"""Environment factories and checkpoint handling for learned policies (the ``rl`` extra).
-
-A learned policy acts through :class:`~coop_marl.learning.wrappers.ResidualAdapter`: residual PPO on
-a QP (``base="qp"`` or ``"qp_observer"``, u = Π(u_base + α·a⊙θ̇_max)) or PPO from scratch
-(``base="zero"``, α = 1, u = Π(a⊙θ̇_max)); training and evaluation apply the same projection.
+"""Learned policies loaded from a checkpoint, acting through the same residual map and safety
+projection as in training: the data-only format (:mod:`coop_marl.learning.checkpoint`), a
+trusted SB3 ``model.zip`` of any registered algorithm, an RLlib checkpoint.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..errors import CoopMarlError, PolicyError
-from ..task.scenario import load_scenario
 from . import checkpoint
-from .vector import make_copy
-from .wrappers import ResidualAdapter, black_death
+from .envs import resolve_base
+from .wrappers import ResidualAdapter
 
-__all__ = ["LearnedPolicy", "convert_checkpoint", "load_config", "make_parallel", "make_vec_env", "save_checkpoint", "zero_last_layer"]
-
-MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
-#: the QPs a residual policy can learn on
-RESIDUAL_BASES = ("qp", "qp_observer")
-
-
-def _resolve_base(mode: str, base: str | None) -> tuple[str, float | None]:
-    if mode not in MODES:
-        raise CoopMarlError(f"mode {mode!r}; expected one of {sorted(MODES)}")
-    default, fixed_scale = MODES[mode]
-    if base is None or mode == "scratch":
-        if mode == "scratch" and base not in (None, "zero"):
-            raise CoopMarlError(f"base {base!r} with mode 'scratch': PPO from scratch acts alone (base 'zero')")
-        return default, fixed_scale
-    if base not in RESIDUAL_BASES:
-        raise CoopMarlError(f"residual base {base!r}; expected one of {list(RESIDUAL_BASES)}")
-    return base, fixed_scale
-
-
-def make_parallel(scenario: str = "ring4", mode: str = "residual", scale: float = 0.2, base: str | None = None,
-                  **overrides: Any):
-    """The wrapped ParallelEnv a learned policy trains on (``base``: the residual's QP, default ``"qp"``)."""
-    _resolve_base(mode, base)  # the checks and messages of the learned modes
-    return make_copy(load_scenario(scenario, **overrides), mode, scale, base)
-
-
-def default_learn_threads() -> int:
-    """Torch threads for learning: the cores this process may run on (``taskset`` and cpusets
-    count), at most 4. Trainings side by side should share the cores out (``--learn-threads``):
-    measured here, PPO's epochs on 2 threads took 1.3× less time than on 1 on a quiet 2-core
-    machine, and 37× more with the other core busy (threads waiting on each other)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores))
-
-
-def rollout_clock(learn_threads: int | None = None):
-    """An SB3 callback adding up the wall time spent collecting rollouts (the rest of
-    ``learn()`` is learning): ``clock.collecting`` [s]; ``clock.first_start``: the
-    ``time.perf_counter()`` when the first rollout began (after ``learn()``'s one-time set-up,
-    the first reset of every copy). Needs the ``rl`` extra.
-
-    ``learn_threads``: torch threads while learning (PPO's epochs over the rollout), one while
-    collecting (a forward pass over a few dozen observations is slower on two threads than on
-    one, and the env's worker processes want the other cores then); None leaves torch alone.
-    """
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class RolloutClock(BaseCallback):
-        def __init__(self):
-            super().__init__()
-            self.collecting, self._t, self.first_start = 0.0, 0.0, None
-
-        def _on_rollout_start(self) -> None:
-            if learn_threads is not None:
-                import torch
-
-                torch.set_num_threads(1)
-            self._t = time.perf_counter()
-            if self.first_start is None:
-                self.first_start = self._t
-
-        def _on_rollout_end(self) -> None:
-            self.collecting += time.perf_counter() - self._t
-            if learn_threads is not None:
-                import torch
-
-                torch.set_num_threads(learn_threads)
-
-        def _on_step(self) -> bool:
-            return True
-
-    return RolloutClock()
-
-
-def make_vec_env(scenario: str = "ring4", mode: str = "residual", num_envs: int = 1, num_cpus: int = 0,
-                 scale: float = 0.2, base: str | None = None, **overrides: Any):
-    """SB3 VecEnv over every agent of ``num_envs`` copies (parameter sharing), via SuperSuit."""
-    import supersuit as ss
-
-    env = black_death(make_parallel(scenario, mode, scale, base, **overrides))
-    vec = ss.pettingzoo_env_to_vec_env_v1(env)
-    vec = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="stable_baselines3")
-    inner = vec.venv
-    if not hasattr(inner, "seed"):
-        # SuperSuit 3.11's SB3 adapter forwards VecEnv.seed() to a concatenated env that only
-        # takes reset(seed=...); a seeded reset now makes the following resets deterministic.
-        inner.seed = lambda seed=None: (inner.reset(seed=seed), [seed])[1]
-    return vec
-
-
-def zero_last_layer(model) -> None:
-    """Make the policy's mean action exactly zero: a residual run starts as the QP."""
-    import torch
-
-    with torch.no_grad():
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.zero_()
-
-
-def save_checkpoint(model, out: Path, config: dict, export=checkpoint.export_sb3) -> Path:
-    """The run folder ``out``: the data-only checkpoint that evaluation reads (``policy.json``,
-    ``policy.safetensors``, written by ``export``; :mod:`coop_marl.learning.checkpoint`), and for
-    resuming training SB3's ``model.zip`` with ``config.json``. Returns ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    model.save(out / "model.zip")
-    (out / "config.json").write_text(json.dumps(config, indent=1), encoding="utf-8")
-    export(model, out, config)
-    return out
+__all__ = ["LearnedPolicy", "RLlibPolicy", "convert_checkpoint", "load_config"]
 
 
 def convert_checkpoint(src: str | Path, out: str | Path | None = None) -> Path:
@@ -228,7 +110,7 @@ class LearnedPolicy(_ResidualPolicy):
         self._check_kind(path, ckpt.meta["mode"], ckpt.meta["base"], expect_mode)
         #: the scenarios the policy was trained on (from its provenance)
         self.trained_on = tuple(ckpt.meta["provenance"].get("trained_on") or [ckpt.meta["provenance"].get("scenario", "?")])
-        base, fixed = _resolve_base(ckpt.meta["mode"], ckpt.meta["base"])
+        base, fixed = resolve_base(ckpt.meta["mode"], ckpt.meta["base"])
         raw = env.unwrapped
         trained_on = ckpt.meta.get("provenance", {}).get("scenario")
         if ckpt.meta["robot"] != raw.robot.name:
@@ -247,7 +129,7 @@ class LearnedPolicy(_ResidualPolicy):
         model_path, self.config = load_config(path)
         self._check_kind(path, self.config.get("mode"), self.config.get("base") or "qp", expect_mode)
         self.trained_on = tuple(self.config.get("trained_on") or [self.config.get("scenario", "?")])
-        base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
+        base, fixed = resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"])
         model = _algorithm_of(self.config, path).load(model_path, None, "cpu")
         self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
@@ -278,21 +160,6 @@ class LearnedPolicy(_ResidualPolicy):
         return self._actor(batch)
 
 
-SHARED_POLICY = "shared"
-
-
-def shared_policy(agent_id, *args, **kwargs) -> str:
-    """RLlib policy mapping: every arm uses the one shared policy (parameter sharing)."""
-    return SHARED_POLICY
-
-
-def rllib_env_creator(config: dict):
-    """RLlib env factory: ``ParallelPettingZooEnv`` over the same wrapped env as SB3 training."""
-    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
-    return ParallelPettingZooEnv(make_parallel(config["scenario"], config["mode"], config["scale"], config.get("base")))
-
-
 class RLlibPolicy(_ResidualPolicy):
     """An RLlib PPO checkpoint (``baselines/rllib_ppo.py``) acting through the same residual map
     and projection as in training; inference runs here, without a Ray runtime."""
@@ -310,7 +177,7 @@ class RLlibPolicy(_ResidualPolicy):
             raise CoopMarlError(f"RLlib checkpoint {str(path)!r} not found: expected a folder with coop_marl.json")
         self.env, self.name, self._torch = env, "rllib", torch
         self.config = json.loads(cfg_file.read_text(encoding="utf-8"))
-        base, fixed = _resolve_base(self.config["mode"], self.config.get("base"))
+        base, fixed = resolve_base(self.config["mode"], self.config.get("base"))
         self.adapter = ResidualAdapter(env, base=base, scale=fixed or self.config["scale"])
         module_dir = run / "learner_group" / "learner" / "rl_module" / self.config["policy_id"]
         self.module = RLModule.from_checkpoint(module_dir)
