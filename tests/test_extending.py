@@ -13,7 +13,7 @@ import coop_marl
 from coop_marl import policies
 from coop_marl.control.controller import QP_STATUS, DistributedQP
 from coop_marl.control.projection import Projection
-from coop_marl.control.terms import TERMS, Variant, configured_terms
+from coop_marl.control.terms import TERMS, configured_terms
 from coop_marl.specs import GainSpec
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
