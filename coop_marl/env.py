@@ -23,6 +23,7 @@ from .sim import kernels
 from .sim.kinematics import compute_state, point_jacobian
 from .sim.robots import get_robot
 from .sim.world import World, display_available
+from .task import rewards
 from .task.events import EventSchedule
 from .task.scenario import Scenario, load_scenario
 from .task.topology import Topology, build_graph
@@ -86,6 +87,7 @@ class CoopArmsEnv(ParallelEnv):
             scenario.dt,
             scenario.dynamics,
             gui=render_mode == "human",
+            arms_per_world=scenario.arms_per_world,
         )
         self.possible_agents = [f"arm_{i}" for i in range(n)]
         self.agent_index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -320,7 +322,7 @@ class CoopArmsEnv(ParallelEnv):
         r_d, v_d = self.reference(self._t)
         n = s.num_arms
         delta, error = np.empty((n, 3)), np.empty(n)
-        kernels.tracking(true.ee, self.offsets, r_d, delta, error)
+        rewards.tracking(true.ee, self.offsets, r_d, delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
         est = self.channel.estimates(estimate, self._snapshot, self.comm, s.observer.gain, s.dt, self._informed,
                                      self.schedule.active, measured_delta, r_d, v_d)
@@ -349,10 +351,10 @@ class CoopArmsEnv(ParallelEnv):
         return dict(zip(self.possible_agents, out))
 
     def _rewards(self, u, joint_violation, vel_violation) -> np.ndarray:
-        """Every arm's reward (:func:`coop_marl.sim.kernels.step_rewards`); ``mode="team"``: the live arms' mean."""
+        """Every arm's reward (:func:`coop_marl.task.rewards.step_rewards`); ``mode="team"``: the live arms' mean."""
         snap = self._snapshot
         r = np.empty(len(u))
-        kernels.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+        rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
                              snap.min_distance, self.scenario.gains.d_safe, self._reward_weights, r)
         if self.scenario.reward.mode == "team":
             r = np.full_like(r, r[self._live].mean() if self._live.any() else 0.0)

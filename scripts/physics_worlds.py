@@ -9,7 +9,7 @@ within the speed limits, two sub-steps per step. Measured in one run, per arm an
   ``stepSimulation`` only), with the largest joint-angle gap to the one-client run;
 * ``World.apply`` with ``arms_per_world`` = 0 (one world) and S.
 
-This is the measurement behind ``coop_marl.sim.world.ARMS_PER_WORLD = 16``.
+This is the measurement behind ``coop_marl.sim.world.DEFAULT_ARMS_PER_WORLD`` (the scenario key ``arms_per_world``).
 """
 
 from __future__ import annotations

@@ -54,3 +54,22 @@ def test_every_docs_page_named_exists():
     named = {(m.group(0), f.relative_to(ROOT)) for f in files for m in DOC_PAGE.finditer(f.read_text(encoding="utf-8"))}
     missing = sorted(f"{page} (in {where})" for page, where in named if not (ROOT / page).is_file())
     assert not missing, missing
+
+
+def test_the_scenarios_page_lists_every_bundled_scenario():
+    from coop_marl.task.scenario import list_scenarios
+
+    page = (ROOT / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    assert [n for n in list_scenarios() if f"| `{n}` |" not in page] == []
+
+
+def test_the_readme_quickstart_runs(capsys):
+    import re
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    code = re.search(r"## Quickstart\s*```python\n(.*?)```", readme, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md:quickstart", "exec"), namespace)
+    assert float(capsys.readouterr().out) < 1e-3  # qp_observer's final error on ring4 [m]
+    assert namespace["vec"].num_envs == 8 * 4
+    namespace["vec"].close()

@@ -130,8 +130,9 @@ def test_the_time_inside_pybullet_is_part_of_the_step_and_leaves_the_world_as_it
     assert bench.pybullet_time(kinematic, 20)[0] == 0.0
     kinematic.close()
     envs = [coop_marl.parallel_env("ring4", physics="dynamic", max_cycles=10**6)]
-    with bench.physics_worlds(3):  # line8's arms 3 m apart cannot touch: three PyBullet clients step them
-        envs.append(coop_marl.parallel_env("line8", physics="dynamic", max_cycles=10**6, layout={"kind": "line", "spacing": 3.0}))
+    # line8's arms 3 m apart cannot touch: three PyBullet clients step them
+    envs.append(coop_marl.parallel_env("line8", physics="dynamic", max_cycles=10**6, layout={"kind": "line", "spacing": 3.0},
+                                       arms_per_world=3))
     assert [len(e.world._physics) for e in envs] == [1, 3]
     for env in envs:
         w = env.world

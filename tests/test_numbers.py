@@ -11,8 +11,8 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.benchmark import leaderboard
-from coop_marl.benchmark.metrics import column_notes
+from coop_marl.benchmark import leaderboard, report
+from coop_marl.benchmark.metrics import METRICS, column_notes
 from coop_marl.benchmark.rollout import EpisodeResult, Job, run_episode
 from coop_marl.control.terms import obstacle_inequality
 from coop_marl.sim import kinematics as K
@@ -94,7 +94,7 @@ def test_the_episode_counts_every_violating_agent_step():
 
 
 def _result(policy, seed, ret, violations=0.0, failed=None):
-    metrics = {m: 1.0 for m in leaderboard.METRICS}
+    metrics = {m: 1.0 for m in METRICS}
     metrics.update(team_return=ret, violations=violations)
     return EpisodeResult(Job(policy, "ring4", seed), {} if failed else metrics, [1e-3, 1e-3], [0.1, 0.1], failed)
 
@@ -107,27 +107,27 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
         _result("d", 0, 0.0, failed="RuntimeError: boom"), _result("d", 1, 0.0),
         _result("e", 0, -0.5), _result("e", 1, -0.5),         # the best
     ]
-    leaderboard._write_markdown(results, ["ring4"], ["a", "b", "c", "d", "e"], tmp_path)
+    report.write_markdown(results, ["ring4"], ["a", "b", "c", "d", "e"], tmp_path)
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
-    cols = ["rank", "policy", "trained on", *[m.title for m in leaderboard.METRICS.values()]]
+    cols = ["rank", "policy", "trained on", *[m.title for m in METRICS.values()]]
     a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 
 
 def test_the_summary_bars_are_each_rows_mean_final_error_floored_for_the_log_axis():
     def res(policy, scenario, err, failed=None):
-        metrics = {m: 1.0 for m in leaderboard.METRICS} | {"final_error_mm": err}
+        metrics = {m: 1.0 for m in METRICS} | {"final_error_mm": err}
         return EpisodeResult(Job(policy, scenario, 0), {} if failed else metrics, [1e-3], [0.1], failed)
 
     results = [res("a", "ring4", 2.0), res("a", "ring4", 4.0), res("a", "star6", 0.0),
                res("b", "ring4", 30.0), res("b", "star6", 5.0), res("b", "star6", 99.0, failed="boom"),
                res("c", "star6", 7.0, failed="boom")]
-    x, width = leaderboard.bar_layout(2, 3)  # two scenarios, three policies
+    x, width = report.bar_layout(2, 3)  # two scenarios, three policies
     assert width == pytest.approx(0.8 / 3)
     np.testing.assert_allclose(x, [[0.0, 1.0], [width, 1.0 + width], [2 * width, 1.0 + 2 * width]])  # side by side, in order
-    heights = leaderboard.summary_heights(results, ["ring4", "star6"], ["a", "b", "c"])
+    heights = report.summary_heights(results, ["ring4", "star6"], ["a", "b", "c"])
     np.testing.assert_array_equal(heights[:2], [[3.0, 1e-6], [30.0, 5.0]])  # means; a zero floored; failed left out
     assert np.isnan(heights[2]).all()  # no episode: no bar
 
@@ -139,11 +139,11 @@ def test_the_scenario_plot_curves_are_the_rows_mean_over_its_episodes_cut_to_the
     results = [res("a", "ring4", [4.0, 0.0, 5.0], [1.0, 1.0, 1.0]), res("a", "ring4", [2.0, 0.0], [3.0, 5.0]),
                res("a", "star6", [9.0, 9.0], [9.0, 9.0]), res("b", "ring4", [7.0, 7.0], [7.0, 7.0]),
                res("a", "ring4", [100.0, 100.0], [100.0, 100.0], failed="boom")]
-    t, err, mu = leaderboard.mean_curves(results, "ring4", "a")
+    t, err, mu = report.mean_curves(results, "ring4", "a")
     np.testing.assert_array_equal(t, [0.5, 1.0])
     np.testing.assert_array_equal(err, [3.0, 1e-9])  # a zero error floored for the log axis
     np.testing.assert_array_equal(mu, [2.0, 3.0])
-    assert leaderboard.mean_curves(results, "star6", "b") is None
+    assert report.mean_curves(results, "star6", "b") is None
 
 
 def test_each_episode_of_a_seed_has_its_own_seed_and_training_seeds_cycle():
@@ -158,7 +158,7 @@ def test_each_episode_of_a_seed_has_its_own_seed_and_training_seeds_cycle():
 
 def test_a_failed_row_shows_its_first_failure(tmp_path):
     results = [_result("a", 0, -1.0), _result("b", 0, 0.0, failed="RuntimeError: first"), _result("b", 1, 0.0, failed="ValueError: second")]
-    leaderboard._write_markdown(results, ["ring4"], ["a", "b"], tmp_path)
+    report.write_markdown(results, ["ring4"], ["a", "b"], tmp_path)
     row = next(line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| – | b |"))
     assert "failed: RuntimeError: first" in row and "second" not in row
     header = next(line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| rank |"))
@@ -167,22 +167,22 @@ def test_a_failed_row_shows_its_first_failure(tmp_path):
 
 def test_the_table_states_the_episode_cap_only_when_every_episode_had_the_same_one(tmp_path):
     def res(cap):
-        metrics = {m: 1.0 for m in leaderboard.METRICS}
+        metrics = {m: 1.0 for m in METRICS}
         return EpisodeResult(Job("qp", "ring4", 0, max_cycles=cap), metrics, [1e-3], [0.1])
 
-    leaderboard._write_markdown([res(20), res(20)], ["ring4"], ["qp"], tmp_path)
+    report.write_markdown([res(20), res(20)], ["ring4"], ["qp"], tmp_path)
     assert "episodes capped at 20 steps" in (tmp_path / "leaderboard.md").read_text()
-    leaderboard._write_markdown([res(20), res(30)], ["ring4"], ["qp"], tmp_path)
+    report.write_markdown([res(20), res(30)], ["ring4"], ["qp"], tmp_path)
     text = (tmp_path / "leaderboard.md").read_text()
     assert "capped" not in text and "each scenario's full episode length" in text
 
 
 def test_the_trained_on_cell_names_the_scenario_or_counts_the_others():
-    assert leaderboard._trained_cell((), "ring4") == "–"
-    assert leaderboard._trained_cell(("ring4",), "ring4") == "this scenario"
-    assert leaderboard._trained_cell(("star6",), "ring4") == "star6"
-    assert leaderboard._trained_cell(("ring4", "star6", "grid9"), "ring4") == "this + 2 others"
-    assert leaderboard._trained_cell(("star6", "grid9"), "ring4") == "2 others"
+    assert report._trained_cell((), "ring4") == "–"
+    assert report._trained_cell(("ring4",), "ring4") == "this scenario"
+    assert report._trained_cell(("star6",), "ring4") == "star6"
+    assert report._trained_cell(("ring4", "star6", "grid9"), "ring4") == "this + 2 others"
+    assert report._trained_cell(("star6", "grid9"), "ring4") == "2 others"
 
 
 def test_the_all_to_all_baseline_counts_every_pair_as_a_link():
@@ -246,14 +246,14 @@ def test_infos_and_rewards_equal_an_independent_recomputation():
 
 
 def test_intervals_respect_the_quantity_bounds():
-    mean, lo, hi = leaderboard._interval([0.0, 0.0, 6.0])  # a count: never below zero
+    mean, lo, hi = report.interval([0.0, 0.0, 6.0])  # a count: never below zero
     assert mean == 2.0 and 0.0 <= lo <= mean <= hi <= 6.0 and lo < hi
-    assert leaderboard._interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
-    mean, lo, hi = leaderboard._interval([6.0, 0.0, 0.0])  # the first value the largest: still an interval
+    assert report.interval([3.0, 3.0]) == (3.0, 3.0, 3.0)
+    mean, lo, hi = report.interval([6.0, 0.0, 0.0])  # the first value the largest: still an interval
     assert mean == 2.0 and 0.0 <= lo < mean < hi <= 6.0
-    mean, lo, hi = leaderboard._interval([1.0, 3.0])  # two values: an interval too
+    mean, lo, hi = report.interval([1.0, 3.0])  # two values: an interval too
     assert mean == 2.0 and 1.0 <= lo < mean < hi <= 3.0
-    assert leaderboard._fmt("violations", *leaderboard._interval([0.0, 0.0, 6.0])).startswith("2 [0, ")
+    assert report._fmt("violations", *report.interval([0.0, 0.0, 6.0])).startswith("2 [0, ")
 
 
 def test_one_policy_with_two_checkpoints_gets_two_rows():
@@ -356,7 +356,7 @@ def test_a_violation_is_a_limit_broken_or_a_distance_below_d_safe():
 def test_plots_are_written_again_into_an_existing_folder(tmp_path):
     results = [_result("a", 0, -1.0), _result("b", 0, -2.0)]
     for _ in range(2):  # a second run into the same --out replaces the plots
-        leaderboard._write_plots(results, ["ring4"], ["a", "b"], tmp_path)
+        report.write_plots(results, ["ring4"], ["a", "b"], tmp_path)
     assert (tmp_path / "plots" / "ring4.png").stat().st_size > 1000
 
 
@@ -383,10 +383,10 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
         ("residual_ppo", "star6", dict(team_return=-15.5, final_error_mm=40.0, violations=0.0)),
     ]]
     trained = {"residual_ppo": {"ring4": ("ring4",), "star6": ("ring4",)}}
-    leaderboard._write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained)
+    report.write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained)
     text = (tmp_path / "leaderboard.md").read_text()
-    head = "| rank | policy | trained on | " + " | ".join(m.title for m in leaderboard.METRICS.values()) + " |"
-    rule = "|---:|---|---|" + "---:|" * len(leaderboard.METRICS)
+    head = "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |"
+    rule = "|---:|---|---|" + "---:|" * len(METRICS)
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
     ring4 = ["## ring4", "", head, rule,
              "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 180.3 | 1.5% | 0.0% |",

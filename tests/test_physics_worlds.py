@@ -179,10 +179,8 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
     sweeps = [{"shape": "sphere", "size": [0.12], "position": [x0, 0.5, 0.7], "motion": "path",
                "points": [[x0, 0.5, 0.7], [x0 + 4.0, 0.5, 0.7]], "speed": 2.5} for x0 in (-3.5, 5.5)]
     fields = {"layout": {"kind": "line", "spacing": 3.0}, "obstacles": sweeps, "physics": "dynamic", "max_cycles": 80}
-    monkeypatch.setattr(world_module, "ARMS_PER_WORLD", 0)  # the default of new worlds
-    one = coop_marl.parallel_env("line8", **fields)
-    monkeypatch.setattr(world_module, "ARMS_PER_WORLD", 3)
-    split = coop_marl.parallel_env("line8", **fields)
+    one = coop_marl.parallel_env("line8", arms_per_world=0, **fields)
+    split = coop_marl.parallel_env("line8", arms_per_world=3, **fields)
     assert len(one.world._physics) == 1 and [p.arms for p in split.world._physics] == [[0, 1, 2], [3, 4, 5], [6, 7]]
     rng = np.random.default_rng(2)
     v = one.robot.velocity_array
@@ -215,13 +213,12 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
 
 
 @pytest.mark.parametrize("bad", [-1, 2.5, "4", True])
-def test_a_bad_arms_per_world_is_named(bad, monkeypatch):
+def test_a_bad_arms_per_world_is_named(bad):
     robot = get_robot("iiwa")
     with pytest.raises(WorldError, match=rf"^arms_per_world = {bad!r} must be a whole number >= 0"):
         World(robot, _bases([0.0, 3.0]), physics="dynamic", arms_per_world=bad)
-    monkeypatch.setattr(world_module, "ARMS_PER_WORLD", bad)  # the default, set for the process
-    with pytest.raises(WorldError, match=rf"^coop_marl.sim.world.ARMS_PER_WORLD = {bad!r} must be"):
-        World(robot, _bases([0.0, 3.0]), physics="dynamic")
+    with pytest.raises(coop_marl.ScenarioError, match=r"arms_per_world"):
+        coop_marl.load_scenario("ring4", arms_per_world=bad)
 
 
 def test_a_split_world_renders_what_the_one_client_world_renders():

@@ -141,4 +141,5 @@ def test_the_digest_covers_what_makes_an_episode_and_not_what_describes_it():
     other = [ring4.with_overrides(c0=9.0), ring4.with_overrides(max_cycles=499), ring4.with_overrides(informed=[1]),
              ring4.with_overrides(name="ring4b")]
     assert all(s.digest() != ring4.digest() for s in other)
-    assert UNDIGESTED == {"source", "description", "tags", "camera"}
+    assert ring4.with_overrides(arms_per_world=0).digest() == ring4.digest()
+    assert UNDIGESTED == {"source", "description", "tags", "camera", "arms_per_world"}

@@ -15,7 +15,6 @@ alternating blocks (:func:`interleaved_rates`). Ratios are taken within the run.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import platform
@@ -29,7 +28,7 @@ from .. import policies
 from ..control.controller import DistributedQP
 from ..control.solver import QPProblem, available_solvers, solve
 from ..env import parallel_env
-from ..sim import world as world_module
+from ..sim.world import DEFAULT_ARMS_PER_WORLD
 
 __all__ = ["main", "run_bench"]
 
@@ -53,17 +52,6 @@ def _rss_mb() -> float:
 def _line_env(n: int, physics: str, **kw):
     return parallel_env("ring4", num_arms=n, topology="line" if n > 1 else "ring", layout={"kind": "line", "spacing": 3.0},
                                   physics=physics, reference="static", max_cycles=10**9, informed=[0], **kw)
-
-
-@contextlib.contextmanager
-def physics_worlds(most: int):
-    """Make the envs made inside step at most ``most`` arms per PyBullet client (0: one client)."""
-    saved = world_module.ARMS_PER_WORLD
-    world_module.ARMS_PER_WORLD = most
-    try:
-        yield
-    finally:
-        world_module.ARMS_PER_WORLD = saved
 
 
 def _actions(env, rng, count=32):
@@ -434,8 +422,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
                 row["dynamic_worlds"] = len(env.world._physics)
             env.close()
         if row["dynamic_worlds"] > 1:  # the same arms in one PyBullet world, for comparison
-            with physics_worlds(0):
-                env = _line_env(n, "dynamic")
+            env = _line_env(n, "dynamic", arms_per_world=0)
             row["dynamic_one_world_step_s"], _ = env_rate(env, steps)
             env.close()
         report["scaling"].append(row)
@@ -563,8 +550,8 @@ def _markdown(r: dict) -> str:
                  f"{us(row['dynamic_floor_s'] / n)} | {row.get('dynamic_worlds', 1)} | {us(one / n) if one else '–'} | "
                  f"{us(row['kinematic_qp_control_s'] / n)} | {1 / row['kinematic_step_s']:,.0f} |")
     L += ["", "Dynamic mode steps arms that cannot touch each other in separate PyBullet worlds of at most "
-          f"`coop_marl.sim.world.ARMS_PER_WORLD` arms ({world_module.ARMS_PER_WORLD} here); \"one world\" is the same env "
-          "with every arm in one PyBullet world (`ARMS_PER_WORLD = 0`)."]
+          f"`arms_per_world` arms (the scenario key; {DEFAULT_ARMS_PER_WORLD} by default); \"one world\" is the same env "
+          "with every arm in one PyBullet world (`arms_per_world = 0`)."]
     by = {row["arms"]: row for row in r["scaling"]}
     if 4 in by and max(by) >= 64:
         big = max(by)

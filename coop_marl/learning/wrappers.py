@@ -23,9 +23,36 @@ from ..control.policy import make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
 from ..errors import ActionError
-from ..sim import kernels
+from ..sim.kernels import compiled
 
 __all__ = ["AllArms", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
+
+
+# --- the residual map, compiled (a few 7-joint arms make every numpy call cost more than its arithmetic)
+@compiled
+def residual_commands(a, base, scale, vmax, out):
+    """out ← base + scale · clip(a, −1, 1) ⊙ vmax, row by row (the residual map before Π);
+    False, having written nothing past that row, when an action is NaN or infinite."""
+    n, m = a.shape
+    for r in range(n):
+        for k in range(m):
+            x = a[r, k]
+            if not np.isfinite(x):
+                return False
+            out[r, k] = base[r, k] + scale * min(max(x, -1.0), 1.0) * vmax[k]
+    return True
+
+
+@compiled
+def append_columns(obs, extra, scale, out):
+    """out ← [obs | extra / scale] row by row (float32 out: an observation with u_base/θ̇_max appended)."""
+    n, d = obs.shape
+    m = extra.shape[1]
+    for r in range(n):
+        for k in range(d):
+            out[r, k] = obs[r, k]
+        for k in range(m):
+            out[r, d + k] = extra[r, k] / scale[k]
 
 
 def black_death(env):
@@ -172,7 +199,7 @@ class ResidualAdapter:
                 tail[k] = base[a]
         obs = np.array([observations[a] for a in agents])  # (np.stack costs 3× as much here)
         rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
-        kernels.append_columns(obs, tail, self.vmax, rows)
+        append_columns(obs, tail, self.vmax, rows)
         return dict(zip(agents, rows))
 
     def command(self, agent: str, action) -> ProjectionResult:
@@ -189,9 +216,9 @@ class ResidualAdapter:
             a = None
         base = self._base_rows if agents == self._rows else np.array([self.base_command[agent] for agent in agents])
         u = np.empty((len(agents), m))
-        if a is None or a.shape != (len(agents), m) or not kernels.residual_commands(a, base, self.scale, self.vmax, u):
+        if a is None or a.shape != (len(agents), m) or not residual_commands(a, base, self.scale, self.vmax, u):
             a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
-            kernels.residual_commands(a, base, self.scale, self.vmax, u)
+            residual_commands(a, base, self.scale, self.vmax, u)
         view = self.env.unwrapped.local_view
         return [self.projection(view(agent), row) for agent, row in zip(agents, u)]
 

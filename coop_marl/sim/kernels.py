@@ -201,64 +201,6 @@ else:  # pragma: no cover
     prune_kernel = None
 
 
-def _estimate_columns(out, offs, est, received, own, slots, mask):
-    """The observer's columns (``offs[9:13]``): own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
-    o_err, o_vel, o_nbr, o_nvel = offs[9], offs[10], offs[11], offs[12]
-    n, width = slots.shape
-    for i in range(n):
-        for a in range(3):
-            out[i, o_err + a] = est[i, 0, a] - own[i, a]
-            out[i, o_vel + a] = est[i, 1, a]
-        for k in range(width):
-            if mask[i, k]:
-                j = slots[i, k]
-                for a in range(3):
-                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
-                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
-
-
-if AVAILABLE:  # compiled before the kernel that calls it
-    estimate_columns = numba.njit(cache=True, nogil=True)(_estimate_columns)
-else:  # pragma: no cover
-    estimate_columns = None
-
-
-def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask, est, received_est):
-    """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
-    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``inv_w`` and
-    ``rho`` are the (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
-    n, m = q.shape
-    o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
-    d = nbr.shape[1]
-    for i in range(n):
-        for k in range(m):
-            out[i, o_q + k] = q[i, k]
-            out[i, o_dq + k] = dq[i, k]
-            out[i, o_lo + k] = q[i, k] - lower[k]
-            out[i, o_hi + k] = upper[k] - q[i, k]
-        out[i, o_mu] = mu[i]
-        for a in range(3):
-            total = own[i, a] + rho[i, 0] * ref[a]
-            for j in range(n):
-                if A_off[i, j] != 0.0:
-                    total += A_off[i, j] * heard[j, a]
-            out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
-            out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
-            out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
-        for s in range(d):
-            if nbr_mask[i, s]:
-                j = nbr[i, s]
-                for a in range(3):
-                    out[i, o_nd + 3 * s + a] = heard[j, a] - own[i, a]
-    estimate_columns(out, offs, est, received_est, own, nbr, nbr_mask)
-
-
-if AVAILABLE:
-    obs_kernel = numba.njit(cache=True, nogil=True)(_obs_kernel)
-else:  # pragma: no cover
-    obs_kernel = None
-
-
 # --- the env step's per-arm numbers --------------------------------------------------------------
 # One implementation each: compiled when numba is there, else the same loops interpreted. A few
 # 7-joint arms make every numpy call cost more than its arithmetic; these replace a dozen calls.
@@ -317,63 +259,6 @@ def outside_limits(q, lower, upper, tol, out):
             if q[i, k] < lower[k] - tol or q[i, k] > upper[k] + tol:
                 hit = True
         out[i] = hit
-
-
-@compiled
-def tracking(ee, offsets, r_d, delta, error):
-    """δ_i = p_i − o_i and the tracking error ‖δ_i − r_d‖ of every arm."""
-    for i in range(ee.shape[0]):
-        s = 0.0
-        for a in range(3):
-            d = ee[i, a] - offsets[i, a]
-            delta[i, a] = d
-            e = d - r_d[a]
-            s += e * e
-        error[i] = np.sqrt(s)
-
-
-@compiled
-def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance, d_safe, weights, out):
-    """r_i = −w_error e_i + w_manipulability μ_i − w_effort ‖u_i‖² − w_limit (joint + velocity
-    violation) − w_intrusion max((d_s − d_i)/d_s, 0) − w_collision [d_i ≤ 0] of every arm;
-    ``weights``: (w_error, w_manipulability, w_effort, w_limit, w_intrusion, w_collision)."""
-    n, m = u.shape
-    scale = max(d_safe, 1e-9)
-    for i in range(n):
-        effort = 0.0
-        for k in range(m):
-            effort += u[i, k] * u[i, k]
-        intrusion = max((d_safe - min_distance[i]) / scale, 0.0)
-        limit = (1.0 if joint_violation[i] else 0.0) + (1.0 if velocity_violation[i] else 0.0)
-        collision = 1.0 if min_distance[i] <= 0.0 else 0.0
-        out[i] = (-weights[0] * error[i] + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
-                  - weights[4] * intrusion - weights[5] * collision)
-
-
-@compiled
-def residual_commands(a, base, scale, vmax, out):
-    """out ← base + scale · clip(a, −1, 1) ⊙ vmax, row by row (the residual map before Π);
-    False, having written nothing past that row, when an action is NaN or infinite."""
-    n, m = a.shape
-    for r in range(n):
-        for k in range(m):
-            x = a[r, k]
-            if not np.isfinite(x):
-                return False
-            out[r, k] = base[r, k] + scale * min(max(x, -1.0), 1.0) * vmax[k]
-    return True
-
-
-@compiled
-def append_columns(obs, extra, scale, out):
-    """out ← [obs | extra / scale] row by row (float32 out: an observation with u_base/θ̇_max appended)."""
-    n, d = obs.shape
-    m = extra.shape[1]
-    for r in range(n):
-        for k in range(d):
-            out[r, k] = obs[r, k]
-        for k in range(m):
-            out[r, d + k] = extra[r, k] / scale[k]
 
 
 @compiled

@@ -4,7 +4,7 @@ One :class:`~pybullet_utils.bullet_client.BulletClient` per world, so that sever
 one process never share state; bodies are looked up by name (``"arm_3"``, ``"obstacle_0"``).
 
 A dynamic world of many arms spread out is stepped in several PyBullet clients ("physics
-worlds", :data:`ARMS_PER_WORLD` arms at most), each holding groups of arms that cannot
+worlds", ``arms_per_world`` arms at most, :data:`DEFAULT_ARMS_PER_WORLD` unless the scenario says), each holding groups of arms that cannot
 touch an arm of another client (:func:`physics_groups`), with the ground plane and every
 obstacle. Bullet's multibody island callback scans the sorted constraint list once per island,
 so its step grows as islands × constraints (``scripts/physics_worlds.py`` measures the step per
@@ -67,13 +67,13 @@ with _quiet_stdout():
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient
 
-__all__ = ["ARMS_PER_WORLD", "Proximity", "World", "display_available", "interaction_radius", "physics_groups"]
+__all__ = ["DEFAULT_ARMS_PER_WORLD", "Proximity", "World", "display_available", "interaction_radius", "physics_groups"]
 
 #: Dynamic mode: the most arms one PyBullet client steps when the arms fall into groups that
 #: cannot touch each other (a larger group keeps a client of its own); 0 steps every arm in one
-#: client. The default of worlds made without ``arms_per_world`` (set it before making an env).
+#: client. The default of ``World(arms_per_world=)`` and of the scenario key ``arms_per_world``.
 #: Separate clients change the order in which Bullet's solver visits constraints, not the model.
-ARMS_PER_WORLD = 16
+DEFAULT_ARMS_PER_WORLD = 16
 #: Extra distance [m] two arms' reach spheres must keep apart to go into different physics
 #: worlds (Bullet makes contacts within its 0.02 m breaking threshold; AABBs add margins).
 _CONTACT_MARGIN = 0.1
@@ -230,9 +230,8 @@ class World:
         dynamics: sub-steps, gravity and model-mismatch options of dynamic mode.
         gui: open the PyBullet GUI instead of a headless ``DIRECT`` client.
         arms_per_world: dynamic mode: step groups of arms that cannot touch each other in
-            separate PyBullet clients of at most this many arms (0: one client; default
-            :data:`ARMS_PER_WORLD`). With one group, or at most this many arms, or the GUI, the
-            main client steps every arm as before.
+            separate PyBullet clients of at most this many arms (0: one client). With one
+            group, or at most this many arms, or the GUI, the main client steps every arm.
     """
 
     def __init__(
@@ -244,7 +243,7 @@ class World:
         dt: float = 0.02,
         dynamics: DynamicsSpec = DynamicsSpec(),
         gui: bool = False,
-        arms_per_world: int | None = None,
+        arms_per_world: int = DEFAULT_ARMS_PER_WORLD,
     ):
         self.robot = robot
         self.physics = physics
@@ -263,10 +262,9 @@ class World:
         self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
         # dynamic mode: arms that cannot touch each other may be stepped in separate clients
         # (the GUI shows the main client, so there it steps them all)
-        most = ARMS_PER_WORLD if arms_per_world is None else arms_per_world
+        most = arms_per_world
         if isinstance(most, bool) or not isinstance(most, (int, np.integer)) or most < 0:
-            where = "arms_per_world" if arms_per_world is not None else "coop_marl.sim.world.ARMS_PER_WORLD"
-            raise WorldError(f"{where} = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
+            raise WorldError(f"arms_per_world = {most!r} must be a whole number >= 0 (0: every arm in one PyBullet client)")
         groups = [list(range(self.num_arms))]
         if physics == "dynamic" and not gui and 0 < most < self.num_arms:
             groups = physics_groups(self.bases, interaction_radius(robot), most)

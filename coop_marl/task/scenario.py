@@ -18,6 +18,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 from ..errors import ScenarioError
 from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
+from ..sim.world import DEFAULT_ARMS_PER_WORLD
 from ..specs import (
     CameraSpec,
     DynamicsSpec,
@@ -46,7 +47,7 @@ else:  # pragma: no cover
 __all__ = ["UNDIGESTED", "Scenario", "list_scenarios", "load_scenario", "scenario_dir"]
 
 #: the fields :meth:`Scenario.digest` leaves out: they change no episode
-UNDIGESTED = frozenset({"source", "description", "tags", "camera"})
+UNDIGESTED = frozenset({"source", "description", "tags", "camera", "arms_per_world"})
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,11 @@ class Scenario:
     scenario acts on any scenario of the same robot. Left out: 6 (the bundled scenarios' largest
     degree is 5), or the graph's largest degree where that is more (a dense graph then has wider
     observations than the bundled policies take). Set, it must be at least the largest degree.
+
+    ``arms_per_world``: dynamic mode steps groups of arms that cannot touch each other in separate
+    PyBullet clients of at most this many arms (0: every arm in one client;
+    ``docs/performance.md``). The same model (Bullet's solver only visits the constraints in
+    another order), so it is not part of :meth:`digest`.
     """
 
     name: str = "custom"
@@ -72,6 +78,7 @@ class Scenario:
     informed: tuple[int, ...] = (0,)
     terminate_on_collision: bool = False
     neighbor_slots: int | None = None
+    arms_per_world: int = DEFAULT_ARMS_PER_WORLD
     layout: LayoutSpec = field(default_factory=LayoutSpec)
     topology: TopologySpec = field(default_factory=TopologySpec)
     formation: FormationSpec = field(default_factory=FormationSpec)
@@ -248,6 +255,7 @@ def _validate(s: Scenario) -> None:
     _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
     _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
     _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
+    _require(s.arms_per_world >= 0, f"arms_per_world = {s.arms_per_world} must be >= 0 (0: every arm in one PyBullet client)")
     g = s.gains
     check_gains(g, s.dt)
     robot = get_robot(s.robot)

@@ -1,8 +1,8 @@
 """The flat per-agent observation (``docs/environment.md``): its named layout and its assembly from a step's
 :class:`~coop_marl.views.records.Snapshot`, for every arm at once.
 
-The compiled kernel (:func:`coop_marl.sim.kernels.obs_kernel`) fills the rows when numba is
-there; :func:`assemble_numpy` is its reference.
+The compiled kernel (:func:`obs_kernel`, here) fills the rows when numba is there;
+:func:`assemble_numpy` is its reference.
 """
 
 from __future__ import annotations
@@ -16,6 +16,65 @@ __all__ = ["DEFAULT_SLOTS", "assemble", "assemble_numpy", "consensus_error", "fi
 
 #: neighbour slots of a scenario that leaves ``neighbor_slots`` out (more if its graph needs them)
 DEFAULT_SLOTS = 6
+
+
+# --- the compiled fill of the rows --------------------------------------------------------------
+def _estimate_columns(out, offs, est, received, own, slots, mask):
+    """The observer's columns (``offs[9:13]``): own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
+    o_err, o_vel, o_nbr, o_nvel = offs[9], offs[10], offs[11], offs[12]
+    n, width = slots.shape
+    for i in range(n):
+        for a in range(3):
+            out[i, o_err + a] = est[i, 0, a] - own[i, a]
+            out[i, o_vel + a] = est[i, 1, a]
+        for k in range(width):
+            if mask[i, k]:
+                j = slots[i, k]
+                for a in range(3):
+                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
+                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
+
+
+if kernels.AVAILABLE:  # compiled before the kernel that calls it
+    estimate_columns = kernels.numba.njit(cache=True, nogil=True)(_estimate_columns)
+else:  # pragma: no cover
+    estimate_columns = None
+
+
+def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask, est, received_est):
+    """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
+    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``inv_w`` and
+    ``rho`` are the (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
+    n, m = q.shape
+    o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
+    d = nbr.shape[1]
+    for i in range(n):
+        for k in range(m):
+            out[i, o_q + k] = q[i, k]
+            out[i, o_dq + k] = dq[i, k]
+            out[i, o_lo + k] = q[i, k] - lower[k]
+            out[i, o_hi + k] = upper[k] - q[i, k]
+        out[i, o_mu] = mu[i]
+        for a in range(3):
+            total = own[i, a] + rho[i, 0] * ref[a]
+            for j in range(n):
+                if A_off[i, j] != 0.0:
+                    total += A_off[i, j] * heard[j, a]
+            out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
+            out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
+            out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
+        for s in range(d):
+            if nbr_mask[i, s]:
+                j = nbr[i, s]
+                for a in range(3):
+                    out[i, o_nd + 3 * s + a] = heard[j, a] - own[i, a]
+    estimate_columns(out, offs, est, received_est, own, nbr, nbr_mask)
+
+
+if kernels.AVAILABLE:
+    obs_kernel = kernels.numba.njit(cache=True, nogil=True)(_obs_kernel)
+else:  # pragma: no cover
+    obs_kernel = None
 
 
 def slots_for(neighbor_slots: int | None, max_degree: int) -> int:
@@ -87,7 +146,7 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
     out = tmpl.copy()  # rho and neighbour mask are already in place
     if kernels.AVAILABLE:
         meas = snap.measured
-        kernels.obs_kernel(
+        obs_kernel(
             out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta,
             snap.received, tables.A_off, tables.inv_weight, tables.rho_col, snap.reference,
             snap.reference_velocity, tables.slots, tables.slot_mask, snap.estimate, snap.received_estimate,

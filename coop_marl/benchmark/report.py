@@ -1,0 +1,240 @@
+"""The leaderboard's reports: the Markdown tables, JSON/CSV records and plots of a set of
+measured episodes (:class:`~coop_marl.benchmark.rollout.EpisodeResult`). Every column, title,
+format and note comes from the metric records (:mod:`coop_marl.benchmark.metrics`)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..task.scenario import list_scenarios, load_scenario
+from .metrics import METRICS, column_notes
+from .rollout import EpisodeResult
+
+__all__ = ["RANK_BY", "bar_layout", "interval", "mean_curves", "scenario_label", "summary_heights", "write_json_csv",
+           "write_markdown", "write_plots"]
+
+#: the metric rows are ranked by unless the caller names another
+RANK_BY = "team_return"
+
+
+def interval(values: list[float]) -> tuple[float, float, float]:
+    """Mean over episodes and its 95% percentile-bootstrap interval (scipy.stats.bootstrap, seeded).
+
+    A percentile interval stays within the values' range, so a count or a distance never gets a
+    negative bound; with one value, or equal values, the interval is the mean itself.
+    """
+    x = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+    if len(x) == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(x.mean())
+    if len(x) == 1 or np.all(x == x[0]) or not np.all(np.isfinite(x)):
+        return mean, mean, mean
+    from scipy import stats
+
+    ci = stats.bootstrap((x,), np.mean, confidence_level=0.95, method="percentile", n_resamples=2000, rng=0).confidence_interval
+    return mean, float(ci.low), float(ci.high)
+
+
+def _fmt(metric: str, mean: float, lo: float, hi: float) -> str:
+    if math.isnan(mean):
+        return "–"
+    if math.isinf(mean):
+        return "∞" if mean > 0 else "-∞"
+    f = METRICS[metric].fmt
+    return f.format(mean) if lo == hi else f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
+
+
+def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None:
+    records = []
+    for r in results:
+        base = {"policy": r.job.row, "scenario": r.job.scenario, "seed": r.job.seed}
+        if r.failed:
+            records.append({**base, "metric": "failed", "value": None, "error": r.failed})
+            continue
+        for k, v in r.metrics.items():
+            records.append({**base, "metric": k, "value": None if (math.isnan(v) or math.isinf(v)) else v})
+    (out / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=1, ensure_ascii=False), encoding="utf-8")
+    with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=["policy", "scenario", "seed", "metric", "value", "error"])
+        w.writeheader()
+        for rec in records:
+            w.writerow(rec)
+
+
+def scenario_label(sc: str) -> str:
+    """How a scenario is named in tables and plot files: its own ``name`` (a path's file name
+    never reaches a heading or a plot's path)."""
+    return sc if sc in list_scenarios() else load_scenario(sc).name
+
+
+def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
+    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy."""
+    if not trained_on:
+        return "–"
+    label = scenario_label(sc)
+    if len(trained_on) == 1:
+        return "this scenario" if trained_on[0] == label else trained_on[0]
+    others = len(trained_on) - (label in trained_on)
+    return f"this + {others} others" if label in trained_on else f"{others} others"
+
+
+def learned_base(row: str) -> str | None:
+    """The hand-written policy a learned row acts on (for the transfer section's comparison)."""
+    from ..learning.algorithms import ALGORITHMS
+
+    algorithm = ALGORITHMS.get(row.split(":")[0])
+    return algorithm.base if algorithm is not None and algorithm.mode == "residual" else None
+
+
+def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
+                    trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
+                    skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY) -> None:
+    trained, skipped = trained or {}, skipped or {}
+    ranking = METRICS[rank_by]
+    sign = 1.0 if ranking.higher_is_better else -1.0
+    seeds = sorted({r.job.seed for r in results})
+    caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
+    steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
+    lines = ["# coop_marl leaderboard", "",
+             f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
+             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranking.title} "
+             f"({'higher' if ranking.higher_is_better else 'lower'} is better).", ""]
+    sets: dict[tuple[str, tuple[str, ...]], None] = {}
+    for sc in scenarios:
+        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |",
+                  "|---:|---|---|" + "---:|" * len(METRICS)]
+        rows = []
+        for p in policies:
+            if (p, sc) in skipped:
+                continue
+            on = trained.get(p, {}).get(sc, ())
+            if on:
+                sets[(p, on)] = None
+            mine = [r for r in results if r.job.scenario == sc and r.job.row == p]
+            bad = [r for r in mine if r.failed]
+            if bad:
+                rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
+                continue
+            cells = [_trained_cell(on, sc)] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
+            score = interval([r.metrics[rank_by] for r in mine])[0]
+            rows.append((-math.inf if math.isnan(score) else sign * score, cells, p))
+        ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
+        for k, (_, cells, p) in enumerate(ranked, 1):
+            lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
+        lines += [r[1] for r in rows if len(r) == 2]
+        gone = [(p, why) for p in policies if (why := skipped.get((p, sc)))]
+        if gone:
+            lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
+                                                     for p, why in gone) + "."]
+        lines += ["", column_notes(), ""]
+    if sets:
+        lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
+    lines += _transfer_section(results, scenarios, policies, trained)
+    (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def _transfer_section(results: list[EpisodeResult], scenarios: list[str], policies: list[str],
+                      trained: dict[str, dict[str, tuple[str, ...]]]) -> list[str]:
+    """Learned policies on the scenarios they were not trained on, beside the QP they act on."""
+
+    def mean(row: str, sc: str, metric: str) -> str:
+        mine = [r for r in results if r.job.scenario == sc and r.job.row == row and not r.failed]
+        return _fmt(metric, *interval([r.metrics[metric] for r in mine])) if mine else "–"
+
+    body = []
+    for sc in scenarios:
+        for p in policies:
+            on = trained.get(p, {}).get(sc, ())
+            if not on or scenario_label(sc) in on:
+                continue
+            base = learned_base(p)
+            body.append(f"| {scenario_label(sc)} | {p} | {', '.join(on)} | {mean(p, sc, 'final_error_mm')} | "
+                        f"{mean(base, sc, 'final_error_mm') if base in policies else '–'} | {base or '–'} | "
+                        f"{mean(p, sc, 'team_return')} | {mean(p, sc, 'violations')} |")
+    if not body:
+        return []
+    return ["## Transfer: learned policies on scenarios they were not trained on", "",
+            "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",
+            "|---|---|---|---:|---:|---|---:|---:|", *body, ""]
+
+
+def mean_curves(results: list[EpisodeResult], scenario: str, row: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A scenario plot's curves of one row: time [s], mean tracking error [m] (floored at 1e-9
+    for the log axis) and mean μ over its episodes that did not fail, cut to the shortest
+    episode; None when there is none."""
+    mine = [r for r in results if r.job.scenario == scenario and r.job.row == row and not r.failed]
+    if not mine:
+        return None
+    length = min(len(r.error_curve) for r in mine)
+    t = np.arange(1, length + 1) * mine[0].dt
+    err = np.mean([r.error_curve[:length] for r in mine], axis=0)
+    mu = np.mean([r.mu_curve[:length] for r in mine], axis=0)
+    return t, np.maximum(err, 1e-9), mu
+
+
+def bar_layout(num_scenarios: int, num_policies: int) -> tuple[np.ndarray, float]:
+    """The summary plot's bar centres (policies × scenarios) and width: each scenario's group of
+    bars side by side, one per policy in order, filling 0.8 of the unit its scenario owns."""
+    width = 0.8 / max(num_policies, 1)
+    return np.arange(num_scenarios)[None, :] + width * np.arange(num_policies)[:, None], width
+
+
+def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies: list[str]) -> np.ndarray:
+    """The summary plot's bars, (policies × scenarios): each row's mean final error [mm] over its
+    episodes that did not fail, floored at 1e-6 mm (a zero error still shows on the log axis);
+    NaN (no bar) where every episode failed or none ran."""
+    out = np.full((len(policies), len(scenarios)), np.nan)
+    for k, p in enumerate(policies):
+        for j, sc in enumerate(scenarios):
+            mine = [r.metrics["final_error_mm"] for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
+            if mine:
+                out[k, j] = max(float(np.mean(mine)), 1e-6)
+    return out
+
+
+def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    # Curves that coincide (qp and qp_minnorm track alike) stay apart by line style and marker.
+    styles = [dict(linestyle=ls, marker=mk, markevery=0.1, markersize=4)
+              for ls, mk in zip(["-", "--", ":", "-.", "-", "--", ":", "-."], ["o", "s", "^", "v", "D", "x", "+", "*"])]
+    for sc in scenarios:
+        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
+        for k, p in enumerate(policies):
+            style = styles[k % len(styles)]
+            curves = mean_curves(results, sc, p)
+            if curves is None:
+                continue
+            t, err, mu = curves
+            ax_e.semilogy(t, err, label=p, **style)
+            ax_m.plot(t, mu, label=p, **style)
+        name = scenario_label(sc)
+        ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")
+        ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
+        ax_e.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
+    x, width = bar_layout(len(scenarios), len(policies))
+    for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):
+        ax.bar(left, heights, width, label=p)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
+    ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over one
+    fig.tight_layout()
+    fig.savefig(plots / "summary.png", dpi=90)
+    plt.close(fig)
+
+
