@@ -305,11 +305,11 @@ def test_compiled_observations_equal_the_numpy_reference(name):
     for _ in range(8):
         env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
         fast = np.stack(list(env._observations().values()))
-        ref = env._obs_template.copy()
-        observation.assemble_numpy(ref, env.obs_layout, env._snapshot, env.comm, env._lower, env._upper)
-        observation.fill_estimates_numpy(ref, env.obs_layout, env._snapshot, env.comm)
-        if len(env._snapshot.proximity):
-            d, direction = observation.nearest_obstacle(env._snapshot, env.scenario.gains.d_influence)
+        ref = env.system._obs_template.copy()
+        observation.assemble_numpy(ref, env.obs_layout, env.system.snapshot, env.comm, env.system.lower, env.system.upper)
+        observation.fill_estimates_numpy(ref, env.obs_layout, env.system.snapshot, env.comm)
+        if len(env.system.snapshot.proximity):
+            d, direction = observation.nearest_obstacle(env.system.snapshot, env.scenario.gains.d_influence)
             ref[:, env.obs_layout["obstacle_distance"]] = d[:, None]
             ref[:, env.obs_layout["obstacle_direction"]] = direction
         np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-7)

@@ -87,6 +87,7 @@ LAYERS = (
     ("task",),
     ("control", "views"),
     ("comm",),
+    ("system",),
     ("env",),
     ("learning",),
     ("policies",),

@@ -51,7 +51,7 @@ def test_the_estimates_follow_the_reference_and_informed_arms_measure_it():
     obs, _ = env.reset(seed=1)
     for _ in range(400):
         obs, *_ = env.step(policy(obs))
-    r_d, v_d = env.reference(env._t)
+    r_d, v_d = env.reference(env.system.t)
     for a in env.possible_agents:
         est = env.local_view(a).reference_estimate
         np.testing.assert_allclose(est[0], r_d, atol=2e-5)
@@ -239,8 +239,8 @@ def test_faults8_an_arm_that_joins_learns_the_reference():
     errors = []
     while env.agents:
         obs, *_ = env.step(policy(obs))
-        if env._steps >= join:
-            errors.append(np.linalg.norm(env.local_view("arm_7").reference_estimate[0] - env.reference(env._t)[0]))
+        if env.system.steps >= join:
+            errors.append(np.linalg.norm(env.local_view("arm_7").reference_estimate[0] - env.reference(env.system.t)[0]))
     errors = np.array(errors)
     assert errors[0] > 1e-2  # it starts from its own δ, knowing nothing
     within = int(2.0 / env.scenario.dt)

@@ -95,12 +95,12 @@ def test_bad_actions_leave_the_env_usable(case):
     env = coop_marl.parallel_env("ring4")
     env.reset(seed=0)
     zeros = {a: np.zeros(7) for a in env.agents}
-    before = (env.world.q.copy(), env._steps, env.state().copy())
+    before = (env.world.q.copy(), env.system.steps, env.state().copy())
     with pytest.raises(ActionError, match=message):
         env.step(make(zeros))
-    assert np.array_equal(env.world.q, before[0]) and env._steps == before[1] and np.array_equal(env.state(), before[2])
+    assert np.array_equal(env.world.q, before[0]) and env.system.steps == before[1] and np.array_equal(env.state(), before[2])
     env.step(zeros)
-    assert env._steps == 1
+    assert env.system.steps == 1
 
 
 @pytest.mark.parametrize(
@@ -172,12 +172,12 @@ def test_random_scenarios_and_actions_never_break(kw, seed, data):
         obs, rewards, term, trunc, infos = env.step(actions)
         _check_step(env, obs, infos)
         assert all(np.isfinite(r) for r in rewards.values())
-        snap = env._snapshot
+        snap = env.system.snapshot
         for a in env.agents if env.agents else infos:
             i = env.agent_index[a]
             # the flag is exactly "some joint was asked beyond its limit"
             assert infos[a]["velocity_limit_violation"] == bool(np.any(np.abs(actions[a]) > vmax + 1e-9))
-            err = np.linalg.norm(snap.true.ee[i] - env.offsets[i] - env.reference(env._t)[0])
+            err = np.linalg.norm(snap.true.ee[i] - env.offsets[i] - env.reference(env.system.t)[0])
             assert infos[a]["tracking_error"] == pytest.approx(err, abs=1e-12)
             if env.scenario.physics == "kinematic":  # joints stop at their limits
                 assert np.all(env.world.q[i] >= lo - 1e-9) and np.all(env.world.q[i] <= hi + 1e-9)

@@ -99,7 +99,7 @@ def test_message_delay_and_noise():
     rng = np.random.default_rng(0)
     for _ in range(6):
         env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
-        sent.append(env._snapshot.measured_delta.copy())
+        sent.append(env.system.snapshot.measured_delta.copy())
     view = env.local_view("arm_0")
     np.testing.assert_array_equal(view.neighbor_deltas["arm_1"], sent[-4][1])
     np.testing.assert_array_equal(view.delta, sent[-1][0])  # an arm knows its own δ now

@@ -73,7 +73,7 @@ def floor_step(env) -> float:
     targets = [[[v] for v in row] for row in w.q.tolist()]
     zeros = [0.0] * len(joints)
     tool = w.tool_link
-    snap = env._snapshot
+    snap = env.system.snapshot
     pairs = sorted({(int(i), o) for i, o in zip(snap.proximity.arm, snap.proximity.other)})
     queries = []  # each pair asked of the client that holds both (as World.proximity asks)
     for i, other in pairs:
@@ -173,7 +173,7 @@ def qp_split(env, steps: int) -> dict[str, float]:
         views += [env.local_view(a) for a in env.agents]
         obs, *_ = env.step(pol(obs))
     qp = DistributedQP(env.scenario.gains)
-    t_view = _median_rate(lambda: env._local_view("arm_0", False), 500)  # uncached build
+    t_view = _median_rate(lambda: env.system._build_view(0, env.possible_agents, False), 500)  # uncached build
     terms, solves, commands, bare = [], [], [], []
     for v in views:
         t0 = time.perf_counter()

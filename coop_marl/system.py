@@ -1,0 +1,276 @@
+"""The N arms of a scenario as one system: their PyBullet world, graph, events, message channel,
+reference and formation, stepped and sensed once per step.
+
+:class:`ArmSystem` knows arms by index; :class:`~coop_marl.env.CoopArmsEnv` is the PettingZoo
+adapter over it (agent names, spaces, the dicts of a step). The kinematic state is computed once
+per step (a :class:`~coop_marl.views.records.Snapshot`) and shared by observations, rewards,
+infos and local views.
+"""
+
+from __future__ import annotations
+
+import copy
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+
+from .comm.channel import Channel
+from .errors import ScenarioError
+from .sim import kernels
+from .sim.kinematics import compute_state, point_jacobian
+from .sim.robots import get_robot
+from .sim.world import World
+from .task import rewards
+from .task.events import EventSchedule
+from .task.scenario import Scenario
+from .task.topology import Topology, build_graph
+from .task.trajectory import Reference, base_transforms, formation_offsets
+from .views import observation
+from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, Snapshot
+
+__all__ = ["TOL", "ArmSystem"]
+
+TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
+_INIT_ATTEMPTS = 100
+
+
+class ArmSystem:
+    """The arms of ``scenario`` in one world (``gui``: PyBullet's GUI instead of a headless client)."""
+
+    def __init__(self, scenario: Scenario, gui: bool = False):
+        self.scenario = s = scenario
+        self.robot = get_robot(s.robot)
+        n = s.num_arms
+        t = s.topology
+        self.topology: Topology = build_graph(t.kind, n, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub)
+        self.bases = base_transforms(s, self.robot)
+        self.offsets, centroid = formation_offsets(s, self.robot, self.bases)
+        self.reference = Reference(s.reference, centroid)
+        self.schedule = EventSchedule(s, self.topology)
+        self.world = World(self.robot, self.bases, s.obstacles, s.physics, s.dt, s.dynamics, gui=gui,
+                           arms_per_world=s.arms_per_world)
+        self.channel = Channel(max((ev.delay for ev in s.events if ev.kind == "delay"), default=0))
+        self.lower, self.upper = self.robot.lower_array, self.robot.upper_array
+        self.vmax = self.robot.velocity_array
+        for arr in (self.lower, self.upper, self.vmax, self.offsets):
+            arr.flags.writeable = False
+        w = s.reward
+        self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision])
+        #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
+        self.num_slots = observation.slots_for(s.neighbor_slots, self.topology.max_degree)
+        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots)
+        self.obs_dim = max(sl.stop for sl in self.obs_layout.values())
+        self._obs_offsets = observation.kernel_offsets(self.obs_layout)
+        self.rebuild_tables()
+        self.snapshot: Snapshot | None = None
+        self._views_of: Snapshot | None = None
+        self._views: dict = {}
+        self.steps = 0
+        self.t = 0.0
+
+    # --- communication state ------------------------------------------------------------------
+    def rebuild_tables(self) -> None:
+        """Neighbour slots, A and the observation template from the communication state in force
+        (events change it)."""
+        self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
+        self.rho = self.comm.rho
+        self._informed = self.rho.astype(bool)
+        self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
+
+    # --- an episode ---------------------------------------------------------------------------
+    def reset(self, rng: np.random.Generator) -> Snapshot:
+        """Time 0, the schedule rewound, initial configurations drawn from ``rng`` until no arm
+        starts closer than d_safe to anything."""
+        s, n, m = self.scenario, self.scenario.num_arms, self.robot.dof
+        margin = s.gains.epsilon
+        self.t, self.steps = 0.0, 0
+        self.schedule.reset()
+        self.rebuild_tables()
+        self.channel.reset()
+        for _ in range(_INIT_ATTEMPTS):
+            noise = rng.uniform(-s.init.q_noise, s.init.q_noise, size=(n, m))
+            q0 = np.clip(np.asarray(self.robot.home) + noise, self.lower + margin, self.upper - margin)
+            self.world.reset(q0, 0.0)
+            self.channel.reset()
+            self.snapshot = self.observe("reset", rng)
+            if self.snapshot.min_distance.min() >= s.gains.d_safe:
+                return self.snapshot
+        prox = self.snapshot.proximity
+        k = int(np.argmin(prox.distance))
+        raise ScenarioError(
+            f"scenario {s.id!r}: arm_{prox.arm[k]} starts {prox.distance[k]:.3f} m from "
+            f"{prox.other[k]} (d_safe = {s.gains.d_safe} m) in all {_INIT_ATTEMPTS} initial "
+            "configurations drawn; move the obstacle or the arms apart"
+        )
+
+    def advance(self, u: np.ndarray, rng: np.random.Generator):
+        """Command every arm's joint velocities ``u`` (N, m) [rad/s] for one period, fire the
+        events of the new step and sense it. Returns (the commands as applied — kinematic mode
+        stops a joint at its limit —, joint-limit violations, the events fired)."""
+        self.t = (self.steps + 1) * self.scenario.dt
+        stopped = self.world.apply(u, self.t)
+        self.steps += 1
+        fired = self.schedule.fire(self.steps) if self.schedule.by_step else ()
+        if fired:
+            self.rebuild_tables()
+        self.snapshot = snap = self.observe("step", rng)
+        if self.scenario.physics == "kinematic":
+            return self.world.dq, stopped, fired
+        joint_violation = np.empty(len(u), dtype=bool)
+        kernels.outside_limits(snap.true.q, self.lower, self.upper, TOL, joint_violation)
+        return u, joint_violation, fired
+
+    def observe(self, estimate: Literal["reset", "step", "hold"], rng: np.random.Generator) -> Snapshot:
+        """This step's snapshot. ``estimate``: start the reference observer afresh, advance it
+        one period, or keep the current estimates (time did not advance)."""
+        s, w = self.scenario, self.world
+        q, dq = w.q, w.dq
+        true = compute_state(self.robot.chain, self.bases, q, dq)
+        measured = true
+        sigma = s.dynamics.sensor_noise if s.physics == "dynamic" else 0.0
+        if sigma > 0:
+            qn = q + rng.normal(0.0, sigma, q.shape)
+            dqn = dq + rng.normal(0.0, sigma / s.dt, dq.shape)
+            measured = compute_state(self.robot.chain, self.bases, qn, dqn)
+        prox = w.proximity(true.origins, true.ee, s.gains.d_influence)
+        r_d, v_d = self.reference(self.t)
+        n = s.num_arms
+        delta, error = np.empty((n, 3)), np.empty(n)
+        rewards.tracking(true.ee, self.offsets, r_d, delta, error)
+        measured_delta = delta if measured is true else measured.ee - self.offsets
+        est = self.channel.estimates(estimate, self.snapshot, self.comm, s.observer.gain, s.dt, self._informed,
+                                     self.schedule.active, measured_delta, r_d, v_d)
+        sch = self.schedule
+        received = self.channel.transmit(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1), sch.delay, sch.sigma, rng)
+        return Snapshot(
+            t=self.t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=received[:, :3],
+            reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=prox, min_distance=prox.min_distance(n),
+            estimate=est, received_estimate=received[:, 3:].reshape(n, 3, 3),
+        )
+
+    # --- what the step gives ------------------------------------------------------------------
+    def observations(self) -> np.ndarray:
+        """(N, obs_dim) float32: every arm's observation row."""
+        return observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self.snapshot, self.comm,
+                                    self.lower, self.upper, self.scenario.gains.d_influence)
+
+    def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
+        """Every arm's reward (:func:`coop_marl.task.rewards.step_rewards`); ``mode="team"``: the
+        mean over the ``live`` arms."""
+        snap = self.snapshot
+        r = np.empty(len(u))
+        rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+                             snap.min_distance, self.scenario.gains.d_safe, self._reward_weights, r)
+        if self.scenario.reward.mode == "team":
+            r = np.full_like(r, r[live].mean() if live.any() else 0.0)
+        return r
+
+    def local_view(self, i: int, names: list[str], centralised: bool = False) -> LocalView:
+        """Arm i's local view (``names``: the agents' names by arm); the same object for every
+        caller of one step (views are immutable: the residual projection after the QP gets the
+        QP's)."""
+        if self._views_of is not self.snapshot:
+            self._views_of, self._views = self.snapshot, {}
+            _freeze(self.snapshot)
+        key = (i, centralised)
+        if key not in self._views:
+            self._views[key] = self._build_view(i, names, centralised)
+        return self._views[key]
+
+    def _build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
+        snap, s = self.snapshot, self.scenario
+        meas = snap.measured
+        informed = bool(self.rho[i]) or centralised
+        heard = [j for j in range(s.num_arms) if j != i and self.schedule.active[j]] if centralised else self.comm.neighbors[i]
+        prox = snap.proximity
+        points = []
+        for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
+            J = point_jacobian(meas.axes[i], meas.origins[i], prox.point[k], int(prox.joints[k]))
+            points.append(ObstaclePoint(float(prox.distance[k]), prox.normal[k].copy(), J, prox.other_velocity[k].copy(),
+                                        prox.point[k].copy(), prox.other[k]))
+        # Views into this step's snapshot arrays, which are never written after creation.
+        return LocalView(
+            agent=names[i], q=meas.q[i], dq=meas.dq[i], ee_position=meas.ee[i], offset=self.offsets[i],
+            delta=snap.measured_delta[i], jacobian=meas.jacobian[i], manipulability=float(meas.manipulability[i]),
+            manipulability_gradient=meas.manipulability_gradient[i],
+            neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in heard}),
+            reference_estimate=snap.estimate[i],
+            neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
+            rho=int(informed), reference=snap.reference if informed else None,
+            reference_velocity=snap.reference_velocity if informed else None,
+            joint_limits=(self.lower, self.upper), velocity_limits=self.vmax, obstacle_points=tuple(points), dt=s.dt,
+            gains=s.gains, feedforward=s.reference.feedforward,
+        )
+
+    def state(self) -> np.ndarray:
+        """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""
+        snap = self.snapshot
+        parts = [snap.true.q, snap.true.dq, snap.true.ee, snap.delta]
+        flat = np.concatenate([p.reshape(-1) for p in parts])
+        extra = [snap.reference, snap.reference_velocity, self.world.obstacle_position.reshape(-1)]
+        return np.concatenate([flat, *extra]).astype(np.float32)
+
+    # --- state in place -----------------------------------------------------------------------
+    def save(self, rng: np.random.Generator, **env_part) -> EnvState:
+        """A token of the system's state and ``rng``'s (``env_part``: the adapter's own fields of
+        :class:`EnvState`)."""
+        sch = self.schedule
+        return EnvState(
+            bullet=self.world.save(), q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world._command.copy(),
+            t=self.t, steps=self.steps,
+            schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.delay),
+            sent=tuple(self.channel.history), rng=copy.deepcopy(rng.bit_generator.state), snapshot=self.snapshot, **env_part,
+        )
+
+    def restore(self, token: EnvState, rng: np.random.Generator) -> None:
+        """Return to ``token``'s state (``rng`` too)."""
+        self.world.restore(token.bullet, token.q, token.dq, token.command)
+        self.t, self.steps = token.t, token.steps
+        sch = self.schedule
+        active, left, down, sch.informed, sch.sigma, sch.delay = token.schedule
+        sch.active, sch.ever_left, sch.down = active.copy(), set(left), set(down)
+        self.rebuild_tables()
+        self.channel.history = list(token.sent)
+        rng.bit_generator.state = copy.deepcopy(token.rng)
+        self.snapshot = token.snapshot
+        self.world.move_obstacles(self.t)
+
+    def set_arm_state(self, i: int, q, dq, rng: np.random.Generator) -> None:
+        """Overwrite arm i's joint angles [rad] and velocities [rad/s]; the snapshot is sensed
+        again at once (time does not advance)."""
+        q_all, dq_all = self.world.q.copy(), self.world.dq.copy()
+        q_all[i] = q
+        dq_all[i] = dq
+        self.world.set_joint_state(q_all, dq_all)
+        self.snapshot = self.observe("hold", rng)
+
+    # --- rendering and lifetime ---------------------------------------------------------------
+    def render(self, frame: bool = True) -> np.ndarray | None:
+        """Mark the reference and targets, then an ``rgb_array`` frame (``frame=False``: only the
+        markers, for the GUI)."""
+        snap = self.snapshot
+        if snap is not None:
+            self.world.set_marker("reference", snap.reference, 0.025, (1.0, 0.1, 0.1, 1.0))
+            for i in range(self.scenario.num_arms):
+                self.world.set_marker(f"target_{i}", snap.reference + self.offsets[i], 0.015, (0.1, 0.9, 0.1, 0.8))
+        if not frame:
+            return None
+        cam = self.scenario.camera
+        extent = float(np.max(np.linalg.norm(self.bases[:, :2, 3], axis=1), initial=0.0)) + 1.0
+        target = cam.target if cam.target is not None else (0.0, 0.0, 0.35)
+        distance = cam.distance if cam.distance is not None else max(2.0, 1.6 * extent)
+        return self.world.render(cam.width, cam.height, target, distance, cam.yaw, cam.pitch)
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def _freeze(snap: Snapshot) -> None:
+    """Make the snapshot arrays that local views hand out slices of read-only (done once per
+    step, when the first view is asked for: a step nobody looks into costs nothing)."""
+    for state in (snap.true,) if snap.measured is snap.true else (snap.true, snap.measured):
+        for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
+            arr.flags.writeable = False
+    for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity):
+        arr.flags.writeable = False
