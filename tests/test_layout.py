@@ -136,3 +136,12 @@ def test_the_flat_tree_paths_are_gone():
     for old in ("coop_marl.terms", "coop_marl.training", "coop_marl.wrappers", "coop_marl.learning.training"):
         with pytest.raises(ModuleNotFoundError):
             importlib.import_module(old)
+
+
+def test_the_tests_mirror_the_layers():
+    """One folder of tests per layer package that has tests; the root holds the cross-cutting ones."""
+    tests = Path(__file__).resolve().parent
+    folders = {p.name for p in tests.iterdir() if p.is_dir() and not p.name.startswith(("_", "."))}
+    assert folders <= set(RANK), f"test folders that are no layer: {sorted(folders - set(RANK))}"
+    for folder in folders:
+        assert any((tests / folder).glob("test_*.py")), folder

@@ -292,7 +292,7 @@ def test_the_measurement_script_runs():
     import sys
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "physics_worlds.py"
+    script = Path(__file__).resolve().parents[2] / "scripts" / "physics_worlds.py"
     proc = subprocess.run([sys.executable, str(script), "--arms", "6", "--steps", "3", "--sizes", "2"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -12,7 +12,7 @@ import pytest
 from coop_marl.errors import ScenarioError
 from coop_marl.task.scenario import Scenario, list_scenarios, load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_default_scenario_is_ring4():

@@ -106,7 +106,7 @@ def test_message_delay_and_noise():
     noisy = coop_marl.parallel_env("ring4", events=[{"kind": "noise", "step": 1, "sigma": 0.01}])
     noisy.reset(seed=0)
     noisy.step({a: np.zeros(7) for a in noisy.agents})
-    snap = noisy._snapshot
+    snap = noisy.system.snapshot
     err = snap.received - snap.measured_delta
     assert 0.001 < np.abs(err).mean() < 0.03
 

@@ -17,7 +17,7 @@ import coop_marl  # noqa: E402
 from coop_marl import policies  # noqa: E402
 from coop_marl.cli import main as cli  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _rllib_ppo():

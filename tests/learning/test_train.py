@@ -139,7 +139,7 @@ def test_the_baseline_script_is_the_same_run(tmp_path):
     import sys
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "baselines" / "residual_ppo.py"
+    path = Path(__file__).resolve().parents[2] / "baselines" / "residual_ppo.py"
     spec = importlib.util.spec_from_file_location("residual_ppo", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules["residual_ppo"] = module

@@ -17,7 +17,7 @@ from coop_marl.control.terms import joint_box, obstacle_inequality
 from coop_marl.learning.wrappers import ResidualWrapper, SafetyWrapper
 
 pytest.importorskip("stable_baselines3")
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 OBSTACLES = dict(
     obstacles=[{"shape": "sphere", "size": [0.08], "position": [0.0, 0.0, 0.55], "motion": "circle", "radius": 0.5, "period": 5.0}],
 )
