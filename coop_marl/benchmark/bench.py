@@ -77,11 +77,11 @@ def floor_step(env) -> float:
     pairs = sorted({(int(i), o) for i, o in zip(snap.proximity.arm, snap.proximity.other)})
     queries = []  # each pair asked of the client that holds both (as World.proximity asks)
     for i, other in pairs:
-        (wi, bi), (kind, _, j) = w._home[i], other.partition("_")
+        (wi, bi), (kind, _, j) = w.clients.home[i], other.partition("_")
         if kind == "obstacle":
             queries.append((w._physics[wi].closest, bi, w._physics[wi].obstacle_ids[int(j)]))
-        elif w._home[int(j)][0] == wi:
-            queries.append((w._physics[wi].closest, bi, w._home[int(j)][1]))
+        elif w.clients.home[int(j)][0] == wi:
+            queries.append((w._physics[wi].closest, bi, w.clients.home[int(j)][1]))
         else:
             w.sync([i, int(j)])
             queries.append((w._closest, w.arm_ids[i], w.arm_ids[int(j)]))
@@ -316,9 +316,9 @@ def panda_gym_rate(steps: int) -> float | None:
         import panda_gym  # noqa: F401 (registers the envs)
     except ImportError:
         return None
-    from ..sim.world import _quiet_stdout
+    from ..sim.world.bullet import quiet_stdout
 
-    with _quiet_stdout():
+    with quiet_stdout():
         env = gymnasium.make("PandaReachJoints-v3")
     env.reset(seed=0)
     env.action_space.seed(0)

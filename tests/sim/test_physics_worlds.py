@@ -16,7 +16,7 @@ from coop_marl.specs import DynamicsSpec, ObstacleSpec
 from coop_marl.task.scenario import Scenario
 from coop_marl.task.trajectory import base_transforms
 
-_MARGIN = world_module._CONTACT_MARGIN
+_MARGIN = world_module.clients._CONTACT_MARGIN
 
 
 def _line_world(n, spacing, arms_per_world, physics="dynamic"):

@@ -132,6 +132,7 @@ def test_render_returns_an_rgb_frame(make_world):
 
 def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
     from coop_marl.sim import kernels as _kernels
+    from coop_marl.sim.world.distances import near_pairs
 
     if not _kernels.AVAILABLE:
         pytest.skip("numba is not installed")
@@ -144,10 +145,10 @@ def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
         world.reset(np.tile(world.robot.home, (6, 1)) + rng.uniform(-0.8, 0.8, (6, 7)))
         st = _state(world)
         for margin in (0.05, 0.3, 1.0):
-            fast = world._near_pairs(st.origins, st.ee, margin)
+            fast = near_pairs(world, st.origins, st.ee, margin)
             with monkeypatch.context() as m:
                 m.setattr(_kernels, "AVAILABLE", False)
-                slow = world._near_pairs(st.origins, st.ee, margin)
+                slow = near_pairs(world, st.origins, st.ee, margin)
             assert sorted(map(tuple, fast[0])) == sorted(map(tuple, slow[0]))
             assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
 

@@ -1,0 +1,377 @@
+"""The PyBullet world of one env: its arms, the ground plane, the obstacles, closest points
+between them, rendering.
+
+One :class:`~pybullet_utils.bullet_client.BulletClient` per world, so that several envs in
+one process never share state; bodies are looked up by name (``"arm_3"``, ``"obstacle_0"``).
+Where the arms are stepped is :class:`~coop_marl.sim.world.clients.PhysicsClients`' concern
+(this client alone, or several in dynamic mode); distances are asked of the client that steps an
+arm, and the world's own client receives the arms only when rendering, :meth:`World.link_frames`,
+:attr:`World.client_id` or a distance between arms of two clients needs them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+
+from ...errors import WorldError
+from ...specs import DynamicsSpec, ObstacleSpec
+from .. import kernels
+from ..paths import obstacle_motion
+from ..robots import RobotSpec
+from .bullet import BulletClient, load_arm, new_client, obstacle_body, pybullet
+from .clients import DEFAULT_ARMS_PER_WORLD, PhysicsClients
+from .distances import Proximity, closest_points
+
+__all__ = ["Proximity", "World"]
+
+_ARM_COLORS = (
+    (0.90, 0.45, 0.10, 1.0),
+    (0.15, 0.45, 0.85, 1.0),
+    (0.20, 0.70, 0.30, 1.0),
+    (0.75, 0.25, 0.70, 1.0),
+    (0.85, 0.75, 0.15, 1.0),
+    (0.20, 0.75, 0.75, 1.0),
+    (0.55, 0.35, 0.20, 1.0),
+    (0.50, 0.50, 0.50, 1.0),
+)
+
+
+class World:
+    """N copies of one robot, a ground plane and obstacles in a private PyBullet client.
+
+    Args:
+        robot: the robot model of every arm.
+        bases: (N, 4, 4) root-link poses [m].
+        obstacles: sphere and box obstacles (static or moving).
+        physics: ``"kinematic"`` (θ ← θ + u·dt) or ``"dynamic"`` (velocity motors).
+        dt: control period [s].
+        dynamics: sub-steps, gravity and model-mismatch options of dynamic mode.
+        gui: open the PyBullet GUI instead of a headless ``DIRECT`` client.
+        arms_per_world: dynamic mode: step groups of arms that cannot touch each other in
+            separate PyBullet clients of at most this many arms (0: one client;
+            :class:`~coop_marl.sim.world.clients.PhysicsClients`). With one group, or at most
+            this many arms, or the GUI, the world's own client steps every arm.
+    """
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        bases: np.ndarray,
+        obstacles: Sequence[ObstacleSpec] = (),
+        physics: Literal["kinematic", "dynamic"] = "kinematic",
+        dt: float = 0.02,
+        dynamics: DynamicsSpec = DynamicsSpec(),
+        gui: bool = False,
+        arms_per_world: int = DEFAULT_ARMS_PER_WORLD,
+    ):
+        self.robot = robot
+        self.physics = physics
+        self.dt = float(dt)
+        self.dynamics = dynamics
+        self.num_arms = len(bases)
+        self.bases = np.array(bases, dtype=float)
+        self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
+        self.obstacle_specs = tuple(obstacles)
+        self._client = c = new_client(gui)
+        self._closed = False
+        c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0) if gui else None
+        self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
+        # dynamic mode: arms that cannot touch each other may be stepped in separate clients
+        # (the GUI shows the main client, so there it steps them all)
+        self.clients = PhysicsClients(robot, self.bases, self.obstacle_specs, physics, gui, arms_per_world)
+        #: several clients step the arms; the main one receives them only when asked (:meth:`sync`)
+        self._split = self.clients.split
+        self.arm_ids: list[int] = []
+        self.obstacle_ids: list[int] = []
+        if self._split:
+            self._init_joint_tables(*self.clients.first_arm)
+        else:
+            self._load_arms()
+            self._init_joint_tables(c, self.arm_ids[0])
+            self.clients.adopt(c, self.arm_ids, self.obstacle_ids)
+        self.clients.hold_fixed_joints(self._fixed_joints)
+        for k, ob in enumerate(self.obstacle_specs):
+            body = obstacle_body(c, ob, visual=True)
+            self.bodies[f"obstacle_{k}"] = body
+            self.obstacle_ids.append(body)
+        self._obstacle_extent = np.array(
+            [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
+        ).reshape(-1, 3)
+        self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
+        self.obstacle_velocity = np.zeros_like(self.obstacle_position)
+        self._markers: dict[str, int] = {}
+        self._moving = any(ob.motion != "static" for ob in self.obstacle_specs)
+
+        m = robot.dof
+        self._lower, self._upper = robot.lower_array, robot.upper_array
+        self.q = np.zeros((self.num_arms, m))
+        self.dq = np.zeros((self.num_arms, m))
+        self._command = np.zeros((self.num_arms, m))  # lagged motor command (dynamic mode)
+        self.clients.finish(self.num_arms)
+        if physics == "dynamic":
+            self.clients.configure_dynamics(dynamics, self.dt, self.joint_indices, self._fixed_joints, self._tool_link)
+        # Cached bound calls for the hot path (BulletClient builds a partial on every access).
+        self._reset_joints = c.resetJointStatesMultiDof
+        self._closest = c.getClosestPoints
+        self._velocity_control = c.VELOCITY_CONTROL
+        self._forces = list(robot.force_limits)
+        n = self.num_arms
+        self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
+        #: move an arm in the main client only when something needs its pose (see :meth:`sync`):
+        #: kinematic mode, or a dynamic world split over clients
+        self.lazy_sync = (physics == "kinematic" or self._split) and not gui
+        self._stale = np.zeros(n, dtype=bool)  # arms whose main-client pose lags self.q
+        # the broad phase's output buffers (its pairs are copied out as lists every step)
+        self._arm_pair_buf = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+        self._obstacle_pair_buf = np.empty((n * len(self.obstacle_specs), 2), dtype=np.int64)
+        self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
+
+    @property
+    def _physics(self):
+        """The clients that step the arms (:attr:`PhysicsClients.worlds`)."""
+        return self.clients.worlds
+
+    # --- construction helpers -------------------------------------------------------------
+    def _load_arms(self) -> None:
+        """Load every arm into the main client, in its colour (a split world: on first need)."""
+        c = self._client
+        for i, T in enumerate(self.bases):
+            body = load_arm(c, self.robot, T)
+            self.bodies[f"arm_{i}"] = body
+            self.arm_ids.append(body)
+            color = _ARM_COLORS[i % len(_ARM_COLORS)]
+            for link in range(-1, c.getNumJoints(body)):
+                c.changeVisualShape(body, link, rgbaColor=color)
+        if self._split:
+            for body in self.arm_ids:
+                for j, v in self._fixed_joints.items():
+                    c.resetJointState(body, j, v)
+            self._stale[:] = True
+
+    def _init_joint_tables(self, c: BulletClient, body: int) -> None:
+        robot = self.robot
+        names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
+        try:
+            self.joint_indices = [names.index(n) for n in robot.joint_names]
+        except ValueError as e:
+            raise WorldError(f"robot {robot.name!r}: {e}; URDF joints are {names}") from None
+        self._fixed_joints = {names.index(n): v for n, v in robot.fixed_joints.items()}
+        # How many controlled joints move each link (index -1 is the base: none).
+        parents = [c.getJointInfo(body, j)[16] for j in range(len(names))]
+        controlled = set(self.joint_indices)
+        counts = {}
+        for link in range(len(names)):
+            n, j = 0, link
+            while j >= 0:
+                n += j in controlled
+                j = parents[j]
+            counts[link] = n
+        self._joints_moving_link = np.array([0] + [counts[j] for j in range(len(names))])
+        link_names = [c.getJointInfo(body, j)[12].decode() for j in range(len(names))]
+        self._tool_link = link_names.index(robot.tool_link) if robot.tool_link in link_names else -1
+
+    # --- state ------------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise WorldError("this world is closed; create a new env (close() frees the PyBullet client)")
+
+    def reset(self, q: np.ndarray, t: float = 0.0) -> None:
+        """Place every arm at joint angles ``q`` (N, m) [rad] at rest, obstacles at time ``t``."""
+        self._check_open()
+        self.set_joint_state(q, np.zeros_like(q))
+        self._command = np.zeros_like(self.q)
+        self.move_obstacles(t)
+
+    def set_joint_state(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Overwrite joint angles (N, m) [rad] and velocities [rad/s] of every arm."""
+        self._check_open()
+        self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
+        self.clients.set_joint_state(self.q.tolist(), self.dq.tolist(), self.joint_indices)  # (without a split: the main client)
+        self._stale[:] = self._split  # a split world's main client catches up on demand
+        if self._split and not self.lazy_sync:
+            self.sync()
+
+    def sync(self, arms=None) -> None:
+        """Bring the PyBullet poses of ``arms`` (default: all) up to :attr:`q`.
+
+        In kinematic mode with :attr:`lazy_sync` a step only updates ``q``; an arm's pose
+        reaches PyBullet when a closest-point query involves it (its padded box is within the
+        influence distance of an obstacle or another arm), and every arm's before rendering or
+        saving state. PyBullet's answers are the same as with every arm moved every step (a
+        test compares whole episodes bit for bit). Reading :attr:`client_id` to query PyBullet
+        yourself syncs every arm and turns lazy syncing off.
+
+        A dynamic world split over several clients asks the clients that step the arms for
+        distances; its main client receives every arm (poses and velocities; no contacts) when
+        rendering, :meth:`link_frames`, :attr:`client_id` or a distance between arms of two
+        clients first needs them.
+        """
+        if self._split and not self.arm_ids:
+            self._load_arms()
+        stale = np.flatnonzero(self._stale) if arms is None else [i for i in arms if self._stale[i]]
+        if self.physics == "dynamic":  # the copy of a world stepped elsewhere: velocities too
+            for i in stale:
+                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()],
+                                   [[v] for v in self.dq[i].tolist()])
+        else:
+            for i in stale:
+                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
+        self._stale[stale] = False
+
+    def move_obstacles(self, t: float) -> None:
+        """Put every obstacle where its path says at time ``t`` [s]."""
+        reset = self._client.resetBasePositionAndOrientation
+        for k, ob in enumerate(self.obstacle_specs):
+            if ob.motion == "static":  # where it was made, at rest
+                continue
+            p, v = obstacle_motion(ob, t)
+            self.obstacle_position[k], self.obstacle_velocity[k] = p, v
+            reset(self.obstacle_ids[k], p.tolist(), (0, 0, 0, 1))
+            self.clients.move_obstacle(k, p.tolist())
+
+    def apply(self, u: np.ndarray, t_next: float) -> np.ndarray:
+        """Advance one control period under joint-velocity commands ``u`` (N, m) [rad/s].
+
+        Kinematic mode integrates θ ← θ + u·dt exactly, except that a joint reaching its
+        angle limit stops there (a mechanical end stop); dynamic mode drives velocity motors
+        with the robot's force limits for ``substeps`` physics steps (PyBullet enforces the
+        URDF limits). Obstacles move to ``t_next`` first.
+
+        Returns:
+            (N,) bool: arms with a joint that hit an end stop this step (kinematic mode; all
+            False in dynamic mode).
+        """
+        self._check_open()
+        if self._moving:
+            self.move_obstacles(t_next)
+        if self.physics == "kinematic":
+            q, dq, stopped = np.empty_like(self.q), np.empty_like(self.q), np.empty(len(self.q), dtype=bool)
+            kernels.integrate(self.q, np.asarray(u, dtype=float), self.dt, self._lower, self._upper, q, dq, stopped)
+            self.q, self.dq = q, dq
+            # Only poses matter without stepSimulation; the velocities live in self.dq.
+            self._stale.fill(True)
+            if not self.lazy_sync:
+                self.sync()
+            return stopped
+        d, mode, joints, forces = self.dynamics, self._velocity_control, self.joint_indices, self._forces
+        sub_dt = self.dt / d.substeps
+        for sub in range(d.substeps):
+            if d.actuator_lag > 0:  # first-order lag: the motor target moves towards u
+                self._command = self._command + (sub_dt / (d.actuator_lag + sub_dt)) * (u - self._command)
+            elif sub == 0:
+                self._command = np.asarray(u, dtype=float)
+            if d.actuator_lag > 0 or sub == 0:
+                self.clients.drive(self._command.tolist(), joints, mode, forces)
+            self.clients.step()
+        self.read_joint_state()
+        if self._split:
+            self._stale.fill(True)
+            if not self.lazy_sync:
+                self.sync()
+        return np.zeros(len(self.q), dtype=bool)
+
+    def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
+        self._check_open()
+        self.q, self.dq = self.clients.read(self.joint_indices, (self.num_arms, len(self.joint_indices)))
+        return self.q, self.dq
+
+    def link_frames(self, arm: int, links: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (L, 3) and quaternions (L, 4) of an arm's URDF link frames, from
+        PyBullet's own forward kinematics (single precision; for checks and debugging)."""
+        self._check_open()
+        self.sync([arm])
+        links = list(self.joint_indices if links is None else links)
+        states = self._client.getLinkStates(self.arm_ids[arm], links, computeForwardKinematics=1)
+        return np.array([s[4] for s in states]), np.array([s[5] for s in states])
+
+    @property
+    def tool_link(self) -> int:
+        """PyBullet link index of the robot's tool link."""
+        return self._tool_link
+
+    def joints_moving_link(self, link: int) -> int:
+        """How many controlled joints (from the base) move PyBullet link ``link`` (-1: base)."""
+        return int(self._joints_moving_link[link + 1])
+
+    def save(self) -> int:
+        """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
+        self._check_open()
+        if self._split:  # the state lives in the clients that step the arms
+            key = len(self._saved)
+            self._saved[key] = self.clients.save()
+            return key
+        self.sync()
+        return self._client.saveState()
+
+    def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
+        """Restore a :meth:`save` and the world's own joint state and lagged motor command."""
+        self._check_open()
+        if self._split:
+            self.clients.restore(self._saved[state_id])
+        else:
+            self._client.restoreState(stateId=state_id)
+        self.q, self.dq, self._command = q.copy(), dq.copy(), command.copy()
+        self._stale[:] = self._split  # (saved in sync: save() syncs first)
+        if self._split and not self.lazy_sync:
+            self.sync()
+
+    # --- distances --------------------------------------------------------------------------
+    def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
+        """Closest points between arm links and obstacles, and between arms, within ``influence`` [m]
+        (:func:`~coop_marl.sim.world.distances.closest_points`)."""
+        self._check_open()
+        return closest_points(self, origins, tools, influence)
+
+    # --- rendering --------------------------------------------------------------------------
+    def set_marker(self, name: str, position, radius: float = 0.02, rgba=(1.0, 0.1, 0.1, 0.9)) -> None:
+        """Show a visual-only sphere (no collision shape) named ``name`` at ``position`` [m]."""
+        self._check_open()
+        c = self._client
+        if name not in self._markers:
+            vis = c.createVisualShape(c.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba))
+            self._markers[name] = c.createMultiBody(0.0, -1, vis, basePosition=list(position))
+        else:
+            c.resetBasePositionAndOrientation(self._markers[name], list(position), (0, 0, 0, 1))
+
+    def render(self, width: int, height: int, target, distance: float, yaw: float, pitch: float) -> np.ndarray:
+        """An (height, width, 3) uint8 image from the TinyRenderer (works headless)."""
+        self._check_open()
+        self.sync()
+        c = self._client
+        view = c.computeViewMatrixFromYawPitchRoll(list(target), distance, yaw, pitch, 0.0, 2)
+        proj = c.computeProjectionMatrixFOV(60.0, width / height, 0.05, 100.0)
+        _, _, rgba, _, _ = c.getCameraImage(width, height, view, proj, renderer=c.ER_TINY_RENDERER)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    # --- lifetime ---------------------------------------------------------------------------
+    @property
+    def client_id(self) -> int:
+        """PyBullet's client id, for querying the world yourself: syncs every arm and turns
+        :attr:`lazy_sync` off, so that what PyBullet holds is always the current pose."""
+        self.sync()
+        self.lazy_sync = False
+        return self._client._client
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client. Safe to call more than once."""
+        if not self._closed:
+            self._closed = True
+            self.clients.close(self._client)
+            try:
+                self._client.disconnect()
+            except pybullet.error:  # pragma: no cover - already gone
+                pass
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass

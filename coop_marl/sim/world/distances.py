@@ -1,0 +1,165 @@
+"""Closest points between a world's arm links, obstacles and other arms within the influence
+distance: a broad phase on padded boxes (compiled), then PyBullet's ``getClosestPoints`` asked of
+the client that steps each arm (:class:`~coop_marl.sim.world.clients.PhysicsClients`)."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .. import kernels
+
+__all__ = ["Proximity", "closest_points", "near_pairs"]
+
+
+@dataclass(slots=True, eq=False)
+class Proximity:
+    """Closest-point pairs within the influence distance: one row per (arm link, other body).
+
+    ``K`` rows; world frame [m]. ``normal`` points from the other body to the arm point, so
+    the distance grows when the arm point moves along it. ``joints`` is how many controlled
+    joints (from the base) move that link; ``other_velocity`` [m/s] is the obstacle's
+    velocity (zero for another arm, which is treated as momentarily still).
+    """
+
+    arm: np.ndarray  # (K,) int
+    link: np.ndarray  # (K,) int, PyBullet link index on the arm (-1: base)
+    joints: np.ndarray  # (K,) int
+    other: tuple[str, ...]  # (K,) body names
+    distance: np.ndarray  # (K,)
+    normal: np.ndarray  # (K, 3)
+    point: np.ndarray  # (K, 3)
+    other_velocity: np.ndarray  # (K, 3)
+
+    def __len__(self) -> int:
+        return len(self.arm)
+
+    def min_distance(self, num_arms: int) -> np.ndarray:
+        """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance
+        (then a shared read-only array)."""
+        if not len(self.arm):
+            return _far(num_arms)
+        out = np.full(num_arms, np.inf)
+        kernels.min_at(out, self.arm, self.distance)
+        return out
+
+
+def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
+    """Closest points between arm links and obstacles, and between arms, within ``influence`` [m].
+
+    ``origins`` (N, m, 3) and ``tools`` (N, 3) are the current joint origins and tool points
+    (from :func:`coop_marl.sim.kinematics.forward`); they bound each arm by a padded box so that
+    PyBullet is only asked about pairs that can be within ``influence``.
+    """
+    arm_pairs, obstacle_pairs = near_pairs(world, origins, tools, influence)
+    if not arm_pairs and not obstacle_pairs:
+        return _EMPTY
+    split = world._split
+    if not split and world._stale.any():
+        world.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
+    rows: dict[tuple[int, int, str], tuple] = {}
+
+    def keep(arm, link, other, dist, normal, point, vel):
+        key = (arm, link, other)
+        if key not in rows or dist < rows[key][0]:
+            rows[key] = (dist, normal, point, vel)
+
+    def arm_and_obstacle(i, k):
+        if not split:
+            return world._closest(world.arm_ids[i], world.obstacle_ids[k], influence)
+        return world.clients.closest_to_obstacle(i, k, influence)
+
+    def two_arms(i, j):
+        if split:
+            found = world.clients.closest_between(i, j, influence)
+            if found is not None:
+                return found
+            world.sync([i, j])  # arms of two clients: asked of the main one
+        return world._closest(world.arm_ids[i], world.arm_ids[j], influence)
+
+    for i, k in obstacle_pairs:
+        name, vel = f"obstacle_{k}", world.obstacle_velocity[k]
+        for p in arm_and_obstacle(i, k):
+            keep(i, p[3], name, p[8], p[7], p[5], vel)
+    zero = np.zeros(3)
+    for i, j in arm_pairs:
+        for p in two_arms(i, j):
+            n = np.asarray(p[7])
+            keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
+            keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
+    if not rows:
+        return _EMPTY
+    keys = list(rows)
+    vals = list(rows.values())
+    arm = np.array([k[0] for k in keys])
+    link = np.array([k[1] for k in keys])
+    return Proximity(
+        arm=arm,
+        link=link,
+        joints=world._joints_moving_link[link + 1],
+        other=tuple(k[2] for k in keys),
+        distance=np.array([v[0] for v in vals], dtype=float),
+        normal=np.array([v[1] for v in vals], dtype=float).reshape(-1, 3),
+        point=np.array([v[2] for v in vals], dtype=float).reshape(-1, 3),
+        other_velocity=np.array([v[3] for v in vals], dtype=float).reshape(-1, 3),
+    )
+
+def near_pairs(world, origins: np.ndarray, tools: np.ndarray, influence: float) -> tuple[list, list]:
+    """(arm i, arm j) and (arm i, obstacle k) pairs whose padded boxes are within ``influence``."""
+    pad = world.robot.link_radius
+    if kernels.AVAILABLE:
+        arm_pairs, obs_pairs = world._arm_pair_buf, world._obstacle_pair_buf
+        na, no = kernels.prune_kernel(world._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
+                                       pad, world.obstacle_position, world._obstacle_extent, influence, arm_pairs, obs_pairs)
+        return (arm_pairs[:na].tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
+    olo = world.obstacle_position - world._obstacle_extent
+    ohi = world.obstacle_position + world._obstacle_extent
+    pts = np.concatenate([world.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
+    lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
+    obstacle_pairs = []
+    if len(world.obstacle_ids):
+        gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
+        obstacle_pairs = np.argwhere(np.linalg.norm(gap, axis=2) < influence).tolist()
+    arm_pairs = _overlapping_pairs(lo, hi, influence, world._all_pairs) if world.num_arms > 1 else []
+    return arm_pairs, obstacle_pairs
+
+
+def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float, all_pairs: np.ndarray | None) -> list[tuple[int, int]]:
+    """Pairs i < j of boxes [lo, hi] (N, 3) closer than ``margin`` [m].
+
+    Every pair (``all_pairs``) for a few boxes; for many, a k-d tree on the box centres
+    first (O(N log N)).
+    """
+    if all_pairs is not None:
+        cand = all_pairs
+    else:
+        centre, half = (lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2
+        cand = cKDTree(centre).query_pairs(2 * half.max() + margin, output_type="ndarray")
+        if not len(cand):
+            return []
+    i, j = cand[:, 0], cand[:, 1]
+    gap = np.maximum(0.0, np.maximum(lo[j] - hi[i], lo[i] - hi[j]))
+    keep = np.einsum("ij,ij->i", gap, gap) < margin * margin
+    return cand[keep].tolist()
+
+
+@functools.lru_cache(maxsize=64)
+def _far(num_arms: int) -> np.ndarray:
+    out = np.full(num_arms, np.inf)
+    out.flags.writeable = False
+    return out
+
+
+_EMPTY = Proximity(
+    arm=np.zeros(0, dtype=int),
+    link=np.zeros(0, dtype=int),
+    joints=np.zeros(0, dtype=int),
+    other=(),
+    distance=np.zeros(0),
+    normal=np.zeros((0, 3)),
+    point=np.zeros((0, 3)),
+    other_velocity=np.zeros((0, 3)),
+)
