@@ -1,20 +1,28 @@
-"""The ``coop-marl`` command line."""
+"""The ``coop-marl`` command line.
+
+Every subcommand checks its input before any episode runs or any file is written: a bad value is
+one line on stderr naming it, what was expected and the fix, and exit code 2; a run that failed
+exits 1. ``--debug`` shows the traceback instead (and the tracebacks of failed episodes).
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
+from .argtypes import whole
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
-    return value
+#: the video formats ``coop-marl render`` writes
+RENDER_FORMATS = {".gif": "an animated GIF", ".png": "an animated PNG", ".mp4": "MP4 (needs imageio-ffmpeg)"}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line: ``coop-marl leaderboard: argument --seeds: … (see --help)``."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -22,7 +30,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     from .env import parallel_env
 
-    env = parallel_env(args.scenario, max_cycles=args.steps)
+    env = parallel_env(args.scenario, max_cycles=args.steps)  # a bad scenario: ScenarioError (exit 2)
     obs, infos = env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
     vmax = env.robot.velocity_array
@@ -41,9 +49,23 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .benchmark.render import render_episode
+    import importlib.util
 
-    path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=args.steps, every=args.every,
+    from .benchmark.render import render_episode
+    from .errors import CoopMarlError
+    from .task.scenario import load_scenario
+
+    suffix = Path(args.out).suffix.lower()
+    if suffix not in RENDER_FORMATS:
+        raise CoopMarlError(f"--out {args.out!r}: {suffix or 'no extension'} is not a format render writes; "
+                            f"give a file ending in {', '.join(RENDER_FORMATS)}")
+    if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise CoopMarlError(f"--out {args.out!r}: MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg), or write a .gif")
+    if Path(args.out).parent != Path("") and not Path(args.out).parent.is_dir():
+        raise CoopMarlError(f"--out {args.out!r}: the folder {str(Path(args.out).parent)!r} does not exist; create it first")
+    scenario = load_scenario(args.scenario)
+    steps = args.steps if args.steps is not None else scenario.max_cycles
+    path = render_episode(args.scenario, args.policy, args.out, seed=args.seed, steps=steps, every=args.every,
                           progress=not args.no_progress)
     print(f"wrote {path}")
     return 0
@@ -119,13 +141,18 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="coop-marl", description="coop_marl: cooperating robot arms as a PettingZoo "
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks (of input errors and failed episodes)")
+    parser = _Parser(prog="coop-marl", parents=[common], description="coop_marl: cooperating robot arms as a PettingZoo "
                                      "environment; benchmark, train and inspect from the command line.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add = sub.add_parser
+    sub.add_parser = lambda *a, **kw: _add(*a, parents=[common], **kw)
     demo = sub.add_parser("demo", help="a short seeded rollout of a scenario, printing its metrics")
     demo.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
-    demo.add_argument("--steps", type=int, default=200, help="steps to run (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="reset seed (default: %(default)s)")
+    demo.add_argument("--steps", type=whole(1), default=200, help="steps to run (default: %(default)s)")
+    demo.add_argument("--seed", type=whole(0), default=0, help="reset seed (default: %(default)s)")
     demo.set_defaults(func=_demo)
     board = sub.add_parser("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
     from .benchmark.leaderboard import add_arguments
@@ -148,16 +175,16 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths or tags (default: %(default)s)")
     tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
                     help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
-    tr.add_argument("--seeds", nargs="+", type=int, default=[0], help="training seeds (default: %(default)s)")
+    tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")
     tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
                     "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario")
-    tr.add_argument("--steps", type=int, default=None, help="agent-steps per run (default: total_steps of the hyper-parameter file)")
+    tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run (default: total_steps of the hyper-parameter file)")
     tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override hyper-parameters of the file, e.g. --set num_envs=4 learning_rate=1e-4")
     tr.add_argument("--hyperparams", type=Path, default=None,
                     help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
     tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
-    tr.add_argument("--learn-threads", type=_positive_int, default=None, metavar="N",
+    tr.add_argument("--learn-threads", type=whole(1), default=None, metavar="N",
                     help="torch threads while learning (default: the cores this process may use, at most 4; "
                     "give 1 to trainings run side by side)")
     tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
@@ -173,15 +200,15 @@ def main(argv: list[str] | None = None) -> int:
     convert.add_argument("--out", default=None, help="folder for the converted checkpoint (default: the run's own)")
     convert.set_defaults(func=_checkpoint)
 
-    render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF or MP4")
+    render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF, animated PNG or MP4")
     render.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
     render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint (default: %(default)s)")
-    render.add_argument("--seed", type=int, default=0, help="reset seed (default: %(default)s)")
-    render.add_argument("--steps", type=int, default=300, help="episode length in steps (default: %(default)s)")
-    render.add_argument("--every", type=int, default=3, help="keep one frame in this many steps (default: %(default)s)")
+    render.add_argument("--seed", type=whole(0), default=0, help="reset seed (default: %(default)s)")
+    render.add_argument("--steps", type=whole(1), default=None, help="steps to render (default: the scenario's episode, max_cycles)")
+    render.add_argument("--every", type=whole(1), default=3, help="keep one frame in this many steps (default: %(default)s)")
     render.add_argument("--out", type=str, default="episode.gif",
-                        help="output file: .gif (animated), .png (an animated PNG), or .mp4 with imageio-ffmpeg installed "
-                        "(default: %(default)s)")
+                        help="output file: " + ", ".join(f"{k} ({v})" for k, v in RENDER_FORMATS.items()) +
+                        "; any other extension is refused (default: %(default)s)")
     render.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     render.set_defaults(func=_render)
     scen = sub.add_parser("scenario", help="scenario files: the schema of their keys, or a scenario resolved")
@@ -195,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from .errors import CoopMarlError
 
+    if getattr(args, "debug", False):
+        os.environ["COOP_MARL_DEBUG"] = "1"  # failed episodes print their tracebacks, in worker processes too
+        return args.func(args)
     try:
         return args.func(args)
     except CoopMarlError as e:  # a user's mistake: its message, not a traceback

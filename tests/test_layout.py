@@ -81,7 +81,7 @@ def test_no_import_cycles():
 
 #: the layers, bottom first: a module imports only from its own layer's package or a lower layer
 LAYERS = (
-    ("errors", "version"),
+    ("errors", "version", "argtypes"),
     ("specs",),
     ("sim",),
     ("task",),

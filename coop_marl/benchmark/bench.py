@@ -588,11 +588,15 @@ def _plot(r: dict, path: Path) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("bench"))
+    parser.add_argument("--out", type=Path, default=Path("bench"), help="folder for bench.md, bench.json, scaling.png (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="small sizes and few steps (a smoke run)")
 
 
 def main(args: argparse.Namespace) -> int:
+    from ..errors import CoopMarlError
+
+    if args.out.exists() and not args.out.is_dir():
+        raise CoopMarlError(f"--out {str(args.out)!r} is a file; give a folder for the bench's reports")
     run_bench(args.out, args.quick)
     print((args.out / "bench.md").read_text(encoding="utf-8"))
     return 0

@@ -11,20 +11,26 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from ..errors import CoopMarlError
 from .rollout import run_episode
 
+#: how often Ray runs an episode again whose worker process died (a crash, a node lost)
+MAX_RETRIES = 3
 
-def run_on_ray(work: list, address: str | None = None, on_done: Callable[[], None] | None = None) -> list:
-    """Run every job as a Ray task; results in the order of ``work``."""
+
+def run_on_ray(work: list, address: str | None = None, on_result: Callable[[object], object] | None = None) -> list:
+    """Run every job as a Ray task; results in the order of ``work``. ``on_result`` sees each
+    result as it arrives. A task whose worker dies is run again, up to :data:`MAX_RETRIES` times
+    (an exception inside the episode is not: it is a failed result already)."""
     try:
         import ray
     except ImportError:
-        raise SystemExit("--backend ray needs Ray: pip install 'coop-marl[ray]'") from None
+        raise CoopMarlError("--backend ray needs Ray: pip install 'coop-marl[ray]'") from None
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
     try:
-        task = ray.remote(num_cpus=1)(run_episode)
+        task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_episode)
         refs = [task.remote(job) for job in work]
         index = {ref: k for k, ref in enumerate(refs)}
         results: list = [None] * len(refs)
@@ -33,8 +39,8 @@ def run_on_ray(work: list, address: str | None = None, on_done: Callable[[], Non
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
                 results[index[ref]] = ray.get(ref)
-                if on_done:
-                    on_done()
+                if on_result:
+                    on_result(results[index[ref]])
         return results
     finally:
         if started:

@@ -11,13 +11,17 @@ command line: the same command gives the same table.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
+import importlib.util
+import json
 import os
 import platform
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from ..env import parallel_env
@@ -92,6 +96,7 @@ def run_leaderboard(
     trust: bool = False,
     skip_missing_zoo: bool = False,
     rank_by: str = RANK_BY,
+    resume: bool = True,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
@@ -99,6 +104,10 @@ def run_leaderboard(
     ``skip_missing_zoo``: a learned policy named without a checkpoint skips the scenarios whose
     robot the model zoo has no checkpoint of (the board says so) instead of stopping the run.
     ``rank_by``: the key of a metric with a direction (:mod:`coop_marl.benchmark.metrics`).
+
+    Every finished episode is appended to ``out/episodes.jsonl`` at once; run again with the same
+    arguments (and the same scenario contents), the board runs only the episodes that file lacks
+    (``resume=False``: all afresh), so an interrupted board loses at most the episodes in flight.
     """
     check_rank_by(rank_by)
     specs = []
@@ -111,8 +120,12 @@ def run_leaderboard(
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
-    results = _execute(work, jobs, progress, backend, address)
     out.mkdir(parents=True, exist_ok=True)
+    stream = EpisodeStream(out / STREAM, _run_key(work), resume)
+    todo = [job for job in work if job not in stream.done]
+    fresh = _execute(todo, jobs, progress, backend, address, stream.add)
+    found = {**stream.done, **dict(zip(todo, fresh))}
+    results = [found[job] for job in work]
     meta = {
         "package_version": __version__,
         "git_revision": _git_revision(),
@@ -182,29 +195,88 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     return trained
 
 
-def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None) -> list[EpisodeResult]:
+def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None,
+             on_result: Callable[[EpisodeResult], None] = lambda r: None) -> list[EpisodeResult]:
+    """Every job's result, in the order of ``work``; ``on_result`` sees each as it finishes."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(work), desc="episodes", disable=not progress, file=sys.stderr)
-    if backend == "ray":
-        results = run_on_ray(work, address, on_done=lambda: bar.update())
+
+    def done(result: EpisodeResult) -> EpisodeResult:
+        on_result(result)
+        bar.update()
+        return result
+
+    if not work:
+        results = []
+    elif backend == "ray":
+        results = run_on_ray(work, address, on_result=done)
     elif jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = []
-            for r in pool.map(run_episode, work):
-                results.append(r)
-                bar.update()
+            futures = {pool.submit(run_episode, job): k for k, job in enumerate(work)}
+            results = [None] * len(work)
+            for f in as_completed(futures):
+                results[futures[f]] = done(f.result())
     else:
-        results = []
-        for job in work:
-            results.append(run_episode(job))
-            bar.update()
+        results = [done(run_episode(job)) for job in work]
     bar.close()
     return results
 
 
+#: the file of a board's finished episodes, one JSON line each after a header line
+STREAM = "episodes.jsonl"
+
+
+def _run_key(work: list[Job]) -> str:
+    """What makes a board's episodes: its jobs, the scenarios' contents and the package version."""
+    digests = {sc: load_scenario(sc).digest() for sc in sorted({j.scenario for j in work})}
+    blob = json.dumps({"jobs": [dataclasses.astuple(j) for j in work], "digests": digests, "version": __version__})
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+class EpisodeStream:
+    """``out/episodes.jsonl``: the header ``{"key": ...}``, then one finished episode a line, each
+    flushed to disk as it comes. Opened with the same key (and ``resume``), the episodes already
+    there are :attr:`done`; a line cut short by a kill is dropped; another key starts afresh."""
+
+    def __init__(self, path: Path, key: str, resume: bool = True):
+        self.path, self.done = path, {}
+        lines = path.read_text(encoding="utf-8").splitlines() if resume and path.is_file() else []
+        try:
+            same = bool(lines) and json.loads(lines[0]).get("key") == key
+        except (json.JSONDecodeError, AttributeError):
+            same = False
+        kept = []
+        for line in lines[1:] if same else []:
+            try:
+                result = _result_from(json.loads(line))
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue  # cut short by an interruption
+            self.done[result.job] = result
+            kept.append(line)
+        with path.open("w", encoding="utf-8") as f:  # the header and the whole lines only
+            f.write("\n".join([json.dumps({"key": key, "format": 1}), *kept]) + "\n")
+
+    def add(self, result: EpisodeResult) -> None:
+        if result.failed is not None:  # tried again on a resume
+            return
+        with self.path.open("a", encoding="utf-8") as f:
+            f.write(json.dumps({"job": dataclasses.asdict(result.job), "metrics": result.metrics, "error_curve": result.error_curve,
+                                "mu_curve": result.mu_curve, "dt": result.dt}) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.done[result.job] = result
+
+
+def _result_from(d: dict) -> EpisodeResult:
+    return EpisodeResult(Job(**d["job"]), d["metrics"], d["error_curve"], d["mu_curve"], None, d["dt"])
+
+
 def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
-    """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths."""
+    """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths, every
+    one loaded (and so validated) here: a bad one is a CoopMarlError before any episode runs."""
+    from ..errors import CoopMarlError
+
     if not items:
         return list_scenarios("quick" if quick else "benchmark")
     bundled = list_scenarios()
@@ -215,8 +287,14 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
         else:
             tagged = list_scenarios(item)
             if not tagged:
-                raise SystemExit(f"--scenarios: {item!r} is neither a scenario, a file nor a tag; scenarios are {bundled}")
+                raise CoopMarlError(f"--scenarios: {item!r} is neither a bundled scenario, an existing file nor a tag; "
+                                    f"scenarios are {bundled}")
             out += tagged
+    for item in out:
+        try:
+            load_scenario(item)
+        except CoopMarlError as e:
+            raise CoopMarlError(f"--scenarios {item}: {e}") from None
     return out
 
 
@@ -230,16 +308,18 @@ def check_rank_by(key: str) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..argtypes import whole
+
     parser.add_argument("--scenarios", nargs="*", help="names, paths or tags (default: tag 'benchmark', or 'quick')")
     parser.add_argument("--policies", nargs="*", default=None, help="names; learned ones take the model zoo's checkpoint, or name=RUN for your own, or "
                         "name=RUN1,RUN2,... for one row over several training seeds (evaluation seed k on run k mod "
                         f"the count) (default: {' '.join(DEFAULT_POLICIES)})")
-    parser.add_argument("--seeds", nargs="*", type=int, default=None, help="seeds (default: 0 1 2; --quick: 0 1)")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per seed")
+    parser.add_argument("--seeds", nargs="+", type=whole(0), default=None, help="seeds, whole numbers >= 0 (default: 0 1 2; --quick: 0 1)")
+    parser.add_argument("--episodes", type=whole(1), default=1, help="episodes per seed (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     parser.add_argument("--quick", action="store_true", help=f"quick suite, 2 seeds, episodes capped at {QUICK_MAX_CYCLES} steps")
-    parser.add_argument("--jobs", type=int, default=1, help="local worker processes")
-    parser.add_argument("--max-cycles", type=int, default=None, help="cap every episode at this many steps")
+    parser.add_argument("--jobs", type=whole(1), default=1, help="local worker processes (default: %(default)s)")
+    parser.add_argument("--max-cycles", type=whole(1), default=None, help="cap every episode at this many steps")
     parser.add_argument("--backend", choices=["local", "ray"], default="local", help="run episodes here or as Ray tasks")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
     parser.add_argument("--trust-checkpoint", action="store_true",
@@ -248,23 +328,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rank-by", default=RANK_BY, metavar="METRIC",
                         help="the metric the rows are ranked by (default: %(default)s; the metrics' keys are in results.csv)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--restart", action="store_true", help=f"run every episode afresh instead of resuming from {STREAM}")
 
 
 def main(args: argparse.Namespace) -> int:
+    from ..errors import CoopMarlError
+
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise CoopMarlError("--backend ray needs Ray: pip install 'coop-marl[ray]'")
+    if args.address is not None and args.backend != "ray":
+        raise CoopMarlError(f"--address {args.address!r} is for the Ray backend; add --backend ray, or leave --address out")
+    if args.out.exists() and not args.out.is_dir():
+        raise CoopMarlError(f"--out {str(args.out)!r} is a file; give a folder for the reports")
+    if args.policies is not None and not args.policies:
+        raise CoopMarlError("--policies was given no policy; name some (e.g. --policies qp zero) or leave it out")
     scenarios = resolve_scenarios(args.scenarios, args.quick)
     policies = args.policies or list(default_policies())
     seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else [0, 1, 2])
+    if len(set(seeds)) < len(seeds):
+        raise CoopMarlError(f"--seeds {seeds} repeats a seed; a seed twice is the same episode twice")
     max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
     t0 = time.perf_counter()
-    from ..errors import CoopMarlError
-
-    try:
-        results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
-                                  not args.no_progress, args.backend, args.address, args.trust_checkpoint,
-                                  skip_missing_zoo=args.policies is None, rank_by=args.rank_by)
-    except CoopMarlError as e:
-        print(f"coop-marl leaderboard: {e}", file=sys.stderr)
-        return 2
+    results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
+                              not args.no_progress, args.backend, args.address, args.trust_checkpoint,
+                              skip_missing_zoo=args.policies is None, rank_by=args.rank_by, resume=not args.restart)
     failed = [r for r in results if r.failed is not None]
     print((args.out / "leaderboard.md").read_text(encoding="utf-8"))
     print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")

@@ -6,6 +6,7 @@ backend gives the same numbers for the same seeds.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import traceback
@@ -88,7 +89,8 @@ def run_episode(job: Job) -> EpisodeResult:
     except Exception as e:  # one failing policy must not stop the leaderboard
         result.failed = f"{type(e).__name__}: {e}"
         result.metrics = {}
-        traceback.print_exc(file=sys.stderr)
+        if os.environ.get("COOP_MARL_DEBUG"):  # coop-marl --debug
+            traceback.print_exc(file=sys.stderr)
     finally:
         if env is not None:
             env.close()

@@ -14,7 +14,9 @@ Each env is TorchRL's ``PettingZooWrapper`` over :class:`~coop_marl.learning.wra
 of the scenario (TorchRL fixes its agents and info keys at reset, so arms that join later need
 AllArms; ``info["active"]`` says which arms are in the system). One group, ``"arm"``, shares the
 policy; actions are joint velocities [rad/s] in the env's box; the state (``env.state()``) is
-the critic's input when ``return_state`` is left on. ``mode="residual"`` (or ``"scratch"``,
+the critic's input when ``return_state`` is left on. An episode ends when every arm is done
+(``done_on_any=False``: an arm that leaves is done, the others go on); :meth:`CoopArmsClass.log_info`
+logs the arms' metrics over the arms in the system only. ``mode="residual"`` (or ``"scratch"``,
 ``"safety"``) trains through the package's wrappers and their safety projection instead.
 """
 
@@ -43,7 +45,7 @@ def make_env(config: dict[str, Any], seed: int | None = None, device="cpu") -> P
     return_state = config.pop("return_state", True)
     env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base))
     return PettingZooWrapper(env=env, use_mask=False, categorical_actions=False, return_state=return_state,
-                             seed=seed, device=device)
+                             seed=seed, device=device, done_on_any=False)
 
 
 class CoopArmsClass(TaskClass):
@@ -97,6 +99,26 @@ class CoopArmsClass(TaskClass):
     @staticmethod
     def env_name() -> str:
         return "coop_marl"
+
+    @staticmethod
+    def log_info(batch) -> dict[str, float]:
+        """The arms' metrics over the arms in the system only (``info["active"]`` = 1):
+        ``collection/arm/live/<key>`` for the tracking error [m], μ, violations and cost (means)
+        and the nearest distance [m] (minimum). BenchMARL's own ``collection/arm/info/*`` means
+        take every arm, so they read NaN while one is outside the system."""
+        import torch
+
+        info = batch.get(("next", "arm", "info"))
+        live = info.get("active") > 0.5
+        out = {"collection/arm/live/share": live.to(torch.float).mean().item()}
+        if not live.any():
+            return out
+        for key in ("tracking_error", "manipulability", "cost", "joint_limit_violation", "velocity_limit_violation"):
+            if key in info.keys():
+                out[f"collection/arm/live/{key}"] = info.get(key)[live].to(torch.float).mean().item()
+        if "min_obstacle_distance" in info.keys():
+            out["collection/arm/live/min_obstacle_distance"] = info.get("min_obstacle_distance")[live].to(torch.float).min().item()
+        return out
 
 
 def task(scenario: str = "ring4", **config: Any) -> CoopArmsClass:

@@ -225,9 +225,19 @@ class ArmsVecEnv(_vec_env_base()):
                 child.close()
                 self._remotes.append(remote)
                 self._procs.append(proc)
-            _, obs_space, act_space = self._remotes[0].recv()
-            for r in self._remotes[1:]:
-                r.recv()
+            try:
+                _, obs_space, act_space = self._remotes[0].recv()
+                for r in self._remotes[1:]:
+                    r.recv()
+            except (EOFError, ConnectionResetError):
+                for proc in self._procs:
+                    proc.kill()
+                    proc.join(timeout=10)
+                raise CoopMarlError(
+                    f"the {workers} worker processes of vector_env(workers={workers}) ended before they started: their start "
+                    "method (spawn) imports the script that made the vector env again, so that script must make it under "
+                    "`if __name__ == \"__main__\":`; add that guard, or pass workers=0 (every copy in this process)"
+                ) from None
         self._actions: np.ndarray | None = None
         self._seeds_per_copy: list[int | None] = [None] * num_envs
         super().__init__(int(self.offsets[-1]), obs_space, act_space)
@@ -241,12 +251,13 @@ class ArmsVecEnv(_vec_env_base()):
 
     # --- the VecEnv interface ------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> list[int]:
-        """Copy c's next reset uses ``seed + c`` (one seed per copy, shared by its arms)."""
+        """Copy c's next reset uses ``seed + c``. Returns one seed per sub-env (SB3's convention):
+        an arm's is its copy's, since the arms of one copy share its world."""
         if seed is None:
             seed = int(np.random.randint(0, 2**31 - self.copies_count))
         self._seeds_per_copy = [seed + c for c in range(self.copies_count)]
         self._seeds = [seed + c for c, n in enumerate(self.sizes) for _ in range(n)]
-        return list(self._seeds_per_copy)
+        return list(self._seeds)
 
     def reset(self):
         seeds, self._seeds_per_copy = self._seeds_per_copy, [None] * self.copies_count

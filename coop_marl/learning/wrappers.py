@@ -87,21 +87,40 @@ def black_death(env):
     return _BlackDeath(env)
 
 
-class AllArms(BaseParallelWrapper):
-    """Every possible agent in every step: an arm outside the system (it left, or joins later)
-    has a zero observation, zero reward and the infos of a present arm with every value zero;
-    ``info["active"]`` is 1 for an arm in the system, 0 otherwise. The episode ends for all
-    arms together, when it ends for the live ones.
+def absent_value(key: str, value):
+    """What :class:`AllArms` reports under ``key`` for an arm outside the system, given a present
+    arm's ``value``: no number a real arm reports. Distances +∞ (never the minimum over arms),
+    other real numbers NaN, integer codes (``qp_status``, ``projection_status``) −1, flags False."""
+    v = np.asarray(value)
+    if v.dtype == bool:
+        return np.zeros_like(v)
+    if v.dtype.kind in "iu":
+        return np.full_like(v, -1)
+    return np.full_like(v, np.inf if "distance" in key else np.nan, dtype=float)
 
-    For clients that fix their agents and info keys at reset (TorchRL's ``PettingZooWrapper``,
-    hence BenchMARL): ``PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8")))``.
+
+class AllArms(BaseParallelWrapper):
+    """Every possible agent in every step, for clients that fix their agents and info keys at
+    reset (TorchRL's ``PettingZooWrapper``, hence BenchMARL).
+
+    An arm outside the system (it left, or joins later) has a zero observation, zero reward and
+    infos that cannot pass for a present arm's (:func:`absent_value`: distances ∞, tracking error
+    and μ NaN, status codes −1); ``info["active"]`` is 1 for an arm in the system, 0 otherwise.
+    An arm that left is ``terminated`` from its leaving step on (so a learner does not bootstrap
+    through its dead stretch); one that has not joined yet is not. The episode ends for all arms
+    together, when it ends for the live ones. TorchRL ends a parallel env's episode when *any*
+    agent is done unless told otherwise, so pass ``done_on_any=False``::
+
+        PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8")), done_on_any=False,
+                          categorical_actions=False)
     """
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self.agents = list(self.env.possible_agents)
         first = next(iter(infos.values()))
-        self._blank = {k: np.zeros_like(np.asarray(v)) for k, v in first.items()}
+        self._blank = {k: absent_value(k, v) for k, v in first.items()}
+        self._gone: set[str] = set()
         return self._fill(obs, infos)
 
     def _fill(self, obs, infos):
@@ -118,8 +137,10 @@ class AllArms(BaseParallelWrapper):
         obs, rewards, terms, truncs, infos = self.env.step({a: actions[a] for a in self.env.agents})
         out_obs, out_info = self._fill(obs, infos)
         done = not self.env.agents
-        term = dict.fromkeys(self.agents, done and any(terms.values()) and all(terms.values()))
-        trunc = dict.fromkeys(self.agents, done and not term[self.agents[0]])
+        self._gone |= {a for a, t in terms.items() if t and not done}  # left the system
+        ended = done and any(terms.values()) and all(terms.values())
+        term = {a: ended or a in self._gone for a in self.agents}
+        trunc = {a: done and not term[a] for a in self.agents}
         out_rew = {a: float(rewards.get(a, 0.0)) for a in self.agents}
         if done:
             self.agents = []

@@ -60,3 +60,45 @@ def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
     table = lambda f: [line for line in (tmp_path / f / "leaderboard.md").read_text().splitlines() if "µs" not in line]
     strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != 10) for r in rows]  # the controller's wall time
     assert strip(table("ray")) == strip(table("local"))
+
+
+@pytest.mark.slow
+def test_an_episode_whose_ray_worker_dies_is_run_again(tmp_path):
+    """A worker killed (SIGKILL) in the middle of an episode: Ray runs the task again, and the
+    board's records are those of the local backend."""
+    import os
+    import signal
+    import threading
+    import time
+
+    args = ["leaderboard", "--scenarios", "ring4", "--policies", "qp", "qp_observer", "--seeds", "0", "1", "2",
+            "--max-cycles", "250", "--no-progress"]
+    assert cli(args + ["--out", str(tmp_path / "local")]) == 0
+    killed: list[int] = []
+
+    def kill_one_worker():
+        deadline = time.monotonic() + 120
+        while not killed and time.monotonic() < deadline:
+            for proc in Path("/proc").iterdir():
+                try:
+                    title = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
+                except OSError:
+                    continue
+                if proc.name.isdigit() and b"ray::run_episode" in title:
+                    os.kill(int(proc.name), signal.SIGKILL)
+                    killed.append(int(proc.name))
+                    return
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=kill_one_worker)
+    watcher.start()
+    code = cli(args + ["--out", str(tmp_path / "ray"), "--backend", "ray"])
+    watcher.join()
+    assert killed, "no Ray worker was seen running an episode"
+    assert code == 0
+
+    def values(folder):
+        recs = json.loads((tmp_path / folder / "results.json").read_text())["records"]
+        return {(r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"] for r in recs if r["metric"] != "controller_us"}
+
+    assert values("ray") == values("local")

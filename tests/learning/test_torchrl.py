@@ -51,7 +51,7 @@ def test_torchrl_rolls_out_across_events_and_matches_the_env():
         assert np.array_equal(td["next", "arm", "observation"][t].numpy(), np.stack([ref[t][0][a] for a in agents]))
     assert not td["next", "arm", "mask"][4, 2] and td["next", "arm", "mask"][5].all()
 
-    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("ring4", **kw)), categorical_actions=False, seed=3)
+    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("ring4", **kw)), categorical_actions=False, seed=3, done_on_any=False)
     check_env_specs(env)
     td = env.rollout(8, policy=_zero_policy, break_when_any_done=False)
     for t, (obs, rew, _) in enumerate(ref):
@@ -63,13 +63,20 @@ def test_torchrl_rolls_out_across_events_and_matches_the_env():
                 assert td["next", "arm", "reward"][t, k, 0].item() == pytest.approx(rew[a], rel=1e-6)
     assert td["next", "arm", "info", "tracking_error"].dtype == torch.float32  # infos numeric: no string ever
     assert td["next", "done"].numpy().ravel().tolist() == [False] * 7 + [True]
+    # arm_2 left at step 5: done from then on, and its numbers cannot pass for a present arm's
+    term = td["next", "arm", "terminated"].numpy()[..., 0]
+    assert term[:, 2].tolist() == [False] * 4 + [True] * 4 and not term[:, [0, 1, 3, 4, 5]].any()
+    gone = td["next", "arm", "info"][5:, 2]
+    assert np.isnan(gone["tracking_error"].numpy()).all() and np.isnan(gone["manipulability"].numpy()).all()
+    assert np.isinf(gone["min_obstacle_distance"].numpy()).all() and not gone["joint_limit_violation"].numpy().any()
 
 
 def test_arms_absent_at_reset_need_all_arms_and_it_reports_them():
     scenario = dict(max_cycles=10, events=JOIN)
     with pytest.raises(KeyError, match="arm_7"):  # TorchRL reads every possible agent's infos at reset
         PettingZooWrapper(env=coop_marl.parallel_env("faults8", **scenario), use_mask=True, categorical_actions=False)
-    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8", **scenario)), categorical_actions=False, seed=0)
+    env = PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8", **scenario)), categorical_actions=False, seed=0,
+                            done_on_any=False)
     check_env_specs(env)
     td = env.rollout(10, policy=_zero_policy, break_when_any_done=False)
     active = td["next", "arm", "info", "active"].numpy()
@@ -80,6 +87,28 @@ def test_arms_absent_at_reset_need_all_arms_and_it_reports_them():
     assert np.all(obs[active == 0] == 0) and np.all(np.any(obs[active == 1] != 0, axis=-1))
     assert np.all(td["next", "arm", "reward"].numpy()[..., 0][active == 0] == 0)
     assert td["next", "done"].numpy().ravel().tolist() == [False] * 9 + [True]
+    term = td["next", "arm", "terminated"].numpy()[..., 0]
+    assert term[:, 5].tolist() == [False] * 3 + [True] * 7  # done from its leave on
+    assert not term[:, 7].any()  # absent until it joins: not done
+    info = td["next", "arm", "info"]
+    err, dist = info["tracking_error"].numpy(), info["min_obstacle_distance"].numpy()
+    assert np.isnan(err[active == 0]).all() and np.isfinite(err[active == 1]).all()
+    assert np.isinf(dist[active == 0]).all()
+
+
+def test_the_benchmarl_task_logs_the_arms_in_the_system_only():
+    pytest.importorskip("benchmarl")
+    from coop_marl.learning.benchmarl_task import CoopArmsClass, make_env
+
+    env = make_env({"scenario": "faults8", "max_cycles": 10, "events": JOIN}, seed=0)
+    td = env.rollout(10, policy=_zero_policy, break_when_any_done=False)
+    logged = CoopArmsClass.log_info(td)
+    info = td["next", "arm", "info"]
+    live = info["active"].numpy() > 0.5
+    assert logged["collection/arm/live/share"] == pytest.approx(live.mean())
+    assert logged["collection/arm/live/tracking_error"] == pytest.approx(float(info["tracking_error"].numpy()[live].mean()), rel=1e-6)
+    assert logged["collection/arm/live/min_obstacle_distance"] == pytest.approx(float(info["min_obstacle_distance"].numpy()[live].min()))
+    assert np.isfinite(logged["collection/arm/live/tracking_error"]) and 0 < live.mean() < 1  # a leave and a join in there
 
 
 def test_a_benchmarl_mappo_iteration_runs_on_a_scenario_with_events(tmp_path):

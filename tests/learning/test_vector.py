@@ -167,3 +167,23 @@ def test_the_core_install_imports_without_sb3_and_says_what_the_vector_env_needs
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "ERR coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'" in out.stdout
+
+
+def test_seed_returns_one_seed_per_sub_env():
+    vec = coop_marl.vector_env(["ring4", "star6"], num_envs=2, mode="raw")
+    seeds = vec.seed(3)
+    assert len(seeds) == vec.num_envs == 10
+    assert seeds == [3] * 4 + [4] * 6  # an arm's seed is its copy's
+    vec.close()
+
+
+def test_workers_without_a_main_guard_name_the_guard(tmp_path):
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text("import coop_marl\nvec = coop_marl.vector_env('ring4', num_envs=2, mode='raw', workers=1)\nvec.close()\n")
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode != 0
+    last = run.stderr.strip().splitlines()[-1]
+    assert "CoopMarlError" in last and 'if __name__ == "__main__":' in last and "workers=0" in last

@@ -20,15 +20,17 @@ __all__ = ["BulletClient", "display_available", "load_arm", "new_client", "obsta
 
 
 @contextlib.contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Keep PyBullet's C-level banner ("pybullet build time …") and its ``argv[0]=`` line per
-    connection off stdout, which belongs to the command that uses the package."""
+def quiet_stdout(stream=None) -> Iterator[None]:
+    """Keep PyBullet's C-level ``argv[0]=`` line per connection off stdout, which belongs to the
+    command that uses the package (``stream``: another stream to silence, e.g. ``sys.stderr``
+    for the "pybullet build time" banner of its import)."""
+    stream = stream or sys.stdout
     try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # no real stdout (some notebooks)
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stream (some notebooks)
         yield
         return
-    sys.stdout.flush()
+    stream.flush()
     saved = os.dup(fd)
     try:
         with open(os.devnull, "w") as devnull:
@@ -43,7 +45,7 @@ def quiet_stdout() -> Iterator[None]:
 _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
 
 
-with quiet_stdout():
+with quiet_stdout(), quiet_stdout(sys.stderr):  # its banner: a command's stderr holds only what it says
     import pybullet
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient

@@ -1,0 +1,161 @@
+"""The command line's doors: every bad input is one line on stderr that names the value, exit 2,
+nothing written; an interrupted leaderboard resumes to the records an uninterrupted one gives."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from coop_marl.cli import main
+
+BAD_TOML = {
+    "unknown_key.toml": 'name = "u"\nnum_armz = 4\n',
+    "wrong_type.toml": 'name = "w"\nnum_arms = "six"\n',
+    "syntax.toml": 'name = "s"\nnum_arms = = 4\n',
+}
+
+CASES = [
+    (["leaderboard", "--seeds", "-1"], "argument --seeds: '-1' is not a whole number >= 0"),
+    (["leaderboard", "--seeds", "one"], "argument --seeds: 'one' is not a whole number >= 0"),
+    (["leaderboard", "--seeds", "0", "0"], "repeats a seed"),
+    (["leaderboard", "--max-cycles", "0"], "argument --max-cycles: '0' is not a whole number >= 1"),
+    (["leaderboard", "--jobs", "0"], "argument --jobs: '0' is not a whole number >= 1"),
+    (["leaderboard", "--jobs", "-3"], "argument --jobs: '-3' is not a whole number >= 1"),
+    (["leaderboard", "--episodes", "0"], "argument --episodes: '0' is not a whole number >= 1"),
+    (["leaderboard", "--scenarios", "missing.toml"], "'missing.toml' is neither a bundled scenario, an existing file nor a tag"),
+    (["leaderboard", "--scenarios", "{unknown_key.toml}"], "num_armz"),
+    (["leaderboard", "--scenarios", "{wrong_type.toml}"], "num_arms must be an integer; got 'six'"),
+    (["leaderboard", "--scenarios", "{syntax.toml}"], "syntax.toml"),
+    (["leaderboard", "--policies", "nonsense"], "unknown policy 'nonsense'"),
+    (["leaderboard", "--policies"], "--policies was given no policy"),
+    (["leaderboard", "--rank-by", "links"], "--rank-by 'links': expected a metric with a direction"),
+    (["leaderboard", "--address", "auto"], "--address 'auto' is for the Ray backend"),
+    (["leaderboard", "--out", "{a_file}"], "is a file; give a folder"),
+    (["leaderboard", "--bogus"], "unrecognized arguments: --bogus"),
+    (["train", "--algorithms", "sac"], "--algorithms ['sac']: expected some of"),
+    (["train", "--seeds", "-1"], "argument --seeds: '-1' is not a whole number >= 0"),
+    (["train", "--steps", "0"], "argument --steps: '0' is not a whole number >= 1"),
+    (["train", "--set", "lr=1"], "--set 'lr=1': expected KEY=VALUE"),
+    (["train", "--set", "n_steps=abc"], "'abc' is not a number"),
+    (["train", "--set", "n_steps=0"], "n_steps = 0"),
+    (["train", "--hyperparams", "missing.toml"], "missing.toml"),
+    (["train", "--scenarios", "{wrong_type.toml}"], "num_arms must be an integer"),
+    (["train", "--learn-threads", "0"], "argument --learn-threads: '0' is not a whole number >= 1"),
+    (["render", "--out", "x.avi"], "--out 'x.avi': .avi is not a format render writes"),
+    (["render", "--out", "noext"], "no extension is not a format render writes"),
+    (["render", "--out", "nowhere/x.gif"], "the folder 'nowhere' does not exist"),
+    (["render", "--steps", "0"], "argument --steps: '0' is not a whole number >= 1"),
+    (["render", "--every", "0"], "argument --every: '0' is not a whole number >= 1"),
+    (["render", "--seed", "-1"], "argument --seed: '-1' is not a whole number >= 0"),
+    (["render", "--scenario", "{unknown_key.toml}"], "num_armz"),
+    (["render", "--policy", "nonsense"], "unknown policy 'nonsense'"),
+    (["demo", "--steps", "0"], "argument --steps: '0' is not a whole number >= 1"),
+    (["demo", "--seed", "-2"], "argument --seed: '-2' is not a whole number >= 0"),
+    (["demo", "--scenario", "missing"], "missing"),
+    (["scenario", "show", "{syntax.toml}"], "syntax.toml"),
+    (["scenario", "show", "missing.toml"], "missing.toml"),
+    (["checkpoint", "convert", "no_such_run"], "'no_such_run' not found"),
+    (["bench", "--out", "{a_file}"], "is a file"),
+    (["nonsense"], "invalid choice: 'nonsense'"),
+]
+
+
+@pytest.mark.parametrize("argv, message", CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_a_bad_input_is_one_line_exit_2_and_nothing_written(argv, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    for name, text in BAD_TOML.items():
+        (tmp_path / name).write_text(text)
+    (tmp_path / "a_file").write_text("")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    argv = [a.strip("{}") for a in argv]  # {name}: a file this test wrote
+    if argv[0] in ("leaderboard", "bench", "train") and "--out" not in argv:
+        argv += ["--out", "out"]
+    with pytest.raises(SystemExit) if _argparse_level(message) else _nothing():
+        code = main(argv)
+        assert code == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def _argparse_level(message: str) -> bool:
+    return message.startswith("argument ") or "unrecognized arguments" in message or "invalid choice" in message
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if exc[0] is SystemExit:
+            assert exc[1].code == 2
+            return True
+        return False
+
+
+def test_argparse_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["leaderboard", "--jobs", "zero"])
+    assert e.value.code == 2
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    (tmp_path / "bad.toml").write_text('name = "w"\nnum_arms = "six"\n')
+    with pytest.raises(Exception, match="num_arms must be an integer"):
+        main(["leaderboard", "--debug", "--scenarios", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o")])
+
+
+def _records(folder: Path) -> dict:
+    recs = json.loads((folder / "results.json").read_text())["records"]
+    return {(r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"] for r in recs if r["metric"] != "controller_us"}
+
+
+@pytest.mark.slow
+def test_a_board_killed_mid_run_resumes_to_the_records_of_an_uninterrupted_one(tmp_path):
+    args = ["leaderboard", "--scenarios", "ring4", "star6", "--policies", "qp", "zero", "--seeds", "0", "1", "2",
+            "--max-cycles", "60", "--no-progress"]
+    assert main(args + ["--out", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "coop_marl.cli", *args, "--out", str(cut)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    stream = cut / "episodes.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (stream.is_file() and len(stream.read_text().splitlines()) >= 4):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    lines = stream.read_text().splitlines()
+    assert 4 <= len(lines) < 13, "killed between the third episode and the last"  # header + 12 episodes when whole
+    assert not (cut / "results.json").exists()
+    assert main(args + ["--out", str(cut)]) == 0
+    assert _records(cut) == _records(tmp_path / "whole")
+    kept = [json.loads(line) for line in (cut / "episodes.jsonl").read_text().splitlines()[1:]]
+    jobs = [(k["job"]["policy"], k["job"]["scenario"], k["job"]["seed"]) for k in kept]
+    assert len(jobs) == 12 and len(set(jobs)) == 12  # each episode once: the finished ones were not run again
+
+
+def test_a_line_cut_short_is_dropped_and_another_command_starts_afresh(tmp_path):
+    from coop_marl.benchmark.leaderboard import EpisodeStream
+    from coop_marl.benchmark.rollout import EpisodeResult, Job
+
+    path = tmp_path / "episodes.jsonl"
+    s = EpisodeStream(path, "k1")
+    s.add(EpisodeResult(Job("qp", "ring4", 0), {"team_return": 1.5}, [0.1], [0.2]))
+    s.add(EpisodeResult(Job("qp", "ring4", 1), {}, [], [], failed="boom"))  # a failure is tried again
+    with path.open("a") as f:
+        f.write('{"job": {"policy": "qp", "scen')  # a kill mid-write
+    again = EpisodeStream(path, "k1")
+    assert list(again.done) == [Job("qp", "ring4", 0)] and again.done[Job("qp", "ring4", 0)].metrics == {"team_return": 1.5}
+    assert len(path.read_text().splitlines()) == 2  # the cut line is gone: the next append starts a line of its own
+    assert EpisodeStream(path, "k2").done == {}
+    assert EpisodeStream(path, "k1").done == {}  # k2 rewrote the file
