@@ -32,6 +32,11 @@ __all__ = ["CentralizedEnv", "CoopArmsEnv", "parallel_env"]
 RENDER_MODES = ["rgb_array", "human"] if display_available() else ["rgb_array"]
 
 
+def _of_system(name: str, doc: str) -> property:
+    """A read-only attribute of the env that is its :class:`ArmSystem`'s ``name``."""
+    return property(lambda self: getattr(self.system, name), doc=doc)
+
+
 class CoopArmsEnv(ParallelEnv):
     """N redundant arms cooperating on a formation task; one agent per arm.
 
@@ -82,19 +87,19 @@ class CoopArmsEnv(ParallelEnv):
         self._fired: tuple[str, ...] = ()
 
     # --- the system's parts, by their names of before the split ------------------------------
-    robot = property(lambda self: self.system.robot, doc="the robot model of every arm")
-    topology = property(lambda self: self.system.topology, doc="the communication graph (:class:`~coop_marl.task.topology.Topology`)")
-    bases = property(lambda self: self.system.bases, doc="(N, 4, 4) root-link poses [m]")
-    offsets = property(lambda self: self.system.offsets, doc="(N, 3) formation offsets r_i^rp [m]")
-    reference = property(lambda self: self.system.reference, doc="r_d(t), ṙ_d(t) [m], [m/s]")
-    schedule = property(lambda self: self.system.schedule, doc="the scenario's events and the communication state")
-    world = property(lambda self: self.system.world, doc="the PyBullet world")
-    channel = property(lambda self: self.system.channel, doc="the message channel")
-    comm = property(lambda self: self.system.comm, doc="the neighbour tables in force")
-    rho = property(lambda self: self.system.rho, doc="ρ_i of every arm in force")
-    num_slots = property(lambda self: self.system.num_slots, doc="neighbour slots of every observation")
-    obs_layout = property(lambda self: self.system.obs_layout, doc="name → slice of the flat observation")
-    obs_dim = property(lambda self: self.system.obs_dim, doc="the observation's width")
+    robot = _of_system("robot", "the robot model of every arm")
+    topology = _of_system("topology", "the communication graph (:class:`~coop_marl.task.topology.Topology`)")
+    bases = _of_system("bases", "(N, 4, 4) root-link poses [m]")
+    offsets = _of_system("offsets", "(N, 3) formation offsets r_i^rp [m]")
+    reference = _of_system("reference", "r_d(t), ṙ_d(t) [m], [m/s]")
+    schedule = _of_system("schedule", "the scenario's events and the communication state")
+    world = _of_system("world", "the PyBullet world")
+    channel = _of_system("channel", "the message channel")
+    comm = _of_system("comm", "the neighbour tables in force")
+    rho = _of_system("rho", "ρ_i of every arm in force")
+    num_slots = _of_system("num_slots", "neighbour slots of every observation")
+    obs_layout = _of_system("obs_layout", "name → slice of the flat observation")
+    obs_dim = _of_system("obs_dim", "the observation's width")
 
     # --- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -125,5 +126,7 @@ def test_the_robot_example_runs_in_the_default_board_with_its_learned_rows_skipp
         assert set(table) == set(board) - set(learned)
         for name in learned:
             assert f"{name} (the model zoo has no {name} checkpoint for the iiwa_slow" in text
+        meta = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["meta"]
+        assert sorted(s["policy"] for s in meta["skipped"]) == sorted(learned)
     finally:
         ROBOTS.pop("iiwa_slow", None)

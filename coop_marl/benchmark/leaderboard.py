@@ -134,8 +134,8 @@ def run_leaderboard(
         "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
         "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
     }
-    report.write_json_csv(results, meta, out)
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
+    report.write_json_csv(results, meta, out)
     report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by)
     report.write_plots(results, scenarios, rows, out)
     return results
@@ -228,9 +228,20 @@ STREAM = "episodes.jsonl"
 
 
 def _run_key(work: list[Job]) -> str:
-    """What makes a board's episodes: its jobs, the scenarios' contents and the package version."""
+    """What makes a board's episodes: its jobs, the scenarios' contents, the checkpoints' files
+    (the model zoo's too) and the package version."""
+    from ..learning import zoo
+
     digests = {sc: load_scenario(sc).digest() for sc in sorted({j.scenario for j in work})}
-    blob = json.dumps({"jobs": [dataclasses.astuple(j) for j in work], "digests": digests, "version": __version__})
+    folders = sorted({c for j in work for c in ([j.checkpoint] if j.checkpoint else [])}) + [str(p) for p in zoo.available().values()]
+    weights = {}
+    for folder in folders:
+        h = hashlib.sha256()
+        for f in sorted(Path(folder).glob("*")) if Path(folder).is_dir() else [Path(folder)]:
+            if f.is_file() and f.suffix in (".json", ".safetensors", ".zip"):
+                h.update(f.read_bytes())
+        weights[folder] = h.hexdigest()[:16]
+    blob = json.dumps({"jobs": [dataclasses.astuple(j) for j in work], "digests": digests, "weights": weights, "version": __version__})
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

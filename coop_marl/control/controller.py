@@ -46,32 +46,27 @@ def stack(terms: tuple[Term, ...], view) -> QPTerms:
     """Every term's matrices for ``view``, stacked: objectives added, equality and inequality rows
     stacked, boxes intersected. Without an objective term the objective is ½‖x‖²; without a box,
     the view's velocity limits. One term of a kind is passed on as it is (no copy)."""
-    parts: dict[str, list] = {"objective": [], "equality": [], "inequality": [], "box": []}
+    objective = equality = inequality = box = None
     for term in terms:
-        parts[term.kind].append(term(view))
-    objectives, equalities, inequalities, boxes = parts["objective"], parts["equality"], parts["inequality"], parts["box"]
-    m = len(view.q)
-    if len(objectives) == 1:
-        objective = objectives[0]
-    elif objectives:
-        objective = Objective(sum(o.P for o in objectives), sum(o.q for o in objectives))
-    else:
-        objective = Objective(identity(m), np.zeros(m))
-    if len(equalities) <= 1:
-        equality = equalities[0] if equalities else None
-    else:
-        equality = Equality(np.vstack([e.C for e in equalities]), np.concatenate([e.d for e in equalities]))
-    if len(inequalities) == 1:
-        inequality = inequalities[0]
-    else:
-        inequality = Inequality(np.vstack([i.G for i in inequalities] or [np.zeros((0, m))]),
-                                np.concatenate([i.h for i in inequalities] or [np.zeros(0)]))
-    if len(boxes) == 1:
-        box = boxes[0]
-    elif boxes:
-        box = Box(np.max([b.lower for b in boxes], axis=0), np.min([b.upper for b in boxes], axis=0))
-    else:
-        box = Box(-view.velocity_limits, view.velocity_limits)
+        part = term(view)
+        kind = term.kind
+        if kind == "objective":
+            objective = part if objective is None else Objective(objective.P + part.P, objective.q + part.q)
+        elif kind == "equality":
+            equality = part if equality is None else Equality(np.vstack([equality.C, part.C]), np.concatenate([equality.d, part.d]))
+        elif kind == "inequality":
+            inequality = part if inequality is None else Inequality(np.vstack([inequality.G, part.G]),
+                                                                    np.concatenate([inequality.h, part.h]))
+        else:
+            box = part if box is None else Box(np.maximum(box.lower, part.lower), np.minimum(box.upper, part.upper))
+    if objective is None or inequality is None or box is None:
+        m = len(view.q)
+        if objective is None:
+            objective = Objective(identity(m), np.zeros(m))
+        if inequality is None:
+            inequality = Inequality(np.zeros((0, m)), np.zeros(0))
+        if box is None:
+            box = Box(-view.velocity_limits, view.velocity_limits)
     return QPTerms(objective, equality, inequality, box)
 
 
@@ -116,6 +111,7 @@ class DistributedQP:
     solver_options: dict = field(default_factory=dict)
     terms: tuple[Term, ...] | None = None
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
+    _one_each: tuple | None = field(default=None, init=False, repr=False)
     _workspace: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -123,14 +119,21 @@ class DistributedQP:
             self.terms = configured_terms(self.gains, Variant(self.observer, self.feedforward))
         else:
             self.terms = tuple(self.terms)
+        # one term of each kind (the patent's QP): called straight, without the stacking loop
+        by_kind = {t.kind: t for t in self.terms}
+        self._one_each = (tuple(by_kind[k] for k in ("objective", "equality", "inequality", "box"))
+                          if len(by_kind) == len(self.terms) == 4 else None)
 
     def stacked(self, view) -> QPTerms:
         """This controller's terms for ``view``, stacked (:func:`stack`)."""
+        if self._one_each is not None:
+            o, e, i, b = self._one_each
+            return QPTerms(o(view), e(view), i(view), b(view))
         return stack(self.terms, view)
 
     def command(self, view) -> tuple[np.ndarray, QPReport]:
         """Joint-velocity command [rad/s] for this view, and the report of the solve."""
-        t = stack(self.terms, view)
+        t = self.stacked(view)
         ineq, box, eq = t.inequality, t.box, t.equality
         G, h = (ineq.G, ineq.h) if len(ineq.h) else (None, None)
         warm = self.warm_start if self.warm_start is not None else self.solver in WARM_BY_DEFAULT

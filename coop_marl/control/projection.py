@@ -75,11 +75,17 @@ class Projection:
         kinds = sorted({t.kind for t in self.terms} - {"inequality", "box"})
         if kinds:
             raise TypeError(f"safety terms of kind {kinds}: the projection stacks inequalities and boxes only")
+        by_kind = {t.kind: t for t in self.terms}
+        #: one obstacle-like and one box term (the bundled ones): called straight
+        self._pair = (by_kind["inequality"], by_kind["box"]) if len(by_kind) == len(self.terms) == 2 else None
 
     def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
         u_d = np.asarray(u_desired, dtype=float)
-        t = stack(self.terms, view)
-        box, rows = t.box, t.inequality
+        if self._pair is not None:
+            rows, box = self._pair[0](view), self._pair[1](view)
+        else:
+            t = stack(self.terms, view)
+            box, rows = t.box, t.inequality
         if feasible(u_d, box.lower, box.upper, rows.G, rows.h, _FEASIBLE_TOL):
             return ProjectionResult(u_d, False, 0.0, "unchanged")
         if not len(rows):  # a box alone: the projection is the clip

@@ -102,6 +102,7 @@ def read(folder: str | Path) -> PolicyCheckpoint:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PolicyError(f"{meta_file}: not readable as JSON ({e})") from None
     _check_meta(meta, meta_file)
+    _check_header(weights_file, meta)  # before anything is allocated for the tensors
     from safetensors import SafetensorError
     from safetensors.numpy import load_file
 
@@ -111,6 +112,65 @@ def read(folder: str | Path) -> PolicyCheckpoint:
         raise PolicyError(f"{weights_file}: not a safetensors file ({e}); a checkpoint's weights must be safetensors") from None
     _check_tensors(tensors, meta, weights_file)
     return PolicyCheckpoint(folder, meta, tensors)
+
+
+#: safetensors' dtype names as numpy names them (for messages)
+_DTYPES = {"F64": "float64", "F32": "float32", "F16": "float16", "BF16": "bfloat16", "I64": "int64", "I32": "int32",
+           "I16": "int16", "I8": "int8", "U8": "uint8", "BOOL": "bool"}
+#: the most bytes a safetensors header may take (ours are a few hundred)
+_MAX_HEADER = 1 << 20
+
+
+def _check_header(path: Path, meta: dict) -> None:
+    """The safetensors file's own header (8-byte little-endian length, then JSON) against the
+    architecture ``meta`` declares, read without loading a tensor: every expected tensor there,
+    float32, of its shape, its bytes inside the file and the tensors covering the data exactly.
+    So a file that declares more than it holds, or other shapes, is refused before any
+    allocation beyond the file's size."""
+    def fail(msg: str):
+        raise PolicyError(f"{path}: not a safetensors file of this checkpoint ({msg}); a checkpoint's weights must be the "
+                          "safetensors file coop-marl wrote")
+
+    try:
+        size = path.stat().st_size
+        with path.open("rb") as f:
+            head = f.read(8)
+            if len(head) < 8:
+                fail(f"{size} bytes, too short for a safetensors header")
+            n = int.from_bytes(head, "little")
+            if n > min(_MAX_HEADER, size - 8):
+                fail(f"declares a header of {n} bytes in a file of {size}")
+            header = json.loads(f.read(n).decode("utf-8"))
+    except OSError as e:
+        raise PolicyError(f"{path}: not readable ({e})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        fail(f"a garbled header ({e})")
+    if not isinstance(header, dict):
+        fail(f"a header of type {type(header).__name__}, not an object")
+    header.pop("__metadata__", None)
+    want = _expected_shapes(meta)
+    missing, extra = sorted(set(want) - set(header)), sorted(set(header) - set(want))
+    if missing or extra:
+        raise PolicyError(f"{path}: tensors {sorted(header)} do not match the declared architecture "
+                          f"(missing {missing}, unexpected {extra})")
+    data, spans = size - 8 - n, []
+    for name, shape in want.items():
+        entry = header[name]
+        if not isinstance(entry, dict) or entry.get("dtype") != "F32":
+            got = entry.get("dtype") if isinstance(entry, dict) else entry
+            raise PolicyError(f"{path}: tensor {name!r} has dtype {_DTYPES.get(got, got)}; expected float32")
+        got = entry.get("shape")
+        if not isinstance(got, list) or tuple(got) != shape:
+            raise PolicyError(f"{path}: tensor {name!r} has shape {tuple(got) if isinstance(got, list) else got}; "
+                              f"the architecture in {META_FILE} needs {shape}")
+        span = entry.get("data_offsets")
+        if (not isinstance(span, list) or len(span) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in span)
+                or not 0 <= span[0] <= span[1] <= data or span[1] - span[0] != 4 * math.prod(shape)):
+            fail(f"tensor {name!r} has data offsets {span}, not {4 * math.prod(shape)} bytes inside the file's {data}")
+        spans.append(tuple(span))
+    spans.sort()
+    if spans[0][0] != 0 or spans[-1][1] != data or any(a[1] != b[0] for a, b in zip(spans, spans[1:])):
+        fail("tensors that do not cover the data exactly (overlapping, gaps or trailing bytes)")
 
 
 def _check_meta(meta: Any, where: Path) -> None:

@@ -169,8 +169,8 @@ def _refuse_idle_obstacle_keys(obstacles: Any) -> None:
         if not isinstance(ob, dict):
             continue
         motion = ob.get("motion", "static")
-        if motion not in _MOTION_KEYS:
-            continue
+        if not isinstance(motion, str) or motion not in _MOTION_KEYS:
+            continue  # a wrong motion is the type check's to name
         idle = sorted(key for other, keys in _MOTION_KEYS.items() if other != motion for key in keys if key in ob)
         if idle:
             hint = " (the size of a sphere is size = [radius])" if "radius" in idle else ""

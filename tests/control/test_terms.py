@@ -105,3 +105,19 @@ def test_a_term_is_switched_off_by_its_gains():
         assert "posture_test" in [t.name for t in configured_terms(G(w_posture=1.0))]
     finally:
         TERMS.pop("posture_test")
+
+
+def test_the_one_of_each_kind_path_stacks_what_the_general_one_does(view):
+    from coop_marl.control.projection import Projection
+
+    qp = DistributedQP(view.gains)
+    assert qp._one_each is not None
+    fast, general = qp.stacked(view), stack(qp.terms, view)
+    for a, b in ((fast.objective.P, general.objective.P), (fast.objective.q, general.objective.q), (fast.equality.C, general.equality.C),
+                 (fast.equality.d, general.equality.d), (fast.inequality.G, general.inequality.G), (fast.inequality.h, general.inequality.h),
+                 (fast.box.lower, general.box.lower), (fast.box.upper, general.box.upper)):
+        np.testing.assert_array_equal(a, b)
+    pi = Projection(view.gains)
+    assert pi._pair is not None and [t.kind for t in pi._pair] == ["inequality", "box"]
+    u = 3.0 * view.velocity_limits
+    np.testing.assert_array_equal(pi(view, u).u, np.minimum(u, stack(pi.terms, view).box.upper))
