@@ -113,7 +113,16 @@ class AllArms(BaseParallelWrapper):
 
         PettingZooWrapper(env=AllArms(coop_marl.parallel_env("faults8")), done_on_any=False,
                           categorical_actions=False)
+
+    A terminated agent that stays in ``agents`` breaks PettingZoo's own rule (a done agent
+    leaves), which is the point for fixed-agent clients; ``terminate_departed=False`` keeps a
+    departed arm's ``terminated`` False instead (its ``active`` 0 still says it is gone), for
+    PettingZoo's API checker.
     """
+
+    def __init__(self, env, terminate_departed: bool = True):
+        super().__init__(env)
+        self.terminate_departed = terminate_departed
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
@@ -137,7 +146,8 @@ class AllArms(BaseParallelWrapper):
         obs, rewards, terms, truncs, infos = self.env.step({a: actions[a] for a in self.env.agents})
         out_obs, out_info = self._fill(obs, infos)
         done = not self.env.agents
-        self._gone |= {a for a, t in terms.items() if t and not done}  # left the system
+        if self.terminate_departed:
+            self._gone |= {a for a, t in terms.items() if t and not done}  # left the system
         ended = done and any(terms.values()) and all(terms.values())
         term = {a: ended or a in self._gone for a in self.agents}
         trunc = {a: done and not term[a] for a in self.agents}

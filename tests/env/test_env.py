@@ -335,19 +335,24 @@ def test_all_arms_keeps_every_arm_with_the_same_info_keys_and_passes_the_api_tes
     from coop_marl.learning.wrappers import AllArms
 
     events = [{"kind": "leave", "step": 3, "arm": 5}, {"kind": "join", "step": 6, "arm": 7}]
-    parallel_api_test(AllArms(coop_marl.parallel_env("faults8", max_cycles=12, events=events)), num_cycles=12)
-    env = AllArms(coop_marl.parallel_env("faults8", max_cycles=8, events=events))
-    obs, infos = env.reset(seed=0)
-    keys = set(infos["arm_0"])
-    assert list(obs) == env.possible_agents and all(set(i) == keys for i in infos.values())
-    assert infos["arm_7"]["active"] == 0.0 and np.all(obs["arm_7"] == 0) and infos["arm_7"]["tracking_error"] == 0.0
-    for step in range(1, 9):
-        obs, rew, term, trunc, infos = env.step({a: np.zeros(7) for a in env.possible_agents})
+    parallel_api_test(AllArms(coop_marl.parallel_env("faults8", max_cycles=12, events=events), terminate_departed=False),
+                      num_cycles=12)
+    for departed_done in (True, False):
+        env = AllArms(coop_marl.parallel_env("faults8", max_cycles=8, events=events), terminate_departed=departed_done)
+        obs, infos = env.reset(seed=0)
+        keys = set(infos["arm_0"])
         assert list(obs) == env.possible_agents and all(set(i) == keys for i in infos.values())
-        assert infos["arm_5"]["active"] == float(step <= 3) and infos["arm_7"]["active"] == float(step >= 6)
-        assert (rew["arm_5"] == 0.0) == (step > 3) and (infos["arm_5"]["tracking_error"] > 0) == (step <= 3)
-        assert all(term[a] is False for a in term) and all(t == (step == 8) for t in trunc.values())
-    assert env.agents == []
+        assert infos["arm_7"]["active"] == 0.0 and np.all(obs["arm_7"] == 0) and np.isnan(infos["arm_7"]["tracking_error"])
+        for step in range(1, 9):
+            obs, rew, term, trunc, infos = env.step({a: np.zeros(7) for a in env.possible_agents})
+            assert list(obs) == env.possible_agents and all(set(i) == keys for i in infos.values())
+            assert infos["arm_5"]["active"] == float(step <= 3) and infos["arm_7"]["active"] == float(step >= 6)
+            assert (rew["arm_5"] == 0.0) == (step > 3) and (infos["arm_5"]["tracking_error"] > 0) == (step <= 3)
+            assert np.isnan(infos["arm_5"]["tracking_error"]) == (step > 3)
+            assert step <= 3 or np.isinf(infos["arm_5"]["min_obstacle_distance"])  # gone: never the minimum
+            assert term["arm_5"] is (departed_done and step >= 3)  # done from its leave on, if asked
+            assert not any(term[a] for a in term if a != "arm_5") and all(t == (step == 8 and not term[a]) for a, t in trunc.items())
+        assert env.agents == []
 
 
 def test_observations_have_six_neighbour_slots_unless_the_graph_needs_more():

@@ -340,7 +340,7 @@ def test_scenarios_resolve_by_name_or_tag_and_an_unknown_one_is_named():
     assert leaderboard.resolve_scenarios(None, quick=True) == list_scenarios("quick")
     assert leaderboard.resolve_scenarios(["ring4", "large"], quick=False) == ["ring4", *list_scenarios("large")]
     assert len(list_scenarios("large")) > 0
-    with pytest.raises(SystemExit, match="'nonsense' is neither a scenario, a file nor a tag"):
+    with pytest.raises(coop_marl.CoopMarlError, match="'nonsense' is neither a bundled scenario, an existing file nor a tag"):
         leaderboard.resolve_scenarios(["nonsense"], quick=False)
 
 
