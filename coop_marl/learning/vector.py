@@ -72,7 +72,7 @@ class _Copies:
         self._zeros = np.zeros(self.obs_space.shape, dtype=np.float32)
         self.alive = np.zeros(self.total, dtype=bool)
         # each arm's life so far (SB3's Monitor record, ``info["episode"]``, when it ends)
-        self._return = [0.0] * self.total  # lists: a scalar update of a numpy array costs 20× as much
+        self._return = [0.0] * self.total  # lists: a scalar update of a numpy array costs far more
         self._length = [0] * self.total
         self._t0 = time.perf_counter()
 

@@ -228,7 +228,7 @@ class ResidualAdapter:
         for k, a in enumerate(agents):
             if a in base:
                 tail[k] = base[a]
-        obs = np.array([observations[a] for a in agents])  # (np.stack costs 3× as much here)
+        obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
         rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
         append_columns(obs, tail, self.vmax, rows)
         return dict(zip(agents, rows))

@@ -72,8 +72,8 @@ _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis with broadcasting.
 
-    Small arrays (a few arms) go through one einsum with the Levi-Civita tensor, about 4×
-    cheaper than ``np.cross`` there; large ones through component products.
+    Small arrays (a few arms) go through one einsum with the Levi-Civita tensor, cheaper than
+    ``np.cross`` there; large ones through component products.
     """
     if a.size <= 256 and b.size <= 256:
         return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)

@@ -216,3 +216,14 @@ def test_interleaved_rates_count_agent_steps_over_the_time_each_loop_took():
     rates = bench.interleaved_rates(loops, blocks=3, clock=lambda: now[0])
     assert order == (["a"] * 5 + ["b"] * 10) * 3  # alternating blocks
     assert rates["a"] == pytest.approx(4 / 2e-4) and rates["b"] == pytest.approx(1 / 1e-4)
+
+
+def test_render_runs_the_scenarios_episode_unless_told_otherwise(tmp_path):
+    import imageio.v3 as iio
+
+    from coop_marl.cli import main
+
+    path = tmp_path / "short.toml"
+    path.write_text('name = "short"\nnum_arms = 2\ntopology = { kind = "line" }\nmax_cycles = 5\ncamera = { width = 32, height = 24 }\n')
+    assert main(["render", "--scenario", str(path), "--every", "1", "--out", str(tmp_path / "e.gif"), "--no-progress"]) == 0
+    assert iio.improps(tmp_path / "e.gif").shape[0] == 5  # one frame per step of the 5-step episode

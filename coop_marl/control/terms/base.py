@@ -6,7 +6,7 @@ every concrete :class:`Term` subclass is in :data:`TERMS` under its ``name``, an
 :func:`configured_terms` makes the list a controller stacks from the gains alone.
 
 The matrix records are slotted rather than frozen: they are made several times per agent-step,
-and frozen dataclasses cost about 4× as much to build. Treat them as values.
+and frozen dataclasses cost more to build. Treat them as values.
 """
 
 from __future__ import annotations
