@@ -147,21 +147,24 @@ def main(argv: list[str] | None = None) -> int:
     parser = _Parser(prog="coop-marl", parents=[common], description="coop_marl: cooperating robot arms as a PettingZoo "
                                      "environment; benchmark, train and inspect from the command line.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _add = sub.add_parser
-    sub.add_parser = lambda *a, **kw: _add(*a, parents=[common], **kw)
-    demo = sub.add_parser("demo", help="a short seeded rollout of a scenario, printing its metrics")
+
+    def command(name: str, **kw) -> argparse.ArgumentParser:
+        """A subcommand's parser, with the options every subcommand has (``--debug``)."""
+        return sub.add_parser(name, parents=[common], **kw)
+
+    demo = command("demo", help="a short seeded rollout of a scenario, printing its metrics")
     demo.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
     demo.add_argument("--steps", type=whole(1), default=200, help="steps to run (default: %(default)s)")
     demo.add_argument("--seed", type=whole(0), default=0, help="reset seed (default: %(default)s)")
     demo.set_defaults(func=_demo)
-    board = sub.add_parser("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
+    board = command("leaderboard", help="policies × benchmark scenarios × seeds → tables, JSON/CSV, plots")
     from .benchmark.leaderboard import add_arguments
     from .benchmark.leaderboard import main as leaderboard_main
 
     add_arguments(board)
     board.set_defaults(func=leaderboard_main)
 
-    bench = sub.add_parser("bench", help="speed and scaling against the PyBullet and solver floors")
+    bench = command("bench", help="speed and scaling against the PyBullet and solver floors")
     from .benchmark.bench import add_arguments as bench_arguments
     from .benchmark.bench import main as bench_main
 
@@ -170,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from .learning.algorithms import ALGORITHMS
 
-    tr = sub.add_parser("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
+    tr = command("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
                         "scenario or on a mix, resumable, with learning curves")
     tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths or tags (default: %(default)s)")
     tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
@@ -191,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     tr.set_defaults(func=_train)
 
-    ckpt = sub.add_parser("checkpoint", help="checkpoint tools: convert a trusted SB3 run to the data-only format")
+    ckpt = command("checkpoint", help="checkpoint tools: convert a trusted SB3 run to the data-only format")
     ckpt_sub = ckpt.add_subparsers(dest="action", required=True)
     convert = ckpt_sub.add_parser(
         "convert", help="write policy.json + policy.safetensors from an SB3 run (model.zip + config.json); "
@@ -200,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     convert.add_argument("--out", default=None, help="folder for the converted checkpoint (default: the run's own)")
     convert.set_defaults(func=_checkpoint)
 
-    render = sub.add_parser("render", help="an episode of a scenario under a policy to a GIF, animated PNG or MP4")
+    render = command("render", help="an episode of a scenario under a policy to a GIF, animated PNG or MP4")
     render.add_argument("--scenario", default="ring4", help="a bundled name or a .toml path (default: %(default)s)")
     render.add_argument("--policy", default="qp", help="a policy name, learned ones as name=checkpoint (default: %(default)s)")
     render.add_argument("--seed", type=whole(0), default=0, help="reset seed (default: %(default)s)")
@@ -211,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
                         "; any other extension is refused (default: %(default)s)")
     render.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     render.set_defaults(func=_render)
-    scen = sub.add_parser("scenario", help="scenario files: the schema of their keys, or a scenario resolved")
+    scen = command("scenario", help="scenario files: the schema of their keys, or a scenario resolved")
     scen_sub = scen.add_subparsers(dest="action", required=True)
     sch = scen_sub.add_parser("schema", help="every table and key with its type and default (Markdown, or --json)")
     sch.add_argument("--json", action="store_true", help="a JSON Schema for TOML editors instead of Markdown")
