@@ -44,7 +44,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["UNDIGESTED", "Scenario", "list_scenarios", "load_scenario", "scenario_dir"]
+__all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "list_scenarios", "load_scenario", "scenario_dir"]
+
+#: the most arms a scenario may have (validation and the env hold N×N tables)
+MAX_ARMS = 1000
 
 #: the fields :meth:`Scenario.digest` leaves out: they change no episode
 UNDIGESTED = frozenset({"source", "description", "tags", "camera", "arms_per_world"})
@@ -253,6 +256,12 @@ def _build(tp: Any, value: Any, where: str) -> Any:
 def _validate(s: Scenario) -> None:
     _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown; expected one of {sorted(ROBOTS)}")
     _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
+    _require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}: the N×N weight matrix and the "
+             "pairwise checks grow as N² (the package is measured up to 100 arms); use at most "
+             f"{MAX_ARMS}, or split the system")
+    cam = s.camera
+    _require(1 <= cam.width <= 8192 and 1 <= cam.height <= 8192,
+             f"camera = {cam.width}×{cam.height} px; expected 1 to 8192 px a side")
     _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
     _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
     _require(s.arms_per_world >= 0, f"arms_per_world = {s.arms_per_world} must be >= 0 (0: every arm in one PyBullet client)")

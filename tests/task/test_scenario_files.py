@@ -143,3 +143,14 @@ def test_the_digest_covers_what_makes_an_episode_and_not_what_describes_it():
     assert all(s.digest() != ring4.digest() for s in other)
     assert ring4.with_overrides(arms_per_world=0).digest() == ring4.digest()
     assert UNDIGESTED == {"source", "description", "tags", "camera", "arms_per_world"}
+
+
+def test_sizes_that_would_take_gigabytes_are_refused_before_anything_is_built():
+    from coop_marl.task.scenario import MAX_ARMS
+
+    with pytest.raises(ScenarioError, match=rf"num_arms = {MAX_ARMS + 1} is more than {MAX_ARMS}"):
+        load_scenario("ring4", num_arms=MAX_ARMS + 1)
+    with pytest.raises(ScenarioError, match=r"num_arms = 1000000000 is more than"):
+        load_scenario("ring4", num_arms=10**9)  # an N×N table of this would be exabytes
+    with pytest.raises(ScenarioError, match=r"camera = 100000×240 px"):
+        load_scenario("ring4", camera={"width": 100_000})
