@@ -18,7 +18,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .errors import ActionError, ScenarioError, WorldError
+from .comm.channel import MESSAGE_BYTES
+from .comm.protocol import Protocol, Requested
+from .errors import ActionError, PolicyError, ScenarioError, WorldError
 from .sim import kernels
 from .sim.world import display_available
 from .system import TOL, ArmSystem
@@ -30,6 +32,9 @@ __all__ = ["CentralizedEnv", "CoopArmsEnv", "parallel_env"]
 #: "human" (PyBullet's GUI) only where a display exists: checkers that try every offered mode
 #: (gymnasium's check_env) must pass headless.
 RENDER_MODES = ["rgb_array", "human"] if display_available() else ["rgb_array"]
+
+#: what an action holds: joint velocities, or joint velocities and a send decision (``docs/network.md``)
+ACTION_MODES = ("velocity", "send")
 
 
 def _of_system(name: str, doc: str) -> property:
@@ -48,11 +53,19 @@ class CoopArmsEnv(ParallelEnv):
     ``velocity_limit_violation`` in ``info``; in kinematic mode a joint that would pass its
     angle limit stops at it and reports ``joint_limit_violation``. Actions for agents that are
     no longer in :attr:`agents` are ignored (PettingZoo convention).
+
+    ``action_mode="send"`` (``docs/network.md``): every action gets one more entry in [−1, 1],
+    the decision to send this step's message (sent when > 0; the channel's rate limit still
+    applies), and every observation the ages of the neighbours' latest messages
+    (``neighbor_age``) and the steps since the arm's own (``since_sent``): a policy that learns
+    when to talk. The default ``"velocity"`` sends every step.
     """
 
     metadata = {"name": "coop_marl_v0", "render_modes": RENDER_MODES, "is_parallelizable": True}
 
-    def __init__(self, scenario: Scenario, render_mode: str | None = None):
+    def __init__(self, scenario: Scenario, render_mode: str | None = None, action_mode: str = "velocity"):
+        if action_mode not in ACTION_MODES:
+            raise ScenarioError(f"action_mode = {action_mode!r} is not supported; expected one of {list(ACTION_MODES)}")
         if render_mode not in (None, "human", "rgb_array"):
             raise ScenarioError(
                 f"render_mode = {render_mode!r} is not supported; expected None, 'human' or 'rgb_array'"
@@ -66,7 +79,8 @@ class CoopArmsEnv(ParallelEnv):
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / scenario.dt)}
         #: the arms by index: world, graph, events, channel, reference (this class names them)
-        self.system = sys_ = ArmSystem(scenario, gui=render_mode == "human")
+        self.action_mode = action_mode
+        self.system = sys_ = ArmSystem(scenario, gui=render_mode == "human", send=action_mode == "send")
         n, m = scenario.num_arms, sys_.robot.dof
         self.possible_agents = [f"arm_{i}" for i in range(n)]
         self.agent_index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -74,11 +88,17 @@ class CoopArmsEnv(ParallelEnv):
         self.max_cycles = scenario.max_cycles
         self._all_rows = np.arange(n)
         vmax = sys_.vmax.astype(np.float32)
+        if action_mode == "send":
+            vmax = np.append(vmax, np.float32(1.0))
+            self.use_protocol(Protocol(send=Requested()))
         self._action_spaces = {a: spaces.Box(-vmax, vmax, dtype=np.float32) for a in self.possible_agents}
         lo = np.full(sys_.obs_dim, -np.inf, dtype=np.float32)
         hi = np.full(sys_.obs_dim, np.inf, dtype=np.float32)
         for key in ("rho", "neighbor_mask"):
             lo[sys_.obs_layout[key]], hi[sys_.obs_layout[key]] = 0.0, 1.0
+        for key in ("neighbor_age", "since_sent"):
+            if key in sys_.obs_layout:
+                lo[sys_.obs_layout[key]] = 0.0
         self._obs_spaces = {a: spaces.Box(lo, hi, dtype=np.float32) for a in self.possible_agents}
         state_dim = n * (2 * m + 6) + 6 + 3 * len(scenario.obstacles)
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)
@@ -190,6 +210,34 @@ class CoopArmsEnv(ParallelEnv):
         self._live[self._live_index] = True
 
     def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        if self.action_mode == "send":
+            return self._split_send(actions)
+        return self._velocities(actions)
+
+    def _split_send(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``action_mode="send"``: the last entry of each action is the send decision (> 0 sends);
+        the rest are the joint velocities, checked as in the default mode."""
+        if not isinstance(actions, dict):
+            raise ActionError(f"actions must be a dict agent → joint velocities and a send decision; got {type(actions).__name__}")
+        m = self.system.robot.dof
+        velocities, requested = {}, np.zeros(len(self.possible_agents), dtype=bool)
+        for agent, a in actions.items():
+            arr = np.asarray(a) if not isinstance(a, (str, bytes)) else np.asarray(None)
+            if arr.dtype.kind not in "iuf" or arr.shape != (m + 1,):
+                raise ActionError(
+                    f"action of {agent} is {a!r}; with action_mode='send' an action is {m} joint velocities [rad/s] and "
+                    f"a send decision, shape ({m + 1},) (the last entry > 0 sends this step's message)"
+                )
+            if not np.isfinite(arr[m]):
+                raise ActionError(f"action of {agent}: the send decision {arr[m]!r} is not finite")
+            velocities[agent] = arr[:m]
+            if agent in self.agent_index:
+                requested[self.agent_index[agent]] = arr[m] > 0
+        u, over = self._velocities(velocities)
+        self.system.channel.requested = requested
+        return u, over
+
+    def _velocities(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
         vmax = self.system.vmax
@@ -238,7 +286,8 @@ class CoopArmsEnv(ParallelEnv):
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
         snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe
         columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
-                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist())
+                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(),
+                      snap.sent.tolist(), snap.link_messages.tolist())
         return {
             a: {
                 "tracking_error": e,
@@ -249,8 +298,12 @@ class CoopArmsEnv(ParallelEnv):
                 "collision": c,
                 # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
                 "cost": float(jv + vv + (d < d_safe)),
+                # the load (docs/network.md): the arm's message of this step, and its copies over its live links
+                "messages_sent": int(sent),
+                "link_messages": links,
+                "bytes_sent": links * MESSAGE_BYTES,
             }
-            for a, e, mu, d, jv, vv, c in columns
+            for a, e, mu, d, jv, vv, c, sent, links in columns
         }
 
     # --- structured access --------------------------------------------------------------------
@@ -293,6 +346,20 @@ class CoopArmsEnv(ParallelEnv):
             raise ActionError("set_arm_state() before reset(); call env.reset(seed=...) first")
         self.system.set_arm_state(self.agent_index[agent], q, 0.0 if dq is None else dq, self.np_random)
 
+    @property
+    def protocol(self) -> Protocol:
+        """The arms' communication protocol in force (:class:`~coop_marl.comm.channel.Protocol`)."""
+        return self.system.channel.protocol
+
+    def use_protocol(self, protocol: Protocol) -> None:
+        """Run the arms' communication with ``protocol`` from the next message on: when they send
+        and how their observer reads message ages (``docs/network.md``). A policy that needs
+        one installs it when it is built (``qp_aware``, ``qp_event``; ``zero`` and ``random``
+        send nothing)."""
+        if not isinstance(protocol, Protocol):
+            raise PolicyError(f"use_protocol() takes a coop_marl.comm.Protocol; got {type(protocol).__name__}")
+        self.system.channel.protocol = protocol
+
     def annotate(self, agent: str, info: dict[str, Any]) -> None:
         """Add entries to ``agent``'s info of the next ``step`` (how a policy reports, e.g. QP status)."""
         self._annotations.setdefault(agent, {}).update(info)
@@ -317,19 +384,22 @@ class CoopArmsEnv(ParallelEnv):
     # A PyBullet client cannot travel between processes: a pickled env carries its scenario
     # and rebuilds a fresh world when unpickled (call reset() before use).
     def __getstate__(self) -> dict:
-        return {"scenario": self.scenario, "render_mode": self.render_mode}
+        return {"scenario": self.scenario, "render_mode": self.render_mode, "action_mode": self.action_mode}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["scenario"], state["render_mode"])
+        self.__init__(state["scenario"], state["render_mode"], state.get("action_mode", "velocity"))
 
 
-def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = None, **overrides: Any) -> CoopArmsEnv:
+def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = None, action_mode: str = "velocity",
+                 **overrides: Any) -> CoopArmsEnv:
     """A :class:`CoopArmsEnv` of a bundled scenario name, a TOML path or a Scenario.
 
-    Keyword arguments override scenario fields (``num_arms=6``, ``topology="star"``,
-    ``c0=2.0``, ``reference="static"`` …); see :meth:`Scenario.with_overrides`.
+    ``action_mode``: ``"velocity"`` (joint velocities) or ``"send"`` (and a send decision; see
+    :class:`CoopArmsEnv`). Keyword arguments override scenario fields (``num_arms=6``,
+    ``topology="star"``, ``c0=2.0``, ``reference="static"``, ``channel={"loss": 0.3}`` …);
+    see :meth:`Scenario.with_overrides`.
     """
-    return CoopArmsEnv(load_scenario(scenario, **overrides), render_mode=render_mode)
+    return CoopArmsEnv(load_scenario(scenario, **overrides), render_mode=render_mode, action_mode=action_mode)
 
 
 class CentralizedEnv(gymnasium.Env):

@@ -14,6 +14,7 @@ from .errors import ScenarioError
 
 __all__ = [
     "CameraSpec",
+    "ChannelSpec",
     "DynamicsSpec",
     "EventSpec",
     "FormationSpec",
@@ -116,6 +117,42 @@ class ObstacleSpec:
 
 
 @dataclass(frozen=True)
+class ChannelSpec:
+    """Every graph link's channel (``docs/network.md``); the defaults are the ideal channel.
+
+    ``delay`` [steps]: a link hands over the newest message sent at least ``delay`` steps ago.
+    ``jitter`` [steps]: each message is late on each link by a further whole number of steps
+    drawn uniformly from 0..``jitter``. ``loss``: the probability that a message is lost on a
+    link, independently per message and link. ``period`` [steps]: the rate limit, an arm sends
+    at most one message every ``period`` steps. ``quantum``: the values sent are rounded to
+    multiples of ``quantum`` (in each value's unit: m, m/s, m/s²; 0 sends them exact).
+    """
+
+    delay: int = 0
+    jitter: int = 0
+    loss: float = 0.0
+    period: int = 1
+    quantum: float = 0.0
+
+    @property
+    def ideal(self) -> bool:
+        return self == ChannelSpec()
+
+    def describe(self) -> str:
+        """The channel in words (``"ideal"``, ``"delay 5 + 0..3 steps, loss 30%"``)."""
+        parts = []
+        if self.delay or self.jitter:
+            parts.append(f"delay {self.delay}" + (f" + 0..{self.jitter}" if self.jitter else "") + " steps")
+        if self.loss:
+            parts.append(f"loss {self.loss:.0%}")
+        if self.period > 1:
+            parts.append(f"one message every {self.period} steps")
+        if self.quantum:
+            parts.append(f"quantum {self.quantum:g}")
+        return ", ".join(parts) or "ideal"
+
+
+@dataclass(frozen=True)
 class EventSpec:
     """A scheduled fault or change, at ``step`` (int) or ``time`` [s] (one of the two).
 
@@ -125,10 +162,13 @@ class EventSpec:
     ``link_down`` / ``link_up``: the link ``edge`` = [i, j] of the topology drops or returns.
     ``informed``: the informed set becomes ``informed``.
     ``noise``: Gaussian noise of ``sigma`` [m] on every δ_j sent to neighbours (0 turns it off).
-    ``delay``: neighbours receive δ_j from ``delay`` steps ago (0 turns it off).
+    ``delay``: neighbours receive δ_j from ``delay`` steps ago (0 turns it off): the channel's
+    ``delay`` from then on.
+    ``channel``: every link's channel becomes ``channel`` (a :class:`ChannelSpec` table; keys
+    left out take their defaults, so an empty table restores the ideal channel).
     """
 
-    kind: Literal["leave", "join", "link_down", "link_up", "informed", "noise", "delay"] = "leave"
+    kind: Literal["leave", "join", "link_down", "link_up", "informed", "noise", "delay", "channel"] = "leave"
     step: int | None = None
     time: float | None = None
     arm: int | None = None
@@ -136,6 +176,7 @@ class EventSpec:
     informed: tuple[int, ...] = ()
     sigma: float = 0.0
     delay: int = 0
+    channel: ChannelSpec | None = None
 
     def at_step(self, dt: float) -> int:
         """The step [1, 2, …] after which the event fires."""
@@ -150,6 +191,8 @@ class EventSpec:
             return f"informed set becomes {list(self.informed)}"
         if self.kind == "noise":
             return f"message noise σ = {self.sigma} m"
+        if self.kind == "channel":
+            return f"channel becomes {(self.channel or ChannelSpec()).describe()}"
         return f"message delay = {self.delay} steps"
 
 
@@ -175,7 +218,7 @@ class GainSpec:
 
 @dataclass(frozen=True)
 class ObserverSpec:
-    """The neighbour-only reference observer every arm runs (:mod:`coop_marl.control.observer`).
+    """The neighbour-only reference observer every arm runs (:mod:`coop_marl.comm.observer`).
 
     ``gain`` g: the consensus weight of one step (dimensionless). Stable iff g·λ_max < 2 for the
     graph's observer modes (checked when the scenario loads); any 0 < g ≤ 1 is stable on every

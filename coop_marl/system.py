@@ -36,9 +36,10 @@ _INIT_ATTEMPTS = 100
 
 
 class ArmSystem:
-    """The arms of ``scenario`` in one world (``gui``: PyBullet's GUI instead of a headless client)."""
+    """The arms of ``scenario`` in one world (``gui``: PyBullet's GUI instead of a headless client;
+    ``send``: observations carry message ages for an env whose actions decide sending)."""
 
-    def __init__(self, scenario: Scenario, gui: bool = False):
+    def __init__(self, scenario: Scenario, gui: bool = False, send: bool = False):
         self.scenario = s = scenario
         self.robot = get_robot(s.robot)
         n = s.num_arms
@@ -50,7 +51,7 @@ class ArmSystem:
         self.schedule = EventSchedule(s, self.topology)
         self.world = World(self.robot, self.bases, s.obstacles, s.physics, s.dt, s.dynamics, gui=gui,
                            arms_per_world=s.arms_per_world)
-        self.channel = Channel(max((ev.delay for ev in s.events if ev.kind == "delay"), default=0))
+        self.channel = Channel(n, self.topology.edges, self.schedule.channels(), s.dt)
         self.lower, self.upper = self.robot.lower_array, self.robot.upper_array
         self.vmax = self.robot.velocity_array
         for arr in (self.lower, self.upper, self.vmax, self.offsets):
@@ -59,7 +60,8 @@ class ArmSystem:
         self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision])
         #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
         self.num_slots = observation.slots_for(s.neighbor_slots, self.topology.max_degree)
-        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots)
+        self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots, send)
+        self.send = send
         self.obs_dim = max(sl.stop for sl in self.obs_layout.values())
         self._obs_offsets = observation.kernel_offsets(self.obs_layout)
         self.rebuild_tables()
@@ -74,6 +76,7 @@ class ArmSystem:
         """Neighbour slots, A and the observation template from the communication state in force
         (events change it)."""
         self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
+        self.channel.use_tables(self.comm)
         self.rho = self.comm.rho
         self._informed = self.rho.astype(bool)
         self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
@@ -139,21 +142,34 @@ class ArmSystem:
         delta, error = np.empty((n, 3)), np.empty(n)
         rewards.tracking(true.ee, self.offsets, r_d, delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
-        est = self.channel.estimates(estimate, self.snapshot, self.comm, s.observer.gain, s.dt, self._informed,
+        est = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
                                      self.schedule.active, measured_delta, r_d, v_d)
         sch = self.schedule
-        received = self.channel.transmit(np.concatenate([measured_delta, est.reshape(n, 9)], axis=1), sch.delay, sch.sigma, rng)
+        prev = self.snapshot
+        if estimate == "reset" or prev is None:
+            rate = np.zeros((n, 3))
+        else:  # δ_i's velocity over the last period (held: the one measured when time last advanced)
+            rate = (measured_delta - prev.measured_delta) / s.dt if estimate == "step" else prev.delta_rate
+        message = np.concatenate([measured_delta, est.reshape(n, 9)], axis=1)
+        tx = self.channel.transmit(message, rate, self.steps, sch.link, sch.sigma, sch.active, rng)
+        received, received_est = tx.broadcast[:, :3], tx.broadcast[:, 3:].reshape(n, 3, 3)
         return Snapshot(
-            t=self.t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=received[:, :3],
+            t=self.t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=received,
             reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=prox, min_distance=prox.min_distance(n),
-            estimate=est, received_estimate=received[:, 3:].reshape(n, 3, 3),
+            estimate=est, received_estimate=received_est, heard=tx.heard, age=tx.age, sent=tx.sent, link_messages=tx.link_messages,
+            link_heard=tx.link_heard, link_age=tx.link_age, delta_rate=rate,
         )
 
     # --- what the step gives ------------------------------------------------------------------
     def observations(self) -> np.ndarray:
         """(N, obs_dim) float32: every arm's observation row."""
-        return observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self.snapshot, self.comm,
-                                    self.lower, self.upper, self.scenario.gains.d_influence)
+        out = observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self.snapshot, self.comm,
+                                   self.lower, self.upper, self.scenario.gains.d_influence)
+        if self.send:
+            lay = self.obs_layout
+            out[:, lay["neighbor_age"]] = self.snapshot.age * self.comm.slot_mask
+            out[:, lay["since_sent"]] = (self.steps - self.channel.last_step)[:, None]
+        return out
 
     def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
         """Every arm's reward (:func:`coop_marl.task.rewards.step_rewards`); ``mode="team"``: the
@@ -182,7 +198,6 @@ class ArmSystem:
         snap, s = self.snapshot, self.scenario
         meas = snap.measured
         informed = bool(self.rho[i]) or centralised
-        heard = [j for j in range(s.num_arms) if j != i and self.schedule.active[j]] if centralised else self.comm.neighbors[i]
         prox = snap.proximity
         points = []
         for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
@@ -194,14 +209,28 @@ class ArmSystem:
             agent=names[i], q=meas.q[i], dq=meas.dq[i], ee_position=meas.ee[i], offset=self.offsets[i],
             delta=snap.measured_delta[i], jacobian=meas.jacobian[i], manipulability=float(meas.manipulability[i]),
             manipulability_gradient=meas.manipulability_gradient[i],
-            neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in heard}),
-            reference_estimate=snap.estimate[i],
-            neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
+            **self._heard_by(i, names, centralised), reference_estimate=snap.estimate[i],
             rho=int(informed), reference=snap.reference if informed else None,
             reference_velocity=snap.reference_velocity if informed else None,
             joint_limits=(self.lower, self.upper), velocity_limits=self.vmax, obstacle_points=tuple(points), dt=s.dt,
             gains=s.gains, feedforward=s.reference.feedforward,
         )
+
+    def _heard_by(self, i: int, names: list[str], centralised: bool) -> dict:
+        """Arm i's neighbours' deltas, estimates and message ages [steps], by name (centralised:
+        every other arm's, as an all-to-all listener hears them)."""
+        snap = self.snapshot
+        if centralised:
+            heard = [j for j in range(self.scenario.num_arms) if j != i and self.schedule.active[j]]
+            age = self.steps - max(0, self.steps - self.schedule.delay)
+            return dict(neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in heard}),
+                        neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
+                        neighbor_ages=MappingProxyType(dict.fromkeys((names[j] for j in heard), age)))
+        nb = self.comm.neighbors[i]
+        row, ages = snap.heard[i], snap.age[i]
+        return dict(neighbor_deltas=MappingProxyType({names[j]: row[k, :3] for k, j in enumerate(nb)}),
+                    neighbor_estimates=MappingProxyType({names[j]: row[k, 3:].reshape(3, 3) for k, j in enumerate(nb)}),
+                    neighbor_ages=MappingProxyType({names[j]: int(ages[k]) for k, j in enumerate(nb)}))
 
     def state(self) -> np.ndarray:
         """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""
@@ -219,8 +248,8 @@ class ArmSystem:
         return EnvState(
             bullet=self.world.save(), q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world._command.copy(),
             t=self.t, steps=self.steps,
-            schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.delay),
-            sent=tuple(self.channel.history), rng=copy.deepcopy(rng.bit_generator.state), snapshot=self.snapshot, **env_part,
+            schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.link),
+            sent=self.channel.save(), rng=copy.deepcopy(rng.bit_generator.state), snapshot=self.snapshot, **env_part,
         )
 
     def restore(self, token: EnvState, rng: np.random.Generator) -> None:
@@ -228,10 +257,10 @@ class ArmSystem:
         self.world.restore(token.bullet, token.q, token.dq, token.command)
         self.t, self.steps = token.t, token.steps
         sch = self.schedule
-        active, left, down, sch.informed, sch.sigma, sch.delay = token.schedule
+        active, left, down, sch.informed, sch.sigma, sch.link = token.schedule
         sch.active, sch.ever_left, sch.down = active.copy(), set(left), set(down)
         self.rebuild_tables()
-        self.channel.history = list(token.sent)
+        self.channel.restore(token.sent)
         rng.bit_generator.state = copy.deepcopy(token.rng)
         self.snapshot = token.snapshot
         self.world.move_obstacles(self.t)
@@ -272,5 +301,6 @@ def _freeze(snap: Snapshot) -> None:
     for state in (snap.true,) if snap.measured is snap.true else (snap.true, snap.measured):
         for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
             arr.flags.writeable = False
-    for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity):
+    for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity,
+                snap.heard, snap.age):
         arr.flags.writeable = False

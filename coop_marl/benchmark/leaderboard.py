@@ -45,7 +45,8 @@ def default_policies() -> tuple[str, ...]:
     from ..learning.algorithms import ALGORITHMS
 
     bundled = {a for a, _ in zoo.available()}
-    return ("qp", "qp_observer", "qp_minnorm", "qp_central", *(a for a in ALGORITHMS if a in bundled), "zero", "random")
+    return ("qp", "qp_observer", "qp_aware", "qp_event", "qp_minnorm", "qp_central", *(a for a in ALGORITHMS if a in bundled), "zero",
+            "random")
 
 
 DEFAULT_POLICIES = default_policies()

@@ -173,6 +173,32 @@ class Links(Metric):
         return float(ep.env.topology.num_links)
 
 
+class _PerAgentStep(Metric):
+    """The mean over the episode's agent-steps of one numeric info entry."""
+
+    entry: ClassVar[str]
+
+    def __init__(self):
+        self.total = 0.0
+
+    def step(self, ep, rewards, infos):
+        entry = self.entry
+        self.total += sum(i.get(entry, 0) for i in infos.values())
+
+    def value(self, ep):
+        return self.total / max(ep.agent_steps, 1)
+
+
+class Messages(_PerAgentStep):
+    key, title, fmt, entry, higher_is_better = "messages", "messages [/agent-step]", "{:.3f}", "messages_sent", False
+    note = "messages an arm sent per step (one broadcast to its neighbours; docs/network.md), as sent"
+
+
+class Bytes(_PerAgentStep):
+    key, title, fmt, entry, higher_is_better = "bytes", "bytes [/agent-step]", "{:.0f}", "bytes_sent", False
+    note = "bytes the arm's links carried per step (each copy of a message over a live link)"
+
+
 class ControllerTime(Metric):
     key, title, fmt, higher_is_better = "controller_us", "controller [µs/agent-step]", "{:.1f}", False
     note = "wall-clock time of the policy per agent-step"

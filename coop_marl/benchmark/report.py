@@ -15,8 +15,8 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "bar_layout", "interval", "mean_curves", "scenario_label", "summary_heights", "write_json_csv",
-           "write_markdown", "write_plots"]
+__all__ = ["RANK_BY", "bar_layout", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
+           "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: the metric rows are ranked by unless the caller names another
 RANK_BY = "team_return"
@@ -72,6 +72,37 @@ def scenario_label(sc: str) -> str:
     return sc if sc in list_scenarios() else load_scenario(sc).name
 
 
+def network_conditions(sc: str) -> str:
+    """The scenario's network in words, for its header: graph, links, channel and the events
+    that change what the links carry."""
+    from ..task.topology import build_graph
+
+    s = load_scenario(sc)
+    t = s.topology
+    graph = build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub)
+    informed = ", ".join(f"arm_{i}" for i in s.informed)
+    words = [f"{t.kind} graph of {s.num_arms} arms, {graph.num_links} links, informed {informed}",
+             f"channel: {s.channel.describe()}"]
+    changes = [f"{ev.describe()} at {ev.time:g} s" if ev.time is not None else f"{ev.describe()} at step {ev.step}"
+               for ev in s.events if ev.kind in ("noise", "delay", "channel", "link_down", "link_up")]
+    if changes:
+        words.append("then " + "; ".join(changes))
+    return "Network: " + "; ".join(words) + "."
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point beats on both coordinates (lower is better on both),
+    sorted by the first coordinate: the front a plot of error against load draws."""
+    keep = []
+    for k, (x, y) in enumerate(points):
+        if any(not (math.isfinite(v)) for v in (x, y)):
+            continue
+        dominated = any((x2 <= x and y2 <= y) and (x2 < x or y2 < y) for j, (x2, y2) in enumerate(points) if j != k)
+        if not dominated:
+            keep.append(k)
+    return sorted(keep, key=lambda k: points[k])
+
+
 def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
     """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy."""
     if not trained_on:
@@ -106,7 +137,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
              f"({'higher' if ranking.higher_is_better else 'lower'} is better).", ""]
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |",
+        lines += [f"## {scenario_label(sc)}", "", network_conditions(sc), "", "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |",
                   "|---:|---|---|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
@@ -225,6 +256,7 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
         fig.tight_layout()
         fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
         plt.close(fig)
+        _pareto_plot(plt, results, sc, policies, plots / f"{name}_pareto.png")
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     x, width = bar_layout(len(scenarios), len(policies))
     for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):
@@ -238,3 +270,36 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
     plt.close(fig)
 
 
+
+
+def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str], path: Path) -> None:
+    """Final error against messages per agent-step, one point per policy with its intervals on
+    both axes; the Pareto front (no policy better on both) drawn through its points."""
+    points, labels, errors = [], [], []
+    for p in policies:
+        mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
+        if not mine:
+            continue
+        mx, lx, hx = interval([r.metrics["messages"] for r in mine])
+        my, ly, hy = interval([r.metrics["final_error_mm"] for r in mine])
+        points.append((mx, my))
+        labels.append(p)
+        errors.append(((mx - lx, hx - mx), (my - ly, hy - my)))
+    if not points:
+        return
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for (x, y), p, (ex, ey) in zip(points, labels, errors):
+        ax.errorbar([x], [max(y, 1e-6)], xerr=[[ex[0]], [ex[1]]], yerr=[[min(ey[0], y * 0.999)], [ey[1]]], fmt="o", capsize=3,
+                    label=p)
+        ax.annotate(p, (x, max(y, 1e-6)), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    front = pareto_front(points)
+    if len(front) > 1:
+        ax.step([points[k][0] for k in front], [max(points[k][1], 1e-6) for k in front], where="post", color="0.3",
+                linestyle="--", linewidth=1, label="Pareto front")
+    ax.set_yscale("log")
+    name = scenario_label(sc)
+    ax.set(xlabel="messages per agent-step", ylabel="final tracking error [mm]", title=f"{name}: error against communication load")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,64 +1,252 @@
-"""The message channel between graph neighbours, one env step at a time.
+"""The message channel between graph neighbours, one env step at a time (``docs/network.md``).
 
-Every step each arm i sends one message m_i = (δ_i, r̂_i, v̂_i, â_i): its estimate of the
-reference point and its reference observer's estimate (:mod:`coop_marl.control.observer`), 12
-numbers in [m], [m], [m/s], [m/s²]. Its neighbours receive, for the whole step,
+Every step each arm i may send one message m_i = (δ_i, r̂_i, v̂_i, â_i): its estimate of the
+reference point and its reference observer's estimate (:mod:`coop_marl.comm.observer`), 12
+numbers in [m], [m], [m/s], [m/s²], stamped with the step it was sent at. Each directed link
+j → i of the graph carries j's messages to i through the scenario's channel
+(:class:`~coop_marl.specs.ChannelSpec`, which ``delay`` and ``channel`` events change):
 
-    m̃_i(t) = m_i(t − d) + n,    n ~ N(0, σ² I)
+* **quantisation** — the values sent are rounded to multiples of ``quantum``;
+* **rate limit** — an arm sends at most one message every ``period`` steps;
+* **loss** — each message is lost on each link with probability ``loss``, independently;
+* **delay and jitter** — message u reaches the link's receiver once ``t − u ≥ delay + J``,
+  where J is drawn per message and link from 0..``jitter`` and ``delay`` is the one in force at
+  step t (a receiving-side buffer: right after the delay grows, a link hands over an older
+  message than the one it handed over before);
+* **noise** — the ``noise`` events' Gaussian noise σ is added to what every receiver of an arm
+  hears in the step (one draw per sender and step).
 
-with the delay d [steps] and noise σ (in each field's own unit) that the scenario's events set
-(:class:`~coop_marl.task.events.EventSchedule`; both 0 by default: the ideal channel). Before d
-steps have passed, the oldest message stands in. Which arms hear whom is the graph in force
-(:class:`~coop_marl.views.records.NeighbourTables`); the channel decides what they hear.
+A receiver holds, per link, the newest message that has reached it, and knows its **age**
+t − u [steps]. Whether an arm sends is the arms' protocol (:class:`~coop_marl.comm.protocol.Protocol`): every
+step by default, or when a :class:`~coop_marl.comm.protocol.SendRule` says so (event-triggered, or a learned policy's send action).
+At reset every arm's first message reaches every link at once (the handshake), so a receiver
+always holds one. Randomness comes from the episode's generator, and only the channel's loss
+and jitter draw from it: the ideal channel draws nothing and gives today's episodes bit for bit.
+
+The load is counted as sent: per arm and step ``messages`` (0 or 1, one broadcast to its
+neighbours) and ``link_messages`` (the copies its live links carried), and per directed link
+the messages put on it since reset (:attr:`Channel.link_messages`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..control import observer
+from ..sim.kernels import numba
+from ..specs import ChannelSpec
+from . import observer
+from .protocol import Protocol
 
-__all__ = ["Channel"]
+__all__ = ["MESSAGE_BYTES", "MESSAGE_VALUES", "Channel", "Transmission"]
+
+#: numbers in one message: δ_i, then the observer's r̂_i, v̂_i, â_i
+MESSAGE_VALUES = 12
+#: bytes of one message on a link: a 32-bit send stamp and twelve float64 values
+MESSAGE_BYTES = 4 + 8 * MESSAGE_VALUES
+
+
+@dataclass(slots=True, eq=False)
+class Transmission:
+    """What one step's messages did: ``heard`` (N, D, 12) what each arm holds per neighbour slot
+    and its ``age`` (N, D) [steps] (zero in unused slots); ``broadcast`` (N, 12) every arm's
+    message as an all-to-all listener hears it (the scheduled delay and noise only: the
+    centralised baseline's view); ``sent`` (N,) who sent; ``link_messages`` (N,) the copies
+    each arm's live links carried; ``link_heard`` (L + 1, 12) and ``link_age`` (L + 1,) the same
+    per directed link of the topology, whether in force or not (the last row: the zeros unused
+    slots point at)."""
+
+    heard: np.ndarray
+    age: np.ndarray
+    broadcast: np.ndarray
+    sent: np.ndarray
+    link_messages: np.ndarray
+    link_heard: np.ndarray
+    link_age: np.ndarray
 
 
 class Channel:
-    """The messages of one env: the history a delay needs, and the observer update fed by it.
+    """The messages of one env: a window of what was sent, each link's latest message and its
+    age, the load, and the observer update fed by them.
 
-    ``max_delay`` [steps]: the longest delay any event of the scenario sets (the history kept).
+    Args:
+        num_arms: N.
+        links: the graph's undirected links (i, j); each is two directed links.
+        channels: every :class:`~coop_marl.specs.ChannelSpec` the scenario can put in force (the
+            window kept is the longest delay + jitter among them).
+        dt: the control period [s] (the event-triggered rule's prediction).
     """
 
-    def __init__(self, max_delay: int):
-        self._keep = max_delay + 1
-        #: the messages sent at the last ``max_delay + 1`` steps, oldest first ((N, 12) each)
-        self.history: list[np.ndarray] = []
+    def __init__(self, num_arms: int, links, channels, dt: float):
+        n = self.num_arms = num_arms
+        self.dt = dt
+        self.window = 1 + max(c.delay + c.jitter for c in channels)
+        directed = [(i, j) for a, b in links for (i, j) in ((a, b), (b, a))]  # (receiver, sender)
+        self.link_ends = np.array(directed, dtype=np.int64).reshape(-1, 2)
+        self.link_index = np.full((n, n), -1, dtype=np.int64)
+        for e, (i, j) in enumerate(directed):
+            self.link_index[i, j] = e
+        self.protocol = Protocol()
+        #: (N,) bool: the arms a learned policy asked to send this step (:class:`~coop_marl.comm.protocol.Requested`)
+        self.requested = np.zeros(n, dtype=bool)
+        self._everyone, self._no_one = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        self._everyone.flags.writeable = self._no_one.flags.writeable = False
+        self.reset()
 
+    # --- state --------------------------------------------------------------------------------
     def reset(self) -> None:
-        self.history = []
+        n, h, num_links = self.num_arms, self.window, len(self.link_ends)
+        self.values = np.zeros((h, n, MESSAGE_VALUES))  # the window of messages, by step % window
+        self.was_sent = np.zeros((h, n), dtype=bool)
+        self.jitter = np.zeros((h, num_links), dtype=np.int64)  # per message and link; −1: lost
+        self.box = np.zeros((num_links, MESSAGE_VALUES))  # each link's latest message
+        self.box_step = np.zeros(num_links, dtype=np.int64)
+        self.last_sent = np.zeros((n, MESSAGE_VALUES))  # each arm's last message and its step
+        self.last_step = np.zeros(n, dtype=np.int64)
+        self.last_rate = np.zeros((n, 3))  # δ̇_i when the arm last sent (kept by the sender)
+        #: messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender))
+        self.link_messages = np.zeros(num_links, dtype=np.int64)
 
-    def estimates(self, mode: str, prev, tables, gain: float, dt: float, informed: np.ndarray, active: np.ndarray,
+    def save(self) -> tuple:
+        return tuple(a.copy() for a in (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent,
+                                        self.last_step, self.last_rate, self.link_messages, self.requested))
+
+    def restore(self, token: tuple) -> None:
+        (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent, self.last_step, self.last_rate,
+         self.link_messages, self.requested) = (a.copy() for a in token)
+
+    def use_tables(self, tables) -> None:
+        """The communication state in force (:class:`~coop_marl.views.records.NeighbourTables`):
+        whom each arm hears, and ``slot_links`` (N, D), the directed link of each neighbour slot
+        (−1 where unused)."""
+        self.tables = tables
+        links = self.link_index[np.arange(self.num_arms)[:, None], tables.slots]
+        self.slot_links = np.where(tables.slot_mask, links, -1)
+
+    # --- one step -----------------------------------------------------------------------------
+    def estimates(self, mode: str, prev, gain: float, dt: float, informed: np.ndarray, active: np.ndarray,
                   delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
         """(N, 3, 3) reference estimates (r̂, v̂, â) of every arm after this step: ``"reset"`` starts
         them afresh (informed arms at the truth), ``"step"`` advances them one period from what
-        each arm received in the previous snapshot ``prev``, ``"hold"`` keeps ``prev``'s."""
+        each arm held in the previous snapshot ``prev`` (predicted over each message's age when
+        the protocol says so), ``"hold"`` keeps ``prev``'s."""
         if mode == "hold":
             return prev.estimate
         if mode == "reset":
             est = observer.initial_estimate(delta)
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
             return est
-        return observer.advance(prev.estimate, prev.received_estimate, tables.slots, tables.slot_mask, gain, dt, informed,
-                                active, delta, r_d, v_d, (v_d - prev.reference_velocity) / dt)
+        links = self.slot_links  # the links in force now, holding what they held then
+        n, d = links.shape
+        heard = prev.link_heard[links][:, :, 3:].reshape(n, d, 3, 3)
+        age = prev.link_age[links] if self.protocol.predict else None
+        return observer.advance(prev.estimate, heard, age, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
+                                (v_d - prev.reference_velocity) / dt)
 
-    def transmit(self, sent: np.ndarray, delay: int, sigma: float, rng: np.random.Generator) -> np.ndarray:
-        """What neighbours receive of this step's messages ``sent`` (N, 12): ``delay`` steps old,
-        plus noise of ``sigma``. With no delay event in the scenario nothing is kept."""
-        if self._keep == 1:
-            received = sent
+    def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0) -> np.ndarray:
+        """(N,) how far each arm's message has moved from the receivers' prediction of its last
+        one (:class:`~coop_marl.comm.protocol.EventTriggered`) [m]: the largest coordinate of
+        δ_i − δ̂, r̂_i − r̂ and ``horizon`` · (v̂_i − v̂), with δ̂ = δ_u + τ δ̇_u + ½ τ² â_u,
+        r̂ = r̂_u + τ v̂_u + ½ τ² â_u, v̂ = v̂_u + τ â_u and τ = (t − u) dt. δ̇_u is the arm's own
+        velocity when it sent (it knows it; the receivers predict with v̂)."""
+        last = self.last_sent
+        tau = ((t - self.last_step) * self.dt)[:, None]
+        curve = (0.5 * tau * tau) * last[:, 9:12]
+        err = np.abs(message[:, 0:3] - (last[:, 0:3] + tau * self.last_rate + curve)).max(axis=1)
+        np.maximum(err, np.abs(message[:, 3:6] - (last[:, 3:6] + tau * last[:, 6:9] + curve)).max(axis=1), out=err)
+        if horizon > 0:
+            np.maximum(err, horizon * np.abs(message[:, 6:9] - (last[:, 6:9] + tau * last[:, 9:12])).max(axis=1), out=err)
+        return err
+
+    def transmit(self, message: np.ndarray, rate: np.ndarray, t: int, link: ChannelSpec, sigma: float, active: np.ndarray,
+                 rng: np.random.Generator) -> Transmission:
+        """Send step ``t``'s messages ``message`` (N, 12) over the channel ``link`` in force (with
+        the noise ``sigma`` of the noise events) and return what every arm holds now. ``rate``
+        (N, 3): each arm's δ̇_i [m/s], which it keeps with its last message (not sent)."""
+        if link.quantum > 0:
+            message = np.round(message / link.quantum) * link.quantum
+        h = self.window
+        slot = t % h
+        if t == 0:  # the handshake: every arm's first message reaches every link at once
+            sent = self._everyone
+            self.box[:] = message[self.link_ends[:, 1]]
+            self.box_step[:] = 0
+            self.jitter[slot] = 0
         else:
-            self.history.append(sent)
-            if len(self.history) > self._keep:
-                del self.history[: len(self.history) - self._keep]
-            received = self.history[max(0, len(self.history) - 1 - delay)]
+            sent = self.protocol.send.wants(self, t, message)
+            if link.period > 1:
+                sent = sent & (t - self.last_step >= link.period)
+            jitter = self.jitter[slot]
+            if link.jitter:
+                jitter[:] = rng.integers(0, link.jitter + 1, size=len(jitter))
+            else:
+                jitter[:] = 0
+            if link.loss > 0:
+                jitter[rng.random(len(jitter)) < link.loss] = -1
+        self.values[slot] = message
+        self.was_sent[slot] = sent
+        if sent is self._everyone:
+            self.last_sent[:] = message
+            self.last_rate[:] = rate
+            self.last_step[:] = t
+        else:
+            self.last_sent[sent] = message[sent]
+            self.last_rate[sent] = rate[sent]
+            self.last_step[sent] = t
+        num_links = len(self.link_ends)
+        link_heard = np.zeros((num_links + 1, MESSAGE_VALUES))  # the last row stands for unused slots (−1)
+        link_age = np.zeros(num_links + 1, dtype=np.int64)
+        _deliver(t, h, link.delay, self.values, self.was_sent, self.jitter, self.link_ends, self.box, self.box_step,
+                 link_heard, link_age)
+        # all-to-all listeners (qp_central): the message of step t − delay (the oldest kept before then)
+        broadcast = self.values[max(0, t - link.delay) % h].copy()
         if sigma > 0:
-            received = received + rng.normal(0.0, sigma, received.shape)
-        return received
+            noise = rng.normal(0.0, sigma, broadcast.shape)
+            broadcast += noise
+            link_heard[:num_links] += noise[self.link_ends[:, 1]]
+        sent = sent & active
+        tables, slot_links = self.tables, self.slot_links
+        if t > 0:
+            _count(sent, tables.slots, slot_links, tables.slot_mask, self.link_messages)
+        return Transmission(link_heard[slot_links], link_age[slot_links], broadcast, sent,
+                            sent * tables.slot_mask.sum(axis=1), link_heard, link_age)
+
+
+def _deliver_loop(t, window, delay, values, was_sent, jitter, link_ends, box, box_step, heard, age):
+    """Every directed link e (receiver, sender j): hand over the newest message that has reached
+    e by step t (else keep e's latest), and its age."""
+    for e in range(link_ends.shape[0]):
+        j = link_ends[e, 1]
+        found = -1
+        back = 0
+        while back < window and back <= t:
+            u = t - back
+            s = u % window
+            if was_sent[s, j]:
+                lag = jitter[s, e]
+                if lag >= 0 and back >= delay + lag:
+                    found = u
+                    break
+            back += 1
+        if found >= 0:
+            s = found % window
+            for a in range(values.shape[2]):
+                box[e, a] = values[s, j, a]
+            box_step[e] = found
+        for a in range(values.shape[2]):
+            heard[e, a] = box[e, a]
+        age[e] = t - box_step[e]
+
+
+def _count_loop(sent, slots, slot_links, mask, link_messages):
+    """Add this step's messages to the count of every link in force that carried one."""
+    n, width = slots.shape
+    for i in range(n):
+        for k in range(width):
+            if mask[i, k] and sent[slots[i, k]]:
+                link_messages[slot_links[i, k]] += 1
+
+
+_deliver = numba.njit(cache=True, nogil=True)(_deliver_loop) if numba is not None else _deliver_loop
+_count = numba.njit(cache=True, nogil=True)(_count_loop) if numba is not None else _count_loop

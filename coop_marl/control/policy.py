@@ -13,21 +13,30 @@ from typing import Any
 
 import numpy as np
 
+from ..comm.channel import MESSAGE_BYTES
+from ..comm.protocol import EventTriggered, Protocol, SendRule, Silent
 from ..errors import PolicyError
 from ..specs import GainSpec, check_gains
 from .controller import DistributedQP, QPReport
 from .solver import DEFAULT_SOLVER
+from .terms import Variant, configured_terms
 
 __all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "build", "make_base"]
 
 
 class Policy:
-    """Base class: bound to one env, maps observations to actions for ``env.agents``."""
+    """Base class: bound to one env, maps observations to actions for ``env.agents``.
+
+    ``protocol``: the arms' communication protocol the policy needs (``docs/network.md``),
+    installed on the env when the policy is built; None keeps the env's."""
 
     name = "policy"
+    protocol: Protocol | None = None
 
     def __init__(self, env):
         self.env = env
+        if self.protocol is not None:
+            env.unwrapped.use_protocol(self.protocol)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         raise NotImplementedError
@@ -40,6 +49,7 @@ class ZeroPolicy(Policy):
     """Every arm holds still."""
 
     name = "zero"
+    protocol = Protocol(send=Silent())
 
     def __call__(self, observations):
         m = self.env.unwrapped.robot.dof
@@ -50,6 +60,7 @@ class RandomPolicy(Policy):
     """Uniform joint velocities inside each arm's velocity box, seeded."""
 
     name = "random"
+    protocol = Protocol(send=Silent())
 
     def __init__(self, env, seed: int = 0):
         super().__init__(env)
@@ -77,7 +88,11 @@ class QPPolicy(Policy):
         centralised: use the all-to-all view (every arm hears every arm and the reference).
         feedforward: add ρ_i ṙ_d for informed arms (None: the scenario's setting).
         observer: command towards each arm's reference estimate with its feed-forward
-            (``qp_observer``; :mod:`coop_marl.control.observer`) instead of eq. (1)'s r_d.
+            (``qp_observer``; :mod:`coop_marl.comm.observer`) instead of eq. (1)'s r_d.
+        predict: with ``observer``, the channel-aware form (``qp_aware``): every neighbour's δ_j
+            and estimate predicted over its message's age (``docs/network.md``).
+        send: when the arms send (a :class:`~coop_marl.comm.protocol.SendRule`; None: every
+            step). ``qp_event`` sends event-triggered.
         **gains: any other :class:`~coop_marl.specs.GainSpec` field (c0, kappa1, …).
 
     Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
@@ -87,7 +102,13 @@ class QPPolicy(Policy):
 
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
                  feedforward: bool | None = None, warm_start: bool | None = None, observer: bool = False,
-                 **gains: Any):
+                 predict: bool = False, send: SendRule | None = None, **gains: Any):
+        if predict and not observer:
+            raise PolicyError("predict=True is the observer's channel-aware form; pass observer=True too")
+        if send is not None and not isinstance(send, SendRule):
+            raise PolicyError(f"send must be a coop_marl.comm.protocol.SendRule; got {send!r}")
+        if predict or send is not None:
+            self.protocol = Protocol(send=send or Protocol().send, predict=predict)
         super().__init__(env)
         base = env.unwrapped
         valid = {f.name for f in dataclasses.fields(GainSpec)}
@@ -100,8 +121,10 @@ class QPPolicy(Policy):
         check_gains(self.gains, base.scenario.dt)
         self.centralised = centralised
         ff = base.scenario.reference.feedforward if feedforward is None else feedforward
+        terms = configured_terms(self.gains, Variant(observer, ff, predict))
         self.controllers = {
-            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer) for a in base.possible_agents
+            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer, terms=terms)
+            for a in base.possible_agents
         }
         self.last_reports: dict[str, QPReport] = {}
 
@@ -112,11 +135,15 @@ class QPPolicy(Policy):
     def __call__(self, observations):
         base = self.env.unwrapped
         actions = {}
+        load = None
+        if self.centralised:  # every arm's message reaches every other arm: the all-to-all load
+            others = int(base.schedule.active.sum()) - 1
+            load = {"messages_sent": 1, "link_messages": others, "bytes_sent": others * MESSAGE_BYTES}
         for a in self.env.agents:
             u, report = self.controllers[a].command(base.local_view(a, centralised=self.centralised))
             actions[a] = u
             self.last_reports[a] = report
-            base.annotate(a, report.info())
+            base.annotate(a, report.info() if load is None else {**report.info(), **load})
         return actions
 
 
@@ -126,6 +153,10 @@ BASE_POLICIES = {
     "qp_minnorm": lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}),
     "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
     "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
+    "qp_aware": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True, "predict": True}),
+    "qp_event": lambda env, threshold=EventTriggered.threshold, horizon=EventTriggered.horizon, boost=EventTriggered.boost,
+    decay=EventTriggered.decay, **kw: QPPolicy(
+        env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)}),
     "zero": ZeroPolicy,
     "random": RandomPolicy,
 }

@@ -1,5 +1,5 @@
 """Scheduled events (``docs/scenarios.md``, beyond the patent): arms leave and join, links drop and return,
-the informed set changes, messages get noisy or delayed.
+the informed set changes, messages get noisy or delayed, the links' channel changes.
 
 :class:`EventSchedule` holds the communication state that events change. The env asks it
 which arms are active, the current weight matrix A and informed set, and the message noise
@@ -9,6 +9,7 @@ would disconnect the remaining arms is refused before any episode runs.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 
 import networkx as nx
@@ -48,7 +49,8 @@ class EventSchedule:
         self.down: set[tuple[int, int]] = set()
         self.informed = tuple(self.scenario.informed)
         self.sigma = 0.0
-        self.delay = 0
+        #: every link's channel in force (the scenario's, as ``delay`` and ``channel`` events change it)
+        self.link = self.scenario.channel
 
     # --- state queries ------------------------------------------------------------------------
     def adjacency(self) -> np.ndarray:
@@ -90,7 +92,26 @@ class EventSchedule:
         elif ev.kind == "noise":
             self.sigma = ev.sigma
         elif ev.kind == "delay":
-            self.delay = ev.delay
+            self.link = dataclasses.replace(self.link, delay=ev.delay)
+        elif ev.kind == "channel":
+            self.link = ev.channel
+
+    @property
+    def delay(self) -> int:
+        """The channel's delay in force [steps]."""
+        return self.link.delay
+
+    def channels(self):
+        """Every channel the schedule can put in force: the scenario's and each event's."""
+        out, link = [self.scenario.channel], self.scenario.channel
+        for step in sorted(self.by_step):
+            for _, ev in self.by_step[step]:
+                if ev.kind == "delay":
+                    link = dataclasses.replace(link, delay=ev.delay)
+                elif ev.kind == "channel":
+                    link = ev.channel
+                out.append(link)
+        return out
 
     def communication_states(self):
         """Yield ``(when, A, rho)`` for the start and after every step that has events."""

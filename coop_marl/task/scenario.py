@@ -21,6 +21,7 @@ from ..sim.robots import ROBOTS, get_robot
 from ..sim.world import DEFAULT_ARMS_PER_WORLD
 from ..specs import (
     CameraSpec,
+    ChannelSpec,
     DynamicsSpec,
     EventSpec,
     FormationSpec,
@@ -88,6 +89,7 @@ class Scenario:
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
     obstacles: tuple[ObstacleSpec, ...] = ()
     events: tuple[EventSpec, ...] = ()
+    channel: ChannelSpec = field(default_factory=ChannelSpec)
     gains: GainSpec = field(default_factory=GainSpec)
     observer: ObserverSpec = field(default_factory=ObserverSpec)
     reward: RewardSpec = field(default_factory=RewardSpec)
@@ -124,7 +126,16 @@ class Scenario:
         return _build(cls, data, "scenario")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The scenario as a mapping ``from_dict`` reads back. Keys added after a scenario's
+        results were recorded are left out while they hold their defaults (the ideal
+        ``channel``, an event's ``channel``), so that its :meth:`digest` stays what it was."""
+        data = dataclasses.asdict(self)
+        if self.channel == ChannelSpec():
+            del data["channel"]
+        for ev in data["events"]:
+            if ev["channel"] is None:
+                del ev["channel"]
+        return data
 
     def with_overrides(self, **overrides: Any) -> Scenario:
         """A copy with top-level fields replaced.
@@ -395,7 +406,21 @@ def _validate_observer(s: Scenario) -> None:
             )
 
 
+#: the longest delay + jitter a channel may have [steps] (a link keeps that many steps of messages)
+MAX_LATENCY = 1000
+
+
+def _validate_channel(c: ChannelSpec, where: str) -> None:
+    _require(0 <= c.delay <= MAX_LATENCY, f"{where}.delay = {c.delay} must be in 0..{MAX_LATENCY} [steps]")
+    _require(0 <= c.jitter <= MAX_LATENCY - c.delay,
+             f"{where}.jitter = {c.jitter} must be in 0..{MAX_LATENCY - c.delay} [steps] (delay + jitter <= {MAX_LATENCY})")
+    _require(0.0 <= c.loss < 1.0, f"{where}.loss = {c.loss} must be a probability in [0, 1) (1 would cut every link)")
+    _require(c.period >= 1, f"{where}.period = {c.period} must be >= 1 [steps] (1: a message every step)")
+    _require(c.quantum >= 0.0, f"{where}.quantum = {c.quantum} must be >= 0 (0: values sent exact)")
+
+
 def _validate_events(s: Scenario) -> None:
+    _validate_channel(s.channel, "channel")
     for k, ev in enumerate(s.events):
         where = f"events[{k}] ({ev.kind})"
         _require((ev.step is None) != (ev.time is None), f"{where}: give exactly one of step or time")
@@ -409,7 +434,11 @@ def _validate_events(s: Scenario) -> None:
         if ev.kind in ("link_down", "link_up"):
             _require(ev.edge is not None, f"{where}: give the link as edge = [i, j]")
         _require(ev.sigma >= 0, f"{where}: sigma = {ev.sigma} must be >= 0 [m]")
-        _require(ev.delay >= 0, f"{where}: delay = {ev.delay} must be >= 0 [steps]")
+        _require(0 <= ev.delay <= MAX_LATENCY, f"{where}: delay = {ev.delay} must be in 0..{MAX_LATENCY} [steps]")
+        _require((ev.kind == "channel") == (ev.channel is not None),
+                 f"{where}: a channel event needs a channel table (channel = {{loss = 0.3}}), and only a channel event has one")
+        if ev.channel is not None:
+            _validate_channel(ev.channel, f"{where}.channel")
     if s.events:
         EventSchedule(s).check()
 

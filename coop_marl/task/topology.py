@@ -115,7 +115,7 @@ def observer_modes(A: np.ndarray, rho: np.ndarray) -> np.ndarray:
 
     ``A`` (N×N, A_ii = 1) and ``rho`` (N,) as in force; L_u is the Laplacian of A restricted to
     the uninformed arms that are linked to anything, D their degrees. The observer of
-    :mod:`coop_marl.control.observer` with gain g contracts each mode by |1 − g λ| per step:
+    :mod:`coop_marl.comm.observer` with gain g contracts each mode by |1 − g λ| per step:
     stable iff g λ_max < 2, and the slowest mode decays as (1 − g λ_min)^k.
     """
     A = np.asarray(A, dtype=float)

@@ -19,20 +19,19 @@ DEFAULT_SLOTS = 6
 
 
 # --- the compiled fill of the rows --------------------------------------------------------------
-def _estimate_columns(out, offs, est, received, own, slots, mask):
+def _estimate_columns(out, offs, est, heard, own, mask):
     """The observer's columns (``offs[9:13]``): own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
     o_err, o_vel, o_nbr, o_nvel = offs[9], offs[10], offs[11], offs[12]
-    n, width = slots.shape
+    n, width = mask.shape
     for i in range(n):
         for a in range(3):
             out[i, o_err + a] = est[i, 0, a] - own[i, a]
             out[i, o_vel + a] = est[i, 1, a]
         for k in range(width):
             if mask[i, k]:
-                j = slots[i, k]
                 for a in range(3):
-                    out[i, o_nbr + 3 * k + a] = received[j, 0, a] - est[i, 0, a]
-                    out[i, o_nvel + 3 * k + a] = received[j, 1, a] - est[i, 1, a]
+                    out[i, o_nbr + 3 * k + a] = heard[i, k, 3 + a] - est[i, 0, a]
+                    out[i, o_nvel + 3 * k + a] = heard[i, k, 6 + a] - est[i, 1, a]
 
 
 if kernels.AVAILABLE:  # compiled before the kernel that calls it
@@ -41,13 +40,14 @@ else:  # pragma: no cover
     estimate_columns = None
 
 
-def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rho, ref, ref_vel, nbr, nbr_mask, est, received_est):
+def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, inv_w, rho, ref, ref_vel, nbr_mask, est):
     """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
-    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``inv_w`` and
-    ``rho`` are the (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
+    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``heard`` is the
+    (N, D, 12) messages each arm holds per neighbour slot; ``inv_w`` and ``rho`` are the
+    (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
     n, m = q.shape
     o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
-    d = nbr.shape[1]
+    d = nbr_mask.shape[1]
     for i in range(n):
         for k in range(m):
             out[i, o_q + k] = q[i, k]
@@ -57,18 +57,17 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, A_off, inv_w, rh
         out[i, o_mu] = mu[i]
         for a in range(3):
             total = own[i, a] + rho[i, 0] * ref[a]
-            for j in range(n):
-                if A_off[i, j] != 0.0:
-                    total += A_off[i, j] * heard[j, a]
+            for s in range(d):
+                if nbr_mask[i, s]:
+                    total += heard[i, s, a]
             out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
             out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
             out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
         for s in range(d):
             if nbr_mask[i, s]:
-                j = nbr[i, s]
                 for a in range(3):
-                    out[i, o_nd + 3 * s + a] = heard[j, a] - own[i, a]
-    estimate_columns(out, offs, est, received_est, own, nbr, nbr_mask)
+                    out[i, o_nd + 3 * s + a] = heard[i, s, a] - own[i, a]
+    estimate_columns(out, offs, est, heard, own, nbr_mask)
 
 
 if kernels.AVAILABLE:
@@ -89,7 +88,7 @@ _KERNEL_FIELDS = ("q", "dq", "lower_margin", "upper_margin", "manipulability", "
                   "estimate_error", "estimate_velocity", "neighbor_estimate", "neighbor_estimate_velocity")
 
 
-def layout(dof: int, slots: int) -> dict[str, slice]:
+def layout(dof: int, slots: int, send: bool = False) -> dict[str, slice]:
     """Name → slice of the flat observation for an arm of ``dof`` joints and ``slots``
     neighbour slots.
 
@@ -99,7 +98,9 @@ def layout(dof: int, slots: int) -> dict[str, slice]:
     ``estimate_velocity`` (v̂_i), the arm's reference observer. Per neighbour slot (``neighbor_mask``
     1 where used): ``neighbor_delta`` (δ_j − δ_i), ``neighbor_estimate`` (r̂_j − r̂_i) and
     ``neighbor_estimate_velocity`` (v̂_j − v̂_i), as received. Nearest obstacle: distance
-    (d_influence when none) and unit direction.
+    (d_influence when none) and unit direction. ``send`` (the env's ``action_mode="send"``):
+    then ``neighbor_age``, each slot's message age [steps], and ``since_sent``, the steps since
+    the arm's own last message (``docs/network.md``).
     """
     sizes = [
         ("q", dof), ("dq", dof), ("lower_margin", dof), ("upper_margin", dof), ("manipulability", 1),
@@ -109,6 +110,8 @@ def layout(dof: int, slots: int) -> dict[str, slice]:
         ("neighbor_estimate", 3 * slots), ("neighbor_estimate_velocity", 3 * slots),
         ("obstacle_distance", 1), ("obstacle_direction", 3),
     ]
+    if send:
+        sizes += [("neighbor_age", slots), ("since_sent", 1)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -128,10 +131,10 @@ def template(lay: dict[str, slice], tables: NeighbourTables, d_influence: float)
 
 
 def consensus_error(snap: Snapshot, tables: NeighbourTables) -> np.ndarray:
-    """(N, 3) right side of eq. (1) divided by c0, from the messages each arm receives."""
-    own, heard = snap.measured_delta, snap.received
+    """(N, 3) right side of eq. (1) divided by c0, from the messages each arm holds."""
+    own = snap.measured_delta
     # A_ii δ_i is the arm's own current δ; the other terms are messages.
-    total = tables.A_off @ heard + own + tables.rho_col * snap.reference
+    total = (snap.heard[:, :, :3] * tables.slot_mask[:, :, None]).sum(axis=1) + own + tables.rho_col * snap.reference
     return total * tables.inv_weight - own
 
 
@@ -147,9 +150,8 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
     if kernels.AVAILABLE:
         meas = snap.measured
         obs_kernel(
-            out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta,
-            snap.received, tables.A_off, tables.inv_weight, tables.rho_col, snap.reference,
-            snap.reference_velocity, tables.slots, tables.slot_mask, snap.estimate, snap.received_estimate,
+            out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta, snap.heard,
+            tables.inv_weight, tables.rho_col, snap.reference, snap.reference_velocity, tables.slot_mask, snap.estimate,
         )
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)
@@ -173,7 +175,7 @@ def assemble_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot, table
     out[:, lay["consensus_error"]] = consensus_error(snap, tables)
     out[:, lay["reference_error"]] = tables.rho_col * (snap.reference - snap.measured_delta)
     out[:, lay["reference_velocity"]] = tables.rho_col * snap.reference_velocity
-    rel = snap.received[tables.slots] - snap.measured_delta[:, None]
+    rel = snap.heard[:, :, :3] - snap.measured_delta[:, None]
     out[:, lay["neighbor_delta"]] = (rel * tables.slot_mask[..., None]).reshape(n, -1)
 
 
@@ -183,7 +185,9 @@ def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot,
     n, est = len(out), snap.estimate
     out[:, lay["estimate_error"]] = est[:, 0] - snap.measured_delta
     out[:, lay["estimate_velocity"]] = est[:, 1]
-    rel = (snap.received_estimate[tables.slots][:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
+    n_slots = tables.slot_mask.shape[1]
+    heard = snap.heard[:, :, 3:].reshape(n, n_slots, 3, 3)
+    rel = (heard[:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
     out[:, lay["neighbor_estimate"]] = rel[:, :, 0].reshape(n, -1)
     out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)
 

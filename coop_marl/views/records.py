@@ -42,8 +42,9 @@ class LocalView:
 
     World frame; [m], [rad], [rad/s], [s]. ``reference`` and ``reference_velocity`` are None
     unless the arm is informed (ρ_i = 1). ``reference_estimate`` is the arm's own observer
-    estimate (3×3, rows r̂_i [m], v̂_i [m/s], â_i [m/s²]; :mod:`coop_marl.control.observer`) and
-    ``neighbor_estimates`` its neighbours' as received, beside their ``neighbor_deltas``.
+    estimate (3×3, rows r̂_i [m], v̂_i [m/s], â_i [m/s²]; :mod:`coop_marl.comm.observer`) and
+    ``neighbor_estimates`` its neighbours' as received, beside their ``neighbor_deltas``;
+    ``neighbor_ages`` how many steps ago each of those messages was sent (``docs/network.md``).
     Nothing here comes from a non-neighbour. The arrays are read-only views of the step's
     state: copy them before changing them.
     """
@@ -60,6 +61,7 @@ class LocalView:
     neighbor_deltas: Mapping[str, np.ndarray]
     reference_estimate: np.ndarray
     neighbor_estimates: Mapping[str, np.ndarray]
+    neighbor_ages: Mapping[str, int]
     rho: int
     reference: np.ndarray | None
     reference_velocity: np.ndarray | None
@@ -103,14 +105,21 @@ class Snapshot:
     measured: KinematicState
     delta: np.ndarray  # (N, 3) true δ_i = r_i − r_i^rp
     measured_delta: np.ndarray  # (N, 3) δ_i from measured joint angles (what is sent)
-    received: np.ndarray  # (N, 3) δ_j as neighbours receive it (delay and noise applied)
+    received: np.ndarray  # (N, 3) δ_j as an all-to-all listener receives it (the delay and noise events applied)
     reference: np.ndarray  # (3,)
     reference_velocity: np.ndarray  # (3,)
     tracking_error: np.ndarray  # (N,) ‖δ_i − r_d‖ [m]
     proximity: Proximity
     min_distance: np.ndarray  # (N,)
     estimate: np.ndarray  # (N, 3, 3) each arm's reference estimate, rows r̂ [m], v̂ [m/s], â [m/s²]
-    received_estimate: np.ndarray  # (N, 3, 3) the estimates as neighbours receive them
+    received_estimate: np.ndarray  # (N, 3, 3) the estimates as an all-to-all listener receives them
+    heard: np.ndarray  # (N, D, 12) the latest message each arm holds per neighbour slot (δ_j, r̂_j, v̂_j, â_j, δ̇_j)
+    age: np.ndarray  # (N, D) int: those messages' ages [steps]
+    sent: np.ndarray  # (N,) bool: who sent this step
+    link_messages: np.ndarray  # (N,) int: the copies of this step's message each arm's live links carried
+    link_heard: np.ndarray  # (L + 1, 12) the latest message per directed link of the topology (last row: zeros)
+    link_age: np.ndarray  # (L + 1,) int: its age [steps]
+    delta_rate: np.ndarray  # (N, 3) δ̇_i over the last period [m/s] (the event-triggered rule's own motion)
 
 
 @dataclass(frozen=True, eq=False)

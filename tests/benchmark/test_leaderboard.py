@@ -10,6 +10,7 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.benchmark import report
 from coop_marl.benchmark.leaderboard import DEFAULT_POLICIES
 from coop_marl.cli import main as cli
 
@@ -45,8 +46,10 @@ def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
     for s in quick_scenarios:
         assert f"## {s}" in table
     assert (quick / "results.csv").read_text().startswith("policy,scenario,seed,metric,value")
-    for s in quick_scenarios + ["summary"]:
+    for s in quick_scenarios + ["summary"] + [f"{s}_pareto" for s in quick_scenarios]:
         assert (quick / "plots" / f"{s}.png").stat().st_size > 1000
+    for s in quick_scenarios:  # every scenario's header states its network
+        assert report.network_conditions(s) in table and "channel: ideal" in report.network_conditions(s)
     # the QP leads the trivial policies on every quick scenario
     v = _values(records)
     for s in quick_scenarios:
@@ -227,3 +230,16 @@ def test_render_runs_the_scenarios_episode_unless_told_otherwise(tmp_path):
     path.write_text('name = "short"\nnum_arms = 2\ntopology = { kind = "line" }\nmax_cycles = 5\ncamera = { width = 32, height = 24 }\n')
     assert main(["render", "--scenario", str(path), "--every", "1", "--out", str(tmp_path / "e.gif"), "--no-progress"]) == 0
     assert iio.improps(tmp_path / "e.gif").shape[0] == 5  # one frame per step of the 5-step episode
+
+
+def test_the_pareto_front_keeps_the_points_no_other_beats_on_both_axes():
+    points = [(1.0, 5.0), (0.3, 6.0), (0.5, 4.0), (1.0, 4.0), (0.0, 9.0), (0.5, 4.0), (float("nan"), 1.0)]
+    # (1, 5) and (1, 4) are beaten by (0.5, 4); equal points stay (neither beats the other)
+    assert report.pareto_front(points) == [4, 1, 2, 5]
+
+
+def test_the_network_line_names_the_graph_the_channel_and_the_events_that_change_it():
+    line = report.network_conditions("late6")
+    assert line == "Network: ring graph of 6 arms, 6 links, informed arm_0, arm_3; channel: delay 10 + 0..10 steps."
+    assert "; message noise σ = 0.0002 m at 11 s;" in report.network_conditions("faults8")
+    assert "link [2, 3] drops at 8 s" in report.network_conditions("faults8")

@@ -66,16 +66,17 @@ def _replay(path, policy_name, seed):
     policy = policies.make(policy_name, env, **({"seed": seed} if policy_name == "random" else {}))
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
-    steps = []
+    steps, degrees = [], []
     while env.agents:
         actions = policy(obs)
         obs, rewards, _, _, infos = env.step(actions)
         steps.append((len(actions), rewards, infos))
+        degrees.append(sum(len(env.current_neighbors(env.agent_index[a])) for a in infos))
     env.close()
-    return steps
+    return steps, degrees
 
 
-def _expected(steps, policy_name, d_safe):
+def _expected(steps, degrees, policy_name, d_safe):
     agent_steps = sum(n for n, _, _ in steps)
     infos = [i for _, _, per in steps for i in per.values()]
     last = steps[-1][2]  # truncation: every arm in the system then reports its last step
@@ -89,6 +90,9 @@ def _expected(steps, policy_name, d_safe):
         "violations": float(sum(1 for i in infos if i["joint_limit_violation"] or i["velocity_limit_violation"]
                                 or i["min_obstacle_distance"] < d_safe)),
         "links": 5.0 if qp else 0.0,  # the graph's edges
+        # the QP's arms send every step, one copy per live link; random sends nothing
+        "messages": 1.0 if qp else 0.0,
+        "bytes": 100.0 * sum(degrees) / agent_steps if qp else 0.0,
         "elastic_rate": sum(i.get("qp_status") == 1 for i in infos) / agent_steps if qp else math.nan,
         "failed_rate": sum(i.get("qp_status") == 2 for i in infos) / agent_steps if qp else math.nan,
     }
@@ -100,14 +104,14 @@ def test_every_metric_equals_its_recomputation_across_a_leave_and_a_join(tmp_pat
     path.write_text(SCENARIO)
     result = run_episode(Job(policy_name, str(path), 3))
     assert result.failed is None, result.failed
-    steps = _replay(path, policy_name, 3)
+    steps, degrees = _replay(path, policy_name, 3)
     # the episode is what the test says it is
     assert [sorted(per) for _, _, per in steps][20] == ["arm_0", "arm_2"]  # arm_1 left, arm_3 not yet there
     assert sorted(steps[-1][2]) == ["arm_0", "arm_2", "arm_3"]
     distances = [i["min_obstacle_distance"] for _, _, per in steps for i in per.values()]
     assert any(math.isinf(d) for d in distances) and any(d < 0.3 for d in distances)  # beyond and within influence
     assert np.ptp([i["tracking_error"] for i in steps[-1][2].values()]) > 1e-4  # arms differ
-    expected = _expected(steps, policy_name, 0.05)
+    expected = _expected(steps, degrees, policy_name, 0.05)
     got = result.metrics
     for key, value in expected.items():
         if math.isnan(value):

@@ -374,7 +374,8 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     transfer section (a learned row on a scenario it was not trained on, beside its base)."""
     def ep(policy, scenario, seed, **values):
         metrics = dict(team_return=-14.0, final_error_mm=33.0, mean_error_mm=12.34, mean_mu=0.14263, min_distance_mm=math.inf,
-                       violations=2.0, links=4.0, controller_us=180.3, elastic_rate=0.015, failed_rate=0.0) | values
+                       violations=2.0, links=4.0, messages=1.0, bytes=200.0, controller_us=180.3, elastic_rate=0.015,
+                       failed_rate=0.0) | values
         return EpisodeResult(Job(policy, scenario, seed, max_cycles=50), metrics, [1e-3], [0.1])
 
     results = [ep(p, sc, s, **v) for s in (0, 1) for p, sc, v in [
@@ -388,12 +389,13 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     head = "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |"
     rule = "|---:|---|---|" + "---:|" * len(METRICS)
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
-    ring4 = ["## ring4", "", head, rule,
-             "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
-    star6 = ["## star6", "", head, rule,
-             "| 1 | qp | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
+    ring4 = ["## ring4", "", "Network: ring graph of 4 arms, 4 links, informed arm_0; channel: ideal.", "", head, rule,
+             "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
+    star6 = ["## star6", "", "Network: star graph of 6 arms, 5 links, informed arm_1, arm_4; channel: ideal.", "", head, rule,
+             "| 1 | qp | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "",
+             column_notes(), ""]
     rest = ["Learned policies' training sets: residual_ppo: ring4.", "",
             "## Transfer: learned policies on scenarios they were not trained on", "",
             "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",

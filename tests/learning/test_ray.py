@@ -58,7 +58,10 @@ def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
 
     assert values("ray") == values("local")
     table = lambda f: [line for line in (tmp_path / f / "leaderboard.md").read_text().splitlines() if "µs" not in line]
-    strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != 10) for r in rows]  # the controller's wall time
+    from coop_marl.benchmark.metrics import METRICS
+
+    timed = 3 + list(METRICS).index("controller_us")  # the controller's wall time, after rank, policy and trained on
+    strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != timed) for r in rows]
     assert strip(table("ray")) == strip(table("local"))
 
 

@@ -62,11 +62,13 @@ class Variant:
     """Which form of the controller a policy asks for; terms read it in :meth:`Term.configure`.
 
     ``observer``: eq. (1) towards the arm's reference estimate (``qp_observer``);
-    ``feedforward``: add ρ_i ṙ_d to eq. (1) for informed arms.
+    ``feedforward``: add ρ_i ṙ_d to eq. (1) for informed arms; ``predict``: with ``observer``,
+    each neighbour's δ_j predicted over its message's age (``qp_aware``, ``docs/network.md``).
     """
 
     observer: bool = False
     feedforward: bool = False
+    predict: bool = False
 
 
 #: every registered term class by name, in registration order (the order terms are stacked in)

@@ -7,7 +7,7 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
-from coop_marl.control.observer import initial_estimate, observer_step, predict
+from coop_marl.comm.observer import advance, initial_estimate, observer_step, predict
 from coop_marl.task.topology import build_graph, observer_modes
 
 MOVING = ["ring4", "panda4", "star6", "grid9", "obstacles6", "mismatch4"]
@@ -247,21 +247,58 @@ def test_faults8_an_arm_that_joins_learns_the_reference():
     assert errors[within:].max() < 1e-6
 
 
-def test_the_compiled_advance_equals_the_numpy_reference(monkeypatch):
-    import coop_marl.control.observer as obs_mod
+@pytest.mark.parametrize("aged", [False, True])
+def test_the_compiled_advance_equals_the_numpy_reference(monkeypatch, aged):
+    import coop_marl.comm.observer as obs_mod
 
     if obs_mod._advance_loop is None:
         pytest.skip("numba is not installed")
     rng = np.random.default_rng(4)
     tables = coop_marl.parallel_env("faults8").comm
-    n = len(tables.rho)
-    args = dict(est=rng.normal(size=(n, 3, 3)), received=rng.normal(size=(n, 3, 3)), slots=tables.slots,
-                slot_mask=tables.slot_mask, gain=0.7, dt=0.02, informed=tables.rho.astype(bool),
-                active=np.array([True] * 5 + [False] + [True] * 2), delta=rng.normal(size=(n, 3)),
-                r_d=rng.normal(size=3), v_d=rng.normal(size=3), accel=rng.normal(size=3))
+    n, d = tables.slots.shape
+    args = dict(est=rng.normal(size=(n, 3, 3)), heard=rng.normal(size=(n, d, 3, 3)),
+                age=rng.integers(0, 9, size=(n, d)) if aged else None, slot_mask=tables.slot_mask, gain=0.7, dt=0.02,
+                informed=tables.rho.astype(bool), active=np.array([True] * 5 + [False] + [True] * 2),
+                delta=rng.normal(size=(n, 3)), r_d=rng.normal(size=3), v_d=rng.normal(size=3), accel=rng.normal(size=3))
     fast = obs_mod.advance(**args)
     monkeypatch.setattr(obs_mod, "_advance_loop", None)
     ref = obs_mod.advance(**args)
     np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
     assert np.array_equal(ref[5], np.stack([args["delta"][5], np.zeros(3), np.zeros(3)]))  # absent: knows nothing
     assert np.array_equal(ref[0], np.stack([args["r_d"], args["v_d"], args["accel"]]))  # informed: measures
+
+
+def test_the_slot_form_equals_the_weight_matrix_form_on_an_ideal_channel():
+    """advance over neighbour slots with every message one step old is observer_step's
+    (A − I) form: the same update written two ways."""
+    rng = np.random.default_rng(5)
+    tables = coop_marl.parallel_env("grid9").comm
+    n, d = tables.slots.shape
+    est, sent = rng.normal(size=(n, 3, 3)), rng.normal(size=(n, 3, 3))
+    heard = sent[tables.slots] * tables.slot_mask[:, :, None, None]
+    none = np.zeros(n, dtype=bool)
+    out = advance(est, heard, None, tables.slot_mask, 0.8, 0.02, none, ~none, np.zeros((n, 3)), np.zeros(3), np.zeros(3),
+                  np.zeros(3))
+    np.testing.assert_allclose(out, observer_step(est, sent, tables.A_off, 0.8, 0.02), rtol=1e-12, atol=1e-12)
+
+
+def test_a_message_predicted_over_its_age_is_the_constant_acceleration_motion():
+    """With ages, a neighbour's estimate sent k steps ago counts as F((k + 1) dt) x̃: on a
+    reference of constant acceleration the prediction is exact, so an arm whose neighbours all
+    hold the truth of k steps ago lands on the truth now; without ages it lags."""
+    dt, k = 0.02, 7
+    acc = np.array([0.3, -0.2, 0.1])
+
+    def truth(t):
+        return np.stack([0.5 * acc * t * t + 0.1, acc * t, acc])
+
+    t = 1.0
+    heard = np.stack([truth(t - dt - k * dt)] * 2)[None]  # one arm, two slots, both k steps old
+    mask = np.ones((1, 2), dtype=bool)
+    args = (np.array([truth(t - dt)]), heard)
+    rest = (mask, 1.0, dt, np.zeros(1, dtype=bool), np.ones(1, dtype=bool), np.zeros((1, 3)), np.zeros(3), np.zeros(3),
+            np.zeros(3))
+    aware = advance(*args, np.full((1, 2), k), *rest)
+    np.testing.assert_allclose(aware[0], truth(t), atol=1e-12)
+    blind = advance(*args, None, *rest)
+    assert np.abs(blind[0, 0] - truth(t)[0]).max() > 1e-3

@@ -9,8 +9,9 @@ neighbours beside δ_i. One control period dt [s]:
     x̂_i ← p_i + g · Σ_j A_ij (F x̃_j − p_i) / (1 + Σ_j A_ij)          ρ_i = 0 (j ≠ i)
     x̂_i ← (r_d, ṙ_d, (ṙ_d − ṙ_d⁻) / dt)                             ρ_i = 1: the arm measures r_d, ṙ_d
 
-x̃_j is neighbour j's estimate as it arrives (the env's message path: delay, noise and dropped
-links apply to it as to δ_j); ṙ_d⁻ is the previous period's ṙ_d. An arm outside the system
+x̃_j is neighbour j's estimate as it arrives (the env's message channel,
+:mod:`coop_marl.comm.channel`: delay, loss, noise and dropped links apply to it as to δ_j); the
+channel-aware form predicts it over its age instead, F(τ) x̃_j (``docs/network.md``); ṙ_d⁻ is the previous period's ṙ_d. An arm outside the system
 knows nothing: its estimate is (δ_i, 0, 0), which is also every uninformed arm's start.
 
 Stability. With the informed arms exact, the error e = x̂ − x of the uninformed ones obeys
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..sim.kernels import numba
 
-__all__ = ["advance", "initial_estimate", "observer_step", "predict"]
+__all__ = ["advance", "advance_numpy", "initial_estimate", "observer_step", "predict"]
 
 
 def initial_estimate(delta: np.ndarray) -> np.ndarray:
@@ -70,29 +71,51 @@ def observer_step(est: np.ndarray, received: np.ndarray, A_off: np.ndarray, gain
     return own + (gain / (1.0 + degree))[:, None, None] * pull
 
 
-def advance(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
+def advance(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
     """Every arm's next estimate, (N, 3, 3): :func:`observer_step` over each arm's neighbour
-    slots (``slots``/``slot_mask`` of :class:`~coop_marl.views.records.NeighbourTables`), then
-    the informed arms' measurement (r_d, ṙ_d, ``accel``) and the absent arms' (δ_i, 0, 0).
+    slots, then the informed arms' measurement (r_d, ṙ_d, ``accel``) and the absent arms'
+    (δ_i, 0, 0).
+
+    Args:
+        est: (N, 3, 3) the arms' estimates of the previous period.
+        heard: (N, D, 3, 3) the estimates each arm held per neighbour slot then.
+        age: (N, D) those messages' ages then [steps], or None: every message taken as sent in
+            the previous period (the ideal-channel form). Given, neighbour j's estimate is
+            predicted over its age to now, F(τ) x̃_j with τ = (age + 1) dt: the channel-aware
+            observer (``docs/network.md``).
+        slot_mask: (N, D) the used slots.
 
     One compiled pass when numba is there (a dozen numpy calls on 3×3 blocks cost several
-    times the loop); the numpy form is the reference and the tests compare the two.
+    times the loop); :func:`advance_numpy` is the reference and the tests compare the two.
     """
     out = np.empty_like(est)
+    ages = _NO_AGES if age is None else age
     if _advance_loop is not None:
-        _advance_loop(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out)
+        _advance_loop(est, heard, ages, age is not None, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out)
         return out
-    A_off = np.zeros((len(est), len(est)))
-    rows = np.repeat(np.arange(len(est)), slots.shape[1])
-    A_off[rows[slot_mask.ravel()], slots.ravel()[slot_mask.ravel()]] = 1.0
-    out[:] = observer_step(est, received, A_off, gain, dt)
+    return advance_numpy(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel)
+
+
+_NO_AGES = np.zeros((1, 1), dtype=np.int64)
+
+
+def advance_numpy(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
+    """The numpy reference of :func:`advance`."""
+    tau = np.full(slot_mask.shape, dt) if age is None else (age + 1) * dt
+    predicted = heard.copy()
+    predicted[:, :, 0] += tau[..., None] * heard[:, :, 1] + (0.5 * tau * tau)[..., None] * heard[:, :, 2]
+    predicted[:, :, 1] += tau[..., None] * heard[:, :, 2]
+    own = predict(est, dt)
+    degree = slot_mask.sum(axis=1)
+    pull = (predicted * slot_mask[:, :, None, None]).sum(axis=1) - degree[:, None, None] * own
+    out = own + (gain / (1.0 + degree))[:, None, None] * pull
     out[~active] = initial_estimate(delta[~active])
     out[informed] = np.stack([r_d, v_d, accel])
     return out
 
 
-def _advance(est, received, slots, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
-    n, width = slots.shape
+def _advance(est, heard, age, aged, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
+    n, width = slot_mask.shape
     h = 0.5 * dt * dt
     for i in range(n):
         if informed[i]:
@@ -115,10 +138,13 @@ def _advance(est, received, slots, slot_mask, gain, dt, informed, active, delta,
             s0 = s1 = s2 = 0.0
             for k in range(width):
                 if slot_mask[i, k]:
-                    j = slots[i, k]
-                    s0 += received[j, 0, a] + dt * received[j, 1, a] + h * received[j, 2, a] - p0
-                    s1 += received[j, 1, a] + dt * received[j, 2, a] - p1
-                    s2 += received[j, 2, a] - p2
+                    tau, hk = dt, h
+                    if aged:
+                        tau = (age[i, k] + 1) * dt
+                        hk = 0.5 * tau * tau
+                    s0 += heard[i, k, 0, a] + tau * heard[i, k, 1, a] + hk * heard[i, k, 2, a] - p0
+                    s1 += heard[i, k, 1, a] + tau * heard[i, k, 2, a] - p1
+                    s2 += heard[i, k, 2, a] - p2
             out[i, 0, a] = p0 + w * s0
             out[i, 1, a] = p1 + w * s1
             out[i, 2, a] = p2 + w * s2
