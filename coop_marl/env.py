@@ -287,7 +287,8 @@ class CoopArmsEnv(ParallelEnv):
         snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe
         columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
                       snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(),
-                      snap.sent.tolist(), snap.link_messages.tolist())
+                      snap.sent.astype(np.int64).tolist(), snap.link_messages.tolist(),
+                      (snap.link_messages * MESSAGE_BYTES).tolist())
         return {
             a: {
                 "tracking_error": e,
@@ -299,11 +300,11 @@ class CoopArmsEnv(ParallelEnv):
                 # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
                 "cost": float(jv + vv + (d < d_safe)),
                 # the load (docs/network.md): the arm's message of this step, and its copies over its live links
-                "messages_sent": int(sent),
+                "messages_sent": sent,
                 "link_messages": links,
-                "bytes_sent": links * MESSAGE_BYTES,
+                "bytes_sent": size,
             }
-            for a, e, mu, d, jv, vv, c, sent, links in columns
+            for a, e, mu, d, jv, vv, c, sent, links, size in columns
         }
 
     # --- structured access --------------------------------------------------------------------

@@ -145,19 +145,20 @@ class ArmSystem:
         est = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
                                      self.schedule.active, measured_delta, r_d, v_d)
         sch = self.schedule
-        prev = self.snapshot
-        if estimate == "reset" or prev is None:
-            rate = np.zeros((n, 3))
-        else:  # δ_i's velocity over the last period (held: the one measured when time last advanced)
-            rate = (measured_delta - prev.measured_delta) / s.dt if estimate == "step" else prev.delta_rate
+        prev, rate = self.snapshot, None
+        if self.channel.wants_rate:  # δ_i's velocity over the last period, for an event-triggered rule
+            if estimate == "reset" or prev is None or prev.delta_rate is None:
+                rate = np.zeros((n, 3))
+            else:
+                rate = (measured_delta - prev.measured_delta) / s.dt if estimate == "step" else prev.delta_rate
         message = np.concatenate([measured_delta, est.reshape(n, 9)], axis=1)
         tx = self.channel.transmit(message, rate, self.steps, sch.link, sch.sigma, sch.active, rng)
         received, received_est = tx.broadcast[:, :3], tx.broadcast[:, 3:].reshape(n, 3, 3)
         return Snapshot(
             t=self.t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=received,
             reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=prox, min_distance=prox.min_distance(n),
-            estimate=est, received_estimate=received_est, heard=tx.heard, age=tx.age, sent=tx.sent, link_messages=tx.link_messages,
-            link_heard=tx.link_heard, link_age=tx.link_age, delta_rate=rate,
+            estimate=est, received_estimate=received_est, rows=tx.rows, row_of=tx.row_of, row_ages=tx.row_ages, age=tx.age,
+            sent=tx.sent, link_messages=tx.link_messages, delta_rate=rate,
         )
 
     # --- what the step gives ------------------------------------------------------------------
@@ -227,9 +228,9 @@ class ArmSystem:
                         neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
                         neighbor_ages=MappingProxyType(dict.fromkeys((names[j] for j in heard), age)))
         nb = self.comm.neighbors[i]
-        row, ages = snap.heard[i], snap.age[i]
-        return dict(neighbor_deltas=MappingProxyType({names[j]: row[k, :3] for k, j in enumerate(nb)}),
-                    neighbor_estimates=MappingProxyType({names[j]: row[k, 3:].reshape(3, 3) for k, j in enumerate(nb)}),
+        rows, index, ages = snap.rows, snap.row_of[i], snap.age[i]
+        return dict(neighbor_deltas=MappingProxyType({names[j]: rows[index[k], :3] for k, j in enumerate(nb)}),
+                    neighbor_estimates=MappingProxyType({names[j]: rows[index[k], 3:].reshape(3, 3) for k, j in enumerate(nb)}),
                     neighbor_ages=MappingProxyType({names[j]: int(ages[k]) for k, j in enumerate(nb)}))
 
     def state(self) -> np.ndarray:
@@ -302,5 +303,5 @@ def _freeze(snap: Snapshot) -> None:
         for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
             arr.flags.writeable = False
     for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity,
-                snap.heard, snap.age):
+                snap.rows, snap.age):
         arr.flags.writeable = False

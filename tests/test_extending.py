@@ -130,3 +130,11 @@ def test_the_robot_example_runs_in_the_default_board_with_its_learned_rows_skipp
         assert sorted(s["policy"] for s in meta["skipped"]) == sorted(learned)
     finally:
         ROBOTS.pop("iiwa_slow", None)
+
+
+def test_the_send_rule_example_sends_on_every_third_step_and_the_ages_show_it():
+    ns = example("send_rule")
+    env = ns["env"]
+    assert ns["sent"] == 4 * 10  # 30 steps, four arms, steps 3, 6, …, 30
+    assert env.unwrapped.protocol.send.name == "every third step"
+    assert max(env.unwrapped.local_view("arm_0").neighbor_ages.values()) == 0  # step 30 was a sending step

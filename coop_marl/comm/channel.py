@@ -37,7 +37,7 @@ import numpy as np
 from ..sim.kernels import numba
 from ..specs import ChannelSpec
 from . import observer
-from .protocol import Protocol
+from .protocol import EveryStep, Protocol, Requested, Silent
 
 __all__ = ["MESSAGE_BYTES", "MESSAGE_VALUES", "Channel", "Transmission"]
 
@@ -49,21 +49,23 @@ MESSAGE_BYTES = 4 + 8 * MESSAGE_VALUES
 
 @dataclass(slots=True, eq=False)
 class Transmission:
-    """What one step's messages did: ``heard`` (N, D, 12) what each arm holds per neighbour slot
-    and its ``age`` (N, D) [steps] (zero in unused slots); ``broadcast`` (N, 12) every arm's
-    message as an all-to-all listener hears it (the scheduled delay and noise only: the
-    centralised baseline's view); ``sent`` (N,) who sent; ``link_messages`` (N,) the copies
-    each arm's live links carried; ``link_heard`` (L + 1, 12) and ``link_age`` (L + 1,) the same
-    per directed link of the topology, whether in force or not (the last row: the zeros unused
-    slots point at)."""
+    """What one step's messages did. ``rows`` (R, 12) the messages the arms hold and ``row_of``
+    (N, D) the row each neighbour slot holds: on the ideal channel one row per sender (every
+    link holds its sender's message of the step, ``row_ages`` None), else one row per directed
+    link of the topology, in force or not, and a last row of zeros for unused slots, with
+    ``row_ages`` (R,) [steps]. ``age`` (N, D) the age of what each slot holds (unused slots hold
+    no message: read them through the slot mask); ``broadcast`` (N, 12) every arm's message as
+    an all-to-all listener hears it (the scheduled delay and noise only: the centralised
+    baseline's view); ``sent`` (N,) who sent; ``link_messages`` (N,) the copies each arm's live
+    links carried."""
 
-    heard: np.ndarray
+    rows: np.ndarray
+    row_of: np.ndarray
+    row_ages: np.ndarray | None
     age: np.ndarray
     broadcast: np.ndarray
     sent: np.ndarray
     link_messages: np.ndarray
-    link_heard: np.ndarray
-    link_age: np.ndarray
 
 
 class Channel:
@@ -105,24 +107,56 @@ class Channel:
         self.last_sent = np.zeros((n, MESSAGE_VALUES))  # each arm's last message and its step
         self.last_step = np.zeros(n, dtype=np.int64)
         self.last_rate = np.zeros((n, 3))  # δ̇_i when the arm last sent (kept by the sender)
-        #: messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender))
-        self.link_messages = np.zeros(num_links, dtype=np.int64)
+        self._link_messages = np.zeros(num_links, dtype=np.int64)
+        self._fast: tuple | None = None  # (step, message, steps since) of the ideal channel's steps not yet written down
+
+    @property
+    def link_messages(self) -> np.ndarray:
+        """(L,) the messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender))."""
+        self._write_down()
+        return self._link_messages
+
+    def _write_down(self) -> None:
+        """The ideal channel's fast steps keep only the last message: write the state they stand
+        for (each link's latest message, every arm's last message, the load) before anything
+        else reads it."""
+        if self._fast is None:
+            return
+        t, message, steps = self._fast
+        self._fast = None
+        slot = t % self.window
+        self.values[slot] = message
+        self.was_sent[slot] = True
+        self.jitter[slot] = 0
+        self.box[:] = message[self.link_ends[:, 1]]
+        self.box_step[:] = t
+        self.last_sent[:] = message
+        self.last_step[:] = t
+        self._link_messages += steps * self._live_links
 
     def save(self) -> tuple:
+        self._write_down()
         return tuple(a.copy() for a in (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent,
-                                        self.last_step, self.last_rate, self.link_messages, self.requested))
+                                        self.last_step, self.last_rate, self._link_messages, self.requested))
 
     def restore(self, token: tuple) -> None:
+        self._fast = None
         (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent, self.last_step, self.last_rate,
-         self.link_messages, self.requested) = (a.copy() for a in token)
+         self._link_messages, self.requested) = (a.copy() for a in token)
 
     def use_tables(self, tables) -> None:
         """The communication state in force (:class:`~coop_marl.views.records.NeighbourTables`):
         whom each arm hears, and ``slot_links`` (N, D), the directed link of each neighbour slot
         (−1 where unused)."""
+        self._write_down()  # the load so far was carried by the links in force until now
         self.tables = tables
         links = self.link_index[np.arange(self.num_arms)[:, None], tables.slots]
         self.slot_links = np.where(tables.slot_mask, links, -1)
+        self.slot_rows = np.where(tables.slot_mask, links, len(self.link_ends))  # unused slots: the row of zeros
+        self._live_links = np.bincount(self.slot_links[tables.slot_mask], minlength=len(self.link_ends))
+        self._degree = tables.slot_mask.sum(axis=1)
+        self._no_age = np.zeros(tables.slots.shape, dtype=np.int64)
+        self._no_age.flags.writeable = False
 
     # --- one step -----------------------------------------------------------------------------
     def estimates(self, mode: str, prev, gain: float, dt: float, informed: np.ndarray, active: np.ndarray,
@@ -137,12 +171,17 @@ class Channel:
             est = observer.initial_estimate(delta)
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
             return est
-        links = self.slot_links  # the links in force now, holding what they held then
-        n, d = links.shape
-        heard = prev.link_heard[links][:, :, 3:].reshape(n, d, 3, 3)
-        age = prev.link_age[links] if self.protocol.predict else None
-        return observer.advance(prev.estimate, heard, age, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
+        # the links in force now, holding what they held then (rows by sender on the ideal channel)
+        index = self.tables.slots if prev.row_ages is None else self.slot_rows
+        ages = prev.row_ages if self.protocol.predict else None
+        heard = prev.rows[:, 3:].reshape(len(prev.rows), 3, 3)
+        return observer.advance(prev.estimate, heard, index, ages, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
                                 (v_d - prev.reference_velocity) / dt)
+
+    @property
+    def wants_rate(self) -> bool:
+        """Whether the protocol's send rule reads the arms' own δ̇ (the event-triggered rule)."""
+        return not isinstance(self.protocol.send, (EveryStep, Silent, Requested))
 
     def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0) -> np.ndarray:
         """(N,) how far each arm's message has moved from the receivers' prediction of its last
@@ -163,7 +202,12 @@ class Channel:
                  rng: np.random.Generator) -> Transmission:
         """Send step ``t``'s messages ``message`` (N, 12) over the channel ``link`` in force (with
         the noise ``sigma`` of the noise events) and return what every arm holds now. ``rate``
-        (N, 3): each arm's δ̇_i [m/s], which it keeps with its last message (not sent)."""
+        (N, 3) or None: each arm's δ̇_i [m/s], which it keeps with its last message (not sent;
+        only an event-triggered rule reads it)."""
+        if (self.window == 1 and t > 0 and link.period == 1 and link.loss == 0 and link.quantum == 0
+                and type(self.protocol.send) is EveryStep):
+            return self._ideal(message, t, sigma, active, rng)
+        self._write_down()
         if link.quantum > 0:
             message = np.round(message / link.quantum) * link.quantum
         h = self.window
@@ -188,12 +232,14 @@ class Channel:
         self.was_sent[slot] = sent
         if sent is self._everyone:
             self.last_sent[:] = message
-            self.last_rate[:] = rate
             self.last_step[:] = t
+            if rate is not None:
+                self.last_rate[:] = rate
         else:
             self.last_sent[sent] = message[sent]
-            self.last_rate[sent] = rate[sent]
             self.last_step[sent] = t
+            if rate is not None:
+                self.last_rate[sent] = rate[sent]
         num_links = len(self.link_ends)
         link_heard = np.zeros((num_links + 1, MESSAGE_VALUES))  # the last row stands for unused slots (−1)
         link_age = np.zeros(num_links + 1, dtype=np.int64)
@@ -208,9 +254,19 @@ class Channel:
         sent = sent & active
         tables, slot_links = self.tables, self.slot_links
         if t > 0:
-            _count(sent, tables.slots, slot_links, tables.slot_mask, self.link_messages)
-        return Transmission(link_heard[slot_links], link_age[slot_links], broadcast, sent,
-                            sent * tables.slot_mask.sum(axis=1), link_heard, link_age)
+            _count(sent, tables.slots, slot_links, tables.slot_mask, self._link_messages)
+        return Transmission(link_heard, self.slot_rows, link_age, link_age[self.slot_rows], broadcast, sent, sent * self._degree)
+
+    def _ideal(self, message, t, sigma, active, rng) -> Transmission:
+        """The ideal channel with every arm sending: each link holds its sender's message of this
+        step (with the noise events' noise), age 0. Nothing but this step's message is kept
+        (:meth:`_write_down` writes the rest when a non-ideal step or a reader needs it)."""
+        steps = 1 if self._fast is None else self._fast[2] + 1
+        self._fast = (t, message, steps)
+        broadcast = message
+        if sigma > 0:
+            broadcast = message + rng.normal(0.0, sigma, message.shape)
+        return Transmission(broadcast, self.tables.slots, None, self._no_age, broadcast, active.copy(), self._degree)
 
 
 def _deliver_loop(t, window, delay, values, was_sent, jitter, link_ends, box, box_step, heard, age):

@@ -71,15 +71,17 @@ def observer_step(est: np.ndarray, received: np.ndarray, A_off: np.ndarray, gain
     return own + (gain / (1.0 + degree))[:, None, None] * pull
 
 
-def advance(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
+def advance(est, heard, index, ages, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
     """Every arm's next estimate, (N, 3, 3): :func:`observer_step` over each arm's neighbour
     slots, then the informed arms' measurement (r_d, ṙ_d, ``accel``) and the absent arms'
     (δ_i, 0, 0).
 
     Args:
         est: (N, 3, 3) the arms' estimates of the previous period.
-        heard: (N, D, 3, 3) the estimates each arm held per neighbour slot then.
-        age: (N, D) those messages' ages then [steps], or None: every message taken as sent in
+        heard: (R, 3, 3) the estimates the messages held then, one per row (per sender on the
+            ideal channel, per link on the others; :class:`~coop_marl.comm.channel.Channel`).
+        index: (N, D) the row of ``heard`` each arm's neighbour slot reads.
+        ages: (R,) those messages' ages then [steps], or None: every message taken as sent in
             the previous period (the ideal-channel form). Given, neighbour j's estimate is
             predicted over its age to now, F(τ) x̃_j with τ = (age + 1) dt: the channel-aware
             observer (``docs/network.md``).
@@ -89,22 +91,23 @@ def advance(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, 
     times the loop); :func:`advance_numpy` is the reference and the tests compare the two.
     """
     out = np.empty_like(est)
-    ages = _NO_AGES if age is None else age
     if _advance_loop is not None:
-        _advance_loop(est, heard, ages, age is not None, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out)
+        _advance_loop(est, heard, index, _NO_AGES if ages is None else ages, ages is not None, slot_mask, gain, dt, informed,
+                      active, delta, r_d, v_d, accel, out)
         return out
-    return advance_numpy(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel)
+    return advance_numpy(est, heard, index, ages, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel)
 
 
-_NO_AGES = np.zeros((1, 1), dtype=np.int64)
+_NO_AGES = np.zeros(1, dtype=np.int64)
 
 
-def advance_numpy(est, heard, age, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
+def advance_numpy(est, heard, index, ages, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel) -> np.ndarray:
     """The numpy reference of :func:`advance`."""
-    tau = np.full(slot_mask.shape, dt) if age is None else (age + 1) * dt
-    predicted = heard.copy()
-    predicted[:, :, 0] += tau[..., None] * heard[:, :, 1] + (0.5 * tau * tau)[..., None] * heard[:, :, 2]
-    predicted[:, :, 1] += tau[..., None] * heard[:, :, 2]
+    held = heard[index]
+    tau = np.full(slot_mask.shape, dt) if ages is None else (ages[index] + 1) * dt
+    predicted = held.copy()
+    predicted[:, :, 0] += tau[..., None] * held[:, :, 1] + (0.5 * tau * tau)[..., None] * held[:, :, 2]
+    predicted[:, :, 1] += tau[..., None] * held[:, :, 2]
     own = predict(est, dt)
     degree = slot_mask.sum(axis=1)
     pull = (predicted * slot_mask[:, :, None, None]).sum(axis=1) - degree[:, None, None] * own
@@ -114,7 +117,7 @@ def advance_numpy(est, heard, age, slot_mask, gain, dt, informed, active, delta,
     return out
 
 
-def _advance(est, heard, age, aged, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
+def _advance(est, heard, index, ages, aged, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
     n, width = slot_mask.shape
     h = 0.5 * dt * dt
     for i in range(n):
@@ -138,13 +141,14 @@ def _advance(est, heard, age, aged, slot_mask, gain, dt, informed, active, delta
             s0 = s1 = s2 = 0.0
             for k in range(width):
                 if slot_mask[i, k]:
+                    r = index[i, k]
                     tau, hk = dt, h
                     if aged:
-                        tau = (age[i, k] + 1) * dt
+                        tau = (ages[r] + 1) * dt
                         hk = 0.5 * tau * tau
-                    s0 += heard[i, k, 0, a] + tau * heard[i, k, 1, a] + hk * heard[i, k, 2, a] - p0
-                    s1 += heard[i, k, 1, a] + tau * heard[i, k, 2, a] - p1
-                    s2 += heard[i, k, 2, a] - p2
+                    s0 += heard[r, 0, a] + tau * heard[r, 1, a] + hk * heard[r, 2, a] - p0
+                    s1 += heard[r, 1, a] + tau * heard[r, 2, a] - p1
+                    s2 += heard[r, 2, a] - p2
             out[i, 0, a] = p0 + w * s0
             out[i, 1, a] = p1 + w * s1
             out[i, 2, a] = p2 + w * s2

@@ -19,7 +19,7 @@ DEFAULT_SLOTS = 6
 
 
 # --- the compiled fill of the rows --------------------------------------------------------------
-def _estimate_columns(out, offs, est, heard, own, mask):
+def _estimate_columns(out, offs, est, rows, index, own, mask):
     """The observer's columns (``offs[9:13]``): own r̂_i − δ_i and v̂_i, neighbours' r̂_j − r̂_i and v̂_j − v̂_i."""
     o_err, o_vel, o_nbr, o_nvel = offs[9], offs[10], offs[11], offs[12]
     n, width = mask.shape
@@ -29,9 +29,10 @@ def _estimate_columns(out, offs, est, heard, own, mask):
             out[i, o_vel + a] = est[i, 1, a]
         for k in range(width):
             if mask[i, k]:
+                r = index[i, k]
                 for a in range(3):
-                    out[i, o_nbr + 3 * k + a] = heard[i, k, 3 + a] - est[i, 0, a]
-                    out[i, o_nvel + 3 * k + a] = heard[i, k, 6 + a] - est[i, 1, a]
+                    out[i, o_nbr + 3 * k + a] = rows[r, 3 + a] - est[i, 0, a]
+                    out[i, o_nvel + 3 * k + a] = rows[r, 6 + a] - est[i, 1, a]
 
 
 if kernels.AVAILABLE:  # compiled before the kernel that calls it
@@ -40,10 +41,11 @@ else:  # pragma: no cover
     estimate_columns = None
 
 
-def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, inv_w, rho, ref, ref_vel, nbr_mask, est):
+def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, rows, index, inv_w, rho, ref, ref_vel, nbr_mask, est):
     """Fill the observation rows (see ``CoopArmsEnv.obs_layout``) except the constant columns
-    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``heard`` is the
-    (N, D, 12) messages each arm holds per neighbour slot; ``inv_w`` and ``rho`` are the
+    (ρ, neighbour mask) and the nearest-obstacle ones, which the caller sets. ``rows`` holds the
+    messages (R, 12) and ``index`` (N, D) the row each neighbour slot reads
+    (:class:`~coop_marl.views.records.Snapshot`); ``inv_w`` and ``rho`` are the
     (N, 1) columns of :class:`~coop_marl.views.records.NeighbourTables`."""
     n, m = q.shape
     o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
@@ -59,15 +61,16 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, heard, inv_w, rho, ref,
             total = own[i, a] + rho[i, 0] * ref[a]
             for s in range(d):
                 if nbr_mask[i, s]:
-                    total += heard[i, s, a]
+                    total += rows[index[i, s], a]
             out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
             out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
             out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
         for s in range(d):
             if nbr_mask[i, s]:
+                r = index[i, s]
                 for a in range(3):
-                    out[i, o_nd + 3 * s + a] = heard[i, s, a] - own[i, a]
-    estimate_columns(out, offs, est, heard, own, nbr_mask)
+                    out[i, o_nd + 3 * s + a] = rows[r, a] - own[i, a]
+    estimate_columns(out, offs, est, rows, index, own, nbr_mask)
 
 
 if kernels.AVAILABLE:
@@ -150,8 +153,8 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
     if kernels.AVAILABLE:
         meas = snap.measured
         obs_kernel(
-            out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta, snap.heard,
-            tables.inv_weight, tables.rho_col, snap.reference, snap.reference_velocity, tables.slot_mask, snap.estimate,
+            out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta, snap.rows,
+            snap.row_of, tables.inv_weight, tables.rho_col, snap.reference, snap.reference_velocity, tables.slot_mask, snap.estimate,
         )
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)

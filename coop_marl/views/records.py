@@ -113,13 +113,18 @@ class Snapshot:
     min_distance: np.ndarray  # (N,)
     estimate: np.ndarray  # (N, 3, 3) each arm's reference estimate, rows r̂ [m], v̂ [m/s], â [m/s²]
     received_estimate: np.ndarray  # (N, 3, 3) the estimates as an all-to-all listener receives them
-    heard: np.ndarray  # (N, D, 12) the latest message each arm holds per neighbour slot (δ_j, r̂_j, v̂_j, â_j, δ̇_j)
-    age: np.ndarray  # (N, D) int: those messages' ages [steps]
+    rows: np.ndarray  # (R, 12) the messages the arms hold (δ_j, r̂_j, v̂_j, â_j): one per sender on the ideal channel, one per link (and a zero row) on the others
+    row_of: np.ndarray  # (N, D) int: the row of `rows` each neighbour slot holds
+    row_ages: np.ndarray | None  # (R,) int: each row's age [steps]; None: every row is this step's (the ideal channel)
+    age: np.ndarray  # (N, D) int: the age of what each neighbour slot holds [steps]
     sent: np.ndarray  # (N,) bool: who sent this step
     link_messages: np.ndarray  # (N,) int: the copies of this step's message each arm's live links carried
-    link_heard: np.ndarray  # (L + 1, 12) the latest message per directed link of the topology (last row: zeros)
-    link_age: np.ndarray  # (L + 1,) int: its age [steps]
-    delta_rate: np.ndarray  # (N, 3) δ̇_i over the last period [m/s] (the event-triggered rule's own motion)
+    delta_rate: np.ndarray | None  # (N, 3) δ̇_i over the last period [m/s] (for an event-triggered rule; else None)
+
+    @property
+    def heard(self) -> np.ndarray:
+        """(N, D, 12) what each arm holds per neighbour slot (unused slots hold no message)."""
+        return self.rows[self.row_of]
 
 
 @dataclass(frozen=True, eq=False)

@@ -33,9 +33,9 @@ def test_the_ideal_channel_hands_every_neighbour_this_steps_message():
     env = coop_marl.parallel_env("star6")
     for snap in sent_by_step(env, 20):
         tables = env.system.comm
-        expected = message_of(snap)[tables.slots] * tables.slot_mask[:, :, None]
-        np.testing.assert_array_equal(snap.heard, expected)
-        assert not snap.age.any()
+        mask = tables.slot_mask
+        np.testing.assert_array_equal(snap.heard[mask], message_of(snap)[tables.slots][mask])
+        assert not snap.age[mask].any()
 
 
 def test_a_fixed_delay_hands_over_the_message_of_d_steps_ago_and_its_age():

@@ -256,8 +256,9 @@ def test_the_compiled_advance_equals_the_numpy_reference(monkeypatch, aged):
     rng = np.random.default_rng(4)
     tables = coop_marl.parallel_env("faults8").comm
     n, d = tables.slots.shape
-    args = dict(est=rng.normal(size=(n, 3, 3)), heard=rng.normal(size=(n, d, 3, 3)),
-                age=rng.integers(0, 9, size=(n, d)) if aged else None, slot_mask=tables.slot_mask, gain=0.7, dt=0.02,
+    rows = 11  # messages held in rows that the slots index (several slots may read one row)
+    args = dict(est=rng.normal(size=(n, 3, 3)), heard=rng.normal(size=(rows, 3, 3)), index=rng.integers(0, rows, size=(n, d)),
+                ages=rng.integers(0, 9, size=rows) if aged else None, slot_mask=tables.slot_mask, gain=0.7, dt=0.02,
                 informed=tables.rho.astype(bool), active=np.array([True] * 5 + [False] + [True] * 2),
                 delta=rng.normal(size=(n, 3)), r_d=rng.normal(size=3), v_d=rng.normal(size=3), accel=rng.normal(size=3))
     fast = obs_mod.advance(**args)
@@ -275,10 +276,9 @@ def test_the_slot_form_equals_the_weight_matrix_form_on_an_ideal_channel():
     tables = coop_marl.parallel_env("grid9").comm
     n, d = tables.slots.shape
     est, sent = rng.normal(size=(n, 3, 3)), rng.normal(size=(n, 3, 3))
-    heard = sent[tables.slots] * tables.slot_mask[:, :, None, None]
     none = np.zeros(n, dtype=bool)
-    out = advance(est, heard, None, tables.slot_mask, 0.8, 0.02, none, ~none, np.zeros((n, 3)), np.zeros(3), np.zeros(3),
-                  np.zeros(3))
+    out = advance(est, sent, tables.slots, None, tables.slot_mask, 0.8, 0.02, none, ~none, np.zeros((n, 3)), np.zeros(3),
+                  np.zeros(3), np.zeros(3))
     np.testing.assert_allclose(out, observer_step(est, sent, tables.A_off, 0.8, 0.02), rtol=1e-12, atol=1e-12)
 
 
@@ -293,12 +293,12 @@ def test_a_message_predicted_over_its_age_is_the_constant_acceleration_motion():
         return np.stack([0.5 * acc * t * t + 0.1, acc * t, acc])
 
     t = 1.0
-    heard = np.stack([truth(t - dt - k * dt)] * 2)[None]  # one arm, two slots, both k steps old
+    heard = np.stack([truth(t - dt - k * dt)] * 2)  # one arm, two slots, both k steps old
     mask = np.ones((1, 2), dtype=bool)
-    args = (np.array([truth(t - dt)]), heard)
+    args = (np.array([truth(t - dt)]), heard, np.array([[0, 1]]))
     rest = (mask, 1.0, dt, np.zeros(1, dtype=bool), np.ones(1, dtype=bool), np.zeros((1, 3)), np.zeros(3), np.zeros(3),
             np.zeros(3))
-    aware = advance(*args, np.full((1, 2), k), *rest)
+    aware = advance(*args, np.full(2, k), *rest)
     np.testing.assert_allclose(aware[0], truth(t), atol=1e-12)
     blind = advance(*args, None, *rest)
     assert np.abs(blind[0, 0] - truth(t)[0]).max() > 1e-3
