@@ -105,6 +105,7 @@ class CoopArmsEnv(ParallelEnv):
         self.np_random, _ = seeding.np_random(None)
         self._annotations: dict[str, dict[str, Any]] = {}
         self._fired: tuple[str, ...] = ()
+        self._load_of, self._load_lists = None, ()
 
     # --- the system's parts, by their names of before the split ------------------------------
     robot = _of_system("robot", "the robot model of every arm")
@@ -285,10 +286,9 @@ class CoopArmsEnv(ParallelEnv):
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
         snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe
+        load = self._load_lists if snap.link_messages is self._load_of else self._load(snap)
         columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
-                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(),
-                      snap.sent.astype(np.int64).tolist(), snap.link_messages.tolist(),
-                      (snap.link_messages * MESSAGE_BYTES).tolist())
+                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(), *load)
         return {
             a: {
                 "tracking_error": e,
@@ -306,6 +306,15 @@ class CoopArmsEnv(ParallelEnv):
             }
             for a, e, mu, d, jv, vv, c, sent, links, size in columns
         }
+
+    def _load(self, snap) -> tuple[list, list, list]:
+        """The load columns of ``infos`` (messages, link copies, bytes); the ideal channel's stay
+        the same while the neighbour tables do, so they are kept."""
+        sent = snap.sent.astype(np.int64)
+        load = (sent.tolist(), snap.link_messages.tolist(), (snap.link_messages * MESSAGE_BYTES).tolist())
+        if snap.row_ages is None and sent.all():
+            self._load_of, self._load_lists = snap.link_messages, load
+        return load
 
     # --- structured access --------------------------------------------------------------------
     def local_view(self, agent: str, *, centralised: bool = False) -> LocalView:

@@ -77,6 +77,7 @@ class ArmSystem:
         (events change it)."""
         self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
         self.channel.use_tables(self.comm)
+        self._zero_ages: dict = {}  # arm → its neighbours' ages on the ideal channel (all 0), made when first asked
         self.rho = self.comm.rho
         self._informed = self.rho.astype(bool)
         self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
@@ -228,6 +229,13 @@ class ArmSystem:
                         neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
                         neighbor_ages=MappingProxyType(dict.fromkeys((names[j] for j in heard), age)))
         nb = self.comm.neighbors[i]
+        if snap.row_ages is None:  # the ideal channel: every neighbour's message of this step, age 0
+            zero = self._zero_ages.get(i)
+            if zero is None:
+                zero = self._zero_ages[i] = MappingProxyType(dict.fromkeys((names[j] for j in nb), 0))
+            return dict(neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in nb}),
+                        neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in nb}),
+                        neighbor_ages=zero)
         rows, index, ages = snap.rows, snap.row_of[i], snap.age[i]
         return dict(neighbor_deltas=MappingProxyType({names[j]: rows[index[k], :3] for k, j in enumerate(nb)}),
                     neighbor_estimates=MappingProxyType({names[j]: rows[index[k], 3:].reshape(3, 3) for k, j in enumerate(nb)}),

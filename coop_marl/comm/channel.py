@@ -179,9 +179,16 @@ class Channel:
                                 (v_d - prev.reference_velocity) / dt)
 
     @property
-    def wants_rate(self) -> bool:
-        """Whether the protocol's send rule reads the arms' own δ̇ (the event-triggered rule)."""
-        return not isinstance(self.protocol.send, (EveryStep, Silent, Requested))
+    def protocol(self) -> Protocol:
+        """The arms' protocol in force; ``wants_rate``: whether its send rule reads the arms' own
+        δ̇ (the event-triggered rule does)."""
+        return self._protocol
+
+    @protocol.setter
+    def protocol(self, protocol: Protocol) -> None:
+        self._protocol = protocol
+        self.wants_rate = not isinstance(protocol.send, (EveryStep, Silent, Requested))
+        self._every_step = type(protocol.send) is EveryStep
 
     def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0) -> np.ndarray:
         """(N,) how far each arm's message has moved from the receivers' prediction of its last
@@ -204,8 +211,8 @@ class Channel:
         the noise ``sigma`` of the noise events) and return what every arm holds now. ``rate``
         (N, 3) or None: each arm's δ̇_i [m/s], which it keeps with its last message (not sent;
         only an event-triggered rule reads it)."""
-        if (self.window == 1 and t > 0 and link.period == 1 and link.loss == 0 and link.quantum == 0
-                and type(self.protocol.send) is EveryStep):
+        if (self._every_step and self.window == 1 and t > 0 and link.period == 1 and link.loss == 0
+                and link.quantum == 0):
             return self._ideal(message, t, sigma, active, rng)
         self._write_down()
         if link.quantum > 0:
