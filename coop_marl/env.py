@@ -80,6 +80,7 @@ class CoopArmsEnv(ParallelEnv):
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / scenario.dt)}
         #: the arms by index: world, graph, events, channel, reference (this class names them)
         self.action_mode = action_mode
+        self._send = action_mode == "send"
         self.system = sys_ = ArmSystem(scenario, gui=render_mode == "human", send=action_mode == "send")
         n, m = scenario.num_arms, sys_.robot.dof
         self.possible_agents = [f"arm_{i}" for i in range(n)]
@@ -163,7 +164,7 @@ class CoopArmsEnv(ParallelEnv):
             raise ActionError("step() before reset(); call env.reset(seed=...) first")
         if not self.agents:
             raise ActionError("every agent is done; call env.reset() to start a new episode")
-        u, vel_violation = self._validate_actions(actions)
+        u, vel_violation = self._split_send(actions) if self._send else self._validate_actions(actions)
         s = self.scenario
         u, joint_violation, fired = self.system.advance(u, self.np_random)
         left, joined = [], []
@@ -210,11 +211,6 @@ class CoopArmsEnv(ParallelEnv):
         self._live = np.zeros(len(self.possible_agents), dtype=bool)
         self._live[self._live_index] = True
 
-    def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        if self.action_mode == "send":
-            return self._split_send(actions)
-        return self._velocities(actions)
-
     def _split_send(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """``action_mode="send"``: the last entry of each action is the send decision (> 0 sends);
         the rest are the joint velocities, checked as in the default mode."""
@@ -234,11 +230,11 @@ class CoopArmsEnv(ParallelEnv):
             velocities[agent] = arr[:m]
             if agent in self.agent_index:
                 requested[self.agent_index[agent]] = arr[m] > 0
-        u, over = self._velocities(velocities)
+        u, over = self._validate_actions(velocities)
         self.system.channel.requested = requested
         return u, over
 
-    def _velocities(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
         vmax = self.system.vmax

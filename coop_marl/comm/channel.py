@@ -172,9 +172,11 @@ class Channel:
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
             return est
         # the links in force now, holding what they held then (rows by sender on the ideal channel)
-        index = self.tables.slots if prev.row_ages is None else self.slot_rows
-        ages = prev.row_ages if self.protocol.predict else None
-        heard = prev.rows[:, 3:].reshape(len(prev.rows), 3, 3)
+        if prev.row_ages is None:
+            index, ages, heard = self.tables.slots, None, prev.received_estimate  # the rows' estimates, by sender
+        else:
+            index, ages = self.slot_rows, (prev.row_ages if self.protocol.predict else None)
+            heard = prev.rows[:, 3:].reshape(len(prev.rows), 3, 3)
         return observer.advance(prev.estimate, heard, index, ages, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
                                 (v_d - prev.reference_velocity) / dt)
 
