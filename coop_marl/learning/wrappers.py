@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from ..comm.protocol import Silent
 from ..control.policy import make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
@@ -199,7 +200,10 @@ class ResidualAdapter:
             raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
         self.env, self.scale = env, float(scale)
         raw = env.unwrapped
+        before = raw.protocol
         self.base = make_base(base, env, **({"solver": solver} if solver else {}), **base_kwargs)
+        if isinstance(raw.protocol.send, Silent):  # a learned policy reads its neighbours' messages: a base that
+            raw.use_protocol(before)                # sends nothing (zero, under a policy from scratch) must not silence them
         self.projection = Projection(raw.scenario.gains, solver or DEFAULT_SOLVER)
         self.vmax = raw.robot.velocity_array
         m = raw.robot.dof

@@ -384,3 +384,20 @@ def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
     for kw, message in cases:
         with pytest.raises(policies.PolicyError, match=message):
             policies.make("residual_ppo", env, path=broken(**kw))
+
+
+def test_a_policy_from_scratch_keeps_the_arms_sending_though_its_zero_base_sends_nothing():
+    """ppo acts on the 'zero' base, which alone installs a silent protocol; the learned policy
+    reads its neighbours' messages, so the arms must keep sending (and it hears this step's)."""
+    env = coop_marl.parallel_env("ring4", max_cycles=5)
+    policy = policies.make("ppo", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, _, _, _, infos = env.step(policy(obs))
+    assert all(i["messages_sent"] == 1 for i in infos.values())
+    assert not env.system.snapshot.age[env.system.comm.slot_mask].any()
+    silent = coop_marl.parallel_env("ring4", max_cycles=5)
+    policies.make("zero", silent)
+    silent.reset(seed=0)
+    _, _, _, _, infos = silent.step({a: np.zeros(7) for a in silent.agents})
+    assert all(i["messages_sent"] == 0 for i in infos.values())
