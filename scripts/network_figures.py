@@ -63,7 +63,9 @@ def main() -> None:
     parts = args.only.split(",")
     pool = ProcessPoolExecutor(args.workers)
 
-    def measure(jobs: dict) -> dict:
+    def measure(jobs: dict, jobs_kw: dict | None = None) -> dict:
+        """Every job (scenario, policy) over the seeds, with its policy kwargs from ``jobs_kw``."""
+        jobs_kw = jobs_kw or {}
         keys = list(jobs)
         flat = [(k, s) for k in keys for s in seeds]
         out = list(pool.map(episode, [(*jobs[k], s, jobs_kw.get(k, {})) for k, s in flat]))
@@ -77,7 +79,6 @@ def main() -> None:
         ring4 = load_scenario("ring4")
         conditions = {"ideal": {}, "5 steps late": {"delay": 5}, "15 steps late": {"delay": 15}, "30% loss": {"loss": 0.3}}
         pols = ("qp", "qp_central", "qp_observer", "qp_aware")
-        jobs_kw = {}
         jobs = {(c, p): (ring4.with_overrides(channel=ch), p) for (c, ch), p in itertools.product(conditions.items(), pols)}
         res = measure(jobs)
         print("## ring4 under the channel (final error)\n")
@@ -87,7 +88,6 @@ def main() -> None:
         print()
     if "bundled" in parts:
         names = [n for n in list_scenarios() if "challenge" not in load_scenario(n).tags and "large" not in load_scenario(n).tags]
-        jobs_kw = {}
         jobs = {(n, p): (load_scenario(n), p) for n in names for p in ("qp_observer", "qp_aware")}
         res = measure(jobs)
         print("## qp_aware against qp_observer on the bundled scenarios\n")
@@ -104,7 +104,7 @@ def main() -> None:
             for th, hz in EVENT_SETTINGS:
                 jobs[(n, th, hz)] = (load_scenario(n), "qp_event")
                 jobs_kw[(n, th, hz)] = {"threshold": th, "horizon": hz}
-        res = measure(jobs)
+        res = measure(jobs, jobs_kw)
         print("## Event-triggered sending (qp_event) against sending every step (qp_aware)\n")
         print("| scenario | threshold [mm] | horizon [s] | messages / agent-step | final error | × every step's | mean error |\n"
               "|---|---:|---:|---:|---:|---:|---:|")
@@ -118,7 +118,6 @@ def main() -> None:
     if "challenge" in parts:
         names = list_scenarios("challenge")
         pols = ("qp", "qp_observer", "qp_aware", "qp_event")
-        jobs_kw = {}
         jobs = {}
         for n in names:
             s = load_scenario(n)

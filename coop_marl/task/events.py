@@ -103,15 +103,16 @@ class EventSchedule:
 
     def channels(self):
         """Every channel the schedule can put in force: the scenario's and each event's."""
-        out, link = [self.scenario.channel], self.scenario.channel
-        for step in sorted(self.by_step):
-            for _, ev in self.by_step[step]:
-                if ev.kind == "delay":
-                    link = dataclasses.replace(link, delay=ev.delay)
-                elif ev.kind == "channel":
-                    link = ev.channel
-                out.append(link)
-        return out
+        self.reset()
+        try:
+            out = [self.link]
+            for step in sorted(self.by_step):
+                for _, ev in self.by_step[step]:
+                    self._apply(ev)
+                    out.append(self.link)
+            return out
+        finally:
+            self.reset()
 
     def communication_states(self):
         """Yield ``(when, A, rho)`` for the start and after every step that has events."""
