@@ -136,6 +136,11 @@ class CoopArmsEnv(ParallelEnv):
         out of ``info`` so that infos stay numeric."""
         return self._fired
 
+    @property
+    def live_arms(self) -> np.ndarray:
+        """The arm indices of :attr:`agents`, in their order (read-only)."""
+        return self._live_index
+
     def current_neighbors(self, i: int) -> tuple[int, ...]:
         """Arm i's neighbours now (the topology's, less dropped links and absent arms)."""
         return self.system.comm.neighbors[i]
@@ -207,7 +212,8 @@ class CoopArmsEnv(ParallelEnv):
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents
         self._agent_set = set(agents)
-        self._live_index = np.array([self.agent_index[a] for a in agents], dtype=int)
+        self._live_index = np.array([self.agent_index[a] for a in agents], dtype=np.int64)
+        self._live_index.flags.writeable = False
         self._live = np.zeros(len(self.possible_agents), dtype=bool)
         self._live[self._live_index] = True
 

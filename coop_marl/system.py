@@ -68,6 +68,8 @@ class ArmSystem:
         self.snapshot: Snapshot | None = None
         self._views_of: Snapshot | None = None
         self._views: dict = {}
+        self._memo_of: Snapshot | None = None
+        self._memo: dict = {}
         self.steps = 0
         self.t = 0.0
 
@@ -195,6 +197,35 @@ class ArmSystem:
         if key not in self._views:
             self._views[key] = self._build_view(i, names, centralised)
         return self._views[key]
+
+    def step_memo(self) -> dict:
+        """A dict that lives as long as this step's snapshot: what several callers of one step
+        build from it once (the compiled controller's and projection's terms)."""
+        if self._memo_of is not self.snapshot:
+            self._memo_of, self._memo = self.snapshot, {}
+        return self._memo
+
+    def heard_tables(self, centralised: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What every arm's local view holds of its neighbours, as arrays for compiled passes:
+        ``(rows, index, mask, ages, informed)`` — the messages (R, 12), the row each neighbour
+        slot reads (N, D) in the order of :meth:`local_view`'s neighbours, which slots are used,
+        their ages [steps] and whether each arm is informed (ρ_i = 1). ``centralised``: every
+        other arm in the system as an all-to-all listener hears it, every arm informed (the
+        view of ``local_view(..., centralised=True)``)."""
+        snap = self.snapshot
+        if not centralised:
+            return snap.rows, snap.row_of, self.comm.slot_mask, snap.age, self._informed
+        memo = self.step_memo()
+        found = memo.get("centralised")
+        if found is None:
+            n = self.scenario.num_arms
+            rows = np.concatenate([snap.received, snap.received_estimate.reshape(n, 9)], axis=1)
+            mask = np.repeat(self.schedule.active[None, :], n, axis=0)
+            np.fill_diagonal(mask, False)
+            age = self.steps - max(0, self.steps - self.schedule.delay)
+            index = np.repeat(np.arange(n, dtype=np.int64)[None, :], n, axis=0)
+            found = memo["centralised"] = (rows, index, mask, np.full((n, n), age, dtype=np.int64), np.ones(n, dtype=np.bool_))
+        return found
 
     def _build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
         snap, s = self.snapshot, self.scenario

@@ -17,7 +17,8 @@ from ..comm.channel import MESSAGE_BYTES
 from ..comm.protocol import EventTriggered, Protocol, SendRule, Silent
 from ..errors import PolicyError
 from ..specs import GainSpec, check_gains
-from .controller import DistributedQP, QPReport
+from .batch import BatchQP, batch_unavailable
+from .controller import QP_STATUS, DistributedQP, QPReport
 from .solver import DEFAULT_SOLVER
 from .terms import Variant, configured_terms
 
@@ -93,16 +94,21 @@ class QPPolicy(Policy):
             and estimate predicted over its message's age (``docs/network.md``).
         send: when the arms send (a :class:`~coop_marl.comm.protocol.SendRule`; None: every
             step). ``qp_event`` sends event-triggered.
+        batched: every arm's QP in one compiled pass (:mod:`coop_marl.control.batch`); None:
+            wherever it can stand for the per-arm controllers (the bundled terms with daqp, no
+            warm start), False: the per-arm reference path, True: the compiled pass or an error
+            saying why not.
         **gains: any other :class:`~coop_marl.specs.GainSpec` field (c0, kappa1, …).
 
-    Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]``.
+    Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]`` (on the
+    compiled path ``qp_solve_time`` is the pass's wall time shared equally among the arms).
     """
 
     name = "qp"
 
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
                  feedforward: bool | None = None, warm_start: bool | None = None, observer: bool = False,
-                 predict: bool = False, send: SendRule | None = None, **gains: Any):
+                 predict: bool = False, send: SendRule | None = None, batched: bool | None = None, **gains: Any):
         if predict and not observer:
             raise PolicyError("predict=True is the observer's channel-aware form; pass observer=True too")
         if send is not None and not isinstance(send, SendRule):
@@ -126,7 +132,22 @@ class QPPolicy(Policy):
             a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer, terms=terms)
             for a in base.possible_agents
         }
-        self.last_reports: dict[str, QPReport] = {}
+        self._reports: dict[str, QPReport] = {}
+        self._batch_reports: tuple | None = None
+        reason = batch_unavailable(terms, solver or DEFAULT_SOLVER, warm_start, {})
+        if batched and reason:
+            raise PolicyError(f"batched=True, but the compiled pass cannot stand for this controller: {reason}")
+        #: the compiled pass of every arm's QP (None: the per-arm controllers, :attr:`controllers`)
+        self.batch = BatchQP(self.gains, observer, ff, predict) if batched is not False and not reason else None
+
+    @property
+    def last_reports(self) -> dict[str, QPReport]:
+        """The last call's :class:`QPReport` of every arm it commanded."""
+        if self._batch_reports is not None:
+            agents, status, slack, seconds = self._batch_reports
+            self._reports = {a: QPReport(QP_STATUS[c], s, seconds, "daqp") for a, c, s in zip(agents, status, slack)}
+            self._batch_reports = None
+        return self._reports
 
     def reset(self, seed: int | None = None) -> None:
         for c in self.controllers.values():
@@ -139,11 +160,29 @@ class QPPolicy(Policy):
         if self.centralised:  # every arm's message reaches every other arm: the all-to-all load
             others = int(base.schedule.active.sum()) - 1
             load = {"messages_sent": 1, "link_messages": others, "bytes_sent": others * MESSAGE_BYTES}
+        if self.batch is not None:
+            return self._batched(base, load)
+        self._batch_reports = None
         for a in self.env.agents:
             u, report = self.controllers[a].command(base.local_view(a, centralised=self.centralised))
             actions[a] = u
-            self.last_reports[a] = report
+            self._reports[a] = report
             base.annotate(a, report.info() if load is None else {**report.info(), **load})
+        return actions
+
+    def _batched(self, base, load: dict | None) -> dict[str, np.ndarray]:
+        agents, arms = base.agents, base.live_arms
+        if not agents:
+            return {}
+        u, status, slack, seconds = self.batch(base.system, arms, self.centralised)
+        share = seconds / len(agents)
+        codes, slacks = status[arms].tolist(), slack[arms].tolist()
+        self._batch_reports = (list(agents), codes, slacks, share)
+        actions = {}
+        for a, i, c, s in zip(agents, arms.tolist(), codes, slacks):
+            actions[a] = u[i]
+            info = {"qp_status": c, "qp_slack": s, "qp_solve_time": share}
+            base.annotate(a, info if load is None else {**info, **load})
         return actions
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..sim.kernels import numba
 from ..specs import GainSpec
+from .batch import BatchProjection, projection_unavailable
 from .controller import stack
 from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
 from .terms import Variant, configured_terms
@@ -66,9 +67,11 @@ PROJECTION_STATUS = ("unchanged", "projected", "failed")
 
 class Projection:
     """Π(u_d) for one arm's local view, with the safety terms of the QP's gains (κ1, ε, κ2, d_s,
-    d_influence for the bundled ones)."""
+    d_influence for the bundled ones). :meth:`project` does every arm of a step at once, in the
+    compiled pass of :mod:`coop_marl.control.batch` where it can stand for this (``batched``:
+    None where it can, False never, True or an error saying why not)."""
 
-    def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER):
+    def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER, batched: bool | None = None):
         self.gains = gains
         self.solver = solver
         self.terms = configured_terms(gains, Variant(), safety_only=True)
@@ -78,6 +81,27 @@ class Projection:
         by_kind = {t.kind: t for t in self.terms}
         #: one obstacle-like and one box term (the bundled ones): called straight
         self._pair = (by_kind["inequality"], by_kind["box"]) if len(by_kind) == len(self.terms) == 2 else None
+        reason = projection_unavailable(self.terms, solver)
+        if batched and reason:
+            raise ValueError(f"batched=True, but the compiled pass cannot stand for this projection: {reason}")
+        #: the compiled pass over every arm of a step (None: one arm at a time through :meth:`__call__`)
+        self.batch = BatchProjection(gains, _FEASIBLE_TOL) if batched is not False and not reason else None
+
+    def project(self, env, agents: list[str], u_desired: np.ndarray) -> list[ProjectionResult]:
+        """Π of each agent's desired command (``u_desired`` (len(agents), m), in the same order)
+        on ``env``'s current step: the compiled pass where it stands for the per-arm one, else
+        :meth:`__call__` on each agent's local view."""
+        base = env.unwrapped
+        if self.batch is None:
+            return [self(base.local_view(a), row) for a, row in zip(agents, u_desired)]
+        index = base.agent_index
+        arms = np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
+        full = np.zeros((len(base.possible_agents), u_desired.shape[1]))
+        full[arms] = u_desired
+        u, moved, correction, status = self.batch(base.system, arms, full)
+        names = PROJECTION_STATUS
+        return [ProjectionResult(u[i], m, c, names[s]) for i, m, c, s in
+                zip(arms.tolist(), moved[arms].tolist(), correction[arms].tolist(), status[arms].tolist())]
 
     def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
         u_d = np.asarray(u_desired, dtype=float)

@@ -177,11 +177,16 @@ class SafetyWrapper(BaseParallelWrapper):
 
     def step(self, actions):
         base = self.env.unwrapped
+        live = set(base.agents)
+        agents = [a for a in actions if a in live]
+        rows = [_finite_action(agent, actions[agent]) for agent in agents]
+        m = base.robot.dof
+        if all(r.shape == (m,) for r in rows):  # every arm of the step in one pass
+            results = self.projection.project(self.env, agents, np.array(rows).reshape(len(rows), m))
+        else:  # the env names the agent whose action has the wrong shape
+            results = [self.projection(base.local_view(a), r) for a, r in zip(agents, rows)]
         safe = {}
-        for agent, a in actions.items():
-            if agent not in base.agents:
-                continue
-            result = self.projection(base.local_view(agent), _finite_action(agent, a))
+        for agent, result in zip(agents, results):
             safe[agent] = result.u
             base.annotate(agent, result.info())
         return self.env.step(safe)
@@ -254,8 +259,7 @@ class ResidualAdapter:
         if a is None or a.shape != (len(agents), m) or not residual_commands(a, base, self.scale, self.vmax, u):
             a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
             residual_commands(a, base, self.scale, self.vmax, u)
-        view = self.env.unwrapped.local_view
-        return [self.projection(view(agent), row) for agent, row in zip(agents, u)]
+        return self.projection.project(self.env, agents, u)
 
 
 class ResidualWrapper(BaseParallelWrapper):

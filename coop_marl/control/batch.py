@@ -1,0 +1,425 @@
+"""Every arm's QP of one step in compiled passes: the batched form of
+:class:`~coop_marl.control.controller.DistributedQP` and of the safety projection
+(:class:`~coop_marl.control.projection.Projection`).
+
+The per-arm classes build a :class:`~coop_marl.views.LocalView` per arm, stack the terms'
+matrices in numpy and call daqp through its Python binding: some 40 µs of Python per
+agent-step around a solve of a few µs. Here one pass over the step's arrays (the
+:class:`~coop_marl.views.records.Snapshot` and the neighbour tables in force) builds every live
+arm's terms — the joint box (eqs. 4–5), the obstacle rows (eq. 3), the manipulability objective
+(eq. 2) and eq. (1) in its patent or observer form — and solves each arm's QP with daqp's C
+solver called from the compiled loop (:mod:`coop_marl.control.native`), the elastic form and the
+fallback of ``docs/maths.md`` included. The arithmetic is the per-arm code's, operation for
+operation, and the solver is the same function the binding calls, so the commands agree with
+the reference path to round-off (1e-15 measured; tested to 1e-9 on random and bundled states,
+elastic and failed cases included) and the status codes are identical.
+
+The batched path serves the bundled terms with daqp, no warm start and no solver options;
+anything else (another backend, an extra term registered in :mod:`coop_marl.control.terms`)
+takes the per-arm reference path, which stays the definition (``batched=False`` on the policy
+forces it).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..sim.kernels import numba
+from . import native
+from .terms import Consensus, JointBox, Manipulability, ObserverConsensus, Obstacles
+
+__all__ = ["BatchProjection", "BatchQP", "SafetyRows", "batch_unavailable", "projection_unavailable", "safety_rows"]
+
+_NO_BOUND = 1e30  # daqp's "no bound"
+#: the terms the compiled pass implements, by kind (the bundled ones)
+_BATCH_TERMS = {"objective": Manipulability, "equality": (Consensus, ObserverConsensus), "inequality": Obstacles, "box": JointBox}
+
+
+def batch_unavailable(terms, solver: str, warm_start: bool | None, options: dict) -> str:
+    """Why the compiled pass cannot stand for a controller of these settings ('' when it can)."""
+    if native.NATIVE is None:
+        return native.UNAVAILABLE
+    if solver != "daqp":
+        return f"solver {solver!r}: the compiled pass calls daqp"
+    if warm_start or options:
+        return "a warm start or solver options: the compiled pass solves cold with daqp's defaults"
+    kinds = [t.kind for t in terms]
+    if sorted(kinds) != sorted(_BATCH_TERMS) or any(not isinstance(t, _BATCH_TERMS[t.kind]) for t in terms):
+        return f"terms {[type(t).__name__ for t in terms]}: the compiled pass implements the bundled four"
+    return ""
+
+
+def projection_unavailable(terms, solver: str) -> str:
+    """Why the compiled pass cannot stand for a projection of these safety terms ('' when it can)."""
+    if native.NATIVE is None:
+        return native.UNAVAILABLE
+    if solver != "daqp":
+        return f"solver {solver!r}: the compiled pass calls daqp"
+    if sorted(type(t).__name__ for t in terms) != ["JointBox", "Obstacles"]:
+        return f"safety terms {[type(t).__name__ for t in terms]}: the compiled pass implements the joint box and the obstacle rows"
+    return ""
+
+
+@dataclass(slots=True, eq=False)
+class SafetyRows:
+    """The step's joint boxes and obstacle rows of every arm: ``box`` (N, 2, m) ξ⁻, ξ⁺;
+    ``G`` (K, m), ``h`` (K,) one row per proximity pair (``keep``: the pair gives a row —
+    within d_influence and moved by a joint); arm i's rows are ``order[start[i]:start[i+1]]``."""
+
+    box: np.ndarray
+    G: np.ndarray
+    h: np.ndarray
+    keep: np.ndarray
+    start: np.ndarray
+    order: np.ndarray
+
+
+def _safety_kernel(q, lower, upper, vmax, kappa1, epsilon, p_arm, p_joints, p_dist, p_normal, p_point, p_vel, axes, origins,
+                   kappa2, d_safe, d_influence, box, G, h, keep, start, order):
+    """Fill the :class:`SafetyRows` buffers (the arithmetic of ``joint_box`` and ``obstacle_inequality``)."""
+    n, m = q.shape
+    for i in range(n):
+        for p in range(m):
+            v = vmax[p]
+            box[i, 0, p] = min(max(kappa1 * (lower[p] + epsilon - q[i, p]), -v), v)
+            box[i, 1, p] = min(max(kappa1 * (upper[p] - epsilon - q[i, p]), -v), v)
+    count = np.zeros(n + 1, dtype=np.int64)
+    jc = np.empty(3)
+    for k in range(p_arm.shape[0]):
+        keep[k] = False
+        if p_dist[k] >= d_influence:
+            continue
+        i = p_arm[k]
+        nonzero = False
+        for p in range(m):
+            g = 0.0
+            if p < p_joints[k]:  # column p of the point Jacobian: a_p × (x − o_p)
+                b0 = p_point[k, 0] - origins[i, p, 0]
+                b1 = p_point[k, 1] - origins[i, p, 1]
+                b2 = p_point[k, 2] - origins[i, p, 2]
+                a0, a1, a2 = axes[i, p, 0], axes[i, p, 1], axes[i, p, 2]
+                jc[0] = a1 * b2 - a2 * b1
+                jc[1] = a2 * b0 - a0 * b2
+                jc[2] = a0 * b1 - a1 * b0
+                g = -(p_normal[k, 0] * jc[0] + p_normal[k, 1] * jc[1] + p_normal[k, 2] * jc[2])
+            G[k, p] = g
+            if g != 0.0:
+                nonzero = True
+        if not nonzero:
+            continue
+        keep[k] = True
+        nv = p_normal[k, 0] * p_vel[k, 0] + p_normal[k, 1] * p_vel[k, 1] + p_normal[k, 2] * p_vel[k, 2]
+        h[k] = kappa2 * (p_dist[k] - d_safe) - nv
+        count[i + 1] += 1
+    for i in range(n):
+        start[i + 1] = start[i] + count[i + 1]
+    fill = start[:n].copy()
+    for k in range(p_arm.shape[0]):
+        if keep[k]:
+            i = p_arm[k]
+            order[fill[i]] = k
+            fill[i] += 1
+
+
+def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, rows, index, mask, ages, informed, ref, ref_vel,
+               box, G, h, start, order, u, status, slack):
+    """Every arm of ``arms``: eq. (1)'s right side, the objective, the strict solve, the elastic
+    one if the strict has no solution, the fallback if neither has; ``u``, ``status`` (0 optimal,
+    1 elastic, 2 failed) and ``slack`` ‖J u − d‖ written at the arm's row. ``flags``: observer,
+    feed-forward, predict, log-manipulability; ``gains``: c0, c1, λ, dt."""
+    observer, feedforward, predict, log_mu = flags[0], flags[1], flags[2], flags[3]
+    c0, c1, lam, dt = gains[0], gains[1], gains[2], gains[3]
+    m = J.shape[2]
+    most = 0
+    for i in arms:
+        most = max(most, start[i + 1] - start[i])
+    width = m + 3 + most
+    A = np.empty((3 + most, m))
+    upper = np.empty(width)
+    lower = np.empty(width)
+    sense = np.zeros(width, dtype=np.int32)
+    x = np.empty(m)
+    lam_out = np.empty(width)
+    problem = np.zeros(10, dtype=np.int64)
+    result = np.zeros(8, dtype=np.int64)
+    H = np.zeros((m, m))
+    f = np.empty(m)
+    d = np.empty(3)
+    dj = np.empty(3)
+    for i in arms:
+        # --- eq. (2): q = −c1 ∂μ/∂θ (or the log form) ---
+        for p in range(m):
+            g = grad[i, p]
+            if log_mu:
+                g = 2.0 * g / max(mu[i], 1e-12)
+            f[p] = -c1 * g
+        # --- eq. (1): d = c0 · consensus target (+ feed-forward) ---
+        has_ref = observer or informed[i]
+        deg = 0
+        for k in range(mask.shape[1]):
+            if mask[i, k]:
+                deg += 1
+        weight = 1.0 + deg + (1.0 if has_ref else 0.0)
+        for a in range(3):
+            d[a] = delta[i, a] * (1.0 - weight)
+        for k in range(mask.shape[1]):
+            if not mask[i, k]:
+                continue
+            r = index[i, k]
+            for a in range(3):
+                dj[a] = rows[r, a]
+            if predict and ages[i, k]:
+                tau = ages[i, k] * dt
+                curve = 0.5 * tau * tau
+                for a in range(3):
+                    dj[a] = dj[a] + tau * rows[r, 6 + a] + curve * rows[r, 9 + a]
+            for a in range(3):
+                d[a] += dj[a]
+        if observer:
+            for a in range(3):
+                d[a] += est[i, 0, a]
+        elif has_ref:
+            for a in range(3):
+                d[a] += ref[a]
+        scale = c0 / weight
+        for a in range(3):
+            d[a] *= scale
+        if observer:
+            half = 0.5 * dt
+            for a in range(3):
+                d[a] += est[i, 1, a]
+            for a in range(3):
+                d[a] += half * est[i, 2, a]
+        elif feedforward and has_ref:
+            for a in range(3):
+                d[a] += ref_vel[a]
+        # --- the strict QP: bounds, the 3 equality rows, the obstacle rows ---
+        n_in = start[i + 1] - start[i]
+        for p in range(m):
+            for c in range(m):
+                H[p, c] = 0.0
+            H[p, p] = 1.0
+            upper[p] = box[i, 1, p]
+            lower[p] = box[i, 0, p]
+            sense[p] = 0
+        for a in range(3):
+            for p in range(m):
+                A[a, p] = J[i, a, p]
+            upper[m + a] = d[a]
+            lower[m + a] = d[a]
+            sense[m + a] = 5
+        for r in range(n_in):
+            k = order[start[i] + r]
+            for p in range(m):
+                A[3 + r, p] = G[k, p]
+            upper[m + 3 + r] = h[k]
+            lower[m + 3 + r] = -_NO_BOUND
+            sense[m + 3 + r] = 0
+        flag = native.quadprog(address, settings, H, f, A, 3 + n_in, upper, lower, sense, x, lam_out, problem, result)
+        code = 0
+        if not _found(flag, x):
+            # --- the elastic form: ½ xᵀ(I + λ JᵀJ)x + (q − λ Jᵀd)ᵀx over the box and obstacle rows ---
+            code = 1
+            for p in range(m):
+                for c in range(m):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += (lam * J[i, a, p]) * J[i, a, c]
+                    H[p, c] += acc
+                acc = 0.0
+                for a in range(3):
+                    acc += (lam * J[i, a, p]) * d[a]
+                f[p] = f[p] - acc
+            for r in range(n_in):
+                k = order[start[i] + r]
+                for p in range(m):
+                    A[r, p] = G[k, p]
+                upper[m + r] = h[k]
+                lower[m + r] = -_NO_BOUND
+                sense[m + r] = 0
+            flag = native.quadprog(address, settings, H, f, A, n_in, upper, lower, sense, x, lam_out, problem, result)
+            if not _found(flag, x):
+                code = 2
+        for p in range(m):
+            lo, hi = box[i, 0, p], box[i, 1, p]
+            v = x[p] if code < 2 else 0.0  # the fallback: the command nearest to zero inside the box
+            u[i, p] = min(max(v, lo), hi)
+        status[i] = code
+        s = 0.0
+        if code:
+            for a in range(3):
+                acc = 0.0
+                for p in range(m):
+                    acc += J[i, a, p] * u[i, p]
+                acc -= d[a]
+                s += acc * acc
+            s = np.sqrt(s)
+        slack[i] = s
+
+
+def _found_py(flag, x):
+    if flag != 1:
+        return False
+    s = 0.0
+    for p in range(x.shape[0]):
+        s += x[p] * x[p]
+    return np.isfinite(s)
+
+
+def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, u, moved, correction, status):
+    """Π(u_d) of every arm of ``arms`` (:class:`~coop_marl.control.projection.Projection`):
+    unchanged when feasible to ``tol``, the clip when only the box binds, else daqp's
+    min ½‖u − u_d‖² over the box and the obstacle rows (the clip of u_d if that fails). ``status``
+    0 unchanged, 1 projected, 2 failed."""
+    m = u_d.shape[1]
+    most = 0
+    for i in arms:
+        most = max(most, start[i + 1] - start[i])
+    width = m + most
+    A = np.empty((max(most, 1), m))
+    upper = np.empty(width)
+    lower = np.empty(width)
+    sense = np.zeros(width, dtype=np.int32)
+    x = np.empty(m)
+    lam_out = np.empty(width)
+    problem = np.zeros(10, dtype=np.int64)
+    result = np.zeros(8, dtype=np.int64)
+    H = np.zeros((m, m))
+    for p in range(m):
+        H[p, p] = 1.0
+    f = np.empty(m)
+    for i in arms:
+        n_in = start[i + 1] - start[i]
+        ok = True
+        for p in range(m):
+            if u_d[i, p] < box[i, 0, p] - tol or u_d[i, p] > box[i, 1, p] + tol:
+                ok = False
+                break
+        if ok:
+            for r in range(n_in):
+                k = order[start[i] + r]
+                acc = 0.0
+                for p in range(m):
+                    acc += G[k, p] * u_d[i, p]
+                if acc > h[k] + tol:
+                    ok = False
+                    break
+        if ok:
+            for p in range(m):
+                u[i, p] = u_d[i, p]
+            moved[i] = False
+            correction[i] = 0.0
+            status[i] = 0
+            continue
+        code = 1
+        solved = False
+        if n_in:
+            for p in range(m):
+                f[p] = -u_d[i, p]
+                upper[p] = box[i, 1, p]
+                lower[p] = box[i, 0, p]
+                sense[p] = 0
+            for r in range(n_in):
+                k = order[start[i] + r]
+                for p in range(m):
+                    A[r, p] = G[k, p]
+                upper[m + r] = h[k]
+                lower[m + r] = -_NO_BOUND
+                sense[m + r] = 0
+            flag = native.quadprog(address, settings, H, f, A, n_in, upper, lower, sense, x, lam_out, problem, result)
+            solved = _found(flag, x)
+            if not solved:
+                code = 2
+        s = 0.0
+        for p in range(m):
+            v = x[p] if solved else u_d[i, p]
+            w = min(max(v, box[i, 0, p]), box[i, 1, p])
+            u[i, p] = w
+            s += (w - u_d[i, p]) * (w - u_d[i, p])
+        moved[i] = True
+        correction[i] = np.sqrt(s)
+        status[i] = code
+
+
+if numba is not None:
+    _found = numba.njit(cache=True, nogil=True)(_found_py)
+    safety_kernel = numba.njit(cache=True, nogil=True)(_safety_kernel)
+    qp_kernel = numba.njit(cache=True, nogil=True)(_qp_kernel)
+    project_kernel = numba.njit(cache=True, nogil=True)(_project_kernel)
+else:  # pragma: no cover - the batched path needs numba (batch_unavailable says so)
+    _found = _found_py
+    safety_kernel = qp_kernel = project_kernel = None
+
+
+def safety_rows(system, kappa1: float, epsilon: float, kappa2: float, d_safe: float, d_influence: float | None) -> SafetyRows:
+    """The step's :class:`SafetyRows` for these gains, built once per step and shared (the QP's
+    pass and the projection's read the same)."""
+    key = ("safety", kappa1, epsilon, kappa2, d_safe, d_influence)
+    memo = system.step_memo()
+    found = memo.get(key)
+    if found is not None:
+        return found
+    snap = system.snapshot
+    meas, prox = snap.measured, snap.proximity
+    n, m = meas.q.shape
+    k = len(prox)
+    out = SafetyRows(np.empty((n, 2, m)), np.empty((k, m)), np.empty(k), np.zeros(k, dtype=np.bool_),
+                     np.zeros(n + 1, dtype=np.int64), np.empty(k, dtype=np.int64))
+    safety_kernel(meas.q, system.lower, system.upper, system.vmax, float(kappa1), float(epsilon),
+                  np.asarray(prox.arm, dtype=np.int64), np.asarray(prox.joints, dtype=np.int64), prox.distance, prox.normal,
+                  prox.point, prox.other_velocity, meas.axes, meas.origins, float(kappa2), float(d_safe),
+                  np.inf if d_influence is None else float(d_influence), out.box, out.G, out.h, out.keep, out.start, out.order)
+    memo[key] = out
+    return out
+
+
+class BatchQP:
+    """Every live arm's command of one step (the controller of ``gains`` in the given form),
+    from the env's :class:`~coop_marl.system.ArmSystem`.
+
+    Calling it returns ``(u, status, slack, seconds)``: (N, m) commands [rad/s] at the arms'
+    rows, the status codes of :data:`~coop_marl.control.controller.QP_STATUS`, the slack
+    ‖J u − d‖ [m/s] (0 when optimal) and the wall time of the compiled pass [s]."""
+
+    def __init__(self, gains, observer: bool, feedforward: bool, predict: bool):
+        if gains.manipulability not in ("yoshikawa", "log"):
+            raise ValueError(f"manipulability variant {gains.manipulability!r}; expected 'yoshikawa' or 'log'")
+        self.gains = gains
+        self.flags = np.array([observer, feedforward, predict, gains.manipulability == "log"], dtype=np.bool_)
+        self.numbers = np.array([gains.c0, gains.c1, gains.slack_weight, 0.0])
+
+    def __call__(self, system, arms: np.ndarray, centralised: bool = False):
+        t0 = time.perf_counter()
+        g, snap = self.gains, system.snapshot
+        rows = safety_rows(system, g.kappa1, g.epsilon, g.kappa2, g.d_safe, g.d_influence)
+        heard, index, mask, ages, informed = system.heard_tables(centralised)
+        meas = snap.measured
+        n, m = meas.q.shape
+        u, status, slack = np.zeros((n, m)), np.zeros(n, dtype=np.int64), np.zeros(n)
+        self.numbers[3] = system.scenario.dt
+        lib = native.NATIVE
+        qp_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, meas.jacobian, meas.manipulability_gradient,
+                  meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, snap.reference,
+                  snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, status, slack)
+        return u, status, slack, time.perf_counter() - t0
+
+
+class BatchProjection:
+    """Π of every given arm's desired command in one compiled pass (the safety terms of ``gains``)."""
+
+    def __init__(self, gains, tol: float):
+        self.gains, self.tol = gains, tol
+
+    def __call__(self, system, arms: np.ndarray, u_desired: np.ndarray):
+        """(u, moved, correction, status) at the arms' rows for ``u_desired`` (N, m)."""
+        g = self.gains
+        rows = safety_rows(system, g.kappa1, g.epsilon, g.kappa2, g.d_safe, g.d_influence)
+        n, m = u_desired.shape
+        u, moved, corr, status = np.zeros((n, m)), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n, dtype=np.int64)
+        lib = native.NATIVE
+        project_kernel(arms, lib.address, lib.settings, u_desired, rows.box, rows.G, rows.h, rows.start, rows.order, self.tol,
+                       u, moved, corr, status)
+        return u, moved, corr, status
