@@ -303,6 +303,7 @@ class ArmSystem:
         self.channel.restore(token.sent)
         rng.bit_generator.state = copy.deepcopy(token.rng)
         self.snapshot = token.snapshot
+        self._memo_of = None  # what was built from the snapshot may have been overwritten since
         self.world.move_obstacles(self.t)
 
     def set_arm_state(self, i: int, q, dq, rng: np.random.Generator) -> None:

@@ -270,10 +270,10 @@ def _found_py(flag, x):
 
 
 def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, u, moved, correction, status):
-    """Π(u_d) of every arm of ``arms`` (:class:`~coop_marl.control.projection.Projection`):
+    """Π(u_d[r]) for arm ``arms[r]`` of every row r (:class:`~coop_marl.control.projection.Projection`):
     unchanged when feasible to ``tol``, the clip when only the box binds, else daqp's
-    min ½‖u − u_d‖² over the box and the obstacle rows (the clip of u_d if that fails). ``status``
-    0 unchanged, 1 projected, 2 failed."""
+    min ½‖u − u_d‖² over the box and the obstacle rows (the clip of u_d if that fails). Outputs
+    by row; ``status`` 0 unchanged, 1 projected, 2 failed."""
     m = u_d.shape[1]
     most = 0
     for i in arms:
@@ -291,11 +291,12 @@ def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, 
     for p in range(m):
         H[p, p] = 1.0
     f = np.empty(m)
-    for i in arms:
+    for row in range(arms.shape[0]):
+        i = arms[row]
         n_in = start[i + 1] - start[i]
         ok = True
         for p in range(m):
-            if u_d[i, p] < box[i, 0, p] - tol or u_d[i, p] > box[i, 1, p] + tol:
+            if u_d[row, p] < box[i, 0, p] - tol or u_d[row, p] > box[i, 1, p] + tol:
                 ok = False
                 break
         if ok:
@@ -303,22 +304,22 @@ def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, 
                 k = order[start[i] + r]
                 acc = 0.0
                 for p in range(m):
-                    acc += G[k, p] * u_d[i, p]
+                    acc += G[k, p] * u_d[row, p]
                 if acc > h[k] + tol:
                     ok = False
                     break
         if ok:
             for p in range(m):
-                u[i, p] = u_d[i, p]
-            moved[i] = False
-            correction[i] = 0.0
-            status[i] = 0
+                u[row, p] = u_d[row, p]
+            moved[row] = False
+            correction[row] = 0.0
+            status[row] = 0
             continue
         code = 1
         solved = False
         if n_in:
             for p in range(m):
-                f[p] = -u_d[i, p]
+                f[p] = -u_d[row, p]
                 upper[p] = box[i, 1, p]
                 lower[p] = box[i, 0, p]
                 sense[p] = 0
@@ -335,43 +336,79 @@ def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, 
                 code = 2
         s = 0.0
         for p in range(m):
-            v = x[p] if solved else u_d[i, p]
+            v = x[p] if solved else u_d[row, p]
             w = min(max(v, box[i, 0, p]), box[i, 1, p])
-            u[i, p] = w
-            s += (w - u_d[i, p]) * (w - u_d[i, p])
-        moved[i] = True
-        correction[i] = np.sqrt(s)
-        status[i] = code
+            u[row, p] = w
+            s += (w - u_d[row, p]) * (w - u_d[row, p])
+        moved[row] = True
+        correction[row] = np.sqrt(s)
+        status[row] = code
+
+
+def _qp_step_kernel(arms, address, settings, flags, gains, safety, lower, upper, vmax, q, J, grad, mu, delta, est, axes, origins,
+                    p_arm, p_joints, p_dist, p_normal, p_point, p_vel, rows, index, mask, ages, informed, ref, ref_vel,
+                    box, G, h, keep, start, order, u, status, slack):
+    """The step's safety rows (``safety``: κ1, ε, κ2, d_s, d_influence) and then every arm's QP:
+    :func:`_safety_kernel` and :func:`_qp_kernel` in one call (one dispatch per step)."""
+    safety_kernel(q, lower, upper, vmax, safety[0], safety[1], p_arm, p_joints, p_dist, p_normal, p_point, p_vel, axes, origins,
+                  safety[2], safety[3], safety[4], box, G, h, keep, start, order)
+    qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, rows, index, mask, ages, informed, ref, ref_vel,
+              box, G, h, start, order, u, status, slack)
 
 
 if numba is not None:
     _found = numba.njit(cache=True, nogil=True)(_found_py)
     safety_kernel = numba.njit(cache=True, nogil=True)(_safety_kernel)
     qp_kernel = numba.njit(cache=True, nogil=True)(_qp_kernel)
+    qp_step_kernel = numba.njit(cache=True, nogil=True)(_qp_step_kernel)
     project_kernel = numba.njit(cache=True, nogil=True)(_project_kernel)
 else:  # pragma: no cover - the batched path needs numba (batch_unavailable says so)
     _found = _found_py
-    safety_kernel = qp_kernel = project_kernel = None
+    safety_kernel = qp_kernel = qp_step_kernel = project_kernel = None
 
 
-def safety_rows(system, kappa1: float, epsilon: float, kappa2: float, d_safe: float, d_influence: float | None) -> SafetyRows:
-    """The step's :class:`SafetyRows` for these gains, built once per step and shared (the QP's
-    pass and the projection's read the same)."""
-    key = ("safety", kappa1, epsilon, kappa2, d_safe, d_influence)
+class _Buffers:
+    """Arrays a pass writes every step, kept between steps (the obstacle rows grow as needed).
+    What a step's :class:`SafetyRows` hands out are views of them, valid for that step."""
+
+    def __init__(self):
+        self.shape = None
+
+    def rows_for(self, n: int, m: int, k: int) -> SafetyRows:
+        if self.shape is None or self.shape[:2] != (n, m) or self.shape[2] < k:
+            cap = max(k, 8 if self.shape is None else 2 * self.shape[2])
+            self.shape = (n, m, cap)
+            self.box, self.G, self.h = np.empty((n, 2, m)), np.empty((cap, m)), np.empty(cap)
+            self.keep, self.start, self.order = np.zeros(cap, dtype=np.bool_), np.zeros(n + 1, dtype=np.int64), np.empty(cap, dtype=np.int64)
+            self.status, self.slack = np.zeros(n, dtype=np.int64), np.zeros(n)
+        self.start[0] = 0
+        return SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k])
+
+
+def _gains_key(g) -> tuple:
+    return ("safety", float(g.kappa1), float(g.epsilon), float(g.kappa2), float(g.d_safe),
+            np.inf if g.d_influence is None else float(g.d_influence))
+
+
+def _proximity_arrays(prox) -> tuple:
+    return (np.asarray(prox.arm, dtype=np.int64), np.asarray(prox.joints, dtype=np.int64), prox.distance, prox.normal, prox.point,
+            prox.other_velocity)
+
+
+def safety_rows(system, gains, buffers: _Buffers | None = None) -> SafetyRows:
+    """The step's :class:`SafetyRows` for the safety gains of ``gains`` (κ1, ε, κ2, d_s,
+    d_influence), built once per step and shared (the QP's pass and the projection's read the
+    same)."""
+    key = _gains_key(gains)
     memo = system.step_memo()
     found = memo.get(key)
     if found is not None:
         return found
-    snap = system.snapshot
-    meas, prox = snap.measured, snap.proximity
+    meas, prox = system.snapshot.measured, system.snapshot.proximity
     n, m = meas.q.shape
-    k = len(prox)
-    out = SafetyRows(np.empty((n, 2, m)), np.empty((k, m)), np.empty(k), np.zeros(k, dtype=np.bool_),
-                     np.zeros(n + 1, dtype=np.int64), np.empty(k, dtype=np.int64))
-    safety_kernel(meas.q, system.lower, system.upper, system.vmax, float(kappa1), float(epsilon),
-                  np.asarray(prox.arm, dtype=np.int64), np.asarray(prox.joints, dtype=np.int64), prox.distance, prox.normal,
-                  prox.point, prox.other_velocity, meas.axes, meas.origins, float(kappa2), float(d_safe),
-                  np.inf if d_influence is None else float(d_influence), out.box, out.G, out.h, out.keep, out.start, out.order)
+    out = (buffers or _Buffers()).rows_for(n, m, len(prox))
+    safety_kernel(meas.q, system.lower, system.upper, system.vmax, key[1], key[2], *_proximity_arrays(prox), meas.axes, meas.origins,
+                  key[3], key[4], key[5], out.box, out.G, out.h, out.keep, out.start, out.order)
     memo[key] = out
     return out
 
@@ -390,21 +427,35 @@ class BatchQP:
         self.gains = gains
         self.flags = np.array([observer, feedforward, predict, gains.manipulability == "log"], dtype=np.bool_)
         self.numbers = np.array([gains.c0, gains.c1, gains.slack_weight, 0.0])
+        self._key = _gains_key(gains)
+        self.safety = np.array(self._key[1:])
+        self._buffers = _Buffers()
 
     def __call__(self, system, arms: np.ndarray, centralised: bool = False):
         t0 = time.perf_counter()
-        g, snap = self.gains, system.snapshot
-        rows = safety_rows(system, g.kappa1, g.epsilon, g.kappa2, g.d_safe, g.d_influence)
+        snap = system.snapshot
         heard, index, mask, ages, informed = system.heard_tables(centralised)
         meas = snap.measured
         n, m = meas.q.shape
-        u, status, slack = np.zeros((n, m)), np.zeros(n, dtype=np.int64), np.zeros(n)
+        u = np.zeros((n, m))  # arms outside ``arms`` hold zeros
         self.numbers[3] = system.scenario.dt
         lib = native.NATIVE
-        qp_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, meas.jacobian, meas.manipulability_gradient,
-                  meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, snap.reference,
-                  snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, status, slack)
-        return u, status, slack, time.perf_counter() - t0
+        memo = system.step_memo()
+        rows = memo.get(self._key)
+        if rows is None:  # this step's safety rows too, in the same call
+            prox = snap.proximity
+            rows = memo[self._key] = self._buffers.rows_for(n, m, len(prox))
+            qp_step_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, self.safety, system.lower, system.upper, system.vmax,
+                           meas.q, meas.jacobian, meas.manipulability_gradient, meas.manipulability, snap.measured_delta, snap.estimate,
+                           meas.axes, meas.origins, *_proximity_arrays(prox), heard, index, mask, ages, informed, snap.reference,
+                           snap.reference_velocity, rows.box, rows.G, rows.h, rows.keep, rows.start, rows.order, u,
+                           self._buffers.status, self._buffers.slack)
+        else:
+            qp_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, meas.jacobian, meas.manipulability_gradient,
+                      meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, snap.reference,
+                      snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, self._buffers.status,
+                      self._buffers.slack)
+        return u, self._buffers.status, self._buffers.slack, time.perf_counter() - t0
 
 
 class BatchProjection:
@@ -412,13 +463,13 @@ class BatchProjection:
 
     def __init__(self, gains, tol: float):
         self.gains, self.tol = gains, tol
+        self._buffers = _Buffers()
 
     def __call__(self, system, arms: np.ndarray, u_desired: np.ndarray):
-        """(u, moved, correction, status) at the arms' rows for ``u_desired`` (N, m)."""
-        g = self.gains
-        rows = safety_rows(system, g.kappa1, g.epsilon, g.kappa2, g.d_safe, g.d_influence)
-        n, m = u_desired.shape
-        u, moved, corr, status = np.zeros((n, m)), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n, dtype=np.int64)
+        """(u, moved, correction, status), row r for arm ``arms[r]`` and its ``u_desired[r]``."""
+        rows = safety_rows(system, self.gains, self._buffers)
+        k, m = u_desired.shape
+        u, moved, corr, status = np.empty((k, m)), np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)
         lib = native.NATIVE
         project_kernel(arms, lib.address, lib.settings, u_desired, rows.box, rows.G, rows.h, rows.start, rows.order, self.tol,
                        u, moved, corr, status)

@@ -171,19 +171,25 @@ class QPPolicy(Policy):
         return actions
 
     def _batched(self, base, load: dict | None) -> dict[str, np.ndarray]:
+        u, arms = self.command_rows(load)
+        return {a: u[i] for a, i in zip(base.agents, arms.tolist())}
+
+    def command_rows(self, load: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The compiled pass for this step: ``(u, arms)``, every arm's command at its row of
+        ``u`` (N, m) [rad/s] (zeros for arms outside the system) and the live arms in the order
+        of ``env.agents``; each live agent's QP report annotated as :meth:`__call__` does."""
+        base = self.env.unwrapped
         agents, arms = base.agents, base.live_arms
         if not agents:
-            return {}
+            return np.zeros((len(base.possible_agents), base.robot.dof)), arms
         u, status, slack, seconds = self.batch(base.system, arms, self.centralised)
         share = seconds / len(agents)
         codes, slacks = status[arms].tolist(), slack[arms].tolist()
         self._batch_reports = (list(agents), codes, slacks, share)
-        actions = {}
-        for a, i, c, s in zip(agents, arms.tolist(), codes, slacks):
-            actions[a] = u[i]
+        for a, c, s in zip(agents, codes, slacks):
             info = {"qp_status": c, "qp_slack": s, "qp_solve_time": share}
             base.annotate(a, info if load is None else {**info, **load})
-        return actions
+        return u, arms
 
 
 #: The hand-written policies by registry name (also the bases a residual policy can act on).

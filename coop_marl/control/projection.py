@@ -96,12 +96,9 @@ class Projection:
             return [self(base.local_view(a), row) for a, row in zip(agents, u_desired)]
         index = base.agent_index
         arms = np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
-        full = np.zeros((len(base.possible_agents), u_desired.shape[1]))
-        full[arms] = u_desired
-        u, moved, correction, status = self.batch(base.system, arms, full)
+        u, moved, correction, status = self.batch(base.system, arms, np.ascontiguousarray(u_desired, dtype=float))
         names = PROJECTION_STATUS
-        return [ProjectionResult(u[i], m, c, names[s]) for i, m, c, s in
-                zip(arms.tolist(), moved[arms].tolist(), correction[arms].tolist(), status[arms].tolist())]
+        return [ProjectionResult(x, m, c, names[s]) for x, m, c, s in zip(u, moved.tolist(), correction.tolist(), status.tolist())]
 
     def __call__(self, view, u_desired: np.ndarray) -> ProjectionResult:
         u_d = np.asarray(u_desired, dtype=float)

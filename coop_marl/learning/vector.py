@@ -108,18 +108,27 @@ class _Copies:
         for c, env in enumerate(self.envs):
             lo = self.offsets[c]
             index = env.unwrapped.agent_index
-            obs, rew, term, trunc, info = env.step({a: actions[lo + index[a]] for a in env.unwrapped.agents})
-            for a, o in obs.items():
-                k = lo + index[a]
-                obs_out[k] = o
-                rewards[k] = rew[a]
+            raw = env.unwrapped
+            obs, rew, term, trunc, info = env.step(dict(zip(raw.agents, actions[lo + raw.live_arms])))
+            names = list(obs)
+            rows = lo + np.fromiter((index[a] for a in names), dtype=np.int64, count=len(names))
+            adapter = getattr(env, "adapter", None)
+            if adapter is not None and adapter.rows_of == names:  # the augmented rows as one array already
+                obs_out[rows] = adapter.rows
+            elif names:
+                obs_out[rows] = np.array([obs[a] for a in names])
+            got = [rew[a] for a in names]
+            rewards[rows] = got
+            joined = np.flatnonzero(~self.alive[rows])
+            for a, k, r in zip(names, rows.tolist(), got):
                 infos[k] = info[a]  # a fresh dict every step: ours to extend
-                if not self.alive[k]:  # it joined: its dead stretch ends here
-                    dones[k] = True
-                    infos[k]["terminal_observation"] = self._zeros
-                    self.alive[k] = True
-                self._return[k] += rew[a]
+                self._return[k] += r
                 self._length[k] += 1
+            for j in joined.tolist():  # it joined: its dead stretch ends here
+                k = int(rows[j])
+                dones[k] = True
+                infos[k]["terminal_observation"] = self._zeros
+                self.alive[k] = True
             for a in list(term):
                 k = lo + index[a]
                 if term[a] or trunc[a]:

@@ -218,27 +218,45 @@ class ResidualAdapter:
             np.concatenate([inner.low, -np.ones(m, np.float32)]), np.concatenate([inner.high, np.ones(m, np.float32)]), dtype=np.float32
         )
         self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
-        self.base_command: dict[str, np.ndarray] = {}
         self._rows: list[str] = []  # the agents of the last augment, in the order of _base_rows
+        self.rows_of: list[str] = []
         self._base_rows = np.zeros((0, m))
+        #: the base's compiled pass, when it has one (rows for every arm at once, no dicts)
+        self._base_pass = self.base.command_rows if getattr(self.base, "batch", None) is not None else None
+
+    @property
+    def base_command(self) -> dict[str, np.ndarray]:
+        """u_base of the agents of the last :meth:`augment` (zeros for agents the base did not command)."""
+        return dict(zip(self._rows, self._base_rows))
 
     def reset(self, seed=None):
         self.base.reset(seed)
-        self.base_command, self._rows = {}, []
+        self._rows, self._base_rows = [], np.zeros((0, len(self.vmax)))
 
     def augment(self, observations: dict) -> dict:
         """Compute u_base for the current state and append it to every observation (one
         array for all agents: per-agent numpy calls cost more than their arithmetic)."""
-        self.base_command = base = self.base(observations)
         self._rows = agents = list(observations)
+        if self._base_pass is not None:
+            u, arms = self._base_pass()
+            raw = self.env.unwrapped
+            if agents != raw.agents:  # agents that just left are in the observations: their rows of u are zeros
+                index = raw.agent_index
+                arms = np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
+            tail = u[arms]
+        else:
+            base = self.base(observations)
+            tail = np.zeros((len(agents), len(self.vmax)))
+            for k, a in enumerate(agents):
+                if a in base:
+                    tail[k] = base[a]
+        self._base_rows = tail
         if not agents:
             return {}
-        self._base_rows = tail = np.zeros((len(agents), len(self.vmax)))
-        for k, a in enumerate(agents):
-            if a in base:
-                tail[k] = base[a]
         obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
-        rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
+        #: the last augmented observations as one array, rows for the agents of ``rows_of``
+        self.rows_of = agents
+        self.rows = rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
         append_columns(obs, tail, self.vmax, rows)
         return dict(zip(agents, rows))
 
@@ -249,17 +267,43 @@ class ResidualAdapter:
         """Π(u_base + α · clip(a, −1, 1) ⊙ θ̇_max) of each agent, ``actions`` in the same order."""
         if not len(agents):
             return []
+        return self.projection.project(self.env, agents, self._desired(agents, actions))
+
+    def annotated_commands(self, agents: list[str], actions) -> np.ndarray:
+        """:meth:`commands` as rows (len(agents), m), each agent's ``projection_correction`` and
+        ``projection_status`` annotated on the env (no record per agent: the training step's form)."""
+        u_d = self._desired(agents, actions)
+        batch = self.projection.batch
+        base = self.env.unwrapped
+        if batch is None:
+            results = self.projection.project(self.env, agents, u_d)
+            for agent, r in zip(agents, results):
+                base.annotate(agent, r.info())
+            return np.array([r.u for r in results]).reshape(u_d.shape)
+        index = base.agent_index
+        arms = np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
+        u, _, correction, status = batch(base.system, arms, u_d)
+        for agent, c, s in zip(agents, correction.tolist(), status.tolist()):
+            base.annotate(agent, {"projection_correction": c, "projection_status": s})
+        return u
+
+    def _desired(self, agents: list[str], actions) -> np.ndarray:
+        """u_base + α · clip(a, −1, 1) ⊙ θ̇_max, rows in the order of ``agents`` (a bad action raises, naming its agent)."""
         m = len(self.vmax)
         try:
             a = np.asarray(actions, dtype=float)
         except (TypeError, ValueError):
             a = None
-        base = self._base_rows if agents == self._rows else np.array([self.base_command[agent] for agent in agents])
+        if agents == self._rows:
+            base = self._base_rows
+        else:
+            known = self.base_command
+            base = np.array([known[agent] if agent in known else np.zeros(m) for agent in agents]).reshape(len(agents), m)
         u = np.empty((len(agents), m))
         if a is None or a.shape != (len(agents), m) or not residual_commands(a, base, self.scale, self.vmax, u):
             a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
             residual_commands(a, base, self.scale, self.vmax, u)
-        return self.projection.project(self.env, agents, u)
+        return u
 
 
 class ResidualWrapper(BaseParallelWrapper):
@@ -292,12 +336,12 @@ class ResidualWrapper(BaseParallelWrapper):
         for agent in agents:
             if agent not in actions:
                 raise ActionError(f"no action for live agent {agent}; give every agent in env.agents an action")
-        commands = {}
-        for agent, result in zip(agents, self.adapter.commands(agents, [actions[a] for a in agents])):
-            commands[agent] = result.u
-            base.annotate(agent, result.info())
+        commands = dict(zip(agents, self.adapter.annotated_commands(agents, [actions[a] for a in agents]))) if agents else {}
         obs, rewards, terms, truncs, infos = self.env.step(commands)
-        return self.adapter.augment(obs) if base.agents else {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
+        if base.agents:
+            return self.adapter.augment(obs), rewards, terms, truncs, infos
+        self.adapter.rows_of = []  # the episode is over: no base command, the observations padded
+        return {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
 
     def _pad(self, o):
         return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
