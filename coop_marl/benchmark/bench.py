@@ -26,8 +26,10 @@ import numpy as np
 
 from .. import policies
 from ..control.controller import DistributedQP
+from ..control.native import quadprog as _quadprog
 from ..control.solver import QPProblem, available_solvers, solve
 from ..env import parallel_env
+from ..sim.kernels import numba as _numba
 from ..sim.world import DEFAULT_ARMS_PER_WORLD
 
 __all__ = ["main", "run_bench"]
@@ -163,18 +165,25 @@ def env_rate(env, steps: int, policy=None) -> tuple[float, float]:
 
 
 def qp_split(env, steps: int) -> dict[str, float]:
-    """QP per agent-step [s]: local view, terms, solve, the rest of the controller; bare solve."""
+    """QP per agent-step [s] on the states of a ``qp`` episode: the command of the compiled pass
+    (the policy's call for every arm of a step, its annotations included, over the arms), the
+    per-arm reference path split into local view, terms, solve and the rest, and the bare
+    native daqp call (``daqp.solve`` of the binding) on the same QPs; then the solver options on
+    those QPs (:func:`solver_options`)."""
     import daqp
 
     pol = policies.make("qp", env)
     obs, _ = env.reset(seed=0)
-    views = []
+    views, passes = [], []
     for _ in range(steps):
         views += [env.local_view(a) for a in env.agents]
-        obs, *_ = env.step(pol(obs))
+        t0 = time.perf_counter()
+        actions = pol(obs)
+        passes.append((time.perf_counter() - t0) / len(env.agents))
+        obs, *_ = env.step(actions)
     qp = DistributedQP(env.scenario.gains)
     t_view = _median_rate(lambda: env.system._build_view(0, env.possible_agents, False), 500)  # uncached build
-    terms, solves, commands, bare = [], [], [], []
+    terms, solves, commands, bare, problems = [], [], [], [], []
     for v in views:
         t0 = time.perf_counter()
         t = qp.stacked(v)
@@ -193,25 +202,107 @@ def qp_split(env, steps: int) -> dict[str, float]:
         t0 = time.perf_counter()
         daqp.solve(P, q, A, bu, bl, sense)
         bare.append(time.perf_counter() - t0)
+        problems.append((P, q, A, bu, bl, sense, t))
     med = lambda x: float(np.median(x))
+    return {"backends": solver_options(problems), "compiled_command": med(passes), "local_view": t_view, "terms": med(terms),
+            "solve": med(solves), "command": med(commands), "overhead": med(commands) - med(terms) - med(solves), "bare_solve": med(bare),
+            "batched": pol.batch is not None}
 
-    backends = {}
+
+def solver_options(problems: list) -> dict[str, float]:
+    """Median µs-scale seconds per solve of the same QPs by each option the compiled pass could
+    call: daqp's C solver from a compiled loop (what :mod:`coop_marl.control.batch` calls), the
+    backends through :func:`~coop_marl.control.solver.solve`, OSQP natively with a kept
+    warm-started solver, and ProxSuite's dense batch solve (``BatchQP`` + ``solve_in_parallel``,
+    one and two threads; its set-up per QP apart)."""
+    from ..control import native
+
+    out: dict[str, float] = {}
+    if native.NATIVE is not None:
+        out["daqp (C, from compiled code)"] = _compiled_daqp(problems)
     for name in available_solvers():
-        sample = views[:: max(1, len(views) // (200 if name in ("daqp", "quadprog") else 40))]
+        sample = problems[:: max(1, len(problems) // (200 if name in ("daqp", "quadprog") else 40))]
         times = []
-        for v in sample:
-            t = qp.stacked(v)
+        for *_, t in sample:
             G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
-            times.append(solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper), name).solve_time)
-        backends[name] = med(times)
-    if "osqp" in backends:  # the native path: one kept solver per arm, warm-started
-        native = DistributedQP(env.scenario.gains, solver="osqp")
-        times = []
-        for v in views[: 4 * 100 : 4]:  # one arm's consecutive views
-            times.append(native.command(v)[1].solve_time)
-        backends["osqp (native, warm)"] = med(times[5:])
-    return {"backends": backends, "local_view": t_view, "terms": med(terms), "solve": med(solves), "command": med(commands),
-            "overhead": med(commands) - med(terms) - med(solves), "bare_solve": med(bare)}
+            times.append(solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper),
+                               name).solve_time)
+        out[name] = float(np.median(times))
+    if "osqp" in out:  # the native path: one kept solver, warm-started along one arm's consecutive QPs
+        workspace, times, last = {}, [], None
+        for *_, t in problems[:400:4]:
+            G, h = (t.inequality.G, t.inequality.h) if len(t.inequality) else (None, None)
+            sol = solve(QPProblem(t.objective.P, t.objective.q, t.equality.C, t.equality.d, G, h, t.box.lower, t.box.upper),
+                        "osqp", last, workspace)
+            last = sol.x
+            times.append(sol.solve_time)
+        out["osqp (native, warm)"] = float(np.median(times[5:]))
+    out.update(_proxsuite_batch(problems))
+    return out
+
+
+def _compiled_daqp(problems: list, repeats: int = 20) -> float:
+    """Seconds per solve of daqp_quadprog called from a compiled loop over the QPs."""
+    from ..control import native
+
+    if _solve_all is None:  # pragma: no cover - native.NATIVE needs numba
+        return float("nan")
+    lib = native.NATIVE
+    fixed = [p for p in problems if len(p[3]) == len(problems[0][3])][:256]  # one shape: stacked
+    H = np.ascontiguousarray(np.stack([p[0] for p in fixed]))
+    f, A = np.stack([p[1] for p in fixed]), np.ascontiguousarray(np.stack([p[2] for p in fixed]))
+    bu, bl, sense = np.stack([p[3] for p in fixed]), np.stack([p[4] for p in fixed]), np.stack([p[5] for p in fixed])
+    _solve_all(lib.address, lib.settings, H, f, A, bu, bl, sense, 1)
+    return _median_rate(lambda: _solve_all(lib.address, lib.settings, H, f, A, bu, bl, sense, repeats), 1) / (repeats * len(fixed))
+
+
+def _solve_all_loop(address, settings, H, f, A, upper, lower, sense, repeats):
+    n = f.shape[1]
+    x, lam = np.empty(n), np.empty(upper.shape[1])
+    problem, result = np.zeros(10, dtype=np.int64), np.zeros(8, dtype=np.int64)
+    flags = 0
+    for _ in range(repeats):
+        for k in range(f.shape[0]):
+            flags += _quadprog(address, settings, H[k], f[k], A[k], A.shape[1], upper[k], lower[k], sense[k], x, lam, problem, result)
+    return flags
+
+
+_solve_all = _numba.njit(cache=True)(_solve_all_loop) if _numba is not None and _quadprog is not None else None
+
+
+def _proxsuite_batch(problems: list) -> dict[str, float]:
+    """ProxSuite's dense batch solve of the QPs (the box as rows: ``BatchQP`` has no box form)."""
+    try:
+        from proxsuite import proxqp
+    except ImportError:
+        return {}
+    batch = problems[:240]
+    n = len(batch[0][1])
+    rows = max(len(t.inequality) for *_, t in batch)
+
+    def build():
+        qps = proxqp.dense.BatchQP()
+        for *_, t in batch:
+            qp = qps.init_qp_in_place(n, len(t.equality.d), n + rows)
+            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = 1e-9, 0.0, False
+            G, lo, up = np.zeros((n + rows, n)), np.full(n + rows, -1e20), np.full(n + rows, 1e20)
+            G[:n], lo[:n], up[:n] = np.eye(n), t.box.lower, t.box.upper
+            k = len(t.inequality)
+            if k:
+                G[n : n + k], up[n : n + k] = t.inequality.G, t.inequality.h
+            qp.init(np.eye(n), np.asarray(t.objective.q), t.equality.C, t.equality.d, G, lo, up)
+        return qps
+
+    out = {}
+    t0 = time.perf_counter()
+    qps = build()
+    out["proxsuite BatchQP set-up"] = (time.perf_counter() - t0) / len(batch)
+    for threads in (1, 2):
+        qps = build()
+        t0 = time.perf_counter()
+        proxqp.dense.solve_in_parallel(num_threads=threads, qps=qps)
+        out[f"proxsuite BatchQP solve_in_parallel ({threads} thread{'s' if threads > 1 else ''})"] = (time.perf_counter() - t0) / len(batch)
+    return out
 
 
 def observer_cost(steps: int, rounds: int = 5) -> dict[str, float]:
@@ -273,7 +364,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
 
     blocks, n = 10, len(env.possible_agents)
     loops = {"parallel_qp": (reference_step, n, max(1, steps // blocks))}
-    vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "supersuit": make_vec_env("ring4", "residual", copies)}
+    vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "vector_env_scratch": vector_env("ring4", copies, "scratch", seed=0),
+            "supersuit": make_vec_env("ring4", "residual", copies)}
     for name, vec in vecs.items():
         vec.reset()
         zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
@@ -289,21 +381,25 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     import torch
 
     torch.set_num_threads(1)
-    vec = vector_env("ring4", copies, "residual", scale=hp["scale"], seed=0, workers=min(hp["workers"], copies))
     learn_threads = default_learn_threads()  # as coop-marl train: one thread collecting, these learning
-    model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
-                learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
-                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"], "optimizer_kwargs": {"foreach": True}})
-    clock = rollout_clock(learn_threads)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=learn_steps, callback=clock)
-    end = time.perf_counter()
-    vec.close()
-    total = end - clock.first_start  # steady state: learn()'s one-time first reset of every copy left out
-    out["training"] = model.num_timesteps / total
-    out["training_collection"] = model.num_timesteps / clock.collecting
-    out["training_learning_share"] = (total - clock.collecting) / total
-    out["training_setup_s"] = clock.first_start - t0
+    for key, algorithm, mode in (("training", "residual_ppo", "residual"), ("training_scratch", "ppo", "scratch")):
+        _, hp = hyperparameters(algorithm, "ring4")
+        kw = {"scale": hp["scale"]} if mode == "residual" else {}
+        vec = vector_env("ring4", hp["num_envs"], mode, seed=0, workers=min(hp["workers"], hp["num_envs"]), **kw)
+        model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
+                    learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
+                    policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"], "optimizer_kwargs": {"foreach": True}})
+        clock = rollout_clock(learn_threads)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=learn_steps, callback=clock)
+        end = time.perf_counter()
+        vec.close()
+        total = end - clock.first_start  # steady state: learn()'s one-time first reset of every copy left out
+        out[key] = model.num_timesteps / total
+        out[f"{key}_collection"] = model.num_timesteps / clock.collecting
+        out[f"{key}_learning_share"] = (total - clock.collecting) / total
+        out[f"{key}_setup_s"] = clock.first_start - t0
+        out[f"{key}_steps"] = model.num_timesteps
     out["copies"], out["workers"], out["learn_threads"] = copies, hp["workers"], learn_threads
     return out
 
@@ -428,7 +524,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
     report["observer"] = observer_cost(50 if quick else 300)
-    report["training"] = training_rates(200 if quick else 2000, 4096 if quick else 20480)
+    report["training"] = training_rates(200 if quick else 2000, 4096 if quick else 204800)
     report["lazy_sync"] = lazy_sync(steps * 2)
     report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
@@ -465,13 +561,14 @@ def goals(r: dict) -> list[dict]:
              d["arm_steps_per_s"] / pg >= 10)
     for name, x in (("kinematic", k), ("dynamic", d)):
         goal(f"{name} env step / PyBullet floor", x["step_s"] / x["floor_s"], "≤ 2", x["step_s"] / x["floor_s"] <= 2)
-    goal("QP command / bare daqp solve", q["command"] / q["bare_solve"], "≤ 4", q["command"] / q["bare_solve"] <= 4)
+    ratio = q["compiled_command"] / q["bare_solve"]
+    goal("QP command per agent-step (compiled pass) / bare native daqp call", ratio, "≤ 1.5", ratio <= 1.5)
     tr = r.get("training")
     if tr:
         goal("vector env, zero residual / ParallelEnv + qp [agent-steps/s]", tr["vector_env"] / tr["parallel_qp"], "≥ 0.85",
              tr["vector_env"] / tr["parallel_qp"] >= 0.85)
-        goal("residual PPO training / ParallelEnv + qp [agent-steps/s]", tr["training"] / tr["parallel_qp"], "≥ 0.6",
-             tr["training"] / tr["parallel_qp"] >= 0.6)
+        goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
+             tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
     if "observer" in r:
         goal("qp_observer controller / qp controller (ring4)", r["observer"]["ratio"], "≤ 1.2", r["observer"]["ratio"] <= 1.2)
     by = {row["arms"]: row for row in r["scaling"]}
@@ -494,12 +591,16 @@ def _training_lines(tr: dict | None) -> list[str]:
             "| path | agent-steps/s | / ParallelEnv + qp |", "|---|---:|---:|",
             f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
             f"| coop_marl.vector_env, residual, zero actions ({tr['copies']} copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
+            f"| coop_marl.vector_env, from scratch (through Π), zero actions ({tr['copies']} copies) | {tr['vector_env_scratch']:,.0f} | {tr['vector_env_scratch'] / ref:.2f} |",
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
             f"| residual PPO training (collection + learning; {tr['workers']} worker processes) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
+            f"| PPO from scratch training (through Π) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
+            f"| PPO from scratch, collection only | {tr['training_scratch_collection']:,.0f} | {tr['training_scratch_collection'] / ref:.2f} |",
             "", "The first three rows are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
-            "", f"Learning takes {tr['training_learning_share']:.0%} of the training wall time (PPO's epochs over each rollout, "
+            "", f"Each training row is one run of {tr['training_steps']:,} agent-steps. "
+            f"Learning takes {tr['training_learning_share']:.0%} of the residual training's wall time ({tr['training_scratch_learning_share']:.0%} from scratch) (PPO's epochs over each rollout, "
             f"{tr['learn_threads']} torch threads; collection on one). The training rows are from the first rollout on: "
             f"`learn()`'s one-time set-up before it (the first reset of every copy, {tr.get('training_setup_s', float('nan')):.2f} s "
             "here) is left out, as a long run spreads it over hundreds of rollouts."]
@@ -533,9 +634,13 @@ def _markdown(r: dict) -> str:
           "poses they need)."]
     q = r["qp_split"]
     L += ["", "## QP policy per agent-step (ring4)", "",
+          f"The compiled pass (`coop_marl.control.batch`{'' if q['batched'] else ', **off in this install**'}): every arm's "
+          f"command of a step in one call, {us(q['compiled_command'])} µs per agent-step against {us(q['bare_solve'])} µs for "
+          f"one bare native daqp call (`daqp.solve`) on the same QPs: {q['compiled_command'] / q['bare_solve']:.2f}×.", "",
+          "The per-arm reference path (`DistributedQP.command` on a local view):", "",
           "| local view | terms | solve (ours) | controller rest | command total | bare native daqp | command / bare |", "|---:|---:|---:|---:|---:|---:|---:|",
           f"| {us(q['local_view'])} | {us(q['terms'])} | {us(q['solve'])} | {us(q['overhead'])} | {us(q['command'])} | {us(q['bare_solve'])} | {q['command'] / q['bare_solve']:.1f} |",
-          "", "Backends through `coop_marl.control.solver.solve` on the same QPs (median µs per solve): "
+          "", "Solver options on the same QPs (median µs per solve; ProxSuite's per QP of a batch of 240, its set-up apart): "
           + ", ".join(f"{k} {us(v)}" for k, v in sorted(q["backends"].items(), key=lambda kv: kv[1])),
           "", f"qp_observer against qp, controller per agent-step on ring4 (alternating rounds): {us(r['observer']['qp_observer'])} µs "
           f"against {us(r['observer']['qp'])} µs, ratio {r['observer']['ratio']:.2f}",

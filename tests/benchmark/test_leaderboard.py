@@ -120,9 +120,10 @@ def test_bench_quick_writes_a_finite_report(tmp_path):
     assert report["ring4_kinematic"]["steps_per_s"] > 0 and report["qp_split"]["bare_solve"] > 0
     assert "## Scaling" in (tmp_path / "bench.md").read_text() and (tmp_path / "scaling.png").stat().st_size > 1000
     goals = {g["goal"]: g for g in report["goals"]}  # the quick run stops at N = 16: no per-arm goals
-    qp = goals["QP command / bare daqp solve"]
-    assert qp["measured"] == report["qp_split"]["command"] / report["qp_split"]["bare_solve"]
-    assert qp["met"] == (qp["measured"] <= 4) and "## Goals" in (tmp_path / "bench.md").read_text()
+    qp = goals["QP command per agent-step (compiled pass) / bare native daqp call"]
+    assert qp["measured"] == report["qp_split"]["compiled_command"] / report["qp_split"]["bare_solve"]
+    assert qp["met"] == (qp["measured"] <= 1.5) and "## Goals" in (tmp_path / "bench.md").read_text()
+    assert report["qp_split"]["batched"] and "daqp (C, from compiled code)" in report["qp_split"]["backends"]
     assert not any(name.startswith("per-arm") for name in goals)
 
 
