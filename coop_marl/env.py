@@ -107,6 +107,7 @@ class CoopArmsEnv(ParallelEnv):
         self._annotations: dict[str, dict[str, Any]] = {}
         self._fired: tuple[str, ...] = ()
         self._load_of, self._load_lists = None, ()
+        self._rows = np.zeros((0, sys_.obs_dim), dtype=np.float32)
 
     # --- the system's parts, by their names of before the split ------------------------------
     robot = _of_system("robot", "the robot model of every arm")
@@ -284,7 +285,14 @@ class CoopArmsEnv(ParallelEnv):
         return u, over
 
     def _observations(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.possible_agents, self.system.observations()))
+        self._rows = rows = self.system.observations()
+        return dict(zip(self.possible_agents, rows))
+
+    @property
+    def observation_rows(self) -> np.ndarray:
+        """(N, obs_dim) float32: every arm's observation of the last reset or step as one array,
+        row i for arm i (the rows the observation dicts hand out; arms outside the system too)."""
+        return self._rows
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
         snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe

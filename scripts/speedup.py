@@ -72,7 +72,7 @@ else:
     end = time.perf_counter()
     vec.close()
     out = model.num_timesteps / (end - clock.first_start)
-print(json.dumps({"rate": out}))
+print(json.dumps({"rate": out, "package": coop_marl.__file__}))
 """
 
 LOOPS = ("parallel_qp", "vector_residual", "vector_scratch", "train_residual", "train_scratch")
@@ -80,9 +80,15 @@ LOOPS = ("parallel_qp", "vector_residual", "vector_scratch", "train_residual", "
 
 def measure(tree: Path, loop: str, steps: int, train_steps: int) -> float:
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    # run in the tree: ``python -c`` puts the working directory first on sys.path, before PYTHONPATH
     out = subprocess.run([sys.executable, "-c", CHILD, loop, str(steps), str(train_steps)], env=env, capture_output=True,
-                         text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])["rate"]
+                         text=True, check=True, cwd=tree)
+    if not out.stdout.strip():
+        raise RuntimeError(out.stderr)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    if not got["package"].startswith(str(tree)):
+        raise RuntimeError(f"the child imported {got['package']}, not the tree {tree}")
+    return got["rate"]
 
 
 def main() -> None:

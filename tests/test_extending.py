@@ -12,6 +12,7 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.control.batch import batch_unavailable
 from coop_marl.control.controller import QP_STATUS, DistributedQP
 from coop_marl.control.projection import Projection
 from coop_marl.control.terms import TERMS, configured_terms
@@ -52,6 +53,9 @@ def test_the_term_example_is_stacked_by_the_controller_and_the_projection():
         assert report.status == "elastic" and QP_STATUS.index(report.status) == 1  # consensus asks for more than the cap
         pi = Projection(gains)
         assert "tool_speed" in [t.name for t in pi.terms]
+        # the compiled pass implements the bundled terms only: with this one, the per-arm path stands
+        assert pi.batch is None and Projection(base).batch is not None
+        assert "bundled four" in batch_unavailable(configured_terms(gains), "daqp", None, {})
         u = pi(view, free).u
         assert pi(view, free).moved and np.abs(view.jacobian @ u).max() <= 0.005 + 1e-9
         env.close()

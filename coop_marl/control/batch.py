@@ -345,6 +345,21 @@ def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, 
         status[row] = code
 
 
+def _residual_project_kernel(arms, address, settings, a, base, scale, vmax, box, G, h, start, order, tol, u_d, u, moved,
+                            correction, status):
+    """The residual map u_d = base + α · clip(a, −1, 1) ⊙ θ̇max row by row, then
+    :func:`_project_kernel`; False (nothing projected) when an action is NaN or infinite."""
+    k, m = a.shape
+    for r in range(k):
+        for p in range(m):
+            x = a[r, p]
+            if not np.isfinite(x):
+                return False
+            u_d[r, p] = base[r, p] + scale * min(max(x, -1.0), 1.0) * vmax[p]
+    project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, u, moved, correction, status)
+    return True
+
+
 def _qp_step_kernel(arms, address, settings, flags, gains, safety, lower, upper, vmax, q, J, grad, mu, delta, est, axes, origins,
                     p_arm, p_joints, p_dist, p_normal, p_point, p_vel, rows, index, mask, ages, informed, ref, ref_vel,
                     box, G, h, keep, start, order, u, status, slack):
@@ -362,9 +377,10 @@ if numba is not None:
     qp_kernel = numba.njit(cache=True, nogil=True)(_qp_kernel)
     qp_step_kernel = numba.njit(cache=True, nogil=True)(_qp_step_kernel)
     project_kernel = numba.njit(cache=True, nogil=True)(_project_kernel)
+    residual_project_kernel = numba.njit(cache=True, nogil=True)(_residual_project_kernel)
 else:  # pragma: no cover - the batched path needs numba (batch_unavailable says so)
     _found = _found_py
-    safety_kernel = qp_kernel = qp_step_kernel = project_kernel = None
+    safety_kernel = qp_kernel = qp_step_kernel = project_kernel = residual_project_kernel = None
 
 
 class _Buffers:
@@ -473,4 +489,17 @@ class BatchProjection:
         lib = native.NATIVE
         project_kernel(arms, lib.address, lib.settings, u_desired, rows.box, rows.G, rows.h, rows.start, rows.order, self.tol,
                        u, moved, corr, status)
+        return u, moved, corr, status
+
+    def residual(self, system, arms: np.ndarray, actions: np.ndarray, base: np.ndarray, scale: float, vmax: np.ndarray):
+        """Π(base + α · clip(a, −1, 1) ⊙ θ̇max) by row, in one call (the residual policies' map):
+        ``(u, moved, correction, status)``, or None when an action is NaN or infinite."""
+        rows = safety_rows(system, self.gains, self._buffers)
+        k, m = actions.shape
+        u_d, u = np.empty((k, m)), np.empty((k, m))
+        moved, corr, status = np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)
+        lib = native.NATIVE
+        if not residual_project_kernel(arms, lib.address, lib.settings, actions, base, scale, vmax, rows.box, rows.G, rows.h, rows.start,
+                                       rows.order, self.tol, u_d, u, moved, corr, status):
+            return None
         return u, moved, corr, status

@@ -71,6 +71,8 @@ class _Copies:
         self.total = int(self.offsets[-1])
         self._zeros = np.zeros(self.obs_space.shape, dtype=np.float32)
         self.alive = np.zeros(self.total, dtype=bool)
+        self._starts = [int(x) for x in self.offsets[:-1]]
+        self._all_alive = [False] * len(self.envs)  # whether every arm of copy c is alive (then no join can happen)
         # each arm's life so far (SB3's Monitor record, ``info["episode"]``, when it ends)
         self._return = [0.0] * self.total  # lists: a scalar update of a numpy array costs far more
         self._length = [0] * self.total
@@ -90,6 +92,7 @@ class _Copies:
             self.alive[lo + k] = a in obs
             if a in obs:
                 rows[k] = obs[a]
+        self._all_alive[c] = len(obs) == len(env.possible_agents)
         self._return[lo : lo + len(rows)] = [0.0] * len(rows)
         self._length[lo : lo + len(rows)] = [0] * len(rows)
         return rows
@@ -106,12 +109,17 @@ class _Copies:
         dones = np.zeros(self.total, dtype=bool)
         infos: list[dict] = [{} for _ in range(self.total)]
         for c, env in enumerate(self.envs):
-            lo = self.offsets[c]
-            index = env.unwrapped.agent_index
+            lo = self._starts[c]
             raw = env.unwrapped
-            obs, rew, term, trunc, info = env.step(dict(zip(raw.agents, actions[lo + raw.live_arms])))
+            index, every = raw.agent_index, raw.possible_agents
+            if raw.agents == every:  # the common case: every arm live, in order (slices, no index arrays)
+                mine = dict(zip(every, actions[lo : lo + len(every)]))
+            else:
+                mine = dict(zip(raw.agents, actions[lo + raw.live_arms]))
+            obs, rew, term, trunc, info = env.step(mine)
             names = list(obs)
-            rows = lo + np.fromiter((index[a] for a in names), dtype=np.int64, count=len(names))
+            whole = names == every
+            rows = slice(lo, lo + len(names)) if whole else [lo + index[a] for a in names]
             adapter = getattr(env, "adapter", None)
             if adapter is not None and adapter.rows_of == names:  # the augmented rows as one array already
                 obs_out[rows] = adapter.rows
@@ -119,24 +127,26 @@ class _Copies:
                 obs_out[rows] = np.array([obs[a] for a in names])
             got = [rew[a] for a in names]
             rewards[rows] = got
-            joined = np.flatnonzero(~self.alive[rows])
-            for a, k, r in zip(names, rows.tolist(), got):
+            rows = range(lo, lo + len(names)) if whole else rows
+            joined = [j for j, k in enumerate(rows) if not self.alive[k]] if not self._all_alive[c] else []
+            for a, k, r in zip(names, rows, got):
                 infos[k] = info[a]  # a fresh dict every step: ours to extend
                 self._return[k] += r
                 self._length[k] += 1
-            for j in joined.tolist():  # it joined: its dead stretch ends here
-                k = int(rows[j])
+            for j in joined:  # it joined: its dead stretch ends here
+                k = rows[j]
                 dones[k] = True
                 infos[k]["terminal_observation"] = self._zeros
                 self.alive[k] = True
-            for a in list(term):
-                k = lo + index[a]
+            for a in term:
                 if term[a] or trunc[a]:
+                    k = lo + index[a]
                     dones[k] = True
                     infos[k]["terminal_observation"] = obs_out[k].copy()
                     infos[k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
                     self._end_life(k, infos[k])
                     self.alive[k] = False
+                    self._all_alive[c] = False
                     obs_out[k] = 0.0
             if not env.unwrapped.agents:  # the copy's episode is over: every dead stretch ends too
                 hi = self.offsets[c + 1]

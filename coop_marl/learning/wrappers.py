@@ -253,7 +253,12 @@ class ResidualAdapter:
         self._base_rows = tail
         if not agents:
             return {}
-        obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
+        raw = self.env.unwrapped
+        rows_now = raw.observation_rows
+        if agents == raw.possible_agents and all(observations[a].base is rows_now for a in agents):
+            obs = rows_now  # the env's own array: every arm, in order (the dict's rows are its rows)
+        else:
+            obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
         #: the last augmented observations as one array, rows for the agents of ``rows_of``
         self.rows_of = agents
         self.rows = rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
@@ -272,9 +277,23 @@ class ResidualAdapter:
     def annotated_commands(self, agents: list[str], actions) -> np.ndarray:
         """:meth:`commands` as rows (len(agents), m), each agent's ``projection_correction`` and
         ``projection_status`` annotated on the env (no record per agent: the training step's form)."""
-        u_d = self._desired(agents, actions)
         batch = self.projection.batch
         base = self.env.unwrapped
+        if batch is not None and agents == self._rows:  # the training step: the map and Π in one compiled call
+            try:
+                a = np.asarray(actions, dtype=float)
+            except (TypeError, ValueError):
+                a = None
+            if a is not None and a.shape == self._base_rows.shape:
+                arms = base.live_arms if agents == base.agents else np.fromiter(
+                    (base.agent_index[x] for x in agents), dtype=np.int64, count=len(agents))
+                done = batch.residual(base.system, arms, a, self._base_rows, self.scale, self.vmax)
+                if done is not None:
+                    u, _, correction, status = done
+                    for agent, c, s in zip(agents, correction.tolist(), status.tolist()):
+                        base.annotate(agent, {"projection_correction": c, "projection_status": s})
+                    return u
+        u_d = self._desired(agents, actions)  # (raises for a bad action, naming the agent)
         if batch is None:
             results = self.projection.project(self.env, agents, u_d)
             for agent, r in zip(agents, results):
