@@ -597,7 +597,7 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
             f"| PPO from scratch training (through Π) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
             f"| PPO from scratch, collection only | {tr['training_scratch_collection']:,.0f} | {tr['training_scratch_collection'] / ref:.2f} |",
-            "", "The first three rows are wall-clock rates of whole loops (observation → policy → step for the "
+            "", "The first four rows are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
             "", f"Each training row is one run of {tr['training_steps']:,} agent-steps. "
             f"Learning takes {tr['training_learning_share']:.0%} of the residual training's wall time ({tr['training_scratch_learning_share']:.0%} from scratch) (PPO's epochs over each rollout, "

@@ -359,3 +359,16 @@ def test_log_manipulability_is_finite_at_a_singular_configuration():
     view = dataclasses.replace(_random_views(1)[0], manipulability=0.0)
     q = manipulability_objective(view, 1.0, "log").q
     assert np.all(np.isfinite(q)) and np.abs(q).max() > 0
+
+
+def test_the_compiled_pass_is_on_in_this_install():
+    """The install's daqp is one whose C structs coop_marl.control.native binds (a newer daqp
+    would silently put every QP policy on the per-arm path: this test says so instead)."""
+    import os
+
+    from coop_marl.control import native
+
+    if os.environ.get("COOP_MARL_NO_NUMBA"):
+        pytest.skip("numba switched off by COOP_MARL_NO_NUMBA")
+    assert native.NATIVE is not None, native.UNAVAILABLE
+    assert policies.make("qp", coop_marl.parallel_env("ring4")).batch is not None
