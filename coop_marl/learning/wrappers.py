@@ -255,7 +255,7 @@ class ResidualAdapter:
             return {}
         raw = self.env.unwrapped
         rows_now = raw.observation_rows
-        if agents == raw.possible_agents and all(observations[a].base is rows_now for a in agents):
+        if agents == raw.possible_agents and all(getattr(observations[a], "base", None) is rows_now for a in agents):
             obs = rows_now  # the env's own array: every arm, in order (the dict's rows are its rows)
         else:
             obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
