@@ -396,7 +396,6 @@ class _Buffers:
             self.shape = (n, m, cap)
             self.box, self.G, self.h = np.empty((n, 2, m)), np.empty((cap, m)), np.empty(cap)
             self.keep, self.start, self.order = np.zeros(cap, dtype=np.bool_), np.zeros(n + 1, dtype=np.int64), np.empty(cap, dtype=np.int64)
-            self.status, self.slack = np.zeros(n, dtype=np.int64), np.zeros(n)
         self.start[0] = 0
         return SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k])
 
@@ -446,6 +445,7 @@ class BatchQP:
         self._key = _gains_key(gains)
         self.safety = np.array(self._key[1:])
         self._buffers = _Buffers()
+        self._status, self._slack = np.zeros(0, dtype=np.int64), np.zeros(0)
 
     def __call__(self, system, arms: np.ndarray, centralised: bool = False):
         t0 = time.perf_counter()
@@ -454,6 +454,9 @@ class BatchQP:
         meas = snap.measured
         n, m = meas.q.shape
         u = np.zeros((n, m))  # arms outside ``arms`` hold zeros
+        if len(self._status) != n:
+            self._status, self._slack = np.zeros(n, dtype=np.int64), np.zeros(n)
+        status, slack = self._status, self._slack
         self.numbers[3] = system.scenario.dt
         lib = native.NATIVE
         memo = system.step_memo()
@@ -464,14 +467,12 @@ class BatchQP:
             qp_step_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, self.safety, system.lower, system.upper, system.vmax,
                            meas.q, meas.jacobian, meas.manipulability_gradient, meas.manipulability, snap.measured_delta, snap.estimate,
                            meas.axes, meas.origins, *_proximity_arrays(prox), heard, index, mask, ages, informed, snap.reference,
-                           snap.reference_velocity, rows.box, rows.G, rows.h, rows.keep, rows.start, rows.order, u,
-                           self._buffers.status, self._buffers.slack)
+                           snap.reference_velocity, rows.box, rows.G, rows.h, rows.keep, rows.start, rows.order, u, status, slack)
         else:
             qp_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, meas.jacobian, meas.manipulability_gradient,
                       meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, snap.reference,
-                      snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, self._buffers.status,
-                      self._buffers.slack)
-        return u, self._buffers.status, self._buffers.slack, time.perf_counter() - t0
+                      snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, status, slack)
+        return u, status, slack, time.perf_counter() - t0
 
 
 class BatchProjection:

@@ -196,3 +196,28 @@ def test_the_reference_path_stands_where_the_pass_cannot():
     from coop_marl.control.terms.base import TERMS
 
     TERMS.pop("_nudge_for_test")
+
+
+def test_policies_sharing_an_env_share_the_step_rows_whoever_builds_them_first():
+    """The step's safety rows are built once, by whichever pass comes first (here Π, then two QP
+    policies and Π of other gains): each reads them and answers as the reference."""
+    env = coop_marl.parallel_env("obstacles6", max_cycles=40)
+    g = env.scenario.gains
+    pi, pi_other = Projection(g), Projection(dataclasses.replace(g, kappa2=9.0))
+    qp, observer = policies.make("qp", env), policies.make("qp_observer", env)
+    refs = policies.make("qp", env, batched=False), policies.make("qp_observer", env, batched=False)
+    ref_other = Projection(dataclasses.replace(g, kappa2=9.0), batched=False)
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        agents = list(env.agents)
+        wanted = rng.uniform(-1, 1, (len(agents), 7)) * env.robot.velocity_array
+        pi.project(env, agents, wanted)  # builds the rows of this step
+        for fast, ref in zip((qp, observer), refs):
+            a, b = fast(obs), ref(obs)
+            for k in b:
+                np.testing.assert_allclose(a[k], b[k], rtol=0, atol=TOL)
+                assert fast.last_reports[k].status == ref.last_reports[k].status
+        for x, y in zip(pi_other.project(env, agents, wanted), ref_other.project(env, agents, wanted)):
+            np.testing.assert_allclose(x.u, y.u, rtol=0, atol=TOL)
+        obs, *_ = env.step(b)
