@@ -31,7 +31,7 @@ from ..sim.kernels import numba
 from . import native
 from .terms import Consensus, JointBox, Manipulability, ObserverConsensus, Obstacles
 
-__all__ = ["BatchProjection", "BatchQP", "SafetyRows", "batch_unavailable", "projection_unavailable", "safety_rows"]
+__all__ = ["BatchProjection", "BatchQP", "SafetyRows", "batch_unavailable", "projection_unavailable", "residual_commands", "safety_rows"]
 
 _NO_BOUND = 1e30  # daqp's "no bound"
 #: the terms the compiled pass implements, by kind (the bundled ones)
@@ -124,6 +124,30 @@ def _safety_kernel(q, lower, upper, vmax, kappa1, epsilon, p_arm, p_joints, p_di
             fill[i] += 1
 
 
+def _scratch(arms, start, m, n_eq):
+    """The solver buffers of a pass over ``arms``: rows for ``n_eq`` equalities and the most
+    obstacle rows any of them has, bounds, sense, x, λ, daqp's problem and result structs, H, f."""
+    most = 0
+    for i in arms:
+        most = max(most, start[i + 1] - start[i])
+    width = m + n_eq + most
+    return (np.empty((max(n_eq + most, 1), m)), np.empty(width), np.empty(width), np.zeros(width, dtype=np.int32), np.empty(m),
+            np.empty(width), np.zeros(10, dtype=np.int64), np.zeros(8, dtype=np.int64), np.zeros((m, m)), np.empty(m))
+
+
+def residual_commands(a, base, scale, vmax, out):
+    """out ← base + scale · clip(a, −1, 1) ⊙ vmax, row by row (the residual map before Π);
+    False, having written nothing past that row, when an action is NaN or infinite."""
+    n, m = a.shape
+    for r in range(n):
+        for k in range(m):
+            x = a[r, k]
+            if not np.isfinite(x):
+                return False
+            out[r, k] = base[r, k] + scale * min(max(x, -1.0), 1.0) * vmax[k]
+    return True
+
+
 def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, rows, index, mask, ages, informed, ref, ref_vel,
                box, G, h, start, order, u, status, slack):
     """Every arm of ``arms``: eq. (1)'s right side, the objective, the strict solve, the elastic
@@ -133,20 +157,7 @@ def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, r
     observer, feedforward, predict, log_mu = flags[0], flags[1], flags[2], flags[3]
     c0, c1, lam, dt = gains[0], gains[1], gains[2], gains[3]
     m = J.shape[2]
-    most = 0
-    for i in arms:
-        most = max(most, start[i + 1] - start[i])
-    width = m + 3 + most
-    A = np.empty((3 + most, m))
-    upper = np.empty(width)
-    lower = np.empty(width)
-    sense = np.zeros(width, dtype=np.int32)
-    x = np.empty(m)
-    lam_out = np.empty(width)
-    problem = np.zeros(10, dtype=np.int64)
-    result = np.zeros(8, dtype=np.int64)
-    H = np.zeros((m, m))
-    f = np.empty(m)
+    A, upper, lower, sense, x, lam_out, problem, result, H, f = scratch(arms, start, m, 3)
     d = np.empty(3)
     dj = np.empty(3)
     for i in arms:
@@ -275,22 +286,9 @@ def _project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, 
     min ½‖u − u_d‖² over the box and the obstacle rows (the clip of u_d if that fails). Outputs
     by row; ``status`` 0 unchanged, 1 projected, 2 failed."""
     m = u_d.shape[1]
-    most = 0
-    for i in arms:
-        most = max(most, start[i + 1] - start[i])
-    width = m + most
-    A = np.empty((max(most, 1), m))
-    upper = np.empty(width)
-    lower = np.empty(width)
-    sense = np.zeros(width, dtype=np.int32)
-    x = np.empty(m)
-    lam_out = np.empty(width)
-    problem = np.zeros(10, dtype=np.int64)
-    result = np.zeros(8, dtype=np.int64)
-    H = np.zeros((m, m))
+    A, upper, lower, sense, x, lam_out, problem, result, H, f = scratch(arms, start, m, 0)
     for p in range(m):
         H[p, p] = 1.0
-    f = np.empty(m)
     for row in range(arms.shape[0]):
         i = arms[row]
         n_in = start[i + 1] - start[i]
@@ -349,13 +347,8 @@ def _residual_project_kernel(arms, address, settings, a, base, scale, vmax, box,
                             correction, status):
     """The residual map u_d = base + α · clip(a, −1, 1) ⊙ θ̇max row by row, then
     :func:`_project_kernel`; False (nothing projected) when an action is NaN or infinite."""
-    k, m = a.shape
-    for r in range(k):
-        for p in range(m):
-            x = a[r, p]
-            if not np.isfinite(x):
-                return False
-            u_d[r, p] = base[r, p] + scale * min(max(x, -1.0), 1.0) * vmax[p]
+    if not residual_commands(a, base, scale, vmax, u_d):
+        return False
     project_kernel(arms, address, settings, u_d, box, G, h, start, order, tol, u, moved, correction, status)
     return True
 
@@ -373,13 +366,15 @@ def _qp_step_kernel(arms, address, settings, flags, gains, safety, lower, upper,
 
 if numba is not None:
     _found = numba.njit(cache=True, nogil=True)(_found_py)
+    scratch = numba.njit(cache=True, nogil=True)(_scratch)
+    residual_commands = numba.njit(cache=True, nogil=True)(residual_commands)
     safety_kernel = numba.njit(cache=True, nogil=True)(_safety_kernel)
     qp_kernel = numba.njit(cache=True, nogil=True)(_qp_kernel)
     qp_step_kernel = numba.njit(cache=True, nogil=True)(_qp_step_kernel)
     project_kernel = numba.njit(cache=True, nogil=True)(_project_kernel)
     residual_project_kernel = numba.njit(cache=True, nogil=True)(_residual_project_kernel)
 else:  # pragma: no cover - the batched path needs numba (batch_unavailable says so)
-    _found = _found_py
+    _found, scratch = _found_py, _scratch
     safety_kernel = qp_kernel = qp_step_kernel = project_kernel = residual_project_kernel = None
 
 

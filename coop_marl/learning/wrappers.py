@@ -20,6 +20,7 @@ from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..comm.protocol import Silent
+from ..control.batch import residual_commands
 from ..control.policy import make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
@@ -27,21 +28,6 @@ from ..errors import ActionError
 from ..sim.kernels import compiled
 
 __all__ = ["AllArms", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
-
-
-# --- the residual map, compiled (a few 7-joint arms make every numpy call cost more than its arithmetic)
-@compiled
-def residual_commands(a, base, scale, vmax, out):
-    """out ← base + scale · clip(a, −1, 1) ⊙ vmax, row by row (the residual map before Π);
-    False, having written nothing past that row, when an action is NaN or infinite."""
-    n, m = a.shape
-    for r in range(n):
-        for k in range(m):
-            x = a[r, k]
-            if not np.isfinite(x):
-                return False
-            out[r, k] = base[r, k] + scale * min(max(x, -1.0), 1.0) * vmax[k]
-    return True
 
 
 @compiled
