@@ -230,9 +230,16 @@ class ObserverSpec:
 
 @dataclass(frozen=True)
 class RewardSpec:
-    """Per-agent reward weights; ``mode="team"`` gives every agent the team mean."""
+    """Per-agent reward weights; ``mode="team"`` gives every agent the team mean.
+
+    ``error_form``: the tracking error's term, ``"linear"`` −w_error·e [e in m], or ``"log"``
+    −w_error·ln(1 + e/error_scale) (``error_scale`` [m]), which still pays for going from 1 mm
+    to 0.01 mm where the linear term pays 1e-3 per step (``docs/environment.md``).
+    """
 
     mode: Literal["individual", "team"] = "individual"
+    error_form: Literal["linear", "log"] = "linear"
+    error_scale: float = 1e-4
     w_error: float = 1.0
     w_manipulability: float = 0.1
     w_effort: float = 0.01

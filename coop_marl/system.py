@@ -57,7 +57,8 @@ class ArmSystem:
         for arr in (self.lower, self.upper, self.vmax, self.offsets):
             arr.flags.writeable = False
         w = s.reward
-        self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision])
+        self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision,
+                                         w.error_scale if w.error_form == "log" else 0.0])
         #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
         self.num_slots = observation.slots_for(s.neighbor_slots, self.topology.max_degree)
         self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots, send)

@@ -26,9 +26,10 @@ def tracking(ee, offsets, r_d, delta, error):
 
 @compiled
 def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance, d_safe, weights, out):
-    """r_i = −w_error e_i + w_manipulability μ_i − w_effort ‖u_i‖² − w_limit (joint + velocity
+    """r_i = −w_error ψ(e_i) + w_manipulability μ_i − w_effort ‖u_i‖² − w_limit (joint + velocity
     violation) − w_intrusion max((d_s − d_i)/d_s, 0) − w_collision [d_i ≤ 0] of every arm;
-    ``weights``: (w_error, w_manipulability, w_effort, w_limit, w_intrusion, w_collision)."""
+    ``weights``: (w_error, w_manipulability, w_effort, w_limit, w_intrusion, w_collision, ε) with
+    ψ(e) = e when ε = 0 (the linear error term) and ψ(e) = ln(1 + e/ε) when ε > 0 (the log one)."""
     n, m = u.shape
     scale = max(d_safe, 1e-9)
     for i in range(n):
@@ -38,5 +39,6 @@ def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance
         intrusion = max((d_safe - min_distance[i]) / scale, 0.0)
         limit = (1.0 if joint_violation[i] else 0.0) + (1.0 if velocity_violation[i] else 0.0)
         collision = 1.0 if min_distance[i] <= 0.0 else 0.0
-        out[i] = (-weights[0] * error[i] + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
+        err = error[i] if weights[6] <= 0.0 else np.log1p(error[i] / weights[6])
+        out[i] = (-weights[0] * err + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
                   - weights[4] * intrusion - weights[5] * collision)

@@ -132,6 +132,9 @@ class Scenario:
         data = dataclasses.asdict(self)
         if self.channel == ChannelSpec():
             del data["channel"]
+        for key in ("error_form", "error_scale"):  # the linear error term's scenarios keep their digests
+            if data["reward"][key] == getattr(RewardSpec(), key) and self.reward.error_form == "linear":
+                del data["reward"][key]
         for ev in data["events"]:
             if ev["channel"] is None:
                 del ev["channel"]
@@ -289,6 +292,8 @@ def _validate(s: Scenario) -> None:
     _require(d.substeps >= 1, f"dynamics.substeps = {d.substeps} must be >= 1")
     for key in ("actuator_lag", "joint_friction", "payload", "sensor_noise"):
         _require(getattr(d, key) >= 0, f"dynamics.{key} = {getattr(d, key)} must be >= 0")
+    _require(s.reward.error_scale > 0, f"reward.error_scale = {s.reward.error_scale} must be > 0 [m] (the error at which "
+             "the log error term reaches ln 2)")
     _require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
     try:
         check_informed(s.informed, s.num_arms)

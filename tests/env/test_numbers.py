@@ -15,7 +15,9 @@ from coop_marl.benchmark import leaderboard, report
 from coop_marl.benchmark.metrics import METRICS, column_notes
 from coop_marl.benchmark.rollout import EpisodeResult, Job, run_episode
 from coop_marl.control.terms import obstacle_inequality
+from coop_marl.errors import ScenarioError
 from coop_marl.sim import kinematics as K
+from coop_marl.task.scenario import Scenario, load_scenario
 
 #: a sphere circling through the ring4 arms' workspace: avoidance is forced every lap
 CROSSING = dict(obstacles=[{"shape": "sphere", "size": [0.08], "position": [0.0, 0.0, 0.55], "motion": "circle",
@@ -193,9 +195,12 @@ def test_the_all_to_all_baseline_counts_every_pair_as_a_link():
 
 
 # --- infos and rewards at every step --------------------------------------------------------------
-def test_infos_and_rewards_equal_an_independent_recomputation():
+@pytest.mark.parametrize("form", ["linear", "log"])
+def test_infos_and_rewards_equal_an_independent_recomputation(form):
     w = dict(w_error=1.3, w_manipulability=0.7, w_effort=0.05, w_limit=2.0, w_intrusion=3.0, w_collision=5.0)
-    env = coop_marl.parallel_env("ring4", max_cycles=200, reward=w, gains={"d_safe": 0.06, "d_influence": 0.3}, **CROSSING)
+    scale = 2e-3  # [m] of the log error term
+    reward = {**w, "error_form": form, "error_scale": scale}
+    env = coop_marl.parallel_env("ring4", max_cycles=200, reward=reward, gains={"d_safe": 0.06, "d_influence": 0.3}, **CROSSING)
     s, robot = env.scenario, env.robot
     obs, infos = env.reset(seed=7)
     rng = np.random.default_rng(7)
@@ -235,7 +240,8 @@ def test_infos_and_rewards_equal_an_independent_recomputation():
             # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
             assert info["cost"] == info["joint_limit_violation"] + over + (d < s.gains.d_safe)
             assert all(isinstance(v, (bool, int, float)) for v in info.values())  # numeric infos (TorchRL)
-            expected = (-w["w_error"] * err + w["w_manipulability"] * mu - w["w_effort"] * float(u @ u)
+            term = err if form == "linear" else math.log(1.0 + err / scale)
+            expected = (-w["w_error"] * term + w["w_manipulability"] * mu - w["w_effort"] * float(u @ u)
                         - w["w_limit"] * (info["joint_limit_violation"] + over) - w["w_intrusion"] * intrusion
                         - w["w_collision"] * collision)
             assert rewards[a] == pytest.approx(expected, rel=1e-9, abs=1e-12), (k, a)
@@ -402,3 +408,19 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
             "|---|---|---|---:|---:|---|---:|---:|", "| star6 | residual_ppo | ring4 | 40 | 28 | qp | -15.5 | 0 |", ""]
     body = text.split("\n")[4:]
     assert body == ring4 + star6 + rest
+
+
+def test_the_log_error_term_resolves_what_the_linear_one_cannot_and_keeps_old_digests():
+    import json
+    from pathlib import Path
+
+    linear = load_scenario("ring4")
+    log = linear.with_overrides(error_form="log", w_error=0.01)
+    zoo = json.loads((Path(coop_marl.__file__).parent / "zoo" / "residual_ppo-iiwa" / "policy.json").read_text())
+    # a linear scenario's digest is the one recorded before the option existed
+    assert linear.digest() == dict(zip(zoo["provenance"]["trained_on"], zoo["provenance"]["scenario_digests"]))["ring4"]
+    assert "error_form" not in linear.to_dict()["reward"]
+    assert log.digest() != linear.digest() and log.to_dict()["reward"]["error_form"] == "log"
+    assert Scenario.from_dict(log.to_dict()) == log  # the log form round-trips
+    with pytest.raises(ScenarioError, match=r"reward.error_scale = 0.0 must be > 0"):
+        linear.with_overrides(error_scale=0.0)
