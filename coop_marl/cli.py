@@ -115,6 +115,9 @@ def _train(args: argparse.Namespace) -> int:
         key, sep, value = item.partition("=")
         if not sep or key not in keys:
             raise CoopMarlError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(keys)} (the hyper-parameters of {args.algorithms})")
+        if any(ALGORITHMS[a].all_keys.get(key) is str for a in args.algorithms):
+            overrides[key] = value  # a word: its choices are checked with the other values
+            continue
         try:
             overrides[key] = ast.literal_eval(value.replace("_", ""))
         except (ValueError, SyntaxError):

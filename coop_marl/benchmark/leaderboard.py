@@ -27,7 +27,7 @@ from pathlib import Path
 from ..env import parallel_env
 from ..task.scenario import list_scenarios, load_scenario
 from ..version import __version__
-from . import report
+from . import aggregate, html, report
 from .distributed import run_on_ray
 from .metrics import METRICS
 from .report import RANK_BY
@@ -98,6 +98,7 @@ def run_leaderboard(
     skip_missing_zoo: bool = False,
     rank_by: str = RANK_BY,
     resume: bool = True,
+    curves: list[tuple[str, str | Path]] | None = None,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
@@ -105,6 +106,8 @@ def run_leaderboard(
     ``skip_missing_zoo``: a learned policy named without a checkpoint skips the scenarios whose
     robot the model zoo has no checkpoint of (the board says so) instead of stopping the run.
     ``rank_by``: the key of a metric with a direction (:mod:`coop_marl.benchmark.metrics`).
+
+    ``curves``: (caption, PNG) figures the page ``index.html`` shows too (the learning curves).
 
     Every finished episode is appended to ``out/episodes.jsonl`` at once; run again with the same
     arguments (and the same scenario contents), the board runs only the episodes that file lacks
@@ -136,9 +139,15 @@ def run_leaderboard(
         "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
     }
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
-    report.write_json_csv(results, meta, out)
-    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by)
+    meta["provenance"] = learned_provenance(specs, rows, scenarios)
+    scores = aggregate.episode_scores(results)
+    aggregates = {name: aggregate.aggregate(scores, rows, [str(sc) for sc in group]) for name, group in aggregate.groups(scenarios).items()}
+    meta["aggregates"] = {name: [aggregate.as_record(a) for a in found] for name, found in aggregates.items()}
+    report.write_json_csv(results, meta, out, scores)
+    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates)
     report.write_plots(results, scenarios, rows, out)
+    report.write_aggregate_plots(aggregates, out)
+    html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
     return results
 
 
@@ -194,6 +203,31 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
                     raise PolicyError(f"--policies {name}={ckpt}: one row's checkpoints must share their training "
                                       f"scenarios; {path} was trained on {list(on)}, the first on {list(seen)}")
     return trained
+
+
+def learned_provenance(specs: list[tuple[str, str | None]], rows: list[str], scenarios: list[str]) -> list[dict]:
+    """Where each learned row's checkpoints come from and what they record (``policy.json``'s
+    provenance): one entry per row and checkpoint, the model zoo's per robot of the board."""
+    import json
+
+    from .. import policies as registry
+    from ..learning import zoo
+
+    out = []
+    robots = sorted({load_scenario(sc).robot for sc in scenarios})
+    for (name, ckpt), row in zip(specs, rows):
+        if not registry.is_learned(name):
+            continue
+        paths = ckpt.split(",") if ckpt else [str(zoo.find(name, r)) for r in robots if (name, r) in zoo.available()]
+        for path in paths:
+            meta_file = Path(path) / "policy.json"
+            meta = json.loads(meta_file.read_text(encoding="utf-8")) if meta_file.is_file() else {}
+            prov = meta.get("provenance", {})
+            shown = f"zoo/{Path(path).name}" if not ckpt else path
+            out.append({"row": row, "checkpoint": shown, "algorithm": prov.get("algorithm", name), "robot": meta.get("robot"),
+                        "trained_on": prov.get("trained_on"), "seed": prov.get("seed"), "agent_steps": prov.get("agent_steps"),
+                        "hyperparams_version": prov.get("hyperparams_version"), "package_version": prov.get("package_version")})
+    return out
 
 
 def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None,
@@ -310,11 +344,38 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     return out
 
 
+def summary(out: Path, top: int = 3) -> str:
+    """The main job's short stdout: each aggregate group's rows ranked by IQM with its interval
+    and P(improvement over qp_observer), or, on a board without the anchors, each scenario's
+    first ``top`` rows."""
+    import json
+
+    data = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    lines = []
+    for name, rows in (data["meta"].get("aggregates") or {}).items():
+        if not rows:
+            continue
+        lines.append(f"{name} ({len(rows[0]['scenarios'])} scenarios × {rows[0]['runs']} runs): IQM of the normalised score "
+                     "[95% CI], P(improvement over qp_observer)")
+        for k, a in enumerate(sorted(rows, key=lambda a: -a["iqm"][0]), 1):
+            imp = a["probability_of_improvement"]
+            lines.append(f"  {k:2d}. {a['policy']:<28} {a['iqm'][0]:7.1f} [{a['iqm'][1]:.1f}, {a['iqm'][2]:.1f}]"
+                         + (f"   {imp[0]:.2f} [{imp[1]:.2f}, {imp[2]:.2f}]" if imp else "   –"))
+    if lines:
+        return "\n".join(lines)
+    from .html import markdown_tables
+
+    for heading, head, rows in markdown_tables((out / "leaderboard.md").read_text(encoding="utf-8")):
+        if head[:2] == ["rank", "policy"]:
+            lines.append(f"{heading}: " + ", ".join(f"{r[0]}. {r[1]}" for r in rows[:top] if r[0] != "–"))
+    return "\n".join(lines)
+
+
 def check_rank_by(key: str) -> None:
     """CoopMarlError unless ``key`` is a metric with a direction to rank by."""
     from ..errors import CoopMarlError
 
-    rankable = [k for k, m in METRICS.items() if m.higher_is_better is not None]
+    rankable = ["score", *(k for k, m in METRICS.items() if m.higher_is_better is not None)]
     if key not in rankable:
         raise CoopMarlError(f"--rank-by {key!r}: expected a metric with a direction, one of {rankable}")
 
@@ -365,8 +426,9 @@ def main(args: argparse.Namespace) -> int:
                               not args.no_progress, args.backend, args.address, args.trust_checkpoint,
                               skip_missing_zoo=args.policies is None, rank_by=args.rank_by, resume=not args.restart)
     failed = [r for r in results if r.failed is not None]
-    print((args.out / "leaderboard.md").read_text(encoding="utf-8"))
-    print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/")
+    print(summary(args.out))
+    print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/: "
+          "index.html (the page: every table, plot and provenance), leaderboard.md, results.json, results.csv, plots/")
     for r in failed:
         print(f"failed: {r.job.row} on {r.job.scenario}, seed {r.job.seed}: {r.failed}", file=sys.stderr)
     return 1 if failed else 0

@@ -15,11 +15,12 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "bar_layout", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
+__all__ = ["RANK_BY", "aggregate_section", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
            "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
-#: the metric rows are ranked by unless the caller names another
-RANK_BY = "team_return"
+#: what rows are ranked by unless the caller names a metric: the normalised score
+#: (:mod:`coop_marl.benchmark.aggregate`), within a scenario the mean of ln(mean error)
+RANK_BY = "score"
 
 
 def interval(values: list[float]) -> tuple[float, float, float]:
@@ -49,8 +50,11 @@ def _fmt(metric: str, mean: float, lo: float, hi: float) -> str:
     return f.format(mean) if lo == hi else f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
 
 
-def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None:
+def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: dict | None = None) -> None:
+    """``results.json`` (``meta`` and one record per episode and metric, the normalised
+    ``score`` among them where the board has its anchors) and ``results.csv`` (the records)."""
     records = []
+    scores = scores or {}
     for r in results:
         base = {"policy": r.job.row, "scenario": r.job.scenario, "seed": r.job.seed}
         if r.failed:
@@ -58,6 +62,9 @@ def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path) -> None:
             continue
         for k, v in r.metrics.items():
             records.append({**base, "metric": k, "value": None if (math.isnan(v) or math.isinf(v)) else v})
+        key = (r.job.row, str(r.job.scenario), r.job.seed)
+        if key in scores and math.isfinite(scores[key]):
+            records.append({**base, "metric": "score", "value": scores[key]})
     (out / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=1, ensure_ascii=False), encoding="utf-8")
     with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=["policy", "scenario", "seed", "metric", "value", "error"])
@@ -122,23 +129,45 @@ def learned_base(row: str) -> str | None:
     return algorithm.base if algorithm is not None and algorithm.mode == "residual" else None
 
 
+SCORE_NOTE = ("score: 100·(ln ē_zero − ln e)/(ln ē_zero − ln ē_qp_observer) of the episode's mean error e, with the "
+              "anchors' mean ln ē on this scenario (0 = zero, 100 = qp_observer; docs/leaderboard.md)")
+
+
+def rank_key(results: list[EpisodeResult], rank_by: str) -> float:
+    """The value a row is ranked by over its episodes ``results`` (higher ranks first): the
+    metric's mean signed by its direction, or for ``"score"`` the mean of −ln(mean error)
+    (the order of the normalised score on every scenario, anchored or not)."""
+    from .aggregate import METRIC, log_error
+
+    if rank_by == "score":
+        values = [-log_error(r.metrics[METRIC]) for r in results]
+        return float(np.mean(values)) if values else -math.inf
+    m = METRICS[rank_by]
+    score = interval([r.metrics[rank_by] for r in results])[0]
+    return -math.inf if math.isnan(score) else (1.0 if m.higher_is_better else -1.0) * score
+
+
 def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
                     trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
-                    skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY) -> None:
-    trained, skipped = trained or {}, skipped or {}
-    ranking = METRICS[rank_by]
-    sign = 1.0 if ranking.higher_is_better else -1.0
+                    skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY,
+                    scores: dict | None = None, aggregates: dict | None = None) -> None:
+    trained, skipped, scores = trained or {}, skipped or {}, scores or {}
+    if rank_by == "score":
+        ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
+    else:
+        ranked_by = f"{METRICS[rank_by].title} ({'higher' if METRICS[rank_by].higher_is_better else 'lower'} is better)"
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
     lines = ["# coop_marl leaderboard", "",
              f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
-             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranking.title} "
-             f"({'higher' if ranking.higher_is_better else 'lower'} is better).", ""]
+             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}.", ""]
+    lines += aggregate_section(aggregates or {})
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", network_conditions(sc), "", "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |",
-                  "|---:|---|---|" + "---:|" * len(METRICS)]
+        lines += [f"## {scenario_label(sc)}", "", network_conditions(sc), "",
+                  "| rank | policy | trained on | score | " + " | ".join(m.title for m in METRICS.values()) + " |",
+                  "|---:|---|---|---:|" + "---:|" * len(METRICS)]
         rows = []
         for p in policies:
             if (p, sc) in skipped:
@@ -149,11 +178,12 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
             mine = [r for r in results if r.job.scenario == sc and r.job.row == p]
             bad = [r for r in mine if r.failed]
             if bad:
-                rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * (len(METRICS) - 1)))
+                rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * len(METRICS)))
                 continue
-            cells = [_trained_cell(on, sc)] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
-            score = interval([r.metrics[rank_by] for r in mine])[0]
-            rows.append((-math.inf if math.isnan(score) else sign * score, cells, p))
+            mine_scores = [v for (row, t, _), v in scores.items() if row == p and t == str(sc)]
+            score_cell = _fmt_score(*interval(mine_scores)) if mine_scores else "–"
+            cells = [_trained_cell(on, sc), score_cell] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
+            rows.append((rank_key(mine, rank_by), cells, p))
         ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
         for k, (_, cells, p) in enumerate(ranked, 1):
             lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
@@ -162,11 +192,42 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
         if gone:
             lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
                                                      for p, why in gone) + "."]
-        lines += ["", column_notes(), ""]
+        lines += ["", f"{SCORE_NOTE}; {column_notes()}", ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
     lines += _transfer_section(results, scenarios, policies, trained)
     (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def _fmt_score(mean: float, lo: float, hi: float) -> str:
+    if math.isnan(mean):
+        return "–"
+    return f"{mean:.1f}" if lo == hi else f"{mean:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def aggregate_section(aggregates: dict) -> list[str]:
+    """The board's aggregate statistics (:func:`coop_marl.benchmark.aggregate.aggregate`), one
+    table per group of scenarios, rows by IQM."""
+    if not aggregates:
+        return []
+    lines = ["## Aggregates over scenarios and seeds", "",
+             "Normalised scores (0 = zero, 100 = qp_observer, on each scenario's mean error in log scale) aggregated as "
+             "in Agarwal et al. (NeurIPS 2021) with rliable: IQM, optimality gap (100 − mean of min(score, 100); lower is "
+             "better), mean, and the probability of improvement over qp_observer (P(X > Y) per scenario, averaged), each "
+             "with its 95% stratified-bootstrap interval. A run is an evaluation seed; a learned row over N training seeds "
+             "runs seed k on checkpoint k mod N.", ""]
+    for name, rows in aggregates.items():
+        if not rows:
+            continue
+        lines += [f"### {name} ({', '.join(rows[0].tasks)}; {rows[0].runs} runs)", "",
+                  "| policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for a in sorted(rows, key=lambda a: -a.iqm[0]):
+            imp = "–" if a.improvement is None else f"{a.improvement[0]:.2f} [{a.improvement[1]:.2f}, {a.improvement[2]:.2f}]"
+            lines.append(f"| {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | {imp} | "
+                         f"{len(a.tasks)} × {a.runs} |")
+        lines.append("")
+    return lines
 
 
 def _transfer_section(results: list[EpisodeResult], scenarios: list[str], policies: list[str],
@@ -303,3 +364,57 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
+    """``plots/aggregates.png`` (IQM, optimality gap and probability of improvement with their
+    intervals, one row of panels per group) and ``plots/profiles.png`` (the performance profiles
+    with their bands); nothing when no group has an aggregate. Returns the files written."""
+    groups = {name: rows for name, rows in aggregates.items() if rows}
+    if not groups:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .aggregate import TAUS
+
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    fig, axes = plt.subplots(len(groups), 3, figsize=(13, 0.45 * max(len(r) for r in groups.values()) * len(groups) + 1.6 * len(groups)),
+                             squeeze=False)
+    for ax_row, (name, rows) in zip(axes, groups.items()):
+        rows = sorted(rows, key=lambda a: a.iqm[0])
+        y = np.arange(len(rows))
+        for ax, what, title in ((ax_row[0], "iqm", "IQM of the score"), (ax_row[1], "optimality_gap", "optimality gap"),
+                                (ax_row[2], "improvement", "P(improvement over qp_observer)")):
+            est = [getattr(a, what) or (math.nan, math.nan, math.nan) for a in rows]
+            mid = np.array([e[0] for e in est])
+            err = np.array([[e[0] - e[1] for e in est], [e[2] - e[0] for e in est]])
+            ax.errorbar(mid, y, xerr=np.nan_to_num(err), fmt="o", capsize=3)
+            ax.set_yticks(y, [a.row for a in rows] if ax is ax_row[0] else [""] * len(rows))
+            ax.set_title(f"{name}: {title}", fontsize=9)
+            if what == "improvement":
+                ax.axvline(0.5, color="0.6", linestyle="--", linewidth=1)
+                ax.set_xlim(-0.02, 1.02)
+            else:
+                ax.axvline(100.0 if what == "iqm" else 0.0, color="0.6", linestyle="--", linewidth=1)
+    fig.tight_layout()
+    paths = [plots / "aggregates.png"]
+    fig.savefig(paths[0], dpi=90)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False)
+    for ax, (name, rows) in zip(axes[0], groups.items()):
+        for a in rows:
+            share, lo, hi = a.profile
+            ax.plot(TAUS, share, label=a.row)
+            ax.fill_between(TAUS, lo, hi, alpha=0.15)
+        ax.set(xlabel="score τ", ylabel="share of runs × scenarios with score > τ", title=f"{name}: performance profiles")
+        ax.axvline(100.0, color="0.6", linestyle="--", linewidth=1)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(plots / "profiles.png")
+    fig.savefig(paths[1], dpi=90)
+    plt.close(fig)
+    return paths

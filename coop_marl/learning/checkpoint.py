@@ -1,7 +1,7 @@
 """Checkpoints that are data: a learned policy's weights in safetensors, all else in JSON.
 
     <run>/policy.json          format, architecture, spaces, robot and neighbour slots, residual
-                               mode/base/scale, provenance
+                               mode/base/scale/space (joint or null; absent: joint), provenance
     <run>/policy.safetensors   the actor's float32 tensors: ``hidden.K.weight``/``hidden.K.bias``
                                for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``
 
@@ -191,6 +191,8 @@ def _check_meta(meta: Any, where: Path) -> None:
         fail("mode", f"is {meta.get('mode')!r}; expected one of {list(MODES)}")
     if meta.get("base") not in BASES:
         fail("base", f"is {meta.get('base')!r}; expected one of {list(BASES)}")
+    if meta.get("residual_space", "joint") not in ("joint", "null"):  # absent in checkpoints before it: "joint"
+        fail("residual_space", f"is {meta.get('residual_space')!r}; expected 'joint' or 'null' (where the residual acts)")
     scale = meta.get("scale")
     if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not (0.0 < scale <= 2.0):
         fail("scale", f"is {scale!r}; expected a number in (0, 2]")
@@ -266,9 +268,11 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
         "mode": mode,
         "base": config.get("base") or ("qp" if mode == "residual" else "zero"),
         "scale": 1.0 if mode == "scratch" else float(config["scale"]),
+        "residual_space": config.get("residual_space", "joint"),
         "robot": config["robot"],
         "neighbor_slots": int(config["neighbor_slots"]),
-        "observation_dim": int(model.observation_space.shape[0]),
+        # the actor's input: the observation, or its first columns under a centralised critic
+        "observation_dim": int(tensors["hidden.0.weight"].shape[1]) if linear else int(model.observation_space.shape[0]),
         "action_dim": int(model.action_space.shape[0]),
         "architecture": {"kind": "mlp", "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))],
                          "activation": act},

@@ -121,7 +121,7 @@ class LearnedPolicy(_ResidualPolicy):
             raise PolicyError(f"checkpoint {str(path)!r} observes {ckpt.meta['neighbor_slots']} neighbour slots; this env "
                               f"({raw.scenario.id}) has {raw.num_slots}: make it with neighbor_slots={ckpt.meta['neighbor_slots']} "
                               "(possible when its graph's largest degree is not more)")
-        self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"])
+        self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"], space=ckpt.meta.get("residual_space", "joint"))
         self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
         self._actor = ckpt.actor()
 
@@ -130,7 +130,8 @@ class LearnedPolicy(_ResidualPolicy):
         self._check_kind(path, self.config.get("mode"), self.config.get("base") or "qp", expect_mode)
         self.trained_on = tuple(self.config.get("trained_on") or [self.config.get("scenario", "?")])
         base, fixed = resolve_base(self.config["mode"], self.config.get("base"))
-        self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"])
+        self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"],
+                                       space=self.config.get("hyperparams", {}).get("residual_space", "joint"))
         model = _algorithm_of(self.config, path).load(model_path, None, "cpu")
         self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]

@@ -29,13 +29,15 @@ from typing import Any
 from ..errors import CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from . import algorithms, checkpoint
+from .algorithms.base import CHOICES, INERT, ZERO_OK
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "hyperparameters", "plot_curves", "read_curve", "rollout_clock",
+__all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_run", "hold_actor",
+           "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "training_scenario",
            "run_label", "save_checkpoint", "train", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
@@ -63,7 +65,8 @@ def hyperparameters(algorithm: str, label: str, path: str | Path | None = None) 
 
 
 def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> dict[str, Any]:
-    """Every key of ``keys`` there and no other, of its type, and positive where a count; returns ``values``."""
+    """Every key of ``keys`` there and no other, of its type, positive where a count (or >= 0,
+    :data:`~coop_marl.learning.algorithms.base.ZERO_OK`), one of its choices where a string; returns ``values``."""
     unknown = sorted(set(values) - set(keys))
     if unknown:
         raise CoopMarlError(f"{where}: unknown hyper-parameter(s) {unknown}; valid keys are {sorted(keys)}")
@@ -75,10 +78,24 @@ def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> d
         ok = isinstance(v, kind) and not isinstance(v, bool) if kind is not float else isinstance(v, (int, float)) and not isinstance(v, bool)
         if kind is list:
             ok = isinstance(v, list) and len(v) > 0 and all(isinstance(h, int) and h > 0 for h in v)
-        if not ok or (kind is int and key != "workers" and v < 1) or (key == "workers" and v < 0):
+        zero_ok = key in ZERO_OK
+        if not ok or (kind is int and v < (0 if zero_ok else 1)):
             raise CoopMarlError(f"{where}: {key} = {v!r}; expected {'a list of positive widths' if kind is list else kind.__name__}"
-                                f"{(' >= 0 (0 steps the copies in the training process)' if key == 'workers' else ' >= 1') if kind is int else ''}")
+                                f"{(' >= 0' if zero_ok else ' >= 1') if kind is int else ''}"
+                                f"{' (0 steps the copies in the training process)' if key == 'workers' else ''}")
+        if kind is str and v not in CHOICES.get(key, (v,)):
+            raise CoopMarlError(f"{where}: {key} = {v!r}; expected one of {list(CHOICES[key])}")
+        if key == "action_penalty" and not v >= 0:
+            raise CoopMarlError(f"{where}: action_penalty = {v!r}; expected a number >= 0 (0: no penalty)")
     return values
+
+
+def training_scenario(scenario: Scenario, params: dict[str, Any]) -> Scenario:
+    """``scenario`` with the run's reward: its own when ``error_form = "scenario"``, else that
+    error form with weight ``w_error``."""
+    if params["error_form"] == "scenario":
+        return scenario
+    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))
 
 
 def run_label(scenarios: list[Scenario]) -> str:
@@ -117,7 +134,10 @@ class RunSpec:
         check_mix(list(loaded))  # before any run starts: one robot, one observation width
         version, params = hyperparameters(algorithm, run_label(list(loaded)), hyperparams)
         params = check_values({**params, **overrides}, f"hyper-parameter overrides of {algorithm}", algorithms.get(algorithm).all_keys)
-        return cls(algorithm, loaded, int(seed), params, version)
+        if algorithms.get(algorithm).mode == "scratch" and params["residual_space"] != "joint":
+            raise CoopMarlError(f"{algorithm}: residual_space = {params['residual_space']!r}, but a policy from scratch acts in "
+                                "the joint space (in the null space it could never move the tool); set residual_space = 'joint'")
+        return cls(algorithm, tuple(training_scenario(s, params) for s in loaded), int(seed), params, version)
 
 
 def default_learn_threads() -> int:
@@ -192,9 +212,63 @@ def save_checkpoint(model, out: Path, config: dict, export=checkpoint.export_sb3
     return out
 
 
+def actor_parameters(policy) -> list:
+    """The actor's parameters of an SB3 actor-critic policy (its hidden layers, action head and
+    log-std): what :func:`hold_actor` freezes."""
+    return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+
+
+def hold_actor(policy, held: bool) -> None:
+    """Freeze (``held``) or free the actor: a frozen one gets no gradient, so the optimiser's
+    steps move only the critic (the critic warm-up of residual RL)."""
+    for prm in actor_parameters(policy):
+        prm.requires_grad_(not held)
+
+
+#: the reset seed of the evaluation episodes in the learning curve (not a leaderboard seed)
+EVAL_SEED = 1_000
+EVAL_FIELDS = ("agent_steps", "scenario", "team_return", "final_error_mm", "mean_error_mm", "failed")
+
+
+def evaluate_run(run: Path, spec: RunSpec, agent_steps: int) -> list[dict]:
+    """One deterministic episode of the saved checkpoint in ``run`` on each training scenario
+    (reset seed :data:`EVAL_SEED`), appended to ``run/eval.csv``: the learning curve's
+    evaluation points. Returns the rows."""
+    from ..benchmark.rollout import Job, run_episode
+
+    rows = []
+    for sc in spec.scenarios:
+        r = run_episode(Job(spec.algorithm, sc, EVAL_SEED, checkpoint=str(run)))
+        m = r.metrics
+        rows.append({"agent_steps": agent_steps, "scenario": sc.name, "team_return": m.get("team_return", float("nan")),
+                     "final_error_mm": m.get("final_error_mm", float("nan")), "mean_error_mm": m.get("mean_error_mm", float("nan")),
+                     "failed": r.failed or ""})
+    path = run / "eval.csv"
+    new = not path.is_file()
+    with path.open("a", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, EVAL_FIELDS)
+        if new:
+            w.writeheader()
+        w.writerows(rows)
+    return rows
+
+
 def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None):
-    """SB3 callbacks: the rollout clock, the learning curve (``curve.csv``, appended), saving."""
+    """SB3 callbacks: the rollout clock, the learning curve (``curve.csv``, appended), saving
+    (and evaluating, through ``save``), the critic warm-up."""
     from stable_baselines3.common.callbacks import BaseCallback
+
+    class Warmup(BaseCallback):
+        """The actor held for the first ``critic_warmup`` agent-steps; decided before each update."""
+
+        def _on_training_start(self) -> None:
+            self._on_rollout_end()
+
+        def _on_rollout_end(self) -> None:
+            hold_actor(self.model.policy, self.num_timesteps < spec.params["critic_warmup"])
+
+        def _on_step(self) -> bool:
+            return True
 
     class Curve(BaseCallback):
         def __init__(self):
@@ -220,11 +294,11 @@ def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None)
                 mean = sum(self.returns) / len(self.returns) if self.returns else float("nan")
                 w.writerow([self.num_timesteps, len(self.returns), f"{mean:.6g}", f"{time.perf_counter() - self.t0:.3f}"])
             self.returns = []
-            if self.num_timesteps >= self.next_save:
+            if self.next_save <= self.num_timesteps < spec.params["total_steps"]:  # the last save follows learn()
                 save(self.model)
                 self.next_save = self.num_timesteps + spec.params["save_every"]
 
-    return [rollout_clock(learn_threads), Curve()]
+    return [rollout_clock(learn_threads), Curve(), Warmup()]
 
 
 def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progress: bool = True,
@@ -255,7 +329,9 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         for f in ("model.zip", "curve.csv", "config.json"):
             (run / f).unlink(missing_ok=True)
     vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
-                     workers=min(p["workers"], p["num_envs"]), seed=spec.seed + (previous["agent_steps"] if previous else 0))
+                     workers=min(p["workers"], p["num_envs"]), seed=spec.seed + (previous["agent_steps"] if previous else 0),
+                     action_penalty=p["action_penalty"], critic_state=algorithm.critic_state,
+                     space=p["residual_space"] if mode == "residual" else "joint")
     robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])
     if previous is not None:
         model = algorithm.load(run / "model.zip", vec, device)  # our own run: trusted
@@ -273,7 +349,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         steps = int(model.num_timesteps) - start_steps
         return {
             "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": base,
-            "scale": p["scale"] if mode == "residual" else 1.0, "robot": robot, "neighbor_slots": slots,
+            "scale": p["scale"] if mode == "residual" else 1.0, "residual_space": p["residual_space"], "robot": robot, "neighbor_slots": slots,
             "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
             "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
             "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
@@ -285,12 +361,17 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
         }
 
-    callbacks = _callbacks(run, spec, lambda m: save_checkpoint(m, run, config(m), algorithm.export), learn_threads)
+    def save(model) -> None:
+        save_checkpoint(model, run, config(model), algorithm.export)
+        evaluate_run(run, spec, int(model.num_timesteps))
+
+    callbacks = _callbacks(run, spec, save, learn_threads)
     clock = callbacks[0]
     remaining = p["total_steps"] - int(model.num_timesteps)
     model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
                 reset_num_timesteps=previous is None)
-    save_checkpoint(model, run, config(model), algorithm.export)
+    hold_actor(model.policy, False)
+    save(model)
     vec.close()
     plot_curves([run], run / "curve.png")
     return run
@@ -308,8 +389,8 @@ def _previous(run: Path, spec: RunSpec, digests: list[str]) -> dict | None:
             f"{saved.get('scenario_digests')} against {digests} now); pass --restart to train it afresh, or --out "
             "another folder"
         )
-    changed = {k: (saved["hyperparams"].get(k), v) for k, v in spec.params.items()
-               if k not in RESUMABLE and saved["hyperparams"].get(k) != v}
+    then = {**INERT, **saved["hyperparams"]}  # a run from before a key existed had its inert value
+    changed = {k: (then.get(k), v) for k, v in spec.params.items() if k not in RESUMABLE and then.get(k) != v}
     if changed:
         raise CoopMarlError(
             f"run {str(run)!r} was trained with other hyper-parameters ({', '.join(f'{k}: {a!r} then, {b!r} now' for k, (a, b) in changed.items())}); "
@@ -326,6 +407,17 @@ def read_curve(run: str | Path) -> dict[str, list[float]]:
     with path.open(encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     return {k: [float(r[k]) for r in rows] for k in CURVE_FIELDS}
+
+
+def read_evals(run: str | Path) -> list[dict[str, Any]]:
+    """A run's ``eval.csv`` (:data:`EVAL_FIELDS`), numbers as numbers; [] before its first save."""
+    path = Path(run) / "eval.csv"
+    if not path.is_file():
+        return []
+    with path.open(encoding="utf-8") as f:
+        return [{"agent_steps": int(r["agent_steps"]), "scenario": r["scenario"], "team_return": float(r["team_return"]),
+                 "final_error_mm": float(r["final_error_mm"]), "mean_error_mm": float(r["mean_error_mm"]), "failed": r["failed"]}
+                for r in csv.DictReader(f)]
 
 
 def plot_curves(runs: list[Path], out: str | Path) -> Path:

@@ -45,11 +45,11 @@ __all__ = ["MODES", "ArmsVecEnv", "make_copy", "vector_env"]
 MODES = ("residual", "scratch", "safety", "raw")
 
 
-def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | None = None):
+def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | None = None, space: str = "joint"):
     """One wrapped ParallelEnv of ``scenario`` for ``mode`` (see the module docstring)."""
     env = parallel_env(scenario)
     if mode == "residual":
-        return ResidualWrapper(env, base=base or "qp", scale=scale)
+        return ResidualWrapper(env, base=base or "qp", scale=scale, space=space)
     if mode == "scratch":
         return ResidualWrapper(env, base="zero", scale=1.0)
     if mode == "safety":
@@ -61,15 +61,25 @@ class _Copies:
     """Copies stepped in one process (each of its own scenario, the same spaces): the engine of
     :class:`ArmsVecEnv` and of each worker. Sub-env ``offsets[c] + i`` is arm i of copy c."""
 
-    def __init__(self, scenarios: list[Scenario], mode: str, scale: float, base: str | None):
-        self.envs = [make_copy(s, mode, scale, base) for s in scenarios]
+    def __init__(self, scenarios: list[Scenario], mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
+                 critic_state: bool = False, space: str = "joint"):
+        self.envs = [make_copy(s, mode, scale, base, space) for s in scenarios]
+        self.action_penalty = float(action_penalty)
         first = self.envs[0]
         self.obs_space = first.observation_space(first.possible_agents[0])
+        self.actor_dim = int(self.obs_space.shape[0])
+        self.critic_state = bool(critic_state)
+        if self.critic_state:  # the arm's own observation, then the team's mean and maximum of it
+            import gymnasium
+
+            self.out_space = gymnasium.spaces.Box(-np.inf, np.inf, (3 * self.actor_dim,), np.float32)
+        else:
+            self.out_space = self.obs_space
         self.act_space = first.action_space(first.possible_agents[0])
         self.sizes = [len(env.possible_agents) for env in self.envs]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
         self.total = int(self.offsets[-1])
-        self._zeros = np.zeros(self.obs_space.shape, dtype=np.float32)
+        self._dead = np.zeros(self.out_space.shape, dtype=np.float32)  # a dead stretch's terminal observation
         self.alive = np.zeros(self.total, dtype=bool)
         self._starts = [int(x) for x in self.offsets[:-1]]
         self._all_alive = [False] * len(self.envs)  # whether every arm of copy c is alive (then no join can happen)
@@ -82,6 +92,28 @@ class _Copies:
         out = np.zeros((self.total, *self.obs_space.shape), dtype=np.float32)
         for c, (env, seed) in enumerate(zip(self.envs, seeds)):
             out[self.offsets[c] : self.offsets[c + 1]] = self._reset_copy(c, env, seed)
+        return self._with_team(out)
+
+    def team(self, c: int, obs: np.ndarray) -> np.ndarray:
+        """Copy c's team state from its sub-envs' observations ``obs`` (base width): the mean and
+        the maximum over its live arms of every feature (zeros when none is live)."""
+        lo, hi = self.offsets[c], self.offsets[c + 1]
+        live = self.alive[lo:hi]
+        if not live.any():
+            return np.zeros(2 * self.actor_dim, dtype=np.float32)
+        rows = obs[lo:hi][live]
+        return np.concatenate([rows.mean(axis=0), rows.max(axis=0)]).astype(np.float32)
+
+    def _with_team(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with every copy's team state appended to its arms' rows (``critic_state``;
+        a dead sub-env's row stays all zeros)."""
+        if not self.critic_state:
+            return obs
+        out = np.zeros((self.total, *self.out_space.shape), dtype=np.float32)
+        out[:, : self.actor_dim] = obs
+        for c in range(len(self.envs)):
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            out[lo:hi, self.actor_dim :][self.alive[lo:hi]] = self.team(c, obs)
         return out
 
     def _reset_copy(self, c: int, env, seed: int | None) -> np.ndarray:
@@ -126,6 +158,8 @@ class _Copies:
             elif names:
                 obs_out[rows] = np.array([obs[a] for a in names])
             got = [rew[a] for a in names]
+            if self.action_penalty and names:  # the training reward's price on acting: c·mean(a²)
+                got = (np.asarray(got) - self.action_penalty * np.mean(np.square(actions[rows]), axis=1)).tolist()
             rewards[rows] = got
             rows = range(lo, lo + len(names)) if whole else rows
             joined = [j for j, k in enumerate(rows) if not self.alive[k]] if not self._all_alive[c] else []
@@ -136,13 +170,15 @@ class _Copies:
             for j in joined:  # it joined: its dead stretch ends here
                 k = rows[j]
                 dones[k] = True
-                infos[k]["terminal_observation"] = self._zeros
+                infos[k]["terminal_observation"] = self._dead
                 self.alive[k] = True
+            team = self.team(c, obs_out) if self.critic_state else None  # this step's, before any arm's life ends
             for a in term:
                 if term[a] or trunc[a]:
                     k = lo + index[a]
                     dones[k] = True
-                    infos[k]["terminal_observation"] = obs_out[k].copy()
+                    last = obs_out[k].copy()
+                    infos[k]["terminal_observation"] = last if team is None else np.concatenate([last, team])
                     infos[k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
                     self._end_life(k, infos[k])
                     self.alive[k] = False
@@ -152,9 +188,9 @@ class _Copies:
                 hi = self.offsets[c + 1]
                 for k in lo + np.flatnonzero(~dones[lo:hi]):
                     dones[k] = True
-                    infos[k]["terminal_observation"] = self._zeros
+                    infos[k]["terminal_observation"] = self._dead
                 obs_out[lo:hi] = self._reset_copy(c, env, None)
-        return obs_out, rewards, dones, infos
+        return self._with_team(obs_out), rewards, dones, infos
 
     def call(self, method: str, *args, **kwargs) -> list:
         return [getattr(env.unwrapped, method)(*args, **kwargs) for env in self.envs]
@@ -164,10 +200,10 @@ class _Copies:
             env.close()
 
 
-def _worker(remote, parent, scenarios, mode, scale, base) -> None:
+def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space) -> None:
     parent.close()
-    copies = _Copies(scenarios, mode, scale, base)
-    remote.send((copies.total, copies.obs_space, copies.act_space))
+    copies = _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space)
+    remote.send((copies.total, copies.out_space, copies.act_space))
     try:
         while True:
             cmd, arg = remote.recv()
@@ -202,15 +238,21 @@ class ArmsVecEnv(_vec_env_base()):
     """
 
     def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float = 0.2,
-                 base: str | None = None, workers: int = 0):
+                 base: str | None = None, workers: int = 0, action_penalty: float = 0.0, critic_state: bool = False,
+                 space: str = "joint"):
         if type(self).__mro__[1] is object:
             raise CoopMarlError("coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'")
         if mode not in MODES:
             raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
+        if space != "joint" and mode != "residual":
+            raise CoopMarlError(f"space = {space!r} is for mode 'residual'; mode {mode!r} acts in the joint space")
         if base is not None and mode != "residual":
             raise CoopMarlError(f"base = {base!r} is for mode 'residual'; mode {mode!r} has no base policy")
         if not isinstance(num_envs, int) or num_envs < 1:
             raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
+        if isinstance(action_penalty, bool) or not isinstance(action_penalty, (int, float)) or not action_penalty >= 0:
+            raise CoopMarlError(f"action_penalty = {action_penalty!r} must be a number >= 0 (the reward's price c·mean(a²) on "
+                                "an arm's action; 0: none)")
         if not isinstance(workers, int) or not 0 <= workers <= num_envs:
             raise CoopMarlError(f"workers = {workers!r} must be an integer in 0..num_envs ({num_envs}); 0 steps every copy here")
         mix = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
@@ -228,8 +270,8 @@ class ArmsVecEnv(_vec_env_base()):
         self._remotes: list = []
         self._procs: list = []
         if workers == 0:
-            self._local = _Copies(per_copy, mode, scale, base)
-            obs_space, act_space = self._local.obs_space, self._local.act_space
+            self._local = _Copies(per_copy, mode, scale, base, action_penalty, critic_state, space)
+            obs_space, act_space = self._local.out_space, self._local.act_space
             self._split = [num_envs]
         else:
             ctx = mp.get_context("spawn")
@@ -237,7 +279,8 @@ class ArmsVecEnv(_vec_env_base()):
             start = 0
             for count in self._split:
                 remote, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base),
+                proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base,
+                                                                   action_penalty, critic_state, space),
                                    daemon=True)
                 start += count
                 proc.start()
@@ -257,6 +300,9 @@ class ArmsVecEnv(_vec_env_base()):
                     "method (spawn) imports the script that made the vector env again, so that script must make it under "
                     "`if __name__ == \"__main__\":`; add that guard, or pass workers=0 (every copy in this process)"
                 ) from None
+        self.critic_state = bool(critic_state)
+        #: the width of an arm's own observation: all of it, or its first columns with ``critic_state``
+        self.actor_dim = int(obs_space.shape[0]) // (3 if critic_state else 1)
         self._actions: np.ndarray | None = None
         self._seeds_per_copy: list[int | None] = [None] * num_envs
         super().__init__(int(self.offsets[-1]), obs_space, act_space)
@@ -368,7 +414,8 @@ def check_mix(mix: list[Scenario]) -> None:
 
 
 def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mode: str = "residual", *, scale: float = 0.2,
-               base: str | None = None, workers: int = 0, seed: int | None = None, **overrides: Any) -> ArmsVecEnv:
+               base: str | None = None, workers: int = 0, seed: int | None = None, action_penalty: float = 0.0,
+               critic_state: bool = False, space: str = "joint", **overrides: Any) -> ArmsVecEnv:
     """K = ``num_envs`` copies of ``scenario`` as one SB3 VecEnv of K·N sub-envs (one per arm).
 
     Args:
@@ -381,9 +428,17 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
         base: the residual's QP, ``"qp"`` (default) or ``"qp_observer"``.
         workers: processes to spread the copies over (0: step them all in this process).
         seed: copy c's first reset uses ``seed + c`` (also settable with ``vec.seed``).
+        action_penalty: c ≥ 0; every arm's reward less c·mean(a²) of its action (the training
+            reward's price on acting; the env's own reward is unchanged).
+        critic_state: append to every arm's observation its copy's team state, the mean and the
+            maximum over the copy's live arms of every observation feature (width 3× the arm's;
+            for a centralised critic: MAPPO). A dead sub-env's row stays zeros.
+        space: where a residual acts, ``"joint"`` or ``"null"`` (the tool Jacobian's null space;
+            :class:`~coop_marl.learning.wrappers.ResidualAdapter`).
     """
     items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
-    vec = ArmsVecEnv([load_scenario(s, **overrides) for s in items], num_envs, mode, scale, base, workers)
+    vec = ArmsVecEnv([load_scenario(s, **overrides) for s in items], num_envs, mode, scale, base, workers, action_penalty,
+                     critic_state, space)
     if seed is not None:
         vec.seed(seed)
     return vec

@@ -184,12 +184,26 @@ class ResidualAdapter:
 
     The observation is extended with u_base / θ̇_max (``m`` entries, in [−1, 1]), named
     ``"base_command"`` in :attr:`obs_layout`.
+
+    ``space="null"``: the residual moves only in the null space of the arm's tool-position
+    Jacobian J (the one its QP uses, from its own measured joints), u = Π(u_base + N r) with
+    r = α · a ⊙ θ̇_max and N = I − Jᵀ(JJᵀ)⁻¹J: J N r = 0, so to first order in the step the
+    residual cannot move the tool away from where the QP sends it; it can only use the
+    redundancy (manipulability, clearance). ``"joint"`` (the default) adds r as it is.
     """
 
-    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, **base_kwargs):
+    SPACES = ("joint", "null")
+
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint", **base_kwargs):
         if not 0.0 < scale <= 2.0:
             raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
-        self.env, self.scale = env, float(scale)
+        if space not in self.SPACES:
+            raise ValueError(f"residual space = {space!r}; expected one of {list(self.SPACES)} (the joint space, or the "
+                             "tool Jacobian's null space)")
+        if space == "null" and base == "zero":
+            raise ValueError("residual space 'null' on base 'zero' could never move the tool; a policy from scratch acts "
+                             "in the joint space")
+        self.env, self.scale, self.space = env, float(scale), space
         raw = env.unwrapped
         before = raw.protocol
         self.base = make_base(base, env, **({"solver": solver} if solver else {}), **base_kwargs)
@@ -265,7 +279,7 @@ class ResidualAdapter:
         ``projection_status`` annotated on the env (no record per agent: the training step's form)."""
         batch = self.projection.batch
         base = self.env.unwrapped
-        if batch is not None and agents == self._rows:  # the training step: the map and Π in one compiled call
+        if batch is not None and agents == self._rows and self.space == "joint":  # the training step: the map and Π in one call
             try:
                 a = np.asarray(actions, dtype=float)
             except (TypeError, ValueError):
@@ -308,6 +322,10 @@ class ResidualAdapter:
         if a is None or a.shape != (len(agents), m) or not residual_commands(a, base, self.scale, self.vmax, u):
             a = np.array([_finite_action(agent, x, m) for agent, x in zip(agents, actions)])  # raises, naming the agent
             residual_commands(a, base, self.scale, self.vmax, u)
+        if self.space == "null" and len(agents):
+            raw = self.env.unwrapped
+            arms = [raw.agent_index[x] for x in agents]
+            u = base + null_space(raw.system.snapshot.measured.jacobian[arms], u - base)
         return u
 
 
@@ -319,9 +337,9 @@ class ResidualWrapper(BaseParallelWrapper):
     ``qp_status``. A zero action reproduces the QP's command exactly.
     """
 
-    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, **base_kwargs):
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint", **base_kwargs):
         super().__init__(env)
-        self.adapter = ResidualAdapter(env, base, scale, solver, **base_kwargs)
+        self.adapter = ResidualAdapter(env, base, scale, solver, space, **base_kwargs)
         self.obs_layout = self.adapter.obs_layout
 
     def observation_space(self, agent):
@@ -350,6 +368,18 @@ class ResidualWrapper(BaseParallelWrapper):
 
     def _pad(self, o):
         return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
+
+
+def null_space(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """N r = r − Jᵀ (J Jᵀ)⁻¹ J r of every row: ``J`` (k, 3, m) the tool-position Jacobians, ``r``
+    (k, m). A Jacobian of rank < 3 (a singular arm) takes the least-squares pseudo-inverse."""
+    Jr = np.einsum("kij,kj->ki", J, r)
+    JJt = np.einsum("kij,klj->kil", J, J)
+    try:
+        y = np.linalg.solve(JJt, Jr[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        y = np.einsum("kij,kj->ki", np.linalg.pinv(JJt), Jr)
+    return r - np.einsum("kij,ki->kj", J, y)
 
 
 def _finite_action(agent: str, a, m: int | None = None) -> np.ndarray:

@@ -15,13 +15,6 @@ from coop_marl.benchmark.leaderboard import DEFAULT_POLICIES
 from coop_marl.cli import main as cli
 
 
-@pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick")
-    assert cli(["leaderboard", "--quick", "--out", str(out), "--no-progress"]) == 0
-    return out
-
-
 def _values(records, scenario=None):
     return {
         (r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"]

@@ -116,6 +116,60 @@ def test_the_residual_map_is_the_base_command_plus_the_scaled_clipped_action_thr
     assert moved > 0  # some commands were projected
 
 
+def test_a_null_space_residual_leaves_the_tool_where_the_qp_sends_it():
+    env = ResidualWrapper(coop_marl.parallel_env("ring4", **OBSTACLES), base="qp_observer", scale=0.3, space="null")
+    raw, vmax, project = env.unwrapped, env.unwrapped.robot.velocity_array, Projection(env.unwrapped.scenario.gains)
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(3)
+    checked = 0
+    while env.agents:
+        J = raw.system.snapshot.measured.jacobian.copy()
+        base = np.array([env.adapter.base_command[a] for a in env.agents])
+        act = {a: rng.uniform(-1, 1, 7) for a in env.agents}
+        r = 0.3 * np.array([act[a] for a in env.agents]) * vmax
+        N = np.eye(7) - np.einsum("kji,kjl->kil", J, np.linalg.solve(np.einsum("kij,klj->kil", J, J), J))  # I − J⁺J, J⁺ = Jᵀ(JJᵀ)⁻¹
+        want = [project(raw.local_view(a), base[k] + N[k] @ r[k]) for k, a in enumerate(env.agents)]
+        obs, _, _, _, infos = env.step(act)
+        for k, res in enumerate(want):
+            np.testing.assert_allclose(raw.world.dq[k], res.u, rtol=0, atol=1e-10)
+            if not res.moved:  # Π kept it: the residual adds no tool velocity
+                np.testing.assert_allclose(J[k] @ (res.u - base[k]), 0.0, atol=1e-12)
+                checked += 1
+    assert checked > 1000
+
+    def final_error(env, act) -> float:  # ring4's final error [m] under a residual drawn by ``act``
+        env.reset(seed=2)
+        while env.agents:
+            _, _, _, _, infos = env.step({a: act() for a in env.agents})
+        return float(np.mean([i["tracking_error"] for i in infos.values()]))
+
+    plain = {space: ResidualWrapper(coop_marl.parallel_env("ring4"), base="qp_observer", scale=0.2, space=space)
+             for space in ("joint", "null")}
+    alone = final_error(plain["null"], lambda: np.zeros(7))
+    null, joint_space = (final_error(plain[s], lambda: rng.uniform(-1, 1, 7)) for s in ("null", "joint"))
+    # a random residual at full reach costs the QP under 0.05 mm of final error in the null space, millimetres in the joint space
+    assert alone < 1e-5 and null < alone + 5e-5 and joint_space > 1e-3, (alone, null, joint_space)
+    with pytest.raises(ValueError, match=r"residual space = 'task'; expected one of \['joint', 'null'\]"):
+        ResidualWrapper(coop_marl.parallel_env("ring4"), space="task")
+    with pytest.raises(ValueError, match=r"residual space 'null' on base 'zero' could never move the tool"):
+        ResidualWrapper(coop_marl.parallel_env("ring4"), base="zero", space="null")
+
+
+def test_a_null_space_run_records_its_space_and_its_policy_acts_in_it(tmp_path):
+    from coop_marl.learning.train import RunSpec, train
+
+    spec = RunSpec.make("residual_ppo_observer", ["ring4"], total_steps=256, n_steps=32, batch_size=64, n_epochs=1, num_envs=1,
+                        residual_space="null", learning_rate=0.05)
+    run = train(spec, tmp_path, progress=False)
+    env = coop_marl.parallel_env("ring4", max_cycles=5)
+    policy = policies.make("residual_ppo_observer", env, path=str(run))
+    assert policy.adapter.space == "null" and policy.config["residual_space"] == "null"
+    joint = RunSpec.make("residual_ppo_observer", ["ring4"], total_steps=256, n_steps=32, batch_size=64, n_epochs=1, num_envs=1)
+    assert policies.make("residual_ppo_observer", env, path=str(train(joint, tmp_path / "j", progress=False))).adapter.space == "joint"
+    with pytest.raises(coop_marl.CoopMarlError, match=r"ppo: residual_space = 'null', but a policy from scratch acts in the joint"):
+        RunSpec.make("ppo", ["ring4"], residual_space="null")
+
+
 @pytest.mark.parametrize("kind", ["random", "max", "min", "alternating"])
 @pytest.mark.parametrize("wrap", ["safety", "residual"])
 def test_projection_keeps_any_action_safe(kind, wrap):
@@ -380,6 +434,7 @@ def test_a_checkpoint_is_validated_field_by_field(trained, tmp_path):
         (dict(edit_meta=lambda m: m.update(format="coop_marl.policy/1")), r"reads 'coop_marl.policy/2' \(observations as wide as .* retrain"),
         (dict(edit_meta=lambda m: m.pop("robot")), r"field 'robot' is None"),
         (dict(edit_meta=lambda m: m.update(neighbor_slots=0)), r"field 'neighbor_slots' is 0"),
+        (dict(edit_meta=lambda m: m.update(residual_space="task")), r"field 'residual_space' is 'task'; expected 'joint' or 'null'"),
     ]
     for kw, message in cases:
         with pytest.raises(policies.PolicyError, match=message):

@@ -10,7 +10,9 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.benchmark.rollout import Job, run_episode
 from coop_marl.cli import main
+from coop_marl.learning import checkpoint
 from coop_marl.learning import train as tr
 
 pytest.importorskip("stable_baselines3")
@@ -36,6 +38,11 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     curve = tr.read_curve(run)
     assert curve["agent_steps"] == [128.0, 256.0, 384.0]
     assert (run / "curve.png").is_file() and (out / "curves.png").is_file()
+    # the evaluation points: at the save after 256 agent-steps and at the end, on every training scenario
+    evals = tr.read_evals(run)
+    assert [(e["agent_steps"], e["scenario"]) for e in evals] == [(256, "ring4"), (256, "star6"), (384, "ring4"), (384, "star6")]
+    again = run_episode(Job("residual_ppo_observer", coop_marl.load_scenario("star6"), tr.EVAL_SEED, checkpoint=str(run)))
+    assert evals[-1]["final_error_mm"] == again.metrics["final_error_mm"] and evals[-1]["team_return"] == again.metrics["team_return"]
 
     # resuming continues the step count and appends to the curve; a complete run is skipped
     assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
@@ -43,6 +50,7 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     cfg2 = _config(run)
     assert cfg2["agent_steps"] == 640
     assert tr.read_curve(run)["agent_steps"] == [128.0, 256.0, 384.0, 512.0, 640.0]
+    assert [e["agent_steps"] for e in tr.read_evals(run)][4:] == [640, 640]  # resumed: the next save is save_every on
     assert cfg2["train_seconds"] > cfg["train_seconds"]
     mtime = (run / "model.zip").stat().st_mtime_ns
     assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
@@ -87,7 +95,7 @@ def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):
 
 
 def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
-    text = tr.HYPERPARAMS.read_text().replace("version = 3", "version = 7")
+    text = tr.HYPERPARAMS.read_text().replace(f"version = {tr.hyperparameters('ppo', 'x')[0]}", "version = 7")
     text += "\n[ppo.ring4]\nlearning_rate = 1.0e-3\nnum_envs = 3\n"
     path = tmp_path / "hp.toml"
     path.write_text(text)
@@ -105,6 +113,9 @@ def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
     ("\n[ppo.ring4]\nworkers = -1\n", r"workers = -1; expected int >= 0 \(0 steps the copies in the training process\)"),
     ("\n[ppo.ring4]\nnet_arch = []\n", r"net_arch = \[\]; expected a list of positive widths"),
     ("\n[ppo.ring4]\ngamma = 'high'\n", r"gamma = 'high'; expected float"),
+    ("\n[ppo.ring4]\nerror_form = 'cubic'\n", r"error_form = 'cubic'; expected one of \['scenario', 'linear', 'log'\]"),
+    ("\n[ppo.ring4]\naction_penalty = -1.0\n", r"action_penalty = -1.0; expected a number >= 0"),
+    ("\n[ppo.ring4]\ncritic_warmup = -5\n", r"critic_warmup = -5; expected int >= 0"),
 ])
 def test_bad_hyper_parameters_are_named(tmp_path, edit, message):
     path = tmp_path / "hp.toml"
@@ -115,7 +126,8 @@ def test_bad_hyper_parameters_are_named(tmp_path, edit, message):
 
 def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):
     assert main(["train", "--algorithms", "sac", "--out", str(tmp_path)]) == 2
-    assert "--algorithms ['sac']: expected some of ['residual_ppo', 'residual_ppo_observer', 'ppo', 'residual_a2c_observer']" in capsys.readouterr().err
+    assert ("--algorithms ['sac']: expected some of ['residual_ppo', 'residual_ppo_observer', 'ppo', 'residual_a2c_observer', "
+            "'residual_mappo_observer']") in capsys.readouterr().err
     assert main(["train", "--set", "lr=1", "--out", str(tmp_path)]) == 2
     assert "--set 'lr=1': expected KEY=VALUE" in capsys.readouterr().err
     assert main(["train", "--scenarios", "ring4", "panda4", "--mix", "--out", str(tmp_path)]) == 2
@@ -232,3 +244,80 @@ def test_the_foreach_adam_of_coop_marl_train_learns_the_same_numbers_as_the_defa
         vec.close()
         params.append(torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
     assert not torch.equal(params[0], torch.zeros_like(params[0])) and torch.equal(params[0], params[1])
+
+
+def test_a_run_s_reward_takes_the_error_form_it_names():
+    own = tr.RunSpec.make("residual_ppo_observer", ["ring4"])
+    assert own.params["error_form"] == "scenario" and own.scenarios[0] == coop_marl.load_scenario("ring4")
+    log = tr.RunSpec.make("residual_ppo_observer", ["ring4", "star6"], error_form="log", w_error=0.02)
+    assert [(s.reward.error_form, s.reward.w_error) for s in log.scenarios] == [("log", 0.02), ("log", 0.02)]
+    linear = tr.RunSpec.make("residual_ppo_observer", ["ring4"], error_form="linear", w_error=3.0)
+    assert linear.scenarios[0].reward.error_form == "linear" and linear.scenarios[0].reward.w_error == 3.0
+
+
+def _actor_and_critic(model):
+    import torch
+
+    vec = torch.nn.utils.parameters_to_vector
+    actor = tr.actor_parameters(model.policy)
+    ids = {id(p) for p in actor}
+    critic = [p for p in model.policy.parameters() if id(p) not in ids]
+    return vec(actor).detach().clone(), vec(critic).detach().clone()
+
+
+@pytest.mark.parametrize("warmup, actor_moves", [(10**6, False), (128, True)])
+def test_the_critic_warmup_holds_the_actor_where_it_started(tmp_path, warmup, actor_moves):
+    from coop_marl.learning import algorithms
+
+    kw = dict(total_steps=512, n_steps=32, batch_size=64, n_epochs=2, num_envs=1, learning_rate=0.01)
+    import torch
+
+    spec = tr.RunSpec.make("residual_ppo", ["ring4"], seed=3, critic_warmup=warmup, **kw)
+    vec = coop_marl.vector_env("ring4", 1, "residual", seed=3)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as train() builds it: the orthogonal init's QR differs in the last bits on more threads
+    try:
+        fresh = algorithms.get("residual_ppo").build(vec, spec.params, 3, "cpu")
+    finally:
+        torch.set_num_threads(threads)
+    tr.zero_last_layer(fresh)
+    actor0, critic0 = _actor_and_critic(fresh)
+    vec.close()
+    run = tr.train(spec, tmp_path, progress=False)
+    trained = algorithms.get("residual_ppo").load(run / "model.zip", None, "cpu")
+    actor, critic = _actor_and_critic(trained)
+    assert not bool((critic == critic0).all())  # the critic learned either way
+    assert bool((actor == actor0).all()) != actor_moves
+    assert all(p.requires_grad for p in tr.actor_parameters(trained.policy))  # saved free: resuming is training
+    ckpt = checkpoint.read(run)
+    assert bool(np.any(ckpt.tensors["action.weight"] != 0)) == actor_moves  # held: the residual is still zero, the QP
+
+
+def test_mappo_trains_a_central_critic_and_its_checkpoint_acts_on_local_observations(tmp_path):
+    import torch
+
+    from coop_marl.learning import algorithms
+
+    spec = tr.RunSpec.make("residual_mappo_observer", ["ring4", "star6"], seed=1, total_steps=384, n_steps=32, batch_size=64,
+                           n_epochs=1, num_envs=2, workers=0, learning_rate=0.01)
+    run = tr.train(spec, tmp_path, progress=False)
+    model = algorithms.get("residual_mappo_observer").load(run / "model.zip", None, "cpu")
+    ckpt = checkpoint.read(run)
+    d = ckpt.observation_dim
+    assert model.observation_space.shape == (3 * d,) and model.policy.mlp_extractor.value_net[0].in_features == 3 * d
+    vec = coop_marl.vector_env("star6", 1, "residual", base="qp_observer", critic_state=True, seed=0)
+    full = vec.reset()
+    vec.close()
+    local = full[:, :d]
+    noise = np.random.default_rng(0).normal(size=(len(local), 2 * d)).astype(np.float32)
+    for team in (full[:, d:], noise):
+        with torch.no_grad():  # whatever the team columns hold, the actor's mean is the checkpoint's
+            mean = model.policy.get_distribution(torch.as_tensor(np.hstack([local, team]))).distribution.mean.numpy()
+        np.testing.assert_allclose(np.clip(mean, -1, 1), ckpt.actor()(local), rtol=1e-5, atol=1e-6)
+    with torch.no_grad():  # and the critic reads them
+        values = [model.policy.predict_values(torch.as_tensor(np.hstack([local, t]))).numpy() for t in (full[:, d:], noise)]
+    assert not np.allclose(values[0], values[1])
+    env = coop_marl.parallel_env("grid9", max_cycles=4)  # another graph: the actor needs only its own observation
+    obs, _ = env.reset(seed=0)
+    policy = policies.make("residual_mappo_observer", env, path=str(run))
+    assert sorted(policy(obs)) == sorted(env.agents)

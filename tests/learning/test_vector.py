@@ -140,6 +140,7 @@ def test_a_mix_must_share_the_robot_and_the_slots():
     (dict(num_envs=0), r"num_envs = 0 must be a positive integer"),
     (dict(workers=5, num_envs=2), r"workers = 5 must be an integer in 0..num_envs \(2\)"),
     (dict(mode="safety", base="qp_observer"), r"base = 'qp_observer' is for mode 'residual'"),
+    (dict(action_penalty=-0.1), r"action_penalty = -0.1 must be a number >= 0"),
 ])
 def test_bad_arguments(kwargs, message):
     with pytest.raises(coop_marl.CoopMarlError, match=message):
@@ -187,3 +188,50 @@ def test_workers_without_a_main_guard_name_the_guard(tmp_path):
     assert run.returncode != 0
     last = run.stderr.strip().splitlines()[-1]
     assert "CoopMarlError" in last and 'if __name__ == "__main__":' in last and "workers=0" in last
+
+
+def test_the_action_penalty_prices_each_arm_s_own_action():
+    kw = dict(seed=2, max_cycles=8, events=EVENTS)
+    plain, priced = coop_marl.vector_env("faults8", 2, "residual", **kw), coop_marl.vector_env("faults8", 2, "residual",
+                                                                                                action_penalty=0.3, **kw)
+    assert np.array_equal(plain.reset(), priced.reset())
+    rng = np.random.default_rng(1)
+    for _ in range(10):  # arms leave and join, and an auto-reset
+        a = rng.uniform(-1, 1, (plain.num_envs, 7)).astype(np.float32)
+        (o1, r1, d1, _), (o2, r2, d2, _) = plain.step(a), priced.step(a)
+        live = np.any(o1 != 0, axis=1) | d1  # a sub-env that stepped a live arm this step
+        assert np.array_equal(o1, o2) and np.array_equal(d1, d2)  # the penalty changes the reward only
+        expected = r1 - np.where(r1 != 0, 0.3 * np.mean(a.astype(np.float64) ** 2, axis=1), 0.0)
+        np.testing.assert_allclose(r2, expected, rtol=1e-6, atol=1e-7)
+        assert np.all(r2[live & (r1 != 0)] < r1[live & (r1 != 0)])
+    plain.close()
+    priced.close()
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_the_critic_state_is_the_team_mean_and_max_of_the_live_arms(workers):
+    kw = dict(seed=4, max_cycles=6, events=EVENTS)
+    own = coop_marl.vector_env("faults8", 2, "residual", **kw)
+    team = coop_marl.vector_env("faults8", 2, "residual", critic_state=True, workers=workers, **kw)
+    d = own.observation_space.shape[0]
+    assert team.observation_space.shape == (3 * d,) and team.actor_dim == d == own.actor_dim
+    obs, full = own.reset(), team.reset()
+    rng = np.random.default_rng(5)
+    for _ in range(9):  # arm_7 dead at first, arm_5 leaves at step 4, auto-reset after 6
+        assert np.array_equal(full[:, :d], obs)
+        for c in range(2):
+            rows = slice(8 * c, 8 * c + 8)
+            live = np.any(obs[rows] != 0, axis=1)
+            mean, top = obs[rows][live].mean(axis=0), obs[rows][live].max(axis=0)
+            np.testing.assert_allclose(full[rows][live, d : 2 * d], np.broadcast_to(mean, (live.sum(), d)), rtol=1e-6, atol=1e-7)
+            np.testing.assert_array_equal(full[rows][live, 2 * d :], np.broadcast_to(top, (live.sum(), d)))
+            assert np.all(full[rows][~live] == 0)  # a dead sub-env: all zeros
+        a = rng.uniform(-1, 1, (own.num_envs, 7)).astype(np.float32)
+        (obs, _, d1, i1), (full, _, d2, i2) = own.step(a), team.step(a)
+        assert np.array_equal(d1, d2)
+        for k in np.flatnonzero(d1):
+            t1, t2 = i1[k]["terminal_observation"], i2[k]["terminal_observation"]
+            assert t2.shape == (3 * d,) and np.array_equal(t2[:d], t1)
+            assert np.all(t2 == 0) if np.all(t1 == 0) else np.any(t2[d:] != 0)
+    own.close()
+    team.close()

@@ -11,6 +11,7 @@ import coop_marl
 from coop_marl import policies
 from coop_marl.learning import zoo
 from coop_marl.learning.algorithms import ALGORITHMS
+from coop_marl.learning.algorithms.base import INERT
 from coop_marl.learning.train import RESUMABLE, hyperparameters
 from coop_marl.sim.robots import ROBOTS
 from coop_marl.task.scenario import list_scenarios
@@ -36,7 +37,8 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
     assert prov["scenario_digests"] == [coop_marl.load_scenario(s).digest() for s in prov["trained_on"]]
     version, params = hyperparameters(algorithm, prov["scenario"])
     shaping = lambda hp: {k: v for k, v in hp.items() if k not in RESUMABLE}  # workers, save_every: speed and bookkeeping only
-    assert shaping(prov["hyperparams"]) == shaping(params) and prov["hyperparams_version"] <= version
+    recorded = {**INERT, **prov["hyperparams"]}  # a key added since it was trained: its value before the key existed
+    assert shaping(recorded) == shaping(params) and prov["hyperparams_version"] <= version
     assert prov["agent_steps"] >= params["total_steps"]
 
 

@@ -18,14 +18,30 @@ from typing import Any, Literal
 from ...errors import CoopMarlError
 from .. import checkpoint
 
-__all__ = ["ALGORITHMS", "COMMON_KEYS", "Algorithm", "get", "register"]
+__all__ = ["ALGORITHMS", "CHOICES", "COMMON_KEYS", "INERT", "ZERO_OK", "Algorithm", "get", "register"]
 
 #: the hyper-parameters every algorithm has (the vector env's and the run's), with their types;
 #: ``scale`` is α, the residual's reach as a fraction of the velocity limits (1 from scratch)
+#: ``error_form`` (``"scenario"``: the scenario's reward as written; ``"linear"``/``"log"``: that
+#: error term with weight ``w_error``, docs/environment.md), ``action_penalty`` (c: every arm's
+#: training reward less c·mean(a²) of its action a ∈ [−1, 1]^m), ``critic_warmup`` (agent-steps
+#: during which only the critic learns, the actor held where it started: the QP for a residual),
+#: ``residual_space`` (``"joint"``, or ``"null"``: the tool Jacobian's null space, where a residual
+#: cannot move the tool; coop_marl.learning.wrappers.ResidualAdapter)
 COMMON_KEYS: Mapping[str, type] = MappingProxyType({
     "total_steps": int, "num_envs": int, "workers": int, "n_steps": int, "learning_rate": float, "gamma": float,
     "log_std_init": float, "net_arch": list, "scale": float, "save_every": int,
+    "error_form": str, "w_error": float, "action_penalty": float, "critic_warmup": int, "residual_space": str,
 })
+#: the keys added in hyper-parameter version 4 with the values that reproduce a run from before
+#: them (what a checkpoint whose provenance lacks one was trained with)
+INERT: Mapping[str, Any] = MappingProxyType({"error_form": "scenario", "w_error": 1.0, "action_penalty": 0.0, "critic_warmup": 0,
+                                             "residual_space": "joint"})
+#: the values a string hyper-parameter may take
+CHOICES: Mapping[str, tuple[str, ...]] = MappingProxyType({"error_form": ("scenario", "linear", "log"),
+                                                           "residual_space": ("joint", "null")})
+#: the whole-number hyper-parameters that may be 0 (the others are counts >= 1)
+ZERO_OK = ("workers", "critic_warmup")
 
 
 @dataclass(frozen=True)
@@ -45,6 +61,9 @@ class Algorithm:
         keys: its own hyper-parameters and their types, beyond :data:`COMMON_KEYS`.
         export: writes the model's actor as the data-only checkpoint (default: an SB3
             ``ActorCriticPolicy`` MLP, :func:`~coop_marl.learning.checkpoint.export_sb3`).
+        critic_state: train on the vector env's observations with the team's state appended
+            (``vector_env(..., critic_state=True)``), for a centralised critic; the actor, and the
+            checkpoint, read the arm's own observation (its first columns).
         summary: one line for ``--help`` and the docs.
     """
 
@@ -55,6 +74,7 @@ class Algorithm:
     load: Callable[[Path, Any, str], Any]
     keys: Mapping[str, type] = field(default_factory=dict)
     export: Callable[[Any, Path, dict], Path] = checkpoint.export_sb3
+    critic_state: bool = False
     summary: str = ""
 
     def __post_init__(self) -> None:

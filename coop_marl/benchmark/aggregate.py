@@ -1,0 +1,167 @@
+"""Normalised scores and the aggregate statistics RL papers report (Agarwal et al., NeurIPS 2021),
+computed with rliable.
+
+**The score** of an episode on scenario s, from its mean tracking error e (the episode's
+integrated absolute error over its length, ``mean_error_mm``):
+
+    score = 100 · (ln ē_zero(s) − ln e) / (ln ē_zero(s) − ln ē_qp_observer(s))
+
+with fixed anchors measured on the same board: ln ē is the mean over the board's episodes of the
+anchor policy on s, ``zero`` (no motion: 0) and ``qp_observer`` (the reference: 100). A policy
+that halves qp_observer's error on a scenario where zero is 1000× worse scores 110. The log makes
+0.004 mm and 2 mm as far apart as 2 mm and 1 m, which the linear team return cannot.
+
+**The aggregates** over a group of scenarios (tasks) × runs, per row: the interquartile mean
+(IQM), the optimality gap (100 − the mean of min(score, 100)), the probability of improvement
+over ``qp_observer`` (P(X > Y) per task, averaged over tasks) and the performance profile (the
+share of runs × tasks scoring above τ), each with the 95% stratified-bootstrap interval of
+rliable. A run is an evaluation seed; for a learned row named over N checkpoints the k-th seed
+runs checkpoint k mod N, so with as many seeds as checkpoints the runs are its training seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rollout import EpisodeResult
+
+__all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "groups", "log_error", "mean_score"]
+
+#: the per-episode measure the score normalises (lower is better)
+METRIC = "mean_error_mm"
+#: the anchor policies: score 0 and score 100
+LOW, HIGH = "zero", "qp_observer"
+#: bootstrap replications of the IQM's, optimality gap's and mean's intervals (rliable's default is
+#: 50,000), and of the probability of improvement's and the profiles' (a Mann-Whitney U test per
+#: task and replication: scipy's call costs about a millisecond)
+REPS, SLOW_REPS = 2_000, 500
+#: the performance profile's thresholds τ
+TAUS = np.linspace(-50.0, 150.0, 81)
+
+
+def log_error(value_mm: float) -> float:
+    """ln of an error [mm], floored at 1e-9 mm (an exact zero stays finite)."""
+    return math.log(max(value_mm, 1e-9))
+
+
+def anchors(results: Iterable[EpisodeResult]) -> dict[str, tuple[float, float]]:
+    """Per scenario, (mean ln e of ``zero``, mean ln e of ``qp_observer``) over their episodes;
+    a scenario lacking either (or where they tie) has no anchors."""
+    logs: dict[tuple[str, str], list[float]] = {}
+    for r in results:
+        if r.failed is None and r.job.row in (LOW, HIGH) and METRIC in r.metrics:
+            logs.setdefault((r.job.row, str(r.job.scenario)), []).append(log_error(r.metrics[METRIC]))
+    out = {}
+    for (row, sc), _ in logs.items():
+        if row == LOW and (HIGH, sc) in logs:
+            lo, hi = float(np.mean(logs[(LOW, sc)])), float(np.mean(logs[(HIGH, sc)]))
+            if lo != hi:
+                out[sc] = (lo, hi)
+    return out
+
+
+def episode_scores(results: list[EpisodeResult]) -> dict[tuple[str, str, int], float]:
+    """(row, scenario, seed) → the episode's score, for every episode that did not fail on a
+    scenario with anchors (several episodes of one seed: their mean)."""
+    fixed = anchors(results)
+    sums: dict[tuple[str, str, int], list[float]] = {}
+    for r in results:
+        sc = str(r.job.scenario)
+        if r.failed is None and sc in fixed and METRIC in r.metrics:
+            lo, hi = fixed[sc]
+            sums.setdefault((r.job.row, sc, r.job.seed), []).append(100.0 * (lo - log_error(r.metrics[METRIC])) / (lo - hi))
+    return {k: float(np.mean(v)) for k, v in sums.items()}
+
+
+def mean_score(scores: dict[tuple[str, str, int], float], row: str, scenario: str) -> float:
+    """The mean score of ``row`` on ``scenario`` over its seeds (NaN when it has none)."""
+    mine = [v for (r, sc, _), v in scores.items() if r == row and sc == scenario]
+    return float(np.mean(mine)) if mine else math.nan
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """One row's aggregates over a group of scenarios: point estimate and (low, high) of each."""
+
+    row: str
+    tasks: tuple[str, ...]
+    runs: int
+    iqm: tuple[float, float, float]
+    optimality_gap: tuple[float, float, float]
+    mean: tuple[float, float, float]
+    improvement: tuple[float, float, float] | None  # P(row > qp_observer); None for qp_observer itself
+    profile: tuple[np.ndarray, np.ndarray, np.ndarray]  # τ-wise share above τ, its low and high
+
+
+def _matrix(scores: dict[tuple[str, str, int], float], row: str, tasks: list[str], seeds: list[int]) -> np.ndarray:
+    return np.array([[scores[(row, sc, s)] for sc in tasks] for s in seeds])
+
+
+def aggregate(scores: dict[tuple[str, str, int], float], rows: list[str], tasks: list[str], seed: int = 0) -> list[Aggregate]:
+    """The aggregates of every row of ``rows`` over the scenarios ``tasks`` where it and
+    ``qp_observer`` have a score for every seed they share; rows with none are left out. Each
+    row's bootstrap is seeded (``seed``): the same scores give the same intervals, whatever else
+    is on the board."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    state = np.random.get_state()  # rliable 1.2's stratified bootstrap draws from numpy's global RNG
+    np.random.seed(seed)
+    try:
+        return _aggregate(rly, metrics, scores, rows, tasks, seed)
+    finally:
+        np.random.set_state(state)
+
+
+def _aggregate(rly, metrics, scores, rows, tasks, seed) -> list[Aggregate]:
+    out = []
+    for row in rows:
+        seeds_of = {sc: {s for (r, t, s) in scores if r == row and t == sc} for sc in tasks}
+        ref_of = {sc: {s for (r, t, s) in scores if r == HIGH and t == sc} for sc in tasks}
+        mine = [sc for sc in tasks if seeds_of[sc] and ref_of[sc]]
+        if not mine:
+            continue
+        seeds = sorted(set.intersection(*(seeds_of[sc] for sc in mine)))
+        ref_seeds = sorted(set.intersection(*(ref_of[sc] for sc in mine)))
+        if not seeds or not ref_seeds:
+            continue
+        x, y = _matrix(scores, row, mine, seeds), _matrix(scores, HIGH, mine, ref_seeds)
+        np.random.seed(seed)  # each row's intervals from the same stream, whichever rows come before it
+        point, ci = rly.get_interval_estimates(
+            {row: x}, lambda m: np.array([metrics.aggregate_iqm(m), metrics.aggregate_optimality_gap(m, 100.0),
+                                          metrics.aggregate_mean(m)]), reps=REPS)
+        p, c = point[row], ci[row]
+        improvement = None
+        if row != HIGH:
+            pp, pc = rly.get_interval_estimates({row: (x, y)}, metrics.probability_of_improvement, reps=SLOW_REPS)
+            lo, hi = np.ravel(pc[row])
+            improvement = (float(pp[row]), float(lo), float(hi))
+        prof, prof_ci = rly.create_performance_profile({row: x}, TAUS, reps=SLOW_REPS)
+        out.append(Aggregate(row, tuple(mine), len(seeds), (float(p[0]), float(c[0, 0]), float(c[1, 0])),
+                             (float(p[1]), float(c[0, 1]), float(c[1, 1])), (float(p[2]), float(c[0, 2]), float(c[1, 2])),
+                             improvement, (prof[row], prof_ci[row][0], prof_ci[row][1])))
+    return out
+
+
+def groups(scenarios: list[str]) -> dict[str, list[str]]:
+    """The board's scenarios as the aggregates' groups: per robot, the ``challenge``-tagged ones
+    and the rest (``"iiwa: nominal"``, ``"iiwa: challenge"``, …), in board order; empty groups left out."""
+    from ..task.scenario import load_scenario
+
+    out: dict[str, list[str]] = {}
+    for sc in scenarios:
+        s = load_scenario(sc)
+        out.setdefault(f"{s.robot}: {'challenge' if 'challenge' in s.tags else 'nominal'}", []).append(sc)
+    return out
+
+
+def as_record(a: Aggregate) -> dict:
+    """``a`` as JSON: the point estimates and intervals, the tasks and runs (the profile's
+    thresholds and shares too)."""
+    return {"policy": a.row, "scenarios": list(a.tasks), "runs": a.runs, "iqm": list(a.iqm), "optimality_gap": list(a.optimality_gap),
+            "mean": list(a.mean), "probability_of_improvement": None if a.improvement is None else list(a.improvement),
+            "profile": {"tau": TAUS.tolist(), "share": a.profile[0].tolist(), "low": a.profile[1].tolist(), "high": a.profile[2].tolist()}}

@@ -1,0 +1,179 @@
+"""The leaderboard as one self-contained page, ``index.html``: the aggregate tables and figures,
+every scenario's description, conditions, table and plots, the learned policies' provenance.
+
+The page needs no network and no other file: the plots are embedded as PNG data, the styles
+and the script are inline. Every table sorts by a column when its header is clicked (numbers
+by value, "–" last); ``index.html#sort=<table id>:<column>`` opens a table sorted by that column
+(a negative column sorts descending), which is how the tests drive it in a headless browser.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+from pathlib import Path
+
+from ..task.scenario import load_scenario
+
+__all__ = ["markdown_tables", "write_html"]
+
+STYLE = """
+body{font:14px/1.45 system-ui,sans-serif;margin:24px auto;max-width:1400px;padding:0 16px;color:#222}
+h1{font-size:24px}h2{font-size:19px;margin-top:32px;border-bottom:1px solid #ddd}h3{font-size:16px}
+table{border-collapse:collapse;margin:8px 0 16px;font-size:12.5px}
+th,td{border:1px solid #ddd;padding:3px 7px;text-align:right;white-space:nowrap}
+th{background:#f3f3f3;cursor:pointer;user-select:none}th.sorted-asc::after{content:" \\25B2"}th.sorted-desc::after{content:" \\25BC"}
+td:nth-child(-n+3),th:nth-child(-n+3){text-align:left}
+img{max-width:100%;border:1px solid #eee}.note{color:#555;font-size:12.5px}.tags span{background:#eef;padding:1px 6px;margin-right:4px;border-radius:3px}
+nav a{margin-right:10px}
+"""
+
+SCRIPT = r"""
+(function () {
+  function key(cell) {
+    var t = cell.textContent.trim();
+    if (t === "–" || t === "" || t.indexOf("failed") === 0) return null;
+    if (t === "∞") return Infinity;
+    if (t === "-∞") return -Infinity;
+    var m = t.match(/^-?[0-9.]+(e[-+]?[0-9]+)?%?/i);
+    return m ? parseFloat(m[0]) : t.toLowerCase();
+  }
+  function sortTable(table, col, descending) {
+    var body = table.tBodies[0], rows = Array.prototype.slice.call(body.rows);
+    rows.sort(function (a, b) {
+      var x = key(a.cells[col]), y = key(b.cells[col]);
+      if (x === null && y === null) return 0;
+      if (x === null) return 1;
+      if (y === null) return -1;
+      var c = (typeof x === typeof y) ? (x < y ? -1 : x > y ? 1 : 0) : (typeof x === "number" ? -1 : 1);
+      return descending ? -c : c;
+    });
+    rows.forEach(function (r) { body.appendChild(r); });
+    Array.prototype.forEach.call(table.tHead.rows[0].cells, function (th, k) {
+      th.classList.remove("sorted-asc", "sorted-desc");
+      if (k === col) th.classList.add(descending ? "sorted-desc" : "sorted-asc");
+    });
+    table.setAttribute("data-sorted", col + (descending ? ":desc" : ":asc"));
+  }
+  var tables = document.querySelectorAll("table.sortable");
+  Array.prototype.forEach.call(tables, function (table) {
+    Array.prototype.forEach.call(table.tHead.rows[0].cells, function (th, k) {
+      th.addEventListener("click", function () {
+        sortTable(table, k, th.classList.contains("sorted-asc"));
+      });
+    });
+  });
+  var m = location.hash.match(/sort=([\w-]+):(-?\d+)/);
+  if (m) {
+    var t = document.getElementById(m[1]), col = parseInt(m[2], 10);
+    if (!t) throw new Error("no table " + m[1] + " to sort");
+    sortTable(t, Math.abs(col), col < 0 || m[2].charAt(0) === "-");
+  }
+  document.body.setAttribute("data-ready", String(tables.length));
+})();
+"""
+
+
+def markdown_tables(text: str) -> list[tuple[str, list[str], list[list[str]]]]:
+    """Every table of a Markdown text with the heading above it: (heading, header cells, rows)."""
+    out, heading, lines = [], "", text.splitlines()
+    k = 0
+    while k < len(lines):
+        line = lines[k]
+        if line.startswith("#"):
+            heading = line.lstrip("#").strip()
+        if line.startswith("|") and k + 1 < len(lines) and re.match(r"^\|[-:|\s]+\|$", lines[k + 1]):
+            head = _cells(line)
+            rows, k = [], k + 2
+            while k < len(lines) and lines[k].startswith("|"):
+                rows.append(_cells(lines[k]))
+                k += 1
+            out.append((heading, head, rows))
+            continue
+        k += 1
+    return out
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def _table(table_id: str, head: list[str], rows: list[list[str]]) -> str:
+    th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f'<table class="sortable" id="{table_id}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _image(path: Path, alt: str) -> str:
+    if not path.is_file():
+        return ""
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "table"
+
+
+def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[tuple[str, Path]] = ()) -> Path:
+    """``out/index.html`` from the board's ``leaderboard.md`` and ``plots/`` in ``out``, with the
+    run's ``meta`` (command, versions, the learned rows' provenance) and ``extra_images``
+    ((caption, PNG path): e.g. the learning curves). Returns the page's path."""
+    from .report import network_conditions, scenario_label
+
+    text = (out / "leaderboard.md").read_text(encoding="utf-8")
+    tables = markdown_tables(text)
+    intro = next((line for line in text.splitlines() if line.startswith("Mean over")), "")
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
+             f"<title>coop_marl leaderboard</title><style>{STYLE}</style></head><body>",
+             "<h1>coop_marl leaderboard</h1>", f"<p>{html.escape(intro)}</p>"]
+    cmd = meta.get("command", {})
+    parts.append(f'<p class="note">coop_marl {html.escape(str(meta.get("package_version", "?")))}, revision '
+                 f'{html.escape(str(meta.get("git_revision") or "unknown"))}; seeds {html.escape(str(cmd.get("seeds")))}; '
+                 f'{html.escape(str(meta.get("machine", {}).get("platform", "")))}.</p>')
+    names = [scenario_label(sc) for sc in scenarios]
+    parts.append("<nav>" + "".join(f'<a href="#{_slug("scenario-" + n)}">{html.escape(n)}</a>' for n in names) + "</nav>")
+    aggregates = [t for t in tables if t[1][:2] == ["policy", "IQM"]]
+    if aggregates:
+        parts.append("<h2 id=\"aggregates\">Aggregates over scenarios and seeds</h2>")
+        parts.append('<p class="note">Normalised scores: 0 = zero, 100 = qp_observer, on each scenario\'s mean error in log '
+                     "scale; IQM, optimality gap, mean and P(improvement over qp_observer) with 95% stratified-bootstrap "
+                     "intervals (rliable). Click a column to sort.</p>")
+        for heading, head, rows in aggregates:
+            parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug("aggregate-" + heading), head, rows)]
+        parts += [_image(out / "plots" / "aggregates.png", "aggregate statistics"), _image(out / "plots" / "profiles.png", "performance profiles")]
+    parts += ["<h2 id=\"summary\">Final error across scenarios</h2>", _image(out / "plots" / "summary.png", "final error across scenarios")]
+    by_heading = {h: (head, rows) for h, head, rows in tables}
+    for sc, name in zip(scenarios, names):
+        s = load_scenario(sc)
+        parts.append(f'<h2 id="{_slug("scenario-" + name)}">{html.escape(name)}</h2>')
+        if s.description:
+            parts.append(f"<p>{html.escape(s.description)}</p>")
+        parts.append('<p class="tags">' + "".join(f"<span>{html.escape(t)}</span>" for t in s.tags) +
+                     f" {html.escape(s.robot)}, {s.num_arms} arms, {s.max_cycles} steps of {s.dt:g} s, {s.physics} physics</p>")
+        parts.append(f"<p>{html.escape(network_conditions(sc))}</p>")
+        if name in by_heading:
+            head, rows = by_heading[name]
+            parts.append(_table(_slug("scenario-table-" + name), head, rows))
+        parts += [_image(out / "plots" / f"{name}.png", f"{name}: error and manipulability"),
+                  _image(out / "plots" / f"{name}_pareto.png", f"{name}: error against load")]
+    transfer = [t for t in tables if t[0].startswith("Transfer")]
+    if transfer:
+        parts.append("<h2 id=\"transfer\">Transfer: learned policies on scenarios they were not trained on</h2>")
+        parts.append(_table("transfer", transfer[0][1], transfer[0][2]))
+    provenance = meta.get("provenance") or []
+    if provenance:
+        parts.append("<h2 id=\"provenance\">Learned policies: provenance</h2>")
+        head = ["policy", "checkpoint", "algorithm", "robot", "trained on", "seed", "agent-steps", "hyper-parameters", "package"]
+        rows = [[p["row"], p["checkpoint"], p.get("algorithm", "?"), p.get("robot", "?"), ", ".join(p.get("trained_on") or []),
+                 str(p.get("seed", "?")), str(p.get("agent_steps", "?")), f"v{p.get('hyperparams_version', '?')}",
+                 str(p.get("package_version", "?"))] for p in provenance]
+        parts.append(_table("provenance", head, rows))
+    for caption, path in extra_images:
+        parts += [f"<h2>{html.escape(caption)}</h2>", _image(Path(path), caption)]
+    parts += [f"<script>{SCRIPT}</script>", "</body></html>"]
+    page = out / "index.html"
+    page.write_text("\n".join(parts), encoding="utf-8")
+    return page

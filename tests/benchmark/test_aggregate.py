@@ -1,0 +1,122 @@
+"""Normalised scores, rliable's aggregates, and the report page in a real headless browser."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from coop_marl.benchmark import aggregate
+from coop_marl.benchmark.rollout import EpisodeResult, Job
+
+
+def _episode(row: str, scenario: str, seed: int, mean_error_mm: float, failed: str | None = None) -> EpisodeResult:
+    return EpisodeResult(Job(row, scenario, seed, label=row), {"mean_error_mm": mean_error_mm}, failed=failed)
+
+
+def test_the_score_puts_the_log_error_between_the_fixed_anchors():
+    results = [_episode("zero", "ring4", s, e) for s, e in ((0, 100.0), (1, 400.0))]  # mean ln ē_zero = ln 200
+    results += [_episode("qp_observer", "ring4", s, e) for s, e in ((0, 0.01), (1, 0.04))]  # ln 0.02
+    results += [_episode("x", "ring4", 0, 2.0), _episode("x", "ring4", 1, 0.002), _episode("x", "star6", 0, 1.0),
+                _episode("x", "ring4", 2, 1.0, failed="boom")]
+    lo, hi = math.log(200.0), math.log(0.02)
+    assert aggregate.anchors(results) == {"ring4": pytest.approx((lo, hi))}
+    scores = aggregate.episode_scores(results)
+    assert scores[("x", "ring4", 0)] == pytest.approx(100 * (lo - math.log(2.0)) / (lo - hi))  # 50: halfway in log
+    assert scores[("x", "ring4", 0)] == pytest.approx(50.0)
+    assert scores[("x", "ring4", 1)] == pytest.approx(125.0)  # 10× below the reference: ln 10 of the span ln 1e4 above 100
+    assert np.mean([scores[("zero", "ring4", s)] for s in (0, 1)]) == pytest.approx(0.0)
+    assert np.mean([scores[("qp_observer", "ring4", s)] for s in (0, 1)]) == pytest.approx(100.0)
+    assert ("x", "star6", 0) not in scores and ("x", "ring4", 2) not in scores  # no anchors there; a failed episode
+    assert aggregate.mean_score(scores, "x", "ring4") == pytest.approx(87.5)
+
+
+def test_the_aggregates_are_rliable_s_statistics_of_the_score_matrix():
+    rng = np.random.default_rng(0)
+    tasks, seeds = ["a", "b", "c", "d"], range(5)
+    scores = {("qp_observer", t, s): 100 + rng.normal(0, 5) for t in tasks for s in seeds}
+    scores.update({("x", t, s): 90 + 20 * rng.random() + (40 if t == "a" else 0) for t in tasks for s in seeds})
+    scores.update({("far", t, s): 300 + rng.random() for t in tasks for s in seeds})
+    before = np.random.get_state()[1].copy()
+    found = {a.row: a for a in aggregate.aggregate(scores, ["qp_observer", "x", "far"], tasks, seed=3)}
+    assert np.array_equal(np.random.get_state()[1], before)  # numpy's global RNG left as it was
+    x = np.array([[scores[("x", t, s)] for t in tasks] for s in seeds])
+    y = np.array([[scores[("qp_observer", t, s)] for t in tasks] for s in seeds])
+    a = found["x"]
+    assert a.tasks == tuple(tasks) and a.runs == 5
+    assert a.iqm[0] == pytest.approx(stats.trim_mean(x, 0.25, axis=None))
+    assert a.optimality_gap[0] == pytest.approx(100.0 - np.mean(np.minimum(x, 100.0)))
+    assert a.mean[0] == pytest.approx(x.mean())
+    pairs = np.mean([np.mean(x[:, k][:, None] > y[:, k][None, :]) for k in range(len(tasks))])  # P(X > Y) per task, averaged
+    assert a.improvement[0] == pytest.approx(pairs)
+    for lo_mid_hi in (a.iqm, a.optimality_gap, a.mean, a.improvement):
+        assert lo_mid_hi[1] <= lo_mid_hi[0] <= lo_mid_hi[2] and lo_mid_hi[1] < lo_mid_hi[2]
+    assert found["far"].improvement == (1.0, 1.0, 1.0) and found["far"].optimality_gap[0] == 0.0
+    assert found["qp_observer"].improvement is None
+    share, low, high = a.profile
+    assert share[0] == 1.0 and share[-1] == 0.0 and np.all(np.diff(share) <= 0) and np.all(low <= share + 1e-12)
+    tau = aggregate.TAUS
+    k = int(np.argmin(np.abs(tau - 100.0)))
+    assert share[k] == pytest.approx(np.mean(x > tau[k]))
+    again = {a.row: a for a in aggregate.aggregate(scores, ["x"], tasks, seed=3)}["x"]
+    assert again.iqm == a.iqm and again.improvement == a.improvement  # seeded: the same intervals
+
+
+def test_rows_without_the_reference_on_a_scenario_aggregate_over_the_rest():
+    scores = {("qp_observer", "a", 0): 100.0, ("qp_observer", "a", 1): 101.0, ("x", "a", 0): 80.0, ("x", "a", 1): 90.0,
+              ("x", "b", 0): 10.0, ("x", "b", 1): 20.0}
+    (a,) = aggregate.aggregate(scores, ["x"], ["a", "b"])
+    assert a.tasks == ("a",) and a.mean[0] == pytest.approx(85.0)
+    assert aggregate.aggregate(scores, ["nobody"], ["a", "b"]) == []
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+    if path is None:
+        pytest.skip("no headless browser here: .ci/run installs Debian's chromium (apt-get install -y chromium)")
+    return path
+
+
+def _browse(url: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
+                           "--virtual-time-budget=5000", *extra, url], capture_output=True, text=True, timeout=120)
+
+
+def _console(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if ":CONSOLE" in line]
+
+
+def test_the_browser_check_catches_a_page_with_a_script_error(tmp_path):
+    page = tmp_path / "bad.html"
+    page.write_text("<html><body><script>undefinedFunction();</script></body></html>")
+    assert any("Uncaught ReferenceError" in line for line in _console(_browse(page.as_uri(), "--dump-dom").stderr))
+
+
+def test_the_report_page_renders_sorts_and_logs_nothing_in_a_headless_browser(quick, tmp_path):
+    page = quick / "index.html"
+    text = page.read_text()
+    assert not re.search(r"""(src|href)=["'](https?:)?//""", text)  # self-contained: nothing fetched
+    assert text.count("data:image/png;base64,") >= len(list((quick / "plots").glob("*.png")))
+    tables = text.count('<table class="sortable"')
+    data = json.loads((quick / "results.json").read_text())
+    for s in data["meta"]["command"]["scenarios"]:
+        assert f'id="scenario-{s}"' in text and f'id="scenario-table-{s}"' in text
+    assert 'id="provenance"' in text and "zoo/residual_ppo_observer-iiwa" in text
+    # the ring4 table sorted by its score column (index 3), descending, through the page's own link form
+    done = _browse(page.as_uri() + "#sort=scenario-table-ring4:-3", "--dump-dom")
+    assert _console(done.stderr) == [], _console(done.stderr)
+    dom = done.stdout
+    assert f'data-ready="{tables}"' in dom and 'data-sorted="3:desc"' in dom
+    table = dom.split('id="scenario-table-ring4"')[1].split("</table>")[0]
+    cells = [re.findall(r"<td>(.*?)</td>", row) for row in table.split("<tr>")[2:]]
+    shown = [float(c[3].split(" ")[0]) for c in cells if c[3] != "–"]
+    assert len(shown) >= 5 and shown == sorted(shown, reverse=True)
+    shot = tmp_path / "page.png"
+    _browse(page.as_uri(), f"--screenshot={shot}", "--window-size=1300,2400")
+    assert shot.is_file() and shot.stat().st_size > 20_000
