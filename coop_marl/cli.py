@@ -106,6 +106,8 @@ def _train(args: argparse.Namespace) -> int:
     from .learning.algorithms import ALGORITHMS
     from .learning.train import RunSpec, plot_curves, train
 
+    if args.address is not None and args.backend != "ray":
+        raise CoopMarlError(f"--address {args.address!r} is for the Ray backend; add --backend ray, or leave --address out")
     unknown = [a for a in args.algorithms if a not in ALGORITHMS]
     if unknown:
         raise CoopMarlError(f"--algorithms {unknown}: expected some of {list(ALGORITHMS)}")
@@ -129,7 +131,14 @@ def _train(args: argparse.Namespace) -> int:
     specs = [RunSpec.make(a, g, seed, args.hyperparams, **{k: v for k, v in overrides.items() if k in ALGORITHMS[a].all_keys})
              for g in groups for a in args.algorithms for seed in args.seeds]
     runs = []
-    for k, spec in enumerate(specs, 1):
+    if args.backend == "ray":  # one Ray task per run, each stepping its copies in its own process
+        from .benchmark.distributed import run_on_ray
+        from .learning.train import TrainTask, run_task
+
+        print(f"{len(specs)} runs as Ray tasks: {', '.join(s.name for s in specs)}", file=sys.stderr, flush=True)
+        tasks = [TrainTask(spec, str(args.out.resolve()), not args.restart, args.learn_threads) for spec in specs]
+        runs = [Path(r) for r in run_on_ray(tasks, args.address, fn=run_task)]
+    for k, spec in enumerate(specs if args.backend != "ray" else [], 1):
         print(f"[{k}/{len(specs)}] {spec.name}: {spec.params['total_steps']} agent-steps", file=sys.stderr, flush=True)
         runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress, learn_threads=args.learn_threads))
     curves = plot_curves(runs, args.out / "curves.png")
@@ -193,6 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--learn-threads", type=whole(1), default=None, metavar="N",
                     help="torch threads while learning (default: the cores this process may use, at most 4; "
                     "give 1 to trainings run side by side)")
+    tr.add_argument("--backend", choices=["local", "ray"], default="local",
+                    help="train the runs one after another here, or each as a Ray task (the ray extra)")
+    tr.add_argument("--address", default=None, help="Ray cluster address (with --backend ray; default: a local Ray)")
     tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     tr.set_defaults(func=_train)

@@ -33,3 +33,9 @@ class WorldError(CoopMarlError, RuntimeError):
 
 class PolicyError(CoopMarlError, ValueError):
     """An unknown policy name, invalid policy arguments, or a checkpoint that does not fit."""
+
+
+class TransferWarning(UserWarning):
+    """A learned policy is made for an env outside what it was trained on (its training envelope:
+    graph degree, arm count, physics, channel, scenario conditions); it runs, but its numbers
+    there are a transfer result (``docs/learning.md``)."""

@@ -1,7 +1,8 @@
-"""Scale-out on Ray (the ``ray`` extra): leaderboard episodes as Ray tasks.
+"""Scale-out on Ray (the ``ray`` extra): leaderboard episodes, and training runs, as Ray tasks.
 
     coop-marl leaderboard --backend ray                      # a local Ray runtime
     coop-marl leaderboard --backend ray --address auto       # the cluster this machine joined
+    coop-marl train --seeds 0 1 2 3 4 --backend ray          # one task per training run
 
 Each (policy, scenario, seed) episode is one task running :func:`coop_marl.benchmark.rollout.run_episode`,
 so the numbers are those of the local backend for the same seeds.
@@ -18,10 +19,12 @@ from .rollout import run_episode
 MAX_RETRIES = 3
 
 
-def run_on_ray(work: list, address: str | None = None, on_result: Callable[[object], object] | None = None) -> list:
-    """Run every job as a Ray task; results in the order of ``work``. ``on_result`` sees each
-    result as it arrives. A task whose worker dies is run again, up to :data:`MAX_RETRIES` times
-    (an exception inside the episode is not: it is a failed result already)."""
+def run_on_ray(work: list, address: str | None = None, on_result: Callable[[object], object] | None = None,
+               fn: Callable[[object], object] = run_episode, num_cpus: float = 1) -> list:
+    """Run ``fn(job)`` for every job as a Ray task (default: a leaderboard episode); results in
+    the order of ``work``. ``on_result`` sees each result as it arrives. A task whose worker dies
+    is run again, up to :data:`MAX_RETRIES` times (an exception inside an episode is not: it is
+    a failed result already; one inside another ``fn`` is raised here)."""
     try:
         import ray
     except ImportError:
@@ -30,7 +33,7 @@ def run_on_ray(work: list, address: str | None = None, on_result: Callable[[obje
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
     try:
-        task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_episode)
+        task = ray.remote(num_cpus=num_cpus, max_retries=MAX_RETRIES, retry_exceptions=False)(fn)
         refs = [task.remote(job) for job in work]
         index = {ref: k for k, ref in enumerate(refs)}
         results: list = [None] * len(refs)

@@ -6,12 +6,13 @@ trusted SB3 ``model.zip`` of any registered algorithm, an RLlib checkpoint.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import CoopMarlError, PolicyError
-from . import checkpoint
+from ..errors import CoopMarlError, PolicyError, TransferWarning
+from . import checkpoint, envelope
 from .envs import resolve_base
 from .wrappers import ResidualAdapter
 
@@ -124,6 +125,12 @@ class LearnedPolicy(_ResidualPolicy):
         self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"], space=ckpt.meta.get("residual_space", "joint"))
         self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
         self._actor = ckpt.actor()
+        #: where this env lies outside the policy's training envelope (empty: inside)
+        self.transfer = envelope.gaps(envelope.recorded_envelope(ckpt.meta), raw.scenario)
+        if self.transfer:
+            warnings.warn(TransferWarning(
+                f"checkpoint {str(path)!r} (trained on {', '.join(self.trained_on)}) acts on {raw.scenario.id} outside its "
+                f"training envelope: {'; '.join(self.transfer)}; its numbers here measure transfer (docs/learning.md)"), stacklevel=4)
 
     def _init_trusted_sb3(self, path, expect_mode) -> None:
         model_path, self.config = load_config(path)

@@ -37,7 +37,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_run", "hold_actor",
-           "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "training_scenario",
+           "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_task", "training_scenario", "TrainTask",
            "run_label", "save_checkpoint", "train", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
@@ -341,6 +341,9 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             zero_last_layer(model)  # the run starts as its QP
     run.mkdir(parents=True, exist_ok=True)
     before = previous or {"agent_steps": 0, "train_seconds": 0.0, "collection_seconds": 0.0}
+    from .envelope import envelope_of
+
+    training_envelope = envelope_of(list(spec.scenarios))
     t0, start_steps = time.perf_counter(), int(model.num_timesteps)
 
     def config(model) -> dict:
@@ -351,6 +354,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": base,
             "scale": p["scale"] if mode == "residual" else 1.0, "residual_space": p["residual_space"], "robot": robot, "neighbor_slots": slots,
             "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
+            "envelope": training_envelope,
             "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
             "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
             "agent_steps": int(model.num_timesteps),
@@ -375,6 +379,23 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     vec.close()
     plot_curves([run], run / "curve.png")
     return run
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainTask:
+    """One run of a campaign as a task for another process (a Ray worker): :func:`run_task`."""
+
+    spec: RunSpec
+    out: str
+    resume: bool = True
+    learn_threads: int | None = None
+
+
+def run_task(task: TrainTask) -> str:
+    """Train ``task`` where it runs (its copies in that process: a Ray task owns one core);
+    returns the run folder."""
+    spec = dataclasses.replace(task.spec, params={**task.spec.params, "workers": 0})
+    return str(train(spec, task.out, resume=task.resume, progress=False, learn_threads=task.learn_threads or 1))
 
 
 def _previous(run: Path, spec: RunSpec, digests: list[str]) -> dict | None:

@@ -60,7 +60,7 @@ def test_ray_backend_reproduces_the_local_leaderboard(tmp_path):
     table = lambda f: [line for line in (tmp_path / f / "leaderboard.md").read_text().splitlines() if "µs" not in line]
     from coop_marl.benchmark.metrics import METRICS
 
-    timed = 3 + list(METRICS).index("controller_us")  # the controller's wall time, after rank, policy and trained on
+    timed = 4 + list(METRICS).index("controller_us")  # the controller's wall time, after rank, policy, trained on, score
     strip = lambda rows: [" | ".join(c for k, c in enumerate(r.split(" | ")) if k != timed) for r in rows]
     assert strip(table("ray")) == strip(table("local"))
 
@@ -105,3 +105,22 @@ def test_an_episode_whose_ray_worker_dies_is_run_again(tmp_path):
         return {(r["policy"], r["scenario"], r["seed"], r["metric"]): r["value"] for r in recs if r["metric"] != "controller_us"}
 
     assert values("ray") == values("local")
+
+
+@pytest.mark.slow
+def test_a_campaign_on_ray_trains_each_run_as_a_task_and_learns_what_it_learns_here(tmp_path):
+    from safetensors.numpy import load_file
+
+    args = ["train", "--scenarios", "ring4", "--algorithms", "residual_ppo", "--seeds", "0", "1", "--steps", "128",
+            "--set", "n_steps=32", "batch_size=64", "n_epochs=1", "num_envs=1", "workers=0", "save_every=128",
+            "--learn-threads", "1", "--no-progress"]
+    assert cli([*args, "--out", str(tmp_path / "local")]) == 0
+    assert cli([*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
+    names = sorted(p.name for p in (tmp_path / "local").iterdir() if p.is_dir())
+    assert names == ["residual_ppo_ring4_s0", "residual_ppo_ring4_s1"]
+    assert sorted(p.name for p in (tmp_path / "ray").iterdir() if p.is_dir()) == names
+    for name in names:
+        here, there = (load_file(str(tmp_path / f / name / "policy.safetensors")) for f in ("local", "ray"))
+        assert all(np.array_equal(here[k], there[k]) for k in here), name  # the same run, wherever it ran
+        assert (tmp_path / "ray" / name / "eval.csv").is_file()
+    assert cli(["train", "--address", "auto", "--out", str(tmp_path / "x")]) == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import numpy as np
@@ -134,12 +135,31 @@ def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):
     assert "share one robot" in capsys.readouterr().err
 
 
-def test_a_policy_trained_on_ring4_acts_on_other_graphs_and_sizes(tmp_path):
+def test_a_policy_trained_on_ring4_acts_on_other_graphs_and_sizes_and_says_it_transfers(tmp_path):
+    import warnings
+
+    from coop_marl.errors import TransferWarning
+
     spec = tr.RunSpec.make("residual_ppo", ["ring4"], total_steps=128, n_steps=32, batch_size=64, n_epochs=1, num_envs=1)
     run = tr.train(spec, tmp_path, progress=False)
+    assert _config(run)["envelope"] == {"max_degree": 2, "num_arms": [4, 4], "physics": ["kinematic"], "conditions": []}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TransferWarning)  # inside its envelope: no warning
+        assert policies.make("residual_ppo", coop_marl.parallel_env("ring4", max_cycles=3), path=str(run)).transfer == []
+    expected = {"star6": [r"graph degree 5 \(trained up to 2\)", r"6 arms \(trained on 4–4\)"],
+                "grid9": [r"graph degree 4 \(trained up to 2\)", r"9 arms"],
+                "line100": [r"100 arms \(trained on 4–4\)"],
+                "lossy6": [r"conditions \['channel'\] it never trained on"],
+                "mismatch4": [r"dynamic physics \(trained on kinematic\)"]}
+    for name, why in expected.items():
+        env = coop_marl.parallel_env(name, max_cycles=3)
+        with pytest.warns(TransferWarning, match=rf"acts on {name}-v0 outside its training envelope: .*{why[0]}") as seen:
+            policies.make("residual_ppo", env, path=str(run))
+        assert all(re.search(w, str(seen[0].message)) for w in why), str(seen[0].message)
     for name in ("star6", "grid9", "line100"):
         env = coop_marl.parallel_env(name, max_cycles=3)
-        policy = policies.make("residual_ppo", env, path=str(run))
+        with pytest.warns(TransferWarning):
+            policy = policies.make("residual_ppo", env, path=str(run))
         obs, _ = env.reset(seed=0)
         acts = policy(obs)
         assert sorted(acts) == sorted(env.agents) and all(np.all(np.isfinite(a)) for a in acts.values())
@@ -321,3 +341,28 @@ def test_mappo_trains_a_central_critic_and_its_checkpoint_acts_on_local_observat
     obs, _ = env.reset(seed=0)
     policy = policies.make("residual_mappo_observer", env, path=str(run))
     assert sorted(policy(obs)) == sorted(env.agents)
+
+
+def test_the_zoo_policies_know_their_envelope_and_an_unknown_one_is_said_so(tmp_path):
+    import shutil
+
+    from coop_marl.errors import TransferWarning
+    from coop_marl.learning import zoo
+
+    env = coop_marl.parallel_env("crossing4", max_cycles=3)
+    robot_ok = [a for a, r in zoo.available() if r == "iiwa"]
+    for algorithm in robot_ok:  # every iiwa zoo checkpoint: inside its envelope on a scenario it was trained on
+        on = json.loads((zoo.find(algorithm, "iiwa") / "policy.json").read_text())["provenance"]["trained_on"]
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", TransferWarning)
+            policies.make(algorithm, coop_marl.parallel_env(on[0], max_cycles=3))
+    folder = tmp_path / "renamed"
+    shutil.copytree(zoo.find("residual_ppo", "iiwa"), folder)
+    meta = json.loads((folder / "policy.json").read_text())
+    meta["provenance"].pop("envelope", None)
+    meta["provenance"]["trained_on"] = ["a_scenario_this_install_lacks"]
+    (folder / "policy.json").write_text(json.dumps(meta))
+    with pytest.warns(TransferWarning, match=r"its training envelope is unknown"):
+        policies.make("residual_ppo", env, path=str(folder))
