@@ -36,7 +36,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_run", "hold_actor",
+__all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_episode", "evaluate_run", "hold_actor",
            "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_task", "training_scenario", "TrainTask",
            "run_label", "save_checkpoint", "train", "zero_last_layer"]
 
@@ -230,19 +230,52 @@ EVAL_SEED = 1_000
 EVAL_FIELDS = ("agent_steps", "scenario", "team_return", "final_error_mm", "mean_error_mm", "failed")
 
 
+def evaluate_episode(algorithm: str, scenario: Scenario, run: Path, seed: int = EVAL_SEED) -> dict[str, Any]:
+    """One deterministic episode of the checkpoint in ``run`` on ``scenario`` (reset ``seed``):
+    its team return (the sum over steps of the live arms' mean reward), final error [mm] (the
+    mean over the arms in the system at the end) and mean error [mm] (the live arms' mean,
+    averaged over the steps), as the leaderboard measures them; ``failed`` the error's text."""
+    import numpy as np
+
+    from ..env import parallel_env
+    from .learned import LearnedPolicy
+
+    env = None
+    try:
+        env = parallel_env(scenario)
+        spec = algorithms.get(algorithm)
+        policy = LearnedPolicy(env, run, expect_mode=spec.mode, expect_base=spec.base)
+        obs, infos = env.reset(seed=seed)
+        policy.reset(seed)
+        last, total, errors = dict(infos), 0.0, []
+        while env.agents:
+            obs, rewards, _, _, infos = env.step(policy(obs))
+            total += float(np.mean(list(rewards.values())))
+            errors.append(float(np.mean([i["tracking_error"] for i in infos.values()])))
+            last.update(infos)
+        active = [a for a, on in zip(env.possible_agents, env.schedule.active) if on]
+        return {"team_return": total, "final_error_mm": 1e3 * float(np.mean([last[a]["tracking_error"] for a in active])),
+                "mean_error_mm": 1e3 * float(np.mean(errors)), "failed": ""}
+    except Exception as e:  # an evaluation never stops the training; the curve says what failed
+        return {"team_return": float("nan"), "final_error_mm": float("nan"), "mean_error_mm": float("nan"),
+                "failed": f"{type(e).__name__}: {e}"}
+    finally:
+        if env is not None:
+            env.close()
+
+
 def evaluate_run(run: Path, spec: RunSpec, agent_steps: int) -> list[dict]:
-    """One deterministic episode of the saved checkpoint in ``run`` on each training scenario
-    (reset seed :data:`EVAL_SEED`), appended to ``run/eval.csv``: the learning curve's
-    evaluation points. Returns the rows."""
-    from ..benchmark.rollout import Job, run_episode
+    """:func:`evaluate_episode` of the saved checkpoint in ``run`` on each training scenario,
+    appended to ``run/eval.csv``: the learning curve's evaluation points. Returns the rows."""
+    import warnings
+
+    from ..errors import TransferWarning
 
     rows = []
-    for sc in spec.scenarios:
-        r = run_episode(Job(spec.algorithm, sc, EVAL_SEED, checkpoint=str(run)))
-        m = r.metrics
-        rows.append({"agent_steps": agent_steps, "scenario": sc.name, "team_return": m.get("team_return", float("nan")),
-                     "final_error_mm": m.get("final_error_mm", float("nan")), "mean_error_mm": m.get("mean_error_mm", float("nan")),
-                     "failed": r.failed or ""})
+    with warnings.catch_warnings():  # its own training scenarios: inside its envelope by construction
+        warnings.simplefilter("ignore", TransferWarning)
+        for sc in spec.scenarios:
+            rows.append({"agent_steps": agent_steps, "scenario": sc.name, **evaluate_episode(spec.algorithm, sc, run)})
     path = run / "eval.csv"
     new = not path.is_file()
     with path.open("a", newline="", encoding="utf-8") as f:
@@ -442,26 +475,37 @@ def read_evals(run: str | Path) -> list[dict[str, Any]]:
 
 
 def plot_curves(runs: list[Path], out: str | Path) -> Path:
-    """Learning curves (mean arm's episode return against agent-steps), one panel per run label,
-    one line per run; written to ``out`` (PNG). A point is a rollout in which episodes ended."""
+    """Learning curves, one column per run label, one line per run: the mean arm's training
+    episode return against agent-steps (top; a point is a rollout in which episodes ended) and
+    the evaluation points of ``eval.csv``, the geometric mean of the final error [mm] over the
+    training scenarios (bottom, log scale); written to ``out`` (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    groups: dict[str, list[tuple[str, dict]]] = {}
+    groups: dict[str, list[tuple[str, dict, list[dict]]]] = {}
     for run in runs:
         cfg = json.loads((Path(run) / "config.json").read_text(encoding="utf-8"))
-        groups.setdefault(cfg["scenario"], []).append((f"{cfg['algorithm']} s{cfg['seed']}", read_curve(run)))
-    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), squeeze=False)
-    for ax, (label, lines) in zip(axes[0], groups.items()):
-        for name, curve in lines:  # rollouts in which no episode ended have no point
+        groups.setdefault(cfg["scenario"], []).append((f"{cfg['algorithm']} s{cfg['seed']}", read_curve(run), read_evals(run)))
+    fig, axes = plt.subplots(2, len(groups), figsize=(5.5 * len(groups), 7), squeeze=False)
+    for k, (label, lines) in enumerate(groups.items()):
+        top, bottom = axes[0][k], axes[1][k]
+        for name, curve, evals in lines:  # rollouts in which no episode ended have no point
             pts = [(x, y) for x, y in zip(curve["agent_steps"], curve["return_mean"]) if y == y]
-            ax.plot([x for x, _ in pts], [y for _, y in pts], label=name)
-        ax.set_title(f"trained on {label}")
-        ax.set_xlabel("agent-steps")
-        ax.set_ylabel("mean episode return per arm")
-        ax.legend(fontsize=7)
+            line, = top.plot([x for x, _ in pts], [y for _, y in pts], label=name)
+            steps = sorted({e["agent_steps"] for e in evals})
+            geo = [float(np.exp(np.mean([np.log(max(e["final_error_mm"], 1e-9)) for e in evals if e["agent_steps"] == x])))
+                   for x in steps]
+            bottom.semilogy(steps, geo, marker="o", markersize=3, color=line.get_color(), label=name)
+        short = label if len(label) < 48 else f"{label.count('+') + 1} scenarios"
+        top.set_title(f"trained on {short}")
+        top.set_xlabel("agent-steps")
+        top.set_ylabel("mean episode return per arm (training reward)")
+        top.legend(fontsize=6)
+        bottom.set_xlabel("agent-steps")
+        bottom.set_ylabel("evaluation final error [mm], geometric mean")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     plt.close(fig)
