@@ -164,7 +164,8 @@ def test_a_null_space_run_records_its_space_and_its_policy_acts_in_it(tmp_path):
     env = coop_marl.parallel_env("ring4", max_cycles=5)
     policy = policies.make("residual_ppo_observer", env, path=str(run))
     assert policy.adapter.space == "null" and policy.config["residual_space"] == "null"
-    joint = RunSpec.make("residual_ppo_observer", ["ring4"], total_steps=256, n_steps=32, batch_size=64, n_epochs=1, num_envs=1)
+    joint = RunSpec.make("residual_ppo_observer", ["ring4"], total_steps=256, n_steps=32, batch_size=64, n_epochs=1, num_envs=1,
+                         residual_space="joint")
     assert policies.make("residual_ppo_observer", env, path=str(train(joint, tmp_path / "j", progress=False))).adapter.space == "joint"
     with pytest.raises(coop_marl.CoopMarlError, match=r"ppo: residual_space = 'null', but a policy from scratch acts in the joint"):
         RunSpec.make("ppo", ["ring4"], residual_space="null")

@@ -12,7 +12,7 @@ from coop_marl import policies
 from coop_marl.learning import zoo
 from coop_marl.learning.algorithms import ALGORITHMS
 from coop_marl.learning.algorithms.base import INERT
-from coop_marl.learning.train import RESUMABLE, hyperparameters
+from coop_marl.learning.train import RESUMABLE, hyperparameters, training_scenario
 from coop_marl.sim.robots import ROBOTS
 from coop_marl.task.scenario import list_scenarios
 
@@ -34,8 +34,9 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
     assert meta["robot"] == robot and meta["mode"] == mode and meta["base"] == base and prov["algorithm"] == algorithm
     # trained on today's scenario content with the values today's hyper-parameter file gives its
     # run (else: retrain, see zoo/README.md)
-    assert prov["scenario_digests"] == [coop_marl.load_scenario(s).digest() for s in prov["trained_on"]]
     version, params = hyperparameters(algorithm, prov["scenario"])
+    # the scenarios with the run's reward (its error form, when the file sets one)
+    assert prov["scenario_digests"] == [training_scenario(coop_marl.load_scenario(s), params).digest() for s in prov["trained_on"]]
     shaping = lambda hp: {k: v for k, v in hp.items() if k not in RESUMABLE}  # workers, save_every: speed and bookkeeping only
     recorded = {**INERT, **prov["hyperparams"]}  # a key added since it was trained: its value before the key existed
     assert shaping(recorded) == shaping(params) and prov["hyperparams_version"] <= version
