@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..task.scenario import Scenario
+from .algorithms.base import INERT
 
 __all__ = ["NOT_CONDITIONS", "envelope_of", "gaps", "recorded_envelope"]
 
@@ -58,6 +59,9 @@ def recorded_envelope(meta: dict) -> dict[str, Any] | None:
         loaded = [load_scenario(n) for n in names]
     except Exception:  # a scenario this install does not have
         return None
+    params = {**INERT, **(prov.get("hyperparams") or {})}
+    if params["error_form"] != "scenario":  # trained with its own error term: the digests are of those scenarios
+        loaded = [s.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"])) for s in loaded]
     if not loaded or [s.digest() for s in loaded] != list(digests):
         return None
     return envelope_of(loaded)

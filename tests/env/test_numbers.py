@@ -109,11 +109,11 @@ def test_the_table_ranks_by_team_return_with_ties_in_the_given_order(tmp_path):
         _result("d", 0, 0.0, failed="RuntimeError: boom"), _result("d", 1, 0.0),
         _result("e", 0, -0.5), _result("e", 1, -0.5),         # the best
     ]
-    report.write_markdown(results, ["ring4"], ["a", "b", "c", "d", "e"], tmp_path)
+    report.write_markdown(results, ["ring4"], ["a", "b", "c", "d", "e"], tmp_path, rank_by="team_return")
     rows = [line for line in (tmp_path / "leaderboard.md").read_text().splitlines() if line.startswith("| ") and "policy" not in line]
     ranked = [(r.split("|")[1].strip(), r.split("|")[2].strip()) for r in rows]
     assert ranked == [("1", "e"), ("2", "a"), ("3", "c"), ("4", "b"), ("–", "d")]
-    cols = ["rank", "policy", "trained on", *[m.title for m in METRICS.values()]]
+    cols = ["rank", "policy", "trained on", "score", *[m.title for m in METRICS.values()]]
     a_row = dict(zip(cols, [c.strip() for c in rows[1].split("|")[1:-1]]))
     assert a_row["team return"].startswith("-2.0") and a_row["violations"].startswith("3")
 
@@ -390,18 +390,19 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
         ("residual_ppo", "star6", dict(team_return=-15.5, final_error_mm=40.0, violations=0.0)),
     ]]
     trained = {"residual_ppo": {"ring4": ("ring4",), "star6": ("ring4",)}}
-    report.write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained)
+    report.write_markdown(results, ["ring4", "star6"], ["qp", "residual_ppo"], tmp_path, trained, rank_by="team_return")
     text = (tmp_path / "leaderboard.md").read_text()
-    head = "| rank | policy | trained on | " + " | ".join(m.title for m in METRICS.values()) + " |"
-    rule = "|---:|---|---|" + "---:|" * len(METRICS)
+    head = "| rank | policy | trained on | score | " + " | ".join(m.title for m in METRICS.values()) + " |"
+    rule = "|---:|---|---|---:|" + "---:|" * len(METRICS)
+    notes = f"{report.SCORE_NOTE}; {column_notes()}"
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
     ring4 = ["## ring4", "", "Network: ring graph of 4 arms, 4 links, informed arm_0; channel: ideal.", "", head, rule,
-             "| 1 | residual_ppo | this scenario | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | qp | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "", column_notes(), ""]
+             "| 1 | residual_ppo | this scenario | – | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | qp | – | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "", notes, ""]
     star6 = ["## star6", "", "Network: star graph of 6 arms, 5 links, informed arm_1, arm_4; channel: ideal.", "", head, rule,
-             "| 1 | qp | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | residual_ppo | ring4 | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "",
-             column_notes(), ""]
+             "| 1 | qp | – | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
+             "| 2 | residual_ppo | ring4 | – | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "",
+             notes, ""]
     rest = ["Learned policies' training sets: residual_ppo: ring4.", "",
             "## Transfer: learned policies on scenarios they were not trained on", "",
             "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",
@@ -411,14 +412,10 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
 
 
 def test_the_log_error_term_resolves_what_the_linear_one_cannot_and_keeps_old_digests():
-    import json
-    from pathlib import Path
-
     linear = load_scenario("ring4")
     log = linear.with_overrides(error_form="log", w_error=0.01)
-    zoo = json.loads((Path(coop_marl.__file__).parent / "zoo" / "residual_ppo-iiwa" / "policy.json").read_text())
-    # a linear scenario's digest is the one recorded before the option existed
-    assert linear.digest() == dict(zip(zoo["provenance"]["trained_on"], zoo["provenance"]["scenario_digests"]))["ring4"]
+    # a linear scenario's digest is the one the version-3 zoo recorded for ring4, before the option existed
+    assert linear.digest() == "55c22d57f725d860"
     assert "error_form" not in linear.to_dict()["reward"]
     assert log.digest() != linear.digest() and log.to_dict()["reward"]["error_form"] == "log"
     assert Scenario.from_dict(log.to_dict()) == log  # the log form round-trips

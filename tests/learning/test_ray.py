@@ -112,7 +112,7 @@ def test_a_campaign_on_ray_trains_each_run_as_a_task_and_learns_what_it_learns_h
     from safetensors.numpy import load_file
 
     args = ["train", "--scenarios", "ring4", "--algorithms", "residual_ppo", "--seeds", "0", "1", "--steps", "128",
-            "--set", "n_steps=32", "batch_size=64", "n_epochs=1", "num_envs=1", "workers=0", "save_every=128",
+            "--set", "n_steps=32", "batch_size=64", "n_epochs=1", "num_envs=1", "workers=0", "save_every=128", "critic_warmup=0",
             "--learn-threads", "1", "--no-progress"]
     assert cli([*args, "--out", str(tmp_path / "local")]) == 0
     assert cli([*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0

@@ -32,7 +32,8 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     cfg = _config(run)
     # a mix: copy 0 is ring4 (4 arms); 32 steps per rollout, so 128 agent-steps a rollout, 3 rollouts
     assert cfg["agent_steps"] == 384 and cfg["trained_on"] == ["ring4", "star6"]
-    assert cfg["scenario_digests"] == [coop_marl.load_scenario(n).digest() for n in ("ring4", "star6")]
+    assert cfg["scenario_digests"] == [tr.training_scenario(coop_marl.load_scenario(n), cfg["hyperparams"]).digest()
+                                       for n in ("ring4", "star6")]
     assert cfg["base"] == "qp_observer" and cfg["robot"] == "iiwa" and cfg["neighbor_slots"] == 6
     assert cfg["hyperparams_version"] == tr.hyperparameters("residual_ppo_observer", "x")[0]
     assert cfg["hyperparams"]["n_steps"] == 32 and cfg["agent_steps_per_second"] > 0
@@ -42,7 +43,8 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     # the evaluation points: at the save after 256 agent-steps and at the end, on every training scenario
     evals = tr.read_evals(run)
     assert [(e["agent_steps"], e["scenario"]) for e in evals] == [(256, "ring4"), (256, "star6"), (384, "ring4"), (384, "star6")]
-    again = run_episode(Job("residual_ppo_observer", coop_marl.load_scenario("star6"), tr.EVAL_SEED, checkpoint=str(run)))
+    star6 = tr.training_scenario(coop_marl.load_scenario("star6"), cfg["hyperparams"])  # with the run's reward
+    again = run_episode(Job("residual_ppo_observer", star6, tr.EVAL_SEED, checkpoint=str(run)))
     assert evals[-1]["final_error_mm"] == again.metrics["final_error_mm"] and evals[-1]["team_return"] == again.metrics["team_return"]
 
     # resuming continues the step count and appends to the curve; a complete run is skipped
@@ -186,7 +188,7 @@ def test_the_baseline_script_is_the_same_run(tmp_path):
 
 def test_one_leaderboard_row_over_several_training_seeds(tmp_path, capsys):
     runs = [tr.train(tr.RunSpec.make("residual_ppo", [name], seed=seed, total_steps=128, n_steps=32, batch_size=64,
-                                     n_epochs=1, num_envs=1, learning_rate=0.05), tmp_path / "runs", progress=False)
+                                     n_epochs=1, num_envs=1, learning_rate=0.05, critic_warmup=0), tmp_path / "runs", progress=False)
             for name, seed in (("ring4", 0), ("ring4", 1), ("star6", 0))]
 
     def board(policy, seeds, out):
@@ -267,8 +269,8 @@ def test_the_foreach_adam_of_coop_marl_train_learns_the_same_numbers_as_the_defa
 
 
 def test_a_run_s_reward_takes_the_error_form_it_names():
-    own = tr.RunSpec.make("residual_ppo_observer", ["ring4"])
-    assert own.params["error_form"] == "scenario" and own.scenarios[0] == coop_marl.load_scenario("ring4")
+    own = tr.RunSpec.make("residual_ppo_observer", ["ring4"], error_form="scenario")
+    assert own.scenarios[0] == coop_marl.load_scenario("ring4")
     log = tr.RunSpec.make("residual_ppo_observer", ["ring4", "star6"], error_form="log", w_error=0.02)
     assert [(s.reward.error_form, s.reward.w_error) for s in log.scenarios] == [("log", 0.02), ("log", 0.02)]
     linear = tr.RunSpec.make("residual_ppo_observer", ["ring4"], error_form="linear", w_error=3.0)
