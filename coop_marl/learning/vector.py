@@ -172,12 +172,14 @@ class _Copies:
                 dones[k] = True
                 infos[k]["terminal_observation"] = self._dead
                 self.alive[k] = True
-            team = self.team(c, obs_out) if self.critic_state else None  # this step's, before any arm's life ends
+            team = None  # this step's team state, made at the first life that ends (before any arm leaves it)
             for a in term:
                 if term[a] or trunc[a]:
                     k = lo + index[a]
                     dones[k] = True
                     last = obs_out[k].copy()
+                    if self.critic_state and team is None:
+                        team = self.team(c, obs_out)
                     infos[k]["terminal_observation"] = last if team is None else np.concatenate([last, team])
                     infos[k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
                     self._end_life(k, infos[k])
