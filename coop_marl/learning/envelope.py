@@ -59,10 +59,9 @@ def recorded_envelope(meta: dict) -> dict[str, Any] | None:
         loaded = [load_scenario(n) for n in names]
     except Exception:  # a scenario this install does not have
         return None
-    from .train import training_scenario
-
     params = {**INERT, **(prov.get("hyperparams") or {})}
-    loaded = [training_scenario(s, params) for s in loaded]  # with the run's reward: what its digests are of
+    if params["error_form"] != "scenario":  # trained with its own error term: the digests are of those scenarios
+        loaded = [s.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"])) for s in loaded]
     if not loaded or [s.digest() for s in loaded] != list(digests):
         return None
     return envelope_of(loaded)
