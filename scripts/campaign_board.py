@@ -13,10 +13,9 @@ evaluated once per scenario and the aggregates' runs are the training seeds. Wit
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from coop_marl.benchmark.leaderboard import run_leaderboard
+from coop_marl.benchmark.leaderboard import campaign_runs, run_leaderboard
 from coop_marl.learning.train import plot_curves
 
 #: the hand-written rows beside the learned ones: the anchors, the QPs the residuals act on, the channel-aware one
@@ -25,13 +24,7 @@ HAND_WRITTEN = ("qp_observer", "qp_aware", "qp", "zero")
 
 def groups(folder: Path) -> dict[tuple[str, str], list[Path]]:
     """(algorithm, training label) → its complete runs, by seed."""
-    out: dict[tuple[str, str], list[tuple[int, Path]]] = {}
-    for cfg_file in sorted(folder.glob("*/config.json")):
-        cfg = json.loads(cfg_file.read_text(encoding="utf-8"))
-        if cfg["agent_steps"] < cfg["hyperparams"]["total_steps"]:
-            continue  # unfinished: a later session resumes it
-        out.setdefault((cfg["algorithm"], cfg["scenario"]), []).append((cfg["seed"], cfg_file.parent))
-    return {k: [p for _, p in sorted(v)] for k, v in out.items()}
+    return {(a, label): runs for a, per in campaign_runs(folder)[0].items() for label, runs in per.items()}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,7 +33,7 @@ from .metrics import METRICS
 from .report import RANK_BY
 from .rollout import EpisodeResult, Job, run_episode
 
-__all__ = ["DEFAULT_POLICIES", "default_policies", "main", "run_leaderboard"]
+__all__ = ["DEFAULT_POLICIES", "HAND_WRITTEN", "campaign_rows", "default_policies", "main", "run_leaderboard"]
 
 
 
@@ -50,6 +50,51 @@ def default_policies() -> tuple[str, ...]:
 
 
 DEFAULT_POLICIES = default_policies()
+#: the default board's rows that are not learned (beside a campaign's rows with ``--runs``)
+HAND_WRITTEN = ("qp", "qp_observer", "qp_aware", "qp_event", "qp_minnorm", "qp_central", "zero", "random")
+
+
+def campaign_runs(folder: str | Path) -> tuple[dict[str, dict[str, list[Path]]], list[Path]]:
+    """A training campaign's folder (``coop-marl train --out``) → its complete runs as
+    {algorithm: {training label: runs by seed}}, and the unfinished runs (a later ``train``
+    resumes them). A folder without a run is a CoopMarlError."""
+    from ..errors import CoopMarlError
+
+    found: dict[str, dict[str, list[tuple[int, Path]]]] = {}
+    unfinished = []
+    for cfg_file in sorted(Path(folder).glob("*/config.json")):
+        cfg = json.loads(cfg_file.read_text(encoding="utf-8"))
+        if cfg["agent_steps"] < cfg["hyperparams"]["total_steps"]:
+            unfinished.append(cfg_file.parent)
+            continue
+        found.setdefault(cfg["algorithm"], {}).setdefault(cfg["scenario"], []).append((cfg["seed"], cfg_file.parent))
+    if not found:
+        raise CoopMarlError(f"--runs {str(folder)!r}: no complete training run in it (a run is a folder with its config.json, "
+                            f"as coop-marl train --out writes){f'; {len(unfinished)} are unfinished' if unfinished else ''}")
+    return {a: {label: [p for _, p in sorted(runs)] for label, runs in per.items()} for a, per in found.items()}, unfinished
+
+
+def campaign_rows(folder: str | Path) -> tuple[list[str], int]:
+    """One learned row per algorithm of a campaign, ``algorithm=RUN,RUN,...`` over its complete
+    runs of every robot (a scenario evaluates the runs of its own robot), and the most runs one
+    robot has in a row (the evaluation seeds that run each once). An algorithm trained on two
+    training sets of one robot is a CoopMarlError: one row must be one training set per robot."""
+    from ..errors import CoopMarlError
+    from ..learning.checkpoint import robot_of
+
+    rows, most = [], 0
+    for algorithm, per_label in campaign_runs(folder)[0].items():
+        by_robot: dict[str | None, list[str]] = {}
+        for runs in per_label.values():
+            robot = robot_of(runs[0])
+            if robot in by_robot:
+                raise CoopMarlError(f"--runs {str(folder)!r}: {algorithm} has runs of several training sets for the {robot} "
+                                    f"({', '.join(sorted(l for l, r in per_label.items() if robot_of(r[0]) == robot))}); "
+                                    "one row is one training set per robot: give each set its own --out folder")
+            by_robot[robot] = [str(p) for p in runs]
+            most = max(most, len(runs))
+        rows.append(f"{algorithm}={','.join(p for runs in by_robot.values() for p in runs)}")
+    return rows, most
 QUICK_MAX_CYCLES = 300
 
 def _git_revision() -> str | None:
@@ -71,16 +116,29 @@ def episode_jobs(specs: list[tuple[str, str | None]], rows: list[str], scenarios
                  skipped: dict[tuple[str, str], str] | None = None) -> list[Job]:
     """Every (scenario, row, seed, episode) job but the (row, scenario) cells in ``skipped``.
     Episode e of seed s runs with seed s + 100000·e; ``name=A,B,C`` (several training seeds in one
-    row) runs the k-th evaluation seed on checkpoint k mod 3."""
+    row) runs the k-th evaluation seed on checkpoint k mod n of the n that are of the scenario's
+    robot (a row may hold the runs of several robots; :func:`robot_checkpoints`)."""
     skipped = skipped or {}
+    robots = {sc: load_scenario(sc).robot for sc in scenarios}
+    per_robot = {(ckpt, r): robot_checkpoints(ckpt, r) for _, ckpt in specs if ckpt for r in set(robots.values())}
     return [
-        Job(name, sc, seed + 100_000 * ep, ckpt.split(",")[k % len(ckpt.split(","))] if ckpt else None, max_cycles, trust, row)
+        Job(name, sc, seed + 100_000 * ep, per_robot[(ckpt, robots[sc])][k % len(per_robot[(ckpt, robots[sc])])] if ckpt else None,
+            max_cycles, trust, row)
         for sc in scenarios
         for (name, ckpt), row in zip(specs, rows)
         if (row, sc) not in skipped
         for k, seed in enumerate(seeds)
         for ep in range(episodes)
     ]
+
+
+def robot_checkpoints(ckpt: str, robot: str) -> list[str]:
+    """The checkpoints of ``ckpt`` (comma-separated) that act on ``robot``: those whose files name it
+    and those that name no robot (:func:`coop_marl.learning.checkpoint.robot_of`), in their order.
+    Empty when every one names another robot."""
+    from ..learning.checkpoint import robot_of
+
+    return [p for p in ckpt.split(",") if robot_of(p) in (None, robot)]
 
 
 def run_leaderboard(
@@ -171,6 +229,7 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     from ..control.policy import BASE_POLICIES
     from ..errors import CoopMarlError, PolicyError
     from ..learning import zoo
+    from ..learning.checkpoint import robot_of
 
     trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     for name, ckpt in specs:
@@ -188,7 +247,13 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
             if skipped is not None and ckpt is None and (name, robot) not in zoo.available():
                 skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                 continue
-            for path in ckpt.split(",") if ckpt else [None]:
+            paths = robot_checkpoints(ckpt, robot) if ckpt else [None]
+            if not paths:
+                named = sorted({str(robot_of(p)) for p in ckpt.split(",")})
+                raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
+                                  f"(they are of the {', '.join(named)}); add a {robot} run to the row, separated by a "
+                                  f"comma, or leave {sc} off --scenarios")
+            for path in paths:
                 env = parallel_env(sc, max_cycles=1)
                 try:
                     policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
@@ -387,7 +452,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policies", nargs="*", default=None, help="names; learned ones take the model zoo's checkpoint, or name=RUN for your own, or "
                         "name=RUN1,RUN2,... for one row over several training seeds (evaluation seed k on run k mod "
                         f"the count) (default: {' '.join(DEFAULT_POLICIES)})")
-    parser.add_argument("--seeds", nargs="+", type=whole(0), default=None, help="seeds, whole numbers >= 0 (default: 0 1 2; --quick: 0 1)")
+    parser.add_argument("--runs", type=Path, default=None, metavar="FOLDER",
+                        help="a training campaign's folder (coop-marl train --out): one learned row per algorithm over its "
+                        "complete runs, of every robot (a scenario evaluates its robot's runs), beside --policies (default "
+                        f"then: {' '.join(HAND_WRITTEN)}) and in place of the model zoo's; --seeds then defaults to one per run")
+    parser.add_argument("--seeds", nargs="+", type=whole(0), default=None,
+                        help="seeds, whole numbers >= 0 (default: 0 1 2; --quick: 0 1; --runs: 0 … one less than the most runs of a row)")
     parser.add_argument("--episodes", type=whole(1), default=1, help="episodes per seed (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     parser.add_argument("--quick", action="store_true", help=f"quick suite, 2 seeds, episodes capped at {QUICK_MAX_CYCLES} steps")
@@ -416,15 +486,30 @@ def main(args: argparse.Namespace) -> int:
     if args.policies is not None and not args.policies:
         raise CoopMarlError("--policies was given no policy; name some (e.g. --policies qp zero) or leave it out")
     scenarios = resolve_scenarios(args.scenarios, args.quick)
-    policies = args.policies or list(default_policies())
-    seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else [0, 1, 2])
+    curves = None
+    if args.runs is not None:
+        from ..learning.train import plot_curves
+
+        learned, most = campaign_rows(args.runs)
+        complete, unfinished = campaign_runs(args.runs)
+        for run in unfinished:
+            print(f"--runs: {run} is unfinished and left off the board (coop-marl train resumes it)", file=sys.stderr)
+        policies = [*(args.policies or HAND_WRITTEN), *learned]
+        args.out.mkdir(parents=True, exist_ok=True)
+        runs = [p for per in complete.values() for group in per.values() for p in group]
+        curves = [(f"Learning curves of the campaign in {args.runs}", plot_curves(runs, args.out / "curves.png"))]
+    else:
+        policies = args.policies or list(default_policies())
+        most = 0
+    seeds = args.seeds if args.seeds is not None else ([0, 1] if args.quick else list(range(most)) if most else [0, 1, 2])
     if len(set(seeds)) < len(seeds):
         raise CoopMarlError(f"--seeds {seeds} repeats a seed; a seed twice is the same episode twice")
     max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
     t0 = time.perf_counter()
     results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
                               not args.no_progress, args.backend, args.address, args.trust_checkpoint,
-                              skip_missing_zoo=args.policies is None, rank_by=args.rank_by, resume=not args.restart)
+                              skip_missing_zoo=args.policies is None and args.runs is None, rank_by=args.rank_by,
+                              resume=not args.restart, curves=curves)
     failed = [r for r in results if r.failed is not None]
     print(summary(args.out))
     print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/: "

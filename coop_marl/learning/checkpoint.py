@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import PolicyError
 
-__all__ = ["FORMAT", "META_FILE", "WEIGHTS_FILE", "PolicyCheckpoint", "export_sb3", "find", "read"]
+__all__ = ["FORMAT", "META_FILE", "WEIGHTS_FILE", "PolicyCheckpoint", "export_sb3", "find", "read", "robot_of"]
 
 FORMAT = "coop_marl.policy/2"
 #: what changed since each older format (why this package cannot read it)
@@ -91,6 +91,22 @@ def find(path: str | Path) -> tuple[str, Path]:
     if not p.exists():
         raise PolicyError(f"checkpoint {str(path)!r} does not exist; pass a run folder holding {META_FILE} and {WEIGHTS_FILE}")
     raise PolicyError(f"checkpoint {str(path)!r} is not a coop_marl run folder: expected {META_FILE} and {WEIGHTS_FILE} in it")
+
+
+def robot_of(path: str | Path) -> str | None:
+    """The robot a checkpoint says it was trained on: ``robot`` in its ``policy.json``, or in the
+    ``config.json`` of the run folder that holds an SB3 ``model.zip``; None when neither file says
+    (a checkpoint that does not exist, an RLlib folder). Reads JSON only, never the weights."""
+    p = Path(path)
+    folder = p.parent if p.is_file() else p
+    for name in (META_FILE, "config.json"):
+        try:
+            robot = json.loads((folder / name).read_text(encoding="utf-8")).get("robot")
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+            continue
+        if isinstance(robot, str):
+            return robot
+    return None
 
 
 def read(folder: str | Path) -> PolicyCheckpoint:

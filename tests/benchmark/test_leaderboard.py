@@ -237,3 +237,74 @@ def test_the_network_line_names_the_graph_the_channel_and_the_events_that_change
     assert line == "Network: ring graph of 6 arms, 6 links, informed arm_0, arm_3; channel: delay 10 + 0..10 steps."
     assert "; message noise σ = 0.0002 m at 11 s;" in report.network_conditions("faults8")
     assert "link [2, 3] drops at 8 s" in report.network_conditions("faults8")
+
+
+def _campaign(folder, runs):
+    """A campaign folder of runs made of the zoo's checkpoints: (name, zoo checkpoint, algorithm,
+    label, seed, finished) each, with the config.json that coop-marl train writes beside them."""
+    import shutil
+
+    from coop_marl.learning import zoo
+
+    for name, (algorithm, robot), label, seed, finished in runs:
+        run = folder / name
+        shutil.copytree(zoo.find(algorithm, robot), run)
+        cfg = {"algorithm": algorithm, "robot": robot, "scenario": label, "seed": seed,
+               "agent_steps": 100 if finished else 50, "hyperparams": {"total_steps": 100}}
+        (run / "config.json").write_text(json.dumps(cfg))
+    return folder
+
+
+def test_a_row_over_several_robots_runs_each_scenario_on_its_robots_checkpoints(tmp_path):
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.errors import PolicyError
+    from coop_marl.learning import zoo
+
+    iiwa, panda = str(zoo.find("residual_ppo", "iiwa")), str(zoo.find("residual_ppo", "panda"))
+    ckpt = ",".join([iiwa, panda, iiwa + "/"])  # two iiwa runs, one Panda run
+    jobs = leaderboard.episode_jobs([("residual_ppo", ckpt)], ["residual_ppo"], ["ring4", "panda4"], [0, 1, 2], episodes=1)
+    by = {sc: [j.checkpoint for j in jobs if j.scenario == sc] for sc in ("ring4", "panda4")}
+    assert by["ring4"] == [iiwa, iiwa + "/", iiwa]  # seed k on the k mod 2-th iiwa run
+    assert by["panda4"] == [panda, panda, panda]
+    assert leaderboard.check_policies([("residual_ppo", ckpt)], ["ring4", "panda4"])  # each scenario takes its robot's
+    with pytest.raises(PolicyError, match=r"on panda4: none of the row's checkpoints is of the panda \(they are of the iiwa\)"):
+        leaderboard.check_policies([("residual_ppo", iiwa)], ["ring4", "panda4"])
+
+
+def test_a_campaign_folder_gives_one_row_per_algorithm_over_its_finished_runs(tmp_path):
+    from coop_marl.benchmark.leaderboard import campaign_rows, campaign_runs
+    from coop_marl.errors import CoopMarlError
+
+    folder = _campaign(tmp_path / "c", [
+        ("a_s1", ("residual_ppo", "iiwa"), "ring4", 1, True), ("a_s0", ("residual_ppo", "iiwa"), "ring4", 0, True),
+        ("a_s2", ("residual_ppo", "iiwa"), "ring4", 2, False), ("p_s0", ("residual_ppo", "panda"), "panda4", 0, True),
+        ("z_s0", ("ppo", "iiwa"), "ring4", 0, True)])
+    rows, most = campaign_rows(folder)
+    assert sorted(rows) == sorted([f"residual_ppo={folder / 'a_s0'},{folder / 'a_s1'},{folder / 'p_s0'}", f"ppo={folder / 'z_s0'}"])
+    assert most == 2  # the iiwa's two finished runs; a_s2 is unfinished
+    assert campaign_runs(folder)[1] == [folder / "a_s2"]
+    _campaign(folder, [("b_s0", ("residual_ppo", "iiwa"), "star6", 0, True)])
+    with pytest.raises(CoopMarlError, match=r"residual_ppo has runs of several training sets for the iiwa \(ring4, star6\)"):
+        campaign_rows(folder)
+    with pytest.raises(CoopMarlError, match="no complete training run in it"):
+        campaign_rows(tmp_path)
+
+
+def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsys):
+    folder = _campaign(tmp_path / "c", [
+        ("a_s0", ("residual_ppo", "iiwa"), "ring4", 0, True), ("a_s1", ("residual_ppo", "iiwa"), "ring4", 1, True),
+        ("p_s0", ("residual_ppo", "panda"), "panda4", 0, True), ("u_s0", ("ppo", "iiwa"), "ring4", 0, False)])
+    for run in ("a_s0", "a_s1", "p_s0"):  # evaluation points for the curves
+        (folder / run / "curve.csv").write_text("agent_steps,episodes,return_mean,seconds\n50,1,-3.0,1.0\n100,1,-2.0,2.0\n")
+    out = tmp_path / "board"
+    assert cli(["leaderboard", "--runs", str(folder), "--policies", "zero", "--scenarios", "ring4", "panda4",
+                "--max-cycles", "3", "--out", str(out), "--no-progress"]) == 0
+    assert f"{folder / 'u_s0'} is unfinished and left off the board" in capsys.readouterr().err
+    records = json.loads((out / "results.json").read_text())
+    assert records["meta"]["command"]["seeds"] == [0, 1]  # one per run of the row's largest robot
+    assert {r["policy"] for r in records["records"]} == {"zero", "residual_ppo"}
+    assert (out / "curves.png").is_file()
+    episodes = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()[1:]]
+    used = sorted((e["job"]["scenario"], e["job"]["seed"], e["job"]["checkpoint"]) for e in episodes if e["job"]["policy"] == "residual_ppo")
+    assert used == [("panda4", 0, str(folder / "p_s0")), ("panda4", 1, str(folder / "p_s0")),
+                    ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
