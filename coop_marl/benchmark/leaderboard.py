@@ -211,9 +211,17 @@ def run_leaderboard(
 
 def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
     """A row name per policy: its name, or ``name:run`` when one name comes with several checkpoints
-    (the first run's folder name when a row has several)."""
+    (the first run's folder, with as many of its parent folders as tell it from the name's other
+    rows: ``name:A/run`` and ``name:B/run``)."""
     names = [n for n, _ in specs]
-    return [f"{n}:{Path(c.split(',')[0]).name}" if c and names.count(n) > 1 else n for n, c in specs]
+    firsts = {n: [Path(c.split(",")[0]).parts for m, c in specs if m == n and c] for n in set(names)}
+
+    def short(n: str, parts: tuple[str, ...]) -> str:
+        others = [p for p in firsts[n] if p != parts]
+        k = next((k for k in range(1, len(parts)) if all(p[-k:] != parts[-k:] for p in others)), len(parts))
+        return "/".join(parts[-k:])
+
+    return [f"{n}:{short(n, Path(c.split(',')[0]).parts)}" if c and names.count(n) > 1 else n for n, c in specs]
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
