@@ -3,6 +3,7 @@
     coop-marl leaderboard --quick                 # the quick suite, about a minute
     coop-marl leaderboard                         # every scenario tagged "benchmark"
     coop-marl leaderboard --policies qp zero residual_ppo=runs/rppo/model.zip --seeds 0 1 2
+    coop-marl leaderboard --runs results/training  # a campaign's runs: a row per algorithm over its seeds
 
 Every number except the controller time (wall clock) is a deterministic function of the
 command line: the same command gives the same table.
@@ -172,13 +173,23 @@ def run_leaderboard(
     (``resume=False``: all afresh), so an interrupted board loses at most the episodes in flight.
     """
     check_rank_by(rank_by)
-    specs = []
+    from ..errors import PolicyError
+
+    specs, labels = [], []
     for p in policies:
-        name, _, ckpt = p.partition("=")
+        named, _, ckpt = p.partition("=")
+        name, colon, label = named.partition(":")
+        if colon and not (label and ckpt):
+            raise PolicyError(f"--policies {p!r}: a row's own name comes with its checkpoints, as NAME:LABEL=RUN[,RUN...] "
+                              f"(e.g. {name}:mine=runs/a_s0); got {'no label' if not label else 'no checkpoint'}")
         specs.append((name, ckpt or None))
+        labels.append(label or None)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
     trained_on = check_policies(specs, scenarios, trust, skipped_specs if skip_missing_zoo else None)
-    rows = _row_names(specs)
+    rows = _row_names(specs, labels)
+    twice = sorted({r for r in rows if rows.count(r) > 1})
+    if twice:
+        raise PolicyError(f"--policies: rows {twice} are named twice; give a row its own name with NAME:LABEL=RUN[,RUN...]")
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
@@ -209,19 +220,23 @@ def run_leaderboard(
     return results
 
 
-def _row_names(specs: list[tuple[str, str | None]]) -> list[str]:
-    """A row name per policy: its name, or ``name:run`` when one name comes with several checkpoints
-    (the first run's folder, with as many of its parent folders as tell it from the name's other
-    rows: ``name:A/run`` and ``name:B/run``)."""
-    names = [n for n, _ in specs]
-    firsts = {n: [Path(c.split(",")[0]).parts for m, c in specs if m == n and c] for n in set(names)}
+def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | None = None) -> list[str]:
+    """A row name per policy: ``name:label`` when the row is given a label (``NAME:LABEL=RUN``), else
+    its name, or ``name:run`` when one name comes with several unlabelled checkpoints (the first run's
+    folder, with as many of its parent folders as tell it from the name's other rows: ``name:A/run``
+    and ``name:B/run``)."""
+    labels = labels or [None] * len(specs)
+    names = [n for (n, _), label in zip(specs, labels) if label is None]
+    firsts = {n: [Path(c.split(",")[0]).parts for (m, c), label in zip(specs, labels) if m == n and c and label is None]
+              for n in set(names)}
 
     def short(n: str, parts: tuple[str, ...]) -> str:
         others = [p for p in firsts[n] if p != parts]
         k = next((k for k in range(1, len(parts)) if all(p[-k:] != parts[-k:] for p in others)), len(parts))
         return "/".join(parts[-k:])
 
-    return [f"{n}:{short(n, Path(c.split(',')[0]).parts)}" if c and names.count(n) > 1 else n for n, c in specs]
+    return [f"{n}:{label}" if label else f"{n}:{short(n, Path(c.split(',')[0]).parts)}" if c and names.count(n) > 1 else n
+            for (n, c), label in zip(specs, labels)]
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
@@ -459,7 +474,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", nargs="*", help="names, paths or tags (default: tag 'benchmark', or 'quick')")
     parser.add_argument("--policies", nargs="*", default=None, help="names; learned ones take the model zoo's checkpoint, or name=RUN for your own, or "
                         "name=RUN1,RUN2,... for one row over several training seeds (evaluation seed k on run k mod "
-                        f"the count) (default: {' '.join(DEFAULT_POLICIES)})")
+                        "the count of the scenario's robot), name:LABEL=RUN,... to name the row "
+                        f"(default: {' '.join(DEFAULT_POLICIES)})")
     parser.add_argument("--runs", type=Path, default=None, metavar="FOLDER",
                         help="a training campaign's folder (coop-marl train --out): one learned row per algorithm over its "
                         "complete runs, of every robot (a scenario evaluates its robot's runs), beside --policies (default "

@@ -169,6 +169,8 @@ def test_a_scenario_given_as_a_path_is_named_by_its_name_inside_out(tmp_path, mo
     ("rllib", r"'rllib' is a learned policy and needs its checkpoint; pass rllib=PATH"),
     ("qp=nosuchdir", r"qp=nosuchdir: 'qp' takes no checkpoint; pass it as qp"),
     ("residual_ppo=/nonexistent/run", r"residual_ppo=/nonexistent/run on ring4: checkpoint '/nonexistent/run' does not exist"),
+    ("residual_ppo:mine", r"'residual_ppo:mine': a row's own name comes with its checkpoints, as NAME:LABEL=RUN\[,RUN...\].*got no checkpoint"),
+    ("qp", r"rows \['qp'\] are named twice; give a row its own name with NAME:LABEL=RUN"),
 ])
 def test_policies_are_checked_before_the_first_episode(tmp_path, capsys, policy, message):
     import re

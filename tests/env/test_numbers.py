@@ -267,6 +267,8 @@ def test_one_policy_with_two_checkpoints_gets_two_rows():
     assert rows == ["qp", "residual_ppo:a_s0", "residual_ppo:b_s0", "ppo"]
     same_run_name = [("m", "sweep/A/run_s0,sweep/A/run_s1"), ("m", "sweep/B/run_s0/"), ("m", "other/x/B/r")]
     assert leaderboard._row_names(same_run_name) == ["m:A/run_s0", "m:B/run_s0", "m:r"]  # the parents that tell them apart
+    labelled = leaderboard._row_names([("m", "a/r_s0"), ("m", "b/r_s0"), ("q", None)], [None, "tier", None])
+    assert labelled == ["m", "m:tier", "q"]  # a labelled row takes its label, and leaves the other its plain name
 
 
 def test_the_projection_feasibility_check_is_the_box_and_the_rows():
