@@ -164,6 +164,8 @@ def run_leaderboard(
     Every policy is checked on every scenario before the first episode (:func:`check_policies`).
     ``skip_missing_zoo``: a learned policy named without a checkpoint skips the scenarios whose
     robot the model zoo has no checkpoint of (the board says so) instead of stopping the run.
+    A row whose checkpoints are all of another robot than a scenario's skips that scenario (the
+    board says so) when some scenario of the board is of their robot, and is an error otherwise.
     ``rank_by``: the key of a metric with a direction (:mod:`coop_marl.benchmark.metrics`).
 
     ``curves``: (caption, PNG) figures the page ``index.html`` shows too (the learning curves).
@@ -185,7 +187,7 @@ def run_leaderboard(
         specs.append((name, ckpt or None))
         labels.append(label or None)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
-    trained_on = check_policies(specs, scenarios, trust, skipped_specs if skip_missing_zoo else None)
+    trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo)
     rows = _row_names(specs, labels)
     twice = sorted({r for r in rows if rows.count(r) > 1})
     if twice:
@@ -240,14 +242,16 @@ def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | N
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
-                   skipped: dict | None = None) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
+                   skipped: dict | None = None, skip_missing_zoo: bool = True) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
     """Raise PolicyError, before any episode, for a policy that cannot run: an unknown name, a
     checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario.
 
     Returns what each learned policy was trained on, per scenario (a learned name without a path
     takes the model zoo's policy for the scenario's robot); empty for the hand-written ones.
     ``skipped``: a dict that receives ``(spec, scenario) → why`` for a learned name without a path
-    on a scenario whose robot the zoo lacks, instead of an error."""
+    on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``), and for a row whose
+    checkpoints are of another robot than the scenario's while some scenario of the board is of
+    theirs, instead of an error (without ``skipped`` both are errors)."""
     from .. import policies as registry
     from ..control.policy import BASE_POLICIES
     from ..errors import CoopMarlError, PolicyError
@@ -267,10 +271,15 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
         for sc in scenarios:
             robot = load_scenario(sc).robot
-            if skipped is not None and ckpt is None and (name, robot) not in zoo.available():
+            if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
                 skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                 continue
             paths = robot_checkpoints(ckpt, robot) if ckpt else [None]
+            fits_another = any(robot_checkpoints(ckpt, load_scenario(other).robot) for other in scenarios) if ckpt else True
+            if not paths and fits_another and skipped is not None:
+                named = sorted({str(robot_of(p)) for p in ckpt.split(",")})
+                skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {', '.join(named)})"
+                continue
             if not paths:
                 named = sorted({str(robot_of(p)) for p in ckpt.split(",")})
                 raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "

@@ -271,6 +271,11 @@ def test_a_row_over_several_robots_runs_each_scenario_on_its_robots_checkpoints(
     assert leaderboard.check_policies([("residual_ppo", ckpt)], ["ring4", "panda4"])  # each scenario takes its robot's
     with pytest.raises(PolicyError, match=r"on panda4: none of the row's checkpoints is of the panda \(they are of the iiwa\)"):
         leaderboard.check_policies([("residual_ppo", iiwa)], ["ring4", "panda4"])
+    skipped = {}  # on a board with a scenario of its robot, such a row skips the others and says why
+    leaderboard.check_policies([("residual_ppo", iiwa)], ["ring4", "panda4"], skipped=skipped, skip_missing_zoo=False)
+    assert skipped == {(("residual_ppo", iiwa), "panda4"): "the row has no panda checkpoint (its runs are of the iiwa)"}
+    with pytest.raises(PolicyError, match="none of the row's checkpoints is of the panda"):  # and a board it fits nowhere is an error
+        leaderboard.check_policies([("residual_ppo", iiwa)], ["panda4"], skipped={}, skip_missing_zoo=False)
 
 
 def test_a_campaign_folder_gives_one_row_per_algorithm_over_its_finished_runs(tmp_path):
