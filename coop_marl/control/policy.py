@@ -109,6 +109,9 @@ class QPPolicy(Policy):
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
                  feedforward: bool | None = None, warm_start: bool | None = None, observer: bool = False,
                  predict: bool = False, send: SendRule | None = None, batched: bool | None = None, **gains: Any):
+        if batched not in (None, True, False):
+            raise PolicyError(f"batched = {batched!r}; expected True (the compiled pass), False (the per-arm reference "
+                              "path) or None (the compiled pass where it can stand for the controller)")
         if predict and not observer:
             raise PolicyError("predict=True is the observer's channel-aware form; pass observer=True too")
         if send is not None and not isinstance(send, SendRule):

@@ -72,6 +72,9 @@ class Projection:
     None where it can, False never, True or an error saying why not)."""
 
     def __init__(self, gains: GainSpec, solver: str = DEFAULT_SOLVER, batched: bool | None = None):
+        if batched not in (None, True, False):
+            raise ValueError(f"batched = {batched!r}; expected True (the compiled pass), False (one arm at a time) "
+                             "or None (the compiled pass where it can stand for the projection)")
         self.gains = gains
         self.solver = solver
         self.terms = configured_terms(gains, Variant(), safety_only=True)

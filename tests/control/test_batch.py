@@ -221,3 +221,12 @@ def test_policies_sharing_an_env_share_the_step_rows_whoever_builds_them_first()
         for x, y in zip(pi_other.project(env, agents, wanted), ref_other.project(env, agents, wanted)):
             np.testing.assert_allclose(x.u, y.u, rtol=0, atol=TOL)
         obs, *_ = env.step(b)
+
+
+def test_batched_takes_true_false_or_none_only():
+    env = coop_marl.parallel_env("ring4")
+    with pytest.raises(PolicyError, match=r"batched = 'yes'; expected True \(the compiled pass\), False"):
+        policies.make("qp", env, batched="yes")
+    with pytest.raises(ValueError, match=r"batched = 'no'; expected True"):
+        Projection(env.unwrapped.scenario.gains, batched="no")
+    assert policies.make("qp", env, batched=False).batch is None and Projection(env.unwrapped.scenario.gains, batched=True).batch is not None
