@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..task.scenario import Scenario
-from .algorithms.base import INERT
+from .algorithms.base import training_scenario
 
 __all__ = ["NOT_CONDITIONS", "envelope_of", "gaps", "recorded_envelope"]
 
@@ -59,9 +59,7 @@ def recorded_envelope(meta: dict) -> dict[str, Any] | None:
         loaded = [load_scenario(n) for n in names]
     except Exception:  # a scenario this install does not have
         return None
-    params = {**INERT, **(prov.get("hyperparams") or {})}
-    if params["error_form"] != "scenario":  # trained with its own error term: the digests are of those scenarios
-        loaded = [s.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"])) for s in loaded]
+    loaded = [training_scenario(s, prov.get("hyperparams") or {}) for s in loaded]  # the digests are of the run's reward
     if not loaded or [s.digest() for s in loaded] != list(digests):
         return None
     return envelope_of(loaded)

@@ -29,7 +29,7 @@ from typing import Any
 from ..errors import CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from . import algorithms, checkpoint
-from .algorithms.base import CHOICES, INERT, ZERO_OK
+from .algorithms.base import CHOICES, INERT, ZERO_OK, training_scenario
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -88,14 +88,6 @@ def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> d
         if key == "action_penalty" and not v >= 0:
             raise CoopMarlError(f"{where}: action_penalty = {v!r}; expected a number >= 0 (0: no penalty)")
     return values
-
-
-def training_scenario(scenario: Scenario, params: dict[str, Any]) -> Scenario:
-    """``scenario`` with the run's reward: its own when ``error_form = "scenario"``, else that
-    error form with weight ``w_error``."""
-    if params["error_form"] == "scenario":
-        return scenario
-    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))
 
 
 def run_label(scenarios: list[Scenario]) -> str:

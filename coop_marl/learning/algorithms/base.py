@@ -18,7 +18,7 @@ from typing import Any, Literal
 from ...errors import CoopMarlError
 from .. import checkpoint
 
-__all__ = ["ALGORITHMS", "CHOICES", "COMMON_KEYS", "INERT", "ZERO_OK", "Algorithm", "get", "register"]
+__all__ = ["ALGORITHMS", "CHOICES", "COMMON_KEYS", "INERT", "ZERO_OK", "Algorithm", "get", "register", "training_scenario"]
 
 #: the hyper-parameters every algorithm has (the vector env's and the run's), with their types;
 #: ``scale`` is α, the residual's reach as a fraction of the velocity limits (1 from scratch)
@@ -42,6 +42,16 @@ CHOICES: Mapping[str, tuple[str, ...]] = MappingProxyType({"error_form": ("scena
                                                            "residual_space": ("joint", "null")})
 #: the whole-number hyper-parameters that may be 0 (the others are counts >= 1)
 ZERO_OK = ("workers", "critic_warmup")
+
+
+def training_scenario(scenario, params: Mapping[str, Any]):
+    """``scenario`` with a run's reward: its own when ``error_form = "scenario"`` (also when
+    ``params``, an older run's, lacks the key: :data:`INERT`), else that error form with weight
+    ``w_error``."""
+    params = {**INERT, **params}
+    if params["error_form"] == "scenario":
+        return scenario
+    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))
 
 
 @dataclass(frozen=True)
