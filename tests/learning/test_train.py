@@ -368,3 +368,17 @@ def test_the_zoo_policies_know_their_envelope_and_an_unknown_one_is_said_so(tmp_
     (folder / "policy.json").write_text(json.dumps(meta))
     with pytest.warns(TransferWarning, match=r"its training envelope is unknown"):
         policies.make("residual_ppo", env, path=str(folder))
+
+
+def test_the_envelope_names_a_channel_from_the_channel_or_its_events_not_only_from_tags():
+    import dataclasses
+
+    from coop_marl.learning.envelope import envelope_of
+    from coop_marl.task.scenario import ChannelSpec
+
+    ring4 = coop_marl.load_scenario("ring4")
+    lossy = dataclasses.replace(ring4, channel=ChannelSpec(loss=0.2), tags=())  # a lossy channel, no event, no tag
+    events = dataclasses.replace(coop_marl.load_scenario("faults8"), tags=())  # an ideal channel with delay and noise events
+    assert envelope_of([ring4])["conditions"] == []
+    assert envelope_of([lossy])["conditions"] == ["channel"]
+    assert envelope_of([events])["conditions"] == ["channel", "faults"]
