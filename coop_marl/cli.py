@@ -8,6 +8,7 @@ exits 1. ``--debug`` shows the traceback instead (and the tracebacks of failed e
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 from pathlib import Path
@@ -152,7 +153,10 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+@functools.cache
+def _parser() -> argparse.ArgumentParser:
+    """The command line's parser, built once per process (argparse's help strings cost
+    translation lookups each time a parser is built)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show tracebacks (of input errors and failed episodes)")
@@ -237,7 +241,11 @@ def main(argv: list[str] | None = None) -> int:
     show = scen_sub.add_parser("show", help="a scenario with every default filled in, as JSON")
     show.add_argument("name", help="a bundled name or a .toml path")
     show.set_defaults(func=_scenario)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     from .errors import CoopMarlError
 
     if getattr(args, "debug", False):

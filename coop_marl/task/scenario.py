@@ -7,6 +7,7 @@ with the offending key path, what was expected and the valid keys.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 import types
@@ -201,6 +202,13 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
+@functools.cache
+def _fields(tp: type) -> tuple[dict[str, Any], list[str]]:
+    """A dataclass's resolved field types and its field names (resolving them is most of a
+    scenario's validation time, and the classes do not change)."""
+    return typing.get_type_hints(tp), [f.name for f in dataclasses.fields(tp)]
+
+
 def _build(tp: Any, value: Any, where: str) -> Any:
     """Convert ``value`` to type ``tp`` recursively, raising ScenarioError with the key path."""
     origin = get_origin(tp)
@@ -209,8 +217,7 @@ def _build(tp: Any, value: Any, where: str) -> Any:
             return value
         if not isinstance(value, dict):
             raise ScenarioError(f"{where} must be a table; got {value!r}")
-        hints = typing.get_type_hints(tp)
-        names = [f.name for f in dataclasses.fields(tp)]
+        hints, names = _fields(tp)
         unknown = sorted(set(value) - set(names))
         if unknown:
             raise ScenarioError(
@@ -465,6 +472,20 @@ def list_scenarios(tag: str | None = None) -> list[str]:
     return [n for n in names if tag in load_scenario(n).tags]
 
 
+def _read(path: Path) -> Scenario:
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {e}") from None
+    return Scenario.from_dict(data, source=str(path))
+
+
+@functools.lru_cache(maxsize=128)
+def _bundled(path: str, mtime_ns: int, size: int) -> Scenario:
+    """A bundled scenario file, validated (Scenarios are frozen: one object serves every caller)."""
+    return _read(Path(path))
+
+
 def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scenario:
     """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``) or a TOML file by path."""
     if isinstance(name_or_path, Scenario):
@@ -488,11 +509,11 @@ def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scena
             )
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {e}") from None
-    scenario = Scenario.from_dict(data, source=str(path))
+    if path.parent == scenario_dir():  # a bundled file: read once per process (and again if it changes)
+        stat = path.stat()
+        scenario = _bundled(str(path), stat.st_mtime_ns, stat.st_size)
+    else:
+        scenario = _read(path)
     if version is not None and version != scenario.version:
         raise ScenarioError(
             f"scenario {text!r}: the bundled file is {scenario.id!r}; ask for that version"
