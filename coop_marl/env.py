@@ -10,7 +10,7 @@ the dicts of a PettingZoo step. The kinematic state is computed once per step (a
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
@@ -27,7 +27,7 @@ from .system import TOL, ArmSystem
 from .task.scenario import Scenario, load_scenario
 from .views.records import EnvState, LocalView
 
-__all__ = ["CentralizedEnv", "CoopArmsEnv", "parallel_env"]
+__all__ = ["CentralizedEnv", "CoopArmsEnv", "StepRows", "parallel_env"]
 
 #: "human" (PyBullet's GUI) only where a display exists: checkers that try every offered mode
 #: (gymnasium's check_env) must pass headless.
@@ -35,6 +35,20 @@ RENDER_MODES = ["rgb_array", "human"] if display_available() else ["rgb_array"]
 
 #: what an action holds: joint velocities, or joint velocities and a send decision (``docs/network.md``)
 ACTION_MODES = ("velocity", "send")
+
+
+class StepRows(NamedTuple):
+    """One step of :meth:`CoopArmsEnv.step_rows`: what :meth:`~CoopArmsEnv.step`'s dicts hold, as
+    arrays by arm index (N = every possible arm; rows of arms outside the system are there too
+    and mean nothing)."""
+
+    agents: list[str]  # the agents the step reports: the live ones before it, then any that joined
+    arms: np.ndarray  # their arm indices, in that order
+    observations: np.ndarray  # (N, obs_dim) float32
+    rewards: np.ndarray  # (N,)
+    terminated: np.ndarray  # (N,) bool
+    truncated: bool  # the time limit: every reported agent's
+    infos: dict[str, dict[str, Any]]  # every possible agent's info (arms outside the system too), each a fresh dict
 
 
 def _of_system(name: str, doc: str) -> property:
@@ -88,6 +102,8 @@ class CoopArmsEnv(ParallelEnv):
         self._set_agents([])
         self.max_cycles = scenario.max_cycles
         self._all_rows = np.arange(n)
+        self._none_ended = np.zeros(n, dtype=bool)  # a step's ``terminated`` when nothing can end it (shared, read-only)
+        self._none_ended.flags.writeable = False
         vmax = sys_.vmax.astype(np.float32)
         if action_mode == "send":
             vmax = np.append(vmax, np.float32(1.0))
@@ -160,55 +176,87 @@ class CoopArmsEnv(ParallelEnv):
         n = self.scenario.num_arms
         self._set_agents([a for a, on in zip(self.possible_agents, self.schedule.active) if on])
         flags = np.zeros(n, dtype=bool)
-        obs, infos = self._observations(), self._infos(flags, flags, snap.min_distance <= 0.0)
+        self._rows = self.system.observations()
+        obs = dict(zip(self.possible_agents, self._rows))
+        infos = self._infos(flags, flags, snap.min_distance <= 0.0)
         if len(self.agents) < n:  # arms absent from the start have no agent yet
             obs, infos = {a: obs[a] for a in self.agents}, {a: infos[a] for a in self.agents}
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
+        self._check_steppable()
+        u, vel_violation = self._split_send(actions) if self._send else self._validate_actions(actions)
+        r = self._advance(u, vel_violation)
+        agents, index, every = r.agents, self.agent_index, self.possible_agents
+        whole = len(agents) == len(every)  # the common case: every arm reports, in order
+        obs = dict(zip(every, r.observations)) if whole else {a: r.observations[index[a]] for a in agents}
+        rewards = dict(zip(every, r.rewards.tolist())) if whole else {a: float(r.rewards[index[a]]) for a in agents}
+        if r.terminated is self._none_ended:
+            terminated = dict.fromkeys(agents, False)
+        else:
+            terminated = {a: bool(r.terminated[index[a]]) for a in agents}
+        truncated = dict.fromkeys(agents, r.truncated)
+        infos = r.infos if whole else {a: r.infos[a] for a in agents}
+        return obs, rewards, terminated, truncated, infos
+
+    def step_rows(self, actions) -> StepRows:
+        """:meth:`step` with arrays instead of dicts, for loops that step many envs (the vector
+        env): ``actions`` (len(agents), m) [rad/s], row k for ``agents[k]``; the same checks,
+        clipping and step as :meth:`step` (``action_mode="velocity"`` only). Returns the step's
+        :class:`StepRows`."""
+        self._check_steppable()
+        if self._send:
+            raise ActionError("step_rows() takes joint velocities only; with action_mode='send' use step() (each action "
+                              "holds a send decision)")
+        u, vel_violation = self._validate_rows(actions)
+        return self._advance(u, vel_violation)
+
+    def _check_steppable(self) -> None:
         if self.system.snapshot is None:
             raise ActionError("step() before reset(); call env.reset(seed=...) first")
         if not self.agents:
             raise ActionError("every agent is done; call env.reset() to start a new episode")
-        u, vel_violation = self._split_send(actions) if self._send else self._validate_actions(actions)
-        s = self.scenario
+
+    def _advance(self, u: np.ndarray, vel_violation: np.ndarray) -> StepRows:
+        """Step the system with the checked commands ``u`` (N, m) and give the step as arrays
+        (the agents that end here leave :attr:`agents`)."""
+        s, n = self.scenario, len(self.possible_agents)
         u, joint_violation, fired = self.system.advance(u, self.np_random)
         left, joined = [], []
         if fired:
-            left = [f"arm_{ev.arm}" for ev in fired if ev.kind == "leave"]
+            left = [ev.arm for ev in fired if ev.kind == "leave"]
             joined = [f"arm_{ev.arm}" for ev in fired if ev.kind == "join"]
             self._fired = tuple(ev.describe() for ev in fired)
         else:
             self._fired = ()
         collision = self.system.snapshot.min_distance <= 0.0
-        rewards = self.system.rewards(u, joint_violation, vel_violation, self._live).tolist()
+        rewards = self.system.rewards(u, joint_violation, vel_violation, self._live)
         agents = self.agents + joined if joined else self.agents
+        arms = self._live_index if not joined else np.array([self.agent_index[a] for a in agents], dtype=np.int64)
         if s.terminate_on_collision:
-            terminated = {a: bool(collision[self.agent_index[a]]) for a in agents}
+            terminated = collision.copy()
+        elif left:
+            terminated = np.zeros(n, dtype=bool)
         else:
-            terminated = dict.fromkeys(agents, False)
-        for a in left:
-            terminated[a] = True
+            terminated = self._none_ended
+        if left:
+            terminated[left] = True
         out_of_time = self.system.steps >= self.max_cycles
-        truncated = dict.fromkeys(agents, out_of_time)
-        obs = self._observations()
+        self._rows = self.system.observations()
         infos = self._infos(joint_violation, vel_violation, collision)
         if self._annotations:
             for a, extra in self._annotations.items():
                 infos[a].update(extra)
             self._annotations = {}
-        if len(agents) < len(self.possible_agents):  # report live agents only
-            obs, infos = {a: obs[a] for a in agents}, {a: infos[a] for a in agents}
-        rewards = dict(zip(self.possible_agents, rewards)) if len(agents) == len(rewards) else {a: rewards[self.agent_index[a]] for a in agents}
         if out_of_time:
-            done = agents
+            self._set_agents([])
         elif left or s.terminate_on_collision:
-            done = [a for a in agents if terminated[a]]
-        else:
-            done = []
-        if done or joined:
-            self._set_agents([a for a in agents if a not in done])
-        return obs, rewards, terminated, truncated, infos
+            ended = terminated[arms].tolist()
+            if any(ended) or joined:
+                self._set_agents([a for a, e in zip(agents, ended) if not e])
+        elif joined:
+            self._set_agents(agents)
+        return StepRows(agents, arms, self._rows, rewards, terminated, out_of_time, infos)
 
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents
@@ -284,9 +332,23 @@ class CoopArmsEnv(ParallelEnv):
         kernels.clip_commands(u.copy(), self._all_rows, vmax, TOL, u, over)
         return u, over
 
-    def _observations(self) -> dict[str, np.ndarray]:
-        self._rows = rows = self.system.observations()
-        return dict(zip(self.possible_agents, rows))
+    def _validate_rows(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_validate_actions` for one array of the live agents' actions, in their order."""
+        vmax = self.system.vmax
+        n, m, k = len(self.possible_agents), len(vmax), len(self.agents)
+        try:
+            arr = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ActionError(f"actions must be real numbers, one row of {m} joint velocities [rad/s] per live agent; got "
+                              f"{actions!r}") from None
+        if arr.shape != (k, m):
+            raise ActionError(f"actions have shape {arr.shape}; expected ({k}, {m}): one row of joint velocities [rad/s] "
+                              "for each agent of env.agents, in that order")
+        u, over = np.zeros((n, m)), np.zeros(n, dtype=bool)
+        if not kernels.clip_commands(arr, self._live_index, vmax, TOL, u, over):
+            r = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+            raise ActionError(f"action of {self.agents[r]} is not finite: {arr[r].tolist()}; the world was not changed")
+        return u, over
 
     @property
     def observation_rows(self) -> np.ndarray:
@@ -295,6 +357,7 @@ class CoopArmsEnv(ParallelEnv):
         return self._rows
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
+        """Every possible agent's info of this step (arms outside the system too)."""
         snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe
         load = self._load_lists if snap.link_messages is self._load_of else self._load(snap)
         columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
@@ -383,6 +446,17 @@ class CoopArmsEnv(ParallelEnv):
     def annotate(self, agent: str, info: dict[str, Any]) -> None:
         """Add entries to ``agent``'s info of the next ``step`` (how a policy reports, e.g. QP status)."""
         self._annotations.setdefault(agent, {}).update(info)
+
+    def annotate_each(self, agents: list[str], infos: list[dict[str, Any]]) -> None:
+        """:meth:`annotate` of ``infos[k]`` to ``agents[k]``, for a policy that reports on every
+        arm of a step (the env may keep the dicts it is handed: give fresh ones)."""
+        mine = self._annotations
+        for a, extra in zip(agents, infos):
+            found = mine.get(a)
+            if found is None:
+                mine[a] = extra
+            else:
+                found.update(extra)
 
     def state(self) -> np.ndarray:
         """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""

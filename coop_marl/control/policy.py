@@ -189,9 +189,10 @@ class QPPolicy(Policy):
         share = seconds / len(agents)
         codes, slacks = status[arms].tolist(), slack[arms].tolist()
         self._batch_reports = (list(agents), codes, slacks, share)
-        for a, c, s in zip(agents, codes, slacks):
-            info = {"qp_status": c, "qp_slack": s, "qp_solve_time": share}
-            base.annotate(a, info if load is None else {**info, **load})
+        if load is None:
+            base.annotate_each(agents, [{"qp_status": c, "qp_slack": s, "qp_solve_time": share} for c, s in zip(codes, slacks)])
+        else:
+            base.annotate_each(agents, [{"qp_status": c, "qp_slack": s, "qp_solve_time": share, **load} for c, s in zip(codes, slacks)])
         return u, arms
 
 

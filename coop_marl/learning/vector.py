@@ -143,50 +143,44 @@ class _Copies:
         for c, env in enumerate(self.envs):
             lo = self._starts[c]
             raw = env.unwrapped
-            index, every = raw.agent_index, raw.possible_agents
+            every = raw.possible_agents
             if raw.agents == every:  # the common case: every arm live, in order (slices, no index arrays)
-                mine = dict(zip(every, actions[lo : lo + len(every)]))
+                r = env.step_rows(actions[lo : lo + len(every)])
             else:
-                mine = dict(zip(raw.agents, actions[lo + raw.live_arms]))
-            obs, rew, term, trunc, info = env.step(mine)
-            names = list(obs)
-            whole = names == every
-            rows = slice(lo, lo + len(names)) if whole else [lo + index[a] for a in names]
-            adapter = getattr(env, "adapter", None)
-            if adapter is not None and adapter.rows_of == names:  # the augmented rows as one array already
-                obs_out[rows] = adapter.rows
-            elif names:
-                obs_out[rows] = np.array([obs[a] for a in names])
-            got = [rew[a] for a in names]
-            if self.action_penalty and names:  # the training reward's price on acting: c·mean(a²)
-                got = (np.asarray(got) - self.action_penalty * np.mean(np.square(actions[rows]), axis=1)).tolist()
+                r = env.step_rows(actions[lo + raw.live_arms])
+            arms = r.arms
+            whole = len(arms) == len(every) and r.agents == every
+            rows = slice(lo, lo + len(every)) if whole else lo + arms
+            obs_out[rows] = r.observations if whole else r.observations[arms]
+            got = r.rewards if whole else r.rewards[arms]
+            if self.action_penalty and len(arms):  # the training reward's price on acting: c·mean(a²)
+                got = got - self.action_penalty * np.mean(np.square(actions[rows]), axis=1)
             rewards[rows] = got
-            rows = range(lo, lo + len(names)) if whole else rows
-            joined = [j for j, k in enumerate(rows) if not self.alive[k]] if not self._all_alive[c] else []
-            for a, k, r in zip(names, rows, got):
-                infos[k] = info[a]  # a fresh dict every step: ours to extend
-                self._return[k] += r
+            ids = range(lo, lo + len(every)) if whole else rows.tolist()
+            joined = [k for k in ids if not self.alive[k]] if not self._all_alive[c] else []
+            for k, a, x in zip(ids, r.agents, got.tolist()):
+                infos[k] = r.infos[a]  # a fresh dict every step: ours to extend
+                self._return[k] += x
                 self._length[k] += 1
-            for j in joined:  # it joined: its dead stretch ends here
-                k = rows[j]
+            for k in joined:  # it joined: its dead stretch ends here
                 dones[k] = True
                 infos[k]["terminal_observation"] = self._dead
                 self.alive[k] = True
+            ended = arms if r.truncated else arms[r.terminated[arms]]
             team = None  # this step's team state, made at the first life that ends (before any arm leaves it)
-            for a in term:
-                if term[a] or trunc[a]:
-                    k = lo + index[a]
-                    dones[k] = True
-                    last = obs_out[k].copy()
-                    if self.critic_state and team is None:
-                        team = self.team(c, obs_out)
-                    infos[k]["terminal_observation"] = last if team is None else np.concatenate([last, team])
-                    infos[k]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
-                    self._end_life(k, infos[k])
-                    self.alive[k] = False
-                    self._all_alive[c] = False
-                    obs_out[k] = 0.0
-            if not env.unwrapped.agents:  # the copy's episode is over: every dead stretch ends too
+            for i in ended.tolist():
+                k = lo + i
+                dones[k] = True
+                last = obs_out[k].copy()
+                if self.critic_state and team is None:
+                    team = self.team(c, obs_out)
+                infos[k]["terminal_observation"] = last if team is None else np.concatenate([last, team])
+                infos[k]["TimeLimit.truncated"] = bool(r.truncated and not r.terminated[i])
+                self._end_life(k, infos[k])
+                self.alive[k] = False
+                self._all_alive[c] = False
+                obs_out[k] = 0.0
+            if not raw.agents:  # the copy's episode is over: every dead stretch ends too
                 hi = self.offsets[c + 1]
                 for k in lo + np.flatnonzero(~dones[lo:hi]):
                     dones[k] = True

@@ -24,6 +24,7 @@ from ..control.batch import residual_commands
 from ..control.policy import make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
+from ..env import StepRows
 from ..errors import ActionError
 from ..sim.kernels import compiled
 
@@ -161,6 +162,23 @@ class SafetyWrapper(BaseParallelWrapper):
         self.projection = Projection(dataclasses.replace(base.scenario.gains, **gains), solver or DEFAULT_SOLVER)
         self._report: dict[str, dict] = {}
 
+    def step_rows(self, actions) -> StepRows:
+        """:meth:`step` with arrays (:meth:`CoopArmsEnv.step_rows`): ``actions`` (len(agents), m),
+        row k for ``agents[k]``."""
+        base = self.env.unwrapped
+        base._check_steppable()
+        agents = base.agents
+        m = base.robot.dof
+        _one_row_each(agents, actions)
+        rows = [_finite_action(agent, a) for agent, a in zip(agents, actions)]
+        for agent, row in zip(agents, rows):
+            if row.shape != (m,):
+                raise ActionError(f"action of {agent} has shape {row.shape}; expected ({m},) joint velocities [rad/s]")
+        results = self.projection.project(self.env, agents, np.array(rows).reshape(len(rows), m))
+        for agent, result in zip(agents, results):
+            base.annotate(agent, result.info())
+        return base.step_rows(np.array([result.u for result in results]))
+
     def step(self, actions):
         base = self.env.unwrapped
         live = set(base.agents)
@@ -236,34 +254,51 @@ class ResidualAdapter:
     def augment(self, observations: dict) -> dict:
         """Compute u_base for the current state and append it to every observation (one
         array for all agents: per-agent numpy calls cost more than their arithmetic)."""
-        self._rows = agents = list(observations)
+        agents = list(observations)
+        raw = self.env.unwrapped
+        index = raw.agent_index
+        arms = raw.live_arms if agents == raw.agents else np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
+        rows_now = raw.observation_rows
+        if agents == raw.possible_agents and all(getattr(observations[a], "base", None) is rows_now for a in agents):
+            obs = rows_now  # the env's own array: every arm, in order (the dict's rows are its rows)
+        elif agents:
+            obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
+        else:
+            obs = np.zeros((0, raw.obs_dim), dtype=np.float32)
+        return dict(zip(agents, self._augment(agents, arms, obs, observations)))
+
+    def augment_rows(self, agents: list[str], arms: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`augment` without dicts: ``out[arms]`` ← the env's observation rows of ``arms``
+        (the arm indices of ``agents``, the agents a step reports) with u_base appended."""
+        raw = self.env.unwrapped
+        whole = len(arms) == len(out) and agents == raw.possible_agents
+        obs = raw.observation_rows if whole else raw.observation_rows[arms]
+        rows = self._augment(agents, arms, obs, None)
+        if not whole:
+            out[arms] = rows
+        else:
+            out[:] = rows
+
+    def _augment(self, agents: list[str], arms: np.ndarray, obs: np.ndarray, observations: dict | None) -> np.ndarray:
+        """[obs | u_base / θ̇_max] for ``agents`` (arm indices ``arms``, their observations ``obs``
+        as rows; ``observations``: the same as a dict, when there is one)."""
+        self._rows = agents
+        raw = self.env.unwrapped
         if self._base_pass is not None:
-            u, arms = self._base_pass()
-            raw = self.env.unwrapped
-            if agents != raw.agents:  # agents that just left are in the observations: their rows of u are zeros
-                index = raw.agent_index
-                arms = np.fromiter((index[a] for a in agents), dtype=np.int64, count=len(agents))
+            u, _ = self._base_pass()
             tail = u[arms]
         else:
-            base = self.base(observations)
+            base = self.base(observations if observations is not None else dict(zip(agents, obs)))
             tail = np.zeros((len(agents), len(self.vmax)))
             for k, a in enumerate(agents):
                 if a in base:
                     tail[k] = base[a]
         self._base_rows = tail
-        if not agents:
-            return {}
-        raw = self.env.unwrapped
-        rows_now = raw.observation_rows
-        if agents == raw.possible_agents and all(getattr(observations[a], "base", None) is rows_now for a in agents):
-            obs = rows_now  # the env's own array: every arm, in order (the dict's rows are its rows)
-        else:
-            obs = np.array([observations[a] for a in agents])  # (np.stack is slower on these small rows)
         #: the last augmented observations as one array, rows for the agents of ``rows_of``
         self.rows_of = agents
-        self.rows = rows = np.empty((len(agents), obs.shape[1] + len(self.vmax)), dtype=np.float32)
+        self.rows = rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32)
         append_columns(obs, tail, self.vmax, rows)
-        return dict(zip(agents, rows))
+        return rows
 
     def command(self, agent: str, action) -> ProjectionResult:
         return self.commands([agent], [action])[0]
@@ -277,6 +312,8 @@ class ResidualAdapter:
     def annotated_commands(self, agents: list[str], actions) -> np.ndarray:
         """:meth:`commands` as rows (len(agents), m), each agent's ``projection_correction`` and
         ``projection_status`` annotated on the env (no record per agent: the training step's form)."""
+        if not len(agents):
+            return np.zeros((0, len(self.vmax)))
         batch = self.projection.batch
         base = self.env.unwrapped
         if batch is not None and agents == self._rows and self.space == "joint":  # the training step: the map and Π in one call
@@ -290,8 +327,8 @@ class ResidualAdapter:
                 done = batch.residual(base.system, arms, a, self._base_rows, self.scale, self.vmax)
                 if done is not None:
                     u, _, correction, status = done
-                    for agent, c, s in zip(agents, correction.tolist(), status.tolist()):
-                        base.annotate(agent, {"projection_correction": c, "projection_status": s})
+                    base.annotate_each(agents, [{"projection_correction": c, "projection_status": s}
+                                                for c, s in zip(correction.tolist(), status.tolist())])
                     return u
         u_d = self._desired(agents, actions)  # (raises for a bad action, naming the agent)
         if batch is None:
@@ -366,6 +403,23 @@ class ResidualWrapper(BaseParallelWrapper):
         self.adapter.rows_of = []  # the episode is over: no base command, the observations padded
         return {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
 
+    def step_rows(self, actions) -> StepRows:
+        """:meth:`step` with arrays (:meth:`CoopArmsEnv.step_rows`): ``actions`` (len(agents), m),
+        row k for ``agents[k]``; the observations of the returned :class:`StepRows` are the
+        augmented ones (N, obs_dim + m), rows by arm (those of arms the step does not report mean nothing)."""
+        base = self.env.unwrapped
+        base._check_steppable()
+        agents = base.agents
+        _one_row_each(agents, actions)
+        r = base.step_rows(self.adapter.annotated_commands(agents, actions))
+        out = np.zeros((len(base.possible_agents), self.adapter.observation_space.shape[0]), dtype=np.float32)
+        if base.agents:
+            self.adapter.augment_rows(r.agents, r.arms, out)
+        else:  # the episode is over: no base command, the observations padded
+            self.adapter.rows_of = []
+            out[r.arms, : base.obs_dim] = r.observations[r.arms]
+        return r._replace(observations=out)
+
     def _pad(self, o):
         return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
 
@@ -380,6 +434,16 @@ def null_space(J: np.ndarray, r: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         y = np.einsum("kij,kj->ki", np.linalg.pinv(JJt), Jr)
     return r - np.einsum("kij,ki->kj", J, y)
+
+
+def _one_row_each(agents: list[str], actions) -> None:
+    """``actions`` has one row for each of ``agents`` (the form of ``step_rows``)."""
+    try:
+        count = len(actions)
+    except TypeError:
+        raise ActionError(f"actions must be one row per agent of env.agents ({len(agents)}); got {actions!r}") from None
+    if count != len(agents):
+        raise ActionError(f"{count} action rows for the {len(agents)} agents of env.agents; give one row to each, in that order")
 
 
 def _finite_action(agent: str, a, m: int | None = None) -> np.ndarray:

@@ -304,7 +304,7 @@ def test_compiled_observations_equal_the_numpy_reference(name):
     rng = np.random.default_rng(0)
     for _ in range(8):
         env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
-        fast = np.stack(list(env._observations().values()))
+        fast = env.system.observations()
         ref = env.system._obs_template.copy()
         observation.assemble_numpy(ref, env.obs_layout, env.system.snapshot, env.comm, env.system.lower, env.system.upper)
         observation.fill_estimates_numpy(ref, env.obs_layout, env.system.snapshot, env.comm)
@@ -366,3 +366,71 @@ def test_observations_have_six_neighbour_slots_unless_the_graph_needs_more():
     assert dense.num_slots == 8 and dense.obs_dim == 49 + 10 * 8
     with pytest.raises(coop_marl.ScenarioError, match="neighbor_slots"):
         coop_marl.parallel_env(num_arms=9, topology="complete", neighbor_slots=6)
+
+
+def _same_step(dicts, rows, env):
+    """``step()``'s dicts and ``step_rows()``'s arrays of one step say the same."""
+    obs, rew, term, trunc, infos = dicts
+    assert list(obs) == rows.agents == [env.possible_agents[i] for i in rows.arms]
+    for a, i in zip(rows.agents, rows.arms.tolist()):
+        assert np.array_equal(obs[a], rows.observations[i])
+        assert rew[a] == rows.rewards[i] and term[a] == rows.terminated[i] and trunc[a] == rows.truncated
+        assert infos[a] == rows.infos[a]
+
+
+@pytest.mark.parametrize("overrides", [
+    {"events": [{"kind": "leave", "step": 3, "arm": 5}, {"kind": "join", "step": 6, "arm": 7}], "max_cycles": 9},
+    {"num_arms": 2, "layout": {"kind": "line", "spacing": 0.5}, "terminate_on_collision": True, "init": {"q_noise": 0.0},
+     "max_cycles": 60},
+])
+def test_step_rows_is_step_as_arrays_through_leaves_joins_collisions_and_the_time_limit(overrides):
+    name = "faults8" if "events" in overrides else "ring4"
+    by_dict, by_rows = coop_marl.parallel_env(name, **overrides), coop_marl.parallel_env(name, **overrides)
+    by_dict.reset(seed=3)
+    by_rows.reset(seed=3)
+    rng, seen = np.random.default_rng(0), set()
+    while by_dict.agents:
+        u = rng.uniform(-1.5, 1.5, (len(by_dict.agents), 7))  # past the velocity box: clipped and reported
+        if name == "ring4":
+            u[0, 0] = -by_dict.robot.velocity_array[0]  # arm_0 swings into arm_1
+        before = list(by_dict.agents)
+        by_dict.annotate(before[0], {"mark": 1.0})
+        by_rows.annotate(before[0], {"mark": 1.0})
+        dicts = by_dict.step(dict(zip(before, u)))
+        rows = by_rows.step_rows(u)
+        _same_step(dicts, rows, by_dict)
+        assert by_rows.agents == by_dict.agents and rows.infos[before[0]]["mark"] == 1.0
+        seen |= {"left" for t in dicts[2].values() if t} | ({"joined"} if len(dicts[0]) > len(before) else set())
+        seen |= {"clipped"} if any(i["velocity_limit_violation"] for i in dicts[4].values()) else set()
+    assert seen >= ({"left", "joined", "clipped"} if name == "faults8" else {"left", "clipped"})
+
+
+@pytest.mark.parametrize("bad, message", [(np.zeros((4, 6)), r"shape \(4, 6\); expected \(4, 7\)"),
+                                          (np.zeros((3, 7)), r"shape \(3, 7\); expected \(4, 7\)"),
+                                          (np.array([[0.0] * 7] * 3 + [[0.0] * 6 + [np.inf]]), "action of arm_3 is not finite"),
+                                          ("x", "must be real numbers")])
+def test_step_rows_refuses_bad_arrays_and_leaves_the_world_unchanged(bad, message):
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    q = env.world.q.copy()
+    with pytest.raises(ActionError, match=message):
+        env.step_rows(bad)
+    assert np.array_equal(env.world.q, q) and env.system.steps == 0
+    with pytest.raises(ActionError, match="action_mode='send' use step()"):
+        send = coop_marl.parallel_env(action_mode="send")
+        send.reset(seed=0)
+        send.step_rows(np.zeros((4, 7)))
+
+
+def test_annotate_each_adds_to_what_annotate_gave_and_reaches_only_the_next_step():
+    env = coop_marl.parallel_env()
+    env.reset(seed=0)
+    env.annotate("arm_0", {"first": 1})
+    env.annotate_each(["arm_0", "arm_2"], [{"second": 2}, {"third": 3}])
+    env.annotate("arm_2", {"fourth": 4})
+    infos = env.step({a: np.zeros(7) for a in env.agents})[4]
+    assert (infos["arm_0"]["first"], infos["arm_0"]["second"]) == (1, 2)
+    assert (infos["arm_2"]["third"], infos["arm_2"]["fourth"]) == (3, 4) and "second" not in infos["arm_2"]
+    assert not {"first", "second", "third"} & set(infos["arm_1"])
+    later = env.step({a: np.zeros(7) for a in env.agents})[4]
+    assert not {"first", "second", "third", "fourth"} & (set(later["arm_0"]) | set(later["arm_2"]))

@@ -235,3 +235,36 @@ def test_the_critic_state_is_the_team_mean_and_max_of_the_live_arms(workers):
             assert np.all(t2 == 0) if np.all(t1 == 0) else np.any(t2[d:] != 0)
     own.close()
     team.close()
+
+
+@pytest.mark.parametrize("wrap", ["residual", "scratch", "safety"])
+def test_the_wrappers_step_rows_is_their_step_as_arrays(wrap):
+    from coop_marl.learning.wrappers import SafetyWrapper
+
+    def make():
+        env = coop_marl.parallel_env("faults8", events=EVENTS, max_cycles=9)
+        if wrap == "safety":
+            return SafetyWrapper(env)
+        return ResidualWrapper(env) if wrap == "residual" else ResidualWrapper(env, base="zero", scale=1.0)
+
+    by_dict, by_rows = make(), make()
+    by_dict.reset(seed=2)
+    by_rows.reset(seed=2)
+    rng = np.random.default_rng(1)
+    raw = by_dict.unwrapped
+    while raw.agents:
+        a = rng.uniform(-1.2, 1.2, (len(raw.agents), 7))
+        obs, rew, term, trunc, infos = by_dict.step(dict(zip(raw.agents, a)))
+        rows = by_rows.step_rows(a)
+        assert list(obs) == rows.agents
+        for name, i in zip(rows.agents, rows.arms.tolist()):
+            assert np.array_equal(obs[name], rows.observations[i])
+            assert (rew[name], term[name], trunc[name]) == (rows.rewards[i], rows.terminated[i], rows.truncated)
+            assert {k: v for k, v in infos[name].items() if k != "qp_solve_time"} == {
+                k: v for k, v in rows.infos[name].items() if k != "qp_solve_time"}
+        assert by_rows.unwrapped.agents == raw.agents
+    with pytest.raises(coop_marl.ActionError, match="every agent is done"):
+        by_rows.step_rows(np.zeros((0, 7)))
+    by_rows.reset(seed=2)
+    with pytest.raises(coop_marl.ActionError, match="3 action rows for the 7 agents"):
+        by_rows.step_rows(np.zeros((3, 7)))
