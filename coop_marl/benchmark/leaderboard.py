@@ -61,6 +61,9 @@ def campaign_runs(folder: str | Path) -> tuple[dict[str, dict[str, list[Path]]],
     resumes them). A folder without a run is a CoopMarlError."""
     from ..errors import CoopMarlError
 
+    if not Path(folder).is_dir():
+        raise CoopMarlError(f"--runs {str(folder)!r}: no such folder; give the folder that coop-marl train --out wrote "
+                            "(its runs are folders with a config.json)")
     found: dict[str, dict[str, list[tuple[int, Path]]]] = {}
     unfinished = []
     for cfg_file in sorted(Path(folder).glob("*/config.json")):

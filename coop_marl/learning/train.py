@@ -333,6 +333,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     ``learn_threads`` (default: :func:`default_learn_threads`;
     see :func:`rollout_clock`)."""
     import torch
+    from stable_baselines3.common.logger import Logger
 
     from ..sim.robots import get_robot
     from ..version import __version__
@@ -397,6 +398,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     callbacks = _callbacks(run, spec, save, learn_threads)
     clock = callbacks[0]
     remaining = p["total_steps"] - int(model.num_timesteps)
+    # SB3's own logger (verbose=0) would make an empty folder in the temp dir at every learn()
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
                 reset_num_timesteps=previous is None)
     hold_actor(model.policy, False)

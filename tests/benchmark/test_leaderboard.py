@@ -295,6 +295,8 @@ def test_a_campaign_folder_gives_one_row_per_algorithm_over_its_finished_runs(tm
         campaign_rows(folder)
     with pytest.raises(CoopMarlError, match="no complete training run in it"):
         campaign_rows(tmp_path)
+    with pytest.raises(CoopMarlError, match="no such folder"):
+        campaign_rows(tmp_path / "missing")
 
 
 def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsys):

@@ -24,10 +24,15 @@ def _config(run):
     return json.loads((run / "config.json").read_text())
 
 
-def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsys):
-    out = tmp_path / "runs"
+def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsys, monkeypatch):
+    import tempfile
+
+    out, scratch = tmp_path / "runs", tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     assert main(["train", "--scenarios", "ring4", "star6", "--mix", "--algorithms", "residual_ppo_observer",
                  "--steps", "300", "--out", str(out), *TINY]) == 0
+    assert not list(scratch.glob("SB3-*"))  # no empty logger folder of SB3 left in the temp dir
     run = out / "residual_ppo_observer_ring4+star6_s0"
     cfg = _config(run)
     # a mix: copy 0 is ring4 (4 arms); 32 steps per rollout, so 128 agent-steps a rollout, 3 rollouts
