@@ -78,16 +78,17 @@ def campaign_runs(folder: str | Path) -> tuple[dict[str, dict[str, list[Path]]],
     return {a: {label: [p for _, p in sorted(runs)] for label, runs in per.items()} for a, per in found.items()}, unfinished
 
 
-def campaign_rows(folder: str | Path) -> tuple[list[str], int]:
+def campaign_rows(folder: str | Path, complete: dict | None = None) -> tuple[list[str], int]:
     """One learned row per algorithm of a campaign, ``algorithm=RUN,RUN,...`` over its complete
     runs of every robot (a scenario evaluates the runs of its own robot), and the most runs one
     robot has in a row (the evaluation seeds that run each once). An algorithm trained on two
-    training sets of one robot is a CoopMarlError: one row must be one training set per robot."""
+    training sets of one robot is a CoopMarlError: one row must be one training set per robot.
+    ``complete``: the folder's complete runs as :func:`campaign_runs` gave them (else it is read)."""
     from ..errors import CoopMarlError
     from ..learning.checkpoint import robot_of
 
     rows, most = [], 0
-    for algorithm, per_label in campaign_runs(folder)[0].items():
+    for algorithm, per_label in (complete if complete is not None else campaign_runs(folder)[0]).items():
         by_robot: dict[str | None, list[str]] = {}
         for runs in per_label.values():
             robot = robot_of(runs[0])
@@ -262,6 +263,7 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     from ..learning.checkpoint import robot_of
 
     trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
+    robots = {sc: load_scenario(sc).robot for sc in scenarios}
     for name, ckpt in specs:
         trained[(name, ckpt)] = {}
         if name not in registry.names():
@@ -272,21 +274,22 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
             continue
         if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
+        # the row's checkpoints by robot, once per row (each scenario evaluates those of its robot)
+        by_robot = {robot: robot_checkpoints(ckpt, robot) for robot in set(robots.values())} if ckpt else {}
+        fits_another = any(by_robot.values()) if ckpt else True
         for sc in scenarios:
-            robot = load_scenario(sc).robot
+            robot = robots[sc]
             if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
                 skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                 continue
-            paths = robot_checkpoints(ckpt, robot) if ckpt else [None]
-            fits_another = any(robot_checkpoints(ckpt, load_scenario(other).robot) for other in scenarios) if ckpt else True
-            if not paths and fits_another and skipped is not None:
-                named = sorted({str(robot_of(p)) for p in ckpt.split(",")})
-                skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {', '.join(named)})"
-                continue
+            paths = by_robot[robot] if ckpt else [None]
             if not paths:
-                named = sorted({str(robot_of(p)) for p in ckpt.split(",")})
+                named = ", ".join(sorted({str(robot_of(p)) for p in ckpt.split(",")}))
+                if fits_another and skipped is not None:
+                    skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {named})"
+                    continue
                 raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
-                                  f"(they are of the {', '.join(named)}); add a {robot} run to the row, separated by a "
+                                  f"(they are of the {named}); add a {robot} run to the row, separated by a "
                                   f"comma, or leave {sc} off --scenarios")
             for path in paths:
                 env = parallel_env(sc, max_cycles=1)
@@ -526,8 +529,8 @@ def main(args: argparse.Namespace) -> int:
     if args.runs is not None:
         from ..learning.train import plot_curves
 
-        learned, most = campaign_rows(args.runs)
         complete, unfinished = campaign_runs(args.runs)
+        learned, most = campaign_rows(args.runs, complete)
         for run in unfinished:
             print(f"--runs: {run} is unfinished and left off the board (coop-marl train resumes it)", file=sys.stderr)
         policies = [*(args.policies or HAND_WRITTEN), *learned]
