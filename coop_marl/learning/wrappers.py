@@ -237,7 +237,6 @@ class ResidualAdapter:
         )
         self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
         self._rows: list[str] = []  # the agents of the last augment, in the order of _base_rows
-        self.rows_of: list[str] = []
         self._base_rows = np.zeros((0, m))
         #: the base's compiled pass, when it has one (rows for every arm at once, no dicts)
         self._base_pass = self.base.command_rows if getattr(self.base, "batch", None) is not None else None
@@ -294,9 +293,7 @@ class ResidualAdapter:
                 if a in base:
                     tail[k] = base[a]
         self._base_rows = tail
-        #: the last augmented observations as one array, rows for the agents of ``rows_of``
-        self.rows_of = agents
-        self.rows = rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32)
+        rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32)
         append_columns(obs, tail, self.vmax, rows)
         return rows
 
@@ -400,7 +397,6 @@ class ResidualWrapper(BaseParallelWrapper):
         obs, rewards, terms, truncs, infos = self.env.step(commands)
         if base.agents:
             return self.adapter.augment(obs), rewards, terms, truncs, infos
-        self.adapter.rows_of = []  # the episode is over: no base command, the observations padded
         return {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
 
     def step_rows(self, actions) -> StepRows:
@@ -416,7 +412,6 @@ class ResidualWrapper(BaseParallelWrapper):
         if base.agents:
             self.adapter.augment_rows(r.agents, r.arms, out)
         else:  # the episode is over: no base command, the observations padded
-            self.adapter.rows_of = []
             out[r.arms, : base.obs_dim] = r.observations[r.arms]
         return r._replace(observations=out)
 
