@@ -160,7 +160,6 @@ class SafetyWrapper(BaseParallelWrapper):
         super().__init__(env)
         base = env.unwrapped
         self.projection = Projection(dataclasses.replace(base.scenario.gains, **gains), solver or DEFAULT_SOLVER)
-        self._report: dict[str, dict] = {}
 
     def step_rows(self, actions) -> StepRows:
         """:meth:`step` with arrays (:meth:`CoopArmsEnv.step_rows`): ``actions`` (len(agents), m),
@@ -174,26 +173,26 @@ class SafetyWrapper(BaseParallelWrapper):
         for agent, row in zip(agents, rows):
             if row.shape != (m,):
                 raise ActionError(f"action of {agent} has shape {row.shape}; expected ({m},) joint velocities [rad/s]")
-        results = self.projection.project(self.env, agents, np.array(rows).reshape(len(rows), m))
-        for agent, result in zip(agents, results):
-            base.annotate(agent, result.info())
-        return base.step_rows(np.array([result.u for result in results]))
+        return base.step_rows(np.array([result.u for result in self._project(agents, rows)]))
 
     def step(self, actions):
-        base = self.env.unwrapped
-        live = set(base.agents)
+        live = set(self.env.unwrapped.agents)
         agents = [a for a in actions if a in live]
         rows = [_finite_action(agent, actions[agent]) for agent in agents]
+        return self.env.step({agent: result.u for agent, result in zip(agents, self._project(agents, rows))})
+
+    def _project(self, agents: list[str], rows: list[np.ndarray]) -> list[ProjectionResult]:
+        """Π of each agent's row, annotated on the env: every arm in one pass when every row has
+        the arm's shape, else one arm at a time (the env then names the agent whose action has
+        the wrong shape)."""
+        base = self.env.unwrapped
         m = base.robot.dof
-        if all(r.shape == (m,) for r in rows):  # every arm of the step in one pass
+        if all(r.shape == (m,) for r in rows):
             results = self.projection.project(self.env, agents, np.array(rows).reshape(len(rows), m))
-        else:  # the env names the agent whose action has the wrong shape
+        else:
             results = [self.projection(base.local_view(a), r) for a, r in zip(agents, rows)]
-        safe = {}
-        for agent, result in zip(agents, results):
-            safe[agent] = result.u
-            base.annotate(agent, result.info())
-        return self.env.step(safe)
+        base.annotate_each(agents, [result.info() for result in results])
+        return results
 
 
 class ResidualAdapter:
