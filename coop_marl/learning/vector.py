@@ -4,8 +4,9 @@
     model = PPO("MlpPolicy", vec)
 
 Sub-env ``c·N + i`` is arm i of copy c (``vec.offsets[c] + i`` when a mix of scenarios gives
-copies of different sizes). The copies are stepped together, in this process or
-spread over ``workers`` processes; no SuperSuit layer sits between SB3 and the env.
+copies of different sizes). The copies are stepped together in this process, or shared out
+between it and ``workers`` worker processes that step in parallel; no SuperSuit layer sits
+between SB3 and the env.
 
 SB3's conventions: when a copy's episode ends, every arm of it reports ``done`` with its
 ``terminal_observation`` (and ``TimeLimit.truncated`` on truncation) and the copy is reset at
@@ -40,7 +41,7 @@ from ..errors import CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from .wrappers import ResidualWrapper, SafetyWrapper
 
-__all__ = ["MODES", "ArmsVecEnv", "make_copy", "vector_env"]
+__all__ = ["MODES", "ArmsVecEnv", "make_copy", "shares", "vector_env"]
 
 MODES = ("residual", "scratch", "safety", "raw")
 
@@ -265,15 +266,16 @@ class ArmsVecEnv(_vec_env_base()):
         self._local: _Copies | None = None
         self._remotes: list = []
         self._procs: list = []
-        if workers == 0:
-            self._local = _Copies(per_copy, mode, scale, base, action_penalty, critic_state, space)
+        #: how many copies each process steps: this one first (its share), then each worker's
+        self._split = shares(num_envs, workers)
+        mine = self._split[0]
+        if mine:
+            self._local = _Copies(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space)
             obs_space, act_space = self._local.out_space, self._local.act_space
-            self._split = [num_envs]
-        else:
+        if workers:
             ctx = mp.get_context("spawn")
-            self._split = [len(part) for part in np.array_split(np.arange(num_envs), workers)]
-            start = 0
-            for count in self._split:
+            start = mine
+            for count in self._split[1:]:
                 remote, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base,
                                                                    action_penalty, critic_state, space),
@@ -291,6 +293,8 @@ class ArmsVecEnv(_vec_env_base()):
                 for proc in self._procs:
                     proc.kill()
                     proc.join(timeout=10)
+                if self._local is not None:
+                    self._local.close()
                 raise CoopMarlError(
                     f"the {workers} worker processes of vector_env(workers={workers}) ended before they started: their start "
                     "method (spawn) imports the script that made the vector env again, so that script must make it under "
@@ -323,27 +327,29 @@ class ArmsVecEnv(_vec_env_base()):
     def reset(self):
         seeds, self._seeds_per_copy = self._seeds_per_copy, [None] * self.copies_count
         self._reset_seeds()
-        if self._local is not None:
-            return self._local.reset(seeds)
-        start = 0
-        for remote, count in zip(self._remotes, self._split):
+        mine = self._split[0]
+        start = mine
+        for remote, count in zip(self._remotes, self._split[1:]):
             remote.send(("reset", seeds[start : start + count]))
             start += count
-        return np.concatenate([r.recv() for r in self._remotes])
+        parts = [self._local.reset(seeds[:mine])] if self._local is not None else []
+        return np.concatenate(parts + [r.recv() for r in self._remotes])
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
     def step_wait(self):
         actions = self._actions.reshape(self.num_envs, -1)
-        if self._local is not None:
+        if not self._remotes:
             return self._local.step(actions)
-        start = 0
-        for remote, count in zip(self._remotes, self._split):
+        start = self._split[0]
+        for remote, count in zip(self._remotes, self._split[1:]):
             lo, hi = self.offsets[start], self.offsets[start + count]
             remote.send(("step", actions[lo:hi]))
             start += count
-        parts = [r.recv() for r in self._remotes]
+        # this process steps its share while the workers step theirs
+        parts = [self._local.step(actions[: self.offsets[self._split[0]]])] if self._local is not None else []
+        parts += [r.recv() for r in self._remotes]
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
                 np.concatenate([p[2] for p in parts]), [i for p in parts for i in p[3]])
 
@@ -359,11 +365,10 @@ class ArmsVecEnv(_vec_env_base()):
 
     def copy_method(self, method: str, *args, **kwargs) -> list:
         """Call ``method`` of every copy's base env (``CoopArmsEnv``); one result per copy."""
-        if self._local is not None:
-            return self._local.call(method, *args, **kwargs)
         for remote in self._remotes:
             remote.send(("call", (method, args, kwargs)))
-        return [x for r in self._remotes for x in r.recv()]
+        mine = self._local.call(method, *args, **kwargs) if self._local is not None else []
+        return mine + [x for r in self._remotes for x in r.recv()]
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         values = {"render_mode": None}.get(attr_name)
@@ -382,6 +387,15 @@ class ArmsVecEnv(_vec_env_base()):
 
     def get_images(self):
         return [None for _ in range(self.num_envs)]
+
+
+def shares(num_envs: int, workers: int) -> list[int]:
+    """How many of ``num_envs`` copies each process steps with ``workers`` worker processes:
+    this process's share first, then each worker's. The copies are split as evenly as
+    possible into ``workers + 1`` shares, the larger ones first; with ``workers = num_envs``
+    every copy goes to a worker and this process steps none."""
+    counts = [len(part) for part in np.array_split(np.arange(num_envs), workers + 1)]
+    return [0] + counts[:-1] if counts[-1] == 0 else counts
 
 
 def neighbor_slots(s: Scenario) -> int:
@@ -422,7 +436,10 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
         mode: ``"residual"``, ``"scratch"``, ``"safety"`` or ``"raw"`` (module docstring).
         scale: α of the residual (``"residual"`` only).
         base: the residual's QP, ``"qp"`` (default) or ``"qp_observer"``.
-        workers: processes to spread the copies over (0: step them all in this process).
+        workers: worker processes beside this one. The copies are split into ``workers + 1``
+            shares (:func:`shares`): this process steps its share while each worker steps
+            its own, in parallel (0: every copy in this process). The transitions are the
+            same for any ``workers``.
         seed: copy c's first reset uses ``seed + c`` (also settable with ``vec.seed``).
         action_penalty: c ≥ 0; every arm's reward less c·mean(a²) of its action (the training
             reward's price on acting; the env's own reward is unchanged).

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import coop_marl
+from coop_marl.learning.vector import shares
 from coop_marl.learning.wrappers import ResidualWrapper
 
 pytest.importorskip("stable_baselines3")
@@ -84,19 +85,39 @@ def test_arms_that_leave_and_join_are_dead_sub_envs_between():
     vec.close()
 
 
-def test_worker_processes_give_the_same_steps():
+def _same_info(a: dict, b: dict) -> bool:
+    """Two sub-envs' infos alike but for wall times (the QP's solve time, the Monitor record's "t")."""
+    strip = lambda d: {k: ({**v, "t": None} if k == "episode" else v) for k, v in d.items() if k != "qp_solve_time"}  # noqa: E731
+    x, y = strip(a), strip(b)
+    return x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) if isinstance(x[k], np.ndarray) else x[k] == y[k] for k in x)
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])  # 3 copies: shares [2, 1], [1, 1, 1] and [0, 1, 1, 1] (none here)
+def test_worker_processes_give_the_same_steps(workers):
     kw = dict(seed=3, max_cycles=6, events=EVENTS)
-    here, there = coop_marl.vector_env("faults8", 3, "residual", **kw), coop_marl.vector_env("faults8", 3, "residual", workers=2, **kw)
+    here = coop_marl.vector_env("faults8", 3, "residual", **kw)
+    there = coop_marl.vector_env("faults8", 3, "residual", workers=workers, **kw)
     assert np.array_equal(here.reset(), there.reset())
     rng = np.random.default_rng(0)
+    ended = 0
     for _ in range(8):  # across an auto-reset
         a = rng.uniform(-1, 1, (here.num_envs, 7)).astype(np.float32)
         x, y = here.step(a), there.step(a)
         for u, v in zip(x[:3], y[:3]):
             assert np.array_equal(u, v)
-    assert there.env_method("state")[0].shape == here.env_method("state")[0].shape
+        assert len(x[3]) == len(y[3]) == here.num_envs and all(_same_info(i, j) for i, j in zip(x[3], y[3]))
+        ended += sum("episode" in i for i in x[3])
+    assert ended  # the infos compared include the lives that end
+    assert all(np.array_equal(u, v) for u, v in zip(here.env_method("state"), there.env_method("state")))  # copies in order
     here.close()
     there.close()
+
+
+@pytest.mark.parametrize("num_envs, workers, split", [
+    (8, 0, [8]), (8, 1, [4, 4]), (8, 2, [3, 3, 2]), (3, 2, [1, 1, 1]), (2, 2, [0, 1, 1]), (1, 1, [0, 1]), (7, 3, [2, 2, 2, 1]),
+])
+def test_the_copies_are_shared_out_evenly_this_process_first(num_envs, workers, split):
+    assert shares(num_envs, workers) == split
 
 
 def test_a_mix_of_scenarios_steps_each_copy_as_its_own_scenario():
