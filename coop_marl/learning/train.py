@@ -17,6 +17,7 @@ unpickles its own ``model.zip``) and skips when it is complete.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -142,6 +143,21 @@ def default_learn_threads() -> int:
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
     return max(1, min(4, cores))
+
+
+@contextlib.contextmanager
+def unchecked_distributions():
+    """Within it, torch's distributions skip their argument checks: SB3 builds a Normal at
+    every forward pass, and the checks were a tenth of a collection step's forward pass here
+    (the numbers are the same; the default is restored on exit)."""
+    import torch
+
+    before = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(before)
 
 
 def rollout_clock(learn_threads: int | None = None):
@@ -400,8 +416,9 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     remaining = p["total_steps"] - int(model.num_timesteps)
     # SB3's own logger (verbose=0) would make an empty folder in the temp dir at every learn()
     model.set_logger(Logger(folder=None, output_formats=[]))
-    model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
-                reset_num_timesteps=previous is None)
+    with unchecked_distributions():
+        model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
+                    reset_num_timesteps=previous is None)
     hold_actor(model.policy, False)
     save(model)
     vec.close()
