@@ -384,6 +384,8 @@ class _Buffers:
 
     def __init__(self):
         self.shape = None
+        self._rows: SafetyRows | None = None  # the last views handed out, and their row count
+        self._k = -1
 
     def rows_for(self, n: int, m: int, k: int) -> SafetyRows:
         if self.shape is None or self.shape[:2] != (n, m) or self.shape[2] < k:
@@ -391,8 +393,11 @@ class _Buffers:
             self.shape = (n, m, cap)
             self.box, self.G, self.h = np.empty((n, 2, m)), np.empty((cap, m)), np.empty(cap)
             self.keep, self.start, self.order = np.zeros(cap, dtype=np.bool_), np.zeros(n + 1, dtype=np.int64), np.empty(cap, dtype=np.int64)
+            self._rows = None
         self.start[0] = 0
-        return SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k])
+        if self._rows is None or self._k != k:  # the same buffers and row count: the same views
+            self._rows, self._k = SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k]), k
+        return self._rows
 
 
 def _gains_key(g) -> tuple:
@@ -405,11 +410,11 @@ def _proximity_arrays(prox) -> tuple:
             prox.other_velocity)
 
 
-def safety_rows(system, gains, buffers: _Buffers | None = None) -> SafetyRows:
+def safety_rows(system, gains, buffers: _Buffers | None = None, key: tuple | None = None) -> SafetyRows:
     """The step's :class:`SafetyRows` for the safety gains of ``gains`` (κ1, ε, κ2, d_s,
     d_influence), built once per step and shared (the QP's pass and the projection's read the
-    same)."""
-    key = _gains_key(gains)
+    same). ``key``: ``_gains_key(gains)``, when the caller keeps it."""
+    key = key or _gains_key(gains)
     memo = system.step_memo()
     found = memo.get(key)
     if found is not None:
@@ -476,10 +481,11 @@ class BatchProjection:
     def __init__(self, gains, tol: float):
         self.gains, self.tol = gains, tol
         self._buffers = _Buffers()
+        self._key = _gains_key(gains)
 
     def __call__(self, system, arms: np.ndarray, u_desired: np.ndarray):
         """(u, moved, correction, status), row r for arm ``arms[r]`` and its ``u_desired[r]``."""
-        rows = safety_rows(system, self.gains, self._buffers)
+        rows = safety_rows(system, self.gains, self._buffers, self._key)
         k, m = u_desired.shape
         u, moved, corr, status = np.empty((k, m)), np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)
         lib = native.NATIVE
@@ -490,7 +496,7 @@ class BatchProjection:
     def residual(self, system, arms: np.ndarray, actions: np.ndarray, base: np.ndarray, scale: float, vmax: np.ndarray):
         """Π(base + α · clip(a, −1, 1) ⊙ θ̇max) by row, in one call (the residual policies' map):
         ``(u, moved, correction, status)``, or None when an action is NaN or infinite."""
-        rows = safety_rows(system, self.gains, self._buffers)
+        rows = safety_rows(system, self.gains, self._buffers, self._key)
         k, m = actions.shape
         u_d, u = np.empty((k, m)), np.empty((k, m))
         moved, corr, status = np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)

@@ -223,6 +223,20 @@ def test_policies_sharing_an_env_share_the_step_rows_whoever_builds_them_first()
         obs, *_ = env.step(b)
 
 
+def test_a_step_s_safety_rows_have_its_pair_count_as_it_changes():
+    """The buffers' views are kept while a step's proximity pair count K is the last one's, and
+    follow it when it changes (also past the buffers' capacity)."""
+    from coop_marl.control.batch import _Buffers
+
+    buffers = _Buffers()
+    for k in (3, 3, 5, 0, 5, 40, 2):
+        rows = buffers.rows_for(4, 7, k)
+        assert rows.G.shape == (k, 7) and rows.h.shape == rows.keep.shape == rows.order.shape == (k,)
+        assert rows.box.shape == (4, 2, 7) and rows.start.shape == (5,) and rows.start[0] == 0
+    assert buffers.rows_for(4, 7, 2) is rows  # the same count: the same views
+    assert buffers.rows_for(6, 7, 2).box.shape == (6, 2, 7)  # other arms: other buffers
+
+
 def test_batched_takes_true_false_or_none_only():
     env = coop_marl.parallel_env("ring4")
     with pytest.raises(PolicyError, match=r"batched = 'yes'; expected True \(the compiled pass\), False"):
