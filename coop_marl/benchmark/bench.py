@@ -365,6 +365,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     blocks, n = 10, len(env.possible_agents)
     loops = {"parallel_qp": (reference_step, n, max(1, steps // blocks))}
     vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "vector_env_scratch": vector_env("ring4", copies, "scratch", seed=0),
+            # the training's setting: this process steps a share of the copies while the workers step theirs
+            "vector_env_workers": vector_env("ring4", copies, "residual", seed=0, workers=min(hp["workers"], copies)),
             "supersuit": make_vec_env("ring4", "residual", copies)}
     for name, vec in vecs.items():
         vec.reset()
@@ -567,6 +569,8 @@ def goals(r: dict) -> list[dict]:
     if tr:
         goal("vector env, zero residual / ParallelEnv + qp [agent-steps/s]", tr["vector_env"] / tr["parallel_qp"], "≥ 0.85",
              tr["vector_env"] / tr["parallel_qp"] >= 0.85)
+        goal(f"vector env at the training's setting (this process and {tr['workers']} worker: two cores) / ParallelEnv + qp (one)",
+             tr["vector_env_workers"] / tr["parallel_qp"], "≥ 0.85", tr["vector_env_workers"] / tr["parallel_qp"] >= 0.85)
         goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
              tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
     if "observer" in r:
@@ -592,12 +596,13 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
             f"| coop_marl.vector_env, residual, zero actions ({tr['copies']} copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
             f"| coop_marl.vector_env, from scratch (through Π), zero actions ({tr['copies']} copies) | {tr['vector_env_scratch']:,.0f} | {tr['vector_env_scratch'] / ref:.2f} |",
+            f"| coop_marl.vector_env, residual, zero actions, this process and {tr['workers']} worker (training's setting; two cores) | {tr['vector_env_workers']:,.0f} | {tr['vector_env_workers'] / ref:.2f} |",
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
-            f"| residual PPO training (collection + learning; {tr['workers']} worker processes) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
+            f"| residual PPO training (collection + learning; this process and {tr['workers']} worker) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
             f"| PPO from scratch training (through Π) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
             f"| PPO from scratch, collection only | {tr['training_scratch_collection']:,.0f} | {tr['training_scratch_collection'] / ref:.2f} |",
-            "", "The first four rows are wall-clock rates of whole loops (observation → policy → step for the "
+            "", "The first five rows are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
             "", f"Each training row is one run of {tr['training_steps']:,} agent-steps. "
             f"Learning takes {tr['training_learning_share']:.0%} of the residual training's wall time ({tr['training_scratch_learning_share']:.0%} from scratch) (PPO's epochs over each rollout, "
