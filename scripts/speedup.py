@@ -7,10 +7,11 @@ only ratios taken this way (or instruction counts, ``scripts/step_instructions.p
     python scripts/speedup.py --base /tmp/base [--rounds 3] [--train-steps 200000] [--loops ...]
 
 Loops (ring4): ``parallel_qp`` the ParallelEnv stepped with the ``qp`` policy; ``vector_residual``
-and ``vector_scratch`` the package's vector env (8 copies) with zero actions in residual mode and
-from scratch (through Π); ``train_residual`` and ``train_scratch`` PPO training through the vector
-env with ``coop-marl train``'s settings for ring4 (the hyper-parameter file), the first rollout's
-setup left out.
+and ``vector_scratch`` the package's vector env (8 copies, all in the measuring process) with zero
+actions in residual mode and from scratch (through Π); ``vector_residual_workers`` the residual one
+at the training's setting (each tree's hyper-parameter file's ``workers``, in that tree's meaning);
+``train_residual`` and ``train_scratch`` PPO training through the vector env with ``coop-marl
+train``'s settings for ring4 (the hyper-parameter file), the first rollout's setup left out.
 """
 
 from __future__ import annotations
@@ -49,8 +50,11 @@ if loop == "parallel_qp":
         state["obs"] = env.step(policy(state["obs"]))[0]
     out = rate(step, 4, steps // 4)
 elif loop.startswith("vector_"):
+    from coop_marl.learning.train import hyperparameters
     from coop_marl.learning.vector import vector_env
-    vec = vector_env("ring4", 8, loop.split("_")[1], seed=0)
+    _, hp = hyperparameters("residual_ppo", "ring4")
+    workers = min(hp["workers"], 8) if loop.endswith("_workers") else 0  # the training's setting, or every copy here
+    vec = vector_env("ring4", 8, loop.split("_")[1], seed=0, workers=workers)
     vec.reset()
     zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
     out = rate(lambda: vec.step(zeros), vec.num_envs, steps // vec.num_envs)
@@ -66,16 +70,22 @@ else:
     vec = vector_env("ring4", hp["num_envs"], mode, seed=0, workers=min(hp["workers"], hp["num_envs"]), **kw)
     model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
                 learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
-                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]})
+                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"],
+                                   "optimizer_kwargs": {"foreach": True}})  # as coop-marl train
     clock = rollout_clock(default_learn_threads())
-    model.learn(total_timesteps=train_steps, callback=clock)
+    try:  # as coop-marl train (where the tree has it)
+        from coop_marl.learning.train import unchecked_distributions
+    except ImportError:
+        from contextlib import nullcontext as unchecked_distributions
+    with unchecked_distributions():
+        model.learn(total_timesteps=train_steps, callback=clock)
     end = time.perf_counter()
     vec.close()
     out = model.num_timesteps / (end - clock.first_start)
 print(json.dumps({"rate": out, "package": coop_marl.__file__}))
 """
 
-LOOPS = ("parallel_qp", "vector_residual", "vector_scratch", "train_residual", "train_scratch")
+LOOPS = ("parallel_qp", "vector_residual", "vector_scratch", "vector_residual_workers", "train_residual", "train_scratch")
 
 
 def measure(tree: Path, loop: str, steps: int, train_steps: int) -> float:

@@ -348,7 +348,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     except ImportError:
         return None
     from ..learning.envs import make_vec_env
-    from ..learning.train import default_learn_threads, hyperparameters, rollout_clock
+    from ..learning.train import default_learn_threads, hyperparameters, rollout_clock, unchecked_distributions
     from ..learning.vector import vector_env
 
     _, hp = hyperparameters("residual_ppo", "ring4")
@@ -393,7 +393,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
                     policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"], "optimizer_kwargs": {"foreach": True}})
         clock = rollout_clock(learn_threads)
         t0 = time.perf_counter()
-        model.learn(total_timesteps=learn_steps, callback=clock)
+        with unchecked_distributions():  # as coop-marl train
+            model.learn(total_timesteps=learn_steps, callback=clock)
         end = time.perf_counter()
         vec.close()
         total = end - clock.first_start  # steady state: learn()'s one-time first reset of every copy left out
