@@ -527,7 +527,8 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         report["scaling"].append(row)
     report["qp_split"] = qp_split(ring, 50 if quick else 300)
     report["observer"] = observer_cost(50 if quick else 300)
-    report["training"] = training_rates(200 if quick else 2000, 4096 if quick else 204800)
+    # blocks of 100 vector steps: a worker woken after another loop's block costs each block's first steps more
+    report["training"] = training_rates(200 if quick else 8000, 4096 if quick else 204800)
     report["lazy_sync"] = lazy_sync(steps * 2)
     report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
