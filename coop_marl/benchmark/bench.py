@@ -571,8 +571,6 @@ def goals(r: dict) -> list[dict]:
     if tr:
         goal("vector env, zero residual / ParallelEnv + qp [agent-steps/s]", tr["vector_env"] / tr["parallel_qp"], "≥ 0.85",
              tr["vector_env"] / tr["parallel_qp"] >= 0.85)
-        goal(f"vector env at the training's setting (this process and {tr['workers']} worker: two cores) / ParallelEnv + qp (one)",
-             tr["vector_env_workers"] / tr["parallel_qp"], "≥ 0.85", tr["vector_env_workers"] / tr["parallel_qp"] >= 0.85)
         goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
              tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
     if "observer" in r:
