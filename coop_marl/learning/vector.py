@@ -347,8 +347,17 @@ class ArmsVecEnv(_vec_env_base()):
             lo, hi = self.offsets[start], self.offsets[start + count]
             remote.send(("step", actions[lo:hi]))
             start += count
-        # this process steps its share while the workers step theirs
-        parts = [self._local.step(actions[: self.offsets[self._split[0]]])] if self._local is not None else []
+        parts = []
+        if self._local is not None:  # this process steps its share while the workers step theirs
+            try:
+                parts.append(self._local.step(actions[: self.offsets[self._split[0]]]))
+            except Exception:  # a bad action here: take the workers' replies to this step, so the pipes stay in step
+                for remote in self._remotes:
+                    try:
+                        remote.recv()
+                    except (EOFError, ConnectionResetError):
+                        pass
+                raise
         parts += [r.recv() for r in self._remotes]
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
                 np.concatenate([p[2] for p in parts]), [i for p in parts for i in p[3]])

@@ -113,6 +113,22 @@ def test_worker_processes_give_the_same_steps(workers):
     there.close()
 
 
+def test_a_bad_action_in_this_process_s_share_leaves_the_workers_pipes_in_step():
+    vec = coop_marl.vector_env("ring4", 3, "residual", seed=1, workers=1)  # shares [2, 1]
+    vec.reset()
+    before = vec.copy_method("state")
+    a = np.zeros((vec.num_envs, 7), dtype=np.float32)
+    a[0, 0] = np.nan  # copy 0: this process's share
+    with pytest.raises(coop_marl.CoopMarlError, match="not finite"):
+        vec.step(a)
+    after = vec.copy_method("state")  # a reply still in the pipe would come back here instead
+    assert len(after) == 3 and all(isinstance(x, np.ndarray) and x.shape == before[0].shape for x in after)
+    assert np.array_equal(after[0], before[0]) and not np.array_equal(after[2], before[2])  # the worker's copy stepped
+    obs, rewards, dones, infos = vec.step(np.zeros_like(a))
+    assert obs.shape[0] == len(infos) == vec.num_envs
+    vec.close()
+
+
 @pytest.mark.parametrize("num_envs, workers, split", [
     (8, 0, [8]), (8, 1, [4, 4]), (8, 2, [3, 3, 2]), (3, 2, [1, 1, 1]), (2, 2, [0, 1, 1]), (1, 1, [0, 1]), (7, 3, [2, 2, 2, 1]),
 ])
