@@ -277,22 +277,33 @@ def test_training_without_the_distribution_checks_learns_the_same_numbers_and_re
     import torch
     from stable_baselines3 import PPO
 
+    Distribution = torch.distributions.Distribution
+    prior = Distribution._validate_args  # (another library may have turned the checks off before)
     params, seen = [], []
-    for unchecked in (False, True):
-        vec = coop_marl.vector_env("ring4", 1, "residual", seed=0)
-        model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, n_epochs=2, device="cpu", seed=0, policy_kwargs={"net_arch": [32, 32]})
-        if unchecked:
-            with tr.unchecked_distributions():
-                seen.append(torch.distributions.Normal(torch.zeros(1), torch.ones(1))._validate_args)
+    try:
+        Distribution.set_default_validate_args(True)
+        for unchecked in (False, True):
+            vec = coop_marl.vector_env("ring4", 1, "residual", seed=0)
+            model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, n_epochs=2, device="cpu", seed=0,
+                        policy_kwargs={"net_arch": [32, 32]})
+            if unchecked:
+                with tr.unchecked_distributions():
+                    seen.append(torch.distributions.Normal(torch.zeros(1), torch.ones(1))._validate_args)
+                    model.learn(total_timesteps=128)
+            else:
                 model.learn(total_timesteps=128)
-        else:
-            model.learn(total_timesteps=128)
-        vec.close()
-        params.append(torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
-    assert seen == [False] and torch.distributions.Normal(torch.zeros(1), torch.ones(1))._validate_args  # restored
-    assert torch.equal(params[0], params[1])
-    with pytest.raises(ValueError):  # the checks are back: a negative scale is refused again
-        torch.distributions.Normal(torch.zeros(1), -torch.ones(1))
+            vec.close()
+            params.append(torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
+        assert seen == [False] and torch.distributions.Normal(torch.zeros(1), torch.ones(1))._validate_args  # restored
+        assert torch.equal(params[0], params[1])
+        with pytest.raises(ValueError):  # the checks are back: a negative scale is refused again
+            torch.distributions.Normal(torch.zeros(1), -torch.ones(1))
+        Distribution.set_default_validate_args(False)
+        with tr.unchecked_distributions():
+            pass
+        assert not Distribution._validate_args  # what was there before is what comes back
+    finally:
+        Distribution.set_default_validate_args(prior)
 
 
 def test_a_run_s_reward_takes_the_error_form_it_names():
