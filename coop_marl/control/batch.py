@@ -384,8 +384,7 @@ class _Buffers:
 
     def __init__(self):
         self.shape = None
-        self._rows: SafetyRows | None = None  # the last views handed out, and their row count
-        self._k = -1
+        self._rows: SafetyRows | None = None  # the last views handed out
 
     def rows_for(self, n: int, m: int, k: int) -> SafetyRows:
         if self.shape is None or self.shape[:2] != (n, m) or self.shape[2] < k:
@@ -395,8 +394,8 @@ class _Buffers:
             self.keep, self.start, self.order = np.zeros(cap, dtype=np.bool_), np.zeros(n + 1, dtype=np.int64), np.empty(cap, dtype=np.int64)
             self._rows = None
         self.start[0] = 0
-        if self._rows is None or self._k != k:  # the same buffers and row count: the same views
-            self._rows, self._k = SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k]), k
+        if self._rows is None or len(self._rows.h) != k:  # the same buffers and row count: the same views
+            self._rows = SafetyRows(self.box, self.G[:k], self.h[:k], self.keep[:k], self.start, self.order[:k])
         return self._rows
 
 

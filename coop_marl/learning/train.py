@@ -39,7 +39,7 @@ else:  # pragma: no cover
 
 __all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_episode", "evaluate_run", "hold_actor",
            "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_task", "training_scenario", "TrainTask",
-           "run_label", "save_checkpoint", "train", "zero_last_layer"]
+           "run_label", "save_checkpoint", "train", "unchecked_distributions", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
 #: what may change when a run resumes (the rest is the run's own)
