@@ -344,9 +344,10 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     cores learning), collection and learning apart.
     None without the ``rl`` extra."""
     try:
-        from stable_baselines3 import PPO
+        import stable_baselines3  # noqa: F401
     except ImportError:
         return None
+    from ..learning import algorithms
     from ..learning.envs import make_vec_env
     from ..learning.train import default_learn_threads, hyperparameters, rollout_clock, unchecked_distributions
     from ..learning.vector import vector_env
@@ -366,7 +367,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     loops = {"parallel_qp": (reference_step, n, max(1, steps // blocks))}
     vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "vector_env_scratch": vector_env("ring4", copies, "scratch", seed=0),
             # the training's setting: this process steps a share of the copies while the workers step theirs
-            "vector_env_workers": vector_env("ring4", copies, "residual", seed=0, workers=min(hp["workers"], copies)),
+            "vector_env_workers": vector_env("ring4", copies, "residual", seed=0, workers=hp["workers"]),
             "supersuit": make_vec_env("ring4", "residual", copies)}
     for name, vec in vecs.items():
         vec.reset()
@@ -387,10 +388,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     for key, algorithm, mode in (("training", "residual_ppo", "residual"), ("training_scratch", "ppo", "scratch")):
         _, hp = hyperparameters(algorithm, "ring4")
         kw = {"scale": hp["scale"]} if mode == "residual" else {}
-        vec = vector_env("ring4", hp["num_envs"], mode, seed=0, workers=min(hp["workers"], hp["num_envs"]), **kw)
-        model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
-                    learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
-                    policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"], "optimizer_kwargs": {"foreach": True}})
+        vec = vector_env("ring4", hp["num_envs"], mode, seed=0, workers=hp["workers"], **kw)
+        model = algorithms.get(algorithm).build(vec, hp, 0, "cpu")  # the PPO that coop-marl train builds
         clock = rollout_clock(learn_threads)
         t0 = time.perf_counter()
         with unchecked_distributions():  # as coop-marl train

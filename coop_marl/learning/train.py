@@ -88,6 +88,9 @@ def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> d
             raise CoopMarlError(f"{where}: {key} = {v!r}; expected one of {list(CHOICES[key])}")
         if key == "action_penalty" and not v >= 0:
             raise CoopMarlError(f"{where}: action_penalty = {v!r}; expected a number >= 0 (0: no penalty)")
+    if "workers" in keys and "num_envs" in keys and values["workers"] > values["num_envs"]:
+        raise CoopMarlError(f"{where}: workers = {values['workers']} is more than num_envs = {values['num_envs']}; expected at "
+                            f"most one worker process per copy (0..{values['num_envs']}): lower workers or raise num_envs")
     return values
 
 
@@ -371,7 +374,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         for f in ("model.zip", "curve.csv", "config.json"):
             (run / f).unlink(missing_ok=True)
     vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
-                     workers=min(p["workers"], p["num_envs"]), seed=spec.seed + (previous["agent_steps"] if previous else 0),
+                     workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0),
                      action_penalty=p["action_penalty"], critic_state=algorithm.critic_state,
                      space=p["residual_space"] if mode == "residual" else "joint")
     robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])

@@ -198,22 +198,29 @@ class _Copies:
 
 
 def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space) -> None:
+    """A worker process's loop. Each command gets one reply, ``("ok", value)`` or ``("error", exception)``:
+    an error in its copies (a bad action) goes back to the training process, which raises it, and
+    the worker goes on."""
     parent.close()
     copies = _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space)
     remote.send((copies.total, copies.out_space, copies.act_space))
+    commands = {"step": copies.step, "reset": copies.reset, "call": lambda a: copies.call(a[0], *a[1], **a[2])}
     try:
         while True:
             cmd, arg = remote.recv()
-            if cmd == "step":
-                remote.send(copies.step(arg))
-            elif cmd == "reset":
-                remote.send(copies.reset(arg))
-            elif cmd == "call":
-                remote.send(copies.call(arg[0], *arg[1], **arg[2]))
-            elif cmd == "close":
+            if cmd == "close":
                 copies.close()
-                remote.send(None)
+                remote.send(("ok", None))
                 break
+            try:
+                reply = ("ok", commands[cmd](arg))
+            except Exception as exc:  # noqa: BLE001 (sent back whole, raised there)
+                reply = ("error", exc)
+            try:
+                remote.send(reply)
+            except Exception as exc:  # noqa: BLE001 (the error or the value does not pickle: its text does)
+                remote.send(("error", CoopMarlError(f"a vector_env worker's reply to {cmd!r} could not be sent back: "
+                                                    f"{type(exc).__name__}: {exc}")))
     except (EOFError, KeyboardInterrupt):
         copies.close()
 
@@ -324,16 +331,53 @@ class ArmsVecEnv(_vec_env_base()):
         self._seeds = [seed + c for c, n in enumerate(self.sizes) for _ in range(n)]
         return list(self._seeds)
 
+    def _each(self, messages: list[tuple], here) -> list:
+        """Send worker k ``messages[k]``, run ``here(self._local)`` on this process's share meanwhile,
+        then take every worker's reply: all of them even after an error, so that the pipes stay in
+        step, and raise the first error (this process's, then the workers' in order). Returns the
+        results in copy order: this process's share first (when it has copies), then each worker's."""
+        sent = []
+        for remote, message in zip(self._remotes, messages):
+            try:
+                remote.send(message)
+                sent.append(True)
+            except (BrokenPipeError, ConnectionResetError):
+                sent.append(False)
+        error, results = None, []
+        if self._local is not None:
+            try:
+                results.append(here(self._local))
+            except Exception as exc:  # noqa: BLE001 (raised below, once the workers have replied)
+                error = exc
+        for k, remote in enumerate(self._remotes):
+            try:
+                if not sent[k]:
+                    raise EOFError
+                status, value = remote.recv()
+            except (EOFError, ConnectionResetError):
+                status, value = "error", CoopMarlError(f"vector_env's worker process {k + 1} of {len(self._remotes)} ended "
+                                                       "unexpectedly (killed, or out of memory); make the vector env anew")
+            if status == "error":
+                error = error or value
+            results.append(value)
+        if error is not None:
+            raise error
+        return results
+
+    def _per_worker(self, rows) -> list:
+        """``rows(first, count)`` for each worker's copies, in order."""
+        out, start = [], self._split[0]
+        for count in self._split[1:]:
+            out.append(rows(start, count))
+            start += count
+        return out
+
     def reset(self):
         seeds, self._seeds_per_copy = self._seeds_per_copy, [None] * self.copies_count
         self._reset_seeds()
         mine = self._split[0]
-        start = mine
-        for remote, count in zip(self._remotes, self._split[1:]):
-            remote.send(("reset", seeds[start : start + count]))
-            start += count
-        parts = [self._local.reset(seeds[:mine])] if self._local is not None else []
-        return np.concatenate(parts + [r.recv() for r in self._remotes])
+        sends = self._per_worker(lambda start, count: ("reset", seeds[start : start + count]))
+        return np.concatenate(self._each(sends, lambda local: local.reset(seeds[:mine])))
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -342,23 +386,10 @@ class ArmsVecEnv(_vec_env_base()):
         actions = self._actions.reshape(self.num_envs, -1)
         if not self._remotes:
             return self._local.step(actions)
-        start = self._split[0]
-        for remote, count in zip(self._remotes, self._split[1:]):
-            lo, hi = self.offsets[start], self.offsets[start + count]
-            remote.send(("step", actions[lo:hi]))
-            start += count
-        parts = []
-        if self._local is not None:  # this process steps its share while the workers step theirs
-            try:
-                parts.append(self._local.step(actions[: self.offsets[self._split[0]]]))
-            except Exception:  # a bad action here: take the workers' replies to this step, so the pipes stay in step
-                for remote in self._remotes:
-                    try:
-                        remote.recv()
-                    except (EOFError, ConnectionResetError):
-                        pass
-                raise
-        parts += [r.recv() for r in self._remotes]
+        off = self.offsets
+        sends = self._per_worker(lambda start, count: ("step", actions[off[start] : off[start + count]]))
+        # this process steps its share while the workers step theirs
+        parts = self._each(sends, lambda local: local.step(actions[: off[self._split[0]]]))
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
                 np.concatenate([p[2] for p in parts]), [i for p in parts for i in p[3]])
 
@@ -366,18 +397,19 @@ class ArmsVecEnv(_vec_env_base()):
         if self._local is not None:
             self._local.close()
         for remote in self._remotes:
-            remote.send(("close", None))
-            remote.recv()
+            try:
+                remote.send(("close", None))
+                remote.recv()
+            except (EOFError, ConnectionResetError, BrokenPipeError):
+                pass  # that worker has ended already
         for proc in self._procs:
             proc.join(timeout=10)
         self._remotes, self._procs = [], []
 
     def copy_method(self, method: str, *args, **kwargs) -> list:
         """Call ``method`` of every copy's base env (``CoopArmsEnv``); one result per copy."""
-        for remote in self._remotes:
-            remote.send(("call", (method, args, kwargs)))
-        mine = self._local.call(method, *args, **kwargs) if self._local is not None else []
-        return mine + [x for r in self._remotes for x in r.recv()]
+        parts = self._each([("call", (method, args, kwargs))] * len(self._remotes), lambda local: local.call(method, *args, **kwargs))
+        return [x for part in parts for x in part]
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         values = {"render_mode": None}.get(attr_name)

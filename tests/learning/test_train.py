@@ -124,12 +124,20 @@ def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
     ("\n[ppo.ring4]\nerror_form = 'cubic'\n", r"error_form = 'cubic'; expected one of \['scenario', 'linear', 'log'\]"),
     ("\n[ppo.ring4]\naction_penalty = -1.0\n", r"action_penalty = -1.0; expected a number >= 0"),
     ("\n[ppo.ring4]\ncritic_warmup = -5\n", r"critic_warmup = -5; expected int >= 0"),
+    ("\n[ppo.ring4]\nnum_envs = 2\nworkers = 3\n", r"workers = 3 is more than num_envs = 2; expected at most one worker "
+                                                  r"process per copy \(0\.\.2\): lower workers or raise num_envs"),
 ])
 def test_bad_hyper_parameters_are_named(tmp_path, edit, message):
     path = tmp_path / "hp.toml"
     path.write_text(tr.HYPERPARAMS.read_text() + edit)
     with pytest.raises(coop_marl.CoopMarlError, match=message):
         tr.hyperparameters("ppo", "ring4", path)
+
+
+def test_an_override_of_num_envs_below_the_file_s_workers_is_refused_not_cut():
+    with pytest.raises(coop_marl.CoopMarlError, match=r"workers = 3 is more than num_envs = 2"):
+        tr.RunSpec.make("ppo", ["ring4"], num_envs=2, workers=3)
+    assert tr.RunSpec.make("ppo", ["ring4"], num_envs=2, workers=2).params["workers"] == 2  # one per copy: allowed
 
 
 def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):

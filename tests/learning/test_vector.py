@@ -129,6 +129,32 @@ def test_a_bad_action_in_this_process_s_share_leaves_the_workers_pipes_in_step()
     vec.close()
 
 
+def test_a_bad_action_in_a_worker_s_share_raises_its_error_here_and_the_worker_goes_on():
+    vec = coop_marl.vector_env("ring4", 3, "residual", seed=1, workers=1)  # shares [2, 1]: copy 2 in the worker
+    vec.reset()
+    a = np.zeros((vec.num_envs, 7), dtype=np.float32)
+    a[vec.offsets[2] + 1, 3] = np.inf
+    with pytest.raises(coop_marl.CoopMarlError, match="not finite"):  # the worker's own error, not its pipe's EOFError
+        vec.step(a)
+    with pytest.raises(AttributeError, match="no_such_method"):  # raised in both shares; every reply taken
+        vec.copy_method("no_such_method")
+    states = vec.copy_method("state")
+    assert len(states) == 3 and all(isinstance(x, np.ndarray) and x.shape == states[0].shape for x in states)
+    obs, rewards, dones, infos = vec.step(np.zeros_like(a))  # the worker still steps
+    assert obs.shape[0] == len(infos) == vec.num_envs and np.isfinite(obs).all()
+    vec.close()
+
+
+def test_a_worker_that_died_is_named_not_an_eof():
+    vec = coop_marl.vector_env("ring4", 2, "raw", seed=1, workers=1)
+    vec.reset()
+    vec._procs[0].kill()
+    vec._procs[0].join(timeout=10)
+    with pytest.raises(coop_marl.CoopMarlError, match="worker process 1 of 1 ended unexpectedly"):
+        vec.step(np.zeros((vec.num_envs, 7), dtype=np.float32))
+    vec.close()  # closes what is left without hanging on the dead worker
+
+
 @pytest.mark.parametrize("num_envs, workers, split", [
     (8, 0, [8]), (8, 1, [4, 4]), (8, 2, [3, 3, 2]), (3, 2, [1, 1, 1]), (2, 2, [0, 1, 1]), (1, 1, [0, 1]), (7, 3, [2, 2, 2, 1]),
 ])
