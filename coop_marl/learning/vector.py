@@ -65,6 +65,7 @@ class _Copies:
     def __init__(self, scenarios: list[Scenario], mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
                  critic_state: bool = False, space: str = "joint"):
         self.envs = [make_copy(s, mode, scale, base, space) for s in scenarios]
+        self._in_place = isinstance(self.envs[0], ResidualWrapper)  # its step_rows takes the rows to write
         self.action_penalty = float(action_penalty)
         first = self.envs[0]
         self.obs_space = first.observation_space(first.possible_agents[0])
@@ -145,14 +146,16 @@ class _Copies:
             lo = self._starts[c]
             raw = env.unwrapped
             every = raw.possible_agents
-            if raw.agents == every:  # the common case: every arm live, in order (slices, no index arrays)
-                r = env.step_rows(actions[lo : lo + len(every)])
+            mine = actions[lo : lo + len(every)] if raw.agents == every else actions[lo + raw.live_arms]
+            if self._in_place:  # the wrapper writes this copy's rows of obs_out itself (zeros where no arm reports)
+                r = env.step_rows(mine, out=obs_out[lo : lo + len(every)])
             else:
-                r = env.step_rows(actions[lo + raw.live_arms])
+                r = env.step_rows(mine)
             arms = r.arms
-            whole = len(arms) == len(every) and r.agents == every
+            whole = len(arms) == len(every) and r.agents == every  # the common case: slices, no index arrays
             rows = slice(lo, lo + len(every)) if whole else lo + arms
-            obs_out[rows] = r.observations if whole else r.observations[arms]
+            if not self._in_place:
+                obs_out[rows] = r.observations if whole else r.observations[arms]
             got = r.rewards if whole else r.rewards[arms]
             if self.action_penalty and len(arms):  # the training reward's price on acting: c·mean(a²)
                 got = got - self.action_penalty * np.mean(np.square(actions[rows]), axis=1)

@@ -269,22 +269,21 @@ class ResidualAdapter:
         """:meth:`augment` without dicts: ``out[arms]`` ← the env's observation rows of ``arms``
         (the arm indices of ``agents``, the agents a step reports) with u_base appended."""
         raw = self.env.unwrapped
-        whole = len(arms) == len(out) and agents == raw.possible_agents
-        obs = raw.observation_rows if whole else raw.observation_rows[arms]
-        rows = self._augment(agents, arms, obs, None)
-        if not whole:
-            out[arms] = rows
+        if len(arms) == len(out) and agents == raw.possible_agents:  # every arm, in order: written in place
+            self._augment(agents, arms, raw.observation_rows, None, out, whole=True)
         else:
-            out[:] = rows
+            out[arms] = self._augment(agents, arms, raw.observation_rows[arms], None)
 
-    def _augment(self, agents: list[str], arms: np.ndarray, obs: np.ndarray, observations: dict | None) -> np.ndarray:
+    def _augment(self, agents: list[str], arms: np.ndarray, obs: np.ndarray, observations: dict | None,
+                 out: np.ndarray | None = None, whole: bool = False) -> np.ndarray:
         """[obs | u_base / θ̇_max] for ``agents`` (arm indices ``arms``, their observations ``obs``
-        as rows; ``observations``: the same as a dict, when there is one)."""
+        as rows; ``observations``: the same as a dict, when there is one), written to ``out``
+        (a new array when None). ``whole``: ``agents`` are every possible agent, in order."""
         self._rows = agents
         raw = self.env.unwrapped
         if self._base_pass is not None:
             u, _ = self._base_pass()
-            tail = u[arms]
+            tail = u if whole else u[arms]  # (the pass's own new array: every arm's row)
         else:
             base = self.base(observations if observations is not None else dict(zip(agents, obs)))
             tail = np.zeros((len(agents), len(self.vmax)))
@@ -292,7 +291,7 @@ class ResidualAdapter:
                 if a in base:
                     tail[k] = base[a]
         self._base_rows = tail
-        rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32)
+        rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32) if out is None else out
         append_columns(obs, tail, self.vmax, rows)
         return rows
 
@@ -374,6 +373,8 @@ class ResidualWrapper(BaseParallelWrapper):
         super().__init__(env)
         self.adapter = ResidualAdapter(env, base, scale, solver, space, **base_kwargs)
         self.obs_layout = self.adapter.obs_layout
+        #: the shape of a step's augmented rows: every possible arm, the observation and u_base
+        self.rows_shape = (len(env.unwrapped.possible_agents), self.adapter.observation_space.shape[0])
 
     def observation_space(self, agent):
         return self.adapter.observation_space
@@ -398,21 +399,29 @@ class ResidualWrapper(BaseParallelWrapper):
             return self.adapter.augment(obs), rewards, terms, truncs, infos
         return {a: self._pad(o) for a, o in obs.items()}, rewards, terms, truncs, infos
 
-    def step_rows(self, actions) -> StepRows:
+    def step_rows(self, actions, out: np.ndarray | None = None) -> StepRows:
         """:meth:`step` with arrays (:meth:`CoopArmsEnv.step_rows`): ``actions`` (len(agents), m),
         row k for ``agents[k]``; the observations of the returned :class:`StepRows` are the
-        augmented ones (N, obs_dim + m), rows by arm (those of arms the step does not report mean nothing)."""
+        augmented ones (N, obs_dim + m), rows by arm (those of arms the step does not report are
+        zeros). ``out``: an (N, obs_dim + m) float32 array to write them to and return (the vector
+        env's rows of this copy), else a new one."""
         base = self.env.unwrapped
         base._check_steppable()
         agents = base.agents
         _one_row_each(agents, actions)
+        if out is None:
+            out = np.zeros(self.rows_shape, dtype=np.float32)
+        elif out.shape != self.rows_shape or out.dtype != np.float32:  # (before the step: the world unchanged)
+            raise ValueError(f"step_rows out has shape {out.shape} and dtype {out.dtype}; expected {self.rows_shape} float32")
         r = base.step_rows(self.adapter.annotated_commands(agents, actions))
-        out = np.zeros((len(base.possible_agents), self.adapter.observation_space.shape[0]), dtype=np.float32)
+        if len(r.arms) != len(out):
+            out[:] = 0.0  # (a new array is zeros already; the cost is one small fill)
         if base.agents:
             self.adapter.augment_rows(r.agents, r.arms, out)
         else:  # the episode is over: no base command, the observations padded
             out[r.arms, : base.obs_dim] = r.observations[r.arms]
-        return r._replace(observations=out)
+            out[r.arms, base.obs_dim :] = 0.0
+        return StepRows(r.agents, r.arms, out, r.rewards, r.terminated, r.truncated, r.infos)
 
     def _pad(self, o):
         return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])

@@ -310,15 +310,20 @@ def test_the_wrappers_step_rows_is_their_step_as_arrays(wrap):
             return SafetyWrapper(env)
         return ResidualWrapper(env) if wrap == "residual" else ResidualWrapper(env, base="zero", scale=1.0)
 
-    by_dict, by_rows = make(), make()
-    by_dict.reset(seed=2)
-    by_rows.reset(seed=2)
+    by_dict, by_rows, into = make(), make(), make()
+    for env in (by_dict, by_rows, into):
+        env.reset(seed=2)
     rng = np.random.default_rng(1)
     raw = by_dict.unwrapped
     while raw.agents:
         a = rng.uniform(-1.2, 1.2, (len(raw.agents), 7))
         obs, rew, term, trunc, infos = by_dict.step(dict(zip(raw.agents, a)))
         rows = by_rows.step_rows(a)
+        if wrap != "safety":  # the residual wrapper writes into the rows it is given, the unreported ones zeros
+            given = np.full(into.rows_shape, 7.0, dtype=np.float32)
+            written = into.step_rows(a, out=given)
+            assert written.observations is given and np.array_equal(given, rows.observations)
+            assert np.all(given[np.setdiff1d(np.arange(len(given)), rows.arms)] == 0)
         assert list(obs) == rows.agents
         for name, i in zip(rows.agents, rows.arms.tolist()):
             assert np.array_equal(obs[name], rows.observations[i])
@@ -328,6 +333,12 @@ def test_the_wrappers_step_rows_is_their_step_as_arrays(wrap):
         assert by_rows.unwrapped.agents == raw.agents
     with pytest.raises(coop_marl.ActionError, match="every agent is done"):
         by_rows.step_rows(np.zeros((0, 7)))
+    if wrap != "safety":
+        into.reset(seed=2)
+        before = into.unwrapped.state()
+        with pytest.raises(ValueError, match=r"out has shape \(8, 122\) and dtype float64; expected \(8, 116\) float32"):
+            into.step_rows(np.zeros((7, 7)), out=np.zeros((8, 122)))
+        assert np.array_equal(into.unwrapped.state(), before)  # refused before the step
     by_rows.reset(seed=2)
     with pytest.raises(coop_marl.ActionError, match="3 action rows for the 7 agents"):
         by_rows.step_rows(np.zeros((3, 7)))
