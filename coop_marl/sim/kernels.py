@@ -158,10 +158,84 @@ if AVAILABLE:  # compiled before the kernel that calls it
     _box_gap2 = numba.njit(cache=True, nogil=True, inline="always")(_box_gap2)
 
 
+def _clamp01(x):
+    return min(max(x, 0.0), 1.0)
+
+
+def _segment_gap2(p1, q1, p2, q2):
+    """Squared distance [m²] between the segments p1–q1 and p2–q2 (3-vectors): the closest
+    points' parameters s, t in [0, 1] (Ericson, *Real-Time Collision Detection*, 5.1.9)."""
+    d1x, d1y, d1z = q1[0] - p1[0], q1[1] - p1[1], q1[2] - p1[2]
+    d2x, d2y, d2z = q2[0] - p2[0], q2[1] - p2[1], q2[2] - p2[2]
+    rx, ry, rz = p1[0] - p2[0], p1[1] - p2[1], p1[2] - p2[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    tiny = 1e-18
+    if a <= tiny and e <= tiny:
+        s = t = 0.0
+    elif a <= tiny:
+        s, t = 0.0, _clamp01(f / e)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= tiny:
+            s, t = _clamp01(-c / a), 0.0
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = _clamp01((b * f - c * e) / denom) if denom > 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = _clamp01(-c / a), 0.0
+            elif t > 1.0:
+                s, t = _clamp01((b - c) / a), 1.0
+    gx = rx + d1x * s - d2x * t
+    gy = ry + d1y * s - d2y * t
+    gz = rz + d1z * s - d2z * t
+    return gx * gx + gy * gy + gz * gz
+
+
+def _polyline_point(base, origins, tool, k):
+    """Point k of an arm's polyline: its base, its joint origins, its tool point."""
+    if k == 0:
+        return base
+    if k <= origins.shape[0]:
+        return origins[k - 1]
+    return tool
+
+
+def _polyline_gap2(base_i, origins_i, tool_i, base_j, origins_j, tool_j, stop2):
+    """Squared distance [m²] between two arms' polylines (base → joint origins → tool), or a
+    value below ``stop2`` as soon as one pair of segments is closer than √stop2."""
+    points = origins_i.shape[0] + 2
+    best = np.inf
+    for a in range(points - 1):
+        p1 = _polyline_point(base_i, origins_i, tool_i, a)
+        q1 = _polyline_point(base_i, origins_i, tool_i, a + 1)
+        for b in range(points - 1):
+            g = _segment_gap2(p1, q1, _polyline_point(base_j, origins_j, tool_j, b),
+                              _polyline_point(base_j, origins_j, tool_j, b + 1))
+            if g < best:
+                best = g
+                if best < stop2:
+                    return best
+    return best
+
+
+if AVAILABLE:  # compiled before the kernel that calls them
+    _clamp01 = numba.njit(cache=True, nogil=True, inline="always")(_clamp01)
+    _segment_gap2 = numba.njit(cache=True, nogil=True)(_segment_gap2)
+    _polyline_point = numba.njit(cache=True, nogil=True)(_polyline_point)
+    _polyline_gap2 = numba.njit(cache=True, nogil=True)(_polyline_gap2)
+
+
 def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
     """Boxes around every arm (base, joint origins, tool; padded) against each other and the
     obstacles' boxes (centre ± half extent); writes the pairs closer than ``margin`` and returns
-    their counts."""
+    their counts. Two arms whose boxes are that close are kept only if their polylines are also
+    within ``margin + 2 pad`` (+1 nm for rounding): each arm's geometry lies within ``pad`` of its
+    polyline (the robot's ``link_radius``), so no point of two arms farther apart than that can be
+    within ``margin``."""
     n, m, _ = origins.shape
     obs_lo = obs_pos - obs_extent
     obs_hi = obs_pos + obs_extent
@@ -178,10 +252,13 @@ def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, ar
             lo[i, a] = l - pad
             hi[i, a] = h + pad
     m2 = margin * margin
+    reach = margin + 2.0 * pad + 1e-9
+    reach2 = reach * reach
     na = 0
     for i in range(n):
         for j in range(i + 1, n):
-            if _box_gap2(lo[i], hi[i], lo[j], hi[j]) < m2:
+            if (_box_gap2(lo[i], hi[i], lo[j], hi[j]) < m2
+                    and _polyline_gap2(base_pos[i], origins[i], tools[i], base_pos[j], origins[j], tools[j], reach2) < reach2):
                 arm_pairs[na, 0] = i
                 arm_pairs[na, 1] = j
                 na += 1

@@ -153,6 +153,60 @@ def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
             assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
 
 
+def test_segment_distances_are_the_closest_points_of_the_two_segments():
+    from coop_marl.sim import kernels as _kernels
+    from coop_marl.sim.world.distances import segment_gaps
+
+    rng = np.random.default_rng(3)
+    s = np.linspace(0.0, 1.0, 801)
+    for trial in range(400):
+        p = rng.normal(size=(4, 3))
+        kind = trial % 5
+        if kind == 1:  # a segment that is a point
+            p[1] = p[0]
+        elif kind == 2:  # parallel segments
+            p[3] = p[2] + (p[1] - p[0]) * rng.uniform(-2, 2)
+        elif kind == 3:  # two points
+            p[1], p[3] = p[0], p[2]
+        elif kind == 4:  # collinear and overlapping
+            p[2], p[3] = p[0] + 0.3 * (p[1] - p[0]), p[0] + 1.7 * (p[1] - p[0])
+        a, b = p[0] + s[:, None] * (p[1] - p[0]), p[2] + s[:, None] * (p[3] - p[2])
+        sampled = np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1)).min()  # ≥ the true distance, within the sampling step
+        step = (np.linalg.norm(p[1] - p[0]) + np.linalg.norm(p[3] - p[2])) / 800
+        got = float(segment_gaps(p[0], p[1], p[2], p[3]))
+        assert sampled - step - 1e-12 <= got <= sampled + 1e-12
+        if _kernels.AVAILABLE:
+            assert np.sqrt(_kernels._segment_gap2(p[0], p[1], p[2], p[3])) == pytest.approx(got, abs=1e-12)
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+def test_the_broad_phase_skips_only_arm_pairs_pybullet_finds_beyond_the_influence(make_world, robot):
+    from coop_marl.sim.world.distances import near_pairs, polyline_gap
+
+    world, _ = make_world(num_arms=3, robot=robot, layout={"kind": "circle", "radius": 0.45})
+    rng = np.random.default_rng(5)
+    lo, hi, r = np.array(world.robot.lower), np.array(world.robot.upper), world.robot.link_radius
+    skipped = kept = 0
+    for _ in range(60):
+        world.reset(rng.uniform(lo, hi, (3, world.robot.dof)))
+        world.sync()
+        st = _state(world)
+        for margin in (0.05, 0.3):
+            near = {tuple(pair) for pair in near_pairs(world, st.origins, st.ee, margin)[0]}
+            for i, j in ((0, 1), (0, 2), (1, 2)):
+                found = world._closest(world.arm_ids[i], world.arm_ids[j], margin)
+                if (i, j) in near:
+                    kept += 1
+                else:
+                    skipped += 1
+                    assert not found, f"arms {i}, {j} skipped but {min(x[8] for x in found):.3f} m apart"
+            # the bound behind it: the geometry lies within link_radius of the polyline
+            pts = [np.vstack([world.bases[i, :3, 3], st.origins[i], st.ee[i]]) for i in range(3)]
+            exact = world._closest(world.arm_ids[0], world.arm_ids[1], 10.0)
+            assert min(x[8] for x in exact) >= polyline_gap(pts[0], pts[1]) - 2 * r
+    assert skipped > 10 and kept > 10  # both branches were taken
+
+
 def _episode(env, lazy: bool, steps: int, seed: int):
     """Observations, rewards and infos of one seeded random-command episode, and how many arm
     poses were written to PyBullet."""

@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 
 from .. import kernels
 
-__all__ = ["Proximity", "closest_points", "near_pairs"]
+__all__ = ["Proximity", "closest_points", "near_pairs", "polyline_gap", "segment_gaps"]
 
 
 @dataclass(slots=True, eq=False)
@@ -108,7 +108,10 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
     )
 
 def near_pairs(world, origins: np.ndarray, tools: np.ndarray, influence: float) -> tuple[list, list]:
-    """(arm i, arm j) and (arm i, obstacle k) pairs whose padded boxes are within ``influence``."""
+    """(arm i, arm j) and (arm i, obstacle k) pairs whose padded boxes are within ``influence``;
+    two arms also need their polylines (base, joint origins, tool) within ``influence`` plus twice
+    the robot's ``link_radius``, the radius around its polyline that holds all of an arm's geometry.
+    PyBullet is asked about these pairs only: of any other, it could return nothing."""
     pad = world.robot.link_radius
     if kernels.AVAILABLE:
         arm_pairs, obs_pairs = world._arm_pair_buf, world._obstacle_pair_buf
@@ -124,7 +127,36 @@ def near_pairs(world, origins: np.ndarray, tools: np.ndarray, influence: float) 
         gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
         obstacle_pairs = np.argwhere(np.linalg.norm(gap, axis=2) < influence).tolist()
     arm_pairs = _overlapping_pairs(lo, hi, influence, world._all_pairs) if world.num_arms > 1 else []
+    reach = influence + 2 * pad + 1e-9  # each arm's geometry lies within pad of its polyline (the kernel's test)
+    arm_pairs = [(i, j) for i, j in arm_pairs if polyline_gap(pts[i], pts[j]) < reach]
     return arm_pairs, obstacle_pairs
+
+
+def segment_gaps(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distances [m] between segments p1–q1 and p2–q2 (arrays (..., 3) that broadcast): the
+    closest points' parameters clamped to [0, 1] (Ericson, *Real-Time Collision Detection*,
+    5.1.9); the numpy form of the compiled pruning's test."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e = np.einsum("...k,...k->...", d1, d1), np.einsum("...k,...k->...", d2, d2)
+    b, c, f = np.einsum("...k,...k->...", d1, d2), np.einsum("...k,...k->...", d1, r), np.einsum("...k,...k->...", d2, r)
+    a, e, b, c, f = np.broadcast_arrays(a, e, b, c, f)
+    tiny = 1e-18
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = a * e - b * b
+        s = np.where(denom > 0, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
+        t = (b * s + f) / e
+        s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
+        t = np.clip(t, 0, 1)
+        # a segment that is a point: its parameter 0, the other's from the point
+        s = np.where(a <= tiny, 0.0, np.where(e <= tiny, np.clip(-c / a, 0, 1), s))
+        t = np.where(e <= tiny, 0.0, np.where(a <= tiny, np.clip(f / e, 0, 1), t))
+    g = r + d1 * s[..., None] - d2 * t[..., None]
+    return np.sqrt(np.einsum("...k,...k->...", g, g))
+
+
+def polyline_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance [m] between two polylines given by their points (k, 3) and (l, 3)."""
+    return float(segment_gaps(a[:-1, None], a[1:, None], b[None, :-1], b[None, 1:]).min())
 
 
 def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float, all_pairs: np.ndarray | None) -> list[tuple[int, int]]:
