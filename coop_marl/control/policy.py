@@ -56,6 +56,12 @@ class ZeroPolicy(Policy):
         m = self.env.unwrapped.robot.dof
         return {a: np.zeros(m) for a in self.env.agents}
 
+    def command_rows(self, load: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`QPPolicy.command_rows`'s form: ``(u, arms)``, every arm's zero command at its
+        row of ``u`` (N, m) and the live arms in the order of ``env.agents``."""
+        base = self.env.unwrapped
+        return np.zeros((len(base.possible_agents), base.robot.dof)), base.live_arms
+
 
 class RandomPolicy(Policy):
     """Uniform joint velocities inside each arm's velocity box, seeded."""

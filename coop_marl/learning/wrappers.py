@@ -21,7 +21,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..comm.protocol import Silent
 from ..control.batch import residual_commands
-from ..control.policy import make_base
+from ..control.policy import ZeroPolicy, make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
 from ..env import StepRows
@@ -237,8 +237,9 @@ class ResidualAdapter:
         self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
         self._rows: list[str] = []  # the agents of the last augment, in the order of _base_rows
         self._base_rows = np.zeros((0, m))
-        #: the base's compiled pass, when it has one (rows for every arm at once, no dicts)
-        self._base_pass = self.base.command_rows if getattr(self.base, "batch", None) is not None else None
+        #: the base's commands as rows for every arm at once (no dicts): the QP's compiled pass, or zeros
+        rows_form = getattr(self.base, "batch", None) is not None or isinstance(self.base, ZeroPolicy)
+        self._base_pass = self.base.command_rows if rows_form else None
 
     @property
     def base_command(self) -> dict[str, np.ndarray]:

@@ -324,6 +324,8 @@ def test_the_wrappers_step_rows_is_their_step_as_arrays(wrap):
             written = into.step_rows(a, out=given)
             assert written.observations is given and np.array_equal(given, rows.observations)
             assert np.all(given[np.setdiff1d(np.arange(len(given)), rows.arms)] == 0)
+            tail = rows.observations[rows.arms, -7:]  # u_base / θ̇max: the QP's, or the zero policy's from scratch
+            assert np.all(tail == 0) if wrap == "scratch" else np.any(tail != 0) or not into.unwrapped.agents
         assert list(obs) == rows.agents
         for name, i in zip(rows.agents, rows.arms.tolist()):
             assert np.array_equal(obs[name], rows.observations[i])
