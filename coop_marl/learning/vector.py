@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from ..env import parallel_env
-from ..errors import CoopMarlError
+from ..errors import ActionError, CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from .wrappers import ResidualWrapper, SafetyWrapper
 
@@ -383,10 +383,15 @@ class ArmsVecEnv(_vec_env_base()):
         return np.concatenate(self._each(sends, lambda local: local.reset(seeds[:mine])))
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        actions = np.asarray(actions)
+        expected = (self.num_envs, *self.action_space.shape)
+        if actions.shape != expected:
+            raise ActionError(f"vector_env.step: actions of shape {actions.shape}; expected {expected}, one row per arm of "
+                              f"every copy (num_envs = {self.num_envs} arms in all, in the order of the observations' rows)")
+        self._actions = actions
 
     def step_wait(self):
-        actions = self._actions.reshape(self.num_envs, -1)
+        actions = self._actions
         if not self._remotes:
             return self._local.step(actions)
         off = self.offsets

@@ -113,6 +113,20 @@ def test_worker_processes_give_the_same_steps(workers):
     there.close()
 
 
+def test_actions_of_the_wrong_shape_are_refused_by_name_before_any_copy_steps():
+    vec = coop_marl.vector_env("ring4", 2, "residual", seed=1, workers=0)
+    vec.reset()
+    before = vec.copy_method("state")
+    for bad in (np.zeros(7, dtype=np.float32), np.zeros((vec.num_envs * 7,), dtype=np.float32),
+                np.zeros((vec.num_envs, 6), dtype=np.float32), np.zeros((2, 4, 7), dtype=np.float32)):
+        with pytest.raises(coop_marl.CoopMarlError, match=rf"actions of shape \({bad.shape[0]},.*expected \(8, 7\), one row per arm"):
+            vec.step(bad)
+    assert all(np.array_equal(u, v) for u, v in zip(vec.copy_method("state"), before))  # nothing stepped
+    obs = vec.step(np.zeros((vec.num_envs, 7), dtype=np.float32))[0]
+    assert obs.shape[0] == vec.num_envs
+    vec.close()
+
+
 def test_a_bad_action_in_this_process_s_share_leaves_the_workers_pipes_in_step():
     vec = coop_marl.vector_env("ring4", 3, "residual", seed=1, workers=1)  # shares [2, 1]
     vec.reset()
