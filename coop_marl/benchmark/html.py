@@ -167,9 +167,12 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
     if provenance:
         parts.append("<h2 id=\"provenance\">Learned policies: provenance</h2>")
         head = ["policy", "checkpoint", "algorithm", "robot", "trained on", "seed", "agent-steps", "hyper-parameters", "package"]
-        rows = [[p["row"], p["checkpoint"], p.get("algorithm", "?"), p.get("robot", "?"), ", ".join(p.get("trained_on") or []),
-                 str(p.get("seed", "?")), str(p.get("agent_steps", "?")), f"v{p.get('hyperparams_version', '?')}",
-                 str(p.get("package_version", "?"))] for p in provenance]
+        def told(p, key):  # what the checkpoint does not record: "?"
+            return "?" if p.get(key) is None else str(p[key])
+
+        rows = [[p["row"], p["checkpoint"], told(p, "algorithm"), told(p, "robot"), ", ".join(p.get("trained_on") or []) or "?",
+                 told(p, "seed"), told(p, "agent_steps"), f"v{told(p, 'hyperparams_version')}", told(p, "package_version")]
+                for p in provenance]
         parts.append(_table("provenance", head, rows))
     for caption, path in extra_images:
         parts += [f"<h2>{html.escape(caption)}</h2>", _image(Path(path), caption)]

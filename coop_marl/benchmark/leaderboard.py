@@ -323,9 +323,13 @@ def learned_provenance(specs: list[tuple[str, str | None]], rows: list[str], sce
             continue
         paths = ckpt.split(",") if ckpt else [str(zoo.find(name, r)) for r in robots if (name, r) in zoo.available()]
         for path in paths:
-            meta_file = Path(path) / "policy.json"
-            meta = json.loads(meta_file.read_text(encoding="utf-8")) if meta_file.is_file() else {}
-            prov = meta.get("provenance", {})
+            folder = Path(path) if Path(path).is_dir() else Path(path).parent  # a run's folder, or its model.zip's
+            meta_file, config_file = folder / "policy.json", folder / "config.json"
+            if meta_file.is_file():
+                meta = json.loads(meta_file.read_text(encoding="utf-8"))
+                prov = meta.get("provenance", {})
+            else:  # a trusted SB3 model.zip: its run's config.json says the same
+                meta = prov = json.loads(config_file.read_text(encoding="utf-8")) if config_file.is_file() else {}
             shown = f"zoo/{Path(path).name}" if not ckpt else path
             out.append({"row": row, "checkpoint": shown, "algorithm": prov.get("algorithm", name), "robot": meta.get("robot"),
                         "trained_on": prov.get("trained_on"), "seed": prov.get("seed"), "agent_steps": prov.get("agent_steps"),

@@ -58,11 +58,10 @@ def run_episode(job: Job) -> EpisodeResult:
         overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
         env = parallel_env(job.scenario, **overrides)
         kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
-        if job.trust:  # an SB3 or RLlib actor in torch: a small MLP, more threads only contend
+        if job.trust and policies.is_learned(job.policy):  # --trust-checkpoint is the learned rows' (the others take no checkpoint)
             import torch
 
-            torch.set_num_threads(1)
-        if job.trust:
+            torch.set_num_threads(1)  # an SB3 or RLlib actor in torch: a small MLP, more threads only contend
             kwargs["trust"] = True
         if job.policy == "random":
             kwargs["seed"] = job.seed

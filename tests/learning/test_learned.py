@@ -386,6 +386,20 @@ def test_a_converted_checkpoint_acts_as_the_sb3_one(trained, tmp_path, mode):
     assert np.array_equal(got["written by training"], got["converted"])
 
 
+def test_trust_checkpoint_reaches_the_learned_rows_only_and_every_row_plays(trained, tmp_path):
+    """--trust-checkpoint is for the learned rows: the hand-written ones beside them take no
+    checkpoint and play as without it (they used to fail on an unexpected ``trust``)."""
+    from coop_marl.benchmark.leaderboard import run_leaderboard
+
+    specs = ["qp", "zero", "random", f"residual_ppo={trained['residual'] / 'model.zip'}"]
+    results = run_leaderboard(["ring4"], specs, [0], tmp_path / "board", max_cycles=20, progress=False, trust=True)
+    assert sorted(r.job.policy for r in results) == ["qp", "random", "residual_ppo", "zero"]
+    assert [r.failed for r in results] == [None] * 4 and all(r.metrics for r in results)
+    page = (tmp_path / "board" / "index.html").read_text()  # the model.zip's provenance: its run's config.json
+    row = page.split('<table class="sortable" id="provenance">')[1].split("</tr>")[1]
+    assert "residual_ppo" in row and "<td>iiwa</td>" in row and "<td>ring4</td>" in row and "?" not in row
+
+
 def test_converting_a_run_from_before_format_2_names_the_fix(trained, tmp_path):
     import json
     import shutil
