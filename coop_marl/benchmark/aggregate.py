@@ -29,7 +29,8 @@ import numpy as np
 
 from .rollout import EpisodeResult
 
-__all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "groups", "log_error", "mean_score"]
+__all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "groups", "improvement",
+           "log_error", "mean_score"]
 
 #: the per-episode measure the score normalises (lower is better)
 METRIC = "mean_error_mm"
@@ -145,6 +146,34 @@ def _aggregate(rly, metrics, scores, rows, tasks, seed) -> list[Aggregate]:
                              (float(p[1]), float(c[0, 1]), float(c[1, 1])), (float(p[2]), float(c[0, 2]), float(c[1, 2])),
                              improvement, (prof[row], prof_ci[row][0], prof_ci[row][1])))
     return out
+
+
+def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, tasks: list[str] | None = None,
+                seed: int = 0) -> tuple[float, float, float]:
+    """P(``row`` > ``over``): the probability that a run of ``row`` scores above a run of ``over``
+    on a scenario, averaged over ``tasks`` (default: every scenario where both have scores), with
+    its 95% stratified-bootstrap interval (rliable; ``SLOW_REPS`` replications, seeded by
+    ``seed``); (point, low, high). Each row's runs are its seeds that have a score on every task.
+    0.5 is no difference; a claim that ``row`` is better needs the interval above 0.5."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    have = {r: {sc for (x, sc, _) in scores if x == r} for r in (row, over)}
+    tasks = sorted(have[row] & have[over]) if tasks is None else list(tasks)
+    for r in (row, over):
+        if not tasks or not set(tasks) <= have[r]:
+            raise ValueError(f"improvement: {r!r} has no score on {sorted(set(tasks) - have[r]) or 'any scenario'} of "
+                             f"{tasks}; expected scores of both rows on every task: name the rows as the board does")
+    x, y = (_matrix(scores, r, tasks, sorted(set.intersection(*({s for (q, sc, s) in scores if q == r and sc == t} for t in tasks))))
+            for r in (row, over))
+    state = np.random.get_state()  # rliable 1.2's stratified bootstrap draws from numpy's global RNG
+    np.random.seed(seed)
+    try:
+        point, ci = rly.get_interval_estimates({row: (x, y)}, metrics.probability_of_improvement, reps=SLOW_REPS)
+    finally:
+        np.random.set_state(state)
+    lo, hi = np.ravel(ci[row])
+    return float(point[row]), float(lo), float(hi)
 
 
 def groups(scenarios: list[str]) -> dict[str, list[str]]:

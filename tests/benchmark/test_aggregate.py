@@ -68,6 +68,67 @@ def test_the_aggregates_are_rliable_s_statistics_of_the_score_matrix():
     assert again.iqm == a.iqm and again.improvement == a.improvement  # seeded: the same intervals
 
 
+def test_the_pairwise_improvement_is_the_mann_whitney_probability_averaged_over_scenarios():
+    rng = np.random.default_rng(3)
+    a = {("a", sc, s): float(v) for sc in ("ring4", "star6") for s, v in enumerate(rng.normal(60, 5, 5))}
+    b = {("b", sc, s): float(v) for sc in ("ring4", "star6") for s, v in enumerate(rng.normal(55, 5, 5))}
+    scores = {**a, **b, ("b", "grid9", 0): 1.0}  # grid9: b alone, left out
+    p, lo, hi = aggregate.improvement(scores, "a", "b")
+    by_hand = []
+    for sc in ("ring4", "star6"):
+        x = np.array([a[("a", sc, s)] for s in range(5)])
+        y = np.array([b[("b", sc, s)] for s in range(5)])
+        by_hand.append(((x[:, None] > y[None]).sum() + 0.5 * (x[:, None] == y[None]).sum()) / 25)
+    assert p == pytest.approx(np.mean(by_hand)) and lo <= p <= hi and 0.0 <= lo and hi <= 1.0
+    q = aggregate.improvement(scores, "b", "a")
+    assert q[0] == pytest.approx(1.0 - p)  # the other way round
+    assert aggregate.improvement(scores, "a", "b") == (p, lo, hi)  # seeded: the same interval again
+    assert aggregate.improvement(scores, "a", "b", tasks=["ring4"])[0] == pytest.approx(by_hand[0])
+    apart = {**a, **{("c", sc, s): v - 100.0 for (_, sc, s), v in a.items()}}
+    assert aggregate.improvement(apart, "a", "c") == (1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match=r"'b' has no score on \['ring4'\].*scores of both rows on every task"):
+        aggregate.improvement({**a, ("b", "star6", 0): 1.0}, "a", "b", tasks=["ring4", "star6"])
+
+
+def test_a_board_s_episodes_are_read_back_without_the_line_a_kill_cut_short(tmp_path):
+    from coop_marl.benchmark.leaderboard import STREAM, EpisodeStream, read_episodes
+
+    stream = EpisodeStream(tmp_path / STREAM, key="k")
+    done = [EpisodeResult(Job("qp", "ring4", s), {"mean_error_mm": 1.0 + s}, [0.1], [0.2]) for s in range(3)]
+    for r in done:
+        stream.add(r)
+    with (tmp_path / STREAM).open("a") as f:
+        f.write('{"job": {"policy": "qp", "scen')  # a kill mid-line
+    got = read_episodes(tmp_path)
+    assert [(r.job, r.metrics) for r in got] == [(r.job, r.metrics) for r in done]
+    with pytest.raises(FileNotFoundError, match="expected a board's folder"):
+        read_episodes(tmp_path / "nothing")
+
+
+def test_compare_rows_prints_p_of_a_over_b_from_a_board_s_folder(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    from coop_marl.benchmark.leaderboard import STREAM, EpisodeStream
+
+    stream = EpisodeStream(tmp_path / STREAM, key="k")
+    for s in range(4):
+        for row, err in (("zero", 100.0), ("qp_observer", 0.01), ("a", 0.1 * (1 + s)), ("b", 0.17 * (1 + s))):
+            stream.add(EpisodeResult(Job(row, "ring4", s, label=row), {"mean_error_mm": err}, [0.1], [0.2]))
+    path = Path(__file__).resolve().parents[2] / "scripts" / "compare_rows.py"
+    spec = importlib.util.spec_from_file_location("compare_rows", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main([str(tmp_path), "a", "b", "b", "a"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    a_err, b_err = [0.1 * (1 + s) for s in range(4)], [0.17 * (1 + s) for s in range(4)]
+    by_hand = sum(float(x < y) for x in a_err for y in b_err) / 16  # a lower error is a higher score
+    assert 0.5 < by_hand < 1.0
+    assert lines[2].startswith(f"| a | b | {by_hand:.2f} [") and lines[3].startswith(f"| b | a | {1 - by_hand:.2f} [")
+    with pytest.raises(SystemExit):
+        module.main([str(tmp_path), "a"])
+
+
 def test_rows_without_the_reference_on_a_scenario_aggregate_over_the_rest():
     scores = {("qp_observer", "a", 0): 100.0, ("qp_observer", "a", 1): 101.0, ("x", "a", 0): 80.0, ("x", "a", 1): 90.0,
               ("x", "b", 0): 10.0, ("x", "b", 1): 20.0}
