@@ -425,21 +425,6 @@ def _result_from(d: dict) -> EpisodeResult:
     return EpisodeResult(Job(**d["job"]), d["metrics"], d["error_curve"], d["mu_curve"], None, d["dt"])
 
 
-def read_episodes(out: str | Path) -> list[EpisodeResult]:
-    """The finished episodes of the board in ``out`` (its ``episodes.jsonl``), read only; a line
-    cut short by a kill is left out, as a resumed board leaves it."""
-    path = Path(out) / STREAM
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file; expected a board's folder (coop-marl leaderboard --out)")
-    results = []
-    for line in path.read_text(encoding="utf-8").splitlines()[1:]:
-        try:
-            results.append(_result_from(json.loads(line)))
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue
-    return results
-
-
 def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths, every
     one loaded (and so validated) here: a bad one is a CoopMarlError before any episode runs."""

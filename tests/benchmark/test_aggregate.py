@@ -90,43 +90,30 @@ def test_the_pairwise_improvement_is_the_mann_whitney_probability_averaged_over_
         aggregate.improvement({**a, ("b", "star6", 0): 1.0}, "a", "b", tasks=["ring4", "star6"])
 
 
-def test_a_board_s_episodes_are_read_back_without_the_line_a_kill_cut_short(tmp_path):
-    from coop_marl.benchmark.leaderboard import STREAM, EpisodeStream, read_episodes
-
-    stream = EpisodeStream(tmp_path / STREAM, key="k")
-    done = [EpisodeResult(Job("qp", "ring4", s), {"mean_error_mm": 1.0 + s}, [0.1], [0.2]) for s in range(3)]
-    for r in done:
-        stream.add(r)
-    with (tmp_path / STREAM).open("a") as f:
-        f.write('{"job": {"policy": "qp", "scen')  # a kill mid-line
-    got = read_episodes(tmp_path)
-    assert [(r.job, r.metrics) for r in got] == [(r.job, r.metrics) for r in done]
-    with pytest.raises(FileNotFoundError, match="expected a board's folder"):
-        read_episodes(tmp_path / "nothing")
-
-
-def test_compare_rows_prints_p_of_a_over_b_from_a_board_s_folder(tmp_path, capsys):
+def test_compare_rows_prints_p_of_a_over_b_from_a_board_s_results(tmp_path, capsys):
     import importlib.util
     from pathlib import Path
 
-    from coop_marl.benchmark.leaderboard import STREAM, EpisodeStream
-
-    stream = EpisodeStream(tmp_path / STREAM, key="k")
+    a_score, b_score = [60.0 + 3 * s for s in range(4)], [58.0 + 3 * s for s in range(4)]  # overlapping runs
+    lines = ["policy,scenario,seed,metric,value,error"]
     for s in range(4):
-        for row, err in (("zero", 100.0), ("qp_observer", 0.01), ("a", 0.1 * (1 + s)), ("b", 0.17 * (1 + s))):
-            stream.add(EpisodeResult(Job(row, "ring4", s, label=row), {"mean_error_mm": err}, [0.1], [0.2]))
+        lines += [f"a,ring4,{s},score,{a_score[s]},", f"b,ring4,{s},score,{b_score[s]},", f"a,ring4,{s},mean_error_mm,1.0,"]
+    (tmp_path / "results.csv").write_text("\n".join(lines) + "\n")
     path = Path(__file__).resolve().parents[2] / "scripts" / "compare_rows.py"
     spec = importlib.util.spec_from_file_location("compare_rows", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.main([str(tmp_path), "a", "b", "b", "a"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    a_err, b_err = [0.1 * (1 + s) for s in range(4)], [0.17 * (1 + s) for s in range(4)]
-    by_hand = sum(float(x < y) for x in a_err for y in b_err) / 16  # a lower error is a higher score
+    out = capsys.readouterr().out.splitlines()
+    by_hand = sum(float(x > y) for x in a_score for y in b_score) / 16  # 10 of 16 pairs
     assert 0.5 < by_hand < 1.0
-    assert lines[2].startswith(f"| a | b | {by_hand:.2f} [") and lines[3].startswith(f"| b | a | {1 - by_hand:.2f} [")
+    assert out[2].startswith(f"| a | b | {by_hand:.2f} [") and out[3].startswith(f"| b | a | {1 - by_hand:.2f} [")
+    assert out[2].endswith("| 64.5 | 62.5 | 1 × 4 |")
     with pytest.raises(SystemExit):
         module.main([str(tmp_path), "a"])
+    with pytest.raises(SystemExit):
+        module.main([str(tmp_path), "a", "nobody"])
+    capsys.readouterr()
 
 
 def test_rows_without_the_reference_on_a_scenario_aggregate_over_the_rest():
