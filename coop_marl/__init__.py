@@ -12,7 +12,7 @@ from typing import Any
 import gymnasium
 
 from .env import CentralizedEnv, CoopArmsEnv, parallel_env
-from .errors import ActionError, CoopMarlError, PolicyError, RobotError, ScenarioError, TopologyError, WorldError
+from .errors import ActionError, CoopMarlError, PolicyError, RobotError, ScenarioError, SeedError, TopologyError, WorldError
 from .task.scenario import Scenario, list_scenarios, load_scenario
 from .version import __version__
 from .views import LocalView
@@ -28,6 +28,7 @@ __all__ = [
     "RobotError",
     "Scenario",
     "ScenarioError",
+    "SeedError",
     "TopologyError",
     "WorldError",
     "env",

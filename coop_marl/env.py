@@ -20,7 +20,7 @@ from pettingzoo import ParallelEnv
 
 from .comm.channel import MESSAGE_BYTES
 from .comm.protocol import Protocol, Requested
-from .errors import ActionError, PolicyError, ScenarioError, WorldError
+from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldError
 from .sim import kernels
 from .sim.world import display_available
 from .system import TOL, ArmSystem
@@ -35,6 +35,15 @@ RENDER_MODES = ["rgb_array", "human"] if display_available() else ["rgb_array"]
 
 #: what an action holds: joint velocities, or joint velocities and a send decision (``docs/network.md``)
 ACTION_MODES = ("velocity", "send")
+
+
+def check_seed(seed, where: str) -> None:
+    """Refuse a seed that numpy's seeding would not take (negative, not a whole number), naming it."""
+    if seed is None:
+        return
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise SeedError(f"{where}: seed = {seed!r}; expected None or a whole number >= 0 (numpy's seeding takes no "
+                            "other): pass a seed >= 0")
 
 
 class StepRows(NamedTuple):
@@ -169,8 +178,9 @@ class CoopArmsEnv(ParallelEnv):
 
     # --- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
+        check_seed(seed, "reset")
         if seed is not None:
-            self.np_random, _ = seeding.np_random(seed)
+            self.np_random, _ = seeding.np_random(int(seed))
         self._annotations, self._fired = {}, ()
         snap = self.system.reset(self.np_random)
         n = self.scenario.num_arms
@@ -526,6 +536,8 @@ class CentralizedEnv(gymnasium.Env):
         return np.concatenate([self._last_obs[a] for a in self.par.possible_agents])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_seed(seed, "reset")
+        seed = None if seed is None else int(seed)  # gymnasium takes a Python int only
         super().reset(seed=seed)
         obs, infos = self.par.reset(seed=seed, options=options)
         self._last_obs = {}

@@ -27,6 +27,10 @@ class ActionError(CoopMarlError, ValueError):
     """An action passed to ``step`` is malformed (wrong agent, shape, dtype or non-finite)."""
 
 
+class SeedError(CoopMarlError, ValueError):
+    """A seed that numpy's seeding cannot take (negative, or not a whole number)."""
+
+
 class WorldError(CoopMarlError, RuntimeError):
     """The PyBullet world was used after ``close()`` or could not be built."""
 

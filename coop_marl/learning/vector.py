@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..env import parallel_env
+from ..env import check_seed, parallel_env
 from ..errors import ActionError, CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from .wrappers import ResidualWrapper, SafetyWrapper
@@ -328,6 +328,7 @@ class ArmsVecEnv(_vec_env_base()):
     def seed(self, seed: int | None = None) -> list[int]:
         """Copy c's next reset uses ``seed + c``. Returns one seed per sub-env (SB3's convention):
         an arm's is its copy's, since the arms of one copy share its world."""
+        check_seed(seed, "vector_env.seed")
         if seed is None:
             seed = int(np.random.randint(0, 2**31 - self.copies_count))
         self._seeds_per_copy = [seed + c for c in range(self.copies_count)]
@@ -498,6 +499,7 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
         space: where a residual acts, ``"joint"`` or ``"null"`` (the tool Jacobian's null space;
             :class:`~coop_marl.learning.wrappers.ResidualAdapter`).
     """
+    check_seed(seed, "vector_env")  # before any worker starts
     items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
     vec = ArmsVecEnv([load_scenario(s, **overrides) for s in items], num_envs, mode, scale, base, workers, action_penalty,
                      critic_state, space)

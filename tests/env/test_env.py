@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import re
 
 import gymnasium
 import numpy as np
@@ -266,6 +267,20 @@ def test_reset_seed_determines_the_initial_state():
     oc, _ = b.reset(seed=12)
     assert all(np.array_equal(oa[k], ob[k]) for k in oa)
     assert not np.array_equal(oa["arm_0"], oc["arm_0"])
+
+
+def test_a_seed_numpy_cannot_take_is_refused_by_name_and_numpy_integers_are_taken():
+    env = coop_marl.parallel_env(max_cycles=3)
+    ref, _ = env.reset(seed=7)
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(coop_marl.SeedError, match=rf"reset: seed = {re.escape(repr(bad))}; expected None or a whole number >= 0"):
+            env.reset(seed=bad)
+    got, _ = env.reset(seed=np.int64(7))
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    flat = coop_marl.CentralizedEnv("ring4", max_cycles=3)
+    with pytest.raises(coop_marl.SeedError, match=r"seed = -2"):
+        flat.reset(seed=-2)
+    assert flat.reset(seed=np.uint8(7))[0].shape == flat.observation_space.shape
 
 
 def test_terminate_on_collision():

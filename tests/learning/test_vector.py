@@ -247,6 +247,19 @@ def test_the_core_install_imports_without_sb3_and_says_what_the_vector_env_needs
     assert "ERR coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'" in out.stdout
 
 
+def test_a_negative_seed_is_refused_before_any_worker_starts_and_by_seed():
+    import multiprocessing
+
+    with pytest.raises(coop_marl.SeedError, match=r"vector_env: seed = -1; expected None or a whole number >= 0"):
+        coop_marl.vector_env("ring4", 2, "raw", seed=-1, workers=1)
+    assert not multiprocessing.active_children()
+    vec = coop_marl.vector_env("ring4", 1, "raw")
+    with pytest.raises(coop_marl.SeedError, match=r"vector_env.seed: seed = -3"):
+        vec.seed(-3)
+    assert vec.seed(np.int64(5)) == [5] * 4
+    vec.close()
+
+
 def test_seed_returns_one_seed_per_sub_env():
     vec = coop_marl.vector_env(["ring4", "star6"], num_envs=2, mode="raw")
     seeds = vec.seed(3)
