@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 import sys
 import types
 import typing
@@ -490,6 +491,10 @@ def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scena
     """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``) or a TOML file by path."""
     if isinstance(name_or_path, Scenario):
         return name_or_path.with_overrides(**overrides)
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        hint = "; to make another env of an env's scenario, pass env.scenario" if isinstance(getattr(name_or_path, "scenario", None), Scenario) else ""
+        raise ScenarioError(f"scenario = {name_or_path!r} (a {type(name_or_path).__name__}); expected a bundled scenario's name, "
+                            f"a path to a .toml file or a Scenario{hint}")
     text = str(name_or_path)
     path = Path(text)
     version = None

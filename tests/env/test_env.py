@@ -283,6 +283,15 @@ def test_a_seed_numpy_cannot_take_is_refused_by_name_and_numpy_integers_are_take
     assert flat.reset(seed=np.uint8(7))[0].shape == flat.observation_space.shape
 
 
+def test_a_scenario_that_is_neither_name_path_nor_scenario_is_refused_by_type():
+    env = coop_marl.parallel_env(max_cycles=3)
+    with pytest.raises(coop_marl.ScenarioError, match=r"\(a CoopArmsEnv\); expected a bundled scenario's name.*pass env.scenario"):
+        coop_marl.CentralizedEnv(env)
+    with pytest.raises(coop_marl.ScenarioError, match=r"scenario = 3 \(a int\); expected"):
+        coop_marl.parallel_env(3)
+    assert coop_marl.CentralizedEnv(env.scenario, max_cycles=3).par.scenario.name == env.scenario.name
+
+
 def test_terminate_on_collision():
     env = coop_marl.parallel_env(num_arms=2, layout={"kind": "line", "spacing": 0.5}, terminate_on_collision=True, init={"q_noise": 0.0})
     _, infos = env.reset(seed=0)
