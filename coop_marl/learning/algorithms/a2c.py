@@ -9,9 +9,11 @@ from .base import Algorithm, register
 def build(vec, p: dict, seed: int, device: str):
     from stable_baselines3 import A2C
 
+    from ..activations import Tanh
+
     return A2C("MlpPolicy", vec, learning_rate=p["learning_rate"], n_steps=p["n_steps"], gamma=p["gamma"],
                gae_lambda=p["gae_lambda"], ent_coef=p["ent_coef"], seed=seed, device=device, verbose=0,
-               policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"])})
+               policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"]), "activation_fn": Tanh})
 
 
 def load(path, vec, device: str):

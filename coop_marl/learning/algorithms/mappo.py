@@ -82,10 +82,12 @@ def __getattr__(name: str):
 def build(vec, p: dict, seed: int, device: str):
     from stable_baselines3 import PPO
 
+    from ..activations import Tanh
+
     return PPO(central_critic_policy(), vec, learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"],
                n_epochs=p["n_epochs"], gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=seed, device=device, verbose=0,
                policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"]), "actor_dim": vec.actor_dim,
-                              "optimizer_kwargs": {"foreach": True}})
+                              "activation_fn": Tanh, "optimizer_kwargs": {"foreach": True}})
 
 
 def load(path, vec, device: str):

@@ -9,10 +9,13 @@ from .base import Algorithm, register
 def build(vec, p: dict, seed: int, device: str):
     from stable_baselines3 import PPO
 
-    # Adam's update in torch's foreach form: the same numbers (checked bit for bit), less learning time
+    from ..activations import Tanh
+
+    # Adam's update in torch's foreach form: the same numbers (checked bit for bit), less learning time;
+    # tanh by numpy's kernel (coop_marl.learning.activations: within an ulp of torch's, less learning time)
     return PPO("MlpPolicy", vec, learning_rate=p["learning_rate"], n_steps=p["n_steps"], batch_size=p["batch_size"],
                n_epochs=p["n_epochs"], gamma=p["gamma"], gae_lambda=p["gae_lambda"], seed=seed, device=device, verbose=0,
-               policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"]),
+               policy_kwargs={"log_std_init": p["log_std_init"], "net_arch": list(p["net_arch"]), "activation_fn": Tanh,
                               "optimizer_kwargs": {"foreach": True}})
 
 
