@@ -13,7 +13,7 @@ import os
 import sys
 from pathlib import Path
 
-from .argtypes import whole
+from .argtypes import output_folder, whole
 
 #: the video formats ``coop-marl render`` writes
 RENDER_FORMATS = {".gif": "an animated GIF", ".png": "an animated PNG", ".mp4": "MP4 (needs imageio-ffmpeg)"}
@@ -131,6 +131,7 @@ def _train(args: argparse.Namespace) -> int:
     groups = [scenarios] if args.mix else [[s] for s in scenarios]
     specs = [RunSpec.make(a, g, seed, args.hyperparams, **{k: v for k, v in overrides.items() if k in ALGORITHMS[a].all_keys})
              for g in groups for a in args.algorithms for seed in args.seeds]
+    output_folder(args.out)  # every run checked: before the first one starts
     runs = []
     if args.backend == "ray":  # one Ray task per run, each stepping its copies in its own process
         from .benchmark.distributed import run_on_ray
@@ -197,7 +198,8 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")
     tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
                     "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario")
-    tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run (default: total_steps of the hyper-parameter file)")
+    tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run, rounded up to whole rollouts (n_steps × the copies' arms) as SB3 trains "
+                    "(default: total_steps of the hyper-parameter file)")
     tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override hyper-parameters of the file, e.g. --set num_envs=4 learning_rate=1e-4")
     tr.add_argument("--hyperparams", type=Path, default=None,

@@ -222,6 +222,8 @@ class CoopArmsEnv(ParallelEnv):
         return self._advance(u, vel_violation)
 
     def _check_steppable(self) -> None:
+        if self.system.world.closed:  # (before the actions are looked at: none would help)
+            raise WorldError("step() on a closed env; create a new env (close() frees the PyBullet client)")
         if self.system.snapshot is None:
             raise ActionError("step() before reset(); call env.reset(seed=...) first")
         if not self.agents:

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 import coop_marl
 from coop_marl import policies
 from coop_marl.errors import ActionError, CoopMarlError, ScenarioError, TopologyError
+from coop_marl.learning.wrappers import SafetyWrapper
 from coop_marl.task.topology import build_graph
 
 # --- the bad-input table: case → the error a user gets ---------------------------------------
@@ -107,7 +108,8 @@ def test_bad_actions_leave_the_env_usable(case):
     "call, message",
     [
         (lambda env: policies.make("ppo2", env), "unknown policy 'ppo2'; registered policies are"),
-        (lambda env: policies.make("qp", env, solver="gurobi"), None),
+        (lambda env: policies.make("qp", env, solver="gurobi"), "QP solver 'gurobi' is not available; installed backends are"),
+        (lambda env: SafetyWrapper(env, solver="gurobi"), "QP solver 'gurobi' is not available; installed backends are"),
         (lambda env: policies.make("residual_ppo", env, path="/nonexistent/run"), "checkpoint '/nonexistent/run' does not exist"),
         (lambda env: env.local_view("arm_9"), r"unknown agent 'arm_9'"),
         (lambda env: env.restore_state(3), "takes a token from save_state"),
@@ -116,11 +118,6 @@ def test_bad_actions_leave_the_env_usable(case):
 def test_bad_policy_names_paths_and_calls(call, message):
     env = coop_marl.parallel_env("ring4")
     env.reset(seed=0)
-    if message is None:  # an unavailable backend is reported at the first solve
-        policy = call(env)
-        with pytest.raises(CoopMarlError, match="QP solver 'gurobi' is not available; installed backends are"):
-            policy(env.reset(seed=0)[0])
-        return
     with pytest.raises(CoopMarlError, match=message):
         call(env)
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import policies
+from ..argtypes import output_folder
 from ..control.controller import DistributedQP
 from ..control.native import quadprog as _quadprog
 from ..control.solver import QPProblem, available_solvers, solve
@@ -494,6 +495,7 @@ def two_envs(steps: int) -> dict[str, float]:
 
 
 def run_bench(out: Path, quick: bool = False) -> dict:
+    out = output_folder(out, "out")  # before the measurements: a folder that cannot be written fails now, not after them
     sizes = [1, 4, 16] if quick else [1, 4, 16, 64, 100]
     steps = 30 if quick else 300
     report: dict = {"machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
@@ -537,7 +539,6 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         report["two_envs"] = pool.apply(two_envs, (200 if quick else 2000,))
     ring.close()
     report["goals"] = goals(report)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     (out / "bench.md").write_text(_markdown(report), encoding="utf-8")
     _plot(report, out / "scaling.png")
@@ -702,10 +703,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..errors import CoopMarlError
-
-    if args.out.exists() and not args.out.is_dir():
-        raise CoopMarlError(f"--out {str(args.out)!r} is a file; give a folder for the bench's reports")
+    output_folder(args.out)  # (a file there, or a folder that cannot be made: refused before the measurements)
     run_bench(args.out, args.quick)
     print((args.out / "bench.md").read_text(encoding="utf-8"))
     return 0

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from ..argtypes import output_folder
 from ..env import parallel_env
 from ..task.scenario import list_scenarios, load_scenario
 from ..version import __version__
@@ -199,7 +200,7 @@ def run_leaderboard(
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out, "out")
     stream = EpisodeStream(out / STREAM, _run_key(work), resume)
     todo = [job for job in work if job not in stream.done]
     fresh = _execute(todo, jobs, progress, backend, address, stream.add)
@@ -443,12 +444,22 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
                 raise CoopMarlError(f"--scenarios: {item!r} is neither a bundled scenario, an existing file nor a tag; "
                                     f"scenarios are {bundled}")
             out += tagged
+    kept, by_digest, by_name = [], {}, {}
     for item in out:
         try:
-            load_scenario(item)
+            scenario = load_scenario(item)
         except CoopMarlError as e:
             raise CoopMarlError(f"--scenarios {item}: {e}") from None
-    return out
+        digest = scenario.digest()
+        if digest in by_digest:  # the same scenario again (a tag and a name, a name and its file): the same episodes
+            print(f"--scenarios: {item} is {by_digest[digest]} again; it runs once", file=sys.stderr)
+            continue
+        if scenario.name in by_name:
+            raise CoopMarlError(f"--scenarios {item}: its name {scenario.name!r} is {by_name[scenario.name]}'s too, with other "
+                                "values; the board keys its rows by name: give one of them another name")
+        by_digest[digest], by_name[scenario.name] = item, item
+        kept.append(item)
+    return kept
 
 
 def summary(out: Path, top: int = 3) -> str:
@@ -538,7 +549,7 @@ def main(args: argparse.Namespace) -> int:
         for run in unfinished:
             print(f"--runs: {run} is unfinished and left off the board (coop-marl train resumes it)", file=sys.stderr)
         policies = [*(args.policies or HAND_WRITTEN), *learned]
-        args.out.mkdir(parents=True, exist_ok=True)
+        output_folder(args.out)
         runs = [p for per in complete.values() for group in per.values() for p in group]
         curves = [(f"Learning curves of the campaign in {args.runs}", plot_curves(runs, args.out / "curves.png"))]
     else:

@@ -19,7 +19,7 @@ from ..errors import PolicyError
 from ..specs import GainSpec, check_gains
 from .batch import BatchQP, batch_unavailable
 from .controller import QP_STATUS, DistributedQP, QPReport
-from .solver import DEFAULT_SOLVER
+from .solver import DEFAULT_SOLVER, check_solver
 from .terms import Variant, configured_terms
 
 __all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "build", "make_base"]
@@ -108,6 +108,9 @@ class QPPolicy(Policy):
 
     Each step's ``qp_status``, ``qp_slack`` and ``qp_solve_time`` reach ``info[agent]`` (on the
     compiled path ``qp_solve_time`` is the pass's wall time shared equally among the arms).
+
+    A call reads each arm's local view from its env (the Jacobians and neighbours' messages are
+    not in the observation), not the ``observations`` it is given, and commands ``env.agents``.
     """
 
     name = "qp"
@@ -124,6 +127,8 @@ class QPPolicy(Policy):
             raise PolicyError(f"send must be a coop_marl.comm.protocol.SendRule; got {send!r}")
         if predict or send is not None:
             self.protocol = Protocol(send=send or Protocol().send, predict=predict)
+        if solver is not None:
+            check_solver(solver)  # (here, not at the first step)
         super().__init__(env)
         base = env.unwrapped
         valid = {f.name for f in dataclasses.fields(GainSpec)}

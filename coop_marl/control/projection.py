@@ -19,7 +19,7 @@ from ..sim.kernels import numba
 from ..specs import GainSpec
 from .batch import BatchProjection, projection_unavailable
 from .controller import stack
-from .solver import DEFAULT_SOLVER, QPProblem, identity, solve
+from .solver import DEFAULT_SOLVER, QPProblem, check_solver, identity, solve
 from .terms import Variant, configured_terms
 
 __all__ = ["Projection", "ProjectionResult"]
@@ -76,7 +76,7 @@ class Projection:
             raise ValueError(f"batched = {batched!r}; expected True (the compiled pass), False (one arm at a time) "
                              "or None (the compiled pass where it can stand for the projection)")
         self.gains = gains
-        self.solver = solver
+        self.solver = check_solver(solver)
         self.terms = configured_terms(gains, Variant(), safety_only=True)
         kinds = sorted({t.kind for t in self.terms} - {"inequality", "box"})
         if kinds:

@@ -68,6 +68,17 @@ def available_solvers() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
+def check_solver(solver: str) -> str:
+    """``solver`` if it is an installed backend, else a CoopMarlError naming it and the installed
+    ones (what a controller checks when it is built, not at its first step)."""
+    if not isinstance(solver, str) or solver not in qpsolvers.available_solvers:
+        raise CoopMarlError(
+            f"QP solver {solver!r} is not available; installed backends are {available_solvers()} "
+            f"(pip install the backend, e.g. 'pip install qpsolvers[{solver}]')"
+        )
+    return solver
+
+
 def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray | None = None,
           workspace: dict | None = None, **options) -> QPSolution:
     """Solve ``problem`` with backend ``solver``; never raises for an infeasible problem.
@@ -84,11 +95,7 @@ def solve(problem: QPProblem, solver: str = DEFAULT_SOLVER, initvals: np.ndarray
         return _solve_daqp(problem, initvals, workspace, **options)
     if solver == "osqp" and workspace is not None:
         return _solve_osqp_native(problem, workspace, initvals, **options)
-    if solver not in qpsolvers.available_solvers:
-        raise CoopMarlError(
-            f"QP solver {solver!r} is not available; installed backends are {available_solvers()} "
-            f"(pip install the backend, e.g. 'pip install qpsolvers[{solver}]')"
-        )
+    check_solver(solver)
     t0 = time.perf_counter()
     parts = (problem.P, problem.q, problem.G, problem.h, problem.A, problem.b, problem.lb, problem.ub)
     qp = qpsolvers.Problem(*(None if a is None else _writable(a) for a in parts))  # some backends need writable buffers

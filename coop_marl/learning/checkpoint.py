@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..argtypes import output_folder
 from ..errors import PolicyError
 
 __all__ = ["FORMAT", "META_FILE", "WEIGHTS_FILE", "PolicyCheckpoint", "export_sb3", "find", "read", "robot_of"]
@@ -266,8 +267,7 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
     if missing:
         raise PolicyError(f"the run's config has no {missing}: it predates format 2 (observations with fixed neighbour "
                           "slots) or was not written by coop-marl train; retrain it with coop-marl train")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = output_folder(folder, "out")
     pol = model.policy
     sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in pol.state_dict().items()}
     linear = sorted({int(k.split(".")[2]) for k in sd if k.startswith("mlp_extractor.policy_net.") and k.endswith(".weight")})

@@ -63,6 +63,9 @@ CASES = [
     (["scenario", "show", "missing.toml"], "missing.toml"),
     (["checkpoint", "convert", "no_such_run"], "'no_such_run' not found"),
     (["bench", "--out", "{a_file}"], "is a file"),
+    (["bench", "--out", "a_file/below"], "--out 'a_file/below': the folder cannot be made (Not a directory)"),
+    (["leaderboard", "--policies", "qp", "--scenarios", "ring4", "--out", "a_file/below"], "the folder cannot be made (Not a directory)"),
+    (["train", "--scenarios", "ring4", "--out", "a_file/below"], "--out 'a_file/below': the folder cannot be made"),
     (["nonsense"], "invalid choice: 'nonsense'"),
 ]
 
@@ -159,3 +162,18 @@ def test_a_line_cut_short_is_dropped_and_another_command_starts_afresh(tmp_path)
     assert len(path.read_text().splitlines()) == 2  # the cut line is gone: the next append starts a line of its own
     assert EpisodeStream(path, "k2").done == {}
     assert EpisodeStream(path, "k1").done == {}  # k2 rewrote the file
+
+
+def test_an_output_folder_is_made_or_refused_by_name(tmp_path, monkeypatch):
+    from coop_marl.argtypes import output_folder
+    from coop_marl.errors import CoopMarlError
+
+    made = output_folder(tmp_path / "a" / "b", "--out")
+    assert made.is_dir() and made == tmp_path / "a" / "b"
+    assert output_folder(made) == made  # an existing folder is taken as it is
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(CoopMarlError, match=r"^--runs '.*f' is a file; expected a folder"):
+        output_folder(tmp_path / "f", "--runs")
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    with pytest.raises(CoopMarlError, match=r"^--out '.*b': the folder is not writable"):
+        output_folder(made)

@@ -458,3 +458,16 @@ def test_annotate_each_adds_to_what_annotate_gave_and_reaches_only_the_next_step
     assert not {"first", "second", "third"} & set(infos["arm_1"])
     later = env.step({a: np.zeros(7) for a in env.agents})[4]
     assert not {"first", "second", "third", "fourth"} & (set(later["arm_0"]) | set(later["arm_2"]))
+
+
+@pytest.mark.parametrize("arms_per_world", [0, 2])
+def test_a_closed_env_says_it_is_closed_whatever_the_actions(arms_per_world):
+    """Before: step({}) on a closed env asked for the live agents' actions, which would not help."""
+    env = coop_marl.parallel_env("ring4", arms_per_world=arms_per_world)
+    env.reset(seed=0)
+    env.close()
+    for actions in ({}, {a: np.zeros(7) for a in env.agents}):
+        with pytest.raises(coop_marl.WorldError, match=r"^step\(\) on a closed env; create a new env"):
+            env.step(actions)
+    with pytest.raises(coop_marl.WorldError, match=r"^step\(\) on a closed env"):
+        env.unwrapped.step_rows(np.zeros((4, 7)))

@@ -5,6 +5,7 @@ values recomputed independently of the env's own code path."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -352,6 +353,29 @@ def test_scenarios_resolve_by_name_or_tag_and_an_unknown_one_is_named():
     assert len(list_scenarios("large")) > 0
     with pytest.raises(coop_marl.CoopMarlError, match="'nonsense' is neither a bundled scenario, an existing file nor a tag"):
         leaderboard.resolve_scenarios(["nonsense"], quick=False)
+
+
+def test_a_scenario_named_twice_runs_once_and_two_of_one_name_are_refused(tmp_path, capsys):
+    """Before, ``--scenarios quick ring4`` ran ring4's episodes twice and counted them twice in the
+    aggregates, and two files of one name shared the board's rows."""
+    from coop_marl.task.scenario import list_scenarios, scenario_dir
+
+    quick = list_scenarios("quick")
+    assert "ring4" in quick
+    assert leaderboard.resolve_scenarios(["quick", "ring4"], quick=False) == quick
+    assert "ring4 is ring4 again; it runs once" in capsys.readouterr().err
+    text = (Path(scenario_dir()) / "ring4.toml").read_text()
+    (tmp_path / "same.toml").write_text(text)
+    assert leaderboard.resolve_scenarios(["ring4", str(tmp_path / "same.toml"), "star6"], quick=False) == ["ring4", "star6"]
+    assert "same.toml is ring4 again" in capsys.readouterr().err
+    (tmp_path / "other.toml").write_text(text.replace("max_cycles = 500", "max_cycles = 77"))
+    assert "max_cycles = 77" in (tmp_path / "other.toml").read_text()
+    with pytest.raises(coop_marl.CoopMarlError, match=r"other.toml: its name 'ring4' is ring4's too, with other values"):
+        leaderboard.resolve_scenarios(["ring4", str(tmp_path / "other.toml")], quick=False)
+    renamed = text.replace('name = "ring4"', 'name = "ring4b"')
+    assert renamed != text
+    (tmp_path / "renamed.toml").write_text(renamed)
+    assert leaderboard.resolve_scenarios(["ring4", str(tmp_path / "renamed.toml")], quick=False) == ["ring4", str(tmp_path / "renamed.toml")]
 
 
 def test_a_violation_is_a_limit_broken_or_a_distance_below_d_safe():
