@@ -258,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     except CoopMarlError as e:  # a user's mistake: its message, not a traceback
         print(f"coop-marl {args.command}: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (coop-marl scenario schema | head): stop quietly, as other tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # (Python's flush at exit would fail again)
+        return 128 + 13  # killed by SIGPIPE, as the shell counts it
 
 
 if __name__ == "__main__":

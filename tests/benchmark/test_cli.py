@@ -177,3 +177,13 @@ def test_an_output_folder_is_made_or_refused_by_name(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "access", lambda path, mode: False)
     with pytest.raises(CoopMarlError, match=r"^--out '.*b': the folder is not writable"):
         output_folder(made)
+
+
+@pytest.mark.parametrize("argv", [["scenario", "schema"], ["scenario", "show", "ring4"]])
+def test_a_reader_that_goes_away_stops_the_command_quietly(argv):
+    """``coop-marl scenario schema | head`` printed a BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "coop_marl.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # no reader left: the command's first write finds the pipe broken
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err
