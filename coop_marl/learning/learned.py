@@ -144,12 +144,14 @@ class LearnedPolicy(_ResidualPolicy):
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]
 
     def _check_kind(self, path, mode, base, expect_mode) -> None:
-        if expect_mode is not None and mode != expect_mode:
-            raise PolicyError(f"checkpoint {str(path)!r} is a {mode!r} run; expected {expect_mode!r}")
-        if self._expect_base is not None and mode == "residual" and base != self._expect_base:
-            from .algorithms import ALGORITHMS
+        from .algorithms import ALGORITHMS
 
-            recorded = self.config.get("algorithm") or self.config.get("provenance", {}).get("algorithm")
+        recorded = self.config.get("algorithm") or self.config.get("provenance", {}).get("algorithm")
+        if expect_mode is not None and mode != expect_mode:
+            right = recorded if recorded in ALGORITHMS else " or ".join(
+                a.name for a in ALGORITHMS.values() if a.mode == mode and (mode != "residual" or a.base == base)) or "?"
+            raise PolicyError(f"checkpoint {str(path)!r} is a {mode!r} run; expected {expect_mode!r}: evaluate it as {right}={path}")
+        if self._expect_base is not None and mode == "residual" and base != self._expect_base:
             right = recorded if recorded in ALGORITHMS else " or ".join(
                 a.name for a in ALGORITHMS.values() if a.mode == "residual" and a.base == base) or "?"
             raise PolicyError(f"checkpoint {str(path)!r} is a residual on {base!r}, not on {self._expect_base!r}; "

@@ -259,8 +259,10 @@ def test_checkpoint_errors(trained, tmp_path):
     env = coop_marl.parallel_env("ring4")
     with pytest.raises(coop_marl.CoopMarlError, match="does not exist"):
         policies.make("residual_ppo", env, path=str(tmp_path / "nothing"))
-    with pytest.raises(policies.PolicyError, match="is a 'scratch' run; expected 'residual'"):
+    with pytest.raises(policies.PolicyError, match="is a 'scratch' run; expected 'residual': evaluate it as ppo=.*ppo_ring4_s0$"):
         policies.make("residual_ppo", env, path=str(trained["scratch"]))
+    with pytest.raises(policies.PolicyError, match="is a 'residual' run; expected 'scratch': evaluate it as residual_ppo="):
+        policies.make("ppo", env, path=str(trained["residual"]))
     with pytest.raises(policies.PolicyError, match="needs its checkpoint"):
         policies.make("rllib", env)
 
