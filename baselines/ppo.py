@@ -15,4 +15,4 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from residual_ppo import main  # noqa: E402
 
 if __name__ == "__main__":
-    main(algorithm="ppo")
+    sys.exit(main(algorithm="ppo"))

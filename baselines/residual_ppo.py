@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
+from coop_marl.errors import CoopMarlError
 from coop_marl.learning.algorithms import get
 from coop_marl.learning.train import RunSpec, hyperparameters, train
 
@@ -62,12 +64,19 @@ def run(args: argparse.Namespace):
     return train(spec, args.out, resume=not args.restart, progress=args.progress)
 
 
-def main(algorithm: str | None = None) -> None:
-    folder = run(parse(algorithm=algorithm))
+def main(algorithm: str | None = None, argv: list[str] | None = None) -> int:
+    """Train; a bad value is one line on stderr naming it (as ``coop-marl train`` says it) and exit 2."""
+    args = parse(argv, algorithm=algorithm)
+    try:
+        folder = run(args)
+    except CoopMarlError as e:
+        print(f"{Path(sys.argv[0]).name}: {e}", file=sys.stderr)
+        return 2
     config = json.loads((folder / "config.json").read_text())
     print(json.dumps({k: v for k, v in config.items() if k != "hyperparams"}, indent=1))
     print(f"checkpoint: {folder}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

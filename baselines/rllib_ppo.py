@@ -89,11 +89,35 @@ def train(args: Args) -> Path:
         ray.shutdown()
 
 
+#: the counts that must be whole numbers >= 1, and those >= 0
+POSITIVE, NON_NEGATIVE = ("iterations", "batch_size", "minibatch_size", "epochs"), ("env_runners", "seed")
+
+
 def parse(argv=None) -> Args:
+    """The arguments, each checked here (a bad one is the parser's one-line error, exit 2), so
+    that nothing reaches Ray's workers that they would fail on."""
+    from coop_marl.errors import CoopMarlError
+    from coop_marl.task.scenario import load_scenario
+
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()).replace("``", ""))
     for f in dataclasses.fields(Args):
         parser.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default)
-    return Args(**vars(parser.parse_args(argv)))
+    args = Args(**vars(parser.parse_args(argv)))
+    for name in POSITIVE + NON_NEGATIVE:
+        least = 1 if name in POSITIVE else 0
+        if getattr(args, name) < least:
+            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: expected a whole number >= {least}")
+    if args.mode not in ("residual", "scratch"):
+        parser.error(f"--mode {args.mode!r}: expected 'residual' or 'scratch'")
+    if not 0 < args.scale <= 2:  # (a nan fails this too)
+        parser.error(f"--scale {args.scale}: expected the residual's reach α in (0, 2]")
+    if not 0 < args.lr < float("inf"):
+        parser.error(f"--lr {args.lr}: expected a finite learning rate > 0")
+    try:
+        load_scenario(args.scenario)
+    except CoopMarlError as e:
+        parser.error(f"--scenario: {e}")
+    return args
 
 
 if __name__ == "__main__":

@@ -428,3 +428,26 @@ def test_the_envelope_names_a_channel_from_the_channel_or_its_events_not_only_fr
     assert envelope_of([ring4])["conditions"] == []
     assert envelope_of([lossy])["conditions"] == ["channel"]
     assert envelope_of([events])["conditions"] == ["channel", "faults"]
+
+
+@pytest.mark.parametrize("script, argv, message", [
+    ("residual_ppo.py", ["--total-steps", "0"], "residual_ppo.py: hyper-parameter overrides of residual_ppo: total_steps = 0; expected int >= 1"),
+    ("ppo.py", ["--scenario", "nosuch"], "ppo.py: unknown scenario 'nosuch'"),
+    ("rllib_ppo.py", ["--iterations", "0"], "rllib_ppo.py: error: --iterations 0: expected a whole number >= 1"),
+    ("rllib_ppo.py", ["--scenario", "nosuch"], "rllib_ppo.py: error: --scenario: unknown scenario 'nosuch'"),
+    ("rllib_ppo.py", ["--mode", "res"], "--mode 'res': expected 'residual' or 'scratch'"),
+    ("rllib_ppo.py", ["--scale", "nan"], "--scale nan: expected the residual's reach"),
+    ("rllib_ppo.py", ["--seed", "-1"], "--seed -1: expected a whole number >= 0"),
+])
+def test_a_baseline_script_s_bad_value_is_one_line_and_exit_2(tmp_path, script, argv, message):
+    """Before, the SB3 scripts printed the error's traceback; the RLlib one passed anything to Ray's workers."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "baselines" / script
+    proc = subprocess.run([sys.executable, str(path), *argv, "--out", str(tmp_path / "runs")], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    lines = proc.stderr.strip().splitlines()  # (argparse's usage lines first for the RLlib script's)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and message in lines[-1], proc.stderr
+    assert not (tmp_path / "runs").exists()
