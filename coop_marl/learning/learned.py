@@ -144,18 +144,20 @@ class LearnedPolicy(_ResidualPolicy):
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]
 
     def _check_kind(self, path, mode, base, expect_mode) -> None:
+        wrong_mode = expect_mode is not None and mode != expect_mode
+        wrong_base = self._expect_base is not None and mode == "residual" and base != self._expect_base
+        if not (wrong_mode or wrong_base):
+            return
         from .algorithms import ALGORITHMS
 
+        # the policy to evaluate it as: the run's recorded algorithm, else those of its mode (and base)
         recorded = self.config.get("algorithm") or self.config.get("provenance", {}).get("algorithm")
-        if expect_mode is not None and mode != expect_mode:
-            right = recorded if recorded in ALGORITHMS else " or ".join(
-                a.name for a in ALGORITHMS.values() if a.mode == mode and (mode != "residual" or a.base == base)) or "?"
+        right = recorded if recorded in ALGORITHMS else " or ".join(
+            a.name for a in ALGORITHMS.values() if a.mode == mode and (mode != "residual" or a.base == base)) or "?"
+        if wrong_mode:
             raise PolicyError(f"checkpoint {str(path)!r} is a {mode!r} run; expected {expect_mode!r}: evaluate it as {right}={path}")
-        if self._expect_base is not None and mode == "residual" and base != self._expect_base:
-            right = recorded if recorded in ALGORITHMS else " or ".join(
-                a.name for a in ALGORITHMS.values() if a.mode == "residual" and a.base == base) or "?"
-            raise PolicyError(f"checkpoint {str(path)!r} is a residual on {base!r}, not on {self._expect_base!r}; "
-                              f"evaluate it as {right}={path}")
+        raise PolicyError(f"checkpoint {str(path)!r} is a residual on {base!r}, not on {self._expect_base!r}; "
+                          f"evaluate it as {right}={path}")
 
     def _check_spaces(self, path, obs_shape, act_shape) -> None:
         have, have_act = self.adapter.observation_space.shape, self.adapter.action_space.shape
