@@ -11,7 +11,8 @@ and ``vector_scratch`` the package's vector env (8 copies, all in the measuring 
 actions in residual mode and from scratch (through Π); ``vector_residual_workers`` the residual one
 at the training's setting (each tree's hyper-parameter file's ``workers``, in that tree's meaning);
 ``train_residual`` and ``train_scratch`` PPO training through the vector env with ``coop-marl
-train``'s settings for ring4 (the hyper-parameter file), the first rollout's setup left out.
+train``'s settings for ring4 (the hyper-parameter file; the model its algorithm's ``build`` makes, as
+that tree's ``coop-marl train`` does), the first rollout's setup left out.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ elif loop.startswith("vector_"):
     out = rate(lambda: vec.step(zeros), vec.num_envs, steps // vec.num_envs)
 else:
     import torch
-    from stable_baselines3 import PPO
+    from coop_marl.learning import algorithms
     from coop_marl.learning.train import default_learn_threads, hyperparameters, rollout_clock
     from coop_marl.learning.vector import vector_env
     algorithm, mode = ("residual_ppo", "residual") if loop == "train_residual" else ("ppo", "scratch")
@@ -68,10 +69,7 @@ else:
     torch.set_num_threads(1)
     kw = {"scale": hp["scale"]} if mode == "residual" else {}
     vec = vector_env("ring4", hp["num_envs"], mode, seed=0, workers=min(hp["workers"], hp["num_envs"]), **kw)
-    model = PPO("MlpPolicy", vec, n_steps=hp["n_steps"], batch_size=hp["batch_size"], n_epochs=hp["n_epochs"],
-                learning_rate=hp["learning_rate"], gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], device="cpu", seed=0,
-                policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"],
-                                   "optimizer_kwargs": {"foreach": True}})  # as coop-marl train
+    model = algorithms.get(algorithm).build(vec, hp, 0, "cpu")  # the tree's own model, as its coop-marl train builds it
     clock = rollout_clock(default_learn_threads())
     try:  # as coop-marl train (where the tree has it)
         from coop_marl.learning.train import unchecked_distributions
