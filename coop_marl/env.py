@@ -24,7 +24,7 @@ from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldErr
 from .sim import kernels
 from .sim.world import display_available
 from .system import TOL, ArmSystem
-from .task.scenario import Scenario, load_scenario
+from .task.scenario import Scenario, load_scenario, override_keys, unknown_override
 from .views.records import EnvState, LocalView
 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "StepRows", "parallel_env"]
@@ -505,6 +505,10 @@ def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = N
     ``topology="star"``, ``c0=2.0``, ``reference="static"``, ``channel={"loss": 0.3}`` …);
     see :meth:`Scenario.with_overrides`.
     """
+    valid = set(override_keys())
+    for key in overrides:  # a misspelt argument of this function's is named as one
+        if key not in valid:
+            raise ScenarioError(unknown_override(key, also=("scenario", "render_mode", "action_mode")))
     return CoopArmsEnv(load_scenario(scenario, **overrides), render_mode=render_mode, action_mode=action_mode)
 
 

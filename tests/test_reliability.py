@@ -55,6 +55,9 @@ def test_malformed_toml(tmp_path):
         ({"num_arms": 0}, "num_arms = 0 must be at least 1"),
         ({"topology": "mesh"}, r"topology.kind = 'mesh' is not valid"),
         ({"colour": "red"}, r"unknown override 'colour'; valid keys are"),
+        ({"num_arm": 3}, r"unknown override 'num_arm' \(did you mean 'num_arms'\?\); valid keys are"),
+        ({"scenari": "star6"}, r"unknown override 'scenari' \(did you mean the argument 'scenario'\?\)"),
+        ({"render_mod": "rgb_array"}, r"'render_mod' \(did you mean the argument 'render_mode'\?\)"),
         ({"render_mode": "video"}, r"render_mode = 'video' is not supported"),
     ],
 )

@@ -7,6 +7,7 @@ with the offending key path, what was expected and the valid keys.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import math
 import os
@@ -165,14 +166,30 @@ class Scenario:
                 continue
             owner = [sub for sub, names in routed.items() if key in names]
             if len(owner) != 1:
-                valid = sorted(top | set().union(*routed.values()))
-                raise ScenarioError(f"unknown override {key!r}; valid keys are {valid}")
+                raise ScenarioError(unknown_override(key))
             data[owner[0]][key] = value
         _refuse_idle_obstacle_keys(overrides.get("obstacles"))  # the rest of data is complete by construction
         return _build(Scenario, data, "scenario")
 
 
 _TABLES = {"layout", "topology", "formation", "reference"}
+
+
+def override_keys() -> list[str]:
+    """Every key :meth:`Scenario.with_overrides` accepts, sorted."""
+    subs = (GainSpec, RewardSpec, DynamicsSpec, InitSpec)
+    return sorted({f.name for t in (Scenario, *subs) for f in dataclasses.fields(t)})
+
+
+def unknown_override(key: Any, also: tuple[str, ...] = ()) -> str:
+    """The error for an override ``key`` that is no scenario field: the nearest valid key (or of
+    ``also``, a caller's own keyword arguments) when one is close, and the valid keys."""
+    valid = override_keys()
+    near = difflib.get_close_matches(str(key), [*valid, *also], n=1)
+    hint = ""
+    if near:
+        hint = f" (did you mean {'the argument ' if near[0] in also else ''}{near[0]!r}?)"
+    return f"unknown override {key!r}{hint}; valid keys are {valid}"
 
 
 #: the obstacle keys that mean something only for one kind of motion

@@ -70,6 +70,8 @@ def test_overrides_route_to_tables_and_validate():
     assert (s.num_arms, s.topology.kind, s.informed, s.gains.c0, s.reference.kind) == (6, "star", (0, 3), 2.0, "static")
     with pytest.raises(ScenarioError, match="unknown override 'c9'"):
         load_scenario("ring4", c9=1.0)
+    with pytest.raises(ScenarioError, match=r"unknown override 'w_colision' \(did you mean 'w_collision'\?\)"):
+        load_scenario("ring4", w_colision=1.0)  # a routed (reward) key is suggested as well
     with pytest.raises(ScenarioError, match="c0·dt"):
         load_scenario("ring4", dt=0.5)
 
