@@ -13,7 +13,10 @@ Times, in alternation and as medians over ``--rounds``:
   loss of the same terms (clipped ratio, value error, entropy), backward, gradient clipping and
   the optimizer's step, over the same number of minibatches, without SB3's buffer, logging and
   bookkeeping;
-* the bare forward and backward alone (no optimizer step).
+* the bare forward and backward alone (no optimizer step);
+* with ``--compiled``, SB3's ``PPO.train()`` again with the policy's ``evaluate_actions`` and the
+  optimizer's ``step`` through ``torch.compile`` (inductor; torch's own tanh inside the compiled
+  graph, since numpy's kernel cannot be traced), the compilation left out of the timing.
 
 It prints each as µs per agent-step of the rollout, SB3's over the bare loop, and the matrix
 products' rate (2 FLOP per multiply-add, forward and the two products of each backward).
@@ -22,6 +25,7 @@ products' rate (2 FLOP per multiply-add, forward and the two products of each ba
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
 
@@ -33,6 +37,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--algorithm", default="residual_ppo", choices=["residual_ppo", "ppo"])
     parser.add_argument("--threads", type=int, default=None, help="torch threads learning (default: coop-marl train's)")
+    parser.add_argument("--compiled", action="store_true", help="also time train() with torch.compile'd forward and Adam")
     args = parser.parse_args()
 
     import torch
@@ -76,13 +81,17 @@ def main() -> None:
                 policy.optimizer.step()
 
     state = {k: v.clone() for k, v in policy.state_dict().items()}
+    optimizer_state = copy.deepcopy(policy.optimizer.state_dict())
     loops = {"SB3 PPO.train()": model.train, "bare loop, with the optimizer": lambda: bare(True),
              "bare forward and backward": lambda: bare(False)}
+    if args.compiled:
+        loops["SB3 PPO.train(), torch.compile'd forward and Adam"] = compiled_train(model)
     spent: dict[str, list[float]] = {name: [] for name in loops}
     with unchecked_distributions():
         for _ in range(args.rounds):
             for name, run in loops.items():
-                policy.load_state_dict(state)  # every round from the same parameters
+                policy.load_state_dict(state)  # every round from the same parameters and optimizer state
+                policy.optimizer.load_state_dict(optimizer_state)
                 t0 = time.perf_counter()
                 run()
                 spent[name].append(time.perf_counter() - t0)
@@ -100,6 +109,40 @@ def main() -> None:
         print(f"| {name} | {t / samples * 1e6:.1f} | {t / ref:.2f} |")
     print(f"matrix products: {flop / 1e9:.2f} GFLOP per rollout, {flop / med['bare forward and backward'] / 1e9:.1f} GFLOP/s "
           "in the bare forward and backward")
+
+
+def compiled_train(model):
+    """``model.train`` with its policy's ``evaluate_actions`` and its optimizer's ``step`` through
+    ``torch.compile`` while it runs (the eager ones restored after), compiled once here."""
+    import torch
+
+    from coop_marl.learning import activations
+
+    policy = model.policy
+    eager = policy.evaluate_actions, policy.optimizer.step
+    compiled = torch.compile(eager[0]), torch.compile(eager[1])
+    numpy_forward = activations.Tanh.forward
+
+    def forward(self, x):  # numpy's kernel cannot be traced: the compiled graph takes torch's tanh
+        return torch.tanh(x) if torch.compiler.is_compiling() else numpy_forward(self, x)
+
+    def run():
+        policy.evaluate_actions, policy.optimizer.step = compiled
+        activations.Tanh.forward = forward
+        try:
+            model.train()
+        finally:
+            policy.evaluate_actions, policy.optimizer.step = eager
+            activations.Tanh.forward = numpy_forward
+
+    state = copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict())
+    from coop_marl.learning.train import unchecked_distributions
+
+    with unchecked_distributions():  # as the rounds run it
+        run()  # the compilation (the caller's rounds start from their own state)
+    policy.load_state_dict(state[0])
+    policy.optimizer.load_state_dict(state[1])
+    return run
 
 
 if __name__ == "__main__":
