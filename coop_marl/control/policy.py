@@ -9,6 +9,8 @@ registry that names them beside the learned ones.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import inspect
 from typing import Any
 
 import numpy as np
@@ -134,7 +136,11 @@ class QPPolicy(Policy):
         valid = {f.name for f in dataclasses.fields(GainSpec)}
         unknown = sorted(set(gains) - valid)
         if unknown:
-            raise PolicyError(f"unknown QP gains {unknown}; valid ones are {sorted(valid)}")
+            named = [k for k in inspect.signature(QPPolicy.__init__).parameters if k not in {"self", "env", "gains", *valid}]
+            near = {k: difflib.get_close_matches(k, [*named, *valid], n=1) for k in unknown}
+            said = ", ".join(f"{k!r}" + (f" (did you mean {near[k][0]!r}?)" if near[k] else "") for k in unknown)
+            raise PolicyError(f"unknown QP keyword{'s' if len(unknown) > 1 else ''} {said}; a QP policy takes {named} "
+                              f"and the gains {sorted(valid)}")
         if c1 is not None:
             gains["c1"] = c1
         self.gains = dataclasses.replace(base.scenario.gains, **gains)

@@ -200,8 +200,10 @@ def test_registry_and_errors():
     assert policies.make("qp_minnorm", env).gains.c1 == 0.0
     with pytest.raises(policies.PolicyError, match="unknown policy 'qq'"):
         policies.make("qq", env)
-    with pytest.raises(policies.PolicyError, match="unknown QP gains"):
+    with pytest.raises(policies.PolicyError, match=r"unknown QP keyword 'c7'; a QP policy takes \['solver'"):
         policies.make("qp", env, c7=1.0)
+    with pytest.raises(policies.PolicyError, match=r"keywords 'kapa1' \(did you mean 'kappa1'\?\), 'solvr' \(did you mean 'solver'\?\)"):
+        policies.make("qp_observer", env, solvr="daqp", kapa1=1.0)  # a misspelt argument is named as one, as a gain is
     with pytest.raises(coop_marl.ScenarioError, match="c0·dt"):
         policies.make("qp", env, c0=100.0)
 
