@@ -6,6 +6,17 @@ value, what was expected, and how to fix it.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+
+
+def nearest(name: object, choices: Iterable[str], prefix: str = "") -> str:
+    """`` (did you mean 'x'?)`` for the choice nearest ``name`` when one is close (difflib's
+    ratio ≥ 0.6), else ``""``: the hint a message about an unknown name ends with. ``prefix``
+    goes before the choice (``"the argument "``)."""
+    near = difflib.get_close_matches(str(name), list(choices), n=1)
+    return f" (did you mean {prefix}{near[0]!r}?)" if near else ""
+
 
 class CoopMarlError(Exception):
     """Base class of every error raised by coop_marl."""

@@ -9,7 +9,6 @@ registry that names them beside the learned ones.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
 from typing import Any
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from ..comm.channel import MESSAGE_BYTES
 from ..comm.protocol import EventTriggered, Protocol, SendRule, Silent
-from ..errors import PolicyError
+from ..errors import PolicyError, nearest
 from ..specs import GainSpec, check_gains
 from .batch import BatchQP, batch_unavailable
 from .controller import QP_STATUS, DistributedQP, QPReport
@@ -137,8 +136,7 @@ class QPPolicy(Policy):
         unknown = sorted(set(gains) - valid)
         if unknown:
             named = [k for k in inspect.signature(QPPolicy.__init__).parameters if k not in {"self", "env", "gains", *valid}]
-            near = {k: difflib.get_close_matches(k, [*named, *valid], n=1) for k in unknown}
-            said = ", ".join(f"{k!r}" + (f" (did you mean {near[k][0]!r}?)" if near[k] else "") for k in unknown)
+            said = ", ".join(f"{k!r}{nearest(k, [*named, *valid])}" for k in unknown)
             raise PolicyError(f"unknown QP keyword{'s' if len(unknown) > 1 else ''} {said}; a QP policy takes {named} "
                               f"and the gains {sorted(valid)}")
         if c1 is not None:

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..errors import CoopMarlError
+from ..errors import CoopMarlError, nearest
 from ..task.scenario import Scenario, load_scenario
 from . import algorithms, checkpoint
 from .algorithms.base import CHOICES, INERT, ZERO_OK, training_scenario
@@ -70,7 +70,9 @@ def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> d
     :data:`~coop_marl.learning.algorithms.base.ZERO_OK`), one of its choices where a string; returns ``values``."""
     unknown = sorted(set(values) - set(keys))
     if unknown:
-        raise CoopMarlError(f"{where}: unknown hyper-parameter(s) {unknown}; valid keys are {sorted(keys)}")
+        said = ", ".join(f"{k!r}{nearest(k, keys)}" for k in unknown)
+        raise CoopMarlError(f"{where}: unknown hyper-parameter{'s' if len(unknown) > 1 else ''} {said}; valid keys are "
+                            f"{sorted(keys)}")
     missing = sorted(set(keys) - set(values))
     if missing:
         raise CoopMarlError(f"{where}: missing hyper-parameter(s) {missing}")

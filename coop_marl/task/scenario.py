@@ -7,7 +7,6 @@ with the offending key path, what was expected and the valid keys.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import math
 import os
@@ -18,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, nearest
 from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
 from ..sim.world import DEFAULT_ARMS_PER_WORLD
@@ -185,10 +184,7 @@ def unknown_override(key: Any, also: tuple[str, ...] = ()) -> str:
     """The error for an override ``key`` that is no scenario field: the nearest valid key (or of
     ``also``, a caller's own keyword arguments) when one is close, and the valid keys."""
     valid = override_keys()
-    near = difflib.get_close_matches(str(key), [*valid, *also], n=1)
-    hint = ""
-    if near:
-        hint = f" (did you mean {'the argument ' if near[0] in also else ''}{near[0]!r}?)"
+    hint = nearest(key, also, "the argument ") or nearest(key, valid)
     return f"unknown override {key!r}{hint}; valid keys are {valid}"
 
 

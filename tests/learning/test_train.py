@@ -116,7 +116,7 @@ def test_hyper_parameters_come_from_the_file_with_per_label_overrides(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    ("\n[ppo.ring4]\nlearnig_rate = 1.0\n", r"unknown hyper-parameter\(s\) \['learnig_rate'\]"),
+    ("\n[ppo.ring4]\nlearnig_rate = 1.0\n", r"unknown hyper-parameter 'learnig_rate' \(did you mean 'learning_rate'\?\); valid keys"),
     ("\n[ppo.ring4]\nnum_envs = 0\n", r"num_envs = 0; expected int >= 1"),
     ("\n[ppo.ring4]\nworkers = -1\n", r"workers = -1; expected int >= 0 \(0 steps the copies in the training process\)"),
     ("\n[ppo.ring4]\nnet_arch = []\n", r"net_arch = \[\]; expected a list of positive widths"),
