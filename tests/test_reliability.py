@@ -19,7 +19,7 @@ from coop_marl.task.topology import build_graph
 
 SCENARIO_CASES = {
     "wrong type": ({"num_arms": 2.5}, "num_arms must be an integer; got 2.5"),
-    "unknown key": ({"gains": {"kapa1": 1.0}}, r"unknown key \['kapa1'\] in scenario.gains; valid keys are"),
+    "unknown key": ({"gains": {"kapa1": 1.0}}, r"unknown key 'kapa1' \(did you mean 'kappa1'\?\) in scenario.gains; valid keys are"),
     "negative gain": ({"gains": {"c0": -1.0}}, "gains.c0 = -1.0 must be > 0"),
     "c0·dt ≥ 1": ({"dt": 0.1, "gains": {"c0": 10.0}}, r"c0·dt = 10.0·0.1 = 1 must be < 1 .* lower c0 or dt"),
     "dt ≤ 0": ({"dt": 0.0}, r"dt = 0.0 must be > 0 \[s\]"),
@@ -28,6 +28,7 @@ SCENARIO_CASES = {
     "arms on one spot": ({"num_arms": 2, "layout": {"kind": "explicit", "poses": [[0, 0, 0, 0], [0.1, 0, 0, 0]]}}, "arms 0 and 1 stand 0.100 m apart"),
     "duplicate informed id": ({"informed": [1, 1]}, r"informed set \[1, 1\] lists an arm twice"),
     "unknown robot": ({"robot": "ur5"}, r"robot = 'ur5' is unknown; expected one of \['iiwa', 'panda'\]"),
+    "misspelt robot": ({"robot": "pand"}, r"robot = 'pand' is unknown \(did you mean 'panda'\?\); expected one of"),
     "bad literal": ({"physics": "dynamics"}, r"physics = 'dynamics' is not valid; expected one of"),
     "bad event": ({"events": [{"kind": "leave", "step": 3}]}, r"arm = None must be an arm index"),
     "epsilon too wide": ({"gains": {"epsilon": 2.2}}, "leaves no room"),
@@ -74,6 +75,7 @@ def test_bad_overrides(kwargs, message):
         ("edges", {"edges": [[2, 2]]}, "self-loop"),
         ("grid", {"rows": 3}, "cannot fill 3 rows evenly"),
         ("random", {"p": 0.0}, r"edge probability p=0.0 must be in \(0, 1\]"),
+        ("rng", {}, r"unknown topology 'rng' \(did you mean 'ring'\?\); expected one of"),
     ],
 )
 def test_bad_topologies(kind, kw, message):
@@ -110,7 +112,7 @@ def test_bad_actions_leave_the_env_usable(case):
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda env: policies.make("ppo2", env), "unknown policy 'ppo2'; registered policies are"),
+        (lambda env: policies.make("ppo2", env), r"unknown policy 'ppo2' \(did you mean 'ppo'\?\); registered policies are"),
         (lambda env: policies.make("qp", env, solver="gurobi"), "QP solver 'gurobi' is not available; installed backends are"),
         (lambda env: SafetyWrapper(env, solver="gurobi"), "QP solver 'gurobi' is not available; installed backends are"),
         (lambda env: policies.make("residual_ppo", env, path="/nonexistent/run"), "checkpoint '/nonexistent/run' does not exist"),

@@ -231,7 +231,7 @@ def build(registry: dict, name: str, env, kind: str = "policy", **kwargs: Any) -
     try:
         factory = registry[name]
     except KeyError:
-        raise PolicyError(f"unknown {kind} {name!r}; registered policies are {sorted(registry)}") from None
+        raise PolicyError(f"unknown {kind} {name!r}{nearest(name, registry)}; registered policies are {sorted(registry)}") from None
     policy = factory(env, **kwargs)
     policy.name = name
     return policy

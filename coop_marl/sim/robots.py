@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 
-from ..errors import RobotError
+from ..errors import RobotError, nearest
 from .kinematics import Chain, forward
 
 __all__ = ["ROBOTS", "RobotSpec", "get_robot", "register_robot"]
@@ -159,6 +159,6 @@ def get_robot(name: str | RobotSpec) -> RobotSpec:
         return ROBOTS[name]
     except KeyError:
         raise RobotError(
-            f"unknown robot {name!r}; expected one of {sorted(ROBOTS)} "
+            f"unknown robot {name!r}{nearest(name, ROBOTS)}; expected one of {sorted(ROBOTS)} "
             "(register a new one with coop_marl.sim.robots.register_robot before making the env)"
         ) from None

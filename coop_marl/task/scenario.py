@@ -234,10 +234,8 @@ def _build(tp: Any, value: Any, where: str) -> Any:
         hints, names = _fields(tp)
         unknown = sorted(set(value) - set(names))
         if unknown:
-            raise ScenarioError(
-                f"unknown key{'s' if len(unknown) > 1 else ''} {unknown} in {where}; "
-                f"valid keys are {names}"
-            )
+            said = ", ".join(f"{k!r}{nearest(k, names)}" for k in unknown)
+            raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {said} in {where}; valid keys are {names}")
         kwargs = {k: _build(hints[k], v, f"{where}.{k}") for k, v in value.items()}
         return tp(**kwargs)
     if origin in (Union, types.UnionType):
@@ -289,7 +287,7 @@ def _build(tp: Any, value: Any, where: str) -> Any:
 
 
 def _validate(s: Scenario) -> None:
-    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown; expected one of {sorted(ROBOTS)}")
+    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown{nearest(s.robot, ROBOTS)}; expected one of {sorted(ROBOTS)}")
     _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
     _require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}: the N×N weight matrix and the "
              "pairwise checks grow as N² (the package is measured up to 100 arms); use at most "
@@ -522,7 +520,7 @@ def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scena
         path = scenario_dir() / f"{stem}.toml"
         if not path.is_file():
             raise ScenarioError(
-                f"unknown scenario {text!r}; bundled scenarios are {list_scenarios()}, "
+                f"unknown scenario {text!r}{nearest(stem, list_scenarios())}; bundled scenarios are {list_scenarios()}, "
                 "or pass a path to a .toml file"
             )
     if not path.is_file():

@@ -13,7 +13,7 @@ from functools import cached_property
 import networkx as nx
 import numpy as np
 
-from ..errors import TopologyError
+from ..errors import TopologyError, nearest
 
 __all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed", "observer_modes"]
 
@@ -214,7 +214,7 @@ def build_graph(
                 )
             g.add_edge(i, j)
     else:
-        raise TopologyError(f"unknown topology {kind!r}; expected one of {list(TOPOLOGY_KINDS)}")
+        raise TopologyError(f"unknown topology {kind!r}{nearest(kind, TOPOLOGY_KINDS)}; expected one of {list(TOPOLOGY_KINDS)}")
     return Topology(g, kind)
 
 

@@ -164,7 +164,7 @@ def test_a_delay_event_is_the_channels_delay():
     ({"jitter": -1}, "jitter = -1 must be in"),
     ({"delay": 5000}, "delay = 5000 must be in 0..1000"),
     ({"quantum": -0.1}, "quantum = -0.1 must be >= 0"),
-    ({"lag": 3}, "unknown key ['lag'] in scenario.channel"),
+    ({"lag": 3}, "unknown key 'lag' in scenario.channel"),
 ])
 def test_a_bad_channel_is_refused_with_the_key_and_the_range(channel, fragment):
     with pytest.raises(ScenarioError) as e:

@@ -134,6 +134,15 @@ def test_bad_hyper_parameters_are_named(tmp_path, edit, message):
         tr.hyperparameters("ppo", "ring4", path)
 
 
+def test_an_unknown_algorithm_names_the_nearest_one():
+    from coop_marl.learning import algorithms
+
+    with pytest.raises(coop_marl.CoopMarlError, match=r"algorithm 'residual_pp' \(did you mean 'residual_ppo'\?\); expected one of"):
+        algorithms.get("residual_pp")
+    with pytest.raises(coop_marl.CoopMarlError, match=r"algorithm 'sac'; expected one of \['residual_ppo'"):
+        algorithms.get("sac")  # nothing near: no hint
+
+
 def test_an_override_of_num_envs_below_the_file_s_workers_is_refused_not_cut():
     with pytest.raises(coop_marl.CoopMarlError, match=r"workers = 3 is more than num_envs = 2"):
         tr.RunSpec.make("ppo", ["ring4"], num_envs=2, workers=3)

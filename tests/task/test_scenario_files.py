@@ -29,8 +29,10 @@ def test_every_bundled_scenario_loads():
 
 
 def test_unknown_key_lists_the_valid_keys():
-    with pytest.raises(ScenarioError, match=r"unknown key \['nmu_arms'\] in scenario; valid keys are \[.*'num_arms'"):
+    with pytest.raises(ScenarioError, match=r"unknown key 'nmu_arms' \(did you mean 'num_arms'\?\) in scenario; valid keys are \[.*'num_arms'"):
         Scenario.from_dict({"nmu_arms": 3})
+    with pytest.raises(ScenarioError, match=r"unknown keys 'colour', 'kapa1' \(did you mean 'kappa1'\?\) in scenario.gains"):
+        Scenario.from_dict({"gains": {"kapa1": 1.0, "colour": 2}})  # each unknown key with its own hint
     with pytest.raises(ScenarioError, match=r"in scenario.gains; valid keys are"):
         Scenario.from_dict({"gains": {"cc0": 1.0}})
 
@@ -59,7 +61,7 @@ def test_malformed_toml_and_missing_names(tmp_path):
     bad.write_text("num_arms = = 3\n")
     with pytest.raises(ScenarioError, match="is not valid TOML"):
         load_scenario(bad)
-    with pytest.raises(ScenarioError, match="unknown scenario 'ring5'; bundled scenarios are"):
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'ring5' \(did you mean 'ring4'\?\); bundled scenarios are"):
         load_scenario("ring5")
     with pytest.raises(ScenarioError, match="ask for that version"):
         load_scenario("ring4-v7")

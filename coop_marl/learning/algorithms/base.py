@@ -15,7 +15,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Literal
 
-from ...errors import CoopMarlError
+from ...errors import CoopMarlError, nearest
 from .. import checkpoint
 
 __all__ = ["ALGORITHMS", "CHOICES", "COMMON_KEYS", "INERT", "ZERO_OK", "Algorithm", "get", "register", "training_scenario"]
@@ -117,4 +117,4 @@ def get(name: str) -> Algorithm:
     try:
         return ALGORITHMS[name]
     except KeyError:
-        raise CoopMarlError(f"algorithm {name!r}; expected one of {list(ALGORITHMS)}") from None
+        raise CoopMarlError(f"algorithm {name!r}{nearest(name, ALGORITHMS)}; expected one of {list(ALGORITHMS)}") from None
