@@ -178,6 +178,8 @@ class CoopArmsEnv(ParallelEnv):
 
     # --- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """``options`` are taken and not read, as PettingZoo's API test expects of an env (it
+        passes some): an episode starts from the seed and the scenario's fields (``q_noise``)."""
         check_seed(seed, "reset")
         if seed is not None:
             self.np_random, _ = seeding.np_random(int(seed))
