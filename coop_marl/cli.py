@@ -103,7 +103,7 @@ def _train(args: argparse.Namespace) -> int:
     import ast
 
     from .benchmark.leaderboard import resolve_scenarios
-    from .errors import CoopMarlError
+    from .errors import CoopMarlError, nearest
     from .learning.algorithms import ALGORITHMS
     from .learning.train import RunSpec, plot_curves, train
 
@@ -111,13 +111,16 @@ def _train(args: argparse.Namespace) -> int:
         raise CoopMarlError(f"--address {args.address!r} is for the Ray backend; add --backend ray, or leave --address out")
     unknown = [a for a in args.algorithms if a not in ALGORITHMS]
     if unknown:
-        raise CoopMarlError(f"--algorithms {unknown}: expected some of {list(ALGORITHMS)}")
+        said = ", ".join(f"{a!r}{nearest(a, ALGORITHMS)}" for a in unknown)
+        raise CoopMarlError(f"--algorithms {said}: expected some of {list(ALGORITHMS)}")
     keys = {k for a in args.algorithms for k in ALGORITHMS[a].all_keys}
     overrides = {}
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep or key not in keys:
-            raise CoopMarlError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(keys)} (the hyper-parameters of {args.algorithms})")
+            hint = nearest(key, keys) if sep else ""
+            raise CoopMarlError(f"--set {item!r}{hint}: expected KEY=VALUE with KEY one of {sorted(keys)} (the "
+                                f"hyper-parameters of {args.algorithms})")
         if any(ALGORITHMS[a].all_keys.get(key) is str for a in args.algorithms):
             overrides[key] = value  # a word: its choices are checked with the other values
             continue

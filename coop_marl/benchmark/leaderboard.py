@@ -27,6 +27,7 @@ from pathlib import Path
 
 from ..argtypes import output_folder
 from ..env import parallel_env
+from ..errors import nearest
 from ..task.scenario import list_scenarios, load_scenario
 from ..version import __version__
 from . import aggregate, html, report
@@ -268,7 +269,8 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     for name, ckpt in specs:
         trained[(name, ckpt)] = {}
         if name not in registry.names():
-            raise PolicyError(f"--policies: unknown policy {name!r}; registered policies are {registry.names()}")
+            raise PolicyError(f"--policies: unknown policy {name!r}{nearest(name, registry.names())}; registered policies "
+                              f"are {registry.names()}")
         if name in BASE_POLICIES and ckpt is not None:
             raise PolicyError(f"--policies: {name}={ckpt}: {name!r} takes no checkpoint; pass it as {name}")
         if not registry.is_learned(name):
@@ -441,8 +443,9 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
         else:
             tagged = list_scenarios(item)
             if not tagged:
-                raise CoopMarlError(f"--scenarios: {item!r} is neither a bundled scenario, an existing file nor a tag; "
-                                    f"scenarios are {bundled}")
+                tags = sorted({t for name in bundled for t in load_scenario(name).tags})
+                raise CoopMarlError(f"--scenarios: {item!r}{nearest(item, [*bundled, *tags])} is neither a bundled scenario, "
+                                    f"an existing file nor a tag; scenarios are {bundled}, tags {tags}")
             out += tagged
     kept, by_digest, by_name = [], {}, {}
     for item in out:
