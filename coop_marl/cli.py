@@ -246,11 +246,15 @@ def _parser() -> argparse.ArgumentParser:
     show = scen_sub.add_parser("show", help="a scenario with every default filled in, as JSON")
     show.add_argument("name", help="a bundled name or a .toml path")
     show.set_defaults(func=_scenario)
+    parser.commands = sub.choices  # each subcommand's parser by name, for its errors
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # (argparse says so as the top command; the subcommand's help is the one to see)
+        parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     from .errors import CoopMarlError
 
     if getattr(args, "debug", False):
