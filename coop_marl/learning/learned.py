@@ -46,6 +46,10 @@ def load_config(path: str | Path) -> tuple[Path, dict]:
     p = Path(path)
     model = p / "model.zip" if p.is_dir() else p
     cfg = model.parent / "config.json"
+    if p.is_dir() and not model.is_file():
+        hint = " (it holds policy.json: a data-only checkpoint, read without model.zip)" if (p / "policy.json").is_file() else ""
+        raise CoopMarlError(f"checkpoint folder {str(path)!r} has no model.zip{hint}; expected a run folder of "
+                            "coop-marl train, or its model.zip")
     if not model.is_file():
         raise CoopMarlError(f"checkpoint {str(path)!r} not found: expected a run folder with model.zip, or the .zip itself")
     if not cfg.is_file():

@@ -68,6 +68,7 @@ CASES = [
     (["scenario", "show", "{syntax.toml}"], "syntax.toml"),
     (["scenario", "show", "missing.toml"], "missing.toml"),
     (["checkpoint", "convert", "no_such_run"], "'no_such_run' not found"),
+    (["checkpoint", "convert", "."], "checkpoint folder '.' has no model.zip; expected a run folder of coop-marl train"),
     (["bench", "--out", "{a_file}"], "is a file"),
     (["bench", "--out", "a_file/below"], "--out 'a_file/below': the folder cannot be made (Not a directory)"),
     (["leaderboard", "--policies", "qp", "--scenarios", "ring4", "--out", "a_file/below"], "the folder cannot be made (Not a directory)"),

@@ -473,3 +473,16 @@ def test_a_policy_from_scratch_keeps_the_arms_sending_though_its_zero_base_sends
     silent.reset(seed=0)
     _, _, _, _, infos = silent.step({a: np.zeros(7) for a in silent.agents})
     assert all(i["messages_sent"] == 0 for i in infos.values())
+
+
+def test_a_folder_without_model_zip_is_named_and_a_data_only_one_says_so(tmp_path):
+    from coop_marl.learning.learned import load_config
+    from coop_marl.learning.zoo import find
+
+    with pytest.raises(coop_marl.CoopMarlError, match=r"folder '.*' has no model.zip; expected a run folder"):
+        load_config(tmp_path)
+    zoo = find("ppo", "iiwa")  # data-only: policy.json, no model.zip
+    with pytest.raises(coop_marl.CoopMarlError, match=r"has no model.zip \(it holds policy.json: a data-only checkpoint"):
+        load_config(zoo)
+    with pytest.raises(coop_marl.CoopMarlError, match=r"'.*nothing.zip' not found: expected a run folder with model.zip"):
+        load_config(tmp_path / "nothing.zip")
