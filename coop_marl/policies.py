@@ -36,25 +36,25 @@ for _name, _factory in BASE_POLICIES.items():
 
 
 def _learned(algorithm: Algorithm):
-    def factory(env, path=None, **kw):
+    def factory(env, path=None, trust=False):
         from .learning.learned import LearnedPolicy
 
         if path is None:
             from .learning import zoo
 
             path = zoo.find(algorithm.name, env.unwrapped.robot.name)
-        return LearnedPolicy(env, path, expect_mode=algorithm.mode, expect_base=algorithm.base, **kw)
+        return LearnedPolicy(env, path, expect_mode=algorithm.mode, expect_base=algorithm.base, trust=trust)
 
     return factory
 
 
-def _rllib(env, path=None, **kw):
+def _rllib(env, path=None, trust=False):
     if path is None:
         raise PolicyError("an RLlib policy needs its checkpoint folder: make('rllib', env, path='runs/rllib_…', trust=True) "
                           "in Python, rllib=PATH with --trust-checkpoint on the command line")
     from .learning.learned import RLlibPolicy
 
-    return RLlibPolicy(env, path, **kw)
+    return RLlibPolicy(env, path, trust=trust)
 
 
 register("rllib", _rllib)

@@ -232,9 +232,26 @@ def build(registry: dict, name: str, env, kind: str = "policy", **kwargs: Any) -
         factory = registry[name]
     except KeyError:
         raise PolicyError(f"unknown {kind} {name!r}{nearest(name, registry)}; registered policies are {sorted(registry)}") from None
+    _check_keywords(factory, name, kind, kwargs)
     policy = factory(env, **kwargs)
     policy.name = name
     return policy
+
+
+def _check_keywords(factory, name: str, kind: str, kwargs: dict) -> None:
+    """PolicyError for a keyword ``factory(env, ...)`` has no parameter for, naming the ones it
+    has (a factory taking ``**kw`` checks its own, as the QP policies do)."""
+    try:
+        params = list(inspect.signature(factory).parameters.values())[1:]  # (after the env)
+    except (TypeError, ValueError):  # no signature to read: the call says
+        return
+    if any(p.kind == p.VAR_KEYWORD for p in params):
+        return
+    takes = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    unknown = [k for k in kwargs if k not in takes]
+    if unknown:
+        said = ", ".join(f"{k!r}{nearest(k, takes)}" for k in unknown)
+        raise PolicyError(f"{kind} {name!r} takes no keyword {said}; it takes {takes or 'none'}")
 
 
 def make_base(name: str, env, **kwargs: Any) -> Policy:

@@ -204,6 +204,11 @@ def test_registry_and_errors():
         policies.make("qp", env, c7=1.0)
     with pytest.raises(policies.PolicyError, match=r"keywords 'kapa1' \(did you mean 'kappa1'\?\), 'solvr' \(did you mean 'solver'\?\)"):
         policies.make("qp_observer", env, solvr="daqp", kapa1=1.0)  # a misspelt argument is named as one, as a gain is
+    with pytest.raises(policies.PolicyError, match=r"policy 'random' takes no keyword 'sed' \(did you mean 'seed'\?\); it takes \['seed'\]"):
+        policies.make("random", env, sed=1)  # a PolicyError, not Python's TypeError
+    with pytest.raises(policies.PolicyError, match=r"policy 'zero' takes no keyword 'foo'; it takes none"):
+        policies.make("zero", env, foo=1)
+    assert policies.make("random", env, seed=3).name == "random"
     with pytest.raises(coop_marl.ScenarioError, match="c0·dt"):
         policies.make("qp", env, c0=100.0)
 

@@ -486,3 +486,12 @@ def test_a_folder_without_model_zip_is_named_and_a_data_only_one_says_so(tmp_pat
         load_config(zoo)
     with pytest.raises(coop_marl.CoopMarlError, match=r"'.*nothing.zip' not found: expected a run folder with model.zip"):
         load_config(tmp_path / "nothing.zip")
+
+
+def test_a_learned_policy_takes_path_and_trust_and_names_a_misspelt_keyword():
+    env = coop_marl.parallel_env("ring4")
+    with pytest.raises(policies.PolicyError, match=r"policy 'residual_ppo' takes no keyword 'trusted' \(did you mean 'trust'\?\); it takes \['path', 'trust'\]"):
+        policies.make("residual_ppo", env, trusted=True)
+    with pytest.raises(policies.PolicyError, match=r"policy 'rllib' takes no keyword 'pth' \(did you mean 'path'\?\)"):
+        policies.make("rllib", env, pth="x")
+    assert policies.make("residual_ppo", env, trust=False).name == "residual_ppo"
