@@ -27,7 +27,9 @@ POLICIES: dict[str, Callable[..., Policy]] = {}
 
 
 def register(name: str, factory: Callable[..., Policy]) -> None:
-    """Make ``make(name, env, **kw)`` call ``factory(env, **kw)``."""
+    """Make ``make(name, env, **kw)`` call ``factory(env, **kw)``. A keyword ``factory`` has no
+    parameter for is refused first with a :class:`PolicyError` naming the ones it has (a factory
+    taking ``**kw`` checks its own)."""
     POLICIES[name] = factory
 
 
