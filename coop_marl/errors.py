@@ -50,6 +50,10 @@ class PolicyError(CoopMarlError, ValueError):
     """An unknown policy name, invalid policy arguments, or a checkpoint that does not fit."""
 
 
+class ScenarioWarning(UserWarning):
+    """A scenario key that does nothing where it stands (a table key its kind does not read)."""
+
+
 class TransferWarning(UserWarning):
     """A learned policy is made for an env outside what it was trained on (its training envelope:
     graph degree, arm count, physics, channel, scenario conditions); it runs, but its numbers

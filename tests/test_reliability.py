@@ -35,6 +35,41 @@ SCENARIO_CASES = {
 }
 
 
+#: a table key its kind does not read: a warning naming it (the scenario still loads)
+IDLE_KEY_CASES = {
+    "edges on a ring": ({"topology": {"kind": "ring", "edges": [[0, 1]]}},
+                        r"topology.edges = \[\[0, 1\]\] does nothing for topology.kind = 'ring' \(it is read by kind 'edges'\)"),
+    "radius on a line": ({"layout": {"kind": "line", "radius": 2.0}}, r"layout.radius = 2.0 does nothing for layout.kind = 'line'"),
+    "points on a circle": ({"reference": {"kind": "circle", "points": [[0, 0, 1]]}},
+                           r"reference.points = .* is read by kind 'waypoints'"),
+    "hub on a ring": ({"topology": {"kind": "ring", "hub": 2}}, r"topology.hub = 2 does nothing .* read by kind 'star'"),
+    "period on waypoints": ({"reference": {"kind": "waypoints", "points": [[0.3, 0, 0.6], [0.4, 0, 0.6]], "period": 9.0}},
+                            r"reference.period = 9.0 does nothing for reference.kind = 'waypoints' \(it is read by kind 'circle' or 'figure8'\)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(IDLE_KEY_CASES))
+def test_a_key_the_kind_does_not_read_is_warned_of(case):
+    from coop_marl.errors import ScenarioWarning
+
+    data, message = IDLE_KEY_CASES[case]
+    with pytest.warns(ScenarioWarning, match=message):
+        coop_marl.Scenario.from_dict(data)
+
+
+def test_keys_the_kind_reads_and_defaults_left_in_give_no_warning():
+    import warnings
+
+    from coop_marl.errors import ScenarioWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        for name in coop_marl.list_scenarios():
+            coop_marl.load_scenario(name)
+        s = coop_marl.Scenario.from_dict({"topology": {"kind": "star", "hub": 2}, "layout": {"kind": "line", "spacing": 2.0}})
+        coop_marl.Scenario.from_dict(s.to_dict())  # every default written out, as to_dict does
+
+
 @pytest.mark.parametrize("case", sorted(SCENARIO_CASES))
 def test_bad_scenario(case):
     data, message = SCENARIO_CASES[case]
@@ -148,7 +183,8 @@ def scenarios(draw, moving=True):
         if moving and draw(st.booleans()):
             ob.update(motion="circle", radius=0.2, period=draw(st.floats(8.0, 20.0)))
         obstacles.append(ob)
-    return dict(num_arms=n, robot=robot, topology={"kind": kind, "seed": draw(st.integers(0, 5))}, informed=sorted(informed),
+    topology = {"kind": kind, "seed": draw(st.integers(0, 5))} if kind == "random" else {"kind": kind}  # (seed: random's)
+    return dict(num_arms=n, robot=robot, topology=topology, informed=sorted(informed),
                 layout={"kind": "circle", "radius": radius}, obstacles=obstacles, physics=draw(st.sampled_from(["kinematic", "dynamic"])),
                 reference=draw(st.sampled_from(["static", "circle", "figure8"])), max_cycles=25)
 

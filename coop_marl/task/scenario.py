@@ -13,11 +13,12 @@ import os
 import sys
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
-from ..errors import ScenarioError, nearest
+from ..errors import ScenarioError, ScenarioWarning, nearest
 from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
 from ..sim.world import DEFAULT_ARMS_PER_WORLD
@@ -212,6 +213,37 @@ def _refuse_idle_obstacle_keys(obstacles: Any) -> None:
             )
 
 
+#: (table, key) → the kinds of that table that read the key; the other kinds ignore it
+_READ_BY = {
+    ("layout", "radius"): ("circle",), ("layout", "spacing"): ("line", "grid"), ("layout", "rows"): ("grid",),
+    ("layout", "poses"): ("explicit",),
+    ("topology", "edges"): ("edges",), ("topology", "p"): ("random",), ("topology", "seed"): ("random",),
+    ("topology", "hub"): ("star",), ("topology", "rows"): ("grid",),
+    ("formation", "reach"): ("facing",), ("formation", "offsets"): ("explicit",),
+    ("reference", "radius"): ("circle", "figure8"), ("reference", "period"): ("circle", "figure8"),
+    ("reference", "points"): ("waypoints",), ("reference", "speed"): ("waypoints",), ("reference", "loop"): ("waypoints",),
+}
+
+
+def _warn_idle_table_keys(s: Scenario) -> None:
+    """A :class:`~coop_marl.errors.ScenarioWarning` for a table key set away from its default
+    for a kind that does not read it (``edges`` on a ``ring`` topology, ``radius`` on a ``line``
+    layout): not silent, and not an error, since a file edited from another kind keeps such
+    keys harmlessly."""
+    for (table, key), kinds in _READ_BY.items():
+        spec = getattr(s, table)
+        value, default = getattr(spec, key), getattr(type(spec)(), key)
+        if spec.kind not in kinds and value != default:
+            warnings.warn(ScenarioWarning(
+                f"scenario {s.name!r}: {table}.{key} = {_plain(value)} does nothing for {table}.kind = {spec.kind!r} (it is "
+                f"read by kind {' or '.join(map(repr, kinds))}); remove it, or change the kind"), stacklevel=2)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as the scenario file writes it (tuples as lists)."""
+    return [_plain(v) for v in value] if isinstance(value, tuple) else value
+
+
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
@@ -318,6 +350,7 @@ def _validate(s: Scenario) -> None:
         check_informed(s.informed, s.num_arms)
     except ScenarioError as e:
         raise ScenarioError(f"informed: {e}") from None
+    _warn_idle_table_keys(s)
     lay = s.layout
     if lay.kind == "explicit":
         _require(
