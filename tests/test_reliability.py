@@ -49,12 +49,19 @@ IDLE_KEY_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(IDLE_KEY_CASES))
-def test_a_key_the_kind_does_not_read_is_warned_of(case):
-    from coop_marl.errors import ScenarioWarning
+def test_a_key_the_kind_does_not_read_is_warned_of_once(case, monkeypatch):
+    import warnings
 
+    from coop_marl.errors import ScenarioWarning
+    from coop_marl.task import scenario
+
+    monkeypatch.setattr(scenario, "_WARNED", set())  # (another test may have warned of it in this process)
     data, message = IDLE_KEY_CASES[case]
     with pytest.warns(ScenarioWarning, match=message):
-        coop_marl.Scenario.from_dict(data)
+        s = coop_marl.Scenario.from_dict(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        s.with_overrides(max_cycles=7)  # validated again: not warned again
 
 
 def test_keys_the_kind_reads_and_defaults_left_in_give_no_warning():

@@ -234,9 +234,15 @@ def _warn_idle_table_keys(s: Scenario) -> None:
         spec = getattr(s, table)
         value, default = getattr(spec, key), getattr(type(spec)(), key)
         if spec.kind not in kinds and value != default:
-            warnings.warn(ScenarioWarning(
-                f"scenario {s.name!r}: {table}.{key} = {_plain(value)} does nothing for {table}.kind = {spec.kind!r} (it is "
-                f"read by kind {' or '.join(map(repr, kinds))}); remove it, or change the kind"), stacklevel=2)
+            text = (f"scenario {s.name!r}: {table}.{key} = {_plain(value)} does nothing for {table}.kind = {spec.kind!r} "
+                    f"(it is read by kind {' or '.join(map(repr, kinds))}); remove it, or change the kind")
+            if text not in _WARNED:  # once a process (a scenario is validated at every override)
+                _WARNED.add(text)
+                warnings.warn_explicit(ScenarioWarning(text), ScenarioWarning, s.source or f"<scenario {s.name}>", 0)
+
+
+#: the idle-key warnings given in this process
+_WARNED: set[str] = set()
 
 
 def _plain(value: Any) -> Any:
