@@ -507,9 +507,8 @@ def parallel_env(scenario: str | Scenario = "ring4", render_mode: str | None = N
     ``topology="star"``, ``c0=2.0``, ``reference="static"``, ``channel={"loss": 0.3}`` …);
     see :meth:`Scenario.with_overrides`.
     """
-    valid = set(override_keys())
     for key in overrides:  # a misspelt argument of this function's is named as one
-        if key not in valid:
+        if key not in override_keys():
             raise ScenarioError(unknown_override(key, also=("scenario", "render_mode", "action_mode")))
     return CoopArmsEnv(load_scenario(scenario, **overrides), render_mode=render_mode, action_mode=action_mode)
 

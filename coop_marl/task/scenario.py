@@ -175,16 +175,17 @@ class Scenario:
 _TABLES = {"layout", "topology", "formation", "reference"}
 
 
-def override_keys() -> list[str]:
-    """Every key :meth:`Scenario.with_overrides` accepts, sorted."""
+@functools.cache
+def override_keys() -> tuple[str, ...]:
+    """Every key :meth:`Scenario.with_overrides` accepts, sorted (the classes do not change)."""
     subs = (GainSpec, RewardSpec, DynamicsSpec, InitSpec)
-    return sorted({f.name for t in (Scenario, *subs) for f in dataclasses.fields(t)})
+    return tuple(sorted({f.name for t in (Scenario, *subs) for f in dataclasses.fields(t)}))
 
 
 def unknown_override(key: Any, also: tuple[str, ...] = ()) -> str:
     """The error for an override ``key`` that is no scenario field: the nearest valid key (or of
     ``also``, a caller's own keyword arguments) when one is close, and the valid keys."""
-    valid = override_keys()
+    valid = list(override_keys())
     hint = nearest(key, also, "the argument ") or nearest(key, valid)
     return f"unknown override {key!r}{hint}; valid keys are {valid}"
 
