@@ -214,13 +214,15 @@ def _refuse_idle_obstacle_keys(obstacles: Any) -> None:
             )
 
 
-#: (table, key) → the kinds of that table that read the key; the other kinds ignore it
-_READ_BY = {
+#: (table, key) → the kinds of that table that read the key; the other kinds ignore it (a key
+#: of these tables not named here is read by every kind)
+READ_BY = {
     ("layout", "radius"): ("circle",), ("layout", "spacing"): ("line", "grid"), ("layout", "rows"): ("grid",),
     ("layout", "poses"): ("explicit",),
     ("topology", "edges"): ("edges",), ("topology", "p"): ("random",), ("topology", "seed"): ("random",),
     ("topology", "hub"): ("star",), ("topology", "rows"): ("grid",),
     ("formation", "reach"): ("facing",), ("formation", "offsets"): ("explicit",),
+    ("reference", "center"): ("static", "circle", "figure8"), ("reference", "height"): ("static", "circle", "figure8"),
     ("reference", "radius"): ("circle", "figure8"), ("reference", "period"): ("circle", "figure8"),
     ("reference", "points"): ("waypoints",), ("reference", "speed"): ("waypoints",), ("reference", "loop"): ("waypoints",),
 }
@@ -231,7 +233,7 @@ def _warn_idle_table_keys(s: Scenario) -> None:
     for a kind that does not read it (``edges`` on a ``ring`` topology, ``radius`` on a ``line``
     layout): not silent, and not an error, since a file edited from another kind keeps such
     keys harmlessly."""
-    for (table, key), kinds in _READ_BY.items():
+    for (table, key), kinds in READ_BY.items():
         spec = getattr(s, table)
         value, default = getattr(spec, key), getattr(type(spec)(), key)
         if spec.kind not in kinds and value != default:

@@ -16,7 +16,7 @@ import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
 
-from .scenario import Scenario
+from .scenario import READ_BY, Scenario
 
 __all__ = ["json_schema", "markdown"]
 
@@ -77,7 +77,9 @@ def markdown() -> str:
 
     def table(cls, name: str) -> None:
         hints = typing.get_type_hints(cls)
-        lines.extend([f"## `{name}`", "", inspect.cleandoc(cls.__doc__ or ""), "", "| key | type | default |", "|---|---|---|"])
+        kinds = {key: k for (t, key), k in READ_BY.items() if f"[{t}]" == name}  # the keys only some kinds read
+        head = "| key | type | default | read by kind |\n|---|---|---|---|" if kinds else "| key | type | default |\n|---|---|---|"
+        lines.extend([f"## `{name}`", "", inspect.cleandoc(cls.__doc__ or ""), "", head])
         nested = []
         for f in dataclasses.fields(cls):
             if f.name == "source":
@@ -89,7 +91,10 @@ def markdown() -> str:
                 continue
             default = _default(f)
             shown = "required" if default is dataclasses.MISSING else json.dumps(list(default) if isinstance(default, tuple) else default)
-            lines.append(f"| `{f.name}` | {_type_text(tp)} | {shown} |")
+            row = f"| `{f.name}` | {_type_text(tp)} | {shown} |"
+            if kinds:
+                row += " – |" if f.name == "kind" else f" {', '.join(f'`{k}`' for k in kinds.get(f.name, ())) or 'every'} |"
+            lines.append(row)
         lines.append("")
         for cls2, name2 in nested:
             table(cls2, name2)

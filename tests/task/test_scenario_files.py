@@ -133,6 +133,8 @@ def test_the_schema_is_generated_from_the_dataclasses():
     assert js["properties"]["physics"]["enum"] == ["kinematic", "dynamic"]
     md = schema.markdown()
     assert "## `[gains]`" in md and "## `[[obstacles]]`" in md and "| `c0` | float | 5.0 |" in md and "| `iiwa` | 7 |" in md
+    assert "| `radius` | float | 1.0 | `circle` |" in md and "| `hub` | int | 0 | `star` |" in md  # the kinds that read a key
+    assert "| `feedforward` | bool | false | every |" in md and "| `kind` | \"facing\" \\| \"explicit\" | \"facing\" | – |" in md
 
 
 def test_the_digest_covers_what_makes_an_episode_and_not_what_describes_it():
