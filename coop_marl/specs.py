@@ -13,6 +13,7 @@ from typing import Literal
 from .errors import ScenarioError
 
 __all__ = [
+    "READ_BY",
     "CameraSpec",
     "ChannelSpec",
     "DynamicsSpec",
@@ -283,6 +284,19 @@ class CameraSpec:
     yaw: float = 30.0
     pitch: float = -35.0
 
+
+#: (table, key) → the kinds of that table that read the key; the other kinds ignore it (a key
+#: of these tables not named here is read by every kind)
+READ_BY = {
+    ("layout", "radius"): ("circle",), ("layout", "spacing"): ("line", "grid"), ("layout", "rows"): ("grid",),
+    ("layout", "poses"): ("explicit",),
+    ("topology", "edges"): ("edges",), ("topology", "p"): ("random",), ("topology", "seed"): ("random",),
+    ("topology", "hub"): ("star",), ("topology", "rows"): ("grid",),
+    ("formation", "reach"): ("facing",), ("formation", "offsets"): ("explicit",),
+    ("reference", "center"): ("static", "circle", "figure8"), ("reference", "height"): ("static", "circle", "figure8"),
+    ("reference", "radius"): ("circle", "figure8"), ("reference", "period"): ("circle", "figure8"),
+    ("reference", "points"): ("waypoints",), ("reference", "speed"): ("waypoints",), ("reference", "loop"): ("waypoints",),
+}
 
 
 def _require(ok: bool, message: str) -> None:

@@ -23,6 +23,7 @@ from ..sim.paths import obstacle_motion
 from ..sim.robots import ROBOTS, get_robot
 from ..sim.world import DEFAULT_ARMS_PER_WORLD
 from ..specs import (
+    READ_BY,
     CameraSpec,
     ChannelSpec,
     DynamicsSpec,
@@ -40,6 +41,7 @@ from ..specs import (
     check_gains,
 )
 from .events import EventSchedule
+from .family import Family, versioned_seed, is_family_name, load_family
 from .topology import build_graph, check_informed, observer_modes
 from .trajectory import Reference, base_transforms, formation_offsets
 
@@ -48,7 +50,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "list_scenarios", "load_scenario", "scenario_dir"]
+__all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "draw_scenario", "list_scenarios", "load_scenario", "scenario_dir", "split_names"]
 
 #: the most arms a scenario may have (validation and the env hold N×N tables)
 MAX_ARMS = 1000
@@ -214,18 +216,6 @@ def _refuse_idle_obstacle_keys(obstacles: Any) -> None:
             )
 
 
-#: (table, key) → the kinds of that table that read the key; the other kinds ignore it (a key
-#: of these tables not named here is read by every kind)
-READ_BY = {
-    ("layout", "radius"): ("circle",), ("layout", "spacing"): ("line", "grid"), ("layout", "rows"): ("grid",),
-    ("layout", "poses"): ("explicit",),
-    ("topology", "edges"): ("edges",), ("topology", "p"): ("random",), ("topology", "seed"): ("random",),
-    ("topology", "hub"): ("star",), ("topology", "rows"): ("grid",),
-    ("formation", "reach"): ("facing",), ("formation", "offsets"): ("explicit",),
-    ("reference", "center"): ("static", "circle", "figure8"), ("reference", "height"): ("static", "circle", "figure8"),
-    ("reference", "radius"): ("circle", "figure8"), ("reference", "period"): ("circle", "figure8"),
-    ("reference", "points"): ("waypoints",), ("reference", "speed"): ("waypoints",), ("reference", "loop"): ("waypoints",),
-}
 
 
 def _warn_idle_table_keys(s: Scenario) -> None:
@@ -540,6 +530,39 @@ def _bundled(path: str, mtime_ns: int, size: int) -> Scenario:
     return _read(Path(path))
 
 
+def draw_scenario(name: str) -> Scenario:
+    """The scenario ``family:seed`` names (``channel:17``, ``channel:17-v0``, ``path/to/family.toml:3``):
+    drawn from the family file by :mod:`coop_marl.task.family`, validated, cached per process.
+    ``family:test`` and ``family:train`` are splits (lists of scenarios), not one: :func:`split_names`."""
+    head, _, tail = str(name).rpartition(":")
+    if tail in ("test", "train"):
+        raise ScenarioError(f"scenario {name!r} is the {tail} split of family {head!r}, not one scenario; name one draw as "
+                            f"{head}:SEED, or pass the split where a list of scenarios is taken (coop-marl leaderboard "
+                            f"--scenarios {name})")
+    fam = load_family(head)
+    seed = versioned_seed(tail)
+    if seed is None:
+        seed = int(tail)
+    elif int(tail.rpartition("-v")[2]) != fam.version:
+        raise ScenarioError(f"scenario {name!r}: family {fam.name!r} is version {fam.version}; ask for {head}:{seed}-v{fam.version}")
+    return _drawn(fam, seed)
+
+
+@functools.lru_cache(maxsize=512)
+def _drawn(fam: Family, seed: int) -> Scenario:
+    return fam.draw(seed, load_scenario(fam.base), lambda data, source: Scenario.from_dict(data, source=source))
+
+
+def split_names(name: str, train_sample: int = 24) -> list[str]:
+    """``family:test`` → the names of its published test draws; ``family:train`` → the first
+    ``train_sample`` draws of its train split (a sample to score the generalisation gap on; a
+    trainer draws from the whole split instead)."""
+    head, _, tail = name.rpartition(":")
+    fam = load_family(head)
+    seeds = fam.test if tail == "test" else fam.train(train_sample)
+    return [f"{head}:{s}" for s in seeds]
+
+
 def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scenario:
     """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``) or a TOML file by path."""
     if isinstance(name_or_path, Scenario):
@@ -551,6 +574,8 @@ def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scena
     text = str(name_or_path)
     path = Path(text)
     version = None
+    if is_family_name(text) and not path.is_file():
+        return draw_scenario(text).with_overrides(**overrides)
     if not (text.endswith(".toml") or path.is_file()):
         stem = text
         if "-v" in text:
