@@ -17,6 +17,19 @@ over ``qp_observer`` (P(X > Y) per task, averaged over tasks) and the performanc
 share of runs × tasks scoring above τ), each with the 95% stratified-bootstrap interval of
 rliable. A run is an evaluation seed; for a learned row named over N checkpoints the k-th seed
 runs checkpoint k mod N, so with as many seeds as checkpoints the runs are its training seeds.
+A group over one run has no interval: its bounds are NaN and the tables say so.
+
+**Ties.** Two runs whose errors differ by at most the score's resolution, ``max(RESOLUTION_MM,
+RESOLUTION_REL · the larger error)`` (1 µm or 1%), are tied: P(improvement) counts the pair as
+half, as the Mann-Whitney statistic counts an exact tie. Below 1 µm no tracking error on this
+board means anything physical for a 1.3 m arm, and 1% is less than the spread between evaluation
+seeds of one policy on every bundled scenario; without it, two rows 6e-5 mm apart on a scenario
+read as P(improvement) = 0.75 instead of 0.5.
+
+**Groups** follow what a scenario is, not only its tags: a family's draws are grouped by family
+and split (``"channel: test"``); a bundled scenario is ``challenge`` when it is tagged so or its
+channel is not ideal at some moment (its ``[channel]``, a channel or delay event, message noise), else
+``nominal``, per robot.
 """
 
 from __future__ import annotations
@@ -29,7 +42,8 @@ import numpy as np
 
 from .rollout import EpisodeResult
 
-__all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "groups", "improvement",
+__all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "group_of", "groups", "improvement",
+           "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores",
            "log_error", "mean_score"]
 
 #: the per-episode measure the score normalises (lower is better)
@@ -40,6 +54,8 @@ LOW, HIGH = "zero", "qp_observer"
 #: 50,000), and of the probability of improvement's and the profiles' (a Mann-Whitney U test per
 #: task and replication: scipy's call costs about a millisecond)
 REPS, SLOW_REPS = 2_000, 500
+#: the score's resolution: errors closer than max(RESOLUTION_MM, RESOLUTION_REL · the larger) are tied
+RESOLUTION_MM, RESOLUTION_REL = 1e-3, 0.01
 #: the performance profile's thresholds τ
 TAUS = np.linspace(-50.0, 150.0, 81)
 
@@ -65,7 +81,18 @@ def anchors(results: Iterable[EpisodeResult]) -> dict[str, tuple[float, float]]:
     return out
 
 
-def episode_scores(results: list[EpisodeResult]) -> dict[tuple[str, str, int], float]:
+class Scores(dict):
+    """(row, scenario, seed) → score, with the ``anchors`` they were normalised with (the errors
+    they stand for, which the ties are judged on: :func:`tied_improvement`)."""
+
+    anchors: dict[str, tuple[float, float]]
+
+    def errors(self, tasks: list[str]) -> np.ndarray:
+        """(2, T) the anchors (lo, hi) of ``tasks``: error = exp(lo − score·(lo − hi)/100) [mm]."""
+        return np.array([self.anchors[t] for t in tasks]).T
+
+
+def episode_scores(results: list[EpisodeResult]) -> Scores:
     """(row, scenario, seed) → the episode's score, for every episode that did not fail on a
     scenario with anchors (several episodes of one seed: their mean)."""
     fixed = anchors(results)
@@ -75,7 +102,27 @@ def episode_scores(results: list[EpisodeResult]) -> dict[tuple[str, str, int], f
         if r.failed is None and sc in fixed and METRIC in r.metrics:
             lo, hi = fixed[sc]
             sums.setdefault((r.job.row, sc, r.job.seed), []).append(100.0 * (lo - log_error(r.metrics[METRIC])) / (lo - hi))
-    return {k: float(np.mean(v)) for k, v in sums.items()}
+    out = Scores({k: float(np.mean(v)) for k, v in sums.items()})
+    out.anchors = fixed
+    return out
+
+
+def tied_improvement(lo_hi: np.ndarray | None):
+    """P(X > Y) over (runs × tasks) score matrices x, y, per task averaged, with pairs whose errors
+    are within the resolution counted as ties (half); ``lo_hi``: the tasks' anchors (2, T), or
+    None for scores without anchors (then only equal scores tie)."""
+
+    def probability(x: np.ndarray, y: np.ndarray) -> float:
+        if lo_hi is None:
+            diff = x[:, None, :] - y[None, :, :]
+            return float(np.mean((diff > 0) + 0.5 * (diff == 0)))
+        lo, hi = lo_hi
+        ex, ey = (np.exp(lo - m * (lo - hi) / 100.0) for m in (x, y))
+        a, b = ex[:, None, :], ey[None, :, :]
+        tie = np.abs(a - b) <= np.maximum(RESOLUTION_MM, RESOLUTION_REL * np.maximum(a, b))
+        return float(np.mean(np.where(tie, 0.5, (a < b).astype(float))))
+
+    return probability
 
 
 def mean_score(scores: dict[tuple[str, str, int], float], row: str, scenario: str) -> float:
@@ -138,14 +185,22 @@ def _aggregate(rly, metrics, scores, rows, tasks, seed) -> list[Aggregate]:
         p, c = point[row], ci[row]
         improvement = None
         if row != HIGH:
-            pp, pc = rly.get_interval_estimates({row: (x, y)}, metrics.probability_of_improvement, reps=SLOW_REPS)
+            tie = tied_improvement(scores.errors(mine) if isinstance(scores, Scores) else None)
+            pp, pc = rly.get_interval_estimates({row: (x, y)}, tie, reps=SLOW_REPS)
             lo, hi = np.ravel(pc[row])
-            improvement = (float(pp[row]), float(lo), float(hi))
+            improvement = _bounded(float(pp[row]), float(lo), float(hi), len(seeds))
         prof, prof_ci = rly.create_performance_profile({row: x}, TAUS, reps=SLOW_REPS)
-        out.append(Aggregate(row, tuple(mine), len(seeds), (float(p[0]), float(c[0, 0]), float(c[1, 0])),
-                             (float(p[1]), float(c[0, 1]), float(c[1, 1])), (float(p[2]), float(c[0, 2]), float(c[1, 2])),
+        n = len(seeds)
+        out.append(Aggregate(row, tuple(mine), n, _bounded(float(p[0]), float(c[0, 0]), float(c[1, 0]), n),
+                             _bounded(float(p[1]), float(c[0, 1]), float(c[1, 1]), n), _bounded(float(p[2]), float(c[0, 2]), float(c[1, 2]), n),
                              improvement, (prof[row], prof_ci[row][0], prof_ci[row][1])))
     return out
+
+
+def _bounded(point: float, lo: float, hi: float, runs: int) -> tuple[float, float, float]:
+    """(point, low, high), the bounds NaN over one run: a bootstrap over one run has no spread to
+    show, and [144.4, 144.4] would read as certainty."""
+    return (point, lo, hi) if runs > 1 else (point, math.nan, math.nan)
 
 
 def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, tasks: list[str] | None = None,
@@ -154,9 +209,9 @@ def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, 
     on a scenario, averaged over ``tasks`` (default: every scenario where both have scores), with
     its 95% stratified-bootstrap interval (rliable; ``SLOW_REPS`` replications, seeded by
     ``seed``); (point, low, high). Each row's runs are its seeds that have a score on every task.
-    0.5 is no difference; a claim that ``row`` is better needs the interval above 0.5."""
+    0.5 is no difference; a claim that ``row`` is better needs the interval above 0.5. Pairs within
+    the score's resolution are ties (module docstring)."""
     from rliable import library as rly
-    from rliable import metrics
 
     have = {r: {sc for (x, sc, _) in scores if x == r} for r in (row, over)}
     tasks = sorted(have[row] & have[over]) if tasks is None else list(tasks)
@@ -169,7 +224,8 @@ def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, 
     state = np.random.get_state()  # rliable 1.2's stratified bootstrap draws from numpy's global RNG
     np.random.seed(seed)
     try:
-        point, ci = rly.get_interval_estimates({row: (x, y)}, metrics.probability_of_improvement, reps=SLOW_REPS)
+        tie = tied_improvement(scores.errors(tasks) if isinstance(scores, Scores) else None)
+        point, ci = rly.get_interval_estimates({row: (x, y)}, tie, reps=SLOW_REPS)
     finally:
         np.random.set_state(state)
     lo, hi = np.ravel(ci[row])
@@ -177,20 +233,33 @@ def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, 
 
 
 def groups(scenarios: list[str]) -> dict[str, list[str]]:
-    """The board's scenarios as the aggregates' groups: per robot, the ``challenge``-tagged ones
-    and the rest (``"iiwa: nominal"``, ``"iiwa: challenge"``, …), in board order; empty groups left out."""
+    """The board's scenarios as the aggregates' groups (module docstring): a family's draws by
+    family and split (``"channel: test"``, both robots), the bundled ones per robot as
+    ``challenge`` or ``nominal`` (``"iiwa: nominal"``), in board order; empty groups left out."""
     from ..task.scenario import load_scenario
 
     out: dict[str, list[str]] = {}
     for sc in scenarios:
         s = load_scenario(sc)
-        out.setdefault(f"{s.robot}: {'challenge' if 'challenge' in s.tags else 'nominal'}", []).append(sc)
+        out.setdefault(group_of(s), []).append(sc)
     return out
+
+
+def group_of(s) -> str:
+    """The aggregate group of scenario ``s`` (:func:`groups`)."""
+    if "family" in s.tags:
+        family, split = s.name.rpartition(":")[0], next((t for t in ("test", "train") if t in s.tags), "none")
+        return f"{family}: {split}"
+    lossy = not s.channel.ideal or any(e.kind in ("channel", "delay", "noise") for e in s.events)
+    return f"{s.robot}: {'challenge' if 'challenge' in s.tags or lossy else 'nominal'}"
 
 
 def as_record(a: Aggregate) -> dict:
     """``a`` as JSON: the point estimates and intervals, the tasks and runs (the profile's
     thresholds and shares too)."""
-    return {"policy": a.row, "scenarios": list(a.tasks), "runs": a.runs, "iqm": list(a.iqm), "optimality_gap": list(a.optimality_gap),
-            "mean": list(a.mean), "probability_of_improvement": None if a.improvement is None else list(a.improvement),
+    def plain(values):  # NaN bounds (one run) as null: JSON has no NaN
+        return [None if isinstance(v, float) and math.isnan(v) else v for v in values]
+
+    return {"policy": a.row, "scenarios": list(a.tasks), "runs": a.runs, "iqm": plain(a.iqm), "optimality_gap": plain(a.optimality_gap),
+            "mean": plain(a.mean), "probability_of_improvement": None if a.improvement is None else plain(a.improvement),
             "profile": {"tau": TAUS.tolist(), "share": a.profile[0].tolist(), "low": a.profile[1].tolist(), "high": a.profile[2].tolist()}}

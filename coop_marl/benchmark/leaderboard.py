@@ -28,7 +28,8 @@ from pathlib import Path
 from ..argtypes import output_folder
 from ..env import parallel_env
 from ..errors import nearest
-from ..task.scenario import list_scenarios, load_scenario
+from ..task.family import is_family_name
+from ..task.scenario import list_scenarios, load_scenario, split_names
 from ..version import __version__
 from . import aggregate, html, report
 from .distributed import run_on_ray
@@ -429,8 +430,10 @@ def _result_from(d: dict) -> EpisodeResult:
 
 
 def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
-    """Names, paths or tags (``benchmark``, ``quick``, ``large``…) → scenario names/paths, every
-    one loaded (and so validated) here: a bad one is a CoopMarlError before any episode runs."""
+    """Names, paths, tags (``benchmark``, ``quick``, ``large``…), family draws (``channel:17``) and
+    splits (``channel:test``: the published test draws; ``channel:train``: the first 24 of the train
+    split) → scenario names/paths, every one loaded (and so validated) here: a bad one is a
+    CoopMarlError before any episode runs."""
     from ..errors import CoopMarlError
 
     if not items:
@@ -438,7 +441,12 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     bundled = list_scenarios()
     out = []
     for item in items:
-        if item in bundled or Path(item).is_file() or "-v" in item:
+        if is_family_name(item) and item.rpartition(":")[2] in ("test", "train") and not Path(item).is_file():
+            try:
+                out += split_names(item)  # a family's test split, or a sample of its train split
+            except CoopMarlError as e:
+                raise CoopMarlError(f"--scenarios {item}: {e}") from None
+        elif item in bundled or Path(item).is_file() or "-v" in item or is_family_name(item):
             out.append(item)
         else:
             tagged = list_scenarios(item)
@@ -479,9 +487,9 @@ def summary(out: Path, top: int = 3) -> str:
         lines.append(f"{name} ({len(rows[0]['scenarios'])} scenarios × {rows[0]['runs']} runs): IQM of the normalised score "
                      "[95% CI], P(improvement over qp_observer)")
         for k, a in enumerate(sorted(rows, key=lambda a: -a["iqm"][0]), 1):
-            imp = a["probability_of_improvement"]
-            lines.append(f"  {k:2d}. {a['policy']:<28} {a['iqm'][0]:7.1f} [{a['iqm'][1]:.1f}, {a['iqm'][2]:.1f}]"
-                         + (f"   {imp[0]:.2f} [{imp[1]:.2f}, {imp[2]:.2f}]" if imp else "   –"))
+            imp, iqm = a["probability_of_improvement"], a["iqm"]
+            lines.append(f"  {k:2d}. {a['policy']:<28} {iqm[0]:7.1f} " + (f"[{iqm[1]:.1f}, {iqm[2]:.1f}]" if iqm[1] is not None else "(one run: no interval)")
+                         + ((f"   {imp[0]:.2f} [{imp[1]:.2f}, {imp[2]:.2f}]" if imp[1] is not None else f"   {imp[0]:.2f}") if imp else "   –"))
     if lines:
         return "\n".join(lines)
     from .html import markdown_tables

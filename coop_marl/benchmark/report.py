@@ -199,10 +199,13 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
     (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
 
 
-def _fmt_score(mean: float, lo: float, hi: float) -> str:
+def _fmt_score(mean: float, lo: float, hi: float, digits: int = 1) -> str:
+    """``mean [lo, hi]``; ``mean (one run: no interval)`` when the bounds are NaN (a group over one run)."""
     if math.isnan(mean):
         return "–"
-    return f"{mean:.1f}" if lo == hi else f"{mean:.1f} [{lo:.1f}, {hi:.1f}]"
+    if math.isnan(lo) or math.isnan(hi):
+        return f"{mean:.{digits}f} (one run: no interval)"
+    return f"{mean:.{digits}f}" if lo == hi else f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 def aggregate_section(aggregates: dict) -> list[str]:
@@ -223,7 +226,7 @@ def aggregate_section(aggregates: dict) -> list[str]:
                   "| policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
                   "|---|---:|---:|---:|---:|---:|"]
         for a in sorted(rows, key=lambda a: -a.iqm[0]):
-            imp = "–" if a.improvement is None else f"{a.improvement[0]:.2f} [{a.improvement[1]:.2f}, {a.improvement[2]:.2f}]"
+            imp = "–" if a.improvement is None else _fmt_score(*a.improvement, digits=2)
             lines.append(f"| {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | {imp} | "
                          f"{len(a.tasks)} × {a.runs} |")
         lines.append("")

@@ -168,3 +168,59 @@ def test_the_report_page_renders_sorts_and_logs_nothing_in_a_headless_browser(qu
     shot = tmp_path / "page.png"
     _browse(page.as_uri(), f"--screenshot={shot}", "--window-size=1300,2400")
     assert shot.is_file() and shot.stat().st_size > 20_000
+
+
+def _board(rows: dict[str, list[float]], zero: float = 100.0, ref: list[float] | None = None) -> aggregate.Scores:
+    """Scores of rows on one scenario "s" from their per-seed mean errors [mm] (anchors: zero, qp_observer)."""
+    results = [_episode("zero", "s", k, zero) for k in range(3)]
+    results += [_episode("qp_observer", "s", k, e) for k, e in enumerate(ref or [0.004, 0.004, 0.004])]
+    results += [_episode(row, "s", k, e) for row, errs in rows.items() for k, e in enumerate(errs)]
+    return aggregate.episode_scores(results)
+
+
+def test_errors_within_the_resolution_are_ties_and_beyond_it_are_not():
+    # 6e-5 mm better on every seed (below 1 µm) is a tie: P = 0.5, not the 1.0 the raw order gives
+    scores = _board({"x": [0.004 - 6e-5] * 3})
+    assert aggregate.improvement(scores, "x", "qp_observer")[0] == pytest.approx(0.5)
+    # 0.5% better at 1 mm (below 1%): a tie too; 3% better: an improvement on every pair
+    scores = _board({"x": [0.995] * 3, "y": [0.97] * 3}, ref=[1.0, 1.0, 1.0])
+    assert aggregate.improvement(scores, "x", "qp_observer")[0] == pytest.approx(0.5)
+    assert aggregate.improvement(scores, "y", "qp_observer")[0] == pytest.approx(1.0)
+    assert aggregate.improvement(scores, "qp_observer", "y")[0] == pytest.approx(0.0)
+    # the board's aggregate uses the same ties
+    found = {a.row: a for a in aggregate.aggregate(_board({"x": [0.004 - 6e-5] * 3}), ["x"], ["s"])}
+    assert found["x"].improvement[0] == pytest.approx(0.5)
+    # the resolution is what the module says: exactly at it a tie, just past it not
+    assert aggregate.tied_improvement(None)(np.array([[1.0]]), np.array([[1.0]])) == 0.5
+    s = _board({"at": [0.004 + aggregate.RESOLUTION_MM * 0.999] * 3, "past": [0.004 + aggregate.RESOLUTION_MM * 1.01] * 3})
+    assert aggregate.improvement(s, "at", "qp_observer")[0] == pytest.approx(0.5)
+    assert aggregate.improvement(s, "past", "qp_observer")[0] == pytest.approx(0.0)
+
+
+def test_a_group_over_one_run_has_no_interval_and_says_so(tmp_path):
+    from coop_marl.benchmark.report import aggregate_section
+
+    results = [_episode("zero", "s", 0, 100.0), _episode("qp_observer", "s", 0, 0.01), _episode("x", "s", 0, 0.5)]
+    found = aggregate.aggregate(aggregate.episode_scores(results), ["qp_observer", "x"], ["s"])
+    x = next(a for a in found if a.row == "x")
+    assert x.runs == 1 and math.isnan(x.iqm[1]) and math.isnan(x.improvement[2])
+    text = "\n".join(aggregate_section({"g": found}))
+    assert "(one run: no interval)" in text and "[" not in text.split("| x |")[1].split("\n")[0]
+    record = aggregate.as_record(x)
+    assert record["iqm"][1] is None and json.loads(json.dumps(record))["iqm"][0] == pytest.approx(x.iqm[0])
+
+
+def test_a_scenario_s_group_follows_what_it_is_not_only_its_tags():
+    from coop_marl.task.scenario import load_scenario
+
+    lossy = load_scenario("ring4").with_overrides(name="quiet", tags=["benchmark"], channel={"loss": 0.3})
+    assert aggregate.group_of(lossy) == "iiwa: challenge"  # no challenge tag, a lossy channel
+    assert aggregate.group_of(load_scenario("ring4")) == "iiwa: nominal"
+    assert aggregate.group_of(load_scenario("lossy6")) == "iiwa: challenge"
+    assert aggregate.group_of(load_scenario("panda4")) == "panda: nominal"
+    late = load_scenario("ring4").with_overrides(events=[{"kind": "delay", "step": 10, "delay": 3}])
+    assert aggregate.group_of(late) == "iiwa: challenge"
+    assert aggregate.group_of(load_scenario("channel:3")) == "channel: test"
+    assert aggregate.group_of(load_scenario("nominal:1004")) == "nominal: train"
+    assert aggregate.groups(["ring4", "channel:0", "lossy6", "channel:1"]) == {
+        "iiwa: nominal": ["ring4"], "channel: test": ["channel:0", "channel:1"], "iiwa: challenge": ["lossy6"]}
