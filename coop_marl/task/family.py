@@ -60,7 +60,7 @@ LAWS = {
 #: the options a law may carry beside its kind
 _OPTIONS = {"weights": "choice", "per_arm": ("uniform", "log_uniform", "int")}
 _TOP = ("name", "version", "description", "tags", "base", "splits", "laws", "obstacles", "events")
-_OBSTACLE_KEYS = ("count", "shape", "size", "motion", "radius", "period", "speed", "anchor", "offset")
+_OBSTACLE_KEYS = ("count", "shape", "size", "motion", "radius", "period", "anchor", "offset")
 _EVENT_KEYS = ("kind", "probability", "step", "time", "arm", "edge", "informed", "sigma", "delay", "channel", "duration")
 
 

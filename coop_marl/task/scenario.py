@@ -41,7 +41,7 @@ from ..specs import (
     check_gains,
 )
 from .events import EventSchedule
-from .family import Family, versioned_seed, is_family_name, load_family
+from .family import Family, is_family_name, load_family, versioned_seed
 from .topology import build_graph, check_informed, observer_modes
 from .trajectory import Reference, base_transforms, formation_offsets
 

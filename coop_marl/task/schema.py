@@ -100,6 +100,7 @@ def markdown() -> str:
             table(cls2, name2)
 
     table(Scenario, "top level")
+    lines += family_markdown()
     from ..sim.robots import ROBOTS, get_robot
 
     lines += ["## robots", "", "`robot` is one of these; each arm's tool faces the layout's forward direction at `home`.", "",
@@ -108,6 +109,29 @@ def markdown() -> str:
         r = get_robot(name)
         lines.append(f"| `{name}` | {r.dof} | {r.reach:.2f} | {', '.join(f'{v:g}' for v in r.velocity_array)} |")
     return "\n".join(lines)
+
+
+def family_markdown() -> list[str]:
+    """The family file's keys and laws (:mod:`coop_marl.task.family`), from the tables that module validates with."""
+    from .family import _EVENT_KEYS, _OBSTACLE_KEYS, _TOP, ATTEMPTS, LAWS
+
+    return ["## family files (`envs/families/*.toml`)", "",
+            "A family is a distribution over scenarios: a base scenario, laws for the keys that vary, generators of "
+            "obstacles and events, and its splits. `family:seed` names one drawn, validated scenario (`coop-marl scenario "
+            f"show channel:17`); a draw that fails validation is drawn again, up to {ATTEMPTS} attempts. Top-level keys: "
+            + ", ".join(f"`{k}`" for k in _TOP) + ".", "",
+            "| key | what |", "|---|---|",
+            "| `base` | the base scenario: a bundled name, or a path relative to the family file |",
+            "| `[splits]` | `test` = the published test seeds (never trained on); `train_from` = N: the train split is every seed from N on |",
+            "| `[laws]` | a dotted scenario key (`num_arms`, `channel.delay`, `reference.period`, ...) = a literal or a law |",
+            "| `[obstacles]` | " + ", ".join(f"`{k}`" for k in _OBSTACLE_KEYS) + ": `count` obstacles, each at a random arm's tool "
+            "target (`anchor = \"tool\"`) or the reference's centre (`\"center\"`) plus `offset` |",
+            "| `[[events]]` | " + ", ".join(f"`{k}`" for k in _EVENT_KEYS) + ": an event of the scenario schema drawn with "
+            "`probability`; `arm = \"any\"`/`\"uninformed\"`, `edge = \"graph\"` (a random link); `duration` [s] adds the undoing event |",
+            "", "| law | draws |", "|---|---|",
+            *(f"| `{{ {k} = ... }}` | {v} |" for k, v in LAWS.items()),
+            "", "Options: `weights = [...]` with `choice`; `per_arm = true` with `uniform`, `log_uniform` and `int` multiplies "
+            "the value by the drawn arm count. A drawn table key its drawn kind does not read keeps its default.", ""]
 
 
 def _type_text(tp: Any) -> str:

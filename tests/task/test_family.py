@@ -153,3 +153,23 @@ def test_scenario_show_prints_a_draw(capsys):
     shown = json.loads(capsys.readouterr().out)
     drawn = json.loads(json.dumps(load_scenario("channel:17").to_dict()))
     assert shown["name"] == "channel:17" and shown == drawn
+
+
+def test_the_schema_covers_family_files_from_the_tables_the_module_validates_with():
+    from coop_marl.task import family, schema
+
+    md = schema.markdown()
+    section = md.split("## family files")[1].split("\n## ")[0]
+    assert all(f"`{k}`" in section for k in (*family._TOP, *family._OBSTACLE_KEYS, *family._EVENT_KEYS))
+    assert all(f"{{ {law} = ... }}" in section for law in family.LAWS)
+
+
+def test_the_board_takes_a_split_as_its_draws():
+    from coop_marl.benchmark.leaderboard import resolve_scenarios
+    from coop_marl.errors import CoopMarlError
+
+    assert resolve_scenarios(["channel:test"], False) == [f"channel:{s}" for s in load_family("channel").test]
+    train = resolve_scenarios(["nominal:train", "ring4"], False)
+    assert train[:24] == [f"nominal:{1000 + k}" for k in range(24)] and train[24:] == ["ring4"]
+    with pytest.raises(CoopMarlError, match=r"--scenarios chanel:test: unknown scenario family 'chanel' \(did you mean 'channel'\?\)"):
+        resolve_scenarios(["chanel:test"], False)
