@@ -398,7 +398,7 @@ class CoopArmsEnv(ParallelEnv):
         """The load columns of ``infos`` (messages, link copies, bytes); the ideal channel's stay
         the same while the neighbour tables do, so they are kept."""
         sent = snap.sent.astype(np.int64)
-        load = (sent.tolist(), snap.link_messages.tolist(), (snap.link_messages * MESSAGE_BYTES).tolist())
+        load = (sent.tolist(), snap.link_messages.tolist(), (snap.link_messages * snap.message_bytes).tolist())
         if snap.row_ages is None and sent.all():
             self._load_of, self._load_lists = snap.link_messages, load
         return load

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from .comm.channel import Channel
+from .comm.channel import MESSAGE_BYTES, RELAY_BYTES, Channel
 from .errors import ScenarioError
 from .sim import kernels
 from .sim.kinematics import compute_state, point_jacobian
@@ -146,8 +146,8 @@ class ArmSystem:
         delta, error = np.empty((n, 3)), np.empty(n)
         rewards.tracking(true.ee, self.offsets, r_d, delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
-        est = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
-                                     self.schedule.active, measured_delta, r_d, v_d)
+        est, relay = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
+                                            self.schedule.active, measured_delta, r_d, v_d, self.schedule.link, self.steps)
         sch = self.schedule
         prev, rate = self.snapshot, None
         if self.channel.wants_rate:  # δ_i's velocity over the last period, for an event-triggered rule
@@ -155,14 +155,18 @@ class ArmSystem:
                 rate = np.zeros((n, 3))
             else:
                 rate = (measured_delta - prev.measured_delta) / s.dt if estimate == "step" else prev.delta_rate
-        message = np.concatenate([measured_delta, est.reshape(n, 9)], axis=1)
+        parts = [measured_delta, est.reshape(n, 9)]
+        if relay is not None:  # the relay's columns: ĵ, ŝ and the sample's step + 1
+            parts += [relay.high.reshape(n, -1), relay.sample[:, None].astype(float)]
+        message = np.concatenate(parts, axis=1)
         tx = self.channel.transmit(message, rate, self.steps, sch.link, sch.sigma, sch.active, rng)
         received, received_est = tx.broadcast[:, :3], tx.broadcast[:, 3:].reshape(n, 3, 3)
         return Snapshot(
             t=self.t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=received,
             reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=prox, min_distance=prox.min_distance(n),
             estimate=est, received_estimate=received_est, rows=tx.rows, row_of=tx.row_of, row_ages=tx.row_ages, age=tx.age,
-            sent=tx.sent, link_messages=tx.link_messages, delta_rate=rate,
+            sent=tx.sent, link_messages=tx.link_messages, delta_rate=rate, relay=relay,
+            message_bytes=MESSAGE_BYTES + (RELAY_BYTES if relay is not None else 0),
         )
 
     # --- what the step gives ------------------------------------------------------------------
@@ -270,7 +274,7 @@ class ArmSystem:
                         neighbor_ages=zero)
         rows, index, ages = snap.rows, snap.row_of[i], snap.age[i]
         return dict(neighbor_deltas=MappingProxyType({names[j]: rows[index[k], :3] for k, j in enumerate(nb)}),
-                    neighbor_estimates=MappingProxyType({names[j]: rows[index[k], 3:].reshape(3, 3) for k, j in enumerate(nb)}),
+                    neighbor_estimates=MappingProxyType({names[j]: rows[index[k], 3:12].reshape(3, 3) for k, j in enumerate(nb)}),
                     neighbor_ages=MappingProxyType({names[j]: int(ages[k]) for k, j in enumerate(nb)}))
 
     def state(self) -> np.ndarray:

@@ -39,12 +39,29 @@ from ..specs import ChannelSpec
 from . import observer
 from .protocol import EveryStep, Protocol, Requested, Silent
 
-__all__ = ["MESSAGE_BYTES", "MESSAGE_VALUES", "Channel", "Transmission"]
+__all__ = ["MESSAGE_BYTES", "MESSAGE_VALUES", "RELAY_BYTES", "Channel", "Relay", "Transmission"]
 
 #: numbers in one message: δ_i, then the observer's r̂_i, v̂_i, â_i
 MESSAGE_VALUES = 12
 #: bytes of one message on a link: a 32-bit send stamp and twelve float64 values
 MESSAGE_BYTES = 4 + 8 * MESSAGE_VALUES
+#: the relay's bytes in a ``qp_aware`` message on a channel that can make it late: the higher
+#: derivative rows (float64) and the sample's 32-bit step (:func:`coop_marl.comm.observer.relay`)
+RELAY_BYTES = 4 + 8 * 3 * observer.HIGH
+#: the columns the channel keeps per message: the 12 values and the relay's 7
+WIDTH = MESSAGE_VALUES + observer.RELAY_VALUES
+
+
+@dataclass(slots=True, eq=False)
+class Relay:
+    """The relay's state after a step (``qp_aware`` on a channel that can make messages late):
+    ``high`` (N, HIGH, 3) the rows above the acceleration of every arm's estimate (jerk, snap,
+    …), ``sample`` (N,) int the step + 1 of the sample it carries (0: none), and ``source``
+    what an informed arm measured, with its history (:func:`~coop_marl.comm.observer.differences`)."""
+
+    high: np.ndarray
+    sample: np.ndarray
+    source: tuple
 
 
 @dataclass(slots=True, eq=False)
@@ -99,12 +116,12 @@ class Channel:
     # --- state --------------------------------------------------------------------------------
     def reset(self) -> None:
         n, h, num_links = self.num_arms, self.window, len(self.link_ends)
-        self.values = np.zeros((h, n, MESSAGE_VALUES))  # the window of messages, by step % window
+        self.values = np.zeros((h, n, WIDTH))  # the window of messages, by step % window (the relay's columns 0 unless relaying)
         self.was_sent = np.zeros((h, n), dtype=bool)
         self.jitter = np.zeros((h, num_links), dtype=np.int64)  # per message and link; −1: lost
-        self.box = np.zeros((num_links, MESSAGE_VALUES))  # each link's latest message
+        self.box = np.zeros((num_links, WIDTH))  # each link's latest message
         self.box_step = np.zeros(num_links, dtype=np.int64)
-        self.last_sent = np.zeros((n, MESSAGE_VALUES))  # each arm's last message and its step
+        self.last_sent = np.zeros((n, MESSAGE_VALUES))  # each arm's last message (its 12 values) and its step
         self.last_step = np.zeros(n, dtype=np.int64)
         self.last_rate = np.zeros((n, 3))  # δ̇_i when the arm last sent (kept by the sender)
         self._link_messages = np.zeros(num_links, dtype=np.int64)
@@ -124,13 +141,14 @@ class Channel:
             return
         t, message, steps = self._fast
         self._fast = None
-        slot = t % self.window
-        self.values[slot] = message
+        slot, w = t % self.window, message.shape[1]
+        self.values[slot, :, :w] = message
+        self.values[slot, :, w:] = 0.0  # no relay sample in a message without one
         self.was_sent[slot] = True
         self.jitter[slot] = 0
-        self.box[:] = message[self.link_ends[:, 1]]
+        self.box[:, :w] = message[self.link_ends[:, 1]]
         self.box_step[:] = t
-        self.last_sent[:] = message
+        self.last_sent[:] = message[:, :MESSAGE_VALUES]
         self.last_step[:] = t
         self._link_messages += steps * self._live_links
 
@@ -159,26 +177,55 @@ class Channel:
         self._no_age.flags.writeable = False
 
     # --- one step -----------------------------------------------------------------------------
+    def ideal(self, link: ChannelSpec) -> bool:
+        """Whether ``link`` in force with every message one step old is the ideal channel (no
+        message can be late: the window holds one step, no loss, rate limit or quantum)."""
+        return self.window == 1 and link.period == 1 and link.loss == 0 and link.quantum == 0
+
     def estimates(self, mode: str, prev, gain: float, dt: float, informed: np.ndarray, active: np.ndarray,
-                  delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
-        """(N, 3, 3) reference estimates (r̂, v̂, â) of every arm after this step: ``"reset"`` starts
-        them afresh (informed arms at the truth), ``"step"`` advances them one period from what
-        each arm held in the previous snapshot ``prev`` (predicted over each message's age when
-        the protocol says so), ``"hold"`` keeps ``prev``'s."""
+                  delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray, link: ChannelSpec | None = None,
+                  t: int = 0) -> tuple[np.ndarray, Relay | None]:
+        """(N, 3, 3) reference estimates (r̂, v̂, â) of every arm after step ``t``, and the relay's
+        state (None unless the protocol relays and ``link``, the channel in force, is not ideal):
+        ``"reset"`` starts them afresh (informed arms at the truth), ``"step"`` advances them one
+        period from what each arm held in the previous snapshot ``prev`` (predicted over each
+        message's age when the protocol says so; relayed, :func:`~coop_marl.comm.observer.relay`,
+        when it relays), ``"hold"`` keeps ``prev``'s."""
         if mode == "hold":
-            return prev.estimate
+            return prev.estimate, prev.relay
+        relaying = self.protocol.relay and link is not None and not self.ideal(link)
         if mode == "reset":
             est = observer.initial_estimate(delta)
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
-            return est
+            start = observer.differences(np.stack([r_d, v_d, np.zeros(3)]), None, dt)
+            return est, (self._start_relay(est, informed, start, t) if relaying else None)
         # the links in force now, holding what they held then (rows by sender on the ideal channel)
         if prev.row_ages is None:
             index, ages, heard = self.tables.slots, None, prev.received_estimate  # the rows' estimates, by sender
         else:
             index, ages = self.slot_rows, (prev.row_ages if self.protocol.predict else None)
-            heard = prev.rows[:, 3:].reshape(len(prev.rows), 3, 3)
-        return observer.advance(prev.estimate, heard, index, ages, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
-                                (v_d - prev.reference_velocity) / dt)
+            heard = prev.rows[:, 3:MESSAGE_VALUES].reshape(len(prev.rows), 3, 3)
+        accel = (v_d - prev.reference_velocity) / dt
+        est = observer.advance(prev.estimate, heard, index, ages, self.tables.slot_mask, gain, dt, informed, active, delta, r_d, v_d,
+                               accel)
+        if not relaying:
+            return est, None
+        last = prev.relay
+        source = observer.differences(np.stack([r_d, v_d, accel]), None if last is None else last.source, dt)
+        if last is None or prev.row_ages is None:  # the messages held are of an ideal step: no samples in them
+            return est, self._start_relay(est, informed, source, t)
+        est, high, sample = observer.relay(prev.estimate, last.high, last.sample, prev.rows, self.slot_rows, prev.row_ages,
+                                           self.tables.slot_mask, dt, t, informed, active, delta, source[0],
+                                           self.protocol.relay_horizon / dt, est)
+        return est, Relay(high, sample, source)
+
+    @staticmethod
+    def _start_relay(est, informed, source, t) -> Relay:
+        """The relay's first state: only the informed arms hold a sample (their measurement)."""
+        high = np.zeros((len(est), observer.HIGH, 3))
+        high[informed] = source[0][3:]
+        sample = np.where(informed, t + 1, 0).astype(np.int64)
+        return Relay(high, sample, source)
 
     @property
     def protocol(self) -> Protocol:
@@ -217,13 +264,14 @@ class Channel:
                 and link.quantum == 0):
             return self._ideal(message, t, sigma, active, rng)
         self._write_down()
-        if link.quantum > 0:
-            message = np.round(message / link.quantum) * link.quantum
-        h = self.window
+        if link.quantum > 0:  # every value, not the relay's sample step (a stamp)
+            message = message.copy()
+            message[:, :observer.SAMPLE] = np.round(message[:, :observer.SAMPLE] / link.quantum) * link.quantum
+        h, w = self.window, message.shape[1]
         slot = t % h
         if t == 0:  # the handshake: every arm's first message reaches every link at once
             sent = self._everyone
-            self.box[:] = message[self.link_ends[:, 1]]
+            self.box[:, :w] = message[self.link_ends[:, 1]]
             self.box_step[:] = 0
             self.jitter[slot] = 0
         else:
@@ -237,29 +285,30 @@ class Channel:
                 jitter[:] = 0
             if link.loss > 0:
                 jitter[rng.random(len(jitter)) < link.loss] = -1
-        self.values[slot] = message
+        self.values[slot, :, :w] = message
+        self.values[slot, :, w:] = 0.0  # no relay sample in a message without one
         self.was_sent[slot] = sent
         if sent is self._everyone:
-            self.last_sent[:] = message
+            self.last_sent[:] = message[:, :MESSAGE_VALUES]
             self.last_step[:] = t
             if rate is not None:
                 self.last_rate[:] = rate
         else:
-            self.last_sent[sent] = message[sent]
+            self.last_sent[sent] = message[sent, :MESSAGE_VALUES]
             self.last_step[sent] = t
             if rate is not None:
                 self.last_rate[sent] = rate[sent]
         num_links = len(self.link_ends)
-        link_heard = np.zeros((num_links + 1, MESSAGE_VALUES))  # the last row stands for unused slots (−1)
+        link_heard = np.zeros((num_links + 1, w))  # the last row stands for unused slots (−1)
         link_age = np.zeros(num_links + 1, dtype=np.int64)
         _deliver(t, h, link.delay, self.values, self.was_sent, self.jitter, self.link_ends, self.box, self.box_step,
                  link_heard, link_age)
         # all-to-all listeners (qp_central): the message of step t − delay (the oldest kept before then)
-        broadcast = self.values[max(0, t - link.delay) % h].copy()
+        broadcast = self.values[max(0, t - link.delay) % h, :, :MESSAGE_VALUES].copy()
         if sigma > 0:
             noise = rng.normal(0.0, sigma, broadcast.shape)
             broadcast += noise
-            link_heard[:num_links] += noise[self.link_ends[:, 1]]
+            link_heard[:num_links, :MESSAGE_VALUES] += noise[self.link_ends[:, 1]]
         sent = sent & active
         tables, slot_links = self.tables, self.slot_links
         if t > 0:
@@ -299,7 +348,7 @@ def _deliver_loop(t, window, delay, values, was_sent, jitter, link_ends, box, bo
             for a in range(values.shape[2]):
                 box[e, a] = values[s, j, a]
             box_step[e] = found
-        for a in range(values.shape[2]):
+        for a in range(heard.shape[1]):  # (the message's width: the relay's columns only when it relays)
             heard[e, a] = box[e, a]
         age[e] = t - box_step[e]
 

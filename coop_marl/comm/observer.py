@@ -28,11 +28,13 @@ then commands J_i θ̇_i = v̂_i + (dt/2) â_i + c0 · (consensus towards r̂_i 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..sim.kernels import numba
 
-__all__ = ["advance", "advance_numpy", "initial_estimate", "observer_step", "predict"]
+__all__ = ["RELAY_VALUES", "SAMPLE", "advance", "advance_numpy", "initial_estimate", "observer_step", "predict", "relay", "taylor", "differences", "HIGH"]
 
 
 def initial_estimate(delta: np.ndarray) -> np.ndarray:
@@ -155,3 +157,106 @@ def _advance(est, heard, index, ages, aged, slot_mask, gain, dt, informed, activ
 
 
 _advance_loop = numba.njit(cache=True, nogil=True)(_advance) if numba is not None else None
+
+
+#: the derivatives above the acceleration an estimate carries where it relays: jerk, snap, crackle, pop
+HIGH = 4
+#: the relay's columns after a message's 12 values: the ``HIGH`` derivative rows and the sample's step + 1 (0: none)
+RELAY_VALUES = 3 * HIGH + 1
+#: the relay's sample column in a message row
+SAMPLE = 12 + 3 * HIGH
+
+
+def taylor(state: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """(…, K, 3) states (r, v, a, j, …: K rows of derivatives) carried over ``tau`` (…,) [s] by
+    their Taylor series: row m becomes Σ_{k ≥ m} τ^(k−m)/(k−m)! · row k. Exact for a polynomial
+    reference of degree < K."""
+    t = np.asarray(tau, dtype=float)[..., None]
+    k_max = state.shape[-2]
+    out = state.copy()
+    for m in range(k_max - 1):
+        f = np.ones_like(t)
+        for k in range(m + 1, k_max):
+            f = f * t / (k - m)
+            out[..., m, :] += f * state[..., k, :]
+    return out
+
+
+#: the relay's kink test: a derivative that moves by more than this share of its recent peak in
+#: one step was not smooth there (a waypoint's corner), and the differences above it are not used
+KINK = 0.5
+#: how fast a derivative's recent peak is forgotten [s]
+PEAK_MEMORY = 2.0
+
+
+def differences(measured: np.ndarray, last, dt: float):
+    """An informed arm's sample (r_d, ṙ_d, a, j, …; 3 + HIGH rows) from ``measured`` = (r_d, ṙ_d, a)
+    and its previous one: each derivative above a the backward difference of the one below.
+
+    ``last``: the previous (sample, peaks, known) or None after a reset. ``known``: how many of
+    the rows from a up the history gives; a row the history does not give, or one above a kink
+    (a row moving by more than ``KINK`` of its recent peak in one step: its differences would
+    spike and the extrapolation with them throw the estimate away), is 0. Returns (sample,
+    peaks, known)."""
+    out = np.zeros((3 + HIGH, 3))
+    out[:3] = measured
+    prev, peaks, known = last if last is not None else (None, np.zeros(3 + HIGH), 0)
+    for k in range(3, 3 + HIGH):
+        if prev is not None and known >= k - 1:
+            out[k] = (out[k - 1] - prev[k - 1]) / dt
+    known = min(known + 1, 1 + HIGH) if prev is not None else 0
+    size = np.abs(out).max(axis=1)
+    if prev is not None:
+        for m in range(1, 2 + HIGH):  # row m moved by |row m+1|·dt (a: by ṙ_d's change)
+            moved = np.abs(out[m] - prev[m]).max()
+            if peaks[m] > 0 and moved > KINK * peaks[m] and known > m - 1:
+                known = m - 1
+                break
+    out[2 + known:] = 0.0
+    peaks = np.maximum(size, peaks * math.exp(-dt / PEAK_MEMORY))
+    return out, peaks, known
+
+
+def relay(est, high, sample, heard, index, ages, slot_mask, dt, t, informed, active, delta, measurement, horizon, fallback):
+    """``qp_aware``'s observer on a channel that makes messages late: every arm relays the
+    freshest sample of the reference it knows (``docs/network.md``, "The relay").
+
+    An informed arm's sample is its measurement now (r_d, ṙ_d and the reference's acceleration
+    and higher derivatives by backward differences of ṙ_d: :func:`differences`); every other
+    arm takes, of its own sample and the samples its neighbours' messages carry, the one
+    measured last, and carries it to now with its Taylor series (:func:`taylor`):
+    x̂_i = T(τ) x̃_k with τ the time since the message (own: dt). No estimate is averaged with
+    another, so a neighbour's estimate error is not fed back through the prediction, which is
+    what kept the averaging observer's steady lag under delay.
+
+    Args:
+        est, high, sample: the previous period's estimates (N, 3, 3), their higher rows
+            (N, HIGH, 3) and their samples' steps + 1 (N,) int (0: no sample).
+        heard, index, ages, slot_mask: the messages held (R, 12 + RELAY_VALUES), the row of
+            each neighbour slot (N, D), the rows' ages [steps] (R,) and the used slots (N, D).
+        t: this step [1, 2, …]; ``measurement``: (3 + HIGH, 3) what an informed arm measures now.
+        horizon: the oldest sample an arm relays [steps]; an arm without one younger takes
+            ``fallback`` (N, 3, 3), the averaging observer's step, and relays none.
+
+    Returns (est, high, sample) of this period.
+    """
+    n = len(est)
+    own = np.concatenate([est, high], axis=1)  # (N, 3 + HIGH, 3)
+    cand = np.where(slot_mask, heard[index, SAMPLE].astype(np.int64), 0)  # (N, D) the neighbours' samples' steps + 1
+    best = cand.max(axis=1, initial=0)
+    take = best > sample  # a neighbour's sample is newer than the arm's own
+    row = index[np.arange(n), np.argmax(cand, axis=1)]
+    theirs = heard[row, 3:SAMPLE].reshape(n, 3 + HIGH, 3)
+    tau = np.where(take, (ages[row] + 1) * dt, dt)
+    out = taylor(np.where(take[:, None, None], theirs, own), tau)
+    new_sample = np.where(take, best, sample)
+    stale = (new_sample == 0) | (t + 1 - new_sample > horizon)
+    out[stale, :3] = fallback[stale]
+    out[stale, 3:] = 0.0
+    new_sample[stale] = 0
+    out[~active] = 0.0
+    out[~active, :3] = initial_estimate(delta[~active])
+    new_sample[~active] = 0
+    out[informed] = measurement
+    new_sample[informed] = t + 1
+    return out[:, :3].copy(), out[:, 3:].copy(), new_sample

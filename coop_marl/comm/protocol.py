@@ -106,11 +106,18 @@ class Requested(SendRule):
 class Protocol:
     """The arms' communication software: when they send (``send``), and whether their
     reference observer predicts each received estimate over its age (``predict``; otherwise it
-    takes a message as one step old, the ideal-channel form). Policies install theirs with
+    takes a message as one step old, the ideal-channel form) and relays the freshest reference
+    sample where messages can be late (``relay``). Policies install theirs with
     :meth:`coop_marl.env.CoopArmsEnv.use_protocol`."""
 
     send: SendRule = EveryStep()
     predict: bool = False
+    #: on a channel that can make messages late, relay the freshest reference sample instead of
+    #: averaging estimates (:func:`coop_marl.comm.observer.relay`; ``qp_aware``)
+    relay: bool = False
+    #: the oldest sample relayed [s]: an arm whose freshest is older averages instead
+    relay_horizon: float = 5.0
 
     def describe(self) -> str:
-        return self.send.describe() + (", estimates predicted over their age" if self.predict else "")
+        return (self.send.describe() + (", estimates predicted over their age" if self.predict else "")
+                + (", the reference sample relayed" if self.relay else ""))

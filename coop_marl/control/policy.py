@@ -99,6 +99,9 @@ class QPPolicy(Policy):
             (``qp_observer``; :mod:`coop_marl.comm.observer`) instead of eq. (1)'s r_d.
         predict: with ``observer``, the channel-aware form (``qp_aware``): every neighbour's δ_j
             and estimate predicted over its message's age (``docs/network.md``).
+        relay: with ``predict``, on a channel that can make messages late every arm relays the
+            freshest reference sample it knows instead of averaging estimates (``qp_aware``;
+            :func:`coop_marl.comm.observer.relay`).
         send: when the arms send (a :class:`~coop_marl.comm.protocol.SendRule`; None: every
             step). ``qp_event`` sends event-triggered.
         batched: every arm's QP in one compiled pass (:mod:`coop_marl.control.batch`); None:
@@ -118,16 +121,19 @@ class QPPolicy(Policy):
 
     def __init__(self, env, c1: float | None = None, solver: str | None = None, centralised: bool = False,
                  feedforward: bool | None = None, warm_start: bool | None = None, observer: bool = False,
-                 predict: bool = False, send: SendRule | None = None, batched: bool | None = None, **gains: Any):
+                 predict: bool = False, send: SendRule | None = None, batched: bool | None = None, relay: bool = False,
+                 **gains: Any):
         if batched not in (None, True, False):
             raise PolicyError(f"batched = {batched!r}; expected True (the compiled pass), False (the per-arm reference "
                               "path) or None (the compiled pass where it can stand for the controller)")
         if predict and not observer:
             raise PolicyError("predict=True is the observer's channel-aware form; pass observer=True too")
+        if relay and not predict:
+            raise PolicyError("relay=True is the channel-aware observer's; pass observer=True and predict=True too")
         if send is not None and not isinstance(send, SendRule):
             raise PolicyError(f"send must be a coop_marl.comm.protocol.SendRule; got {send!r}")
         if predict or send is not None:
-            self.protocol = Protocol(send=send or Protocol().send, predict=predict)
+            self.protocol = Protocol(send=send or Protocol().send, predict=predict, relay=relay)
         if solver is not None:
             check_solver(solver)  # (here, not at the first step)
         super().__init__(env)
@@ -217,7 +223,7 @@ BASE_POLICIES = {
     "qp_minnorm": lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}),
     "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
     "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
-    "qp_aware": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True, "predict": True}),
+    "qp_aware": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True, "predict": True, "relay": True}),
     "qp_event": lambda env, threshold=EventTriggered.threshold, horizon=EventTriggered.horizon, boost=EventTriggered.boost,
     decay=EventTriggered.decay, **kw: QPPolicy(
         env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)}),

@@ -189,7 +189,7 @@ def fill_estimates_numpy(out: np.ndarray, lay: dict[str, slice], snap: Snapshot,
     out[:, lay["estimate_error"]] = est[:, 0] - snap.measured_delta
     out[:, lay["estimate_velocity"]] = est[:, 1]
     n_slots = tables.slot_mask.shape[1]
-    heard = snap.heard[:, :, 3:].reshape(n, n_slots, 3, 3)
+    heard = snap.heard[:, :, 3:12].reshape(n, n_slots, 3, 3)
     rel = (heard[:, :, :2] - est[:, None, :2]) * tables.slot_mask[:, :, None, None]
     out[:, lay["neighbor_estimate"]] = rel[:, :, 0].reshape(n, -1)
     out[:, lay["neighbor_estimate_velocity"]] = rel[:, :, 1].reshape(n, -1)

@@ -9,6 +9,7 @@ saved episode.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,6 +121,8 @@ class Snapshot:
     sent: np.ndarray  # (N,) bool: who sent this step
     link_messages: np.ndarray  # (N,) int: the copies of this step's message each arm's live links carried
     delta_rate: np.ndarray | None  # (N, 3) δ̇_i over the last period [m/s] (for an event-triggered rule; else None)
+    relay: Any = None  # the relay's state (coop_marl.comm.channel.Relay) when the protocol relays on a channel that can make messages late
+    message_bytes: int = 100  # bytes of one message on a link this step (100; with the relay's columns 200)
 
     @property
     def heard(self) -> np.ndarray:
