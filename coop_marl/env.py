@@ -18,7 +18,6 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .comm.channel import MESSAGE_BYTES
 from .comm.protocol import Protocol, Requested
 from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldError
 from .sim import kernels

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 import coop_marl
 from coop_marl import policies
@@ -59,14 +58,14 @@ def test_a_kink_drops_the_differences_above_it_and_they_come_back():
     r = np.zeros(3)
     last = None
     for step in range(8):  # a straight line at 3 cm/s: every row from a up is known (and 0)
-        sample, peaks, known = observer.differences(np.stack([r, v, np.zeros(3) if step == 0 else np.zeros(3)]), last, dt)
+        sample, peaks, known = observer.differences(np.stack([r, v, np.zeros(3)]), last, dt)
         last, r = (sample, peaks, known), r + dt * v
     assert known == 1 + observer.HIGH
     turned = np.array([0.0, 0.03, 0.0])  # a waypoint's corner: ṙ_d turns by 90° in one step
     sample, peaks, known = observer.differences(np.stack([r, turned, (turned - v) / dt]), last, dt)
     assert known == 0 and np.all(sample[2:] == 0.0)  # no acceleration spike of 2 m/s², nothing above it
     last = (sample, peaks, known)
-    for step in range(6):
+    for _ in range(6):
         r = r + dt * turned
         sample, peaks, known = observer.differences(np.stack([r, turned, np.zeros(3)]), last, dt)
         last = (sample, peaks, known)
