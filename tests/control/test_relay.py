@@ -57,7 +57,7 @@ def test_a_kink_drops_the_differences_above_it_and_they_come_back():
     v = np.array([0.03, 0.0, 0.0])
     r = np.zeros(3)
     last = None
-    for step in range(8):  # a straight line at 3 cm/s: every row from a up is known (and 0)
+    for _ in range(8):  # a straight line at 3 cm/s: every row from a up is known (and 0)
         sample, peaks, known = observer.differences(np.stack([r, v, np.zeros(3)]), last, dt)
         last, r = (sample, peaks, known), r + dt * v
     assert known == 1 + observer.HIGH
