@@ -43,7 +43,7 @@ import numpy as np
 from .rollout import EpisodeResult
 
 __all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "group_of", "groups", "improvement",
-           "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores",
+           "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores", "Gap", "generalisation", "family_splits",
            "log_error", "mean_score"]
 
 #: the per-episode measure the score normalises (lower is better)
@@ -230,6 +230,54 @@ def improvement(scores: dict[tuple[str, str, int], float], row: str, over: str, 
         np.random.set_state(state)
     lo, hi = np.ravel(ci[row])
     return float(point[row]), float(lo), float(hi)
+
+
+@dataclass(frozen=True)
+class Gap:
+    """One row's generalisation gap on a family: the IQM of its score on a sample of the train
+    split and on the test split, and their difference (train − test) with its 95%
+    stratified-bootstrap interval (each task's runs resampled: rliable)."""
+
+    row: str
+    train: float
+    test: float
+    gap: tuple[float, float, float]
+    runs: int
+
+
+def generalisation(scores: dict[tuple[str, str, int], float], rows: list[str], train: list[str], test: list[str],
+                   seed: int = 0) -> list[Gap]:
+    """Each row's :class:`Gap` over the train-sample scenarios ``train`` and the test-split ones
+    ``test``, on the seeds it has a score for on every one of them (rows with none are left
+    out; one seed has no interval). A positive gap scores the train sample higher."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    out = []
+    state = np.random.get_state()
+    try:
+        for row in rows:
+            tasks = [*train, *test]
+            have = [{s for (r, t, s) in scores if r == row and t == sc} for sc in tasks]
+            seeds = sorted(set.intersection(*have)) if tasks and all(have) else []
+            if not seeds:
+                continue
+            m = _matrix(scores, row, tasks, seeds)
+            k = len(train)
+            np.random.seed(seed)
+            point, ci = rly.get_interval_estimates(
+                {row: m}, lambda x: np.array([metrics.aggregate_iqm(x[:, :k]) - metrics.aggregate_iqm(x[:, k:])]), reps=REPS)
+            gap = _bounded(float(point[row][0]), float(ci[row][0, 0]), float(ci[row][1, 0]), len(seeds))
+            out.append(Gap(row, float(metrics.aggregate_iqm(m[:, :k])), float(metrics.aggregate_iqm(m[:, k:])), gap, len(seeds)))
+    finally:
+        np.random.set_state(state)
+    return out
+
+
+def family_splits(groups_: dict[str, list[str]]) -> dict[str, tuple[list[str], list[str]]]:
+    """The families whose train sample and test split are both on the board: family → (train, test)."""
+    return {name[:-len(": test")]: (groups_[name[:-len(": test")] + ": train"], tasks) for name, tasks in groups_.items()
+            if name.endswith(": test") and name[:-len(": test")] + ": train" in groups_}
 
 
 def groups(scenarios: list[str]) -> dict[str, list[str]]:

@@ -144,6 +144,17 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
         for heading, head, rows in aggregates:
             parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug("aggregate-" + heading), head, rows)]
         parts += [_image(out / "plots" / "aggregates.png", "aggregate statistics"), _image(out / "plots" / "profiles.png", "performance profiles")]
+    gaps = [t for t in tables if t[0].startswith("Generalisation")]
+    if gaps:
+        parts.append("<h2 id=\"generalisation\">Generalisation: the train sample against the test split</h2>")
+        parts.append('<p class="note">IQM of the score on a sample of each family\'s train split and on its published test '
+                     "split; the gap train − test with its 95% stratified-bootstrap interval.</p>")
+        for heading, head, rows in gaps:
+            parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
+    outside = [t for t in tables if t[0].startswith("Outside the training envelope")]
+    if outside:
+        parts.append("<h2 id=\"envelope\">Outside the training envelope</h2>")
+        parts.append(_table("envelope", outside[0][1], outside[0][2]))
     parts += ["<h2 id=\"summary\">Final error across scenarios</h2>", _image(out / "plots" / "summary.png", "final error across scenarios")]
     by_heading = {h: (head, rows) for h, head, rows in tables}
     for sc, name in zip(scenarios, names):

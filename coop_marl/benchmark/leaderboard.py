@@ -194,12 +194,14 @@ def run_leaderboard(
         specs.append((name, ckpt or None))
         labels.append(label or None)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
-    trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo)
+    transfer: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
+    trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo, transfer)
     rows = _row_names(specs, labels)
     twice = sorted({r for r in rows if rows.count(r) > 1})
     if twice:
         raise PolicyError(f"--policies: rows {twice} are named twice; give a row its own name with NAME:LABEL=RUN[,RUN...]")
     trained = {row: trained_on[spec] for row, spec in zip(rows, specs)}
+    outside = {row: transfer.get(spec, {}) for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
     output_folder(out, "out")
@@ -219,10 +221,14 @@ def run_leaderboard(
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
     meta["provenance"] = learned_provenance(specs, rows, scenarios)
     scores = aggregate.episode_scores(results)
-    aggregates = {name: aggregate.aggregate(scores, rows, [str(sc) for sc in group]) for name, group in aggregate.groups(scenarios).items()}
+    grouped = aggregate.groups(scenarios)
+    aggregates = {name: aggregate.aggregate(scores, rows, [str(sc) for sc in group]) for name, group in grouped.items()}
     meta["aggregates"] = {name: [aggregate.as_record(a) for a in found] for name, found in aggregates.items()}
+    gaps = {fam: aggregate.generalisation(scores, rows, train, test) for fam, (train, test) in aggregate.family_splits(grouped).items()}
+    meta["generalisation"] = {fam: [dataclasses.asdict(g) for g in found] for fam, found in gaps.items()}
+    meta["outside_envelope"] = {row: per for row, per in outside.items() if per}
     report.write_json_csv(results, meta, out, scores)
-    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates)
+    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"])
     report.write_plots(results, scenarios, rows, out)
     report.write_aggregate_plots(aggregates, out)
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
@@ -249,7 +255,8 @@ def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | N
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
-                   skipped: dict | None = None, skip_missing_zoo: bool = True) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
+                   skipped: dict | None = None, skip_missing_zoo: bool = True,
+                   transfer: dict | None = None) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
     """Raise PolicyError, before any episode, for a policy that cannot run: an unknown name, a
     checkpoint missing, given where none is taken, unsafe to load, or not fitting a scenario.
 
@@ -258,10 +265,15 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     ``skipped``: a dict that receives ``(spec, scenario) → why`` for a learned name without a path
     on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``), and for a row whose
     checkpoints are of another robot than the scenario's while some scenario of the board is of
-    theirs, instead of an error (without ``skipped`` both are errors)."""
+    theirs, instead of an error (without ``skipped`` both are errors). ``transfer``: a dict that
+    receives ``spec → {scenario: what lies outside the row's training envelope}`` for the
+    scenarios where some checkpoint of the row acts outside it (the board sums these up once per
+    row instead of a TransferWarning per episode)."""
+    import warnings
+
     from .. import policies as registry
     from ..control.policy import BASE_POLICIES
-    from ..errors import CoopMarlError, PolicyError
+    from ..errors import CoopMarlError, PolicyError, TransferWarning
     from ..learning import zoo
     from ..learning.checkpoint import robot_of
 
@@ -298,12 +310,18 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
             for path in paths:
                 env = parallel_env(sc, max_cycles=1)
                 try:
-                    policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
+                    with warnings.catch_warnings():  # summed up once per row on the board (``transfer``)
+                        warnings.simplefilter("ignore", TransferWarning)
+                        policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
                 except CoopMarlError as e:
                     given = f"{name}={path}" if path else f"{name} (the model zoo's)"
                     raise PolicyError(f"--policies {given} on {sc}: {e}") from None
                 finally:
                     env.close()
+                gaps = tuple(getattr(policy, "transfer", ()) or ())
+                if gaps and transfer is not None:
+                    mine = transfer.setdefault((name, ckpt), {}).setdefault(sc, ())
+                    transfer[(name, ckpt)][sc] = tuple(dict.fromkeys([*mine, *gaps]))
                 on = tuple(getattr(policy, "trained_on", ()))
                 seen = trained[(name, ckpt)].setdefault(sc, on)
                 if seen != on:
@@ -576,6 +594,10 @@ def main(args: argparse.Namespace) -> int:
                               skip_missing_zoo=args.policies is None and args.runs is None, rank_by=args.rank_by,
                               resume=not args.restart, curves=curves)
     failed = [r for r in results if r.failed is not None]
+    outside = json.loads((args.out / "results.json").read_text(encoding="utf-8"))["meta"].get("outside_envelope") or {}
+    for row, per in outside.items():  # once per row, not a TransferWarning per episode
+        print(f"{row}: outside its training envelope on {len(per)} of {len(scenarios)} scenarios (the page's 'Outside the "
+              "training envelope' says where and why)", file=sys.stderr)
     print(summary(args.out))
     print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/: "
           "index.html (the page: every table, plot and provenance), leaderboard.md, results.json, results.csv, plots/")

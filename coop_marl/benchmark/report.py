@@ -150,7 +150,8 @@ def rank_key(results: list[EpisodeResult], rank_by: str) -> float:
 def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path,
                     trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
                     skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY,
-                    scores: dict | None = None, aggregates: dict | None = None) -> None:
+                    scores: dict | None = None, aggregates: dict | None = None, gaps: dict | None = None,
+                    outside: dict | None = None) -> None:
     trained, skipped, scores = trained or {}, skipped or {}, scores or {}
     if rank_by == "score":
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
@@ -163,6 +164,8 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
              f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
              f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}.", ""]
     lines += aggregate_section(aggregates or {})
+    lines += generalisation_section(gaps or {})
+    lines += envelope_section(outside or {}, scenarios)
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
         lines += [f"## {scenario_label(sc)}", "", network_conditions(sc), "",
@@ -230,6 +233,46 @@ def aggregate_section(aggregates: dict) -> list[str]:
             lines.append(f"| {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | {imp} | "
                          f"{len(a.tasks)} × {a.runs} |")
         lines.append("")
+    return lines
+
+
+def generalisation_section(gaps: dict) -> list[str]:
+    """Per family with its train sample and test split on the board: each row's IQM on both and
+    the gap (train − test) with its interval (:func:`coop_marl.benchmark.aggregate.generalisation`)."""
+    lines = []
+    for family, rows in gaps.items():
+        if not rows:
+            continue
+        if not lines:
+            lines = ["## Generalisation: the train sample against the test split", "",
+                     "IQM of the normalised score on a sample of each family's train split (its first draws) and on its "
+                     "published test split, and the gap train − test with its 95% stratified-bootstrap interval: a gap above "
+                     "0 is what a method loses on scenarios it was not trained or tuned on.", ""]
+        lines += [f"### Generalisation — {family}", "",
+                  "| policy | IQM, train sample | IQM, test split | gap (train − test) | runs |", "|---|---:|---:|---:|---:|"]
+        for g in sorted(rows, key=lambda g: -g.test):
+            lines.append(f"| {g.row} | {g.train:.1f} | {g.test:.1f} | {_fmt_score(*g.gap)} | {g.runs} |")
+        lines.append("")
+    return lines
+
+
+def envelope_section(outside: dict, scenarios: list[str]) -> list[str]:
+    """The learned rows that act outside their training envelope on some scenarios, once per row:
+    on how many, and what lies outside (each gap with the scenarios it holds on)."""
+    if not outside:
+        return []
+    lines = ["## Outside the training envelope", "",
+             "Scenarios where a learned row's checkpoints act outside the conditions they were trained on (graph degree, "
+             "arm count, physics, channel, faults, ...): its numbers there measure transfer (docs/learning.md).", "",
+             "| policy | scenarios outside | of the board's | what lies outside (scenarios) |", "|---|---:|---:|---|"]
+    for row, per in outside.items():
+        counts: dict[str, int] = {}
+        for gaps in per.values():
+            for g in gaps:
+                counts[g] = counts.get(g, 0) + 1
+        said = "; ".join(f"{g} ({n})" for g, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"| {row} | {len(per)} | {len(scenarios)} | {said} |")
+    lines.append("")
     return lines
 
 

@@ -10,12 +10,14 @@ import os
 import sys
 import time
 import traceback
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import policies
 from ..env import parallel_env
+from ..errors import TransferWarning
 from ..learning.algorithms import ALGORITHMS
 from .metrics import METRICS, Episode
 
@@ -65,7 +67,9 @@ def run_episode(job: Job) -> EpisodeResult:
             kwargs["trust"] = True
         if job.policy == "random":
             kwargs["seed"] = job.seed
-        policy = policies.make(job.policy, env, **kwargs)
+        with warnings.catch_warnings():  # the board sums a row's transfer up once (leaderboard.check_policies)
+            warnings.simplefilter("ignore", TransferWarning)
+            policy = policies.make(job.policy, env, **kwargs)
         obs, infos = env.reset(seed=job.seed)
         policy.reset(job.seed)
         algorithm = ALGORITHMS.get(job.policy)

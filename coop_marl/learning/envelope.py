@@ -16,8 +16,9 @@ from .algorithms.base import training_scenario
 
 __all__ = ["NOT_CONDITIONS", "envelope_of", "gaps", "recorded_envelope"]
 
-#: the scenario tags that name no condition of their own: the suite's bookkeeping and tiers
-NOT_CONDITIONS = ("benchmark", "quick", "large", "challenge")
+#: the scenario tags that name no condition of their own: the suite's bookkeeping and tiers, and
+#: a family draw's split tags (its family's name is a condition)
+NOT_CONDITIONS = ("benchmark", "quick", "large", "challenge", "nominal", "family", "test", "train", "none")
 
 
 def _degree(s: Scenario) -> int:

@@ -224,3 +224,41 @@ def test_a_scenario_s_group_follows_what_it_is_not_only_its_tags():
     assert aggregate.group_of(load_scenario("nominal:1004")) == "nominal: train"
     assert aggregate.groups(["ring4", "channel:0", "lossy6", "channel:1"]) == {
         "iiwa: nominal": ["ring4"], "channel: test": ["channel:0", "channel:1"], "iiwa: challenge": ["lossy6"]}
+
+
+def test_the_generalisation_gap_is_the_train_iqm_minus_the_test_iqm_with_an_interval():
+    rng = np.random.default_rng(4)
+    train, test, seeds = ["a", "b", "c"], ["d", "e", "f", "g"], range(5)
+    scores = {("x", t, s): 100 + rng.normal(0, 3) for t in train for s in seeds}
+    scores.update({("x", t, s): 60 + rng.normal(0, 3) for t in test for s in seeds})
+    (g,) = aggregate.generalisation(scores, ["x", "nobody"], train, test)
+    tr = np.array([[scores[("x", t, s)] for t in train] for s in seeds])
+    te = np.array([[scores[("x", t, s)] for t in test] for s in seeds])
+    assert g.row == "x" and g.runs == 5
+    assert g.train == pytest.approx(stats.trim_mean(tr, 0.25, axis=None)) and g.test == pytest.approx(stats.trim_mean(te, 0.25, axis=None))
+    assert g.gap[0] == pytest.approx(g.train - g.test) and g.gap[1] < g.gap[0] < g.gap[2] and g.gap[1] > 25  # clearly above 0
+    one = {k: v for k, v in scores.items() if k[2] == 0}
+    (g1,) = aggregate.generalisation(one, ["x"], train, test)
+    assert g1.runs == 1 and math.isnan(g1.gap[1])
+    assert aggregate.family_splits({"channel: test": ["c:0"], "channel: train": ["c:1000"], "faults: test": ["f:0"]}) == {
+        "channel": (["c:1000"], ["c:0"])}
+
+
+def test_a_board_on_a_family_s_splits_has_its_gap_and_sums_transfer_up_once_per_row(tmp_path, recwarn):
+    from coop_marl.benchmark.html import markdown_tables
+    from coop_marl.benchmark.leaderboard import run_leaderboard
+    from coop_marl.errors import TransferWarning
+
+    out = tmp_path / "b"
+    run_leaderboard(["faults:1", "faults:1000", "panda4"], ["qp_observer", "zero", "residual_ppo"], [0, 1], out,
+                    max_cycles=15, progress=False, skip_missing_zoo=True)
+    assert not [w for w in recwarn if issubclass(w.category, TransferWarning)]  # none per episode
+    meta = json.loads((out / "results.json").read_text())["meta"]
+    assert set(meta["generalisation"]) == {"faults"}
+    assert {g["row"] for g in meta["generalisation"]["faults"]} >= {"qp_observer", "zero"}
+    assert set(meta["outside_envelope"]) == {"residual_ppo"} and "faults:1" in meta["outside_envelope"]["residual_ppo"]
+    tables = {h: rows for h, _, rows in markdown_tables((out / "leaderboard.md").read_text())}
+    assert [r[0] for r in tables["Outside the training envelope"]] == ["residual_ppo"]
+    assert "Generalisation — faults" in tables
+    page = (out / "index.html").read_text()
+    assert 'id="generalisation"' in page and 'id="envelope"' in page
