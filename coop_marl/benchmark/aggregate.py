@@ -253,20 +253,21 @@ def generalisation(scores: dict[tuple[str, str, int], float], rows: list[str], t
     from rliable import library as rly
     from rliable import metrics
 
-    out = []
+    out, k, tasks = [], len(train), [*train, *test]
+
+    def gap_of(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x[:, :k]) - metrics.aggregate_iqm(x[:, k:])])
+
     state = np.random.get_state()
     try:
         for row in rows:
-            tasks = [*train, *test]
             have = [{s for (r, t, s) in scores if r == row and t == sc} for sc in tasks]
             seeds = sorted(set.intersection(*have)) if tasks and all(have) else []
             if not seeds:
                 continue
             m = _matrix(scores, row, tasks, seeds)
-            k = len(train)
             np.random.seed(seed)
-            point, ci = rly.get_interval_estimates(
-                {row: m}, lambda x: np.array([metrics.aggregate_iqm(x[:, :k]) - metrics.aggregate_iqm(x[:, k:])]), reps=REPS)
+            point, ci = rly.get_interval_estimates({row: m}, gap_of, reps=REPS)
             gap = _bounded(float(point[row][0]), float(ci[row][0, 0]), float(ci[row][1, 0]), len(seeds))
             out.append(Gap(row, float(metrics.aggregate_iqm(m[:, :k])), float(metrics.aggregate_iqm(m[:, k:])), gap, len(seeds)))
     finally:
