@@ -130,8 +130,15 @@ def _train(args: argparse.Namespace) -> int:
             raise CoopMarlError(f"--set {item!r}: {value!r} is not a number or a list of numbers") from None
     if args.steps is not None:
         overrides["total_steps"] = args.steps
-    scenarios = resolve_scenarios(args.scenarios, False)
-    groups = [scenarios] if args.mix else [[s] for s in scenarios]
+    from .learning.randomise import expand_split, is_split
+
+    splits = [s for item in args.scenarios if is_split(item) for s in expand_split(item)]  # domain randomisation
+    rest = [item for item in args.scenarios if not is_split(item)]
+    if splits and args.mix:
+        raise CoopMarlError(f"--mix with a family's train split ({', '.join(s.name for s in splits)}): a split is a distribution "
+                            "already, drawn anew at every reset; train on it alone, or mix bundled scenarios")
+    scenarios = resolve_scenarios(rest, False) if rest else []
+    groups = ([scenarios] if args.mix else [[s] for s in scenarios]) + [[s] for s in splits]
     specs = [RunSpec.make(a, g, seed, args.hyperparams, **{k: v for k, v in overrides.items() if k in ALGORITHMS[a].all_keys})
              for g in groups for a in args.algorithms for seed in args.seeds]
     output_folder(args.out)  # every run checked: before the first one starts
@@ -195,7 +202,9 @@ def _parser() -> argparse.ArgumentParser:
 
     tr = command("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
                         "scenario or on a mix, resumable, with learning curves")
-    tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths or tags (default: %(default)s)")
+    tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths, tags, or a family's train split "
+                    "(channel:train: one run group per robot, each copy drawn anew at every reset; channel:train@iiwa) "
+                    "(default: %(default)s)")
     tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
                     help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
     tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")

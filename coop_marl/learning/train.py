@@ -96,6 +96,18 @@ def check_values(values: dict[str, Any], where: str, keys: dict[str, type]) -> d
     return values
 
 
+def representative(s) -> Scenario:
+    """A scenario of a run's training set: itself, or a train split's first draw (its robot and
+    observation width are every draw's)."""
+    return s if isinstance(s, Scenario) else s.draw(0)
+
+
+def training_draws(s, copies: int) -> list[Scenario]:
+    """What a run trains on of ``s``: the scenario, or a train split's first three draws of each
+    of its ``copies`` (its envelope is theirs)."""
+    return [s] if isinstance(s, Scenario) else [s.draw(c, e, s.draw(c).num_arms if e else None) for c in range(copies) for e in range(3)]
+
+
 def run_label(scenarios: list[Scenario]) -> str:
     """A run's label: the scenario's name, or a mix's names joined by ``+``."""
     return "+".join(s.name for s in scenarios)
@@ -124,12 +136,13 @@ class RunSpec:
              **overrides: Any) -> RunSpec:
         """The run of ``algorithm`` on ``scenarios`` (one, or a mix) with the file's values and
         ``overrides`` (any hyper-parameter key)."""
+        from .randomise import is_split, parse_split
         from .vector import check_mix
 
-        loaded = tuple(load_scenario(s) for s in scenarios)
+        loaded = tuple(parse_split(s) if is_split(s) else load_scenario(s) for s in scenarios)
         if not loaded:
             raise CoopMarlError("a training run needs at least one scenario")
-        check_mix(list(loaded))  # before any run starts: one robot, one observation width
+        check_mix([representative(s) for s in loaded])  # before any run starts: one robot, one observation width
         version, params = hyperparameters(algorithm, run_label(list(loaded)), hyperparams)
         params = check_values({**params, **overrides}, f"hyper-parameter overrides of {algorithm}", algorithms.get(algorithm).all_keys)
         if algorithms.get(algorithm).mode == "scratch" and params["residual_space"] != "joint":
@@ -287,8 +300,8 @@ def evaluate_run(run: Path, spec: RunSpec, agent_steps: int) -> list[dict]:
     rows = []
     with warnings.catch_warnings():  # its own training scenarios: inside its envelope by construction
         warnings.simplefilter("ignore", TransferWarning)
-        for sc in spec.scenarios:
-            rows.append({"agent_steps": agent_steps, "scenario": sc.name, **evaluate_episode(spec.algorithm, sc, run)})
+        for sc in spec.scenarios:  # a train split: its first draw stands for it
+            rows.append({"agent_steps": agent_steps, "scenario": sc.name, **evaluate_episode(spec.algorithm, representative(sc), run)})
     path = run / "eval.csv"
     new = not path.is_file()
     with path.open("a", newline="", encoding="utf-8") as f:
@@ -379,7 +392,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
                      workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0),
                      action_penalty=p["action_penalty"], critic_state=algorithm.critic_state,
                      space=p["residual_space"] if mode == "residual" else "joint")
-    robot, slots = get_robot(spec.scenarios[0].robot).name, neighbor_slots(spec.scenarios[0])
+    first = representative(spec.scenarios[0])
+    robot, slots = get_robot(first.robot).name, neighbor_slots(first)
     if previous is not None:
         model = algorithm.load(run / "model.zip", vec, device)  # our own run: trusted
     else:
@@ -390,7 +404,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     before = previous or {"agent_steps": 0, "train_seconds": 0.0, "collection_seconds": 0.0}
     from .envelope import envelope_of
 
-    training_envelope = envelope_of(list(spec.scenarios))
+    training_envelope = envelope_of([d for s in spec.scenarios for d in training_draws(s, p["num_envs"])])
     t0, start_steps = time.perf_counter(), int(model.num_timesteps)
 
     def config(model) -> dict:

@@ -39,6 +39,7 @@ import numpy as np
 from ..env import check_seed, parallel_env
 from ..errors import ActionError, CoopMarlError
 from ..task.scenario import Scenario, load_scenario
+from .randomise import TrainSplit, is_split, parse_split
 from .wrappers import ResidualWrapper, SafetyWrapper
 
 __all__ = ["MODES", "ArmsVecEnv", "make_copy", "shares", "vector_env"]
@@ -62,9 +63,12 @@ class _Copies:
     """Copies stepped in one process (each of its own scenario, the same spaces): the engine of
     :class:`ArmsVecEnv` and of each worker. Sub-env ``offsets[c] + i`` is arm i of copy c."""
 
-    def __init__(self, scenarios: list[Scenario], mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
+    def __init__(self, scenarios: list, mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
                  critic_state: bool = False, space: str = "joint"):
-        self.envs = [make_copy(s, mode, scale, base, space) for s in scenarios]
+        # a copy is a Scenario, or (TrainSplit, copy index): drawn anew at every reset (coop_marl.learning.randomise)
+        self._make = (mode, scale, base, space)
+        self.sources = [(s[0], s[1], s[0].draw(s[1]).num_arms, 0) if isinstance(s, tuple) else None for s in scenarios]
+        self.envs = [make_copy(s[0].draw(s[1]) if isinstance(s, tuple) else s, mode, scale, base, space) for s in scenarios]
         self._in_place = isinstance(self.envs[0], ResidualWrapper)  # its step_rows takes the rows to write
         self.action_penalty = float(action_penalty)
         first = self.envs[0]
@@ -91,6 +95,8 @@ class _Copies:
         self._t0 = time.perf_counter()
 
     def reset(self, seeds: list[int | None]) -> np.ndarray:
+        if seeds and seeds[0] is not None:
+            self._seed_offset = int(seeds[0])  # a seeded run: its redrawn copies' resets follow from its seed
         out = np.zeros((self.total, *self.obs_space.shape), dtype=np.float32)
         for c, (env, seed) in enumerate(zip(self.envs, seeds)):
             out[self.offsets[c] : self.offsets[c + 1]] = self._reset_copy(c, env, seed)
@@ -189,8 +195,25 @@ class _Copies:
                 for k in lo + np.flatnonzero(~dones[lo:hi]):
                     dones[k] = True
                     infos[k]["terminal_observation"] = self._dead
-                obs_out[lo:hi] = self._reset_copy(c, env, None)
+                seed = None
+                if self.sources[c] is not None:  # a train split: the copy's next draw, in a world of its own
+                    env, seed = self._redraw(c)
+                obs_out[lo:hi] = self._reset_copy(c, env, seed)
         return self._with_team(obs_out), rewards, dones, infos
+
+    def _redraw(self, c: int):
+        """Copy c's next scenario of its train split (same robot and arm count), its env built
+        anew; and the reset seed of that episode (its train seed: a seeded run replays)."""
+        split, copy, arms, episode = self.sources[c]
+        episode += 1
+        self.sources[c] = (split, copy, arms, episode)
+        self.envs[c].close()
+        mode, scale, base, space = self._make
+        self.envs[c] = make_copy(split.draw(copy, episode, arms), mode, scale, base, space)
+        return self.envs[c], split.seed(copy, episode) + self._seed_offset
+
+    #: added to a redrawn copy's reset seed (the vector env's seed: runs of other seeds see other resets)
+    _seed_offset = 0
 
     def call(self, method: str, *args, **kwargs) -> list:
         return [getattr(env.unwrapped, method)(*args, **kwargs) for env in self.envs]
@@ -262,16 +285,18 @@ class ArmsVecEnv(_vec_env_base()):
                                 "an arm's action; 0: none)")
         if not isinstance(workers, int) or not 0 <= workers <= num_envs:
             raise CoopMarlError(f"workers = {workers!r} must be an integer in 0..num_envs ({num_envs}); 0 steps every copy here")
-        mix = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
+        mix = [scenarios] if isinstance(scenarios, (Scenario, TrainSplit)) else list(scenarios)
         if not mix:
             raise CoopMarlError("vector_env got no scenario; pass a name, a path, a Scenario or a list of them")
-        check_mix(mix)
+        check_mix([s.draw(0) if isinstance(s, TrainSplit) else s for s in mix])
         self.scenarios = mix
-        self.scenario = mix[0]
-        per_copy = [mix[c % len(mix)] for c in range(num_envs)]
+        self.scenario = mix[0] if isinstance(mix[0], Scenario) else mix[0].draw(0)
+        # copy c: a scenario, or its train split with the copy's index (its draws: coop_marl.learning.randomise)
+        per_copy = [(mix[c % len(mix)], c) if isinstance(mix[c % len(mix)], TrainSplit) else mix[c % len(mix)]
+                    for c in range(num_envs)]
         self.copies_count = num_envs
         #: the number of arms of each copy and where its sub-envs start
-        self.sizes = [s.num_arms for s in per_copy]
+        self.sizes = [s[0].draw(s[1]).num_arms if isinstance(s, tuple) else s.num_arms for s in per_copy]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
         self._local: _Copies | None = None
         self._remotes: list = []
@@ -501,8 +526,9 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
     """
     check_seed(seed, "vector_env")  # before any worker starts
     items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
-    vec = ArmsVecEnv([load_scenario(s, **overrides) for s in items], num_envs, mode, scale, base, workers, action_penalty,
-                     critic_state, space)
+    loaded = [(parse_split(s).with_overrides(**overrides) if overrides else parse_split(s)) if is_split(s) else load_scenario(s, **overrides)
+              for s in items]
+    vec = ArmsVecEnv(loaded, num_envs, mode, scale, base, workers, action_penalty, critic_state, space)
     if seed is not None:
         vec.seed(seed)
     return vec

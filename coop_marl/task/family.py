@@ -120,17 +120,20 @@ class Family:
         """``"test"``, ``"train"``, or ``"none"`` for a seed below ``train_from`` outside the test split."""
         return "test" if seed in self.test else "train" if seed >= self.train_from else "none"
 
-    def draw(self, seed: int, base, build: Callable[[dict, str], Any]):
+    def draw(self, seed: int, base, build: Callable[[dict, str], Any], fixed: Mapping[str, Any] | None = None):
         """The scenario of ``seed``: the first of its attempts that validates (module docstring).
         ``base``: the base scenario, loaded; ``build(data, source)``: the scenario validation
         (:meth:`coop_marl.task.scenario.Scenario.from_dict`; use
-        :func:`coop_marl.task.scenario.load_scenario` with ``"family:seed"``, which passes both)."""
+        :func:`coop_marl.task.scenario.load_scenario` with ``"family:seed"``, which passes both).
+        ``fixed``: dotted keys held to a value (``{"robot": "iiwa", "num_arms": 6}``): every law
+        is still drawn, in the same order, and these values replace the drawn ones: the family
+        conditioned on them (a training copy's draws, :mod:`coop_marl.learning.randomise`)."""
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError(f"family {self.name!r}: seed {seed!r} must be a whole number >= 0")
         reason = ""
         for attempt in range(ATTEMPTS):
             try:
-                return _attempt(self, seed, attempt, _Stream(self.salt, seed, attempt), base, build)
+                return _attempt(self, seed, attempt, _Stream(self.salt, seed, attempt), base, build, fixed or {})
             except ScenarioError as e:
                 reason = str(e)
         raise ScenarioError(f"family {self.name!r} ({self.source}): seed {seed} gave no valid scenario in {ATTEMPTS} attempts; "
@@ -152,10 +155,11 @@ class _Stream:
         return min(int(self.unit() * n), n - 1)
 
 
-def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build):
+def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build, fixed: Mapping[str, Any]):
     data = base.to_dict()
     data.pop("source", None)
     drawn = {key: _draw_law(law, stream, key) for key, law in fam.laws.items()}  # every law, always: one stream order
+    drawn.update(fixed)
     n = int(drawn.get("num_arms", data["num_arms"]))
     for key, value in drawn.items():
         if isinstance(value, _Deferred):
@@ -164,7 +168,8 @@ def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build)
             value = value.times(n)
         _set(data, key, value, fam)
     _drop_idle(data, base)
-    data.update(name=f"{fam.name}:{seed}", version=fam.version, tags=list(dict.fromkeys([*fam.tags, "family", fam.name, fam.split_of(seed)])),
+    held = "".join(f",{k}={v}" for k, v in sorted(fixed.items()))
+    data.update(name=f"{fam.name}:{seed}" + (f"[{held[1:]}]" if held else ""), version=fam.version, tags=list(dict.fromkeys([*fam.tags, "family", fam.name, fam.split_of(seed)])),
                 description=f"{fam.description} (draw {seed} of family {fam.name}, attempt {attempt})",
                 obstacles=list(data.get("obstacles", [])), events=list(data.get("events", [])))
     first = build(data, fam.source)  # the graph, layout and reference, validated

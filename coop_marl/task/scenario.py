@@ -50,7 +50,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "draw_scenario", "list_scenarios", "load_scenario", "scenario_dir", "split_names"]
+__all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "draw_scenario", "list_scenarios", "load_scenario", "scenario_dir", "split_names", "draw_held"]
 
 #: the most arms a scenario may have (validation and the env hold N×N tables)
 MAX_ARMS = 1000
@@ -551,6 +551,18 @@ def draw_scenario(name: str) -> Scenario:
 @functools.lru_cache(maxsize=512)
 def _drawn(fam: Family, seed: int) -> Scenario:
     return fam.draw(seed, load_scenario(fam.base), lambda data, source: Scenario.from_dict(data, source=source))
+
+
+def draw_held(family: str, seed: int, **fixed: Any) -> Scenario:
+    """The draw ``family:seed`` with dotted keys held to the values ``fixed`` (``robot="iiwa"``,
+    ``num_arms=6``): the family conditioned on them (:meth:`~coop_marl.task.family.Family.draw`)."""
+    fam = load_family(family)
+    return _held(fam, seed, tuple(sorted(fixed.items())))
+
+
+@functools.lru_cache(maxsize=1024)
+def _held(fam: Family, seed: int, fixed: tuple) -> Scenario:
+    return fam.draw(seed, load_scenario(fam.base), lambda data, source: Scenario.from_dict(data, source=source), dict(fixed))
 
 
 def split_names(name: str, train_sample: int = 24) -> list[str]:

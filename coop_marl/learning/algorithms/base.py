@@ -51,7 +51,7 @@ def training_scenario(scenario, params: Mapping[str, Any]):
     params = {**INERT, **params}
     if params["error_form"] == "scenario":
         return scenario
-    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))
+    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))  # (a train split takes them for every draw)
 
 
 @dataclass(frozen=True)
