@@ -134,11 +134,17 @@ def _train(args: argparse.Namespace) -> int:
 
     splits = [s for item in args.scenarios if is_split(item) for s in expand_split(item)]  # domain randomisation
     rest = [item for item in args.scenarios if not is_split(item)]
-    if splits and args.mix:
-        raise CoopMarlError(f"--mix with a family's train split ({', '.join(s.name for s in splits)}): a split is a distribution "
-                            "already, drawn anew at every reset; train on it alone, or mix bundled scenarios")
+    if splits and rest and args.mix:
+        raise CoopMarlError(f"--mix of a family's train split ({', '.join(s.name for s in splits)}) and fixed scenarios "
+                            f"({', '.join(rest)}): mix splits with splits (copy c draws from split c mod S), or scenarios with scenarios")
     scenarios = resolve_scenarios(rest, False) if rest else []
-    groups = ([scenarios] if args.mix else [[s] for s in scenarios]) + [[s] for s in splits]
+    if args.mix and splits:  # one generalist per robot over the families' splits
+        by_robot: dict[str, list] = {}
+        for s in splits:
+            by_robot.setdefault(s.robot, []).append(s)
+        groups = list(by_robot.values())
+    else:
+        groups = ([scenarios] if args.mix else [[s] for s in scenarios]) + [[s] for s in splits]
     specs = [RunSpec.make(a, g, seed, args.hyperparams, **{k: v for k, v in overrides.items() if k in ALGORITHMS[a].all_keys})
              for g in groups for a in args.algorithms for seed in args.seeds]
     output_folder(args.out)  # every run checked: before the first one starts
@@ -209,7 +215,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
     tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")
     tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
-                    "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario")
+                    "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario; over "
+                    "families' train splits, one run per robot")
     tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run, rounded up to whole rollouts (n_steps × the copies' arms) as SB3 trains "
                     "(default: total_steps of the hyper-parameter file)")
     tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
