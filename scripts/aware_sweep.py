@@ -35,9 +35,9 @@ def graph(kind: str, n: int) -> dict:
     return {"kind": kind}
 
 
-def final_error(scenario, policy: str, steps: int | None = None) -> float:
+def final_error(scenario, policy: str, steps: int | None = None, **kwargs) -> float:
     env = parallel_env(scenario, **({} if steps is None else {"max_cycles": steps}))
-    pol = policies.make(policy, env)
+    pol = policies.make(policy, env, **kwargs)
     obs, _ = env.reset(seed=0)
     pol.reset(0)
     while env.agents:
@@ -51,34 +51,41 @@ def grid_case(case: tuple) -> tuple:
     s = load_scenario("ring4").with_overrides(
         name=f"{topo}{n}", num_arms=n, layout={"kind": "circle", "radius": 0.33 * n}, topology=graph(topo, n),
         reference={"kind": kind, "radius": 0.1, "period": period, "height": 0.6}, channel={"delay": delay}, informed=[0])
-    return case, final_error(s, "qp_aware", 1500), final_error(s, "qp_observer", 1500)
+    aware = final_error(s, "qp_aware", 1500)
+    always = final_error(s, "qp_aware", 1500, relay="always") if delay == 0 else aware  # the same policy where messages are late
+    return case, aware, final_error(s, "qp_observer", 1500), always
 
 
 def channel_case(name: str) -> tuple:
-    return name, final_error(name, "qp_aware"), final_error(name, "qp_observer")
+    aware = final_error(name, "qp_aware")
+    return name, aware, final_error(name, "qp_observer"), aware
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=["grid", "channel"])
     parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--delays", type=int, nargs="+", default=[0, 1, 5, 10], help="message delays [steps] of the grid")
     args = parser.parse_args()
     if args.what == "grid":
-        cases = list(itertools.product((4, 6, 8), TOPOLOGIES, ("circle", "figure8"), (15.0, 25.0, 40.0), (0, 5, 10)))
+        cases = list(itertools.product((4, 6, 8), TOPOLOGIES, ("circle", "figure8"), (15.0, 25.0, 40.0), args.delays))
         fn = grid_case
     else:
         cases, fn = split_names("channel:test"), channel_case
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(fn, cases))
-    print("| case | qp_aware final [mm] | qp_observer final [mm] |\n|---|---:|---:|")
-    for case, aware, blind in rows:
-        print(f"| {case} | {aware:.4g} | {blind:.4g} |")
-    aware = np.array([r[1] for r in rows])
-    blind = np.array([r[2] for r in rows])
-    worst = rows[int(np.argmax(aware))]
-    print(f"\n{len(rows)} cases: qp_aware's final error at most {aware.max():.4g} mm ({worst[0]}), median {np.median(aware):.3g}; "
-          f"qp_observer's at most {blind.max():.4g}, median {np.median(blind):.3g}; qp_aware worse than qp_observer on "
-          f"{int((aware > blind).sum())} (by at most {max(0.0, float((aware - blind).max())):.3g} mm)", file=sys.stdout)
+    print("| case | qp_aware final [mm] | qp_observer final [mm] | qp_aware, relay='always' [mm] |\n|---|---:|---:|---:|")
+    for case, aware, blind, always in rows:
+        print(f"| {case} | {aware:.4g} | {blind:.4g} | {always:.4g} |")
+    delays = sorted({r[0][-1] for r in rows}) if args.what == "grid" else [None]
+    for d in delays:
+        mine = [r for r in rows if d is None or r[0][-1] == d]
+        aware, blind, always = (np.array([r[k] for r in mine]) for k in (1, 2, 3))
+        worst = mine[int(np.argmax(aware))]
+        print(f"\n{'all' if d is None else f'delay {d}:'} {len(mine)} cases: qp_aware's final error at most {aware.max():.4g} mm "
+              f"({worst[0]}), median {np.median(aware):.3g}; qp_observer's at most {blind.max():.4g}, median {np.median(blind):.3g}; "
+              f"qp_aware worse than qp_observer on {int((aware > blind).sum())}; relay='always' at most {always.max():.4g}",
+              file=sys.stdout)
 
 
 if __name__ == "__main__":

@@ -193,7 +193,7 @@ class Channel:
         when it relays), ``"hold"`` keeps ``prev``'s."""
         if mode == "hold":
             return prev.estimate, prev.relay
-        relaying = self.protocol.relay and link is not None and not self.ideal(link)
+        relaying = bool(self.protocol.relay) and link is not None and (self.protocol.relay == "always" or not self.ideal(link))
         if mode == "reset":
             est = observer.initial_estimate(delta)
             est[informed] = np.stack([r_d, v_d, np.zeros(3)])
@@ -261,7 +261,7 @@ class Channel:
         (N, 3) or None: each arm's δ̇_i [m/s], which it keeps with its last message (not sent;
         only an event-triggered rule reads it)."""
         if (self._every_step and self.window == 1 and t > 0 and link.period == 1 and link.loss == 0
-                and link.quantum == 0):
+                and link.quantum == 0 and message.shape[1] == MESSAGE_VALUES):
             return self._ideal(message, t, sigma, active, rng)
         self._write_down()
         if link.quantum > 0:  # every value, not the relay's sample step (a stamp)

@@ -113,8 +113,9 @@ class Protocol:
     send: SendRule = EveryStep()
     predict: bool = False
     #: on a channel that can make messages late, relay the freshest reference sample instead of
-    #: averaging estimates (:func:`coop_marl.comm.observer.relay`; ``qp_aware``)
-    relay: bool = False
+    #: averaging estimates (:func:`coop_marl.comm.observer.relay`; ``qp_aware``); ``"always"``:
+    #: on the ideal channel too
+    relay: bool | str = False
     #: the oldest sample relayed [s]: an arm whose freshest is older averages instead
     relay_horizon: float = 5.0
 

@@ -101,7 +101,8 @@ class QPPolicy(Policy):
             and estimate predicted over its message's age (``docs/network.md``).
         relay: with ``predict``, on a channel that can make messages late every arm relays the
             freshest reference sample it knows instead of averaging estimates (``qp_aware``;
-            :func:`coop_marl.comm.observer.relay`).
+            :func:`coop_marl.comm.observer.relay`); ``"always"``: on the ideal channel too (where
+            ``qp_aware`` is otherwise ``qp_observer`` bit for bit).
         send: when the arms send (a :class:`~coop_marl.comm.protocol.SendRule`; None: every
             step). ``qp_event`` sends event-triggered.
         batched: every arm's QP in one compiled pass (:mod:`coop_marl.control.batch`); None:
@@ -128,6 +129,8 @@ class QPPolicy(Policy):
                               "path) or None (the compiled pass where it can stand for the controller)")
         if predict and not observer:
             raise PolicyError("predict=True is the observer's channel-aware form; pass observer=True too")
+        if relay not in (False, True, "always"):
+            raise PolicyError(f"relay = {relay!r}; expected True (where messages can be late), 'always' or False")
         if relay and not predict:
             raise PolicyError("relay=True is the channel-aware observer's; pass observer=True and predict=True too")
         if send is not None and not isinstance(send, SendRule):
@@ -223,7 +226,7 @@ BASE_POLICIES = {
     "qp_minnorm": lambda env, **kw: QPPolicy(env, **{**kw, "c1": 0.0}),
     "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
     "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
-    "qp_aware": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True, "predict": True, "relay": True}),
+    "qp_aware": lambda env, **kw: QPPolicy(env, **{"relay": True, **kw, "observer": True, "predict": True}),
     "qp_event": lambda env, threshold=EventTriggered.threshold, horizon=EventTriggered.horizon, boost=EventTriggered.boost,
     decay=EventTriggered.decay, **kw: QPPolicy(
         env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)}),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 import coop_marl
 from coop_marl import policies
@@ -157,3 +158,27 @@ def test_the_relay_s_columns_travel_only_where_messages_can_be_late():
     assert by == {MESSAGE_BYTES + RELAY_BYTES}
     samples = env.unwrapped.system.snapshot.rows[:-1, observer.SAMPLE]
     assert np.all(samples == np.round(samples)) and samples.max() > 1  # the sample step is a stamp: not quantised
+
+
+def test_relay_always_takes_the_relay_onto_the_ideal_channel_where_averaging_lags():
+    from coop_marl.errors import PolicyError
+    from coop_marl.task.scenario import load_scenario
+
+    line = load_scenario("ring4").with_overrides(
+        name="line8", num_arms=8, layout={"kind": "circle", "radius": 2.64}, topology={"kind": "line"},
+        reference={"kind": "figure8", "radius": 0.1, "period": 15.0, "height": 0.6})
+
+    def run(**kw):
+        env = coop_marl.parallel_env(line, max_cycles=900)
+        pol = policies.make("qp_aware", env, **kw)
+        obs, _ = env.reset(seed=0)
+        while env.agents:
+            obs, _, _, _, infos = env.step(pol(obs))
+        return float(np.mean([i["tracking_error"] for i in infos.values()])), infos["arm_1"]["bytes_sent"] / infos["arm_1"]["link_messages"]
+
+    averaged, plain = run()
+    relayed, relay_bytes = run(relay="always")
+    assert plain == MESSAGE_BYTES and relay_bytes == MESSAGE_BYTES + RELAY_BYTES
+    assert relayed < 0.1e-3 and averaged > 2e-3  # measured 0.019 mm against 15 mm at 1,500 steps
+    with pytest.raises(PolicyError, match=r"relay = 'sometimes'; expected True .* 'always' or False"):
+        policies.make("qp_aware", coop_marl.parallel_env("ring4"), relay="sometimes")
