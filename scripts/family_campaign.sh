@@ -6,8 +6,12 @@
 #       --runs results/families --out results/heldout --jobs 2
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Arguments: the output folder, then the algorithms (default: every zoo algorithm); two processes
+# with disjoint algorithms train side by side.
 out=${1:-results/families}
-for algo in residual_ppo_observer ppo residual_ppo residual_mappo_observer; do
+shift || true
+algos=${*:-residual_ppo_observer ppo residual_ppo residual_mappo_observer}
+for algo in $algos; do
   coop-marl train --scenarios nominal:train@iiwa channel:train@iiwa faults:train@iiwa --mix --algorithms "$algo" \
     --seeds 0 1 2 3 4 --out "$out" --no-progress --learn-threads 1
   coop-marl train --scenarios nominal:train@panda channel:train@panda faults:train@panda --mix --algorithms "$algo" \

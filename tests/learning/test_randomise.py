@@ -91,3 +91,12 @@ def test_training_on_a_split_records_it_and_its_draws_envelope(tmp_path):
     if pol is not None:
         obs, _ = env.reset(seed=0)
         env.step(pol(obs))
+
+
+def test_train_refuses_a_mix_of_a_split_and_fixed_scenarios_by_name(tmp_path, capsys):
+    from coop_marl.cli import main
+
+    code = main(["train", "--scenarios", "channel:train", "ring4", "--mix", "--out", str(tmp_path / "o"), "--steps", "10"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--mix of a family's train split (channel:train@iiwa, channel:train@panda) and fixed scenarios (ring4)" in err
+    assert not (tmp_path / "o").exists()
