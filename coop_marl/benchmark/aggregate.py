@@ -43,7 +43,7 @@ import numpy as np
 from .rollout import EpisodeResult
 
 __all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "group_of", "groups", "improvement",
-           "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores", "Gap", "generalisation", "family_splits",
+           "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores", "Gap", "generalisation", "family_splits", "Versus", "versus_base",
            "log_error", "mean_score"]
 
 #: the per-episode measure the score normalises (lower is better)
@@ -273,6 +273,35 @@ def generalisation(scores: dict[tuple[str, str, int], float], rows: list[str], t
     finally:
         np.random.set_state(state)
     return out
+
+
+@dataclass(frozen=True)
+class Versus:
+    """A learned row against the policy it starts from on a group's scenarios: P(row > base) with
+    its interval, the 10th percentile of the per-episode score difference row − base (paired by
+    scenario and evaluation seed: how much it loses where it loses most), and the share of its
+    episodes scoring below ``zero`` (score < 0)."""
+
+    row: str
+    base: str
+    improvement: tuple[float, float, float] | None
+    p10: float | None
+    below_zero: float
+    episodes: int
+
+
+def versus_base(scores: dict[tuple[str, str, int], float], row: str, base: str | None, tasks: list[str], seed: int = 0) -> Versus | None:
+    """:class:`Versus` of ``row`` over ``tasks`` (None when the row has no score there); ``base``
+    None (no base on the board, or none: from scratch) leaves the comparison out."""
+    mine = {(t, s): v for (r, t, s), v in scores.items() if r == row and t in tasks}
+    if not mine:
+        return None
+    below = float(np.mean([v < 0 for v in mine.values()]))
+    theirs = {(t, s): v for (r, t, s), v in scores.items() if r == base and t in tasks} if base else {}
+    paired = [mine[k] - theirs[k] for k in mine if k in theirs]
+    both = sorted({t for t, _ in mine} & {t for t, _ in theirs})
+    imp = improvement(scores, row, base, both, seed) if both else None
+    return Versus(row, base or "–", imp, float(np.percentile(paired, 10)) if paired else None, below, len(mine))
 
 
 def family_splits(groups_: dict[str, list[str]]) -> dict[str, tuple[list[str], list[str]]]:

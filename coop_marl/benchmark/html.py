@@ -151,6 +151,11 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
                      "split; the gap train − test with its 95% stratified-bootstrap interval.</p>")
         for heading, head, rows in gaps:
             parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
+    against = [t for t in tables if t[0].startswith("Against the base")]
+    if against:
+        parts.append("<h2 id=\"versus-base\">Learned rows against their base on the test splits</h2>")
+        for heading, head, rows in against:
+            parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
     outside = [t for t in tables if t[0].startswith("Outside the training envelope")]
     if outside:
         parts.append("<h2 id=\"envelope\">Outside the training envelope</h2>")

@@ -227,12 +227,33 @@ def run_leaderboard(
     gaps = {fam: aggregate.generalisation(scores, rows, train, test) for fam, (train, test) in aggregate.family_splits(grouped).items()}
     meta["generalisation"] = {fam: [dataclasses.asdict(g) for g in found] for fam, found in gaps.items()}
     meta["outside_envelope"] = {row: per for row, per in outside.items() if per}
+    versus = {name: found for name, tasks in grouped.items() if name.endswith(": test")
+              if (found := [v for row, (n, _) in zip(rows, specs) if registry_learned(n)
+                            if (v := aggregate.versus_base(scores, row, base_row(n, rows), [str(t) for t in tasks])) is not None])}
+    meta["versus_base"] = {name: [dataclasses.asdict(v) for v in found] for name, found in versus.items()}
     report.write_json_csv(results, meta, out, scores)
-    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"])
+    report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"],
+                          versus)
     report.write_plots(results, scenarios, rows, out)
     report.write_aggregate_plots(aggregates, out)
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
     return results
+
+
+def registry_learned(name: str) -> bool:
+    from .. import policies as registry
+
+    return registry.is_learned(name)
+
+
+def base_row(name: str, rows: list[str]) -> str | None:
+    """The row of a learned policy's base on the board (``residual_ppo_observer`` → ``qp_observer``),
+    or None when it has none (from scratch) or the base is not on the board."""
+    from ..learning.algorithms import ALGORITHMS
+
+    algorithm = ALGORITHMS.get(name)
+    base = algorithm.base if algorithm is not None and algorithm.mode == "residual" else None
+    return base if base in rows else None
 
 
 def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | None = None) -> list[str]:

@@ -151,7 +151,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
                     trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
                     skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY,
                     scores: dict | None = None, aggregates: dict | None = None, gaps: dict | None = None,
-                    outside: dict | None = None) -> None:
+                    outside: dict | None = None, versus: dict | None = None) -> None:
     trained, skipped, scores = trained or {}, skipped or {}, scores or {}
     if rank_by == "score":
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
@@ -165,6 +165,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
              f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}.", ""]
     lines += aggregate_section(aggregates or {})
     lines += generalisation_section(gaps or {})
+    lines += versus_section(versus or {})
     lines += envelope_section(outside or {}, scenarios)
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
@@ -252,6 +253,26 @@ def generalisation_section(gaps: dict) -> list[str]:
                   "| policy | IQM, train sample | IQM, test split | gap (train − test) | runs |", "|---|---:|---:|---:|---:|"]
         for g in sorted(rows, key=lambda g: -g.test):
             lines.append(f"| {g.row} | {g.train:.1f} | {g.test:.1f} | {_fmt_score(*g.gap)} | {g.runs} |")
+        lines.append("")
+    return lines
+
+
+def versus_section(versus: dict) -> list[str]:
+    """Per family's test split: each learned row against its base (:func:`coop_marl.benchmark.aggregate.versus_base`)."""
+    lines = []
+    for name, rows in versus.items():
+        if not lines:
+            lines = ["## Learned rows against their base on the test splits", "",
+                     "P(improvement over the row's base) with its 95% stratified-bootstrap interval; the 10th percentile of "
+                     "the per-episode score difference to the base (paired by scenario and seed: what it loses where it loses "
+                     "most); the share of its test episodes scoring below zero (worse than not moving).", ""]
+        lines += [f"### Against the base — {name}", "",
+                  "| policy | base | P(improvement over base) | 10th percentile of score − base | below zero | episodes |",
+                  "|---|---|---:|---:|---:|---:|"]
+        for v in rows:
+            imp = "–" if v.improvement is None else _fmt_score(*v.improvement, digits=2)
+            p10 = "–" if v.p10 is None else f"{v.p10:.1f}"
+            lines.append(f"| {v.row} | {v.base} | {imp} | {p10} | {v.below_zero:.0%} | {v.episodes} |")
         lines.append("")
     return lines
 

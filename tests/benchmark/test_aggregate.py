@@ -261,4 +261,22 @@ def test_a_board_on_a_family_s_splits_has_its_gap_and_sums_transfer_up_once_per_
     assert [r[0] for r in tables["Outside the training envelope"]] == ["residual_ppo"]
     assert "Generalisation — faults" in tables
     page = (out / "index.html").read_text()
-    assert 'id="generalisation"' in page and 'id="envelope"' in page
+    assert 'id="generalisation"' in page and 'id="envelope"' in page and 'id="versus-base"' in page
+    against = tables["Against the base — faults: test"]
+    assert [r[0] for r in against] == ["residual_ppo"] and against[0][1] == "–"  # its base, qp, is not on this board
+
+
+def test_a_learned_row_against_its_base_pairs_episodes_by_scenario_and_seed():
+    tasks, seeds = ["a", "b"], range(5)
+    scores = {("base", t, s): 100.0 + s for t in tasks for s in seeds}
+    # the row: 10 points above its base on every episode but seed 0 of each task, where it loses 40
+    scores.update({("row", t, s): scores[("base", t, s)] + (-40.0 if s == 0 else 10.0) for t in tasks for s in seeds})
+    scores.update({("row", "a", 9): -5.0})  # a seed the base lacks: no pair, one episode below zero
+    v = aggregate.versus_base(scores, "row", "base", tasks)
+    diffs = [-40.0] * 2 + [10.0] * 8
+    assert v.p10 == pytest.approx(np.percentile(diffs, 10)) and v.p10 == pytest.approx(-40.0)
+    assert v.below_zero == pytest.approx(1 / 11) and v.episodes == 11
+    assert v.improvement[0] == pytest.approx(aggregate.improvement(scores, "row", "base", tasks)[0]) and v.improvement[0] < 1
+    scratch = aggregate.versus_base(scores, "row", None, tasks)
+    assert scratch.improvement is None and scratch.p10 is None and scratch.base == "–"
+    assert aggregate.versus_base(scores, "nobody", "base", tasks) is None
