@@ -237,44 +237,44 @@ def aggregate_section(aggregates: dict) -> list[str]:
     return lines
 
 
+def _grouped(title: str, intro: str, groups: dict, heading: str, head: str, cells) -> list[str]:
+    """A section ``title`` (with ``intro``) of one table per non-empty group: ``### heading — name``,
+    the Markdown header ``head`` (with its alignment row), a row ``cells(item)`` per item."""
+    lines = []
+    for name, items in groups.items():
+        if not items:
+            continue
+        if not lines:
+            lines = [f"## {title}", "", intro, ""]
+        lines += [f"### {heading} — {name}", "", *head.split("\n"), *(f"| {' | '.join(cells(x))} |" for x in items), ""]
+    return lines
+
+
 def generalisation_section(gaps: dict) -> list[str]:
     """Per family with its train sample and test split on the board: each row's IQM on both and
     the gap (train − test) with its interval (:func:`coop_marl.benchmark.aggregate.generalisation`)."""
-    lines = []
-    for family, rows in gaps.items():
-        if not rows:
-            continue
-        if not lines:
-            lines = ["## Generalisation: the train sample against the test split", "",
-                     "IQM of the normalised score on a sample of each family's train split (its first draws) and on its "
-                     "published test split, and the gap train − test with its 95% stratified-bootstrap interval: a gap above "
-                     "0 is what a method loses on scenarios it was not trained or tuned on.", ""]
-        lines += [f"### Generalisation — {family}", "",
-                  "| policy | IQM, train sample | IQM, test split | gap (train − test) | runs |", "|---|---:|---:|---:|---:|"]
-        for g in sorted(rows, key=lambda g: -g.test):
-            lines.append(f"| {g.row} | {g.train:.1f} | {g.test:.1f} | {_fmt_score(*g.gap)} | {g.runs} |")
-        lines.append("")
-    return lines
+    return _grouped(
+        "Generalisation: the train sample against the test split",
+        "IQM of the normalised score on a sample of each family's train split (its first draws) and on its published test "
+        "split, and the gap train − test with its 95% stratified-bootstrap interval: a gap above 0 is what a method loses "
+        "on scenarios it was not trained or tuned on.",
+        {f: sorted(rows, key=lambda g: -g.test) for f, rows in gaps.items()}, "Generalisation",
+        "| policy | IQM, train sample | IQM, test split | gap (train − test) | runs |\n|---|---:|---:|---:|---:|",
+        lambda g: [g.row, f"{g.train:.1f}", f"{g.test:.1f}", _fmt_score(*g.gap), str(g.runs)])
 
 
 def versus_section(versus: dict) -> list[str]:
     """Per family's test split: each learned row against its base (:func:`coop_marl.benchmark.aggregate.versus_base`)."""
-    lines = []
-    for name, rows in versus.items():
-        if not lines:
-            lines = ["## Learned rows against their base on the test splits", "",
-                     "P(improvement over the row's base) with its 95% stratified-bootstrap interval; the 10th percentile of "
-                     "the per-episode score difference to the base (paired by scenario and seed: what it loses where it loses "
-                     "most); the share of its test episodes scoring below zero (worse than not moving).", ""]
-        lines += [f"### Against the base — {name}", "",
-                  "| policy | base | P(improvement over base) | 10th percentile of score − base | below zero | episodes |",
-                  "|---|---|---:|---:|---:|---:|"]
-        for v in rows:
-            imp = "–" if v.improvement is None else _fmt_score(*v.improvement, digits=2)
-            p10 = "–" if v.p10 is None else f"{v.p10:.1f}"
-            lines.append(f"| {v.row} | {v.base} | {imp} | {p10} | {v.below_zero:.0%} | {v.episodes} |")
-        lines.append("")
-    return lines
+    return _grouped(
+        "Learned rows against their base on the test splits",
+        "P(improvement over the row's base) with its 95% stratified-bootstrap interval; the 10th percentile of the "
+        "per-episode score difference to the base (paired by scenario and seed: what it loses where it loses most); the "
+        "share of its test episodes scoring below zero (worse than not moving).",
+        versus, "Against the base",
+        "| policy | base | P(improvement over base) | 10th percentile of score − base | below zero | episodes |\n"
+        "|---|---|---:|---:|---:|---:|",
+        lambda v: [v.row, v.base, "–" if v.improvement is None else _fmt_score(*v.improvement, digits=2),
+                   "–" if v.p10 is None else f"{v.p10:.1f}", f"{v.below_zero:.0%}", str(v.episodes)])
 
 
 def envelope_section(outside: dict, scenarios: list[str]) -> list[str]:
