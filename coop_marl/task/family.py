@@ -170,7 +170,7 @@ def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build,
     _drop_idle(data, base)
     held = "".join(f",{k}={v}" for k, v in sorted(fixed.items()))
     data.update(name=f"{fam.name}:{seed}" + (f"[{held[1:]}]" if held else ""), version=fam.version, tags=list(dict.fromkeys([*fam.tags, "family", fam.name, fam.split_of(seed)])),
-                description=f"{fam.description} (draw {seed} of family {fam.name}, attempt {attempt})",
+                description=f"{fam.description} (draw {seed} of family {fam.name}, attempt {attempt})".strip(),
                 obstacles=list(data.get("obstacles", [])), events=list(data.get("events", [])))
     first = build(data, fam.source)  # the graph, layout and reference, validated
     if fam.obstacles is not None:
@@ -439,7 +439,9 @@ def _check_law(path: str, where: str, law: Any) -> None:
         return
     kinds = [k for k in law if k in LAWS]
     if len(kinds) != 1:
-        raise _fail(path, f"{where} = {law!r}: a law is a table with one of {list(LAWS)} "
+        unknown = [k for k in law if k not in LAWS and k not in _OPTIONS]
+        hint = f": {unknown[0]!r} is no law{nearest(unknown[0], LAWS)}" if unknown else ""
+        raise _fail(path, f"{where} = {law!r}{hint}; a law is a table with one of {list(LAWS)} "
                           f"({'; '.join(f'{k} = {v}' for k, v in LAWS.items())})")
     kind = kinds[0]
     extra = sorted(set(law) - {kind} - {o for o, owner in _OPTIONS.items() if kind in (owner if isinstance(owner, tuple) else (owner,))})

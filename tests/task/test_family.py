@@ -120,7 +120,8 @@ def test_a_seed_with_no_valid_attempt_is_an_error_naming_the_family_seed_and_rea
     ("base = 'ring4'\n[splits]\ntest = [0, 20]\ntrain_from = 10\n", r"train_from = 10 must be .* above every test seed \(the largest is 20\)"),
     ("base = 'ring4'\n[splits]\ntest = [0]\n", r"expected test = \[seeds...\].*train_from"),
     ("base = 'ring4'\n[splits]\ntest = [0]\ntrain_from = 10\n[laws]\nnum_arms = { uniform = [5, 3] }\n", r"laws.num_arms: uniform = \[5, 3\]; expected \[lo, hi\] with lo <= hi"),
-    ("base = 'ring4'\n[splits]\ntest = [0]\ntrain_from = 10\n[laws]\nnum_arms = { unifrom = [3, 5] }\n", r"a law is a table with one of"),
+    ("base = 'ring4'\n[splits]\ntest = [0]\ntrain_from = 10\n[laws]\nnum_arms = { unifrom = [3, 5] }\n",
+     r"'unifrom' is no law \(did you mean 'uniform'\?\); a law is a table with one of"),
     ("base = 'ring4'\n[splits]\ntest = [0]\ntrain_from = 10\n[laws]\nrobot = { choice = ['iiwa'], per_arm = true }\n", r"mean nothing for a 'choice' law"),
     ("base = 'ring4'\n[splits]\ntest = [0]\ntrain_from = 10\n[[events]]\nkind = 'leave'\nprobability = 2\n", r"events\[0\].probability = 2 must be a probability"),
 ])
