@@ -158,12 +158,12 @@ class _Stream:
 def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build, fixed: Mapping[str, Any]):
     data = base.to_dict()
     data.pop("source", None)
-    drawn = {key: _draw_law(law, stream, key) for key, law in fam.laws.items()}  # every law, always: one stream order
+    drawn = {key: _draw_law(law, stream) for key, law in fam.laws.items()}  # every law, always: one stream order
     drawn.update(fixed)
     n = int(drawn.get("num_arms", data["num_arms"]))
     for key, value in drawn.items():
         if isinstance(value, _Deferred):
-            value = value.resolve(n, data, stream)
+            value = value.resolve(n, data)  # an arm = 'uninformed' law reads the informed set drawn before it
         elif isinstance(value, _PerArm):
             value = value.times(n)
         _set(data, key, value, fam)
@@ -195,7 +195,7 @@ class _Deferred:
     spec: Any
     units: tuple[float, ...]
 
-    def resolve(self, n: int, data: dict, stream: _Stream | None = None):
+    def resolve(self, n: int, data: dict):
         if self.kind == "subset":
             lo, hi = self.spec
             k = lo + min(int(self.units[0] * (min(hi, n) - lo + 1)), min(hi, n) - lo)
@@ -217,8 +217,8 @@ def _more(units: tuple[float, ...], n: int) -> np.ndarray:
     return np.concatenate([np.array(units[1:]), 1.0 + np.arange(n - len(units) + 1)])
 
 
-def _draw_law(law: Any, stream: _Stream, key: str) -> Any:
-    """A value for ``key`` from its law (a literal is itself)."""
+def _draw_law(law: Any, stream: _Stream) -> Any:
+    """A value from a key's law (a literal is itself)."""
     if not isinstance(law, Mapping) or not any(k in LAWS for k in law):
         return law
     kind = next(k for k in law if k in LAWS)
@@ -276,14 +276,14 @@ def _obstacles(gen: Mapping[str, Any], s, stream: _Stream) -> list[dict]:
     offsets, centroid = formation_offsets(s, robot, bases)
     centre, _ = Reference(s.reference, centroid)(0.0)
     out = []
-    for _ in range(int(_draw_law(gen.get("count", 1), stream, "obstacles.count"))):
-        shape = _draw_law(gen.get("shape", "sphere"), stream, "obstacles.shape")
-        size = float(_draw_law(gen.get("size", 0.05), stream, "obstacles.size"))
-        motion = _draw_law(gen.get("motion", "static"), stream, "obstacles.motion")
-        radius = float(_draw_law(gen.get("radius", 0.1), stream, "obstacles.radius"))
-        period = float(_draw_law(gen.get("period", 10.0), stream, "obstacles.period"))
+    for _ in range(int(_draw_law(gen.get("count", 1), stream))):
+        shape = _draw_law(gen.get("shape", "sphere"), stream)
+        size = float(_draw_law(gen.get("size", 0.05), stream))
+        motion = _draw_law(gen.get("motion", "static"), stream)
+        radius = float(_draw_law(gen.get("radius", 0.1), stream))
+        period = float(_draw_law(gen.get("period", 10.0), stream))
         arm = stream.below(s.num_arms)
-        offset = [float(_draw_law(v, stream, "obstacles.offset")) for v in gen.get("offset", [0.0, 0.0, 0.0])]
+        offset = [float(_draw_law(v, stream)) for v in gen.get("offset", [0.0, 0.0, 0.0])]
         anchor = centre if gen.get("anchor", "tool") == "center" else centre + offsets[arm]
         ob = {"shape": shape, "size": [size] if shape == "sphere" else [size] * 3,
               "position": [float(v) for v in np.asarray(anchor) + np.asarray(offset)], "motion": motion}
@@ -304,11 +304,11 @@ def _events(gens: tuple[Mapping[str, Any], ...], s, stream: _Stream) -> list[dic
     out = []
     for gen in gens:
         fires = stream.unit() < float(gen.get("probability", 1.0))
-        ev = {k: _draw_law(v, stream, f"events.{k}") for k, v in gen.items() if k not in ("probability", "duration")}
-        duration = _draw_law(gen.get("duration"), stream, "events.duration")
+        ev = {k: _draw_law(v, stream) for k, v in gen.items() if k not in ("probability", "duration")}
+        duration = _draw_law(gen.get("duration"), stream)
         arm_u, edge_u = stream.unit(), stream.unit()
         if isinstance(ev.get("channel"), Mapping):
-            ev["channel"] = {k: _draw_law(v, stream, f"events.channel.{k}") for k, v in ev["channel"].items()}
+            ev["channel"] = {k: _draw_law(v, stream) for k, v in ev["channel"].items()}
         if not fires:
             continue
         if isinstance(ev.get("arm"), str):
