@@ -260,8 +260,7 @@ class Channel:
         the noise ``sigma`` of the noise events) and return what every arm holds now. ``rate``
         (N, 3) or None: each arm's δ̇_i [m/s], which it keeps with its last message (not sent;
         only an event-triggered rule reads it)."""
-        if (self._every_step and self.window == 1 and t > 0 and link.period == 1 and link.loss == 0
-                and link.quantum == 0 and message.shape[1] == MESSAGE_VALUES):
+        if self._every_step and t > 0 and self.ideal(link) and message.shape[1] == MESSAGE_VALUES:
             return self._ideal(message, t, sigma, active, rng)
         self._write_down()
         if link.quantum > 0:  # every value, not the relay's sample step (a stamp)
