@@ -205,7 +205,7 @@ def run_leaderboard(
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
     output_folder(out, "out")
-    stream = EpisodeStream(out / STREAM, _run_key(work), resume)
+    stream = EpisodeStream(out / STREAM, episode_keys(work), resume)
     todo = [job for job in work if job not in stream.done]
     fresh = _execute(todo, jobs, progress, backend, address, stream.add)
     found = {**stream.done, **dict(zip(todo, fresh))}
@@ -217,6 +217,9 @@ def run_leaderboard(
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
         "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
         "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
+        # what this command ran: the episodes it found finished in episodes.jsonl are resumed, not run
+        "episodes": {"total": len(work), "run": len(todo), "resumed": len(work) - len(todo),
+                     "failed": sum(r.failed is not None for r in fresh)},
     }
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
     meta["provenance"] = learned_provenance(specs, rows, scenarios)
@@ -412,53 +415,76 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
 STREAM = "episodes.jsonl"
 
 
-def _run_key(work: list[Job]) -> str:
-    """What makes a board's episodes: its jobs, the scenarios' contents, the checkpoints' files
-    (the model zoo's too) and the package version."""
+def episode_keys(work: list[Job]) -> dict[Job, str]:
+    """Job → what makes its episode: the job, its scenario's content, its checkpoint's files (the
+    model zoo's for a learned policy named without one) and the package version. An episode on
+    disk under another key (a scenario edited, a checkpoint retrained) is run again."""
     from ..learning import zoo
 
     digests = {sc: load_scenario(sc).digest() for sc in sorted({j.scenario for j in work})}
-    folders = sorted({c for j in work for c in ([j.checkpoint] if j.checkpoint else [])}) + [str(p) for p in zoo.available().values()]
-    weights = {}
-    for folder in folders:
+    weights: dict[str, str] = {}
+
+    def files(folders: list[str]) -> str:
         h = hashlib.sha256()
-        for f in sorted(Path(folder).glob("*")) if Path(folder).is_dir() else [Path(folder)]:
-            if f.is_file() and f.suffix in (".json", ".safetensors", ".zip"):
-                h.update(f.read_bytes())
-        weights[folder] = h.hexdigest()[:16]
-    blob = json.dumps({"jobs": [dataclasses.astuple(j) for j in work], "digests": digests, "weights": weights, "version": __version__})
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        for folder in folders:
+            for f in sorted(Path(folder).glob("*")) if Path(folder).is_dir() else [Path(folder)]:
+                if f.is_file() and f.suffix in (".json", ".safetensors", ".zip"):
+                    h.update(f.read_bytes())
+        return h.hexdigest()[:16]
+
+    def weights_of(job: Job) -> str:
+        if job.checkpoint is None and not registry_learned(job.policy):
+            return ""
+        where = job.checkpoint or "zoo"
+        if where not in weights:
+            weights[where] = files([job.checkpoint] if job.checkpoint else [str(p) for p in zoo.available().values()])
+        return weights[where]
+
+    def key(job: Job) -> str:
+        blob = json.dumps([dataclasses.astuple(job), digests[job.scenario], weights_of(job), __version__])
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    return {job: key(job) for job in work}
 
 
 class EpisodeStream:
-    """``out/episodes.jsonl``: the header ``{"key": ...}``, then one finished episode a line, each
-    flushed to disk as it comes. Opened with the same key (and ``resume``), the episodes already
-    there are :attr:`done`; a line cut short by a kill is dropped; another key starts afresh."""
+    """``out/episodes.jsonl``: a header line, then one finished episode a line, each flushed to disk
+    as it comes and stored with its key (:func:`episode_keys`). Opened with ``resume``, the episodes
+    whose key is the one ``keys`` gives their job are :attr:`done`; an episode under another key is
+    dropped (it runs again); one of a job not in ``keys`` stays in the file for a later board that
+    has it; a line cut short by a kill is dropped. Without ``resume`` the file starts afresh."""
 
-    def __init__(self, path: Path, key: str, resume: bool = True):
-        self.path, self.done = path, {}
+    FORMAT = 2
+
+    def __init__(self, path: Path, keys: dict[Job, str], resume: bool = True):
+        self.path, self.keys, self.done = path, keys, {}
         lines = path.read_text(encoding="utf-8").splitlines() if resume and path.is_file() else []
         try:
-            same = bool(lines) and json.loads(lines[0]).get("key") == key
+            same = bool(lines) and json.loads(lines[0]).get("format") == self.FORMAT
         except (json.JSONDecodeError, AttributeError):
             same = False
         kept = []
         for line in lines[1:] if same else []:
             try:
-                result = _result_from(json.loads(line))
+                d = json.loads(line)
+                result = _result_from(d)
+                stored = d["key"]
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # cut short by an interruption
-            self.done[result.job] = result
+            if result.job in keys:
+                if keys[result.job] != stored:
+                    continue  # made by another scenario content, checkpoint or version: run again
+                self.done[result.job] = result
             kept.append(line)
         with path.open("w", encoding="utf-8") as f:  # the header and the whole lines only
-            f.write("\n".join([json.dumps({"key": key, "format": 1}), *kept]) + "\n")
+            f.write("\n".join([json.dumps({"format": self.FORMAT}), *kept]) + "\n")
 
     def add(self, result: EpisodeResult) -> None:
         if result.failed is not None:  # tried again on a resume
             return
         with self.path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps({"job": dataclasses.asdict(result.job), "metrics": result.metrics, "error_curve": result.error_curve,
-                                "mu_curve": result.mu_curve, "dt": result.dt}) + "\n")
+            f.write(json.dumps({"key": self.keys[result.job], "job": dataclasses.asdict(result.job), "metrics": result.metrics,
+                                "error_curve": result.error_curve, "mu_curve": result.mu_curve, "dt": result.dt}) + "\n")
             f.flush()
             os.fsync(f.fileno())
         self.done[result.job] = result
@@ -578,6 +604,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--restart", action="store_true", help=f"run every episode afresh instead of resuming from {STREAM}")
 
 
+def ran_summary(episodes: dict, seconds: float) -> str:
+    """The board's count line: the episodes run here (and failed) apart from those resumed from
+    ``episodes.jsonl``, which did not run again."""
+    ran = f"{episodes['run']} run ({episodes['failed']} failed) in {seconds:.1f} s"
+    if not episodes["resumed"]:
+        return f"{episodes['total']} episodes: {ran}"
+    return f"{episodes['total']} episodes: {episodes['resumed']} resumed from {STREAM}, {ran}"
+
+
 def main(args: argparse.Namespace) -> int:
     from ..errors import CoopMarlError
 
@@ -615,12 +650,13 @@ def main(args: argparse.Namespace) -> int:
                               skip_missing_zoo=args.policies is None and args.runs is None, rank_by=args.rank_by,
                               resume=not args.restart, curves=curves)
     failed = [r for r in results if r.failed is not None]
-    outside = json.loads((args.out / "results.json").read_text(encoding="utf-8"))["meta"].get("outside_envelope") or {}
+    meta = json.loads((args.out / "results.json").read_text(encoding="utf-8"))["meta"]
+    outside = meta.get("outside_envelope") or {}
     for row, per in outside.items():  # once per row, not a TransferWarning per episode
         print(f"{row}: outside its training envelope on {len(per)} of {len(scenarios)} scenarios (the page's 'Outside the "
               "training envelope' says where and why)", file=sys.stderr)
     print(summary(args.out))
-    print(f"{len(results)} episodes ({len(failed)} failed) in {time.perf_counter() - t0:.1f} s; reports in {args.out}/: "
+    print(f"{ran_summary(meta['episodes'], time.perf_counter() - t0)}; reports in {args.out}/: "
           "index.html (the page: every table, plot and provenance), leaderboard.md, results.json, results.csv, plots/")
     for r in failed:
         print(f"failed: {r.job.row} on {r.job.scenario}, seed {r.job.seed}: {r.failed}", file=sys.stderr)

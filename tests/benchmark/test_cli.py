@@ -154,21 +154,41 @@ def test_a_board_killed_mid_run_resumes_to_the_records_of_an_uninterrupted_one(t
     assert len(jobs) == 12 and len(set(jobs)) == 12  # each episode once: the finished ones were not run again
 
 
-def test_a_line_cut_short_is_dropped_and_another_command_starts_afresh(tmp_path):
+def test_a_line_cut_short_is_dropped_and_an_episode_under_another_key_runs_again(tmp_path):
     from coop_marl.benchmark.leaderboard import EpisodeStream
     from coop_marl.benchmark.rollout import EpisodeResult, Job
 
     path = tmp_path / "episodes.jsonl"
-    s = EpisodeStream(path, "k1")
-    s.add(EpisodeResult(Job("qp", "ring4", 0), {"team_return": 1.5}, [0.1], [0.2]))
-    s.add(EpisodeResult(Job("qp", "ring4", 1), {}, [], [], failed="boom"))  # a failure is tried again
+    a, b, c = Job("qp", "ring4", 0), Job("qp", "ring4", 1), Job("zero", "ring4", 0)
+    s = EpisodeStream(path, {a: "k1", b: "k1", c: "k1"})
+    s.add(EpisodeResult(a, {"team_return": 1.5}, [0.1], [0.2]))
+    s.add(EpisodeResult(b, {}, [], [], failed="boom"))  # a failure is tried again
+    s.add(EpisodeResult(c, {"team_return": 0.5}, [0.1], [0.2]))
     with path.open("a") as f:
-        f.write('{"job": {"policy": "qp", "scen')  # a kill mid-write
-    again = EpisodeStream(path, "k1")
-    assert list(again.done) == [Job("qp", "ring4", 0)] and again.done[Job("qp", "ring4", 0)].metrics == {"team_return": 1.5}
-    assert len(path.read_text().splitlines()) == 2  # the cut line is gone: the next append starts a line of its own
-    assert EpisodeStream(path, "k2").done == {}
-    assert EpisodeStream(path, "k1").done == {}  # k2 rewrote the file
+        f.write('{"key": "k1", "job": {"policy": "qp", "scen')  # a kill mid-write
+    again = EpisodeStream(path, {a: "k1", b: "k1", c: "k1"})
+    assert sorted(again.done, key=str) == sorted([a, c], key=str) and again.done[a].metrics == {"team_return": 1.5}
+    assert len(path.read_text().splitlines()) == 3  # the cut line is gone: the next append starts a line of its own
+    other = EpisodeStream(path, {a: "k2", c: "k1"})  # a's scenario or checkpoint changed: a runs again, c does not
+    assert list(other.done) == [c]
+    assert list(EpisodeStream(path, {c: "k1"}).done) == [c]  # a board without a: a's stale line is gone, c's kept
+    assert list(EpisodeStream(path, {a: "k1", c: "k1"}).done) == [c]
+    assert EpisodeStream(path, {c: "k1"}, resume=False).done == {}
+    assert EpisodeStream(path, {c: "k1"}).done == {}  # resume=False rewrote the file
+
+
+def test_a_board_grown_by_a_row_resumes_the_rows_it_had_and_says_what_ran(tmp_path, capsys):
+    args = ["leaderboard", "--scenarios", "ring4", "--seeds", "0", "1", "--max-cycles", "5", "--no-progress", "--out", str(tmp_path)]
+    assert main(args + ["--policies", "zero"]) == 0
+    assert "2 episodes: 2 run (0 failed)" in capsys.readouterr().out
+    assert main(args + ["--policies", "zero", "qp"]) == 0
+    assert "4 episodes: 2 resumed from episodes.jsonl, 2 run (0 failed)" in capsys.readouterr().out
+    assert main(args + ["--policies", "zero", "qp"]) == 0
+    assert "4 episodes: 4 resumed from episodes.jsonl, 0 run (0 failed)" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "results.json").read_text())["meta"]
+    assert meta["episodes"] == {"total": 4, "run": 0, "resumed": 4, "failed": 0}
+    assert main(args + ["--policies", "zero", "qp", "--restart"]) == 0
+    assert "4 episodes: 4 run (0 failed)" in capsys.readouterr().out
 
 
 def test_an_output_folder_is_made_or_refused_by_name(tmp_path, monkeypatch):
@@ -194,3 +214,21 @@ def test_a_reader_that_goes_away_stops_the_command_quietly(argv):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert err == "", err
+
+
+def test_an_episode_key_follows_its_scenario_content_and_checkpoint_files(tmp_path):
+    from coop_marl.benchmark.leaderboard import episode_keys
+    from coop_marl.benchmark.rollout import Job
+
+    toml = tmp_path / "mine.toml"
+    toml.write_text('name = "mine"\nmax_cycles = 50\n')
+    ckpt = tmp_path / "run"
+    ckpt.mkdir()
+    (ckpt / "policy.json").write_text("{}")
+    mine, ring, learned = Job("qp", str(toml), 0), Job("qp", "ring4", 0), Job("residual_ppo", "ring4", 0, str(ckpt))
+    before = episode_keys([mine, ring, learned])
+    assert len(set(before.values())) == 3
+    toml.write_text('name = "mine"\nmax_cycles = 60\n')
+    (ckpt / "policy.json").write_text('{"retrained": true}')
+    after = episode_keys([mine, ring, learned])
+    assert after[ring] == before[ring] and after[mine] != before[mine] and after[learned] != before[learned]
