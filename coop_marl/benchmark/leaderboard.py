@@ -303,6 +303,7 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
 
     trained: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     robots = {sc: load_scenario(sc).robot for sc in scenarios}
+    learned, by_robot = [], {}
     for name, ckpt in specs:
         trained[(name, ckpt)] = {}
         if name not in registry.names():
@@ -314,43 +315,46 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
             continue
         if ckpt is None and name == "rllib":
             raise PolicyError(f"--policies: {name!r} is a learned policy and needs its checkpoint; pass {name}=PATH")
+        learned.append((name, ckpt))
         # the row's checkpoints by robot, once per row (each scenario evaluates those of its robot)
-        by_robot = {robot: robot_checkpoints(ckpt, robot) for robot in set(robots.values())} if ckpt else {}
-        fits_another = any(by_robot.values()) if ckpt else True
-        for sc in scenarios:
-            robot = robots[sc]
-            if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
-                skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
-                continue
-            paths = by_robot[robot] if ckpt else [None]
-            if not paths:
-                named = ", ".join(sorted({str(robot_of(p)) for p in ckpt.split(",")}))
-                if fits_another and skipped is not None:
-                    skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {named})"
+        by_robot[(name, ckpt)] = {robot: robot_checkpoints(ckpt, robot) for robot in set(robots.values())} if ckpt else {}
+    for sc in scenarios if learned else []:  # one world per scenario, for every row's checkpoints
+        robot, env = robots[sc], None
+        try:
+            for name, ckpt in learned:
+                if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
+                    skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                     continue
-                raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
-                                  f"(they are of the {named}); add a {robot} run to the row, separated by a "
-                                  f"comma, or leave {sc} off --scenarios")
-            for path in paths:
-                env = parallel_env(sc, max_cycles=1)
-                try:
-                    with warnings.catch_warnings():  # summed up once per row on the board (``transfer``)
-                        warnings.simplefilter("ignore", TransferWarning)
-                        policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
-                except CoopMarlError as e:
-                    given = f"{name}={path}" if path else f"{name} (the model zoo's)"
-                    raise PolicyError(f"--policies {given} on {sc}: {e}") from None
-                finally:
-                    env.close()
-                gaps = tuple(getattr(policy, "transfer", ()) or ())
-                if gaps and transfer is not None:
-                    mine = transfer.setdefault((name, ckpt), {}).setdefault(sc, ())
-                    transfer[(name, ckpt)][sc] = tuple(dict.fromkeys([*mine, *gaps]))
-                on = tuple(getattr(policy, "trained_on", ()))
-                seen = trained[(name, ckpt)].setdefault(sc, on)
-                if seen != on:
-                    raise PolicyError(f"--policies {name}={ckpt}: one row's checkpoints must share their training "
-                                      f"scenarios; {path} was trained on {list(on)}, the first on {list(seen)}")
+                paths = by_robot[(name, ckpt)][robot] if ckpt else [None]
+                if not paths:
+                    named = ", ".join(sorted({str(robot_of(p)) for p in ckpt.split(",")}))
+                    if any(by_robot[(name, ckpt)].values()) and skipped is not None:
+                        skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {named})"
+                        continue
+                    raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
+                                      f"(they are of the {named}); add a {robot} run to the row, separated by a "
+                                      f"comma, or leave {sc} off --scenarios")
+                env = env or parallel_env(sc, max_cycles=1)
+                for path in paths:
+                    try:
+                        with warnings.catch_warnings():  # summed up once per row on the board (``transfer``)
+                            warnings.simplefilter("ignore", TransferWarning)
+                            policy = registry.make(name, env, path=path, **({"trust": True} if trust else {}))
+                    except CoopMarlError as e:
+                        given = f"{name}={path}" if path else f"{name} (the model zoo's)"
+                        raise PolicyError(f"--policies {given} on {sc}: {e}") from None
+                    gaps = tuple(getattr(policy, "transfer", ()) or ())
+                    if gaps and transfer is not None:
+                        mine = transfer.setdefault((name, ckpt), {}).setdefault(sc, ())
+                        transfer[(name, ckpt)][sc] = tuple(dict.fromkeys([*mine, *gaps]))
+                    on = tuple(getattr(policy, "trained_on", ()))
+                    seen = trained[(name, ckpt)].setdefault(sc, on)
+                    if seen != on:
+                        raise PolicyError(f"--policies {name}={ckpt}: one row's checkpoints must share their training "
+                                          f"scenarios; {path} was trained on {list(on)}, the first on {list(seen)}")
+        finally:
+            if env is not None:
+                env.close()
     return trained
 
 

@@ -278,6 +278,23 @@ def test_a_row_over_several_robots_runs_each_scenario_on_its_robots_checkpoints(
         leaderboard.check_policies([("residual_ppo", iiwa)], ["panda4"], skipped={}, skip_missing_zoo=False)
 
 
+def test_the_policy_checks_build_one_world_per_scenario_for_every_row_and_checkpoint(monkeypatch):
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.learning import zoo
+
+    built = []
+    real = leaderboard.parallel_env
+    monkeypatch.setattr(leaderboard, "parallel_env", lambda sc, **kw: built.append(sc) or real(sc, **kw))
+    iiwa = str(zoo.find("residual_ppo", "iiwa"))
+    specs = [("residual_ppo", f"{iiwa},{iiwa}/"), ("ppo", None), ("qp", None)]
+    trained = leaderboard.check_policies(specs, ["ring4", "star6"])
+    assert sorted(built) == ["ring4", "star6"]  # not once per row and checkpoint
+    assert set(trained[("ppo", None)]) == {"ring4", "star6"} and trained[("qp", None)] == {}
+    built.clear()
+    leaderboard.check_policies([("qp", None), ("zero", None)], ["ring4"])
+    assert built == []  # hand-written rows need no world
+
+
 def test_a_campaign_folder_gives_one_row_per_algorithm_over_its_finished_runs(tmp_path):
     from coop_marl.benchmark.leaderboard import campaign_rows, campaign_runs
     from coop_marl.errors import CoopMarlError
