@@ -157,15 +157,14 @@ def _train(args: argparse.Namespace) -> int:
         tasks = [TrainTask(spec, str(args.out.resolve()), not args.restart, args.learn_threads) for spec in specs]
         runs = [Path(r) for r in run_on_ray(tasks, args.address, fn=run_task)]
     for k, spec in enumerate(specs if args.backend != "ray" else [], 1):
-        print(f"[{k}/{len(specs)}] {spec.name}: {spec.params['total_steps']} agent-steps", file=sys.stderr, flush=True)
+        print(f"[{k}/{len(specs)}] {spec.name}: a budget of {spec.params['total_steps']} agent-steps (rounded up to whole "
+              "rollouts)", file=sys.stderr, flush=True)
         runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress, learn_threads=args.learn_threads))
     curves = plot_curves(runs, args.out / "curves.png")
-    import json
+    from .learning.train import run_summary
 
     for run in runs:
-        c = json.loads((run / "config.json").read_text(encoding="utf-8"))
-        print(f"{run}: {c['agent_steps']} agent-steps, {c['train_seconds']:.0f} s, "
-              f"{c['agent_steps_per_second']:.0f} agent-steps/s ({c['learning_share']:.0%} learning)")
+        print(run_summary(run))
     print(f"learning curves: {curves}")
     return 0
 

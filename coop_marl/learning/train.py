@@ -38,7 +38,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_episode", "evaluate_run", "hold_actor",
-           "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_task", "training_scenario", "TrainTask",
+           "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_summary", "run_task", "training_scenario", "TrainTask",
            "run_label", "save_checkpoint", "train", "unchecked_distributions", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
@@ -419,6 +419,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
             "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
             "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
             "agent_steps": int(model.num_timesteps),
+            # SB3 trains whole rollouts: n_steps of every copy's arms, so a budget rounds up to a multiple
+            "rollout_agent_steps": int(model.n_steps * vec.num_envs),
             "train_seconds": before["train_seconds"] + elapsed,
             "collection_seconds": before["collection_seconds"] + collecting,
             "agent_steps_per_second": steps / max(elapsed, 1e-9),
@@ -492,6 +494,24 @@ def read_curve(run: str | Path) -> dict[str, list[float]]:
     with path.open(encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     return {k: [float(r[k]) for r in rows] for k in CURVE_FIELDS}
+
+
+def run_summary(run: str | Path) -> str:
+    """What a finished run trained, in words: its agent-steps against its budget (rounded up to
+    whole rollouts), its time and throughput, and the curve's points without a finished episode
+    (``return_mean`` nan there: no training episode ended in that rollout)."""
+    c = json.loads((Path(run) / "config.json").read_text(encoding="utf-8"))
+    budget, steps, rollout = c["hyperparams"]["total_steps"], c["agent_steps"], c.get("rollout_agent_steps")
+    line = f"{run}: {steps} agent-steps"
+    if steps != budget:
+        line += f" (budget {budget}, rounded up to whole rollouts of {rollout} agent-steps)" if rollout else f" (budget {budget})"
+    line += f", {c['train_seconds']:.0f} s, {c['agent_steps_per_second']:.0f} agent-steps/s ({c['learning_share']:.0%} learning)"
+    curve = read_curve(run)
+    empty = sum(1 for n in curve["episodes"] if n == 0)
+    if empty:
+        line += (f"; {empty} of {len(curve['episodes'])} curve points have no finished training episode (return_mean nan"
+                 f"{': no episode ended in training' if empty == len(curve['episodes']) else ''})")
+    return line
 
 
 def read_evals(run: str | Path) -> list[dict[str, Any]]:

@@ -34,6 +34,11 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
                  "--steps", "300", "--out", str(out), *TINY]) == 0
     assert not list(scratch.glob("SB3-*"))  # no empty logger folder of SB3 left in the temp dir
     run = out / "residual_ppo_observer_ring4+star6_s0"
+    said = capsys.readouterr()
+    # the budget as trained, and why the curve has no return (ring4's episodes are 500 steps, 96 ran)
+    assert "a budget of 300 agent-steps (rounded up to whole rollouts)" in said.err
+    assert f"{run}: 384 agent-steps (budget 300, rounded up to whole rollouts of 128 agent-steps)" in said.out
+    assert "3 of 3 curve points have no finished training episode (return_mean nan: no episode ended in training)" in said.out
     cfg = _config(run)
     # a mix: copy 0 is ring4 (4 arms); 32 steps per rollout, so 128 agent-steps a rollout, 3 rollouts
     assert cfg["agent_steps"] == 384 and cfg["trained_on"] == ["ring4", "star6"]
@@ -460,3 +465,14 @@ def test_a_baseline_script_s_bad_value_is_one_line_and_exit_2(tmp_path, script, 
     lines = proc.stderr.strip().splitlines()  # (argparse's usage lines first for the RLlib script's)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and message in lines[-1], proc.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_run_summary_names_the_rounding_and_the_points_without_an_episode_only_where_they_are(tmp_path):
+    cfg = {"hyperparams": {"total_steps": 256}, "agent_steps": 256, "rollout_agent_steps": 128, "train_seconds": 3.0,
+           "agent_steps_per_second": 85.0, "learning_share": 0.5}
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    (tmp_path / "curve.csv").write_text("agent_steps,episodes,return_mean,seconds\n128,0,nan,1\n256,2,-3.5,2\n")
+    line = tr.run_summary(tmp_path)
+    assert line == f"{tmp_path}: 256 agent-steps, 3 s, 85 agent-steps/s (50% learning); 1 of 2 curve points have no finished training episode (return_mean nan)"
+    (tmp_path / "curve.csv").write_text("agent_steps,episodes,return_mean,seconds\n128,1,-4,1\n256,2,-3.5,2\n")
+    assert tr.run_summary(tmp_path).endswith("(50% learning)")

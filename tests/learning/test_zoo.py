@@ -12,6 +12,7 @@ from coop_marl import policies
 from coop_marl.learning import zoo
 from coop_marl.learning.algorithms import ALGORITHMS
 from coop_marl.learning.algorithms.base import INERT
+from coop_marl.learning.randomise import is_split, parse_split
 from coop_marl.learning.train import RESUMABLE, hyperparameters, training_scenario
 from coop_marl.sim.robots import ROBOTS
 from coop_marl.task.scenario import list_scenarios
@@ -36,7 +37,9 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
     # run (else: retrain, see zoo/README.md)
     version, params = hyperparameters(algorithm, prov["scenario"])
     # the scenarios with the run's reward (its error form, when the file sets one)
-    assert prov["scenario_digests"] == [training_scenario(coop_marl.load_scenario(s), params).digest() for s in prov["trained_on"]]
+    # (a family's train split: the family file's content, the robot and the reward's keys)
+    trained = [parse_split(s) if is_split(s) else coop_marl.load_scenario(s) for s in prov["trained_on"]]
+    assert prov["scenario_digests"] == [training_scenario(s, params).digest() for s in trained]
     shaping = lambda hp: {k: v for k, v in hp.items() if k not in RESUMABLE}  # workers, save_every: speed and bookkeeping only
     recorded = {**INERT, **prov["hyperparams"]}  # a key added since it was trained: its value before the key existed
     assert shaping(recorded) == shaping(params) and prov["hyperparams_version"] <= version
