@@ -8,6 +8,7 @@ import importlib
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import coop_marl
@@ -73,3 +74,41 @@ def test_the_readme_quickstart_runs(capsys):
     assert float(capsys.readouterr().out) < 1e-3  # qp_observer's final error on ring4 [m]
     assert namespace["vec"].num_envs == 8 * 4
     namespace["vec"].close()
+
+
+INFO_ROW = re.compile(r"^\| `(\w+)` \| ([^|]+) \|", re.M)
+
+
+def _info_table() -> dict[str, str]:
+    text = (ROOT / "docs" / "environment.md").read_text(encoding="utf-8")
+    return {m.group(1): m.group(2).strip() for m in INFO_ROW.finditer(text)}
+
+
+def test_the_info_keys_the_docs_name_are_the_ones_a_step_gives():
+    from coop_marl import policies
+    from coop_marl.learning.wrappers import AllArms
+
+    table = _info_table()
+    env = coop_marl.parallel_env("ring4", max_cycles=3)
+    obs, _ = env.reset(seed=0)
+    plain = set(env.step({a: np.zeros(7, dtype=np.float32) for a in env.agents})[4]["arm_0"])
+    qp = set(env.step(policies.make("qp", env)(obs))[4]["arm_0"]) - plain
+    residual = set(env.step(policies.make("residual_ppo", env)(obs))[4]["arm_0"]) - plain - qp
+    fixed = AllArms(coop_marl.parallel_env("ring4", max_cycles=3))
+    active = set(fixed.reset(seed=0)[1]["arm_0"]) - plain
+    assert {k for k, v in table.items() if v == "env"} == plain
+    assert {k for k, v in table.items() if v.startswith("QP policies")} == qp
+    assert {k for k, v in table.items() if v.startswith("residual and learned")} == residual
+    assert {k for k, v in table.items() if "AllArms" in v} == active == {"active"}
+
+
+def test_every_info_key_a_doc_names_is_in_the_table():
+    named = re.compile(r"""infos?\[[^\]]*\]\s*\[\s*["'](\w+)["']\s*\]|info\[\s*["'](\w+)["']\s*\]""")
+    table = set(_info_table()) | {"episode", "terminal_observation", "TimeLimit.truncated"}  # SB3's own
+    found = {}
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for m in named.finditer(path.read_text(encoding="utf-8")):
+            found.setdefault(m.group(1) or m.group(2), path.name)
+    assert found, "no info key named in the docs: the pattern is stale"
+    missing = {k: where for k, where in found.items() if k not in table}
+    assert not missing, f"docs name info keys no step gives: {missing}"

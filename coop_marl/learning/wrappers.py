@@ -77,14 +77,14 @@ def black_death(env):
 
 def absent_value(key: str, value):
     """What :class:`AllArms` reports under ``key`` for an arm outside the system, given a present
-    arm's ``value``: no number a real arm reports. Distances +∞ (never the minimum over arms),
-    other real numbers NaN, integer codes (``qp_status``, ``projection_status``) −1, flags False."""
+    arm's ``value``: no number a real arm reports. Real numbers NaN, integer codes (``qp_status``,
+    ``projection_status``) −1, flags False."""
     v = np.asarray(value)
     if v.dtype == bool:
         return np.zeros_like(v)
     if v.dtype.kind in "iu":
         return np.full_like(v, -1)
-    return np.full_like(v, np.inf if "distance" in key else np.nan, dtype=float)
+    return np.full_like(v, np.nan, dtype=float)
 
 
 class AllArms(BaseParallelWrapper):
@@ -92,8 +92,11 @@ class AllArms(BaseParallelWrapper):
     reset (TorchRL's ``PettingZooWrapper``, hence BenchMARL).
 
     An arm outside the system (it left, or joins later) has a zero observation, zero reward and
-    infos that cannot pass for a present arm's (:func:`absent_value`: distances ∞, tracking error
-    and μ NaN, status codes −1); ``info["active"]`` is 1 for an arm in the system, 0 otherwise.
+    infos that cannot pass for a present arm's (:func:`absent_value`: real numbers NaN, status
+    codes −1); ``info["active"]`` is 1 for an arm in the system, 0 otherwise. Every number is finite
+    for an arm in the system: ``min_obstacle_distance``, ∞ in the env when nothing is within the
+    influence distance, is that distance here (the scenario's ``gains.d_influence``: a reading of
+    exactly it means nothing nearer; closer readings are exact), so logs never average an ∞.
     An arm that left is ``terminated`` from its leaving step on (so a learner does not bootstrap
     through its dead stretch); one that has not joined yet is not. The episode ends for all arms
     together, when it ends for the live ones. TorchRL ends a parallel env's episode when *any*
@@ -117,6 +120,7 @@ class AllArms(BaseParallelWrapper):
         self.agents = list(self.env.possible_agents)
         first = next(iter(infos.values()))
         self._blank = {k: absent_value(k, v) for k, v in first.items()}
+        self._far = float(self.env.unwrapped.scenario.gains.d_influence)
         self._gone: set[str] = set()
         return self._fill(obs, infos)
 
@@ -124,7 +128,10 @@ class AllArms(BaseParallelWrapper):
         out_obs, out_info = {}, {}
         for a in self.agents:
             if a in obs:
-                out_obs[a], out_info[a] = obs[a], {**{k: infos[a].get(k, z) for k, z in self._blank.items()}, "active": 1.0}
+                info = {**{k: infos[a].get(k, z) for k, z in self._blank.items()}, "active": 1.0}
+                if "min_obstacle_distance" in info:  # ∞ (nothing within the influence distance) → that distance
+                    info["min_obstacle_distance"] = min(info["min_obstacle_distance"], self._far)
+                out_obs[a], out_info[a] = obs[a], info
             else:
                 out_obs[a] = np.zeros(self.observation_space(a).shape, dtype=self.observation_space(a).dtype)
                 out_info[a] = {**self._blank, "active": 0.0}

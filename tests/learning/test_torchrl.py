@@ -68,7 +68,7 @@ def test_torchrl_rolls_out_across_events_and_matches_the_env():
     assert term[:, 2].tolist() == [False] * 4 + [True] * 4 and not term[:, [0, 1, 3, 4, 5]].any()
     gone = td["next", "arm", "info"][5:, 2]
     assert np.isnan(gone["tracking_error"].numpy()).all() and np.isnan(gone["manipulability"].numpy()).all()
-    assert np.isinf(gone["min_obstacle_distance"].numpy()).all() and not gone["joint_limit_violation"].numpy().any()
+    assert np.isnan(gone["min_obstacle_distance"].numpy()).all() and not gone["joint_limit_violation"].numpy().any()
 
 
 def test_arms_absent_at_reset_need_all_arms_and_it_reports_them():
@@ -93,7 +93,16 @@ def test_arms_absent_at_reset_need_all_arms_and_it_reports_them():
     info = td["next", "arm", "info"]
     err, dist = info["tracking_error"].numpy(), info["min_obstacle_distance"].numpy()
     assert np.isnan(err[active == 0]).all() and np.isfinite(err[active == 1]).all()
-    assert np.isinf(dist[active == 0]).all()
+    assert np.isnan(dist[active == 0]).all()
+    # in the system: finite, at most the influence distance, which stands for "nothing within it"
+    far = coop_marl.load_scenario("faults8").gains.d_influence
+    direct, raw = coop_marl.parallel_env("faults8", **scenario), []
+    direct.reset(seed=0)
+    for _ in range(10):
+        infos = direct.step({a: np.zeros(7, dtype=np.float32) for a in direct.agents})[4]
+        raw += [i["min_obstacle_distance"] for i in infos.values()]
+    assert np.isinf(raw).any() and np.isfinite(dist[active == 1]).all() and dist[active == 1].max() == pytest.approx(far)
+    assert np.array_equal(np.sort(np.minimum(raw, far)).astype(np.float32), np.sort(dist[active == 1]))
 
 
 def test_the_benchmarl_task_logs_the_arms_in_the_system_only():
@@ -109,6 +118,7 @@ def test_the_benchmarl_task_logs_the_arms_in_the_system_only():
     assert logged["collection/arm/live/tracking_error"] == pytest.approx(float(info["tracking_error"].numpy()[live].mean()), rel=1e-6)
     assert logged["collection/arm/live/min_obstacle_distance"] == pytest.approx(float(info["min_obstacle_distance"].numpy()[live].min()))
     assert np.isfinite(logged["collection/arm/live/tracking_error"]) and 0 < live.mean() < 1  # a leave and a join in there
+    assert all(np.isfinite(v) for v in logged.values()), logged  # no ∞ in the logs
 
 
 def test_a_benchmarl_mappo_iteration_runs_on_a_scenario_with_events(tmp_path):
