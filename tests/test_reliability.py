@@ -64,6 +64,25 @@ def test_a_key_the_kind_does_not_read_is_warned_of_once(case, monkeypatch):
         s.with_overrides(max_cycles=7)  # validated again: not warned again
 
 
+def test_an_event_after_the_episode_s_end_is_warned_of_once_and_one_within_it_is_not(monkeypatch):
+    import warnings
+
+    from coop_marl.errors import ScenarioWarning
+    from coop_marl.task import scenario
+
+    monkeypatch.setattr(scenario, "_WARNED", set())
+    events = [{"kind": "noise", "step": 5, "sigma": 0.01}, {"kind": "noise", "time": 0.2, "sigma": 0.0}]  # 0.2 s: step 10
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        s = coop_marl.Scenario.from_dict({"max_cycles": 10, "events": events})  # the last step fires: no warning
+    with pytest.warns(ScenarioWarning, match=r"1 of its 2 events come after the episode's last step \(max_cycles = 9\) and never "
+                                             r"fire: events\[1\] \(noise\) at step 10; move them earlier or raise max_cycles"):
+        s.with_overrides(max_cycles=9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        s.with_overrides(max_cycles=9)  # once a process
+
+
 def test_keys_the_kind_reads_and_defaults_left_in_give_no_warning():
     import warnings
 

@@ -497,6 +497,22 @@ def _validate_events(s: Scenario) -> None:
             _validate_channel(ev.channel, f"{where}.channel")
     if s.events:
         EventSchedule(s).check()
+        _warn_late_events(s)
+
+
+def _warn_late_events(s: Scenario) -> None:
+    """A :class:`~coop_marl.errors.ScenarioWarning` naming the events after the episode's last step
+    (``max_cycles``): they never fire. Not an error, since a cap on the episode (``--max-cycles``,
+    the quick board) cuts a scenario's later events on purpose; once a process per scenario and cap."""
+    late = [(k, ev, ev.at_step(s.dt)) for k, ev in enumerate(s.events) if ev.at_step(s.dt) > s.max_cycles]
+    if not late:
+        return
+    said = ", ".join(f"events[{k}] ({ev.kind}) at step {step}" for k, ev, step in late)
+    text = (f"scenario {s.name!r}: {len(late)} of its {len(s.events)} events come after the episode's last step "
+            f"(max_cycles = {s.max_cycles}) and never fire: {said}; move them earlier or raise max_cycles")
+    if text not in _WARNED:
+        _WARNED.add(text)
+        warnings.warn_explicit(ScenarioWarning(text), ScenarioWarning, s.source or f"<scenario {s.name}>", 0)
 
 
 def scenario_dir() -> Path:
