@@ -55,8 +55,12 @@ def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: 
     ``score`` among them where the board has its anchors) and ``results.csv`` (the records)."""
     records = []
     scores = scores or {}
+    # the scenario as the tables name it; a file's path in ``source`` (empty for a bundled name)
+    labels = {sc: (name, "" if name == str(sc) else str(sc)) for sc in {r.job.scenario for r in results}
+              for name in [scenario_label(sc)]}
     for r in results:
-        base = {"policy": r.job.row, "scenario": r.job.scenario, "seed": r.job.seed}
+        name, source = labels[r.job.scenario]
+        base = {"policy": r.job.row, "scenario": name, "source": source, "seed": r.job.seed}
         if r.failed:
             records.append({**base, "metric": "failed", "value": None, "error": r.failed})
             continue
@@ -67,7 +71,7 @@ def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: 
             records.append({**base, "metric": "score", "value": scores[key]})
     (out / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=1, ensure_ascii=False), encoding="utf-8")
     with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=["policy", "scenario", "seed", "metric", "value", "error"])
+        w = csv.DictWriter(f, fieldnames=["policy", "scenario", "source", "seed", "metric", "value", "error"])
         w.writeheader()
         for rec in records:
             w.writerow(rec)

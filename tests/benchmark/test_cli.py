@@ -232,3 +232,16 @@ def test_an_episode_key_follows_its_scenario_content_and_checkpoint_files(tmp_pa
     (ckpt / "policy.json").write_text('{"retrained": true}')
     after = episode_keys([mine, ring, learned])
     assert after[ring] == before[ring] and after[mine] != before[mine] and after[learned] != before[learned]
+
+
+def test_results_csv_names_a_scenario_file_as_the_tables_do_and_keeps_its_path(tmp_path):
+    import csv
+
+    toml = tmp_path / "mine.toml"
+    toml.write_text('name = "mine"\nmax_cycles = 4\n')
+    out = tmp_path / "o"
+    assert main(["leaderboard", "--scenarios", str(toml), "ring4", "--policies", "zero", "--seeds", "0", "--max-cycles", "3",
+                 "--no-progress", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert {(r["scenario"], r["source"]) for r in rows} == {("mine", str(toml)), ("ring4", "")}
+    assert "\n## mine\n" in (out / "leaderboard.md").read_text()  # the name the tables give it
