@@ -334,7 +334,7 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
                     raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
                                       f"(they are of the {named}); add a {robot} run to the row, separated by a "
                                       f"comma, or leave {sc} off --scenarios")
-                env = env or parallel_env(sc, max_cycles=1)
+                env = env or parallel_env(sc)  # (its own episode length: a cap would warn of its later events)
                 for path in paths:
                     try:
                         with warnings.catch_warnings():  # summed up once per row on the board (``transfer``)

@@ -293,6 +293,15 @@ def test_the_policy_checks_build_one_world_per_scenario_for_every_row_and_checkp
     built.clear()
     leaderboard.check_policies([("qp", None), ("zero", None)], ["ring4"])
     assert built == []  # hand-written rows need no world
+    import warnings
+
+    from coop_marl.errors import ScenarioWarning
+    from coop_marl.task import scenario
+
+    monkeypatch.setattr(scenario, "_WARNED", set())
+    with warnings.catch_warnings():  # a check's world keeps the episode's length: no warning of faults8's late events
+        warnings.simplefilter("error", ScenarioWarning)
+        leaderboard.check_policies([("ppo", None)], ["faults8"])
 
 
 def test_a_campaign_folder_gives_one_row_per_algorithm_over_its_finished_runs(tmp_path):
