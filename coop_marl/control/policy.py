@@ -141,13 +141,7 @@ class QPPolicy(Policy):
             check_solver(solver)  # (here, not at the first step)
         super().__init__(env)
         base = env.unwrapped
-        valid = {f.name for f in dataclasses.fields(GainSpec)}
-        unknown = sorted(set(gains) - valid)
-        if unknown:
-            named = [k for k in inspect.signature(QPPolicy.__init__).parameters if k not in {"self", "env", "gains", *valid}]
-            said = ", ".join(f"{k!r}{nearest(k, [*named, *valid])}" for k in unknown)
-            raise PolicyError(f"unknown QP keyword{'s' if len(unknown) > 1 else ''} {said}; a QP policy takes {named} "
-                              f"and the gains {sorted(valid)}")
+        _refuse_unknown(gains)
         if c1 is not None:
             gains["c1"] = c1
         self.gains = dataclasses.replace(base.scenario.gains, **gains)
@@ -220,6 +214,25 @@ class QPPolicy(Policy):
         return u, arms
 
 
+def _refuse_unknown(keywords: dict, name: str = "QP", own: tuple[str, ...] = ()) -> None:
+    """PolicyError naming ``keywords`` that neither the QP policy (its parameters and the gains)
+    nor ``own`` (the keywords of the registry entry ``name`` built on it) takes, with the nearest."""
+    valid = sorted(f.name for f in dataclasses.fields(GainSpec))
+    named = [k for k in inspect.signature(QPPolicy.__init__).parameters if k not in {"self", "env", "gains", *valid}]
+    unknown = sorted(set(keywords) - {*valid, *named, *own})
+    if unknown:
+        said = ", ".join(f"{k!r}{nearest(k, [*own, *named, *valid])}" for k in unknown)
+        takes = f"{name} takes {list(own)}, the QP policy's {named}" if own else f"a QP policy takes {named}"
+        raise PolicyError(f"unknown {name} keyword{'s' if len(unknown) > 1 else ''} {said}; {takes} and the gains {valid}")
+
+
+def _qp_event(env, threshold: float = EventTriggered.threshold, horizon: float = EventTriggered.horizon,
+              boost: float = EventTriggered.boost, decay: float = EventTriggered.decay, **kw) -> QPPolicy:
+    """``qp_event``: ``qp_aware``'s observer and prediction, sending by :class:`EventTriggered`'s rule."""
+    _refuse_unknown(kw, "qp_event", ("threshold", "horizon", "boost", "decay"))
+    return QPPolicy(env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)})
+
+
 #: The hand-written policies by registry name (also the bases a residual policy can act on).
 BASE_POLICIES = {
     "qp": QPPolicy,
@@ -227,9 +240,7 @@ BASE_POLICIES = {
     "qp_central": lambda env, **kw: QPPolicy(env, **{**kw, "centralised": True}),
     "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
     "qp_aware": lambda env, **kw: QPPolicy(env, **{"relay": True, **kw, "observer": True, "predict": True}),
-    "qp_event": lambda env, threshold=EventTriggered.threshold, horizon=EventTriggered.horizon, boost=EventTriggered.boost,
-    decay=EventTriggered.decay, **kw: QPPolicy(
-        env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)}),
+    "qp_event": _qp_event,
     "zero": ZeroPolicy,
     "random": RandomPolicy,
 }

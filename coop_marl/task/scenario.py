@@ -537,7 +537,10 @@ def _read(path: Path) -> Scenario:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {e}") from None
-    return Scenario.from_dict(data, source=str(path))
+    try:
+        return Scenario.from_dict(data, source=str(path))
+    except ScenarioError as e:  # the file named with what is wrong in it
+        raise type(e)(f"scenario file {str(path)!r}: {e}") from None
 
 
 @functools.lru_cache(maxsize=128)
