@@ -90,8 +90,19 @@ def _checkpoint(args: argparse.Namespace) -> int:
     from .errors import CoopMarlError
     from .learning.learned import convert_checkpoint
 
+    settings = {k: getattr(args, k) for k in ("scenario", "mode", "base", "scale", "space")}
     try:
-        out = convert_checkpoint(args.src, args.out)
+        src = Path(args.src)
+        model = src / "model.zip" if src.is_dir() else src
+        bare = model.is_file() and not (model.parent / "config.json").is_file()
+        if bare and not any(settings.values()):
+            raise CoopMarlError(f"{str(model)!r} has no config.json beside it (SB3's own save, not coop-marl train's): give the "
+                                "settings it trained with: --scenario NAME --mode residual|scratch [--base qp|qp_observer "
+                                "--scale ALPHA --space joint|null]")
+        if any(settings.values()) and not bare:
+            raise CoopMarlError(f"{args.src!r} is a coop-marl run with its config.json, which records its settings; "
+                                "leave --scenario, --mode, --base, --scale and --space out")
+        out = convert_checkpoint(args.src, args.out, settings if bare else None)
     except (CoopMarlError, OSError) as e:
         print(f"coop-marl checkpoint convert: {e}", file=sys.stderr)
         return 2
@@ -240,6 +251,11 @@ def _parser() -> argparse.ArgumentParser:
         "this unpickles model.zip, so run it only on files you trust")
     convert.add_argument("src", help="the SB3 run folder or its model.zip")
     convert.add_argument("--out", default=None, help="folder for the converted checkpoint (default: the run's own)")
+    convert.add_argument("--scenario", default=None, help="for a bare SB3 model.zip (no config.json): the scenario it trained on")
+    convert.add_argument("--mode", default=None, choices=["residual", "scratch"], help="for a bare model.zip: vector_env's mode")
+    convert.add_argument("--base", default=None, choices=["qp", "qp_observer"], help="for a bare residual model.zip: its base (default qp)")
+    convert.add_argument("--scale", type=float, default=None, help="for a bare residual model.zip: its α (default 0.2)")
+    convert.add_argument("--space", default=None, choices=["joint", "null"], help="for a bare residual model.zip: where it acts (default joint)")
     convert.set_defaults(func=_checkpoint)
 
     render = command("render", help="an episode of a scenario under a policy to a GIF, animated PNG or MP4")

@@ -16,18 +16,76 @@ from . import checkpoint, envelope
 from .envs import resolve_base
 from .wrappers import ResidualAdapter
 
-__all__ = ["LearnedPolicy", "RLlibPolicy", "convert_checkpoint", "load_config"]
+__all__ = ["LearnedPolicy", "RLlibPolicy", "convert_checkpoint", "load_config", "save_policy"]
 
 
-def convert_checkpoint(src: str | Path, out: str | Path | None = None) -> Path:
+def convert_checkpoint(src: str | Path, out: str | Path | None = None, settings: dict | None = None) -> Path:
     """Write the data-only checkpoint of a trusted SB3 run (``model.zip`` + ``config.json``).
 
     This unpickles ``model.zip``: run it only on files you trust. ``out`` defaults to the
-    run's own folder."""
+    run's own folder. A bare ``model.zip`` (SB3's own ``model.save``, no ``config.json``) needs
+    ``settings``, what it trained with on :func:`coop_marl.vector_env`: ``scenario`` and ``mode``
+    (``"residual"`` or ``"scratch"``), and for a residual ``base``, ``scale`` and ``space``."""
+    if settings:
+        return _convert_bare(Path(src), out, settings)
     model_path, config = load_config(src)
     algorithm = _algorithm_of(config, src)
     model = algorithm.load(model_path, None, "cpu")
     return algorithm.export(model, Path(out) if out is not None else model_path.parent, config)
+
+
+def save_policy(model, vec, folder: str | Path, algorithm: str | None = None) -> Path:
+    """Write the data-only checkpoint of an SB3 PPO model trained on ``vec``, a
+    :func:`coop_marl.vector_env` (mode ``"residual"`` or ``"scratch"``): its actor's weights and
+    what it acts through and on, from ``vec`` (:meth:`~coop_marl.learning.vector.ArmsVecEnv.policy_config`).
+    ``policies.make(NAME, env, path=folder)``, the leaderboard's ``NAME=folder`` and the model
+    zoo's format read it, NAME the registered algorithm of its mode and base (``residual_ppo`` on
+    ``qp``, ``residual_ppo_observer`` on ``qp_observer``, ``ppo`` from scratch); ``algorithm``
+    records another. Returns the folder."""
+    from ..version import __version__
+    from .algorithms import ALGORITHMS
+    from .envelope import envelope_of
+    from .train import training_draws
+
+    config = vec.policy_config()
+    if config.pop("critic_state"):
+        raise PolicyError("save_policy: this vector env appends the team state to every observation (critic_state=True), "
+                          "so a plain PPO actor reads it too and cannot act on the env's own observation; train a "
+                          "centralised critic with coop-marl train --algorithms residual_mappo_observer")
+    if algorithm is None:
+        matches = [a.name for a in ALGORITHMS.values() if a.mode == config["mode"] and a.base == config["base"] and not a.critic_state]
+        algorithm = matches[0] if matches else f"{config['mode']}_{config['base']}"
+    envelope = envelope_of([d for s in vec.scenarios for d in training_draws(s, vec.copies_count)])
+    provenance = {**config, "algorithm": algorithm, "package_version": __version__, "envelope": envelope,
+                  "agent_steps": int(model.num_timesteps), "saved_by": "coop_marl.learning.save_policy"}
+    return checkpoint.export_sb3(model, folder, provenance)
+
+
+def _convert_bare(src: Path, out: str | Path | None, settings: dict) -> Path:
+    """:func:`convert_checkpoint` of a bare SB3 ``model.zip``: its settings rebuild the vector env
+    it trained on (one copy), whose record the checkpoint takes (:func:`save_policy`)."""
+    from .algorithms import ALGORITHMS
+    from .vector import vector_env
+
+    model_path = src / "model.zip" if src.is_dir() else src
+    if not model_path.is_file():
+        raise CoopMarlError(f"checkpoint {str(src)!r} not found: expected an SB3 model.zip (or a folder with one)")
+    if not settings.get("scenario") or settings.get("mode") not in ("residual", "scratch"):
+        raise CoopMarlError(f"{str(src)!r}: give the scenario and the mode it trained with (--scenario NAME --mode residual|scratch); "
+                            f"got scenario {settings.get('scenario')!r}, mode {settings.get('mode')!r}")
+    mode = settings["mode"]
+    kw = {k: settings[k] for k in ("base", "scale", "space") if settings.get(k) is not None} if mode == "residual" else {}
+    extra = [k for k in ("base", "scale", "space") if settings.get(k) is not None and mode != "residual"]
+    if extra:
+        raise CoopMarlError(f"{str(src)!r}: {extra} are a residual's settings; mode 'scratch' has none (leave them out)")
+    vec = vector_env(settings["scenario"], 1, mode, **kw)
+    try:
+        base = vec.policy_config()["base"]
+        name = next((a.name for a in ALGORITHMS.values() if a.mode == mode and a.base == base and not a.critic_state), "ppo")
+        model = ALGORITHMS[name].load(model_path, None, "cpu")
+        return save_policy(model, vec, Path(out) if out is not None else model_path.parent)
+    finally:
+        vec.close()
 
 
 def _algorithm_of(config: dict, path):
@@ -53,7 +111,10 @@ def load_config(path: str | Path) -> tuple[Path, dict]:
     if not model.is_file():
         raise CoopMarlError(f"checkpoint {str(path)!r} not found: expected a run folder with model.zip, or the .zip itself")
     if not cfg.is_file():
-        raise CoopMarlError(f"checkpoint {str(model)!r} has no config.json beside it; it was not saved by coop_marl")
+        raise CoopMarlError(f"checkpoint {str(model)!r} has no config.json beside it (SB3's own save, not coop-marl train's), so "
+                            "nothing says what it acts through: save the model with coop_marl.learning.learned.save_policy(model, "
+                            f"vec, FOLDER), or convert it: coop-marl checkpoint convert {model} --scenario NAME --mode residual|scratch "
+                            "[--base qp|qp_observer --scale ALPHA --space joint|null]")
     return model, json.loads(cfg.read_text(encoding="utf-8"))
 
 

@@ -291,6 +291,8 @@ class ArmsVecEnv(_vec_env_base()):
         check_mix([s.draw(0) if isinstance(s, TrainSplit) else s for s in mix])
         self.scenarios = mix
         self.scenario = mix[0] if isinstance(mix[0], Scenario) else mix[0].draw(0)
+        #: what a policy trained on it acts through (:meth:`policy_config`)
+        self.mode, self.scale, self.base, self.space, self.critic_state = mode, scale, base, space, critic_state
         # copy c: a scenario, or its train split with the copy's index (its draws: coop_marl.learning.randomise)
         per_copy = [(mix[c % len(mix)], c) if isinstance(mix[c % len(mix)], TrainSplit) else mix[c % len(mix)]
                     for c in range(num_envs)]
@@ -350,6 +352,21 @@ class ArmsVecEnv(_vec_env_base()):
         return self.sizes[0]
 
     # --- the VecEnv interface ------------------------------------------------------------------
+    def policy_config(self) -> dict:
+        """What a policy trained on these copies acts through and on, as a checkpoint records it
+        (:func:`coop_marl.learning.save_policy`): mode, base, scale, residual space, robot,
+        neighbour slots and the scenarios."""
+        from ..sim.robots import get_robot
+
+        if self.mode not in ("residual", "scratch"):
+            raise CoopMarlError(f"a policy trained in mode {self.mode!r} has no checkpoint format: it acts without the "
+                                "safety projection's record (mode 'residual' or 'scratch' make one)")
+        return {"mode": self.mode, "base": (self.base or "qp") if self.mode == "residual" else "zero",
+                "scale": float(self.scale) if self.mode == "residual" else 1.0,
+                "residual_space": self.space, "robot": get_robot(self.scenario.robot).name,
+                "neighbor_slots": neighbor_slots(self.scenario), "trained_on": [s.name for s in self.scenarios],
+                "critic_state": self.critic_state}
+
     def seed(self, seed: int | None = None) -> list[int]:
         """Copy c's next reset uses ``seed + c``. Returns one seed per sub-env (SB3's convention):
         an arm's is its copy's, since the arms of one copy share its world."""
