@@ -165,12 +165,14 @@ def _train(args: argparse.Namespace) -> int:
         from .learning.train import TrainTask, run_task
 
         print(f"{len(specs)} runs as Ray tasks: {', '.join(s.name for s in specs)}", file=sys.stderr, flush=True)
-        tasks = [TrainTask(spec, str(args.out.resolve()), not args.restart, args.learn_threads) for spec in specs]
+        board = str(args.tensorboard.resolve()) if args.tensorboard is not None else None
+        tasks = [TrainTask(spec, str(args.out.resolve()), not args.restart, args.learn_threads, board) for spec in specs]
         runs = [Path(r) for r in run_on_ray(tasks, args.address, fn=run_task)]
     for k, spec in enumerate(specs if args.backend != "ray" else [], 1):
         print(f"[{k}/{len(specs)}] {spec.name}: a budget of {spec.params['total_steps']} agent-steps (rounded up to whole "
               "rollouts)", file=sys.stderr, flush=True)
-        runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress, learn_threads=args.learn_threads))
+        runs.append(train(spec, args.out, resume=not args.restart, progress=not args.no_progress, learn_threads=args.learn_threads,
+                          tensorboard=args.tensorboard))
     curves = plot_curves(runs, args.out / "curves.png")
     from .learning.train import run_summary
 
@@ -234,6 +236,9 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--hyperparams", type=Path, default=None,
                     help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
     tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
+    tr.add_argument("--tensorboard", type=Path, default=None, metavar="DIR",
+                    help="also log each run with SB3's logger as TensorBoard event files into DIR/<run> "
+                    "(tensorboard --logdir DIR shows them)")
     tr.add_argument("--learn-threads", type=whole(1), default=None, metavar="N",
                     help="torch threads while learning (default: the cores this process may use, at most 4; "
                     "give 1 to trainings run side by side)")

@@ -361,11 +361,12 @@ def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None)
 
 
 def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progress: bool = True,
-          learn_threads: int | None = None, device: str = "cpu") -> Path:
+          learn_threads: int | None = None, device: str = "cpu", tensorboard: str | Path | None = None) -> Path:
     """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
     returns the run folder. Rollouts are collected with one torch thread and learned from with
     ``learn_threads`` (default: :func:`default_learn_threads`;
-    see :func:`rollout_clock`)."""
+    see :func:`rollout_clock`). ``tensorboard``: a folder where SB3's own logger writes the run's
+    TensorBoard event files, under ``<tensorboard>/<spec.name>`` (a resumed run adds to them)."""
     import torch
     from stable_baselines3.common.logger import Logger
 
@@ -435,8 +436,12 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     callbacks = _callbacks(run, spec, save, learn_threads)
     clock = callbacks[0]
     remaining = p["total_steps"] - int(model.num_timesteps)
-    # SB3's own logger (verbose=0) would make an empty folder in the temp dir at every learn()
-    model.set_logger(Logger(folder=None, output_formats=[]))
+    if tensorboard is not None:  # SB3's own logger, writing TensorBoard event files into DIR/<run>
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(str(Path(tensorboard) / spec.name), ["tensorboard"]))
+    else:  # SB3's own logger (verbose=0) would make an empty folder in the temp dir at every learn()
+        model.set_logger(Logger(folder=None, output_formats=[]))
     with unchecked_distributions():
         model.learn(total_timesteps=remaining, progress_bar=progress, callback=callbacks,
                     reset_num_timesteps=previous is None)
@@ -455,13 +460,15 @@ class TrainTask:
     out: str
     resume: bool = True
     learn_threads: int | None = None
+    tensorboard: str | None = None
 
 
 def run_task(task: TrainTask) -> str:
     """Train ``task`` where it runs (its copies in that process: a Ray task owns one core);
     returns the run folder."""
     spec = dataclasses.replace(task.spec, params={**task.spec.params, "workers": 0})
-    return str(train(spec, task.out, resume=task.resume, progress=False, learn_threads=task.learn_threads or 1))
+    return str(train(spec, task.out, resume=task.resume, progress=False, learn_threads=task.learn_threads or 1,
+                     tensorboard=task.tensorboard))
 
 
 def _previous(run: Path, spec: RunSpec, digests: list[str]) -> dict | None:

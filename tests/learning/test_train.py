@@ -476,3 +476,22 @@ def test_a_run_summary_names_the_rounding_and_the_points_without_an_episode_only
     assert line == f"{tmp_path}: 256 agent-steps, 3 s, 85 agent-steps/s (50% learning); 1 of 2 curve points have no finished training episode (return_mean nan)"
     (tmp_path / "curve.csv").write_text("agent_steps,episodes,return_mean,seconds\n128,1,-4,1\n256,2,-3.5,2\n")
     assert tr.run_summary(tmp_path).endswith("(50% learning)")
+
+
+def test_train_logs_to_tensorboard_with_sb3_s_logger_and_learns_the_same(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    args = ["train", "--scenarios", "ring4", "--algorithms", "ppo", "--steps", "256", *TINY]
+    assert main([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert main([*args, "--out", str(tmp_path / "logged"), "--tensorboard", str(tmp_path / "tb")]) == 0
+    logs = list((tmp_path / "tb" / "ppo_ring4_s0").glob("events.out.tfevents.*"))
+    assert logs, list((tmp_path / "tb").rglob("*"))
+    acc = EventAccumulator(str(logs[0].parent))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert {"train/value_loss", "train/policy_gradient_loss", "time/fps"} <= set(tags), tags
+    steps = [e.step for e in acc.Scalars("train/value_loss")]
+    assert steps and steps[-1] == 256 and all(x % 128 == 0 for x in steps)  # at agent-steps of whole rollouts
+    a, b = (checkpoint.read(tmp_path / d / "ppo_ring4_s0") for d in ("plain", "logged"))
+    assert all(np.array_equal(a.tensors[k], b.tensors[k]) for k in a.tensors)  # logging does not change what is learned
