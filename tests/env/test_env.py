@@ -373,7 +373,8 @@ def test_all_arms_keeps_every_arm_with_the_same_info_keys_and_passes_the_api_tes
             assert infos["arm_5"]["active"] == float(step <= 3) and infos["arm_7"]["active"] == float(step >= 6)
             assert (rew["arm_5"] == 0.0) == (step > 3) and (infos["arm_5"]["tracking_error"] > 0) == (step <= 3)
             assert np.isnan(infos["arm_5"]["tracking_error"]) == (step > 3)
-            assert step <= 3 or np.isinf(infos["arm_5"]["min_obstacle_distance"])  # gone: never the minimum
+            assert step <= 3 or np.isnan(infos["arm_5"]["min_obstacle_distance"])  # gone: NaN, as its every real number
+            assert all(np.isfinite(i["min_obstacle_distance"]) for i in infos.values() if i["active"])  # present: finite
             assert term["arm_5"] is (departed_done and step >= 3)  # done from its leave on, if asked
             assert not any(term[a] for a in term if a != "arm_5") and all(t == (step == 8 and not term[a]) for a, t in trunc.items())
         assert env.agents == []
