@@ -2,7 +2,7 @@
 
 :class:`Tanh` is the hyperbolic tangent, SB3's default activation, with numpy's kernel for CPU
 float tensors: this torch build's ``tanh`` took 175-240 µs on a 512×128 minibatch on one thread
-where ``np.tanh`` took 28 (``docs/performance.md``, "A faster tanh"), and four of them are in
+where ``np.tanh`` took 28 (``docs/performance-history.md``, "A faster tanh"), and four of them are in
 every minibatch of PPO's epochs. Its values are within one unit in the last place of torch's
 (numpy's SIMD tanh is not always correctly rounded; torch's nearly is), and they are the values
 the data-only checkpoint's numpy actor computes (:mod:`coop_marl.learning.checkpoint`). Its
