@@ -354,7 +354,7 @@ class ArmsVecEnv(_vec_env_base()):
     # --- the VecEnv interface ------------------------------------------------------------------
     def policy_config(self) -> dict:
         """What a policy trained on these copies acts through and on, as a checkpoint records it
-        (:func:`coop_marl.learning.save_policy`): mode, base, scale, residual space, robot,
+        (:func:`coop_marl.learning.learned.save_policy`): mode, base, scale, residual space, robot,
         neighbour slots and the scenarios."""
         from ..sim.robots import get_robot
 
