@@ -20,10 +20,10 @@ from pettingzoo import ParallelEnv
 
 from .comm.protocol import Protocol, Requested
 from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldError
-from .sim import kernels
 from .sim.world import display_available
 from .system import TOL, ArmSystem
 from .task.scenario import Scenario, load_scenario, override_keys, unknown_override
+from .views.actions import AgentRows, check_dict, check_rows, check_send, step_infos
 from .views.records import EnvState, LocalView
 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "StepRows", "parallel_env"]
@@ -106,10 +106,10 @@ class CoopArmsEnv(ParallelEnv):
         self.system = sys_ = ArmSystem(scenario, gui=render_mode == "human", send=action_mode == "send")
         n, m = scenario.num_arms, sys_.robot.dof
         self.possible_agents = [f"arm_{i}" for i in range(n)]
-        self.agent_index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._rows_of = AgentRows(self.possible_agents)  # the agents by row, for the action checks
+        self.agent_index = self._rows_of.index
         self._set_agents([])
         self.max_cycles = scenario.max_cycles
-        self._all_rows = np.arange(n)
         self._none_ended = np.zeros(n, dtype=bool)  # a step's ``terminated`` when nothing can end it (shared, read-only)
         self._none_ended.flags.writeable = False
         vmax = sys_.vmax.astype(np.float32)
@@ -196,7 +196,10 @@ class CoopArmsEnv(ParallelEnv):
 
     def step(self, actions: dict[str, Any]):
         self._check_steppable()
-        u, vel_violation = self._split_send(actions) if self._send else self._validate_actions(actions)
+        if self._send:
+            u, vel_violation, self.system.channel.requested = check_send(actions, self._rows_of, self.system.vmax, TOL)
+        else:
+            u, vel_violation = check_dict(actions, self._rows_of, self.system.vmax, TOL)
         r = self._advance(u, vel_violation)
         agents, index, every = r.agents, self.agent_index, self.possible_agents
         whole = len(agents) == len(every)  # the common case: every arm reports, in order
@@ -219,7 +222,7 @@ class CoopArmsEnv(ParallelEnv):
         if self._send:
             raise ActionError("step_rows() takes joint velocities only; with action_mode='send' use step() (each action "
                               "holds a send decision)")
-        u, vel_violation = self._validate_rows(actions)
+        u, vel_violation = check_rows(actions, self._rows_of, self.system.vmax, TOL)
         return self._advance(u, vel_violation)
 
     def _check_steppable(self) -> None:
@@ -273,95 +276,8 @@ class CoopArmsEnv(ParallelEnv):
 
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents
-        self._agent_set = set(agents)
-        self._live_index = np.array([self.agent_index[a] for a in agents], dtype=np.int64)
-        self._live_index.flags.writeable = False
-        self._live = np.zeros(len(self.possible_agents), dtype=bool)
-        self._live[self._live_index] = True
-
-    def _split_send(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        """``action_mode="send"``: the last entry of each action is the send decision (> 0 sends);
-        the rest are the joint velocities, checked as in the default mode."""
-        if not isinstance(actions, dict):
-            raise ActionError(f"actions must be a dict agent → joint velocities and a send decision; got {type(actions).__name__}")
-        m = self.system.robot.dof
-        velocities, requested = {}, np.zeros(len(self.possible_agents), dtype=bool)
-        for agent, a in actions.items():
-            arr = np.asarray(a) if not isinstance(a, (str, bytes)) else np.asarray(None)
-            if arr.dtype.kind not in "iuf" or arr.shape != (m + 1,):
-                raise ActionError(
-                    f"action of {agent} is {a!r}; with action_mode='send' an action is {m} joint velocities [rad/s] and "
-                    f"a send decision, shape ({m + 1},) (the last entry > 0 sends this step's message)"
-                )
-            if not np.isfinite(arr[m]):
-                raise ActionError(f"action of {agent}: the send decision {arr[m]!r} is not finite")
-            velocities[agent] = arr[:m]
-            if agent in self.agent_index:
-                requested[self.agent_index[agent]] = arr[m] > 0
-        u, over = self._validate_actions(velocities)
-        self.system.channel.requested = requested
-        return u, over
-
-    def _validate_actions(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        if not isinstance(actions, dict):
-            raise ActionError(f"actions must be a dict agent → joint velocities; got {type(actions).__name__}")
-        vmax = self.system.vmax
-        n, m = self.scenario.num_arms, len(vmax)
-        if actions.keys() != self._agent_set:  # the common case: exactly the live agents
-            unknown = [a for a in actions if a not in self.agent_index]
-            if unknown:
-                raise ActionError(f"actions for unknown agents {unknown}; agents are {self.possible_agents}")
-            missing = [a for a in self.agents if a not in actions]
-            if missing:
-                raise ActionError(
-                    f"no action for live agents {missing}; give every agent in env.agents an action "
-                    "(zeros to hold still)"
-                )
-        u, over = np.zeros((n, m)), np.zeros(n, dtype=bool)
-        try:  # fast path: one array for all live agents
-            stacked = np.array([actions[a] for a in self.agents])
-        except (TypeError, ValueError):
-            stacked = None
-        if (stacked is not None and stacked.dtype.kind in "iuf" and stacked.shape == (len(self.agents), m)
-                and kernels.clip_commands(stacked.astype(float, copy=False), self._live_index, vmax, TOL, u, over)):
-            return u, over
-        for agent in self.agents:
-            a = actions[agent]
-            try:
-                raw = np.asarray(a)
-            except (TypeError, ValueError):
-                raw = np.asarray(None)
-            if raw.dtype.kind not in "iuf":
-                raise ActionError(
-                    f"action of {agent} is not a real number array: {a!r} (dtype {raw.dtype}); "
-                    f"expected {m} joint velocities [rad/s] as floats"
-                )
-            arr = raw.astype(float)
-            if arr.shape != (m,):
-                raise ActionError(f"action of {agent} has shape {arr.shape}; expected ({m},) joint velocities [rad/s]")
-            if not np.all(np.isfinite(arr)):
-                raise ActionError(f"action of {agent} is not finite: {arr.tolist()}; the world was not changed")
-            u[self.agent_index[agent]] = arr
-        kernels.clip_commands(u.copy(), self._all_rows, vmax, TOL, u, over)
-        return u, over
-
-    def _validate_rows(self, actions) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_validate_actions` for one array of the live agents' actions, in their order."""
-        vmax = self.system.vmax
-        n, m, k = len(self.possible_agents), len(vmax), len(self.agents)
-        try:
-            arr = np.asarray(actions, dtype=float)
-        except (TypeError, ValueError):
-            raise ActionError(f"actions must be real numbers, one row of {m} joint velocities [rad/s] per live agent; got "
-                              f"{actions!r}") from None
-        if arr.shape != (k, m):
-            raise ActionError(f"actions have shape {arr.shape}; expected ({k}, {m}): one row of joint velocities [rad/s] "
-                              "for each agent of env.agents, in that order")
-        u, over = np.zeros((n, m)), np.zeros(n, dtype=bool)
-        if not kernels.clip_commands(arr, self._live_index, vmax, TOL, u, over):
-            r = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
-            raise ActionError(f"action of {self.agents[r]} is not finite: {arr[r].tolist()}; the world was not changed")
-        return u, over
+        self._rows_of.set_live(agents)
+        self._live_index, self._live = self._rows_of.live_index, self._rows_of.mask
 
     @property
     def observation_rows(self) -> np.ndarray:
@@ -371,27 +287,9 @@ class CoopArmsEnv(ParallelEnv):
 
     def _infos(self, joint_violation, vel_violation, collision) -> dict[str, dict[str, Any]]:
         """Every possible agent's info of this step (arms outside the system too)."""
-        snap, d_safe = self.system.snapshot, self.scenario.gains.d_safe
+        snap = self.system.snapshot
         load = self._load_lists if snap.link_messages is self._load_of else self._load(snap)
-        columns = zip(self.possible_agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(),
-                      snap.min_distance.tolist(), joint_violation.tolist(), vel_violation.tolist(), collision.tolist(), *load)
-        return {
-            a: {
-                "tracking_error": e,
-                "manipulability": mu,
-                "min_obstacle_distance": d,
-                "joint_limit_violation": jv,
-                "velocity_limit_violation": vv,
-                "collision": c,
-                # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
-                "cost": float(jv + vv + (d < d_safe)),
-                # the load (docs/network.md): the arm's message of this step, and its copies over its live links
-                "messages_sent": sent,
-                "link_messages": links,
-                "bytes_sent": size,
-            }
-            for a, e, mu, d, jv, vv, c, sent, links, size in columns
-        }
+        return step_infos(self.possible_agents, snap, self.scenario.gains.d_safe, joint_violation, vel_violation, collision, load)
 
     def _load(self, snap) -> tuple[list, list, list]:
         """The load columns of ``infos`` (messages, link copies, bytes); the ideal channel's stay

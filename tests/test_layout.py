@@ -146,3 +146,11 @@ def test_the_tests_mirror_the_layers():
     assert folders <= set(RANK), f"test folders that are no layer: {sorted(folders - set(RANK))}"
     for folder in folders:
         assert any((tests / folder).glob("test_*.py")), folder
+
+
+def test_the_env_class_stays_an_adapter_under_350_lines():
+    """``CoopArmsEnv`` maps names to rows and builds the step's dicts; the work is below it (the
+    system, the action checks and infos of ``views.actions``, the observation's assembly)."""
+    tree = ast.parse((PACKAGE / "env.py").read_text(encoding="utf-8"))
+    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "CoopArmsEnv"]
+    assert cls.end_lineno - cls.lineno + 1 < 350, cls.end_lineno - cls.lineno + 1

@@ -45,7 +45,7 @@ def save_policy(model, vec, folder: str | Path, algorithm: str | None = None) ->
     from ..version import __version__
     from .algorithms import ALGORITHMS
     from .envelope import envelope_of
-    from .train import training_draws
+    from .randomise import training_draws
 
     config = vec.policy_config()
     if config.pop("critic_state"):

@@ -28,7 +28,7 @@ from ..errors import CoopMarlError
 from ..task.family import load_family
 from ..task.scenario import Scenario, draw_held
 
-__all__ = ["STRIDE", "TrainSplit", "expand_split", "is_split", "parse_split"]
+__all__ = ["STRIDE", "TrainSplit", "expand_split", "is_split", "parse_split", "training_draws"]
 
 #: train seeds between two copies' sequences (a copy's 100,000 episodes never reach the next one's)
 STRIDE = 100_000
@@ -70,6 +70,12 @@ class TrainSplit:
 
     def with_overrides(self, **overrides: Any) -> TrainSplit:
         return TrainSplit(self.family, self.robot, tuple(sorted({**dict(self.overrides), **overrides}.items())))
+
+
+def training_draws(s: Scenario | TrainSplit, copies: int) -> list[Scenario]:
+    """What a run trains on of ``s``: the scenario, or a train split's first three draws of each
+    of its ``copies`` (its envelope is theirs)."""
+    return [s] if isinstance(s, Scenario) else [s.draw(c, e, s.draw(c).num_arms if e else None) for c in range(copies) for e in range(3)]
 
 
 def is_split(item: Any) -> bool:

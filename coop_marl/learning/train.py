@@ -31,6 +31,7 @@ from ..errors import CoopMarlError, nearest
 from ..task.scenario import Scenario, load_scenario
 from . import algorithms, checkpoint
 from .algorithms.base import CHOICES, INERT, ZERO_OK, training_scenario
+from .randomise import training_draws
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -100,12 +101,6 @@ def representative(s) -> Scenario:
     """A scenario of a run's training set: itself, or a train split's first draw (its robot and
     observation width are every draw's)."""
     return s if isinstance(s, Scenario) else s.draw(0)
-
-
-def training_draws(s, copies: int) -> list[Scenario]:
-    """What a run trains on of ``s``: the scenario, or a train split's first three draws of each
-    of its ``copies`` (its envelope is theirs)."""
-    return [s] if isinstance(s, Scenario) else [s.draw(c, e, s.draw(c).num_arms if e else None) for c in range(copies) for e in range(3)]
 
 
 def run_label(scenarios: list[Scenario]) -> str:
