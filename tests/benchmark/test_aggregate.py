@@ -146,6 +146,7 @@ def test_the_browser_check_catches_a_page_with_a_script_error(tmp_path):
     assert any("Uncaught ReferenceError" in line for line in _console(_browse(page.as_uri(), "--dump-dom").stderr))
 
 
+@pytest.mark.slow
 def test_the_report_page_renders_sorts_and_logs_nothing_in_a_headless_browser(quick, tmp_path):
     page = quick / "index.html"
     text = page.read_text()
@@ -244,25 +245,27 @@ def test_the_generalisation_gap_is_the_train_iqm_minus_the_test_iqm_with_an_inte
         "channel": (["c:1000"], ["c:0"])}
 
 
+@pytest.mark.slow
 def test_a_board_on_a_family_s_splits_has_its_gap_and_sums_transfer_up_once_per_row(tmp_path, recwarn):
     from coop_marl.benchmark.html import markdown_tables
     from coop_marl.benchmark.leaderboard import run_leaderboard
     from coop_marl.errors import TransferWarning
 
     out = tmp_path / "b"
-    run_leaderboard(["faults:1", "faults:1000", "panda4"], ["qp_observer", "zero", "residual_ppo"], [0, 1], out,
+    # nominal:6, a test draw of 3 Pandas: outside the zoo's generalists' envelope (trained on 4–21 arms)
+    run_leaderboard(["nominal:6", "nominal:1007", "panda4"], ["qp_observer", "zero", "residual_ppo"], [0, 1], out,
                     max_cycles=15, progress=False, skip_missing_zoo=True)
     assert not [w for w in recwarn if issubclass(w.category, TransferWarning)]  # none per episode
     meta = json.loads((out / "results.json").read_text())["meta"]
-    assert set(meta["generalisation"]) == {"faults"}
-    assert {g["row"] for g in meta["generalisation"]["faults"]} >= {"qp_observer", "zero"}
-    assert set(meta["outside_envelope"]) == {"residual_ppo"} and "faults:1" in meta["outside_envelope"]["residual_ppo"]
+    assert set(meta["generalisation"]) == {"nominal"}
+    assert {g["row"] for g in meta["generalisation"]["nominal"]} >= {"qp_observer", "zero"}
+    assert meta["outside_envelope"] == {"residual_ppo": {"nominal:6": ["3 arms (trained on 4–21)"]}}
     tables = {h: rows for h, _, rows in markdown_tables((out / "leaderboard.md").read_text())}
     assert [r[0] for r in tables["Outside the training envelope"]] == ["residual_ppo"]
-    assert "Generalisation — faults" in tables
+    assert "Generalisation — nominal" in tables
     page = (out / "index.html").read_text()
     assert 'id="generalisation"' in page and 'id="envelope"' in page and 'id="versus-base"' in page
-    against = tables["Against the base — faults: test"]
+    against = tables["Against the base — nominal: test"]
     assert [r[0] for r in against] == ["residual_ppo"] and against[0][1] == "–"  # its base, qp, is not on this board
 
 

@@ -23,6 +23,7 @@ def _values(records, scenario=None):
     }
 
 
+@pytest.mark.slow
 def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
     data = json.loads((quick / "results.json").read_text())
     records = data["records"]
@@ -38,7 +39,7 @@ def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
     table = (quick / "leaderboard.md").read_text()
     for s in quick_scenarios:
         assert f"## {s}" in table
-    assert (quick / "results.csv").read_text().startswith("policy,scenario,seed,metric,value")
+    assert (quick / "results.csv").read_text().startswith("policy,scenario,source,seed,metric,value")
     for s in quick_scenarios + ["summary"] + [f"{s}_pareto" for s in quick_scenarios]:
         assert (quick / "plots" / f"{s}.png").stat().st_size > 1000
     for s in quick_scenarios:  # every scenario's header states its network
@@ -51,6 +52,7 @@ def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
             assert v[("qp", s, seed, "violations")] == 0
 
 
+@pytest.mark.slow
 def test_same_command_same_numbers(quick, tmp_path):
     assert cli(["leaderboard", "--quick", "--scenarios", "ring4", "--out", str(tmp_path), "--no-progress"]) == 0
     again = _values(json.loads((tmp_path / "results.json").read_text())["records"])
@@ -94,6 +96,7 @@ def test_render_writes_a_gif(tmp_path):
     assert np.asarray(frames[0]).std() > 5
 
 
+@pytest.mark.slow
 def test_bench_quick_writes_a_finite_report(tmp_path):
     assert cli(["bench", "--quick", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench.json").read_text())

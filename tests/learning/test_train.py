@@ -419,7 +419,10 @@ def test_the_zoo_policies_know_their_envelope_and_an_unknown_one_is_said_so(tmp_
 
         with warnings.catch_warnings():
             warnings.simplefilter("error", TransferWarning)
-            policies.make(algorithm, coop_marl.parallel_env(on[0], max_cycles=3))
+            from coop_marl.learning.randomise import is_split, parse_split
+
+            first = parse_split(on[0]).draw(0) if is_split(on[0]) else on[0]  # a train split's first draw
+            policies.make(algorithm, coop_marl.parallel_env(first, max_cycles=3))
     folder = tmp_path / "renamed"
     shutil.copytree(zoo.find("residual_ppo", "iiwa"), folder)
     meta = json.loads((folder / "policy.json").read_text())
