@@ -14,6 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
+pytestmark = pytest.mark.slow  # (the build and a browser per page: CI's slow stage runs them)
 HREF = re.compile(r'href="([\w./-]+?\.html)(?:#[^"]*)?"')
 
 

@@ -109,6 +109,7 @@ def test_the_metric_example_reaches_the_board(tmp_path):
         METRICS.pop("peak_error_mm", None)
 
 
+@pytest.mark.slow
 def test_the_robot_example_runs_in_the_default_board_with_its_learned_rows_skipped(tmp_path):
     from coop_marl.benchmark.leaderboard import default_policies, run_leaderboard
     from coop_marl.sim.robots import ROBOTS

@@ -222,6 +222,7 @@ def _check_step(env, obs, infos):
         assert keys <= set(infos[a])
 
 
+@pytest.mark.slow
 @PROPERTY_SETTINGS
 @given(kw=scenarios(), seed=st.integers(0, 2**16), data=st.data())
 def test_random_scenarios_and_actions_never_break(kw, seed, data):
@@ -248,6 +249,7 @@ def test_random_scenarios_and_actions_never_break(kw, seed, data):
     env.close()
 
 
+@pytest.mark.slow
 @PROPERTY_SETTINGS
 @given(kw=scenarios(moving=False), seed=st.integers(0, 2**16))
 def test_qp_policy_keeps_limits_and_distance_on_random_scenarios(kw, seed):
@@ -309,6 +311,7 @@ def test_envs_pickle_and_rebuild():
     assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_supersuit_worker_processes():
     ss = pytest.importorskip("supersuit")
     vec = ss.pettingzoo_env_to_vec_env_v1(coop_marl.parallel_env("ring4", max_cycles=20))
@@ -321,6 +324,7 @@ def test_supersuit_worker_processes():
     vec.close()
 
 
+@pytest.mark.slow
 def test_sb3_subproc_vec_env():
     pytest.importorskip("stable_baselines3")
     import gymnasium
@@ -335,6 +339,7 @@ def test_sb3_subproc_vec_env():
     vec.close()
 
 
+@pytest.mark.slow
 def test_reset_close_cycles_free_clients_and_memory():
     from coop_marl.benchmark.bench import _rss_mb
 

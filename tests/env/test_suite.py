@@ -54,6 +54,7 @@ def test_every_scenario_runs_fifty_qp_steps(name):
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["line100", "ring100"])
 def test_hundred_arms_links_and_api(name):
     env = coop_marl.parallel_env(name)

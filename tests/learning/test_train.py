@@ -213,6 +213,7 @@ def test_the_baseline_script_is_the_same_run(tmp_path):
     assert cfg["hyperparams"]["net_arch"] == [16, 16] and cfg["agent_steps"] == 128
 
 
+@pytest.mark.slow
 def test_one_leaderboard_row_over_several_training_seeds(tmp_path, capsys):
     runs = [tr.train(tr.RunSpec.make("residual_ppo", [name], seed=seed, total_steps=128, n_steps=32, batch_size=64,
                                      n_epochs=1, num_envs=1, learning_rate=0.05, critic_warmup=0), tmp_path / "runs", progress=False)

@@ -153,6 +153,7 @@ def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
             assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
 
 
+@pytest.mark.slow
 def test_segment_distances_are_the_closest_points_of_the_two_segments():
     from coop_marl.sim import kernels as _kernels
     from coop_marl.sim.world.distances import segment_gaps
