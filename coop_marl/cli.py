@@ -94,6 +94,8 @@ def _checkpoint(args: argparse.Namespace) -> int:
     try:
         src = Path(args.src)
         model = src / "model.zip" if src.is_dir() else src
+        if any(settings.values()) and not model.is_file():
+            raise CoopMarlError(f"checkpoint {args.src!r} not found: expected an SB3 model.zip (or a folder with one)")
         bare = model.is_file() and not (model.parent / "config.json").is_file()
         if bare and not any(settings.values()):
             raise CoopMarlError(f"{str(model)!r} has no config.json beside it (SB3's own save, not coop-marl train's): give the "

@@ -70,6 +70,7 @@ CASES = [
     (["scenario", "show", "{wrong_type.toml}"], "scenario file 'wrong_type.toml': scenario.num_arms must be an integer"),
     (["scenario", "show", "{unknown_key.toml}"], "scenario file 'unknown_key.toml': unknown key 'num_armz'"),
     (["checkpoint", "convert", "no_such_run"], "'no_such_run' not found"),
+    (["checkpoint", "convert", "gone.zip", "--scenario", "ring4", "--mode", "residual"], "checkpoint 'gone.zip' not found"),
     (["checkpoint", "convert", "."], "checkpoint folder '.' has no model.zip; expected a run folder of coop-marl train"),
     (["bench", "--out", "{a_file}"], "is a file"),
     (["bench", "--out", "a_file/below"], "--out 'a_file/below': the folder cannot be made (Not a directory)"),
