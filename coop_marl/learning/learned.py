@@ -43,7 +43,6 @@ def save_policy(model, vec, folder: str | Path, algorithm: str | None = None) ->
     ``qp``, ``residual_ppo_observer`` on ``qp_observer``, ``ppo`` from scratch); ``algorithm``
     records another. Returns the folder."""
     from ..version import __version__
-    from .algorithms import ALGORITHMS
     from .envelope import envelope_of
     from .randomise import training_draws
 
@@ -53,12 +52,19 @@ def save_policy(model, vec, folder: str | Path, algorithm: str | None = None) ->
                           "so a plain PPO actor reads it too and cannot act on the env's own observation; train a "
                           "centralised critic with coop-marl train --algorithms residual_mappo_observer")
     if algorithm is None:
-        matches = [a.name for a in ALGORITHMS.values() if a.mode == config["mode"] and a.base == config["base"] and not a.critic_state]
-        algorithm = matches[0] if matches else f"{config['mode']}_{config['base']}"
+        algorithm = _plain_algorithm(config["mode"], config["base"]) or f"{config['mode']}_{config['base']}"
     envelope = envelope_of([d for s in vec.scenarios for d in training_draws(s, vec.copies_count)])
     provenance = {**config, "algorithm": algorithm, "package_version": __version__, "envelope": envelope,
                   "agent_steps": int(model.num_timesteps), "saved_by": "coop_marl.learning.save_policy"}
     return checkpoint.export_sb3(model, folder, provenance)
+
+
+def _plain_algorithm(mode: str, base: str) -> str | None:
+    """The first registered algorithm of ``mode`` on ``base`` whose actor reads the env's own
+    observation (no centralised critic's team state), or None."""
+    from .algorithms import ALGORITHMS
+
+    return next((a.name for a in ALGORITHMS.values() if a.mode == mode and a.base == base and not a.critic_state), None)
 
 
 def _convert_bare(src: Path, out: str | Path | None, settings: dict) -> Path:
@@ -80,8 +86,7 @@ def _convert_bare(src: Path, out: str | Path | None, settings: dict) -> Path:
         raise CoopMarlError(f"{str(src)!r}: {extra} are a residual's settings; mode 'scratch' has none (leave them out)")
     vec = vector_env(settings["scenario"], 1, mode, **kw)
     try:
-        base = vec.policy_config()["base"]
-        name = next((a.name for a in ALGORITHMS.values() if a.mode == mode and a.base == base and not a.critic_state), "ppo")
+        name = _plain_algorithm(mode, vec.policy_config()["base"]) or "ppo"
         model = ALGORITHMS[name].load(model_path, None, "cpu")
         return save_policy(model, vec, Path(out) if out is not None else model_path.parent)
     finally:
