@@ -236,6 +236,9 @@ class RewardSpec:
     ``error_form``: the tracking error's term, ``"linear"`` −w_error·e [e in m], or ``"log"``
     −w_error·ln(1 + e/error_scale) (``error_scale`` [m]), which still pays for going from 1 mm
     to 0.01 mm where the linear term pays 1e-3 per step (``docs/environment.md``).
+
+    ``message_cost``: the price of a message, taken from the arm's reward on every step it
+    sends (``info["messages_sent"]``; ``docs/network.md``); 0, the default, prices none.
     """
 
     mode: Literal["individual", "team"] = "individual"
@@ -247,6 +250,7 @@ class RewardSpec:
     w_limit: float = 1.0
     w_intrusion: float = 1.0
     w_collision: float = 10.0
+    message_cost: float = 0.0
 
 
 @dataclass(frozen=True)

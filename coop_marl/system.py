@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from .comm.channel import MESSAGE_BYTES, RELAY_BYTES, Channel
+from .comm.protocol import EventTriggered
 from .errors import ScenarioError
 from .sim import kernels
 from .sim.kinematics import compute_state, point_jacobian
@@ -33,6 +34,7 @@ __all__ = ["TOL", "ArmSystem"]
 
 TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
 _INIT_ATTEMPTS = 100
+DRIFT_SCALE = 1e-5  # [m]: the unit of the send mode's message_drift, log10(1 + e / DRIFT_SCALE)
 
 
 class ArmSystem:
@@ -176,9 +178,31 @@ class ArmSystem:
                                    self.lower, self.upper, self.scenario.gains.d_influence)
         if self.send:
             lay = self.obs_layout
-            out[:, lay["neighbor_age"]] = self.snapshot.age * self.comm.slot_mask
-            out[:, lay["since_sent"]] = (self.steps - self.channel.last_step)[:, None]
+            out[:, lay["neighbor_age"].start : lay["message_drift"].stop] = self.talk_rows()
         return out
+
+    def talk_rows(self) -> np.ndarray:
+        """(N, slots + 2) float32: what an arm that decides when to send knows of its messages, the
+        columns ``neighbor_age``, ``since_sent`` and ``message_drift`` of the send mode's
+        observation (:func:`coop_marl.views.observation.layout`): each neighbour slot's message
+        age [steps] (0 where unused), the steps since its own last message, and log10(1 + e / 10 µm)
+        with e the event-triggered rule's prediction error of its message now (the default
+        horizon; the channel's quantum as the dead band)."""
+        snap, ch, n = self.snapshot, self.channel, self.scenario.num_arms
+        out = np.empty((n, self.num_slots + 2), dtype=np.float32)
+        out[:, : self.num_slots] = snap.age * self.comm.slot_mask
+        out[:, self.num_slots] = self.steps - ch.last_step
+        out[:, -1] = np.log10(1.0 + self.drift(EventTriggered.horizon) / DRIFT_SCALE)
+        return out
+
+    def drift(self, horizon: float) -> np.ndarray:
+        """(N,) [m] how far every arm's message now is from what its receivers predict of its last
+        one (:meth:`~coop_marl.comm.channel.Channel.prediction_error` over ``horizon`` [s], the
+        channel's quantum as the dead band)."""
+        snap, ch, n = self.snapshot, self.channel, self.scenario.num_arms
+        ch._write_down()
+        message = np.concatenate([snap.measured_delta, snap.estimate.reshape(n, 9)], axis=1)
+        return ch.prediction_error(self.steps, message, horizon, ch.link.quantum)
 
     def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
         """Every arm's reward (:func:`coop_marl.task.rewards.step_rewards`); ``mode="team"``: the
@@ -187,6 +211,9 @@ class ArmSystem:
         r = np.empty(len(u))
         rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
                              snap.min_distance, self.scenario.gains.d_safe, self._reward_weights, r)
+        cost = self.scenario.reward.message_cost
+        if cost:  # the price of this step's messages (sent by an arm in the system)
+            r -= cost * snap.sent
         if self.scenario.reward.mode == "team":
             r = np.full_like(r, r[live].mean() if live.any() else 0.0)
         return r

@@ -51,15 +51,16 @@ class EpisodeResult:
     dt: float = 0.02
 
 
-def run_episode(job: Job) -> EpisodeResult:
+def run_episode(job: Job, options: dict | None = None) -> EpisodeResult:
     """Roll out one episode and measure it with every registered metric
-    (:mod:`coop_marl.benchmark.metrics`); an exception becomes a failed result."""
+    (:mod:`coop_marl.benchmark.metrics`); an exception becomes a failed result. ``options``:
+    keyword arguments of the policy (``{"threshold": 2e-5}`` for ``qp_event``; the board gives none)."""
     result = EpisodeResult(job)
     env = None
     try:
         overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
         env = parallel_env(job.scenario, **overrides)
-        kwargs = {} if job.checkpoint is None else {"path": job.checkpoint}
+        kwargs = {**(options or {}), **({} if job.checkpoint is None else {"path": job.checkpoint})}
         if job.trust and policies.is_learned(job.policy):  # --trust-checkpoint is the learned rows' (the others take no checkpoint)
             import torch
 
@@ -73,7 +74,7 @@ def run_episode(job: Job) -> EpisodeResult:
         obs, infos = env.reset(seed=job.seed)
         policy.reset(job.seed)
         algorithm = ALGORITHMS.get(job.policy)
-        uses_qp = policy.name.startswith("qp") or (algorithm is not None and algorithm.mode == "residual")
+        uses_qp = policy.name.startswith("qp") or (algorithm is not None and algorithm.mode in ("residual", "gate"))
         ep = Episode(env, job.policy, uses_qp, last=dict(infos))
         measures = [cls() for cls in METRICS.values()]
         while env.agents:

@@ -37,7 +37,7 @@ import numpy as np
 from ..sim.kernels import numba
 from ..specs import ChannelSpec
 from . import observer
-from .protocol import EveryStep, Protocol, Requested, Silent
+from .protocol import EveryStep, Protocol, Silent
 
 __all__ = ["MESSAGE_BYTES", "MESSAGE_VALUES", "RELAY_BYTES", "Channel", "Relay", "Transmission"]
 
@@ -109,6 +109,9 @@ class Channel:
         self.protocol = Protocol()
         #: (N,) bool: the arms a learned policy asked to send this step (:class:`~coop_marl.comm.protocol.Requested`)
         self.requested = np.zeros(n, dtype=bool)
+        #: (N,) each arm's factor on the event-triggered threshold (1: the rule's own; a learned
+        #: gate sets it, ``coop_marl.learning.wrappers.GateAdapter``)
+        self.gate = np.ones(n)
         self._everyone, self._no_one = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
         self._everyone.flags.writeable = self._no_one.flags.writeable = False
         self.reset()
@@ -126,6 +129,8 @@ class Channel:
         self.last_rate = np.zeros((n, 3))  # δ̇_i when the arm last sent (kept by the sender)
         self._link_messages = np.zeros(num_links, dtype=np.int64)
         self._fast: tuple | None = None  # (step, message, steps since) of the ideal channel's steps not yet written down
+        self.link = ChannelSpec()  # the channel in force at the last step
+        self.gate = np.ones(n)
 
     @property
     def link_messages(self) -> np.ndarray:
@@ -155,12 +160,12 @@ class Channel:
     def save(self) -> tuple:
         self._write_down()
         return tuple(a.copy() for a in (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent,
-                                        self.last_step, self.last_rate, self._link_messages, self.requested))
+                                        self.last_step, self.last_rate, self._link_messages, self.requested, self.gate))
 
     def restore(self, token: tuple) -> None:
         self._fast = None
         (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent, self.last_step, self.last_rate,
-         self._link_messages, self.requested) = (a.copy() for a in token)
+         self._link_messages, self.requested, self.gate) = (a.copy() for a in token)
 
     def use_tables(self, tables) -> None:
         """The communication state in force (:class:`~coop_marl.views.records.NeighbourTables`):
@@ -236,23 +241,45 @@ class Channel:
     @protocol.setter
     def protocol(self, protocol: Protocol) -> None:
         self._protocol = protocol
-        self.wants_rate = not isinstance(protocol.send, (EveryStep, Silent, Requested))
+        self.wants_rate = not isinstance(protocol.send, (EveryStep, Silent))  # (Requested: for the send mode's drift)
         self._every_step = type(protocol.send) is EveryStep
 
-    def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0) -> np.ndarray:
+    def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0, deadband: float = 0.0) -> np.ndarray:
         """(N,) how far each arm's message has moved from the receivers' prediction of its last
         one (:class:`~coop_marl.comm.protocol.EventTriggered`) [m]: the largest coordinate of
         δ_i − δ̂, r̂_i − r̂ and ``horizon`` · (v̂_i − v̂), with δ̂ = δ_u + τ δ̇_u + ½ τ² â_u,
         r̂ = r̂_u + τ v̂_u + ½ τ² â_u, v̂ = v̂_u + τ â_u and τ = (t − u) dt. δ̇_u is the arm's own
-        velocity when it sent (it knows it; the receivers predict with v̂)."""
+        velocity when it sent (it knows it; the receivers predict with v̂). ``deadband``: each
+        coordinate's first ``deadband`` of difference does not count (a quantised channel's
+        quantum: what rounding alone moves)."""
         last = self.last_sent
         tau = ((t - self.last_step) * self.dt)[:, None]
         curve = (0.5 * tau * tau) * last[:, 9:12]
         err = np.abs(message[:, 0:3] - (last[:, 0:3] + tau * self.last_rate + curve)).max(axis=1)
         np.maximum(err, np.abs(message[:, 3:6] - (last[:, 3:6] + tau * last[:, 6:9] + curve)).max(axis=1), out=err)
+        if deadband > 0:
+            err = np.maximum(err - deadband, 0.0)
         if horizon > 0:
-            np.maximum(err, horizon * np.abs(message[:, 6:9] - (last[:, 6:9] + tau * last[:, 9:12])).max(axis=1), out=err)
+            dv = np.abs(message[:, 6:9] - (last[:, 6:9] + tau * last[:, 9:12])).max(axis=1)
+            np.maximum(err, horizon * (np.maximum(dv - deadband, 0.0) if deadband > 0 else dv), out=err)
         return err
+
+    def unheard(self, t: int) -> np.ndarray:
+        """(N,) bool: whether some receiver in force of each arm holds an older message than the
+        arm's last one although that one has had time to arrive (``t`` − its step > the delay and
+        jitter of the channel in force): it was lost on that link. The sender knows it as a link
+        layer's acknowledgements tell it (the receiver's age of its message, ``docs/network.md``)."""
+        self._write_down()
+        link = self.link
+        late = t - self.last_step > link.delay + link.jitter
+        if not late.any():
+            return self._no_one
+        used = self.slot_links[self.tables.slot_mask]  # the directed links in force
+        senders = self.link_ends[used, 1]
+        missed = self.box_step[used] < self.last_step[senders]
+        out = np.zeros(self.num_arms, dtype=bool)
+        out[senders[missed]] = True
+        return out & late
 
     def transmit(self, message: np.ndarray, rate: np.ndarray, t: int, link: ChannelSpec, sigma: float, active: np.ndarray,
                  rng: np.random.Generator) -> Transmission:
@@ -263,6 +290,7 @@ class Channel:
         if self._every_step and t > 0 and self.ideal(link) and message.shape[1] == MESSAGE_VALUES:
             return self._ideal(message, t, sigma, active, rng)
         self._write_down()
+        self.link = link  # the channel in force (a send rule reads it)
         if link.quantum > 0:  # every value, not the relay's sample step (a stamp)
             message = message.copy()
             message[:, :observer.SAMPLE] = np.round(message[:, :observer.SAMPLE] / link.quantum) * link.quantum

@@ -69,20 +69,33 @@ class EventTriggered(SendRule):
     — Seyboth et al.'s time-dependent threshold c0 + c1 e^{−αt}: lenient while the formation
     converges, ``threshold`` once it has. ``horizon`` [s]: how long a velocity error may act
     before it counts as its displacement; ``decay`` [s] (``docs/network.md``).
+
+    On a poor channel: a quantised channel's quantum is a dead band (each coordinate's first
+    quantum of difference does not count: rounding alone moves a value that much, and a
+    threshold below it would be met every step); with ``retransmit`` an arm whose last message
+    some receiver has not got once it had time to arrive sends again
+    (:meth:`~coop_marl.comm.channel.Channel.unheard`: the receivers' ages tell it, as a link
+    layer's acknowledgements do), so a lost message is not taken as heard.
     """
 
     threshold: float = 3e-5
     horizon: float = 7.0
     boost: float = 300.0
     decay: float = 1.0
+    retransmit: bool = True
     name: ClassVar[str] = "event-triggered"
 
+    def limit(self, t: int, dt: float) -> float:
+        """h(t) [m] at step ``t`` (period ``dt`` [s])."""
+        return self.threshold * (1.0 + self.boost * math.exp(-t * dt / self.decay)) if self.boost else self.threshold
+
     def wants(self, channel, t, message):
-        h = self.threshold * (1.0 + self.boost * math.exp(-t * channel.dt / self.decay)) if self.boost else self.threshold
-        return channel.prediction_error(t, message, self.horizon) > h
+        err = channel.prediction_error(t, message, self.horizon, channel.link.quantum)
+        wants = err > self.limit(t, channel.dt) * channel.gate
+        return wants | channel.unheard(t) if self.retransmit else wants
 
     def describe(self) -> str:
-        return f"event-triggered ({self.threshold * 1e3:g} mm)"
+        return f"event-triggered ({self.threshold * 1e3:g} mm{'' if self.retransmit else ', no retransmission'})"
 
     def __post_init__(self):
         for key in ("threshold", "horizon", "boost"):

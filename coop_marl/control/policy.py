@@ -227,10 +227,12 @@ def _refuse_unknown(keywords: dict, name: str = "QP", own: tuple[str, ...] = ())
 
 
 def _qp_event(env, threshold: float = EventTriggered.threshold, horizon: float = EventTriggered.horizon,
-              boost: float = EventTriggered.boost, decay: float = EventTriggered.decay, **kw) -> QPPolicy:
-    """``qp_event``: ``qp_aware``'s observer and prediction, sending by :class:`EventTriggered`'s rule."""
-    _refuse_unknown(kw, "qp_event", ("threshold", "horizon", "boost", "decay"))
-    return QPPolicy(env, **{**kw, "observer": True, "predict": True, "send": EventTriggered(threshold, horizon, boost, decay)})
+              boost: float = EventTriggered.boost, decay: float = EventTriggered.decay,
+              retransmit: bool = EventTriggered.retransmit, **kw) -> QPPolicy:
+    """``qp_event``: ``qp_aware`` (its observer, prediction and relay), sending by :class:`EventTriggered`'s rule."""
+    _refuse_unknown(kw, "qp_event", ("threshold", "horizon", "boost", "decay", "retransmit"))
+    return QPPolicy(env, **{"relay": True, **kw, "observer": True, "predict": True,
+                            "send": EventTriggered(threshold, horizon, boost, decay, retransmit)})
 
 
 #: The hand-written policies by registry name (also the bases a residual policy can act on).

@@ -17,7 +17,9 @@ policy; actions are joint velocities [rad/s] in the env's box; the state (``env.
 the critic's input when ``return_state`` is left on. An episode ends when every arm is done
 (``done_on_any=False``: an arm that leaves is done, the others go on); :meth:`CoopArmsClass.log_info`
 logs the arms' metrics over the arms in the system only. ``mode="residual"`` (or ``"scratch"``,
-``"safety"``) trains through the package's wrappers and their safety projection instead.
+``"safety"``) trains through the package's wrappers and their safety projection instead;
+``send=True`` gives every action the send decision (learning when to talk), and ``mode="gate"``
+the learned gate on ``qp_event``'s threshold (one entry per arm).
 """
 
 from __future__ import annotations
@@ -30,20 +32,23 @@ from torchrl.data import Composite
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 from ..task.scenario import list_scenarios, load_scenario
-from .vector import make_copy
+from .vector import DEFAULT_SCALE, make_copy
 from .wrappers import AllArms
 
 __all__ = ["CoopArmsClass", "CoopArmsTask", "make_env", "task"]
 
 
 def make_env(config: dict[str, Any], seed: int | None = None, device="cpu") -> PettingZooWrapper:
-    """The TorchRL env of a task config: ``scenario``, optional ``mode`` (default ``"raw"``),
-    ``scale``, ``base``, ``return_state`` and any scenario override."""
+    """The TorchRL env of a task config: ``scenario``, optional ``mode`` (default ``"raw"``; or
+    ``"gate"``, the send gate on ``qp_event``), ``scale``, ``base``, ``send`` (every action's last
+    entry decides sending, > 0 sends; ``docs/network.md``), ``return_state`` and any scenario
+    override."""
     config = dict(config)
     scenario = config.pop("scenario")
-    mode, scale, base = config.pop("mode", "raw"), config.pop("scale", 0.2), config.pop("base", None)
-    return_state = config.pop("return_state", True)
-    env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base))
+    mode = config.pop("mode", "raw")
+    scale, base = config.pop("scale", DEFAULT_SCALE.get(mode, 0.2)), config.pop("base", None)
+    send, return_state = bool(config.pop("send", False)), config.pop("return_state", True)
+    env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base, send=send))
     return PettingZooWrapper(env=env, use_mask=False, categorical_actions=False, return_state=return_state,
                              seed=seed, device=device, done_on_any=False)
 

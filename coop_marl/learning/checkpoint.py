@@ -1,7 +1,8 @@
 """Checkpoints that are data: a learned policy's weights in safetensors, all else in JSON.
 
     <run>/policy.json          format, architecture, spaces, robot and neighbour slots, residual
-                               mode/base/scale/space (joint or null; absent: joint), provenance
+                               mode/base/scale/space (joint or null; absent: joint), send (the
+                               action's send entry; absent: none), provenance
     <run>/policy.safetensors   the actor's float32 tensors: ``hidden.K.weight``/``hidden.K.bias``
                                for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``
 
@@ -36,8 +37,8 @@ _OLD_FORMATS = {"coop_marl.policy/1": "observations as wide as the training grap
 META_FILE = "policy.json"
 WEIGHTS_FILE = "policy.safetensors"
 ACTIVATIONS = ("tanh", "relu")
-MODES = ("residual", "scratch")
-BASES = ("qp", "qp_observer", "zero")
+MODES = ("residual", "scratch", "gate")
+BASES = ("qp", "qp_observer", "qp_aware", "qp_event", "zero")
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,6 +211,8 @@ def _check_meta(meta: Any, where: Path) -> None:
         fail("base", f"is {meta.get('base')!r}; expected one of {list(BASES)}")
     if meta.get("residual_space", "joint") not in ("joint", "null"):  # absent in checkpoints before it: "joint"
         fail("residual_space", f"is {meta.get('residual_space')!r}; expected 'joint' or 'null' (where the residual acts)")
+    if not isinstance(meta.get("send", False), bool):  # absent in checkpoints before it: no send entry
+        fail("send", f"is {meta.get('send')!r}; expected true or false (whether the action's last entry decides sending)")
     scale = meta.get("scale")
     if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not (0.0 < scale <= 2.0):
         fail("scale", f"is {scale!r}; expected a number in (0, 2]")
@@ -285,6 +288,7 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
         "base": config.get("base") or ("qp" if mode == "residual" else "zero"),
         "scale": 1.0 if mode == "scratch" else float(config["scale"]),
         "residual_space": config.get("residual_space", "joint"),
+        **({"send": True} if config.get("send") else {}),
         "robot": config["robot"],
         "neighbor_slots": int(config["neighbor_slots"]),
         # the actor's input: the observation, or its first columns under a centralised critic

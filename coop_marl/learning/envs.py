@@ -18,9 +18,10 @@ from .wrappers import black_death
 
 __all__ = ["SHARED_POLICY", "make_parallel", "make_vec_env", "resolve_base", "rllib_env_creator", "shared_policy"]
 
-MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0)}
-#: the QPs a residual policy can learn on
-RESIDUAL_BASES = ("qp", "qp_observer")
+MODES = {"residual": ("qp", None), "scratch": ("zero", 1.0), "gate": ("qp_event", None)}
+#: the QPs a residual policy can learn on (and the event-triggered one a send gate acts on)
+RESIDUAL_BASES = ("qp", "qp_observer", "qp_aware")
+GATE_BASES = ("qp_event",)
 
 
 def resolve_base(mode: str, base: str | None) -> tuple[str, float | None]:
@@ -31,6 +32,10 @@ def resolve_base(mode: str, base: str | None) -> tuple[str, float | None]:
         if mode == "scratch" and base not in (None, "zero"):
             raise CoopMarlError(f"base {base!r} with mode 'scratch': PPO from scratch acts alone (base 'zero')")
         return default, fixed_scale
+    if mode == "gate":
+        if base not in GATE_BASES:
+            raise CoopMarlError(f"send gate base {base!r}; expected one of {list(GATE_BASES)} (an event-triggered rule)")
+        return base, fixed_scale
     if base not in RESIDUAL_BASES:
         raise CoopMarlError(f"residual base {base!r}; expected one of {list(RESIDUAL_BASES)}")
     return base, fixed_scale

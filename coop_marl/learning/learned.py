@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import CoopMarlError, PolicyError, TransferWarning
 from . import checkpoint, envelope
 from .envs import resolve_base
-from .wrappers import ResidualAdapter
+from .wrappers import GateAdapter, ResidualAdapter
 
 __all__ = ["LearnedPolicy", "RLlibPolicy", "convert_checkpoint", "load_config", "save_policy"]
 
@@ -123,6 +123,14 @@ def load_config(path: str | Path) -> tuple[Path, dict]:
     return model, json.loads(cfg.read_text(encoding="utf-8"))
 
 
+def adapter_for(env, mode: str, base: str, scale: float, space: str = "joint", send: bool = False) -> ResidualAdapter:
+    """The map a learned policy of ``mode`` acts through: the residual's (with its send entry
+    when ``send``), or the send gate's (``mode="gate"``)."""
+    if mode == "gate":
+        return GateAdapter(env, base=base, reach=scale)
+    return ResidualAdapter(env, base=base, scale=scale, space=space, send=send)
+
+
 class _ResidualPolicy:
     """A network acting through :class:`ResidualAdapter`: u = Π(u_base + α·a⊙θ̇_max)."""
 
@@ -192,7 +200,8 @@ class LearnedPolicy(_ResidualPolicy):
             raise PolicyError(f"checkpoint {str(path)!r} observes {ckpt.meta['neighbor_slots']} neighbour slots; this env "
                               f"({raw.scenario.id}) has {raw.num_slots}: make it with neighbor_slots={ckpt.meta['neighbor_slots']} "
                               "(possible when its graph's largest degree is not more)")
-        self.adapter = ResidualAdapter(env, base=base, scale=fixed or ckpt.meta["scale"], space=ckpt.meta.get("residual_space", "joint"))
+        self.adapter = adapter_for(env, ckpt.meta["mode"], base, fixed or ckpt.meta["scale"], ckpt.meta.get("residual_space", "joint"),
+                                   ckpt.meta.get("send", False))
         self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
         self._actor = ckpt.actor()
         #: where this env lies outside the policy's training envelope (empty: inside)
@@ -207,8 +216,8 @@ class LearnedPolicy(_ResidualPolicy):
         self._check_kind(path, self.config.get("mode"), self.config.get("base") or "qp", expect_mode)
         self.trained_on = tuple(self.config.get("trained_on") or [self.config.get("scenario", "?")])
         base, fixed = resolve_base(self.config["mode"], self.config.get("base"))
-        self.adapter = ResidualAdapter(self.env, base=base, scale=fixed or self.config["scale"],
-                                       space=self.config.get("hyperparams", {}).get("residual_space", "joint"))
+        self.adapter = adapter_for(self.env, self.config["mode"], base, fixed or self.config["scale"],
+                                   self.config.get("hyperparams", {}).get("residual_space", "joint"), self.config.get("send", False))
         model = _algorithm_of(self.config, path).load(model_path, None, "cpu")
         self._check_spaces(path, model.observation_space.shape, model.action_space.shape)
         self._actor = lambda batch: model.predict(batch, deterministic=True)[0]

@@ -384,7 +384,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     if not resume and run.exists():
         for f in ("model.zip", "curve.csv", "config.json"):
             (run / f).unlink(missing_ok=True)
-    vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode == "residual" else None,
+    vec = vector_env(list(spec.scenarios), p["num_envs"], mode, scale=p["scale"], base=base if mode in ("residual", "gate") else None,
                      workers=p["workers"], seed=spec.seed + (previous["agent_steps"] if previous else 0),
                      action_penalty=p["action_penalty"], critic_state=algorithm.critic_state,
                      space=p["residual_space"] if mode == "residual" else "joint")
@@ -394,8 +394,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         model = algorithm.load(run / "model.zip", vec, device)  # our own run: trusted
     else:
         model = algorithm.build(vec, p, spec.seed, device)
-        if mode == "residual":
-            zero_last_layer(model)  # the run starts as its QP
+        if mode in ("residual", "gate"):
+            zero_last_layer(model)  # the run starts as its QP (a gate: as the rule as written)
     run.mkdir(parents=True, exist_ok=True)
     before = previous or {"agent_steps": 0, "train_seconds": 0.0, "collection_seconds": 0.0}
     from .envelope import envelope_of
@@ -409,7 +409,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
         steps = int(model.num_timesteps) - start_steps
         return {
             "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": base,
-            "scale": p["scale"] if mode == "residual" else 1.0, "residual_space": p["residual_space"], "robot": robot, "neighbor_slots": slots,
+            "scale": p["scale"] if mode in ("residual", "gate") else 1.0, "residual_space": p["residual_space"], "robot": robot, "neighbor_slots": slots,
             "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
             "envelope": training_envelope,
             "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,

@@ -25,7 +25,15 @@ Modes (what the policy's action means):
   ``"qp_observer"`` (:class:`~coop_marl.learning.wrappers.ResidualWrapper`);
 * ``"scratch"``: a ∈ [−1, 1]^m, u = Π(a⊙θ̇max): PPO from scratch through the same projection;
 * ``"safety"``: a = joint velocities [rad/s], u = Π(a) (:class:`~coop_marl.learning.wrappers.SafetyWrapper`);
-* ``"raw"``: the env itself, no projection.
+* ``"raw"``: the env itself, no projection;
+* ``"gate"``: a ∈ [−1, 1], a learned send gate on ``qp_event``: the arms move by its command and
+  each moves its own event threshold by 10^(−α·a) (:class:`~coop_marl.learning.wrappers.GateAdapter`;
+  α, the reach in decades, defaults to 1).
+
+``send=True`` (modes ``"residual"`` and ``"scratch"``): every action gets one more entry, the
+arm's decision to send this step's message (> 0 sends), and every observation ends with what
+the send mode observes (message ages, steps since sending, the message's drift;
+``docs/network.md``).
 """
 
 from __future__ import annotations
@@ -40,20 +48,31 @@ from ..env import check_seed, parallel_env
 from ..errors import ActionError, CoopMarlError
 from ..task.scenario import Scenario, load_scenario
 from .randomise import TrainSplit, is_split, parse_split
-from .wrappers import ResidualWrapper, SafetyWrapper
+from .wrappers import GateWrapper, ResidualWrapper, SafetyWrapper
 
 __all__ = ["MODES", "ArmsVecEnv", "make_copy", "shares", "vector_env"]
 
-MODES = ("residual", "scratch", "safety", "raw")
+MODES = ("residual", "scratch", "safety", "raw", "gate")
+#: the residual's α, or the gate's reach in decades, when none is given
+DEFAULT_SCALE = {"gate": 1.0}
 
 
-def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | None = None, space: str = "joint"):
-    """One wrapped ParallelEnv of ``scenario`` for ``mode`` (see the module docstring)."""
+def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | None = None, space: str = "joint",
+              send: bool = False):
+    """One wrapped ParallelEnv of ``scenario`` for ``mode`` (see the module docstring; ``"raw"``
+    with ``send``: the env in ``action_mode="send"``)."""
+    if mode == "raw" and send:
+        return parallel_env(scenario, action_mode="send")
+    if send and mode not in ("residual", "scratch"):
+        raise CoopMarlError(f"send = True is for modes 'residual', 'scratch' and 'raw'; mode {mode!r} "
+                            + ("decides sending by its gate already" if mode == "gate" else "acts without a send decision"))
     env = parallel_env(scenario)
     if mode == "residual":
-        return ResidualWrapper(env, base=base or "qp", scale=scale, space=space)
+        return ResidualWrapper(env, base=base or "qp", scale=scale, space=space, send=send)
     if mode == "scratch":
-        return ResidualWrapper(env, base="zero", scale=1.0)
+        return ResidualWrapper(env, base="zero", scale=1.0, send=send)
+    if mode == "gate":
+        return GateWrapper(env, base=base or "qp_event", reach=scale)
     if mode == "safety":
         return SafetyWrapper(env)
     return env
@@ -64,11 +83,11 @@ class _Copies:
     :class:`ArmsVecEnv` and of each worker. Sub-env ``offsets[c] + i`` is arm i of copy c."""
 
     def __init__(self, scenarios: list, mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
-                 critic_state: bool = False, space: str = "joint"):
+                 critic_state: bool = False, space: str = "joint", send: bool = False):
         # a copy is a Scenario, or (TrainSplit, copy index): drawn anew at every reset (coop_marl.learning.randomise)
-        self._make = (mode, scale, base, space)
+        self._make = (mode, scale, base, space, send)
         self.sources = [(s[0], s[1], s[0].draw(s[1]).num_arms, 0) if isinstance(s, tuple) else None for s in scenarios]
-        self.envs = [make_copy(s[0].draw(s[1]) if isinstance(s, tuple) else s, mode, scale, base, space) for s in scenarios]
+        self.envs = [make_copy(s[0].draw(s[1]) if isinstance(s, tuple) else s, mode, scale, base, space, send) for s in scenarios]
         self._in_place = isinstance(self.envs[0], ResidualWrapper)  # its step_rows takes the rows to write
         self.action_penalty = float(action_penalty)
         first = self.envs[0]
@@ -208,8 +227,7 @@ class _Copies:
         episode += 1
         self.sources[c] = (split, copy, arms, episode)
         self.envs[c].close()
-        mode, scale, base, space = self._make
-        self.envs[c] = make_copy(split.draw(copy, episode, arms), mode, scale, base, space)
+        self.envs[c] = make_copy(split.draw(copy, episode, arms), *self._make)
         return self.envs[c], split.seed(copy, episode) + self._seed_offset
 
     #: added to a redrawn copy's reset seed (the vector env's seed: runs of other seeds see other resets)
@@ -223,12 +241,12 @@ class _Copies:
             env.close()
 
 
-def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space) -> None:
+def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space, send) -> None:
     """A worker process's loop. Each command gets one reply, ``("ok", value)`` or ``("error", exception)``:
     an error in its copies (a bad action) goes back to the training process, which raises it, and
     the worker goes on."""
     parent.close()
-    copies = _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space)
+    copies = _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space, send)
     remote.send((copies.total, copies.out_space, copies.act_space))
     commands = {"step": copies.step, "reset": copies.reset, "call": lambda a: copies.call(a[0], *a[1], **a[2])}
     try:
@@ -267,17 +285,22 @@ class ArmsVecEnv(_vec_env_base()):
     a mix must share the robot and the observation width (the neighbour slots).
     """
 
-    def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float = 0.2,
+    def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float | None = None,
                  base: str | None = None, workers: int = 0, action_penalty: float = 0.0, critic_state: bool = False,
-                 space: str = "joint"):
+                 space: str = "joint", send: bool = False):
         if type(self).__mro__[1] is object:
             raise CoopMarlError("coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'")
         if mode not in MODES:
             raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
         if space != "joint" and mode != "residual":
             raise CoopMarlError(f"space = {space!r} is for mode 'residual'; mode {mode!r} acts in the joint space")
-        if base is not None and mode != "residual":
+        if base is not None and mode not in ("residual", "gate"):
             raise CoopMarlError(f"base = {base!r} is for mode 'residual'; mode {mode!r} has no base policy")
+        if send and mode not in ("residual", "scratch"):
+            raise CoopMarlError(f"send = True is for modes 'residual' and 'scratch' (the action's send entry); mode {mode!r} "
+                                + ("decides sending by its gate already" if mode == "gate" else "acts without a send decision"))
+        if scale is None:
+            scale = DEFAULT_SCALE.get(mode, 0.2)
         if not isinstance(num_envs, int) or num_envs < 1:
             raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
         if isinstance(action_penalty, bool) or not isinstance(action_penalty, (int, float)) or not action_penalty >= 0:
@@ -293,6 +316,7 @@ class ArmsVecEnv(_vec_env_base()):
         self.scenario = mix[0] if isinstance(mix[0], Scenario) else mix[0].draw(0)
         #: what a policy trained on it acts through (:meth:`policy_config`)
         self.mode, self.scale, self.base, self.space, self.critic_state = mode, scale, base, space, critic_state
+        self.send = bool(send)
         # copy c: a scenario, or its train split with the copy's index (its draws: coop_marl.learning.randomise)
         per_copy = [(mix[c % len(mix)], c) if isinstance(mix[c % len(mix)], TrainSplit) else mix[c % len(mix)]
                     for c in range(num_envs)]
@@ -307,7 +331,7 @@ class ArmsVecEnv(_vec_env_base()):
         self._split = shares(num_envs, workers)
         mine = self._split[0]
         if mine:
-            self._local = _Copies(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space)
+            self._local = _Copies(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space, send)
             obs_space, act_space = self._local.out_space, self._local.act_space
         if workers:
             ctx = mp.get_context("spawn")
@@ -315,7 +339,7 @@ class ArmsVecEnv(_vec_env_base()):
             for count in self._split[1:]:
                 remote, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base,
-                                                                   action_penalty, critic_state, space),
+                                                                   action_penalty, critic_state, space, send),
                                    daemon=True)
                 start += count
                 proc.start()
@@ -358,11 +382,13 @@ class ArmsVecEnv(_vec_env_base()):
         neighbour slots and the scenarios."""
         from ..sim.robots import get_robot
 
-        if self.mode not in ("residual", "scratch"):
+        if self.mode not in ("residual", "scratch", "gate"):
             raise CoopMarlError(f"a policy trained in mode {self.mode!r} has no checkpoint format: it acts without the "
-                                "safety projection's record (mode 'residual' or 'scratch' make one)")
-        return {"mode": self.mode, "base": (self.base or "qp") if self.mode == "residual" else "zero",
-                "scale": float(self.scale) if self.mode == "residual" else 1.0,
+                                "safety projection's record (mode 'residual', 'scratch' or 'gate' make one)")
+        base = {"residual": self.base or "qp", "gate": self.base or "qp_event"}.get(self.mode, "zero")
+        extra = {"send": True} if self.send else {}
+        return {"mode": self.mode, "base": base, **extra,
+                "scale": float(self.scale) if self.mode in ("residual", "gate") else 1.0,
                 "residual_space": self.space, "robot": get_robot(self.scenario.robot).name,
                 "neighbor_slots": neighbor_slots(self.scenario), "trained_on": [s.name for s in self.scenarios],
                 "critic_state": self.critic_state}
@@ -515,9 +541,10 @@ def check_mix(mix: list[Scenario]) -> None:
                                 f"{first_slots} neighbour slots, {s.name!r} {slots(s)}; set neighbor_slots to one value")
 
 
-def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mode: str = "residual", *, scale: float = 0.2,
-               base: str | None = None, workers: int = 0, seed: int | None = None, action_penalty: float = 0.0,
-               critic_state: bool = False, space: str = "joint", **overrides: Any) -> ArmsVecEnv:
+def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mode: str = "residual", *,
+               scale: float | None = None, base: str | None = None, workers: int = 0, seed: int | None = None,
+               action_penalty: float = 0.0, critic_state: bool = False, space: str = "joint", send: bool = False,
+               **overrides: Any) -> ArmsVecEnv:
     """K = ``num_envs`` copies of ``scenario`` as one SB3 VecEnv of K·N sub-envs (one per arm).
 
     Args:
@@ -525,9 +552,11 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
             ``scenario[c % len(scenario)]``: a mix, same robot); ``overrides`` as for
             :func:`coop_marl.parallel_env`, applied to each.
         num_envs: K, the number of copies.
-        mode: ``"residual"``, ``"scratch"``, ``"safety"`` or ``"raw"`` (module docstring).
-        scale: α of the residual (``"residual"`` only).
-        base: the residual's QP, ``"qp"`` (default) or ``"qp_observer"``.
+        mode: ``"residual"``, ``"scratch"``, ``"safety"``, ``"raw"`` or ``"gate"`` (module docstring).
+        scale: α of the residual (``"residual"``, default 0.2), or the gate's reach in decades
+            of the threshold (``"gate"``, default 1).
+        base: the residual's QP, ``"qp"`` (default), ``"qp_observer"`` or ``"qp_aware"``; the
+            gate's, ``"qp_event"``.
         workers: worker processes beside this one. The copies are split into ``workers + 1``
             shares (:func:`shares`): this process steps its share while each worker steps
             its own, in parallel (0: every copy in this process). The transitions are the
@@ -540,12 +569,13 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
             for a centralised critic: MAPPO). A dead sub-env's row stays zeros.
         space: where a residual acts, ``"joint"`` or ``"null"`` (the tool Jacobian's null space;
             :class:`~coop_marl.learning.wrappers.ResidualAdapter`).
+        send: the action's send entry (modes ``"residual"`` and ``"scratch"``; module docstring).
     """
     check_seed(seed, "vector_env")  # before any worker starts
     items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
     loaded = [(parse_split(s).with_overrides(**overrides) if overrides else parse_split(s)) if is_split(s) else load_scenario(s, **overrides)
               for s in items]
-    vec = ArmsVecEnv(loaded, num_envs, mode, scale, base, workers, action_penalty, critic_state, space)
+    vec = ArmsVecEnv(loaded, num_envs, mode, scale, base, workers, action_penalty, critic_state, space, send)
     if seed is not None:
         vec.seed(seed)
     return vec

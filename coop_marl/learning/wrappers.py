@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from ..comm.protocol import Silent
+from ..comm.protocol import EventTriggered, Requested, Silent
 from ..control.batch import residual_commands
 from ..control.policy import ZeroPolicy, make_base
 from ..control.projection import Projection, ProjectionResult
@@ -28,7 +28,7 @@ from ..env import StepRows
 from ..errors import ActionError
 from ..sim.kernels import compiled
 
-__all__ = ["AllArms", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
+__all__ = ["AllArms", "GateAdapter", "GateWrapper", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
 
 
 @compiled
@@ -218,7 +218,10 @@ class ResidualAdapter:
 
     SPACES = ("joint", "null")
 
-    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint", **base_kwargs):
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint",
+                 send: bool = False, **base_kwargs):
+        if env.unwrapped.action_mode == "send":
+            raise ValueError("a residual decides sending itself (send=True): give it the env in action_mode='velocity'")
         if not 0.0 < scale <= 2.0:
             raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
         if space not in self.SPACES:
@@ -238,15 +241,47 @@ class ResidualAdapter:
         m = raw.robot.dof
         self.obs_layout = {**raw.obs_layout, "base_command": slice(raw.obs_dim, raw.obs_dim + m)}
         inner = raw.observation_space(raw.possible_agents[0])
-        self.observation_space = spaces.Box(
-            np.concatenate([inner.low, -np.ones(m, np.float32)]), np.concatenate([inner.high, np.ones(m, np.float32)]), dtype=np.float32
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (m,), dtype=np.float32)
+        low, high = [inner.low, -np.ones(m, np.float32)], [inner.high, np.ones(m, np.float32)]
+        #: whether the action's last entry decides sending (> 0 sends) and the observation ends with
+        #: what the send mode observes (``ArmSystem.talk_rows``)
+        self.send = bool(send)
+        if self.send:
+            start, k = raw.obs_dim + m, raw.num_slots
+            self.obs_layout |= {"neighbor_age": slice(start, start + k), "since_sent": slice(start + k, start + k + 1),
+                                "message_drift": slice(start + k + 1, start + k + 2)}
+            low.append(np.zeros(k + 2, np.float32))
+            high.append(np.full(k + 2, np.inf, np.float32))
+            self._talk_protocol(raw)
+        self.observation_space = spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (m + self.send,), dtype=np.float32)
         self._rows: list[str] = []  # the agents of the last augment, in the order of _base_rows
         self._base_rows = np.zeros((0, m))
         #: the base's commands as rows for every arm at once (no dicts): the QP's compiled pass, or zeros
         rows_form = getattr(self.base, "batch", None) is not None or isinstance(self.base, ZeroPolicy)
         self._base_pass = self.base.command_rows if rows_form else None
+
+    def _talk(self, raw) -> np.ndarray:
+        """The send mode's columns of every arm (:meth:`~coop_marl.system.ArmSystem.talk_rows`)."""
+        return raw.system.talk_rows()
+
+    def _talk_protocol(self, raw) -> None:
+        """Install the base's protocol with the arms' requests as its send rule."""
+        raw.use_protocol(dataclasses.replace(raw.protocol, send=Requested()))
+
+    def _sends(self, agents: list[str], actions):
+        """With ``send``: write each agent's send decision (its action's last entry > 0) to the
+        channel and return the actions without it; otherwise ``actions`` as they are."""
+        if not self.send or not len(agents):
+            return actions
+        m = len(self.vmax)
+        rows = [_finite_action(agent, x, m + 1) for agent, x in zip(agents, actions)]
+        a = np.array(rows).reshape(len(agents), m + 1)
+        raw = self.env.unwrapped
+        index = raw.agent_index
+        requested = np.zeros(len(raw.possible_agents), dtype=bool)
+        requested[[index[x] for x in agents]] = a[:, m] > 0
+        raw.system.channel.requested = requested
+        return a[:, :m]
 
     @property
     def base_command(self) -> dict[str, np.ndarray]:
@@ -299,8 +334,15 @@ class ResidualAdapter:
                 if a in base:
                     tail[k] = base[a]
         self._base_rows = tail
-        rows = np.empty((len(agents), raw.obs_dim + len(self.vmax)), dtype=np.float32) if out is None else out
-        append_columns(obs, tail, self.vmax, rows)
+        width = self.observation_space.shape[0]
+        rows = np.empty((len(agents), width), dtype=np.float32) if out is None else out
+        if self.send:
+            start = raw.obs_dim + len(self.vmax)
+            append_columns(obs, tail, self.vmax, rows[:, :start])
+            talk = self._talk(raw)
+            rows[:, start:] = talk if whole else talk[arms]
+        else:
+            append_columns(obs, tail, self.vmax, rows)
         return rows
 
     def command(self, agent: str, action) -> ProjectionResult:
@@ -310,13 +352,14 @@ class ResidualAdapter:
         """Π(u_base + α · clip(a, −1, 1) ⊙ θ̇_max) of each agent, ``actions`` in the same order."""
         if not len(agents):
             return []
-        return self.projection.project(self.env, agents, self._desired(agents, actions))
+        return self.projection.project(self.env, agents, self._desired(agents, self._sends(agents, actions)))
 
     def annotated_commands(self, agents: list[str], actions) -> np.ndarray:
         """:meth:`commands` as rows (len(agents), m), each agent's ``projection_correction`` and
         ``projection_status`` annotated on the env (no record per agent: the training step's form)."""
         if not len(agents):
             return np.zeros((0, len(self.vmax)))
+        actions = self._sends(agents, actions)
         batch = self.projection.batch
         base = self.env.unwrapped
         if batch is not None and agents == self._rows and self.space == "joint":  # the training step: the map and Π in one call
@@ -377,12 +420,17 @@ class ResidualWrapper(BaseParallelWrapper):
     ``qp_status``. A zero action reproduces the QP's command exactly.
     """
 
-    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint", **base_kwargs):
+    def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint",
+                 send: bool = False, **base_kwargs):
         super().__init__(env)
-        self.adapter = ResidualAdapter(env, base, scale, solver, space, **base_kwargs)
+        self.adapter = self._adapter(env, base, scale, solver, space, send, **base_kwargs)
         self.obs_layout = self.adapter.obs_layout
         #: the shape of a step's augmented rows: every possible arm, the observation and u_base
         self.rows_shape = (len(env.unwrapped.possible_agents), self.adapter.observation_space.shape[0])
+
+    @staticmethod
+    def _adapter(env, base, scale, solver, space, send, **base_kwargs):
+        return ResidualAdapter(env, base, scale, solver, space, send, **base_kwargs)
 
     def observation_space(self, agent):
         return self.adapter.observation_space
@@ -432,7 +480,83 @@ class ResidualWrapper(BaseParallelWrapper):
         return StepRows(r.agents, r.arms, out, r.rewards, r.terminated, r.truncated, r.infos)
 
     def _pad(self, o):
-        return np.concatenate([o, np.zeros(len(self.adapter.vmax), np.float32)])
+        return np.concatenate([o, np.zeros(self.rows_shape[1] - len(o), np.float32)])
+
+
+class GateAdapter(ResidualAdapter):
+    """A learned send gate on the event-triggered rule (``mode="gate"``, ``docs/network.md``):
+    the arms move by the base's command as it is (``qp_event``: ``qp_aware``'s controller, its
+    observer, prediction and relay) and each arm's action a ∈ [−1, 1] moves its own threshold,
+    h_i = h(t) · 10^(−reach · a): a > 0 sends sooner, a < 0 later, a = 0 is the rule as written.
+    The observation is the residual's with what the send mode observes (``neighbor_age``,
+    ``since_sent``, ``message_drift``) and ``threshold_drift`` (the drift over the rule's threshold
+    now, :meth:`_talk`). A residual on the send decision, as
+    :class:`ResidualAdapter` is one on the command."""
+
+    def __init__(self, env, base: str = "qp_event", reach: float = 1.0, solver: str | None = None, **base_kwargs):
+        if not 0.0 < reach <= 2.0:
+            raise ValueError(f"send gate reach = {reach} must be in (0, 2] decades of the threshold")
+        super().__init__(env, base, reach, solver, "joint", True, **base_kwargs)
+        self.reach = float(reach)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        end = self.observation_space.shape[0]
+        self.obs_layout["threshold_drift"] = slice(end, end + 1)
+        low, high = self.observation_space.low, self.observation_space.high
+        self.observation_space = spaces.Box(np.append(low, np.float32(0)), np.append(high, np.float32(np.inf)), dtype=np.float32)
+
+    def _talk(self, raw) -> np.ndarray:
+        """The send mode's columns and ``threshold_drift``, log10(1 + e / h(t)): the message's
+        drift (the rule's horizon) over the rule's threshold now (1 where the rule as written sends)."""
+        rule, sys_ = raw.protocol.send, raw.system
+        e = sys_.drift(rule.horizon)
+        extra = np.log10(1.0 + e / rule.limit(sys_.steps, sys_.scenario.dt))
+        return np.concatenate([sys_.talk_rows(), extra[:, None].astype(np.float32)], axis=1)
+
+    def _talk_protocol(self, raw) -> None:
+        if not isinstance(raw.protocol.send, EventTriggered):
+            raise ValueError(f"a send gate moves an event-triggered rule's threshold; its base sends by {raw.protocol.send.describe()!r}: "
+                             "use base 'qp_event'")
+
+    def _sends(self, agents: list[str], actions):
+        """Each agent's threshold factor 10^(−reach · clip(a, −1, 1)) to the channel (1 for the others)."""
+        raw = self.env.unwrapped
+        gate = np.ones(len(raw.possible_agents))
+        if len(agents):
+            a = np.array([_finite_action(agent, x, 1) for agent, x in zip(agents, actions)]).reshape(len(agents))
+            gate[[raw.agent_index[x] for x in agents]] = 10.0 ** (-self.reach * np.clip(a, -1.0, 1.0))
+        raw.system.channel.gate = gate
+        return None
+
+    def _base_for(self, agents: list[str]) -> np.ndarray:
+        if agents == self._rows:
+            return self._base_rows
+        known, m = self.base_command, len(self.vmax)
+        return np.array([known[a] if a in known else np.zeros(m) for a in agents]).reshape(len(agents), m)
+
+    def commands(self, agents: list[str], actions) -> list[ProjectionResult]:
+        """The base's command of each agent, unchanged; the gate's thresholds to the channel."""
+        if not len(agents):
+            return []
+        self._sends(agents, actions)
+        return [ProjectionResult(u, False, 0.0, "unchanged") for u in self._base_for(agents)]
+
+    def annotated_commands(self, agents: list[str], actions) -> np.ndarray:
+        if not len(agents):
+            return np.zeros((0, len(self.vmax)))
+        self._sends(agents, actions)
+        return self._base_for(agents)
+
+
+class GateWrapper(ResidualWrapper):
+    """The learned send gate of :class:`GateAdapter` as a ParallelEnv wrapper: the action is one
+    entry per arm, its threshold's move in decades over ``reach``; the arms move by the base's
+    command."""
+
+    def __init__(self, env, base: str = "qp_event", reach: float = 1.0, solver: str | None = None, **base_kwargs):
+        BaseParallelWrapper.__init__(self, env)
+        self.adapter = GateAdapter(env, base, reach, solver, **base_kwargs)
+        self.obs_layout = self.adapter.obs_layout
+        self.rows_shape = (len(env.unwrapped.possible_agents), self.adapter.observation_space.shape[0])
 
 
 def null_space(J: np.ndarray, r: np.ndarray) -> np.ndarray:

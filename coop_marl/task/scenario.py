@@ -140,6 +140,8 @@ class Scenario:
         for key in ("error_form", "error_scale"):  # the linear error term's scenarios keep their digests
             if data["reward"][key] == getattr(RewardSpec(), key) and self.reward.error_form == "linear":
                 del data["reward"][key]
+        if self.reward.message_cost == 0.0:  # (added with the learned gate: the scenarios before keep their digests)
+            del data["reward"]["message_cost"]
         for ev in data["events"]:
             if ev["channel"] is None:
                 del ev["channel"]
@@ -344,6 +346,9 @@ def _validate(s: Scenario) -> None:
         _require(getattr(d, key) >= 0, f"dynamics.{key} = {getattr(d, key)} must be >= 0")
     _require(s.reward.error_scale > 0, f"reward.error_scale = {s.reward.error_scale} must be > 0 [m] (the error at which "
              "the log error term reaches ln 2)")
+    _require(math.isfinite(s.reward.message_cost) and s.reward.message_cost >= 0,
+             f"reward.message_cost = {s.reward.message_cost} must be a finite number >= 0 (the reward taken per message "
+             "sent; 0 prices none)")
     _require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
     try:
         check_informed(s.informed, s.num_arms)

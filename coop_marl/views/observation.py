@@ -102,8 +102,11 @@ def layout(dof: int, slots: int, send: bool = False) -> dict[str, slice]:
     1 where used): ``neighbor_delta`` (δ_j − δ_i), ``neighbor_estimate`` (r̂_j − r̂_i) and
     ``neighbor_estimate_velocity`` (v̂_j − v̂_i), as received. Nearest obstacle: distance
     (d_influence when none) and unit direction. ``send`` (the env's ``action_mode="send"``):
-    then ``neighbor_age``, each slot's message age [steps], and ``since_sent``, the steps since
-    the arm's own last message (``docs/network.md``).
+    then ``neighbor_age``, each slot's message age [steps], ``since_sent``, the steps since
+    the arm's own last message, and ``message_drift``, log10(1 + e / 10 µm) with e [m] how far
+    the arm's message has moved from what its receivers predict of its last one (the
+    event-triggered rule's test, :meth:`~coop_marl.comm.channel.Channel.prediction_error`; 0
+    on a step it sent) (``docs/network.md``).
     """
     sizes = [
         ("q", dof), ("dq", dof), ("lower_margin", dof), ("upper_margin", dof), ("manipulability", 1),
@@ -114,7 +117,7 @@ def layout(dof: int, slots: int, send: bool = False) -> dict[str, slice]:
         ("obstacle_distance", 1), ("obstacle_direction", 3),
     ]
     if send:
-        sizes += [("neighbor_age", slots), ("since_sent", 1)]
+        sizes += [("neighbor_age", slots), ("since_sent", 1), ("message_drift", 1)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)

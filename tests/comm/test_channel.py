@@ -211,6 +211,7 @@ def test_event_triggered_sending_waits_while_the_prediction_holds():
     ch.last_sent[:] = last
     ch.last_rate[:] = [0.01, 0.0, 0.0]
     ch.last_step[:] = 10
+    ch.box_step[:] = 10  # every receiver got it
     now = last.copy()
     now[:, 0:3] += 5 * dt * np.array([0.01, 0.0, 0.0])  # δ and r̂ five steps on, as predicted
     now[:, 3:6] += 5 * dt * np.array([0.01, 0.0, 0.0])
@@ -224,7 +225,7 @@ def test_event_triggered_sending_waits_while_the_prediction_holds():
     # the threshold starts boost + 1 times higher and decays with time constant `decay`
     lenient = EventTriggered(threshold=1e-6, horizon=0.0, boost=100.0, decay=1.0)
     assert not lenient.wants(ch, 15, now).any()
-    ch.last_step[:] = 10 + int(10 / dt)  # the same message ten seconds into the episode
+    ch.last_step[:] = ch.box_step[:] = 10 + int(10 / dt)  # the same message ten seconds into the episode
     assert lenient.wants(ch, 15 + int(10 / dt), now).tolist() == [False, False, True, False]
 
 
@@ -280,9 +281,132 @@ def test_the_send_action_mode_sends_what_the_policy_decides_and_shows_the_ages()
     with pytest.raises(coop_marl.errors.ActionError, match=r"with action_mode='send' an action is 7 joint velocities"):
         env.step(policies.make("qp", env)(obs))
     slots = env.num_slots
-    assert coop_marl.parallel_env("ring4").obs_dim == env.obs_dim - slots - 1  # the default layout has no age columns
+    assert coop_marl.parallel_env("ring4").obs_dim == env.obs_dim - slots - 2  # the default layout has no age or drift columns
 
 
 def test_an_unknown_action_mode_is_refused():
     with pytest.raises(ScenarioError, match="action_mode = 'talk' is not supported; expected one of"):
         coop_marl.parallel_env("ring4", action_mode="talk")
+
+
+def test_the_send_mode_observes_its_message_s_drift_from_the_receivers_prediction():
+    """``message_drift`` is log10(1 + e / 10 µm), e the event rule's prediction error of the arm's
+    message now: 0 on a step the arm sent, the channel's prediction error when it did not."""
+    env = coop_marl.parallel_env("ring4", action_mode="send")
+    lay = env.obs_layout
+    obs, _ = env.reset(seed=0)
+    for t in range(30):
+        acts = {a: np.append(np.zeros(7), 1.0 if (a == "arm_0" or t % 10 == 0) else -1.0) for a in env.agents}
+        obs, *_ = env.step(acts)
+    sys_ = env.system
+    snap = sys_.snapshot
+    message = message_of(snap)
+    err = sys_.channel.prediction_error(sys_.steps, message, EventTriggered.horizon)
+    drift = np.array([obs[a][lay["message_drift"]][0] for a in env.possible_agents])
+    assert drift[0] == 0.0  # arm_0 sent this step
+    np.testing.assert_allclose(drift[1:], np.log10(1 + err[1:] / 1e-5), rtol=1e-5)
+    assert (drift[1:] > 0).all()  # the formation converges: the silent arms' messages have moved
+
+
+def test_message_cost_is_taken_per_message_sent_and_a_zero_cost_keeps_every_digest():
+    from coop_marl.task.scenario import list_scenarios, load_scenario
+
+    def rewards(cost, mode="individual"):
+        env = coop_marl.parallel_env("ring4", action_mode="send", reward={"message_cost": cost, "mode": mode})
+        env.reset(seed=0)
+        out = []
+        for t in range(6):
+            acts = {a: np.append(np.zeros(7), 1.0 if a in ("arm_0", "arm_1") and t % 2 else -1.0) for a in env.agents}
+            _, r, _, _, infos = env.step(acts)
+            out.append(([r[a] for a in env.possible_agents], [infos[a]["messages_sent"] for a in env.possible_agents]))
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    free, sent = rewards(0.0)
+    priced, sent_again = rewards(0.25)
+    assert sent.sum() == 6 and (sent == sent_again).all()  # arms 0 and 1 on steps 1, 3, 5
+    np.testing.assert_allclose(free - priced, 0.25 * sent, atol=1e-12)
+    team_free, _ = rewards(0.0, "team")
+    team, _ = rewards(0.25, "team")
+    np.testing.assert_allclose(team_free - team, 0.25 * sent.mean(axis=1, keepdims=True) * np.ones((1, 4)), atol=1e-12)
+    for name in list_scenarios():
+        s = load_scenario(name)
+        assert s.digest() == s.with_overrides(message_cost=0.0).digest()
+        assert s.digest() != s.with_overrides(message_cost=1e-3).digest()
+        assert "message_cost" not in s.to_dict()["reward"]
+    with pytest.raises(ScenarioError, match=r"reward.message_cost = -0.1 must be a finite number >= 0"):
+        load_scenario("ring4", message_cost=-0.1)
+
+
+def test_a_quantum_is_a_dead_band_of_the_event_rule():
+    """On a quantised channel the rule does not count the first quantum of each coordinate's
+    difference: rounding alone moves a value that far."""
+    env = coop_marl.parallel_env("ring4")
+    env.reset(seed=0)
+    ch = env.system.channel
+    ch.last_sent[:] = 0.0
+    ch.last_rate[:] = 0.0
+    ch.last_step[:] = 10
+    now = np.zeros((4, 12))
+    now[0, 0] = 3e-5  # δ off by 0.03 mm
+    now[1, 3] = 1e-5  # r̂ off by 0.01 mm
+    now[2, 6] = 4e-6  # v̂ off by 4 µm/s (over a 10 s horizon: 0.04 mm)
+    np.testing.assert_allclose(ch.prediction_error(10, now, 10.0), [3e-5, 1e-5, 4e-5, 0.0], atol=1e-15)
+    np.testing.assert_allclose(ch.prediction_error(10, now, 10.0, deadband=2e-5), [1e-5, 0.0, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(ch.prediction_error(10, now, 10.0, deadband=1e-6), [2.9e-5, 9e-6, 3e-5, 0.0], atol=1e-15)
+
+
+def test_an_unheard_message_is_one_some_receiver_lacks_once_it_had_time_to_arrive():
+    env = coop_marl.parallel_env("ring4", channel={"delay": 2, "jitter": 1})
+    env.reset(seed=0)
+    ch = env.system.channel
+    ch.link = env.scenario.channel
+    ch.last_step[:] = 20
+    ch.box_step[:] = 20  # every receiver holds every arm's last message
+    assert not ch.unheard(30).any()
+    e = int(np.flatnonzero((ch.link_ends[:, 0] == 1) & (ch.link_ends[:, 1] == 2))[0])  # arm 1's copy of arm 2's
+    ch.box_step[e] = 17
+    assert not ch.unheard(23).any()  # 3 steps: still within the delay and jitter
+    assert ch.unheard(24).tolist() == [False, False, True, False]
+    rule = EventTriggered(threshold=1.0, horizon=0.0, boost=0.0)  # no drift could reach 1 m
+    assert rule.wants(ch, 24, np.zeros((4, 12))).tolist() == [False, False, True, False]
+    assert not EventTriggered(threshold=1.0, horizon=0.0, boost=0.0, retransmit=False).wants(ch, 24, np.zeros((4, 12))).any()
+
+
+POOR = {"jitter": 3, "loss": 0.2, "quantum": 1e-4}
+
+
+def _load_over(name, scenario, seed=0, **kw):
+    """(messages per agent-step in each quarter of the episode, final error [m]) of ``name``."""
+    env = coop_marl.parallel_env(scenario, **kw)
+    pol = policies.make(name, env) if not isinstance(name, tuple) else policies.make(name[0], env, **name[1])
+    obs, _ = env.reset(seed=seed)
+    per_step = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol(obs))
+        per_step.append(np.mean([i["messages_sent"] for i in infos.values()]))
+    quarters = np.array_split(np.array(per_step), 4)
+    return [float(q.mean()) for q in quarters], float(np.mean([i["tracking_error"] for i in infos.values()]))
+
+
+def test_qp_event_on_a_jittered_lossy_quantised_channel_stays_event_triggered_all_episode():
+    load, err = _load_over("qp_event", "star6", max_cycles=800, channel=POOR)
+    assert max(load) <= 0.5, load  # every quarter, not only the start
+    # without the dead band every step's rounding is an event: it sends on (nearly) every step
+    from coop_marl.comm import channel as channel_module
+
+    plain = channel_module.Channel.prediction_error
+    try:
+        channel_module.Channel.prediction_error = lambda self, t, m, h=0.0, deadband=0.0: plain(self, t, m, h)
+        load_plain, _ = _load_over("qp_event", "star6", max_cycles=800, channel=POOR)
+    finally:
+        channel_module.Channel.prediction_error = plain
+    assert load_plain[-1] > 0.9 and load[-1] < load_plain[-1] / 2
+    assert err < 1e-3
+
+
+def test_qp_event_resends_what_was_lost_and_tracks_as_sending_every_step_does():
+    _, every = _load_over("qp_aware", "lossy6", max_cycles=600)
+    load, event = _load_over("qp_event", "lossy6", max_cycles=600)
+    load_blind, blind = _load_over(("qp_event", {"retransmit": False}), "lossy6", max_cycles=600)
+    assert np.mean(load) > np.mean(load_blind)
+    assert event < blind / 10 and event < 2 * every, (every, event, blind)

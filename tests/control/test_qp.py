@@ -205,7 +205,7 @@ def test_registry_and_errors():
     with pytest.raises(policies.PolicyError, match=r"keywords 'kapa1' \(did you mean 'kappa1'\?\), 'solvr' \(did you mean 'solver'\?\)"):
         policies.make("qp_observer", env, solvr="daqp", kapa1=1.0)  # a misspelt argument is named as one, as a gain is
     with pytest.raises(policies.PolicyError, match=r"unknown qp_event keyword 'threshhold' \(did you mean 'threshold'\?\); "
-                                                   r"qp_event takes \['threshold', 'horizon', 'boost', 'decay'\], the QP policy's"):
+                                                   r"qp_event takes \['threshold', 'horizon', 'boost', 'decay', 'retransmit'\], the QP policy's"):
         policies.make("qp_event", env, threshhold=0.01)  # its own keywords are named too
     assert policies.make("qp_event", env, threshold=0.02, kappa1=2.0).gains.kappa1 == 2.0
     with pytest.raises(policies.PolicyError, match=r"policy 'random' takes no keyword 'sed' \(did you mean 'seed'\?\); it takes \['seed'\]"):

@@ -140,3 +140,26 @@ def test_a_benchmarl_mappo_iteration_runs_on_a_scenario_with_events(tmp_path):
                      model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)
     exp.run()
     assert exp.total_frames == 200 and exp.n_iters_performed == 2
+
+
+def test_the_benchmarl_task_s_send_modes_decide_who_sends():
+    pytest.importorskip("benchmarl")
+    from coop_marl.learning.benchmarl_task import make_env
+
+    env = make_env({"scenario": "ring4", "max_cycles": 6, "send": True}, seed=0)
+    check_env_specs(env)
+    assert env.action_spec["arm", "action"].shape[-1] == 8
+
+    def arm0_talks(td):
+        a = torch.zeros(td["arm", "observation"].shape[:-1] + (8,))
+        a[..., 7] = -1.0
+        a[..., 0, 7] = 1.0
+        td.set(("arm", "action"), a)
+        return td
+
+    td = env.rollout(5, policy=arm0_talks)
+    sent = td["next", "arm", "info", "messages_sent"].numpy().reshape(5, 4)
+    assert (sent == [1, 0, 0, 0]).all()
+    gate = make_env({"scenario": "ring4", "max_cycles": 6, "mode": "gate"}, seed=0)
+    assert gate.action_spec["arm", "action"].shape[-1] == 1
+    check_env_specs(gate)

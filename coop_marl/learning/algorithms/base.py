@@ -49,9 +49,13 @@ def training_scenario(scenario, params: Mapping[str, Any]):
     ``params``, an older run's, lacks the key: :data:`INERT`), else that error form with weight
     ``w_error``."""
     params = {**INERT, **params}
+    extra = {}
+    if "message_cost" in params:  # a send gate's: each message priced, the team's mean reward (a message helps the others),
+        # and the log error term's scale (the error at which it reaches ln 2), where the gate's choices matter
+        extra = {"message_cost": float(params["message_cost"]), "mode": "team", "error_scale": float(params["error_scale"])}
     if params["error_form"] == "scenario":
-        return scenario
-    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]))  # (a train split takes them for every draw)
+        return scenario.with_overrides(**extra) if extra else scenario
+    return scenario.with_overrides(error_form=params["error_form"], w_error=float(params["w_error"]), **extra)  # (a train split takes them for every draw)
 
 
 @dataclass(frozen=True)
@@ -61,9 +65,11 @@ class Algorithm:
     Args:
         name: the registry name (``coop-marl train --algorithms NAME``, ``policies.make(NAME, env)``,
             the zoo folder ``NAME-<robot>``, the section ``[NAME]`` of ``hyperparams.toml``).
-        mode: ``"residual"`` (u = Π(u_base + α·a⊙θ̇_max)) or ``"scratch"`` (u = Π(a⊙θ̇_max)).
-        base: the hand-written policy a residual acts on (``"qp"``, ``"qp_observer"``); ``"zero"``
-            from scratch.
+        mode: ``"residual"`` (u = Π(u_base + α·a⊙θ̇_max)), ``"scratch"`` (u = Π(a⊙θ̇_max)) or
+            ``"gate"`` (a learned send gate on an event-triggered base's threshold,
+            :class:`~coop_marl.learning.wrappers.GateAdapter`).
+        base: the hand-written policy a residual acts on (``"qp"``, ``"qp_observer"``,
+            ``"qp_aware"``), a gate on (``"qp_event"``); ``"zero"`` from scratch.
         build: ``build(vec_env, params, seed, device)`` → a fresh model to train (its actor an SB3
             ``ActorCriticPolicy`` MLP, or give ``export`` for another layout).
         load: ``load(model_zip, vec_env_or_None, device)`` → the saved model (unpickles: trusted
@@ -78,7 +84,7 @@ class Algorithm:
     """
 
     name: str
-    mode: Literal["residual", "scratch"]
+    mode: Literal["residual", "scratch", "gate"]
     base: str
     build: Callable[[Any, dict, int, str], Any]
     load: Callable[[Path, Any, str], Any]
@@ -88,8 +94,10 @@ class Algorithm:
     summary: str = ""
 
     def __post_init__(self) -> None:
-        if self.mode not in ("residual", "scratch"):
-            raise CoopMarlError(f"algorithm {self.name!r}: mode {self.mode!r}; expected 'residual' or 'scratch'")
+        if self.mode not in ("residual", "scratch", "gate"):
+            raise CoopMarlError(f"algorithm {self.name!r}: mode {self.mode!r}; expected 'residual', 'scratch' or 'gate'")
+        if self.mode == "gate" and self.base != "qp_event":
+            raise CoopMarlError(f"algorithm {self.name!r}: a send gate acts on base 'qp_event', not {self.base!r}")
         if self.base not in checkpoint.BASES or (self.mode == "scratch") != (self.base == "zero"):
             raise CoopMarlError(f"algorithm {self.name!r}: base {self.base!r} with mode {self.mode!r}; a residual acts on "
                                 f"one of {[b for b in checkpoint.BASES if b != 'zero']}, a policy from scratch on 'zero'")

@@ -99,3 +99,5 @@ def load(path, vec, device: str):
 
 register(Algorithm("residual_mappo_observer", "residual", "qp_observer", build, load, KEYS, critic_state=True,
                    summary="MAPPO's correction on the QP with the reference observer (a centralised critic)"))
+register(Algorithm("gate_mappo", "gate", "qp_event", build, load, {**KEYS, "message_cost": float, "error_scale": float}, critic_state=True,
+                   summary="MAPPO's send gate on qp_event's threshold, each message priced (a centralised critic)"))
