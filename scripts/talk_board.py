@@ -7,7 +7,7 @@ its k-th evaluation seed acting with training seed k's checkpoint (as the leader
 them). Each point's interval is rliable's 95% stratified-bootstrap interval of the mean over its
 runs (evaluation seeds; for the gate, its training seeds); the channel tier's aggregate is, per
 run, the mean messages over the tier's scenarios and the geometric mean of the final error over
-sending every step's mean there. The Pareto front: the points no other point beats on both
+sending every step's (its geometric mean over the seeds) there. The Pareto front: the points no other point beats on both
 means. Episodes are kept in ``OUT/episodes.jsonl`` (a rerun runs only what is missing).
 
     python scripts/talk_board.py --gates results/gate --out results/talk [--workers 2]
@@ -45,9 +45,11 @@ def points(gates: Path) -> dict[str, tuple[str, dict, list[str] | None]]:
     out = {"every step": ("qp_aware", {}, None)}
     for th, hz in EVENT_SETTINGS:
         out[f"qp_event {th * 1e3:g} mm, {hz:g} s"] = ("qp_event", {"threshold": th, "horizon": hz}, None)
-    for cost_dir in sorted(gates.glob("cost*"), key=lambda p: float(p.name[4:])):
+    for cost_dir in sorted((p for p in gates.glob("cost*") if p.is_dir()), key=lambda p: float(p.name[4:])):
         runs = sorted(cost_dir.glob("gate_mappo_*_s*"), key=lambda p: int(p.name.rsplit("_s", 1)[1]))
-        if runs:
+        configs = [json.loads((r / "config.json").read_text()) for r in runs if (r / "config.json").is_file()]
+        finished = len(configs) == len(runs) and all(c["agent_steps"] >= c["hyperparams"]["total_steps"] for c in configs)
+        if runs and finished and len(runs) >= len(SEEDS):  # (a campaign still training waits)
             out[f"gate, cost {float(cost_dir.name[4:]):g}"] = ("gate_mappo", {}, [str(r) for r in runs])
     return out
 
@@ -171,7 +173,7 @@ def main() -> None:
         plot(f"{sc}: final error against messages (95% intervals)", stats, front, args.out / f"{sc}.png",
              "messages per agent-step", "final error [mm]")
         lines += [f"## {sc}", "", f"![{sc}]({sc}.png)", "", *table(stats, front, default, "final error [mm]"), ""]
-    every = {sc: float(np.mean(matrix("every step", [sc], "final_error_mm"))) for sc in TIER}
+    every = {sc: float(np.exp(np.mean(np.log(matrix("every step", [sc], "final_error_mm"))))) for sc in TIER}
     ref = np.array([every[sc] for sc in TIER])
     stats = {n: {"messages": interval(matrix(n, TIER, "messages"), np.mean),
                  "final_error": interval(matrix(n, TIER, "final_error_mm") / ref, lambda m: float(np.exp(np.mean(np.log(m)))))}

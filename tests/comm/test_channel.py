@@ -410,3 +410,13 @@ def test_qp_event_resends_what_was_lost_and_tracks_as_sending_every_step_does():
     load_blind, blind = _load_over(("qp_event", {"retransmit": False}), "lossy6", max_cycles=600)
     assert np.mean(load) > np.mean(load_blind)
     assert event < blind / 10 and event < 2 * every, (every, event, blind)
+
+
+def test_a_board_episode_takes_the_policy_s_options():
+    from coop_marl.benchmark.rollout import Job, run_episode
+
+    job = Job("qp_event", "ring4", 0, max_cycles=120)
+    default, lenient = run_episode(job), run_episode(job, {"threshold": 1e-3})
+    assert default.failed is None and lenient.failed is None
+    assert lenient.metrics["messages"] < default.metrics["messages"]
+    assert run_episode(job, {"treshold": 1e-3}).failed.startswith("PolicyError: unknown qp_event keyword 'treshold'")
