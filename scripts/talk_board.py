@@ -62,6 +62,7 @@ def interval(matrix: np.ndarray, func) -> tuple[float, float, float]:
     if matrix.shape[0] < 2:
         v = float(func(matrix))
         return v, math.nan, math.nan
+    np.random.seed(0)  # (rliable's bootstrap draws from numpy's global stream: the same intervals on every run)
     est, ci = rly.get_interval_estimates({"x": matrix}, lambda m: np.array([func(m)]), reps=2000)
     return float(est["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
 
@@ -93,13 +94,17 @@ def plot(title: str, stats: dict[str, dict], front: list[str], path: Path, xlabe
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    seen: set[str] = set()
     for name, st in stats.items():
         (mx, mlo, mhi), (ex, elo, ehi) = st["messages"], st["final_error"]
         kind = "s" if name == "every step" else ("o" if name.startswith("qp_event") else "^")
         color = "black" if name == "every step" else ("tab:blue" if name.startswith("qp_event") else "tab:red")
         xerr = None if math.isnan(mlo) else [[mx - mlo], [mhi - mx]]
         yerr = None if math.isnan(elo) else [[ex - elo], [ehi - ex]]
-        ax.errorbar(mx, ex, xerr=xerr, yerr=yerr, fmt=kind, color=color, ms=6, capsize=2)
+        group = "every step" if name == "every step" else ("qp_event's settings" if name.startswith("qp_event") else "learned gate")
+        ax.errorbar(mx, ex, xerr=xerr, yerr=yerr, fmt=kind, color=color, ms=6, capsize=2,
+                    label=group if group not in seen else None)
+        seen.add(group)
         ax.annotate(name.replace("qp_event ", "").replace("gate, ", ""), (mx, ex), fontsize=6, xytext=(3, 3), textcoords="offset points")
     fx = [stats[n]["messages"][0] for n in front]
     fy = [stats[n]["final_error"][0] for n in front]
