@@ -13,6 +13,7 @@ from coop_marl import policies
 from coop_marl.benchmark import report
 from coop_marl.benchmark.leaderboard import DEFAULT_POLICIES
 from coop_marl.cli import main as cli
+from coop_marl.learning import zoo
 
 
 def _values(records, scenario=None):
@@ -29,7 +30,13 @@ def test_quick_holds_every_default_policy_for_every_quick_scenario(quick):
     records = data["records"]
     quick_scenarios = coop_marl.list_scenarios("quick")
     seen = {(r["policy"], r["scenario"]) for r in records}
-    assert seen == {(p, s) for p in DEFAULT_POLICIES for s in quick_scenarios}
+    bundled = zoo.available()
+    robot = {s: coop_marl.parallel_env(s).robot.name for s in quick_scenarios}
+    # a learned row runs where the zoo has its robot's checkpoint, and the board says where it does not
+    runs = {(p, s) for p in DEFAULT_POLICIES for s in quick_scenarios if not policies.is_learned(p) or (p, robot[s]) in bundled}
+    assert seen == runs
+    skipped = {(k["policy"], k["scenario"]) for k in json.loads((quick / "results.json").read_text())["meta"]["skipped"]}
+    assert skipped == {(p, s) for p in DEFAULT_POLICIES for s in quick_scenarios} - runs
     for r in records:
         assert r["metric"] != "failed"
         if r["metric"] in ("team_return", "final_error_mm", "mean_error_mm", "mean_mu", "violations", "links", "controller_us"):

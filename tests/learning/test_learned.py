@@ -155,6 +155,7 @@ def test_a_null_space_residual_leaves_the_tool_where_the_qp_sends_it():
         ResidualWrapper(coop_marl.parallel_env("ring4"), base="zero", space="null")
 
 
+@pytest.mark.slow
 def test_a_null_space_run_records_its_space_and_its_policy_acts_in_it(tmp_path):
     from coop_marl.learning.train import RunSpec, train
 

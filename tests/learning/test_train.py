@@ -24,6 +24,7 @@ def _config(run):
     return json.loads((run / "config.json").read_text())
 
 
+@pytest.mark.slow
 def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsys, monkeypatch):
     import tempfile
 
@@ -94,6 +95,7 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     assert "| ring4 |" not in transfer  # trained there: not a transfer
 
 
+@pytest.mark.slow
 def test_a_resumed_run_refuses_other_hyper_parameters(tmp_path, capsys):
     out = tmp_path / "runs"
     base = ["train", "--scenarios", "ring4", "--algorithms", "ppo", "--steps", "100", "--out", str(out)]
@@ -164,6 +166,7 @@ def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):
     assert "share one robot" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_policy_trained_on_ring4_acts_on_other_graphs_and_sizes_and_says_it_transfers(tmp_path):
     import warnings
 
@@ -482,6 +485,7 @@ def test_a_run_summary_names_the_rounding_and_the_points_without_an_episode_only
     assert tr.run_summary(tmp_path).endswith("(50% learning)")
 
 
+@pytest.mark.slow
 def test_train_logs_to_tensorboard_with_sb3_s_logger_and_learns_the_same(tmp_path):
     pytest.importorskip("tensorboard")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
