@@ -109,9 +109,6 @@ class Channel:
         self.protocol = Protocol()
         #: (N,) bool: the arms a learned policy asked to send this step (:class:`~coop_marl.comm.protocol.Requested`)
         self.requested = np.zeros(n, dtype=bool)
-        #: (N,) each arm's factor on the event-triggered threshold (1: the rule's own; a learned
-        #: gate sets it, ``coop_marl.learning.wrappers.GateAdapter``)
-        self.gate = np.ones(n)
         self._everyone, self._no_one = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
         self._everyone.flags.writeable = self._no_one.flags.writeable = False
         self.reset()
@@ -130,6 +127,8 @@ class Channel:
         self._link_messages = np.zeros(num_links, dtype=np.int64)
         self._fast: tuple | None = None  # (step, message, steps since) of the ideal channel's steps not yet written down
         self.link = ChannelSpec()  # the channel in force at the last step
+        #: (N,) each arm's factor on the event-triggered threshold (1: the rule's own; a learned
+        #: gate sets it every step, ``coop_marl.learning.wrappers.GateAdapter``)
         self.gate = np.ones(n)
 
     @property

@@ -423,14 +423,13 @@ class ResidualWrapper(BaseParallelWrapper):
     def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint",
                  send: bool = False, **base_kwargs):
         super().__init__(env)
-        self.adapter = self._adapter(env, base, scale, solver, space, send, **base_kwargs)
-        self.obs_layout = self.adapter.obs_layout
-        #: the shape of a step's augmented rows: every possible arm, the observation and u_base
-        self.rows_shape = (len(env.unwrapped.possible_agents), self.adapter.observation_space.shape[0])
+        self._use(ResidualAdapter(env, base, scale, solver, space, send, **base_kwargs))
 
-    @staticmethod
-    def _adapter(env, base, scale, solver, space, send, **base_kwargs):
-        return ResidualAdapter(env, base, scale, solver, space, send, **base_kwargs)
+    def _use(self, adapter: ResidualAdapter) -> None:
+        self.adapter = adapter
+        self.obs_layout = adapter.obs_layout
+        #: the shape of a step's augmented rows: every possible arm, the observation and u_base
+        self.rows_shape = (len(self.env.unwrapped.possible_agents), adapter.observation_space.shape[0])
 
     def observation_space(self, agent):
         return self.adapter.observation_space
@@ -554,9 +553,7 @@ class GateWrapper(ResidualWrapper):
 
     def __init__(self, env, base: str = "qp_event", reach: float = 1.0, solver: str | None = None, **base_kwargs):
         BaseParallelWrapper.__init__(self, env)
-        self.adapter = GateAdapter(env, base, reach, solver, **base_kwargs)
-        self.obs_layout = self.adapter.obs_layout
-        self.rows_shape = (len(env.unwrapped.possible_agents), self.adapter.observation_space.shape[0])
+        self._use(GateAdapter(env, base, reach, solver, **base_kwargs))
 
 
 def null_space(J: np.ndarray, r: np.ndarray) -> np.ndarray:
