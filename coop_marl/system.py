@@ -146,7 +146,7 @@ class ArmSystem:
         r_d, v_d = self.reference(self.t)
         n = s.num_arms
         delta, error = np.empty((n, 3)), np.empty(n)
-        rewards.tracking(true.ee, self.offsets, r_d, delta, error)
+        rewards.tracking(true.ee, self.offsets, r_d.reshape(1, 3), delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
         est, relay = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
                                             self.schedule.active, measured_delta, r_d, v_d, self.schedule.link, self.steps)

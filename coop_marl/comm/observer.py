@@ -93,6 +93,7 @@ def advance(est, heard, index, ages, slot_mask, gain, dt, informed, active, delt
     times the loop); :func:`advance_numpy` is the reference and the tests compare the two.
     """
     out = np.empty_like(est)
+    r_d, v_d, accel = r_d.reshape(-1, 3), v_d.reshape(-1, 3), accel.reshape(-1, 3)  # one reference, or each arm's
     if _advance_loop is not None:
         _advance_loop(est, heard, index, _NO_AGES if ages is None else ages, ages is not None, slot_mask, gain, dt, informed,
                       active, delta, r_d, v_d, accel, out)
@@ -115,17 +116,20 @@ def advance_numpy(est, heard, index, ages, slot_mask, gain, dt, informed, active
     pull = (predicted * slot_mask[:, :, None, None]).sum(axis=1) - degree[:, None, None] * own
     out = own + (gain / (1.0 + degree))[:, None, None] * pull
     out[~active] = initial_estimate(delta[~active])
-    out[informed] = np.stack([r_d, v_d, accel])
+    truth = np.stack(np.broadcast_arrays(r_d.reshape(-1, 3), v_d.reshape(-1, 3), accel.reshape(-1, 3)), axis=1)
+    out[informed] = truth[informed] if len(truth) == len(out) and len(out) > 1 else truth[0]
     return out
 
 
 def _advance(est, heard, index, ages, aged, slot_mask, gain, dt, informed, active, delta, r_d, v_d, accel, out):
     n, width = slot_mask.shape
     h = 0.5 * dt * dt
+    per_arm = r_d.shape[0] > 1
     for i in range(n):
         if informed[i]:
+            ri = i if per_arm else 0
             for a in range(3):
-                out[i, 0, a], out[i, 1, a], out[i, 2, a] = r_d[a], v_d[a], accel[a]
+                out[i, 0, a], out[i, 1, a], out[i, 2, a] = r_d[ri, a], v_d[ri, a], accel[ri, a]
             continue
         if not active[i]:
             for a in range(3):

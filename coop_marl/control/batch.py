@@ -160,7 +160,9 @@ def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, r
     A, upper, lower, sense, x, lam_out, problem, result, H, f = scratch(arms, start, m, 3)
     d = np.empty(3)
     dj = np.empty(3)
+    per_arm = ref.shape[0] > 1  # one reference (1, 3), or each arm's (N, 3): the copies of a vector engine
     for i in arms:
+        ri = i if per_arm else 0
         # --- eq. (2): q = −c1 ∂μ/∂θ (or the log form) ---
         for p in range(m):
             g = grad[i, p]
@@ -194,7 +196,7 @@ def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, r
                 d[a] += est[i, 0, a]
         elif has_ref:
             for a in range(3):
-                d[a] += ref[a]
+                d[a] += ref[ri, a]
         scale = c0 / weight
         for a in range(3):
             d[a] *= scale
@@ -206,7 +208,7 @@ def _qp_kernel(arms, address, settings, flags, gains, J, grad, mu, delta, est, r
                 d[a] += half * est[i, 2, a]
         elif feedforward and has_ref:
             for a in range(3):
-                d[a] += ref_vel[a]
+                d[a] += ref_vel[ri, a]
         # --- the strict QP: bounds, the 3 equality rows, the obstacle rows ---
         n_in = start[i + 1] - start[i]
         for p in range(m):
@@ -460,17 +462,18 @@ class BatchQP:
         lib = native.NATIVE
         memo = system.step_memo()
         rows = memo.get(self._key)
+        ref, ref_vel = snap.reference.reshape(-1, 3), snap.reference_velocity.reshape(-1, 3)  # one, or each arm's
         if rows is None:  # this step's safety rows too, in the same call
             prox = snap.proximity
             rows = memo[self._key] = self._buffers.rows_for(n, m, len(prox))
             qp_step_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, self.safety, system.lower, system.upper, system.vmax,
                            meas.q, meas.jacobian, meas.manipulability_gradient, meas.manipulability, snap.measured_delta, snap.estimate,
-                           meas.axes, meas.origins, *_proximity_arrays(prox), heard, index, mask, ages, informed, snap.reference,
-                           snap.reference_velocity, rows.box, rows.G, rows.h, rows.keep, rows.start, rows.order, u, status, slack)
+                           meas.axes, meas.origins, *_proximity_arrays(prox), heard, index, mask, ages, informed, ref,
+                           ref_vel, rows.box, rows.G, rows.h, rows.keep, rows.start, rows.order, u, status, slack)
         else:
             qp_kernel(arms, lib.address, lib.settings, self.flags, self.numbers, meas.jacobian, meas.manipulability_gradient,
-                      meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, snap.reference,
-                      snap.reference_velocity, rows.box, rows.G, rows.h, rows.start, rows.order, u, status, slack)
+                      meas.manipulability, snap.measured_delta, snap.estimate, heard, index, mask, ages, informed, ref,
+                      ref_vel, rows.box, rows.G, rows.h, rows.start, rows.order, u, status, slack)
         return u, status, slack, time.perf_counter() - t0
 
 

@@ -236,19 +236,44 @@ class _Copies:
     def call(self, method: str, *args, **kwargs) -> list:
         return [getattr(env.unwrapped, method)(*args, **kwargs) for env in self.envs]
 
+    def scenarios_now(self) -> list[Scenario]:
+        """The scenario each copy runs now (a train split's copies: its current draw)."""
+        return [env.unwrapped.scenario for env in self.envs]
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
 
 
-def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space, send) -> None:
+#: how a vector env steps its copies: "system" one VectorSystem (coop_marl.engine), "copies" each its own env,
+#: "auto" the system where it serves the mode and scenarios (:func:`~coop_marl.learning.batched.batched_unsupported`)
+ENGINES = ("auto", "system", "copies")
+
+
+def engine_for(scenarios: list, mode: str, scale: float, base: str | None, action_penalty: float, critic_state: bool,
+               space: str, send: bool, engine: str = "auto"):
+    """The engine that steps ``scenarios``' copies in one process (see :data:`ENGINES`)."""
+    from .batched import BatchedCopies, batched_unsupported
+
+    if engine not in ENGINES:
+        raise CoopMarlError(f"engine = {engine!r}; expected one of {list(ENGINES)}")
+    why = batched_unsupported(scenarios, mode, base, space) if engine != "copies" else "asked for"
+    if engine == "system" and why:
+        raise CoopMarlError(f"engine = 'system' cannot step these copies: {why}; pass engine='auto' or 'copies'")
+    if why:
+        return _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space, send)
+    return BatchedCopies(scenarios, mode, scale, base, action_penalty, critic_state, space, send)
+
+
+def _worker(remote, parent, scenarios, mode, scale, base, action_penalty, critic_state, space, send, engine) -> None:
     """A worker process's loop. Each command gets one reply, ``("ok", value)`` or ``("error", exception)``:
     an error in its copies (a bad action) goes back to the training process, which raises it, and
     the worker goes on."""
     parent.close()
-    copies = _Copies(scenarios, mode, scale, base, action_penalty, critic_state, space, send)
+    copies = engine_for(scenarios, mode, scale, base, action_penalty, critic_state, space, send, engine)
     remote.send((copies.total, copies.out_space, copies.act_space))
-    commands = {"step": copies.step, "reset": copies.reset, "call": lambda a: copies.call(a[0], *a[1], **a[2])}
+    commands = {"step": copies.step, "reset": copies.reset, "call": lambda a: copies.call(a[0], *a[1], **a[2]),
+                "scenarios": lambda _: copies.scenarios_now()}
     try:
         while True:
             cmd, arg = remote.recv()
@@ -287,7 +312,7 @@ class ArmsVecEnv(_vec_env_base()):
 
     def __init__(self, scenarios: Scenario | list[Scenario], num_envs: int, mode: str = "residual", scale: float | None = None,
                  base: str | None = None, workers: int = 0, action_penalty: float = 0.0, critic_state: bool = False,
-                 space: str = "joint", send: bool = False):
+                 space: str = "joint", send: bool = False, engine: str = "auto"):
         if type(self).__mro__[1] is object:
             raise CoopMarlError("coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'")
         if mode not in MODES:
@@ -301,6 +326,9 @@ class ArmsVecEnv(_vec_env_base()):
                                 + ("decides sending by its gate already" if mode == "gate" else "acts without a send decision"))
         if scale is None:
             scale = DEFAULT_SCALE.get(mode, 0.2)
+        if engine not in ENGINES:
+            raise CoopMarlError(f"vector_env engine = {engine!r}; expected one of {list(ENGINES)}")
+        self.engine = engine
         if not isinstance(num_envs, int) or num_envs < 1:
             raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
         if isinstance(action_penalty, bool) or not isinstance(action_penalty, (int, float)) or not action_penalty >= 0:
@@ -331,7 +359,7 @@ class ArmsVecEnv(_vec_env_base()):
         self._split = shares(num_envs, workers)
         mine = self._split[0]
         if mine:
-            self._local = _Copies(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space, send)
+            self._local = engine_for(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space, send, engine)
             obs_space, act_space = self._local.out_space, self._local.act_space
         if workers:
             ctx = mp.get_context("spawn")
@@ -339,7 +367,7 @@ class ArmsVecEnv(_vec_env_base()):
             for count in self._split[1:]:
                 remote, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base,
-                                                                   action_penalty, critic_state, space, send),
+                                                                   action_penalty, critic_state, space, send, engine),
                                    daemon=True)
                 start += count
                 proc.start()
@@ -488,6 +516,12 @@ class ArmsVecEnv(_vec_env_base()):
         parts = self._each([("call", (method, args, kwargs))] * len(self._remotes), lambda local: local.call(method, *args, **kwargs))
         return [x for part in parts for x in part]
 
+    def copy_scenarios(self) -> list[Scenario]:
+        """The scenario every copy runs now, in copy order (a train split's copies: the draw of
+        their current episode)."""
+        parts = self._each([("scenarios", None)] * len(self._remotes), lambda local: local.scenarios_now())
+        return [x for part in parts for x in part]
+
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         values = {"render_mode": None}.get(attr_name)
         return [values for _ in self._get_indices(indices)]
@@ -544,7 +578,7 @@ def check_mix(mix: list[Scenario]) -> None:
 def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mode: str = "residual", *,
                scale: float | None = None, base: str | None = None, workers: int = 0, seed: int | None = None,
                action_penalty: float = 0.0, critic_state: bool = False, space: str = "joint", send: bool = False,
-               **overrides: Any) -> ArmsVecEnv:
+               engine: str = "auto", **overrides: Any) -> ArmsVecEnv:
     """K = ``num_envs`` copies of ``scenario`` as one SB3 VecEnv of K·N sub-envs (one per arm).
 
     Args:
@@ -570,12 +604,18 @@ def vector_env(scenario: str | Scenario | list = "ring4", num_envs: int = 1, mod
         space: where a residual acts, ``"joint"`` or ``"null"`` (the tool Jacobian's null space;
             :class:`~coop_marl.learning.wrappers.ResidualAdapter`).
         send: the action's send entry (modes ``"residual"`` and ``"scratch"``; module docstring).
+        engine: how the copies are stepped: ``"system"``, as one system over every copy's arms
+            (:class:`~coop_marl.engine.VectorSystem`: each compiled pass once per vector step; modes
+            ``"residual"`` on ``qp`` or ``qp_observer`` and ``"scratch"``, with or without
+            ``send``), ``"copies"``, each copy as its own env, or ``"auto"`` (the default): the
+            system where it serves the mode and scenarios, else the copies. The transitions are
+            the same bit for bit.
     """
     check_seed(seed, "vector_env")  # before any worker starts
     items = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
     loaded = [(parse_split(s).with_overrides(**overrides) if overrides else parse_split(s)) if is_split(s) else load_scenario(s, **overrides)
               for s in items]
-    vec = ArmsVecEnv(loaded, num_envs, mode, scale, base, workers, action_penalty, critic_state, space, send)
+    vec = ArmsVecEnv(loaded, num_envs, mode, scale, base, workers, action_penalty, critic_state, space, send, engine)
     if seed is not None:
         vec.seed(seed)
     return vec

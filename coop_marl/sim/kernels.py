@@ -278,6 +278,26 @@ else:  # pragma: no cover
     prune_kernel = None
 
 
+def _prune_blocks_kernel(arm_start, obs_start, base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, arm_room,
+                         obs_pairs, obs_room, counts):
+    """:func:`_prune_kernel` of every block c of arms ``arm_start[c]:arm_start[c + 1]`` against
+    its own obstacles ``obs_start[c]:obs_start[c + 1]`` (the copies of a vector engine: a block never
+    meets another), in one call: block c's pairs (in its own indices) go to
+    ``arm_pairs[arm_room[c]:]`` and ``obs_pairs[obs_room[c]:]``, their counts to ``counts[c]``."""
+    for c in range(arm_start.shape[0] - 1):
+        a0, a1, o0, o1 = arm_start[c], arm_start[c + 1], obs_start[c], obs_start[c + 1]
+        na, no = prune_kernel(base_pos[a0:a1], origins[a0:a1], tools[a0:a1], pad, obs_pos[o0:o1], obs_extent[o0:o1], margin,
+                              arm_pairs[arm_room[c]:arm_room[c + 1]], obs_pairs[obs_room[c]:obs_room[c + 1]])
+        counts[c, 0] = na
+        counts[c, 1] = no
+
+
+if AVAILABLE:
+    prune_blocks_kernel = numba.njit(cache=True, nogil=True)(_prune_blocks_kernel)
+else:  # pragma: no cover
+    prune_blocks_kernel = None
+
+
 # --- the env step's per-arm numbers --------------------------------------------------------------
 # One implementation each: compiled when numba is there, else the same loops interpreted. A few
 # 7-joint arms make every numpy call cost more than its arithmetic; these replace a dozen calls.

@@ -13,13 +13,16 @@ __all__ = ["step_rewards", "tracking"]
 
 @compiled
 def tracking(ee, offsets, r_d, delta, error):
-    """δ_i = p_i − o_i and the tracking error ‖δ_i − r_d‖ of every arm."""
+    """δ_i = p_i − o_i and the tracking error ‖δ_i − r_d‖ of every arm; ``r_d`` (1, 3), one
+    reference for all, or (N, 3), each arm's own (the copies of a vector engine)."""
+    per_arm = r_d.shape[0] > 1
     for i in range(ee.shape[0]):
+        ri = i if per_arm else 0
         s = 0.0
         for a in range(3):
             d = ee[i, a] - offsets[i, a]
             delta[i, a] = d
-            e = d - r_d[a]
+            e = d - r_d[ri, a]
             s += e * e
         error[i] = np.sqrt(s)
 

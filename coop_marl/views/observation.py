@@ -50,7 +50,9 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, rows, index, inv_w, rho
     n, m = q.shape
     o_q, o_dq, o_lo, o_hi, o_mu, o_ce, o_re, o_rv, o_nd = offs[0], offs[1], offs[2], offs[3], offs[4], offs[5], offs[6], offs[7], offs[8]
     d = nbr_mask.shape[1]
+    per_arm = ref.shape[0] > 1
     for i in range(n):
+        ri = i if per_arm else 0
         for k in range(m):
             out[i, o_q + k] = q[i, k]
             out[i, o_dq + k] = dq[i, k]
@@ -58,13 +60,13 @@ def _obs_kernel(out, offs, q, dq, lower, upper, mu, own, rows, index, inv_w, rho
             out[i, o_hi + k] = upper[k] - q[i, k]
         out[i, o_mu] = mu[i]
         for a in range(3):
-            total = own[i, a] + rho[i, 0] * ref[a]
+            total = own[i, a] + rho[i, 0] * ref[ri, a]
             for s in range(d):
                 if nbr_mask[i, s]:
                     total += rows[index[i, s], a]
             out[i, o_ce + a] = total * inv_w[i, 0] - own[i, a]
-            out[i, o_re + a] = rho[i, 0] * (ref[a] - own[i, a])
-            out[i, o_rv + a] = rho[i, 0] * ref_vel[a]
+            out[i, o_re + a] = rho[i, 0] * (ref[ri, a] - own[i, a])
+            out[i, o_rv + a] = rho[i, 0] * ref_vel[ri, a]
         for s in range(d):
             if nbr_mask[i, s]:
                 r = index[i, s]
@@ -157,7 +159,8 @@ def assemble(tmpl: np.ndarray, lay: dict[str, slice], offsets: np.ndarray, snap:
         meas = snap.measured
         obs_kernel(
             out, offsets, meas.q, meas.dq, lower, upper, meas.manipulability, snap.measured_delta, snap.rows,
-            snap.row_of, tables.inv_weight, tables.rho_col, snap.reference, snap.reference_velocity, tables.slot_mask, snap.estimate,
+            snap.row_of, tables.inv_weight, tables.rho_col, snap.reference.reshape(-1, 3), snap.reference_velocity.reshape(-1, 3),
+            tables.slot_mask, snap.estimate,
         )
     else:
         assemble_numpy(out, lay, snap, tables, lower, upper)

@@ -25,7 +25,7 @@ def _roll(vec, steps: int):
         dones += int(done.sum())
         if done.any():
             assert all("terminal_observation" in infos[k] for k in np.flatnonzero(done))
-        names.append(tuple(e.unwrapped.scenario.name for e in vec._local.envs))
+        names.append(tuple(s.name for s in vec.copy_scenarios()))
     return names, np.array(obs_seen), dones
 
 
@@ -40,7 +40,7 @@ def test_each_copy_draws_a_new_scenario_at_every_reset_with_its_robot_and_arm_co
     for c in range(3):
         seen = [n[c] for n in names[::12]]
         assert len(set(seen)) == len(seen)  # a new draw each episode
-        scen = [e for e in (vec._local.envs[c].unwrapped.scenario,)][0]
+        scen = vec.copy_scenarios()[c]
         assert scen.robot == "iiwa" and scen.num_arms == sizes[c]
         assert all(int(n.split(":")[1].split("[")[0]) >= fam.train_from for n in seen)  # never a test seed
     assert obs.shape[1] == sum(sizes)

@@ -47,14 +47,15 @@ class Proximity:
         return out
 
 
-def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
+def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: float, pairs: tuple | None = None) -> Proximity:
     """Closest points between arm links and obstacles, and between arms, within ``influence`` [m].
 
     ``origins`` (N, m, 3) and ``tools`` (N, 3) are the current joint origins and tool points
     (from :func:`coop_marl.sim.kinematics.forward`); they bound each arm by a padded box so that
-    PyBullet is only asked about pairs that can be within ``influence``.
+    PyBullet is only asked about pairs that can be within ``influence`` (``pairs``: those pairs,
+    :func:`near_pairs`' answer, when the caller's broad phase found them already).
     """
-    arm_pairs, obstacle_pairs = near_pairs(world, origins, tools, influence)
+    arm_pairs, obstacle_pairs = pairs if pairs is not None else near_pairs(world, origins, tools, influence)
     if not arm_pairs and not obstacle_pairs:
         return _EMPTY
     split = world._split

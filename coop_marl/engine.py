@@ -1,0 +1,511 @@
+"""One system over the arms of K scenario copies: the vector engine (``docs/learning.md``).
+
+Each copy keeps what is its own — its :class:`~coop_marl.system.ArmSystem` holds the copy's
+PyBullet world, graph, events, channel, reference, formation and episode clock, and its own
+random generator draws its initial configurations, sensor noise and channel losses — but the
+arithmetic of a step runs once over the arms of every copy: the kinematic integration, forward
+kinematics with J, μ and ∂μ/∂θ, δ and the tracking error, the reference observer, the messages of
+the ideal channel, the observations, the rewards, and (through the same interface as an
+``ArmSystem``) the batched QP and the safety projection of :mod:`coop_marl.control.batch`. What
+stays per copy is what differs between copies: the reference's time, the closest-point queries
+of its world, its events, and its channel's steps when they are not the ideal channel's (loss,
+delay, jitter, a quantum, a rate limit, or arms that decide when to send).
+
+Arm ``offsets[c] + i`` is arm i of copy c. Copies never see each other's arms: each copy's graph
+is a block of the one system's (its neighbour slots name arms of the same copy), and its closest
+points are asked of its own world. Every number is the per-copy system's operation for
+operation, so the episodes are the same bit for bit (``tests/test_engine.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .comm import observer
+from .comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
+from .errors import CoopMarlError
+from .sim import kernels
+from .sim.kinematics import KinematicState, compute_state
+from .sim.world.distances import _EMPTY, Proximity, _far, closest_points
+from .system import TOL, ArmSystem
+from .task import rewards
+from .task.scenario import Scenario
+from .views import observation
+from .views.records import Snapshot
+
+__all__ = ["VectorSystem", "engine_unsupported"]
+
+_STATE_FIELDS = ("q", "dq", "origins", "axes", "ee", "jacobian", "manipulability", "manipulability_gradient")
+#: the Snapshot fields with one row per arm (sliced into a copy's view, joined from copies' snapshots)
+_ARM_FIELDS = ("delta", "measured_delta", "received", "tracking_error", "min_distance", "estimate", "received_estimate",
+               "age", "sent", "link_messages")
+
+
+def engine_unsupported(scenarios: list[Scenario]) -> str:
+    """Why the copies of ``scenarios`` cannot be one :class:`VectorSystem` ('' when they can):
+    they must share the robot, the control period, the gains, the observer's gain and the
+    observation's width."""
+    first = scenarios[0]
+    for s in scenarios[1:]:
+        for name in ("robot", "dt", "gains"):
+            if getattr(s, name) != getattr(first, name):
+                return f"scenario {s.name!r} has another {name} than {first.name!r}"
+        if s.observer.gain != first.observer.gain:
+            return f"scenario {s.name!r} has another observer gain than {first.name!r}"
+    return ""
+
+
+class _Parts:
+    """A copy's messages of one step in its own indexing: rows (R, w), the row of each slot
+    (n, D), the rows' ages (None: the ideal channel's) and each slot's age (n, D)."""
+
+    __slots__ = ("rows", "row_of", "row_ages", "age")
+
+    def __init__(self, rows, row_of, row_ages, age):
+        self.rows, self.row_of, self.row_ages, self.age = rows, row_of, row_ages, age
+
+
+class VectorSystem:
+    """The arms of ``scenarios`` (one copy each) as one system (module docstring).
+
+    The interface the batched QP and projection read is an :class:`ArmSystem`'s: ``snapshot``
+    (every arm's, the reference per arm), ``heard_tables``, ``step_memo``, ``lower``, ``upper``,
+    ``vmax`` and ``scenario`` (the first copy's: the gains and dt they share).
+    """
+
+    def __init__(self, scenarios: list[Scenario], send: bool = False):
+        why = engine_unsupported(scenarios)
+        if why:
+            raise CoopMarlError(f"one VectorSystem over these copies: {why}; give copies that share them")
+        self.copies = [ArmSystem(s, send=send) for s in scenarios]
+        if len({c.obs_dim for c in self.copies}) > 1:
+            raise CoopMarlError("one VectorSystem over these copies: their observations differ in width (neighbour slots); "
+                                "set neighbor_slots to one value")
+        first = self.copies[0]
+        self.robot, self.send = first.robot, send
+        self.lower, self.upper, self.vmax = first.lower, first.upper, first.vmax
+        self.obs_layout, self.obs_dim, self.num_slots = first.obs_layout, first.obs_dim, first.num_slots
+        self._obs_offsets = first._obs_offsets
+        self.snapshot: Snapshot | None = None
+        self._memo_of: Snapshot | None = None
+        self._memo: dict = {}
+        self._layout()
+
+    @property
+    def scenario(self) -> Scenario:
+        """The first copy's scenario (every copy's gains and dt are its)."""
+        return self.copies[0].scenario
+
+    def _layout(self) -> None:
+        """Where each copy's arms sit, and the per-arm constants."""
+        sizes = [c.scenario.num_arms for c in self.copies]
+        self.sizes = sizes
+        self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.num_arms = int(self.offsets[-1])
+        self.copy_of = np.repeat(np.arange(len(sizes)), sizes)
+        self.bases = np.ascontiguousarray(np.concatenate([c.bases for c in self.copies]))
+        self.formation = np.ascontiguousarray(np.concatenate([c.offsets for c in self.copies]))
+        self.q = np.concatenate([c.world.q for c in self.copies])
+        self.dq = np.concatenate([c.world.dq for c in self.copies])
+        worlds = [c.world for c in self.copies]
+        # the broad phase of every copy's closest points in one call (kernels.prune_blocks_kernel)
+        self._base_pos = np.ascontiguousarray(np.concatenate([w._base_pos for w in worlds]))
+        counts = [len(w.obstacle_specs) for w in worlds]
+        self._obs_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._obs_extent = np.concatenate([w._obstacle_extent for w in worlds]).reshape(-1, 3)
+        self._obs_pos = np.concatenate([w.obstacle_position for w in worlds]).reshape(-1, 3)
+        self._moving = [k for k, w in enumerate(worlds) if w._moving]
+        self._arm_room = np.concatenate([[0], np.cumsum([n * (n - 1) // 2 for n in sizes])]).astype(np.int64)
+        self._obs_room = np.concatenate([[0], np.cumsum([n * k for n, k in zip(sizes, counts)])]).astype(np.int64)
+        self._arm_pairs = np.empty((max(int(self._arm_room[-1]), 1), 2), dtype=np.int64)
+        self._obs_pairs = np.empty((max(int(self._obs_room[-1]), 1), 2), dtype=np.int64)
+        self._pair_counts = np.zeros((len(sizes), 2), dtype=np.int64)
+        # copies that share a reference (its spec and centre) share its evaluation at one time
+        keys: dict = {}
+        self._ref_group = [keys.setdefault((c.reference.spec, c.reference._center), len(keys)) for c in self.copies]
+        weights = [c._reward_weights for c in self.copies]
+        self._priced = [k for k, c in enumerate(self.copies) if c.scenario.reward.message_cost or c.scenario.reward.mode == "team"]
+        self._one_weighting = all(np.array_equal(w, weights[0]) for w in weights[1:])
+        self._kinematic = all(c.scenario.physics == "kinematic" for c in self.copies)
+        self._noisy = [c.scenario.physics == "dynamic" and c.scenario.dynamics.sensor_noise > 0 for c in self.copies]
+        self._tables()
+
+    def replace(self, c: int, scenario: Scenario) -> None:
+        """Copy c becomes a copy of ``scenario`` (same robot and arm count: a train split's next
+        draw), its system built anew; reset it before stepping."""
+        old = self.copies[c]
+        if scenario.num_arms != old.scenario.num_arms or engine_unsupported([self.scenario, scenario]):
+            raise CoopMarlError(f"copy {c} of a VectorSystem can become a scenario of {old.scenario.num_arms} arms that shares "
+                                f"the others' robot, dt and gains; {scenario.name!r} does not")
+        new = ArmSystem(scenario, send=self.send)
+        new.channel.protocol = old.channel.protocol
+        old.close()
+        self.copies[c] = new
+        self._layout()
+
+    # --- communication state --------------------------------------------------------------------
+    def _tables(self) -> None:
+        """The neighbour tables of every copy in force as one system's: slots name arms of the
+        whole system (each copy's block), and the observation template."""
+        cs, off = self.copies, self.offsets
+        self.slots = np.concatenate([c.comm.slots + off[k] for k, c in enumerate(cs)])
+        self.slot_mask = np.concatenate([c.comm.slot_mask for c in cs])
+        self.rho_col = np.concatenate([c.comm.rho_col for c in cs])
+        self.inv_weight = np.concatenate([c.comm.inv_weight for c in cs])
+        self.informed = np.concatenate([c._informed for c in cs])
+        self.degree = np.concatenate([c.channel._degree for c in cs])
+        self._template = np.concatenate([c._obs_template for c in cs])
+        self._no_age = np.zeros(self.slots.shape, dtype=np.int64)
+        self._no_age.flags.writeable = False
+        self._active = np.concatenate([c.schedule.active for c in cs])
+        self.steps = np.array([c.steps for c in cs], dtype=np.int64)  # each copy's clock [steps]
+        # what each copy's channel does this step (events change it): the ideal channel's step, or its own
+        self._ideal_now = [c.channel._every_step and c.channel.ideal(c.schedule.link) and c.schedule.sigma <= 0 for c in cs]
+        self._relaying = {k for k, c in enumerate(cs) if c.channel.protocol.relay
+                          and (c.channel.protocol.relay == "always" or not c.channel.ideal(c.schedule.link))}
+        self._wants = [c.channel.wants_rate for c in cs]
+
+    # --- an episode -------------------------------------------------------------------------------
+    def reset_copies(self, which, rngs) -> None:
+        """Reset copies ``which`` (each from ``rngs[c]``: its draws as its own system makes them)
+        and join their first snapshots into the system's."""
+        for c in which:
+            self.copies[c].reset(rngs[c])
+        self._tables()
+        self._join(set(which))
+
+    def _join(self, fresh: set) -> None:
+        """The system's snapshot from its copies': the fresh ones' own, the others' views of the
+        current one."""
+        snaps = [self.copies[c].snapshot if c in fresh else self.view(c) for c in range(len(self.copies))]
+        self.q = np.concatenate([c.world.q for c in self.copies])
+        self.dq = np.concatenate([c.world.dq for c in self.copies])
+        self.snapshot = self._joined(snaps)
+        self._views = snaps
+        self._parts = [_Parts(s.rows, s.row_of, s.row_ages, s.age) for s in snaps]
+        self._late = {k for k, s in enumerate(snaps) if s.row_ages is not None}
+        self._proximities = [s.proximity for s in snaps]
+
+    def _joined(self, snaps: list[Snapshot]) -> Snapshot:
+        """One snapshot of the copies' ``snaps`` (their arms in order, the reference per arm)."""
+        cat = np.concatenate
+        states = [s.true for s in snaps]
+        true = KinematicState(*(cat([getattr(s, f) for s in states]) for f in _STATE_FIELDS))
+        measured = true
+        if any(s.measured is not s.true for s in snaps):
+            measured = KinematicState(*(cat([getattr(s.measured, f) for s in snaps]) for f in _STATE_FIELDS))
+        arms = {f: cat([getattr(s, f) for s in snaps]) for f in _ARM_FIELDS}
+        base = np.cumsum([0] + [len(s.rows) for s in snaps[:-1]])
+        rows = cat([s.rows[:, :MESSAGE_VALUES] for s in snaps])
+        row_of = cat([s.row_of + b for s, b in zip(snaps, base)])
+        ideal = all(s.row_ages is None for s in snaps)
+        row_ages = None if ideal else cat([np.zeros(len(s.rows), dtype=np.int64) if s.row_ages is None else s.row_ages for s in snaps])
+        reference = cat([np.broadcast_to(s.reference, (len(s.delta), 3)) for s in snaps])
+        velocity = cat([np.broadcast_to(s.reference_velocity, (len(s.delta), 3)) for s in snaps])
+        rate = None
+        if any(s.delta_rate is not None for s in snaps):
+            rate = cat([np.zeros((len(s.delta), 3)) if s.delta_rate is None else s.delta_rate for s in snaps])
+        return Snapshot(
+            t=snaps[0].t, true=true, measured=measured, delta=arms["delta"], measured_delta=arms["measured_delta"],
+            received=arms["received"], reference=reference, reference_velocity=velocity, tracking_error=arms["tracking_error"],
+            proximity=self._proximity([s.proximity for s in snaps]), min_distance=arms["min_distance"], estimate=arms["estimate"],
+            received_estimate=arms["received_estimate"], rows=rows, row_of=row_of, row_ages=row_ages, age=arms["age"],
+            sent=arms["sent"], link_messages=arms["link_messages"], delta_rate=rate, relay=None,
+            message_bytes=MESSAGE_BYTES,
+        )
+
+    def _proximity(self, parts: list[Proximity]) -> Proximity:
+        """The copies' closest points as one system's (arm indices of the system)."""
+        if not any(len(p) for p in parts):
+            return parts[0] if parts else Proximity(*(np.zeros(0),) * 8)
+        found = [(p, self.offsets[c]) for c, p in enumerate(parts) if len(p)]
+        cat = np.concatenate
+        return Proximity(
+            arm=cat([p.arm + lo for p, lo in found]), link=cat([p.link for p, _ in found]), joints=cat([p.joints for p, _ in found]),
+            other=tuple(x for p, _ in found for x in p.other), distance=cat([p.distance for p, _ in found]),
+            normal=cat([p.normal for p, _ in found]), point=cat([p.point for p, _ in found]),
+            other_velocity=cat([p.other_velocity for p, _ in found]),
+        )
+
+    def view(self, c: int) -> Snapshot:
+        """Copy c's snapshot of this step: views of the system's rows, in its own indexing (what its
+        own system would have made)."""
+        found = self._views[c]
+        if found is not None:
+            return found
+        snap, lo, hi = self.snapshot, int(self.offsets[c]), int(self.offsets[c + 1])
+        own = self.copies[c]
+        parts = self._parts[c]
+        if parts is None:  # the ideal channel's step: one row per sender, the copy's own slots
+            parts = self._parts[c] = _Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel._no_age)
+        true = KinematicState(*(getattr(snap.true, f)[lo:hi] for f in _STATE_FIELDS))
+        measured = true if snap.measured is snap.true else KinematicState(*(getattr(snap.measured, f)[lo:hi] for f in _STATE_FIELDS))
+        prox = self._proximities[c]
+        found = self._views[c] = Snapshot(
+            t=own.t, true=true, measured=measured, delta=snap.delta[lo:hi], measured_delta=snap.measured_delta[lo:hi],
+            received=snap.received[lo:hi], reference=snap.reference[lo], reference_velocity=snap.reference_velocity[lo],
+            tracking_error=snap.tracking_error[lo:hi], proximity=prox, min_distance=snap.min_distance[lo:hi],
+            estimate=snap.estimate[lo:hi], received_estimate=snap.received_estimate[lo:hi], rows=parts.rows, row_of=parts.row_of,
+            row_ages=parts.row_ages, age=parts.age, sent=snap.sent[lo:hi],
+            link_messages=snap.link_messages[lo:hi], delta_rate=None if snap.delta_rate is None else snap.delta_rate[lo:hi],
+            relay=None, message_bytes=MESSAGE_BYTES,
+        )
+        return found
+
+    def sync_copies(self) -> None:
+        """Give every copy's own system its view of this step (before its own methods read it:
+        ``talk_rows``, ``local_view``, ``save``)."""
+        for c, own in enumerate(self.copies):
+            own.snapshot = self.view(c)
+            self._world_pose(c)
+
+    def _world_pose(self, c: int) -> None:
+        """Copy c's world holds this step's joint state (its arms' PyBullet poses stale until
+        asked for, as after its own step)."""
+        w = self.copies[c].world
+        lo, hi = self.offsets[c], self.offsets[c + 1]
+        if self._kinematic and w.q.base is not self.q:
+            w.q, w.dq = self.q[lo:hi], self.dq[lo:hi]
+            w._stale.fill(True)
+
+    # --- a step -------------------------------------------------------------------------------------
+    def advance(self, u: np.ndarray, rngs) -> tuple[np.ndarray, np.ndarray, list]:
+        """Command every arm's joint velocities ``u`` (N, m) [rad/s] for one period (each copy's
+        clock advances), fire each copy's events and sense the step. Returns (the commands as
+        applied, joint-limit violations, each copy's fired events) as the per-copy
+        :meth:`ArmSystem.advance` does."""
+        cs, off = self.copies, self.offsets
+        n, m = u.shape
+        dq = np.empty((n, m))
+        violation = np.empty(n, dtype=bool)
+        dt = cs[0].scenario.dt
+        if self._kinematic:  # one integration over every arm; each world takes its pose when asked (_world_pose)
+            q = np.empty((n, m))
+            kernels.integrate(self.q, np.asarray(u, dtype=float), dt, self.lower, self.upper, q, dq, violation)
+            self.q, self.dq = q, dq
+            for own in cs:
+                own.steps += 1
+                own.t = own.steps * dt
+            self.steps += 1
+            for k in self._moving:
+                cs[k].world.move_obstacles(cs[k].t)
+        else:
+            for k, own in enumerate(cs):
+                lo, hi = off[k], off[k + 1]
+                own.t = (own.steps + 1) * dt
+                w = own.world
+                violation[lo:hi] = w.apply(u[lo:hi], own.t)
+                dq[lo:hi] = w.dq if own.scenario.physics == "kinematic" else u[lo:hi]
+                own.steps += 1
+            self.q = np.concatenate([c.world.q for c in cs])
+            self.dq = np.concatenate([c.world.dq for c in cs])
+            self.steps += 1
+        fired = [c.schedule.fire(c.steps) if c.schedule.by_step else () for c in cs]
+        if any(fired):
+            for own, f in zip(cs, fired):
+                if f:
+                    own.rebuild_tables()
+            self._tables()
+        self._observe(rngs)
+        for k, own in enumerate(cs):
+            if own.scenario.physics == "dynamic":
+                lo, hi = off[k], off[k + 1]
+                kernels.outside_limits(self.snapshot.true.q[lo:hi], self.lower, self.upper, TOL, violation[lo:hi])
+        return dq, violation, fired
+
+    def _observe(self, rngs) -> None:
+        """This step's snapshot of every copy (the per-copy ``ArmSystem.observe("step")``)."""
+        cs, off, n = self.copies, self.offsets, self.num_arms
+        prev = self.snapshot
+        dqs = self.dq
+        true = compute_state(self.robot.chain, self.bases, self.q, dqs)
+        measured = true
+        noisy = self._noisy
+        if any(noisy):
+            qn, dqn = self.q.copy(), dqs.copy()
+            for k, own in enumerate(cs):
+                if noisy[k]:
+                    lo, hi, sigma, dt = off[k], off[k + 1], own.scenario.dynamics.sensor_noise, own.scenario.dt
+                    qn[lo:hi] = self.q[lo:hi] + rngs[k].normal(0.0, sigma, (hi - lo, self.q.shape[1]))
+                    dqn[lo:hi] = dqs[lo:hi] + rngs[k].normal(0.0, sigma / dt, (hi - lo, self.q.shape[1]))
+            measured = compute_state(self.robot.chain, self.bases, qn, dqn)
+        # each copy's closest points, asked of its own world
+        prox, near = self._closest(true)
+        if near:
+            min_distance = np.concatenate([p.min_distance(size) for p, size in zip(prox, self.sizes)])
+        else:
+            min_distance = _far(n)
+        # each copy's reference at its own time, per arm
+        found: dict = {}
+        refs = []
+        for own, g in zip(cs, self._ref_group):
+            key = (g, own.steps)
+            hit = found.get(key)
+            if hit is None:
+                hit = found[key] = own.reference(own.t)
+            refs.append(hit)
+        r_c = np.array([r for r, _ in refs])
+        v_c = np.array([v for _, v in refs])
+        r_d, v_d = r_c[self.copy_of], v_c[self.copy_of]
+        delta, error = np.empty((n, 3)), np.empty(n)
+        rewards.tracking(true.ee, self.formation, r_d, delta, error)
+        measured_delta = delta
+        if measured is not true:
+            measured_delta = np.where(np.repeat(noisy, self.sizes)[:, None], measured.ee - self.formation, delta)
+        # the reference observer: one pass over every arm in the ideal channel's form, then the copies
+        # whose last step was another's (or that relay) from their own channel
+        s = self.scenario
+        accel = (v_d - prev.reference_velocity) / s.dt
+        active = self._active
+        est = observer.advance(prev.estimate, prev.received_estimate, self.slots, None, self.slot_mask, s.observer.gain, s.dt,
+                               self.informed, active, measured_delta, r_d, v_d, accel)
+        # copies whose estimates their own channel makes: it held late messages, or it relays
+        slow = sorted(self._late | self._relaying)
+        views = {k: self.view(k) for k in slow}
+        rate = None
+        wants = self._wants
+        if any(wants):
+            rate = (measured_delta - prev.measured_delta) / s.dt
+        for k in slow:
+            own, lo, hi = cs[k], off[k], off[k + 1]
+            e, relay = own.channel.estimates("step", views[k], s.observer.gain, s.dt, own._informed, own.schedule.active,
+                                             measured_delta[lo:hi], r_c[k], v_c[k], own.schedule.link, own.steps)
+            if relay is not None:
+                raise CoopMarlError("a VectorSystem does not carry the relay's messages (qp_aware and qp_event on a channel "
+                                    "that can make messages late); step those copies as their own systems")
+            est[lo:hi] = e
+        message = np.concatenate([measured_delta, est.reshape(n, 9)], axis=1)
+        # the channel: the ideal one's steps at once, the others' copy by copy
+        parts: list = [None] * len(cs)
+        sent = active.copy()
+        link_messages = self.degree.copy()
+        broadcast = message
+        noisy_copies = False
+        late = set()
+        ideal_now = self._ideal_now
+        for k, own in enumerate(cs):
+            lo, hi = off[k], off[k + 1]
+            if ideal_now[k] and k not in views:  # the ideal channel's step: only its last message is kept (Channel._ideal)
+                ch = own.channel
+                ch._fast = (own.steps, message[lo:hi], 1 if ch._fast is None else ch._fast[2] + 1)
+                continue
+            ch, sch = own.channel, own.schedule
+            r = None if rate is None or not wants[k] else rate[lo:hi]
+            tx = ch.transmit(message[lo:hi], r, own.steps, sch.link, sch.sigma, sch.active, rngs[k])
+            if broadcast is message:
+                broadcast = message.copy()
+            broadcast[lo:hi] = tx.broadcast
+            noisy_copies = True
+            sent[lo:hi], link_messages[lo:hi] = tx.sent, tx.link_messages
+            if tx.row_ages is not None:
+                parts[k] = _Parts(tx.rows, tx.row_of, tx.row_ages, tx.age)
+                late.add(k)
+            else:  # an ideal step with the noise events' noise: rows by sender
+                parts[k] = _Parts(tx.rows, own.comm.slots, None, ch._no_age)
+        self._late = late
+        if not late:
+            rows, row_of, row_ages, age = broadcast if noisy_copies else message, self.slots, None, self._no_age
+            self._parts = parts
+        else:
+            whole = [p if p is not None else _Parts(broadcast[off[k]:off[k + 1]], cs[k].comm.slots, None, cs[k].channel._no_age)
+                     for k, p in enumerate(parts)]
+            base = np.cumsum([0] + [len(p.rows) for p in whole[:-1]])
+            rows = np.concatenate([p.rows[:, :MESSAGE_VALUES] for p in whole])
+            row_of = np.concatenate([p.row_of + b for p, b in zip(whole, base)])
+            row_ages = np.concatenate([np.zeros(len(p.rows), dtype=np.int64) if p.row_ages is None else p.row_ages for p in whole])
+            age = np.concatenate([p.age for p in whole])
+            self._parts = whole
+        if rate is not None and not all(wants):
+            rate = np.where(np.repeat(wants, self.sizes)[:, None], rate, 0.0)
+        self.snapshot = Snapshot(
+            t=cs[0].t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=broadcast[:, :3],
+            reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=self._proximity(prox) if near else prox[0], min_distance=min_distance,
+            estimate=est, received_estimate=broadcast[:, 3:].reshape(n, 3, 3), rows=rows, row_of=row_of, row_ages=row_ages, age=age,
+            sent=sent, link_messages=link_messages, delta_rate=rate, relay=None, message_bytes=MESSAGE_BYTES,
+        )
+        self._proximities = prox
+        self._views = [None] * len(cs)
+
+    def _closest(self, true: KinematicState) -> tuple[list[Proximity], bool]:
+        """Every copy's closest points of this step: the broad phase of all copies in one call, then
+        PyBullet asked, of each copy's own world, about its pairs only; and whether any is near."""
+        cs, off = self.copies, self.offsets
+        infl = self.scenario.gains.d_influence
+        if not kernels.AVAILABLE:
+            for c in range(len(cs)):
+                self._world_pose(c)
+            out = [own.world.proximity(true.origins[off[k]:off[k + 1]], true.ee[off[k]:off[k + 1]], infl) for k, own in enumerate(cs)]
+            return out, any(len(p) for p in out)
+        for k in self._moving:
+            w = cs[k].world
+            self._obs_pos[self._obs_start[k] : self._obs_start[k + 1]] = w.obstacle_position
+        counts = self._pair_counts
+        origins, tools = np.ascontiguousarray(true.origins), np.ascontiguousarray(true.ee)
+        kernels.prune_blocks_kernel(off, self._obs_start, self._base_pos, origins, tools, self.robot.link_radius, self._obs_pos,
+                                    self._obs_extent, infl, self._arm_pairs, self._arm_room, self._obs_pairs, self._obs_room, counts)
+        out = [_EMPTY] * len(cs)
+        near = False
+        for k in np.flatnonzero(counts.any(axis=1)).tolist():
+            na, no = int(counts[k, 0]), int(counts[k, 1])
+            a0, o0 = self._arm_room[k], self._obs_room[k]
+            pairs = (self._arm_pairs[a0 : a0 + na].tolist(), self._obs_pairs[o0 : o0 + no].tolist())
+            self._world_pose(k)
+            lo, hi = off[k], off[k + 1]
+            cs[k].world._check_open()
+            out[k] = closest_points(cs[k].world, origins[lo:hi], tools[lo:hi], infl, pairs)
+            near = near or len(out[k]) > 0
+        return out, near
+
+    # --- what the step gives -----------------------------------------------------------------------
+    def observations(self) -> np.ndarray:
+        """(N, obs_dim) float32: every arm's observation row (each copy's as its system makes it)."""
+        out = observation.assemble(self._template, self.obs_layout, self._obs_offsets, self.snapshot, self,
+                                   self.lower, self.upper, self.scenario.gains.d_influence)
+        if self.send:
+            lay = self.obs_layout
+            out[:, lay["neighbor_age"].start : lay["message_drift"].stop] = self.talk_rows()
+        return out
+
+    def talk_rows(self) -> np.ndarray:
+        """Every copy's :meth:`ArmSystem.talk_rows`, in the system's rows."""
+        self.sync_copies()
+        return np.concatenate([c.talk_rows() for c in self.copies])
+
+    def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
+        """Every arm's reward as its copy's system gives it."""
+        snap, cs, off = self.snapshot, self.copies, self.offsets
+        r = np.empty(len(u))
+        weights = [c._reward_weights for c in cs]
+        if self._one_weighting:
+            rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+                                 snap.min_distance, self.scenario.gains.d_safe, weights[0], r)
+        else:
+            for k in range(len(cs)):
+                lo, hi = off[k], off[k + 1]
+                rewards.step_rewards(snap.tracking_error[lo:hi], snap.true.manipulability[lo:hi], u[lo:hi], joint_violation[lo:hi],
+                                     vel_violation[lo:hi], snap.min_distance[lo:hi], self.scenario.gains.d_safe, weights[k], r[lo:hi])
+        for k in self._priced:
+            rw = cs[k].scenario.reward
+            lo, hi = off[k], off[k + 1]
+            if rw.message_cost:
+                r[lo:hi] -= rw.message_cost * snap.sent[lo:hi]
+            if rw.mode == "team":
+                here = live[lo:hi]
+                r[lo:hi] = r[lo:hi][here].mean() if here.any() else 0.0
+        return r
+
+    # --- the interface of the batched passes --------------------------------------------------------
+    def step_memo(self) -> dict:
+        if self._memo_of is not self.snapshot:
+            self._memo_of, self._memo = self.snapshot, {}
+        return self._memo
+
+    def heard_tables(self, centralised: bool = False):
+        if centralised:
+            raise CoopMarlError("a VectorSystem has no centralised view (qp_central): step its copies as their own systems")
+        snap = self.snapshot
+        return snap.rows, snap.row_of, self.slot_mask, snap.age, self.informed
+
+    def close(self) -> None:
+        for c in self.copies:
+            c.close()

@@ -1,0 +1,378 @@
+"""The vector env's engine over one :class:`~coop_marl.engine.VectorSystem`: the copies of a
+:func:`~coop_marl.learning.vector.vector_env` stepped as one system, without a PettingZoo env or
+its dicts inside (``docs/learning.md``, "The vector engine").
+
+:class:`BatchedCopies` is :class:`~coop_marl.learning.vector._Copies`' interface and its
+transitions, bit for bit: the residual map and Π, the env's checks and clipping, the step, the
+rewards, the terminations, the infos, the base QP's command for the next observation, an arm's
+life as an SB3 episode, and the resets. It serves the modes ``"residual"`` (on ``qp`` or
+``qp_observer``, in the joint space) and ``"scratch"``, with or without the send entry;
+:func:`batched_unsupported` says why it cannot serve the others, which the per-copy engine steps.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+from ..comm.protocol import Protocol, Requested
+from ..control import native
+from ..control.batch import BatchProjection, BatchQP, batch_unavailable
+from ..control.projection import _FEASIBLE_TOL
+from ..control.solver import DEFAULT_SOLVER
+from ..control.terms import Variant, configured_terms
+from ..engine import VectorSystem, engine_unsupported
+from ..errors import ActionError
+from ..sim import kernels
+from ..system import TOL
+from ..task.scenario import Scenario
+
+__all__ = ["BatchedCopies", "batched_unsupported"]
+
+#: an arm's info of a step, in the order the env and its annotations write them (docs/environment.md)
+_ENV_KEYS = ("tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation",
+             "collision", "cost", "messages_sent", "link_messages", "bytes_sent")
+
+#: the residual bases the engine runs (the QP in its patent or observer form)
+BASES = {"qp": False, "qp_observer": True}
+
+
+def batched_unsupported(scenarios: list, mode: str, base: str | None, space: str) -> str:
+    """Why the copies cannot be stepped by :class:`BatchedCopies` ('' when they can)."""
+    if mode not in ("residual", "scratch"):
+        return f"mode {mode!r}: the engine serves 'residual' and 'scratch'"
+    if mode == "residual" and (base or "qp") not in BASES:
+        return f"base {base!r}: the engine runs the QP bases {sorted(BASES)}"
+    if space != "joint":
+        return "a null-space residual: the engine adds the residual in the joint space"
+    drawn = [s[0].draw(s[1]) if isinstance(s, tuple) else s for s in scenarios]
+    why = engine_unsupported(drawn)
+    if why:
+        return why
+    first = drawn[0]
+    if mode == "residual":
+        terms = configured_terms(first.gains, Variant(BASES[base or "qp"], first.reference.feedforward, False))
+        reason = batch_unavailable(terms, DEFAULT_SOLVER, None, {})
+        if reason:
+            return reason
+    return "" if native.NATIVE is not None else native.UNAVAILABLE  # (Π's compiled pass)
+
+
+class BatchedCopies:
+    """Copies stepped as one :class:`~coop_marl.engine.VectorSystem` in this process (the
+    interface of :class:`~coop_marl.learning.vector._Copies`). Sub-env ``offsets[c] + i`` is arm i
+    of copy c."""
+
+    def __init__(self, scenarios: list, mode: str, scale: float, base: str | None, action_penalty: float = 0.0,
+                 critic_state: bool = False, space: str = "joint", send: bool = False):
+        # a copy is a Scenario, or (TrainSplit, copy index): drawn anew at every reset (coop_marl.learning.randomise)
+        self.sources = [(s[0], s[1], s[0].draw(s[1]).num_arms, 0) if isinstance(s, tuple) else None for s in scenarios]
+        drawn: list[Scenario] = [s[0].draw(s[1]) if isinstance(s, tuple) else s for s in scenarios]
+        self.system = sys_ = VectorSystem(drawn)
+        self.mode, self.send = mode, bool(send)
+        self.scale = float(scale) if mode == "residual" else 1.0
+        first = drawn[0]
+        self.qp = None
+        protocol = Protocol(send=Requested()) if send else Protocol()
+        for c in sys_.copies:
+            c.channel.protocol = protocol
+        if mode == "residual":
+            observer = BASES[base or "qp"]
+            self.qp = BatchQP(first.gains, observer, first.reference.feedforward, False)
+        self.projection = BatchProjection(first.gains, _FEASIBLE_TOL)
+        self.vmax = sys_.vmax
+        m = self.m = sys_.robot.dof
+        self.obs_dim = sys_.obs_dim
+        # the spaces of ResidualAdapter: the env's observation, u_base / θ̇max, the send mode's columns
+        lo = np.full(sys_.obs_dim, -np.inf, dtype=np.float32)
+        hi = np.full(sys_.obs_dim, np.inf, dtype=np.float32)
+        for key in ("rho", "neighbor_mask"):
+            lo[sys_.obs_layout[key]], hi[sys_.obs_layout[key]] = 0.0, 1.0
+        for key in ("neighbor_age", "since_sent"):
+            if key in sys_.obs_layout:
+                lo[sys_.obs_layout[key]] = 0.0
+        low, high = [lo, -np.ones(m, np.float32)], [hi, np.ones(m, np.float32)]
+        if send:
+            k = sys_.num_slots
+            low.append(np.zeros(k + 2, np.float32))
+            high.append(np.full(k + 2, np.inf, np.float32))
+        self.obs_space = spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
+        self.actor_dim = int(self.obs_space.shape[0])
+        self.critic_state = bool(critic_state)
+        if self.critic_state:  # the arm's own observation, then the team's mean and maximum of it
+            self.out_space = spaces.Box(-np.inf, np.inf, (3 * self.actor_dim,), np.float32)
+        else:
+            self.out_space = self.obs_space
+        self.act_space = spaces.Box(-1.0, 1.0, (m + self.send,), dtype=np.float32)
+        self.action_penalty = float(action_penalty)
+        self.sizes = list(sys_.sizes)
+        self.offsets = sys_.offsets.astype(int)
+        self.total = int(self.offsets[-1])
+        self._dead = np.zeros(self.out_space.shape, dtype=np.float32)
+        self.alive = np.zeros(self.total, dtype=bool)  # the sub-env's arm in its life (SB3's episode)
+        self.live = np.zeros(self.total, dtype=bool)  # the arm in its copy's agents (the env's)
+        self._return = [0.0] * self.total
+        self._length = [0] * self.total
+        self._t0 = time.perf_counter()
+        self.rngs = [seeding.np_random(None)[0] for _ in drawn]
+        self._pending: list | None = None  # the base QP's info of every arm for the next step (its annotations)
+        self._base_rows = np.zeros((self.total, m))
+        self._qp_arms: list[int] = []  # the arms the base QP's infos of the next step are for
+        self._copy_constants()
+
+    def _copy_constants(self) -> None:
+        """Per copy, what ends its arms' lives: the time limit, and whether a collision does."""
+        scen = [own.scenario for own in self.system.copies]
+        self._max_cycles = np.array([s.max_cycles for s in scen], dtype=np.int64)
+        ends = np.repeat([s.terminate_on_collision for s in scen], self.sizes)
+        self._collision_ends = ends if ends.any() else None
+
+    #: added to a redrawn copy's reset seed (the vector env's seed)
+    _seed_offset = 0
+
+    @property
+    def envs(self) -> list:
+        """Every copy's system (:class:`~coop_marl.system.ArmSystem`), as ``_Copies.envs`` lists its envs."""
+        self.system.sync_copies()
+        return self.system.copies
+
+    # --- episodes --------------------------------------------------------------------------------
+    def reset(self, seeds: list[int | None]) -> np.ndarray:
+        if seeds and seeds[0] is not None:
+            self._seed_offset = int(seeds[0])
+        for c, seed in enumerate(seeds):
+            if seed is not None:
+                self.rngs[c] = seeding.np_random(int(seed))[0]
+        every = list(range(len(self.sizes)))
+        self.system.reset_copies(every, self.rngs)
+        self._started(every)
+        rows = self._rows(self.system.observations())
+        return self._with_team(rows)
+
+    def _started(self, which) -> None:
+        """Copies ``which`` start an episode: their agents the arms active from the start, the lives reset."""
+        for c in which:
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            active = self.system.copies[c].schedule.active
+            self.live[lo:hi] = active
+            self.alive[lo:hi] = active
+            self._return[lo:hi] = [0.0] * (hi - lo)
+            self._length[lo:hi] = [0] * (hi - lo)
+
+    def _rows(self, obs: np.ndarray) -> np.ndarray:
+        """[obs | u_base / θ̇max (| the send mode's columns)] of every live arm after the base QP of
+        this snapshot (zeros for the others), the QP's infos kept for the next step."""
+        sys_, m = self.system, self.m
+        arms = np.flatnonzero(self.live)
+        out = np.zeros((self.total, self.actor_dim), dtype=np.float32)
+        if self.qp is not None:
+            u, status, slack, seconds = self.qp(sys_, arms)
+            share = seconds / max(len(arms), 1)
+            self._pending = (status.tolist(), slack.tolist(), share)
+            self._qp_arms = arms.tolist()
+        else:
+            u = np.zeros((self.total, m))
+            self._pending = None
+        self._base_rows = u
+        width = self.obs_dim
+        out[:, :width] = obs[:, :width]
+        out[:, width : width + m] = u / self.vmax
+        if self.send:
+            out[:, width + m :] = sys_.talk_rows()
+        out[~self.live] = 0.0
+        return out
+
+    def team(self, c: int, obs: np.ndarray) -> np.ndarray:
+        lo, hi = self.offsets[c], self.offsets[c + 1]
+        live = self.alive[lo:hi]
+        if not live.any():
+            return np.zeros(2 * self.actor_dim, dtype=np.float32)
+        rows = obs[lo:hi][live]
+        return np.concatenate([rows.mean(axis=0), rows.max(axis=0)]).astype(np.float32)
+
+    def _with_team(self, obs: np.ndarray) -> np.ndarray:
+        if not self.critic_state:
+            return obs
+        out = np.zeros((self.total, *self.out_space.shape), dtype=np.float32)
+        out[:, : self.actor_dim] = obs
+        for c in range(len(self.sizes)):
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            out[lo:hi, self.actor_dim :][self.alive[lo:hi]] = self.team(c, obs)
+        return out
+
+    def _end_life(self, k: int, info: dict) -> None:
+        info["episode"] = {"r": float(self._return[k]), "l": int(self._length[k]),
+                           "t": round(time.perf_counter() - self._t0, 6)}
+        self._return[k], self._length[k] = 0.0, 0
+
+    # --- a step ------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray):
+        sys_, m, total = self.system, self.m, self.total
+        actions = np.asarray(actions).reshape(total, -1)
+        arms = np.flatnonzero(self.live)
+        a = np.asarray(actions, dtype=float)
+        if self.send:
+            bad = arms[~np.isfinite(a[arms, m])]
+            if len(bad):
+                raise ActionError(self._naming(int(bad[0]), f"the send decision {a[bad[0], m]!r} is not finite"))
+            for c, own in enumerate(sys_.copies):
+                lo, hi = self.offsets[c], self.offsets[c + 1]
+                own.channel.requested = (a[lo:hi, m] > 0) & self.live[lo:hi]
+            a = a[:, :m]
+        # the residual map and Π (ResidualAdapter.annotated_commands), then the env's checks (clip, report)
+        done = self.projection.residual(sys_, arms, np.ascontiguousarray(a[arms]), self._base_rows[arms], self.scale, self.vmax)
+        if done is None:
+            bad = arms[~np.isfinite(a[arms]).all(axis=1)]
+            raise ActionError(self._naming(int(bad[0]), f"the action {a[bad[0]].tolist()} is not finite; the world was not changed"))
+        projected, _, correction, pstatus = done
+        u, vel_violation = np.zeros((total, m)), np.zeros(total, dtype=bool)
+        kernels.clip_commands(projected, arms, self.vmax, TOL, u, vel_violation)
+        applied, joint_violation, fired = sys_.advance(u, self.rngs)
+        snap = sys_.snapshot
+        collision = snap.min_distance <= 0.0
+        got = sys_.rewards(applied, joint_violation, vel_violation, self.live)
+        if self.action_penalty:
+            got = got - self.action_penalty * np.mean(np.square(actions), axis=1)
+        obs = sys_.observations()
+        infos = self._infos(arms, joint_violation, vel_violation, collision, correction, pstatus)
+        # the copies' agents after the step: who left, joined, ended; the episodes that are over
+        rewards = np.zeros(total, dtype=np.float32)
+        dones = np.zeros(total, dtype=bool)
+        reported = self.live.copy()
+        joined_any, ended_arms = [], []
+        out_of_time = np.zeros(total, dtype=bool)
+        for c in [c for c, f in enumerate(fired) if f]:  # events: arms leave (their life ends) or join
+            lo = self.offsets[c]
+            for ev in fired[c]:
+                if ev.kind == "leave":
+                    ended_arms.append(lo + ev.arm)
+                elif ev.kind == "join":
+                    reported[lo + ev.arm] = True
+                    joined_any.append(lo + ev.arm)
+        ended = np.zeros(total, dtype=bool)
+        if ended_arms:
+            ended[ended_arms] = True
+        if self._collision_ends is not None:  # terminate_on_collision: a colliding arm's life ends
+            ended |= collision & self._collision_ends
+        steps = sys_.steps
+        if (steps >= self._max_cycles).any():
+            out_of_time = np.repeat(steps >= self._max_cycles, self.sizes)
+        ended &= reported
+        # every reported arm's reward, return and info
+        rows_rep = np.flatnonzero(reported)
+        rewards[rows_rep] = got[rows_rep]
+        for k, x in zip(rows_rep.tolist(), got[rows_rep].tolist()):
+            self._return[k] += x
+            self._length[k] += 1
+        out_infos: list[dict] = [{} for _ in range(total)]
+        for k in rows_rep.tolist():
+            out_infos[k] = infos[k]
+        # the agents after the step (the env's _advance): left / collided out; the ended copies' none
+        self.live = reported & ~ended & ~out_of_time
+        # the copies whose episode is over: out of time, or no agent left
+        over = np.flatnonzero(~np.logical_or.reduceat(self.live, self.offsets[:-1])).tolist()
+        # observations: the base QP for the copies that go on, zeros in its columns for the others
+        obs_out = self._rows(obs)
+        if over or ended.any():  # the arms whose episode ends keep their observation, u_base zeros (the QP ran without them)
+            done_rows = np.flatnonzero(reported & ~self.live)
+            obs_out[done_rows, : self.obs_dim] = obs[done_rows, : self.obs_dim]
+            if self.send:
+                talk = sys_.talk_rows()
+                goes_on = np.repeat([c not in over for c in range(len(self.sizes))], self.sizes)
+                keep = np.flatnonzero(ended & goes_on)  # a copy that goes on writes its talk columns for them
+                obs_out[keep, self.obs_dim + m :] = talk[keep]
+        for k in joined_any:  # it joined: its dead stretch ends here
+            if not self.alive[k]:
+                dones[k] = True
+                out_infos[k]["terminal_observation"] = self._dead
+                self.alive[k] = True
+        team: dict[int, np.ndarray] = {}
+        copy_of = sys_.copy_of
+        for k in np.flatnonzero(reported & (ended | out_of_time)).tolist():  # (a copy's out of time: all its reported arms)
+            c = int(copy_of[k])
+            dones[k] = True
+            last = obs_out[k].copy()
+            if self.critic_state and c not in team:
+                team[c] = self.team(c, obs_out)
+            out_infos[k]["terminal_observation"] = last if not self.critic_state else np.concatenate([last, team[c]])
+            out_infos[k]["TimeLimit.truncated"] = bool(out_of_time[k] and not ended[k])
+            self._end_life(k, out_infos[k])
+            self.alive[k] = False
+            obs_out[k] = 0.0
+        if over:
+            for c in over:
+                lo, hi = self.offsets[c], self.offsets[c + 1]
+                for k in lo + np.flatnonzero(~dones[lo:hi]):
+                    dones[k] = True
+                    out_infos[k]["terminal_observation"] = self._dead
+            fresh = []
+            for c in over:
+                if self.sources[c] is not None:
+                    self._redraw(c)
+                fresh.append(c)
+            sys_.reset_copies(fresh, self.rngs)
+            self._started(fresh)
+            again = self._rows(sys_.observations())  # the QP over every live arm: the others' rows as before
+            for c in fresh:
+                lo, hi = self.offsets[c], self.offsets[c + 1]
+                obs_out[lo:hi] = again[lo:hi]
+        return self._with_team(obs_out), rewards, dones, out_infos
+
+    def _infos(self, arms, joint_violation, vel_violation, collision, correction, pstatus) -> list[dict]:
+        """Every arm's info of the step: the env's keys, the base QP's of the step before, the
+        projection's (one dict per arm, made in one pass)."""
+        snap, sys_ = self.system.snapshot, self.system
+        d_safe = sys_.scenario.gains.d_safe
+        links = snap.link_messages.tolist()
+        sent = snap.sent.astype(np.int64).tolist()
+        size = (snap.link_messages * snap.message_bytes).tolist()
+        dist = snap.min_distance.tolist()
+        jv, vv = joint_violation.tolist(), vel_violation.tolist()
+        cost = (joint_violation.astype(float) + vel_violation + (snap.min_distance < d_safe)).tolist()
+        columns = [snap.tracking_error.tolist(), snap.true.manipulability.tolist(), dist, jv, vv, collision.tolist(), cost, sent,
+                   links, size]
+        total = self.total
+        qp = self._pending is not None and len(self._qp_arms) == total and len(arms) == total
+        if qp:  # the common step: every arm commanded by the QP before and projected now
+            codes, slacks, share = self._pending
+            return [  # (a dict display: several times faster than dict(zip(keys, row)) on 15 keys)
+                {"tracking_error": e, "manipulability": mu, "min_obstacle_distance": d, "joint_limit_violation": j,
+                 "velocity_limit_violation": v, "collision": c, "cost": x, "messages_sent": sn, "link_messages": lk,
+                 "bytes_sent": b, "qp_status": qs, "qp_slack": sl, "qp_solve_time": share, "projection_correction": pc,
+                 "projection_status": ps}
+                for e, mu, d, j, v, c, x, sn, lk, b, qs, sl, pc, ps in zip(*columns, codes, slacks, correction.tolist(),
+                                                                          pstatus.tolist())
+            ]
+        infos = [dict(zip(_ENV_KEYS, row)) for row in zip(*columns)]
+        if self._pending is not None:
+            codes, slacks, share = self._pending
+            for k in self._qp_arms:
+                infos[k].update(qp_status=codes[k], qp_slack=slacks[k], qp_solve_time=share)
+        for k, c, s in zip(arms.tolist(), correction.tolist(), pstatus.tolist()):
+            infos[k]["projection_correction"] = c
+            infos[k]["projection_status"] = s
+        return infos
+
+    def _naming(self, k: int, what: str) -> str:
+        c = int(self.system.copy_of[k])
+        return f"vector_env.step: sub-env {k} (arm_{k - self.offsets[c]} of copy {c}): {what}"
+
+    def _redraw(self, c: int) -> None:
+        split, copy, arms, episode = self.sources[c]
+        episode += 1
+        self.sources[c] = (split, copy, arms, episode)
+        self.system.replace(c, split.draw(copy, episode, arms))
+        self._copy_constants()
+        self.rngs[c] = seeding.np_random(split.seed(copy, episode) + self._seed_offset)[0]
+
+    def scenarios_now(self) -> list[Scenario]:
+        return [own.scenario for own in self.system.copies]
+
+    def call(self, method: str, *args, **kwargs) -> list:
+        return [getattr(own, method)(*args, **kwargs) for own in self.envs]
+
+    def close(self) -> None:
+        self.system.close()
