@@ -26,7 +26,7 @@ from .comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
 from .errors import CoopMarlError
 from .sim import kernels
 from .sim.kinematics import KinematicState, compute_state
-from .sim.world.distances import _EMPTY, Proximity, _far, closest_points
+from .sim.world.distances import _EMPTY, SWEEP_FROM, Proximity, _far, closest_points
 from .system import TOL, ArmSystem
 from .task import rewards
 from .task.scenario import Scenario
@@ -115,7 +115,7 @@ class VectorSystem:
         self._obs_extent = np.concatenate([w._obstacle_extent for w in worlds]).reshape(-1, 3)
         self._obs_pos = np.concatenate([w.obstacle_position for w in worlds]).reshape(-1, 3)
         self._moving = [k for k, w in enumerate(worlds) if w._moving]
-        self._arm_room = np.concatenate([[0], np.cumsum([n * (n - 1) // 2 for n in sizes])]).astype(np.int64)
+        self._arm_room = np.concatenate([[0], np.cumsum([n * (n - 1) // 2 if n <= SWEEP_FROM else 0 for n in sizes])]).astype(np.int64)
         self._obs_room = np.concatenate([[0], np.cumsum([n * k for n, k in zip(sizes, counts)])]).astype(np.int64)
         self._arm_pairs = np.empty((max(int(self._arm_room[-1]), 1), 2), dtype=np.int64)
         self._obs_pairs = np.empty((max(int(self._obs_room[-1]), 1), 2), dtype=np.int64)
@@ -431,7 +431,7 @@ class VectorSystem:
         PyBullet asked, of each copy's own world, about its pairs only; and whether any is near."""
         cs, off = self.copies, self.offsets
         infl = self.scenario.gains.d_influence
-        if not kernels.AVAILABLE:
+        if not kernels.AVAILABLE or max(self.sizes) > SWEEP_FROM:  # (a big copy sweeps in its own world: no N² buffer)
             for c in range(len(cs)):
                 self._world_pose(c)
             out = [own.world.proximity(true.origins[off[k]:off[k + 1]], true.ee[off[k]:off[k + 1]], infl) for k, own in enumerate(cs)]

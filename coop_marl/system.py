@@ -80,7 +80,7 @@ class ArmSystem:
     def rebuild_tables(self) -> None:
         """Neighbour slots, A and the observation template from the communication state in force
         (events change it)."""
-        self.comm = NeighbourTables.build(self.schedule.adjacency(), self.schedule.rho(), self.num_slots)
+        self.comm = NeighbourTables.build(self.schedule.neighbors(), self.schedule.rho(), self.num_slots)
         self.channel.use_tables(self.comm)
         self._zero_ages: dict = {}  # arm → its neighbours' ages on the ideal channel (all 0), made when first asked
         self.rho = self.comm.rho

@@ -89,6 +89,7 @@ LAYERS = (
     ("comm",),
     ("control", "views"),
     ("system",),
+    ("engine",),  # one system over the copies of a vector env, on the per-copy systems
     ("env",),
     ("learning",),
     ("policies",),

@@ -369,7 +369,11 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "vector_env_scratch": vector_env("ring4", copies, "scratch", seed=0),
             # the training's setting: this process steps a share of the copies while the workers step theirs
             "vector_env_workers": vector_env("ring4", copies, "residual", seed=0, workers=hp["workers"]),
-            "supersuit": make_vec_env("ring4", "residual", copies)}
+            "supersuit": make_vec_env("ring4", "residual", copies),
+            # the vector engine (one VectorSystem over every copy) at 16 and 64 copies, and the per-copy engine at 16
+            "engine_16": vector_env("ring4", 16, "residual", seed=0, engine="system"),
+            "engine_64": vector_env("ring4", 64, "residual", seed=0, engine="system"),
+            "copies_16": vector_env("ring4", 16, "residual", seed=0, engine="copies")}
     for name, vec in vecs.items():
         vec.reset()
         zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
@@ -571,6 +575,11 @@ def goals(r: dict) -> list[dict]:
     if tr:
         goal("vector env, zero residual / ParallelEnv + qp [agent-steps/s]", tr["vector_env"] / tr["parallel_qp"], "≥ 0.85",
              tr["vector_env"] / tr["parallel_qp"] >= 0.85)
+        for key, copies, target in (("engine_16", 16, 3.0), ("engine_64", 64, 5.0)):
+            if key in tr:
+                ratio = tr[key] / tr["parallel_qp"]
+                goal(f"vector engine, {copies} copies of ring4, zero residual / ParallelEnv + qp [agent-steps/s]", ratio,
+                     f"≥ {target:g}", ratio >= target)
         goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
              tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
     if "observer" in r:
@@ -598,11 +607,15 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| coop_marl.vector_env, from scratch (through Π), zero actions ({tr['copies']} copies) | {tr['vector_env_scratch']:,.0f} | {tr['vector_env_scratch'] / ref:.2f} |",
             f"| coop_marl.vector_env, residual, zero actions, this process and {tr['workers']} worker (training's setting; two cores) | {tr['vector_env_workers']:,.0f} | {tr['vector_env_workers'] / ref:.2f} |",
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
+            *[f"| coop_marl.vector_env, residual, zero actions, {label} | {tr[key]:,.0f} | {tr[key] / ref:.2f} |"
+              for key, label in (("copies_16", "16 copies each its own env (engine='copies')"),
+                                 ("engine_16", "16 copies as one system (engine='system')"),
+                                 ("engine_64", "64 copies as one system (engine='system')")) if key in tr],
             f"| residual PPO training (collection + learning; this process and {tr['workers']} worker) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
             f"| PPO from scratch training (through Π) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
             f"| PPO from scratch, collection only | {tr['training_scratch_collection']:,.0f} | {tr['training_scratch_collection'] / ref:.2f} |",
-            "", "The first five rows are wall-clock rates of whole loops (observation → policy → step for the "
+            "", "The rows above the training ones are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
             "", f"Each training row is one run of {tr['training_steps']:,} agent-steps. "
             f"Learning takes {tr['training_learning_share']:.0%} of the residual training's wall time ({tr['training_scratch_learning_share']:.0%} from scratch) (PPO's epochs over each rollout, "

@@ -103,9 +103,10 @@ class Channel:
         self.window = 1 + max(c.delay + c.jitter for c in channels)
         directed = [(i, j) for a, b in links for (i, j) in ((a, b), (b, a))]  # (receiver, sender)
         self.link_ends = np.array(directed, dtype=np.int64).reshape(-1, 2)
-        self.link_index = np.full((n, n), -1, dtype=np.int64)
-        for e, (i, j) in enumerate(directed):
-            self.link_index[i, j] = e
+        # the directed link of (receiver i, sender j): key i·N + j, sorted for a binary search (no N×N table)
+        keys = self.link_ends[:, 0] * n + self.link_ends[:, 1]
+        self._key_order = np.argsort(keys, kind="stable")
+        self._keys = keys[self._key_order]
         self.protocol = Protocol()
         #: (N,) bool: the arms a learned policy asked to send this step (:class:`~coop_marl.comm.protocol.Requested`)
         self.requested = np.zeros(n, dtype=bool)
@@ -172,13 +173,22 @@ class Channel:
         (−1 where unused)."""
         self._write_down()  # the load so far was carried by the links in force until now
         self.tables = tables
-        links = self.link_index[np.arange(self.num_arms)[:, None], tables.slots]
+        links = self.link_of(np.arange(self.num_arms)[:, None], tables.slots)
         self.slot_links = np.where(tables.slot_mask, links, -1)
         self.slot_rows = np.where(tables.slot_mask, links, len(self.link_ends))  # unused slots: the row of zeros
         self._live_links = np.bincount(self.slot_links[tables.slot_mask], minlength=len(self.link_ends))
         self._degree = tables.slot_mask.sum(axis=1)
         self._no_age = np.zeros(tables.slots.shape, dtype=np.int64)
         self._no_age.flags.writeable = False
+
+    def link_of(self, receiver, sender) -> np.ndarray:
+        """The directed link index of each (``receiver``, ``sender``) pair (arrays that broadcast);
+        −1 where the graph has no such link."""
+        key = np.asarray(receiver, dtype=np.int64) * self.num_arms + np.asarray(sender, dtype=np.int64)
+        if not len(self._keys):
+            return np.full(key.shape, -1, dtype=np.int64)
+        at = np.minimum(np.searchsorted(self._keys, key), len(self._keys) - 1)
+        return np.where(self._keys[at] == key, self._key_order[at], -1)
 
     # --- one step -----------------------------------------------------------------------------
     def ideal(self, link: ChannelSpec) -> bool:

@@ -278,6 +278,61 @@ else:  # pragma: no cover
     prune_kernel = None
 
 
+def _sweep_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
+    """:func:`_prune_kernel`'s pairs without its all-pairs loop, for many arms: sweep and prune
+    along x (the boxes sorted by their lower x; a box meets only those that start within
+    ``margin`` of its upper x), O(N log N + pairs). Writes at most ``len(arm_pairs)`` arm pairs
+    (i < j, in the order found) and returns how many there are (more than were written: grow the
+    buffer and call again) and the obstacle pairs' count."""
+    n, m, _ = origins.shape
+    obs_lo = obs_pos - obs_extent
+    obs_hi = obs_pos + obs_extent
+    lo = np.empty((n, 3))
+    hi = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            l = min(base_pos[i, a], tools[i, a])
+            h = max(base_pos[i, a], tools[i, a])
+            for k in range(m):
+                v = origins[i, k, a]
+                l = min(l, v)
+                h = max(h, v)
+            lo[i, a] = l - pad
+            hi[i, a] = h + pad
+    m2 = margin * margin
+    reach = margin + 2.0 * pad + 1e-9
+    reach2 = reach * reach
+    order = np.argsort(lo[:, 0])
+    cap = arm_pairs.shape[0]
+    na = 0
+    for x in range(n):
+        i = order[x]
+        for y in range(x + 1, n):
+            j = order[y]
+            if lo[j, 0] - hi[i, 0] >= margin:  # this box and every later one start too far along x
+                break
+            if (_box_gap2(lo[i], hi[i], lo[j], hi[j]) < m2
+                    and _polyline_gap2(base_pos[i], origins[i], tools[i], base_pos[j], origins[j], tools[j], reach2) < reach2):
+                if na < cap:
+                    arm_pairs[na, 0] = min(i, j)
+                    arm_pairs[na, 1] = max(i, j)
+                na += 1
+    no = 0
+    for i in range(n):
+        for k in range(obs_lo.shape[0]):
+            if _box_gap2(lo[i], hi[i], obs_lo[k], obs_hi[k]) < m2:
+                obs_pairs[no, 0] = i
+                obs_pairs[no, 1] = k
+                no += 1
+    return na, no
+
+
+if AVAILABLE:
+    sweep_kernel = numba.njit(cache=True, nogil=True)(_sweep_kernel)
+else:  # pragma: no cover
+    sweep_kernel = None
+
+
 def _prune_blocks_kernel(arm_start, obs_start, base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, arm_room,
                          obs_pairs, obs_room, counts):
     """:func:`_prune_kernel` of every block c of arms ``arm_start[c]:arm_start[c + 1]`` against

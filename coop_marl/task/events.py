@@ -64,6 +64,18 @@ class EventSchedule:
         np.fill_diagonal(A, 1.0)
         return A
 
+    def neighbors(self) -> list[tuple[int, ...]]:
+        """Every arm's current neighbours, sorted: its graph neighbours that are active and linked
+        (none for an inactive arm); :meth:`adjacency` as lists, without an N×N table."""
+        active, down, graph = self.active, self.down, self.topology.graph
+        out = []
+        for i in range(self.scenario.num_arms):
+            if not active[i]:
+                out.append(())
+                continue
+            out.append(tuple(sorted(j for j in graph.adj[i] if active[j] and (min(i, j), max(i, j)) not in down)))
+        return out
+
     def rho(self) -> np.ndarray:
         rho = np.zeros(self.scenario.num_arms, dtype=int)
         rho[list(self.informed)] = 1
@@ -164,10 +176,11 @@ class EventSchedule:
         active = [i for i in range(self.scenario.num_arms) if self.active[i]]
         if not active:
             raise ScenarioError(f"the event schedule leaves no arm in the system {when}")
-        g = nx.from_numpy_array(self.adjacency()[np.ix_(active, active)])
-        g.remove_edges_from(nx.selfloop_edges(g))
+        g = nx.Graph()
+        g.add_nodes_from(active)
+        g.add_edges_from((i, j) for i, nb in enumerate(self.neighbors()) for j in nb if i < j)
         if not nx.is_connected(g):
-            comps = sorted((sorted(active[v] for v in c) for c in nx.connected_components(g)), key=len)
+            comps = sorted((sorted(c) for c in nx.connected_components(g)), key=len)
             raise ScenarioError(
                 f"the event schedule disconnects the remaining arms {when}: groups {comps}; "
                 "the consensus needs a connected graph (keep a link, or drop fewer)"

@@ -53,7 +53,7 @@ else:  # pragma: no cover
 __all__ = ["MAX_ARMS", "UNDIGESTED", "Scenario", "draw_scenario", "list_scenarios", "load_scenario", "scenario_dir", "split_names", "draw_held"]
 
 #: the most arms a scenario may have (validation and the env hold N×N tables)
-MAX_ARMS = 1000
+MAX_ARMS = 10_000
 
 #: the fields :meth:`Scenario.digest` leaves out: they change no episode
 UNDIGESTED = frozenset({"source", "description", "tags", "camera", "arms_per_world"})
@@ -322,9 +322,8 @@ def _build(tp: Any, value: Any, where: str) -> Any:
 def _validate(s: Scenario) -> None:
     _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown{nearest(s.robot, ROBOTS)}; expected one of {sorted(ROBOTS)}")
     _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
-    _require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}: the N×N weight matrix and the "
-             "pairwise checks grow as N² (the package is measured up to 100 arms); use at most "
-             f"{MAX_ARMS}, or split the system")
+    _require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}, the most this package is measured "
+             f"with (docs/environment.md, 'Many arms'); use at most {MAX_ARMS}, or split the system")
     cam = s.camera
     _require(1 <= cam.width <= 8192 and 1 <= cam.height <= 8192,
              f"camera = {cam.width}×{cam.height} px; expected 1 to 8192 px a side")
@@ -408,11 +407,14 @@ def _validate_geometry(s: Scenario, robot) -> None:
     bases = base_transforms(s, robot)
     pos = bases[:, :3, 3]
     if s.num_arms > 1:
-        d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(s.num_arms) * 1e9
-        i, j = np.unravel_index(np.argmin(d), d.shape)
+        from scipy.spatial import cKDTree
+
+        near, other = cKDTree(pos).query(pos, k=2)  # each base's nearest other base (no N×N table)
+        i = int(np.argmin(near[:, 1]))
+        j, gap = int(other[i, 1]), float(near[i, 1])
         _require(
-            d[i, j] >= 2 * robot.link_radius,
-            f"arms {min(i, j)} and {max(i, j)} stand {d[i, j]:.3f} m apart, closer than two base radii "
+            gap >= 2 * robot.link_radius,
+            f"arms {min(i, j)} and {max(i, j)} stand {gap:.3f} m apart, closer than two base radii "
             f"({2 * robot.link_radius:.2f} m); spread the layout (radius or spacing)",
         )
     base_half = np.array([robot.link_radius, robot.link_radius, 0.15])  # the base column, 0.3 m tall
@@ -457,6 +459,8 @@ def _validate_observer(s: Scenario) -> None:
         f"neighbours, so every observation needs at least {max(degree, 1)} neighbour slots; set neighbor_slots >= "
         f"{max(degree, 1)} (a policy trained with other slots cannot act on this scenario)",
     )
+    if g <= 1.0:  # every mode lies in (0, 2) on any graph (coop_marl.comm.observer): stable, nothing to compute
+        return
     for when, A, rho in EventSchedule(s, topo).communication_states():
         modes = observer_modes(A, rho)
         if len(modes) and g * modes[-1] >= 2.0:

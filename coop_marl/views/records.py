@@ -134,33 +134,49 @@ class Snapshot:
 class NeighbourTables:
     """The communication state in force (events change it), in the forms the step needs.
 
-    ``A`` the weight matrix (N×N, A_ii = 1), ``rho`` the informed flags (N,), ``neighbors``
-    each arm's current neighbours; ``slots``/``slot_mask`` (N, D) neighbour j of each
-    observation slot and whether it is used; ``A_off`` = A − I, ``rho_col`` = ρ as a float
-    column and ``inv_weight`` = 1 / (Σ_j A_ij + ρ_i) as a column: the constants of eq. (1).
+    ``rho`` the informed flags (N,), ``neighbors`` each arm's current neighbours;
+    ``slots``/``slot_mask`` (N, D) neighbour j of each observation slot and whether it is used;
+    ``rho_col`` = ρ as a float column and ``inv_weight`` = 1 / (Σ_j A_ij + ρ_i) as a column: the
+    constants of eq. (1). Nothing here is N×N: the weight matrix A (A_ii = 1) and ``A_off`` =
+    A − I are made from the neighbours when asked for (:attr:`A`).
     """
 
-    A: np.ndarray
     rho: np.ndarray
     neighbors: tuple[tuple[int, ...], ...]
     slots: np.ndarray
     slot_mask: np.ndarray
-    A_off: np.ndarray
     rho_col: np.ndarray
     inv_weight: np.ndarray
 
     @classmethod
-    def build(cls, A: np.ndarray, rho: np.ndarray, num_slots: int) -> NeighbourTables:
-        n = len(A)
+    def build(cls, neighbors, rho: np.ndarray, num_slots: int) -> NeighbourTables:
+        """From every arm's current neighbours (sorted tuples) and ρ; a dense weight matrix A
+        (N×N, A_ii = 1) is taken too and read by rows."""
+        if isinstance(neighbors, np.ndarray):
+            neighbors = [tuple(int(j) for j in np.flatnonzero(row) if j != i) for i, row in enumerate(neighbors)]
+        n = len(neighbors)
         slots = np.zeros((n, num_slots), dtype=int)
         mask = np.zeros((n, num_slots), dtype=bool)
-        neighbors = []
-        for i in range(n):
-            nb = tuple(int(j) for j in np.flatnonzero(A[i]) if j != i)
-            neighbors.append(nb)
+        degree = np.zeros(n)
+        for i, nb in enumerate(neighbors):
             slots[i, : len(nb)] = nb
             mask[i, : len(nb)] = True
+            degree[i] = len(nb)
         return cls(
-            A=A, rho=rho, neighbors=tuple(neighbors), slots=slots, slot_mask=mask, A_off=A - np.eye(n),
-            rho_col=rho[:, None].astype(float), inv_weight=1.0 / (A.sum(axis=1) + rho)[:, None],
+            rho=rho, neighbors=tuple(tuple(nb) for nb in neighbors), slots=slots, slot_mask=mask,
+            rho_col=rho[:, None].astype(float), inv_weight=1.0 / (1.0 + degree + rho)[:, None],
         )
+
+    @property
+    def A(self) -> np.ndarray:
+        """The weight matrix in force (N×N, A_ii = 1, 1 between current neighbours), made when asked."""
+        n = len(self.neighbors)
+        A = np.eye(n)
+        for i, nb in enumerate(self.neighbors):
+            A[i, list(nb)] = 1.0
+        return A
+
+    @property
+    def A_off(self) -> np.ndarray:
+        """A − I (N×N), made when asked."""
+        return self.A - np.eye(len(self.neighbors))

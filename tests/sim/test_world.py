@@ -7,6 +7,7 @@ import pytest
 
 import coop_marl
 from coop_marl.sim import kinematics as K
+from coop_marl.sim.world.distances import near_pairs
 
 
 def _state(world):
@@ -151,6 +152,32 @@ def test_compiled_pruning_equals_the_numpy_one(make_world, monkeypatch):
                 slow = near_pairs(world, st.origins, st.ee, margin)
             assert sorted(map(tuple, fast[0])) == sorted(map(tuple, slow[0]))
             assert sorted(map(tuple, fast[1])) == sorted(map(tuple, slow[1]))
+
+
+def test_the_sweep_finds_the_all_pairs_loop_s_pairs_in_its_order_and_grows_its_room(make_world):
+    """Many arms sweep along x (no N² loop or buffer): the same pairs, in the same order, as the
+    all-pairs kernel, even when a step has more near pairs than the buffer had room for."""
+    from coop_marl.sim import kernels as _kernels
+    from coop_marl.sim.world.distances import SWEEP_FROM
+
+    if not _kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    n = SWEEP_FROM + 6
+    world, _ = make_world(num_arms=n, layout={"kind": "grid", "spacing": 0.45},
+                          obstacles=[{"shape": "sphere", "size": [0.2], "position": [0.6, 0.6, 0.6]}])
+    world._arm_pair_buf = np.empty((3, 2), dtype=np.int64)  # too little room: the sweep must grow it
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        world.reset(np.tile(world.robot.home, (n, 1)) + rng.uniform(-0.6, 0.6, (n, 7)))
+        st = _state(world)
+        for margin in (0.05, 0.3):
+            swept = near_pairs(world, st.origins, st.ee, margin)
+            every, obs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64), np.empty((n, 2), dtype=np.int64)
+            na, no = _kernels.prune_kernel(world._base_pos, np.ascontiguousarray(st.origins), np.ascontiguousarray(st.ee),
+                                           world.robot.link_radius, world.obstacle_position, world._obstacle_extent, margin,
+                                           every, obs)
+            assert swept[0] == every[:na].tolist() and swept[1] == obs[:no].tolist()
+    assert len(world._arm_pair_buf) > 3 and na > 3  # it grew, and the case had more pairs than the first room
 
 
 @pytest.mark.slow

@@ -21,9 +21,10 @@ from ...specs import DynamicsSpec, ObstacleSpec
 from .. import kernels
 from ..paths import obstacle_motion
 from ..robots import RobotSpec
-from .bullet import BulletClient, load_arm, new_client, obstacle_body, pybullet
+from .bullet import BulletClient, load_arm, matrix_to_quaternion, new_client, obstacle_body, pybullet
 from .clients import DEFAULT_ARMS_PER_WORLD, PhysicsClients
-from .distances import Proximity, closest_points
+from .distances import SWEEP_FROM, Proximity, closest_points
+from .shared import SHARED_FROM, SharedArms
 
 __all__ = ["Proximity", "World"]
 
@@ -82,6 +83,8 @@ class World:
         # dynamic mode: arms that cannot touch each other may be stepped in separate clients
         # (the GUI shows the main client, so there it steps them all)
         self.clients = PhysicsClients(robot, self.bases, self.obstacle_specs, physics, gui, arms_per_world)
+        #: many arms in kinematic mode: their collision shapes shared (None: a URDF per arm)
+        self._shared = SharedArms(c, robot.urdf_path) if physics == "kinematic" and not gui and self.num_arms >= SHARED_FROM else None
         #: several clients step the arms; the main one receives them only when asked (:meth:`sync`)
         self._split = self.clients.split
         self.arm_ids: list[int] = []
@@ -125,7 +128,8 @@ class World:
         self.lazy_sync = (physics == "kinematic" or self._split) and not gui
         self._stale = np.zeros(n, dtype=bool)  # arms whose main-client pose lags self.q
         # the broad phase's output buffers (its pairs are copied out as lists every step)
-        self._arm_pair_buf = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+        # every pair for a few arms; for many (the sweep), room for some per arm, grown when a step needs more
+        self._arm_pair_buf = np.empty((n * (n - 1) // 2 if n <= SWEEP_FROM else 4 * n, 2), dtype=np.int64)
         self._obstacle_pair_buf = np.empty((n * len(self.obstacle_specs), 2), dtype=np.int64)
         self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
 
@@ -136,8 +140,16 @@ class World:
 
     # --- construction helpers -------------------------------------------------------------
     def _load_arms(self) -> None:
-        """Load every arm into the main client, in its colour (a split world: on first need)."""
+        """Load every arm into the main client, in its colour (a split world: on first need); from
+        :data:`~coop_marl.sim.world.shared.SHARED_FROM` arms on in kinematic mode, over shared
+        collision shapes and without visuals (:mod:`coop_marl.sim.world.shared`)."""
         c = self._client
+        if self._shared is not None:
+            for i, T in enumerate(self.bases):
+                body = self._shared.load(T[:3, 3].tolist(), matrix_to_quaternion(T[:3, :3]))
+                self.bodies[f"arm_{i}"] = body
+                self.arm_ids.append(body)
+            return
         for i, T in enumerate(self.bases):
             body = load_arm(c, self.robot, T)
             self.bodies[f"arm_{i}"] = body
@@ -153,7 +165,8 @@ class World:
 
     def _init_joint_tables(self, c: BulletClient, body: int) -> None:
         robot = self.robot
-        names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
+        shared = self._shared if c is self._client else None
+        names = shared.joint_names if shared else [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
         try:
             self.joint_indices = [names.index(n) for n in robot.joint_names]
         except ValueError as e:
@@ -170,7 +183,7 @@ class World:
                 j = parents[j]
             counts[link] = n
         self._joints_moving_link = np.array([0] + [counts[j] for j in range(len(names))])
-        link_names = [c.getJointInfo(body, j)[12].decode() for j in range(len(names))]
+        link_names = shared.link_names if shared else [c.getJointInfo(body, j)[12].decode() for j in range(len(names))]
         self._tool_link = link_names.index(robot.tool_link) if robot.tool_link in link_names else -1
 
     # --- state ------------------------------------------------------------------------------

@@ -12,7 +12,10 @@ from scipy.spatial import cKDTree
 
 from .. import kernels
 
-__all__ = ["Proximity", "closest_points", "near_pairs", "polyline_gap", "segment_gaps"]
+__all__ = ["SWEEP_FROM", "Proximity", "closest_points", "near_pairs", "polyline_gap", "segment_gaps"]
+
+#: from this many arms on, the broad phase sweeps along x instead of testing every pair (no N² loop or buffer)
+SWEEP_FROM = 64
 
 
 @dataclass(slots=True, eq=False)
@@ -114,6 +117,17 @@ def near_pairs(world, origins: np.ndarray, tools: np.ndarray, influence: float) 
     the robot's ``link_radius``, the radius around its polyline that holds all of an arm's geometry.
     PyBullet is asked about these pairs only: of any other, it could return nothing."""
     pad = world.robot.link_radius
+    if kernels.AVAILABLE and world.num_arms > SWEEP_FROM:
+        args = (world._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools), pad, world.obstacle_position,
+                world._obstacle_extent, influence)
+        na, no = kernels.sweep_kernel(*args, world._arm_pair_buf, world._obstacle_pair_buf)
+        if na > len(world._arm_pair_buf):  # more near pairs than room: grow and sweep again
+            world._arm_pair_buf = np.empty((2 * na, 2), dtype=np.int64)
+            na, no = kernels.sweep_kernel(*args, world._arm_pair_buf, world._obstacle_pair_buf)
+        found = world._arm_pair_buf[:na]
+        found = found[np.lexsort((found[:, 1], found[:, 0]))]  # the order of the all-pairs loop: by i, then j
+        obs_pairs = world._obstacle_pair_buf
+        return (found.tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
     if kernels.AVAILABLE:
         arm_pairs, obs_pairs = world._arm_pair_buf, world._obstacle_pair_buf
         na, no = kernels.prune_kernel(world._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
