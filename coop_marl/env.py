@@ -116,7 +116,10 @@ class CoopArmsEnv(ParallelEnv):
         if action_mode == "send":
             vmax = np.append(vmax, np.float32(1.0))
             self.use_protocol(Protocol(send=Requested()))
-        self._action_spaces = {a: spaces.Box(-vmax, vmax, dtype=np.float32) for a in self.possible_agents}
+        # one space built, a shallow copy per agent (its own RNG): a Box's construction formats its bounds,
+        # 3 ms for this observation's, which 10,000 arms would pay 20,000 times
+        act = spaces.Box(-vmax, vmax, dtype=np.float32)
+        self._action_spaces = {a: copy.copy(act) for a in self.possible_agents}
         lo = np.full(sys_.obs_dim, -np.inf, dtype=np.float32)
         hi = np.full(sys_.obs_dim, np.inf, dtype=np.float32)
         for key in ("rho", "neighbor_mask"):
@@ -124,7 +127,8 @@ class CoopArmsEnv(ParallelEnv):
         for key in ("neighbor_age", "since_sent"):
             if key in sys_.obs_layout:
                 lo[sys_.obs_layout[key]] = 0.0
-        self._obs_spaces = {a: spaces.Box(lo, hi, dtype=np.float32) for a in self.possible_agents}
+        box = spaces.Box(lo, hi, dtype=np.float32)
+        self._obs_spaces = {a: copy.copy(box) for a in self.possible_agents}
         state_dim = n * (2 * m + 6) + 6 + 3 * len(scenario.obstacles)
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)
         self.np_random, _ = seeding.np_random(None)

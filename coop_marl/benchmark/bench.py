@@ -335,6 +335,46 @@ def interleaved_rates(loops: dict[str, tuple], blocks: int = 10, clock=time.perf
     return {name: agents * calls * blocks / spent[name] for name, (_, agents, calls) in loops.items()}
 
 
+def _qp_reference():
+    """ring4 under the ``qp`` policy, and one step of it (observation → policy → step): the
+    reference loop of the training rows."""
+    env = parallel_env("ring4", max_cycles=10**9)
+    policy = policies.make("qp", env)
+    state = {"obs": env.reset(seed=0)[0]}
+    policy.reset(0)
+
+    def step():
+        state["obs"] = env.step(policy(state["obs"]))[0]
+
+    return env, step
+
+
+def engine_rates(steps: int) -> dict[str, dict[str, float]]:
+    """One ParallelEnv + ``qp`` against the vector env in residual mode with zero actions on ring4,
+    its copies as one system at 16 and 64 copies and each its own env at 16, in alternating blocks
+    (:func:`interleaved_rates`): agent-steps/s and the ratio to the ParallelEnv's
+    (``scripts/engine_rates.py``)."""
+    from ..learning.vector import vector_env
+
+    env, reference = _qp_reference()
+    blocks = 10
+    loops = {"parallel_qp": (reference, 4, max(1, steps // (4 * blocks)))}
+    vecs = {f"{engine}_{k}": vector_env("ring4", k, "residual", seed=0, engine=engine, max_cycles=10**9)
+            for engine, k in (("system", 16), ("system", 64), ("copies", 16))}
+    for name, vec in vecs.items():
+        vec.reset()
+        zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
+        loops[name] = (lambda vec=vec, zeros=zeros: vec.step(zeros), vec.num_envs, max(1, steps // (blocks * vec.num_envs)))
+    for step, _, _ in loops.values():  # warm up
+        for _ in range(5):
+            step()
+    rates = interleaved_rates(loops, blocks)
+    env.close()
+    for vec in vecs.values():
+        vec.close()
+    return {name: {"agent_steps_per_s": r, "over_parallel_qp": r / rates["parallel_qp"]} for name, r in rates.items()}
+
+
 def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     """Agent-steps/s on ring4 in one sitting: the ParallelEnv under the ``qp`` policy (the
     reference: observation → policy → step), the package's vector env in residual mode with
@@ -356,14 +396,7 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     _, hp = hyperparameters("residual_ppo", "ring4")
     copies = hp["num_envs"]
 
-    env = parallel_env("ring4", max_cycles=10**9)
-    policy = policies.make("qp", env)
-    state = {"obs": env.reset(seed=0)[0]}
-    policy.reset(0)
-
-    def reference_step():
-        state["obs"] = env.step(policy(state["obs"]))[0]
-
+    env, reference_step = _qp_reference()
     blocks, n = 10, len(env.possible_agents)
     loops = {"parallel_qp": (reference_step, n, max(1, steps // blocks))}
     vecs = {"vector_env": vector_env("ring4", copies, "residual", seed=0), "vector_env_scratch": vector_env("ring4", copies, "scratch", seed=0),
@@ -484,6 +517,41 @@ def memory(n_big: int, resets: int) -> dict[str, float]:
     return {"arms": n_big, "env_rss_mb": big, "peak_rss_mb": peak, "resets": resets, "rss_growth_mb": samples[-1] - samples[0]}
 
 
+def _many_arms_run(n: int, steps: int) -> dict[str, float]:
+    """In a fresh process: an n-arm kinematic iiwa line (line100's scenario with ``num_arms = n``):
+    the env's build [s], the RSS it adds [MB] (then per arm), and ``qp_observer``'s step per arm [s]."""
+    import coop_marl.policies as pols
+
+    before = _rss_mb()
+    t0 = time.perf_counter()
+    env = parallel_env("line100", num_arms=n, max_cycles=10**9)
+    built = time.perf_counter() - t0
+    obs, _ = env.reset(seed=0)
+    policy = pols.make("qp_observer", env)
+    policy.reset(0)
+    for _ in range(3):
+        obs = env.step(policy(obs))[0]
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        obs = env.step(policy(obs))[0]
+    step = (time.perf_counter() - t0) / steps
+    grown = _rss_mb() - before
+    env.close()
+    return {"arms": n, "build_s": built, "rss_mb": grown, "mb_per_arm": grown / n, "step_per_arm_s": step / n}
+
+
+def many_arms(sizes: tuple[int, ...], steps: int) -> list[dict[str, float]]:
+    """:func:`_many_arms_run` of each size, each in its own fresh process (one at a time: the
+    largest takes most of the machine's memory there is to measure)."""
+    import multiprocessing
+
+    out = []
+    for n in sizes:
+        with multiprocessing.get_context("spawn").Pool(1) as pool:
+            out.append(pool.apply(_many_arms_run, (n, steps if n <= 1000 else max(3, steps // 5))))
+    return out
+
+
 def two_envs(steps: int) -> dict[str, float]:
     """Steps/s of one ring4 env alone and of each of two stepped in turn in this process."""
     a, b = parallel_env("ring4", max_cycles=10**9), parallel_env("ring4", max_cycles=10**9)
@@ -537,6 +605,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     report["lazy_sync"] = lazy_sync(steps * 2)
     report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
+    report["many_arms"] = many_arms((100, 300) if quick else (100, 1000, 10_000), 10 if quick else 50)
     import multiprocessing
 
     with multiprocessing.get_context("spawn").Pool(1) as pool:  # a fresh process: only the two envs in it
@@ -582,6 +651,16 @@ def goals(r: dict) -> list[dict]:
                      f"≥ {target:g}", ratio >= target)
         goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
              tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
+    many = {row["arms"]: row for row in r.get("many_arms", ())}
+    if 100 in many and len(many) > 1:
+        big = max(many)
+        ratio = many[big]["step_per_arm_s"] / many[100]["step_per_arm_s"]
+        goal(f"qp_observer step per arm, {big:,} kinematic iiwa / 100", ratio, "≤ 1.5", ratio <= 1.5)
+        if big >= 10_000:
+            goal(f"build of {big:,} kinematic iiwa [s]", many[big]["build_s"], "≤ 120", many[big]["build_s"] <= 120)
+            goal(f"RSS of {big:,} kinematic iiwa [GB]", many[big]["rss_mb"] / 1024, "≤ 12", many[big]["rss_mb"] <= 12 * 1024)
+        if 1000 in many:
+            goal("memory per arm at 1,000 arms [MB]", many[1000]["mb_per_arm"], "≤ 1.5", many[1000]["mb_per_arm"] <= 1.5)
     if "observer" in r:
         goal("qp_observer controller / qp controller (ring4)", r["observer"]["ratio"], "≤ 1.2", r["observer"]["ratio"] <= 1.2)
     by = {row["arms"]: row for row in r["scaling"]}
@@ -689,6 +768,14 @@ def _markdown(r: dict) -> str:
           f"- {m['arms']}-arm env (fresh process): {m['env_rss_mb']:.1f} MB RSS added; that process's peak {m['peak_rss_mb']:.0f} MB",
           f"- RSS growth over {m['resets']} resets of ring4 (after the first tenth): {m['rss_growth_mb']:+.2f} MB",
           f"- two ring4 envs in one process (a fresh one): {t['interleaved_steps_per_s_each']:,.0f} steps/s each vs {t['alone_steps_per_s']:,.0f} alone (ratio {t['ratio']:.2f})", ""]
+    rows = r.get("many_arms") or []
+    if rows:
+        ref = next((x for x in rows if x["arms"] == 100), rows[0])
+        L += ["## Many arms (kinematic iiwa on a line, each size in a fresh process)", "",
+              "| arms | build [s] | RSS added [MB] | per arm [MB] | qp_observer step per arm [µs] | / 100 arms |", "|---:|---:|---:|---:|---:|---:|"]
+        L += [f"| {x['arms']:,} | {x['build_s']:.1f} | {x['rss_mb']:,.0f} | {x['mb_per_arm']:.3f} | {x['step_per_arm_s'] * 1e6:.2f} | "
+              f"{x['step_per_arm_s'] / ref['step_per_arm_s']:.2f} |" for x in rows]
+        L += [""]
     return "\n".join(L)
 
 

@@ -149,10 +149,10 @@ class QPPolicy(Policy):
         self.centralised = centralised
         ff = base.scenario.reference.feedforward if feedforward is None else feedforward
         terms = configured_terms(self.gains, Variant(observer, ff, predict))
-        self.controllers = {
-            a: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer, terms=terms)
-            for a in base.possible_agents
-        }
+        #: each agent's per-arm controller, made when first asked for (the compiled pass needs none: 10,000
+        #: arms would build 10,000 for nothing)
+        self.controllers = _Controllers(base.possible_agents,
+                                        lambda: DistributedQP(self.gains, ff, solver or DEFAULT_SOLVER, warm_start, observer, terms=terms))
         self._reports: dict[str, QPReport] = {}
         self._batch_reports: tuple | None = None
         reason = batch_unavailable(terms, solver or DEFAULT_SOLVER, warm_start, {})
@@ -212,6 +212,20 @@ class QPPolicy(Policy):
         else:
             base.annotate_each(agents, [{"qp_status": c, "qp_slack": s, "qp_solve_time": share, **load} for c, s in zip(codes, slacks)])
         return u, arms
+
+
+class _Controllers(dict):
+    """agent → its :class:`DistributedQP`, made on first access (iterating gives the ones made)."""
+
+    def __init__(self, agents, make):
+        super().__init__()
+        self._agents, self._make = frozenset(agents), make
+
+    def __missing__(self, agent):
+        if agent not in self._agents:
+            raise KeyError(agent)
+        made = self[agent] = self._make()
+        return made
 
 
 def _refuse_unknown(keywords: dict, name: str = "QP", own: tuple[str, ...] = ()) -> None:

@@ -6,7 +6,9 @@
 Sub-env ``c·N + i`` is arm i of copy c (``vec.offsets[c] + i`` when a mix of scenarios gives
 copies of different sizes). The copies are stepped together in this process, or shared out
 between it and ``workers`` worker processes that step in parallel; no SuperSuit layer sits
-between SB3 and the env.
+between SB3 and the env. Where it serves the mode, a process steps its copies as one system
+(``engine``: :class:`~coop_marl.engine.VectorSystem`, each compiled pass once per vector step),
+else each copy as its own wrapped env; the transitions are the same bit for bit.
 
 SB3's conventions: when a copy's episode ends, every arm of it reports ``done`` with its
 ``terminal_observation`` (and ``TimeLimit.truncated`` on truncation) and the copy is reset at
@@ -512,7 +514,9 @@ class ArmsVecEnv(_vec_env_base()):
         self._remotes, self._procs = [], []
 
     def copy_method(self, method: str, *args, **kwargs) -> list:
-        """Call ``method`` of every copy's base env (``CoopArmsEnv``); one result per copy."""
+        """Call ``method`` of every copy's base env (``CoopArmsEnv``; with the system engine, the
+        copy's :class:`~coop_marl.system.ArmSystem`, which has ``state``, ``observations`` and
+        ``local_view`` by arm index); one result per copy."""
         parts = self._each([("call", (method, args, kwargs))] * len(self._remotes), lambda local: local.call(method, *args, **kwargs))
         return [x for part in parts for x in part]
 
