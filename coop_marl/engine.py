@@ -141,7 +141,9 @@ class VectorSystem:
         new.channel.protocol = old.channel.protocol
         old.close()
         self.copies[c] = new
+        q, dq = self.q, self.dq  # (the other copies' joint state, which their worlds may not hold yet)
         self._layout()
+        self.q, self.dq = q, dq
 
     # --- communication state --------------------------------------------------------------------
     def _tables(self) -> None:
@@ -178,8 +180,13 @@ class VectorSystem:
         """The system's snapshot from its copies': the fresh ones' own, the others' views of the
         current one."""
         snaps = [self.copies[c].snapshot if c in fresh else self.view(c) for c in range(len(self.copies))]
-        self.q = np.concatenate([c.world.q for c in self.copies])
-        self.dq = np.concatenate([c.world.dq for c in self.copies])
+        # the joint state: a fresh copy's from its world, the others' as the system holds it (their
+        # worlds take it only when asked: _world_pose)
+        q, dq = self.q.copy(), self.dq.copy()
+        for c in fresh:
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            q[lo:hi], dq[lo:hi] = self.copies[c].world.q, self.copies[c].world.dq
+        self.q, self.dq = q, dq
         self.snapshot = self._joined(snaps)
         self._views = snaps
         self._parts = [_Parts(s.rows, s.row_of, s.row_ages, s.age) for s in snaps]

@@ -61,6 +61,8 @@ def _same(a, b) -> None:
     ("obstacles6", {"base": "qp_observer", "critic_state": True, "action_penalty": 0.1}, 25),  # closest points
     ("mismatch4", {"max_cycles": 10, "mode": "scratch"}, 15),  # dynamic physics, sensor noise, from scratch
     (["ring4", "mismatch4"], {"max_cycles": 9}, 12),  # a mix: kinematic and dynamic copies in one system
+    ([load_scenario("ring4", max_cycles=5), load_scenario("obstacles6", max_cycles=8, num_arms=4, topology="ring")], {}, 20),
+    # copies that reset at different steps while the others go on
     ("channel:train@iiwa", {"base": "qp_observer", "max_cycles": 8}, 18),  # a train split: a new draw at every reset
 ])
 def test_the_system_engine_gives_the_per_copy_transitions_bit_for_bit(scenario, kw, steps):
