@@ -123,6 +123,7 @@ class VectorSystem:
         # copies that share a reference (its spec and centre) share its evaluation at one time
         keys: dict = {}
         self._ref_group = [keys.setdefault((c.reference.spec, c.reference._center), len(keys)) for c in self.copies]
+        self._one_reference = len(keys) == 1
         weights = [c._reward_weights for c in self.copies]
         self._priced = [k for k, c in enumerate(self.copies) if c.scenario.reward.message_cost or c.scenario.reward.mode == "team"]
         self._one_weighting = all(np.array_equal(w, weights[0]) for w in weights[1:])
@@ -343,17 +344,23 @@ class VectorSystem:
         else:
             min_distance = _far(n)
         # each copy's reference at its own time, per arm
-        found: dict = {}
-        refs = []
-        for own, g in zip(cs, self._ref_group):
-            key = (g, own.steps)
-            hit = found.get(key)
-            if hit is None:
-                hit = found[key] = own.reference(own.t)
-            refs.append(hit)
-        r_c = np.array([r for r, _ in refs])
-        v_c = np.array([v for _, v in refs])
-        r_d, v_d = r_c[self.copy_of], v_c[self.copy_of]
+        steps = self.steps
+        if self._one_reference and (steps == steps[0]).all():  # copies in step on one reference: one evaluation
+            r, v = cs[0].reference(cs[0].t)
+            r_c, v_c = np.broadcast_to(r, (len(cs), 3)), np.broadcast_to(v, (len(cs), 3))
+            r_d, v_d = np.broadcast_to(r, (n, 3)), np.broadcast_to(v, (n, 3))
+        else:
+            found: dict = {}
+            refs = []
+            for own, g in zip(cs, self._ref_group):
+                key = (g, own.steps)
+                hit = found.get(key)
+                if hit is None:
+                    hit = found[key] = own.reference(own.t)
+                refs.append(hit)
+            r_c = np.array([r for r, _ in refs])
+            v_c = np.array([v for _, v in refs])
+            r_d, v_d = r_c[self.copy_of], v_c[self.copy_of]
         delta, error = np.empty((n, 3)), np.empty(n)
         rewards.tracking(true.ee, self.formation, r_d, delta, error)
         measured_delta = delta

@@ -114,8 +114,8 @@ class BatchedCopies:
         self._dead = np.zeros(self.out_space.shape, dtype=np.float32)
         self.alive = np.zeros(self.total, dtype=bool)  # the sub-env's arm in its life (SB3's episode)
         self.live = np.zeros(self.total, dtype=bool)  # the arm in its copy's agents (the env's)
-        self._return = [0.0] * self.total
-        self._length = [0] * self.total
+        self._return = np.zeros(self.total)  # each arm's life so far (its Monitor record when it ends)
+        self._length = np.zeros(self.total, dtype=np.int64)
         self._t0 = time.perf_counter()
         self.rngs = [seeding.np_random(None)[0] for _ in drawn]
         self._pending: list | None = None  # the base QP's info of every arm for the next step (its annotations)
@@ -159,8 +159,8 @@ class BatchedCopies:
             active = self.system.copies[c].schedule.active
             self.live[lo:hi] = active
             self.alive[lo:hi] = active
-            self._return[lo:hi] = [0.0] * (hi - lo)
-            self._length[lo:hi] = [0] * (hi - lo)
+            self._return[lo:hi] = 0.0
+            self._length[lo:hi] = 0
 
     def _rows(self, obs: np.ndarray) -> np.ndarray:
         """[obs | u_base / θ̇max (| the send mode's columns)] of every live arm after the base QP of
@@ -262,14 +262,19 @@ class BatchedCopies:
             out_of_time = np.repeat(steps >= self._max_cycles, self.sizes)
         ended &= reported
         # every reported arm's reward, return and info
-        rows_rep = np.flatnonzero(reported)
-        rewards[rows_rep] = got[rows_rep]
-        for k, x in zip(rows_rep.tolist(), got[rows_rep].tolist()):
-            self._return[k] += x
-            self._length[k] += 1
-        out_infos: list[dict] = [{} for _ in range(total)]
-        for k in rows_rep.tolist():
-            out_infos[k] = infos[k]
+        if reported.all():  # the common step: every sub-env's arm in its copy
+            rewards[:] = got
+            self._return += got
+            self._length += 1
+            out_infos = infos
+        else:
+            rows_rep = np.flatnonzero(reported)
+            rewards[rows_rep] = got[rows_rep]
+            self._return[rows_rep] += got[rows_rep]
+            self._length[rows_rep] += 1
+            out_infos = [{} for _ in range(total)]
+            for k in rows_rep.tolist():
+                out_infos[k] = infos[k]
         # the agents after the step (the env's _advance): left / collided out; the ended copies' none
         self.live = reported & ~ended & ~out_of_time
         # the copies whose episode is over: out of time, or no agent left
