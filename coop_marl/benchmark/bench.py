@@ -519,7 +519,10 @@ def memory(n_big: int, resets: int) -> dict[str, float]:
 
 def _many_arms_run(n: int, steps: int) -> dict[str, float]:
     """In a fresh process: an n-arm kinematic iiwa line (line100's scenario with ``num_arms = n``):
-    the env's build [s], the RSS it adds [MB] (then per arm), and ``qp_observer``'s step per arm [s]."""
+    the env's build [s], the RSS it adds [MB] (then per arm), ``qp_observer``'s step per arm [s];
+    then how many arms got a PyBullet body while stepping (over shared shapes, from
+    ``SHARED_FROM`` arms, one is made when a question first needs it: none here, 3 m apart), the
+    time to make every other and the RSS with every body made."""
     import coop_marl.policies as pols
 
     before = _rss_mb()
@@ -529,15 +532,24 @@ def _many_arms_run(n: int, steps: int) -> dict[str, float]:
     obs, _ = env.reset(seed=0)
     policy = pols.make("qp_observer", env)
     policy.reset(0)
+    held = [obs]
+
+    def one():
+        held[0] = env.step(policy(held[0]))[0]
+
     for _ in range(3):
-        obs = env.step(policy(obs))[0]
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        obs = env.step(policy(obs))[0]
-    step = (time.perf_counter() - t0) / steps
+        one()
+    step = _median_rate(one, steps, batches=5)  # the median of five batches: a slow spell of the machine counts once
     grown = _rss_mb() - before
+    made = env.world.made_arms  # arms over shared shapes get a PyBullet body when a question first needs one
+    t0 = time.perf_counter()
+    env.world.sync()  # every arm's body made (what a save or client_id asks for)
+    make_all = time.perf_counter() - t0
+    grown_all = _rss_mb() - before
     env.close()
-    return {"arms": n, "build_s": built, "rss_mb": grown, "mb_per_arm": grown / n, "step_per_arm_s": step / n}
+    return {"arms": n, "build_s": built, "rss_mb": grown, "mb_per_arm": grown / n, "step_per_arm_s": step / n,
+            "bodies_made_stepping": made, "make_every_body_s": make_all, "rss_every_body_mb": grown_all,
+            "mb_per_arm_every_body": grown_all / n}
 
 
 def many_arms(sizes: tuple[int, ...], steps: int) -> list[dict[str, float]]:
@@ -548,7 +560,7 @@ def many_arms(sizes: tuple[int, ...], steps: int) -> list[dict[str, float]]:
     out = []
     for n in sizes:
         with multiprocessing.get_context("spawn").Pool(1) as pool:
-            out.append(pool.apply(_many_arms_run, (n, steps if n <= 1000 else max(3, steps // 5))))
+            out.append(pool.apply(_many_arms_run, (n, max(2, steps * 100 // max(n, 100)))))  # some 100 * steps arm-steps a batch
     return out
 
 
@@ -605,7 +617,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     report["lazy_sync"] = lazy_sync(steps * 2)
     report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
-    report["many_arms"] = many_arms((100, 300) if quick else (100, 1000, 10_000), 10 if quick else 50)
+    report["many_arms"] = many_arms((100, 300) if quick else (100, 1000, 10_000), 10 if quick else 200)
     import multiprocessing
 
     with multiprocessing.get_context("spawn").Pool(1) as pool:  # a fresh process: only the two envs in it
@@ -657,10 +669,15 @@ def goals(r: dict) -> list[dict]:
         ratio = many[big]["step_per_arm_s"] / many[100]["step_per_arm_s"]
         goal(f"qp_observer step per arm, {big:,} kinematic iiwa / 100", ratio, "≤ 1.5", ratio <= 1.5)
         if big >= 10_000:
-            goal(f"build of {big:,} kinematic iiwa [s]", many[big]["build_s"], "≤ 120", many[big]["build_s"] <= 120)
-            goal(f"RSS of {big:,} kinematic iiwa [GB]", many[big]["rss_mb"] / 1024, "≤ 12", many[big]["rss_mb"] <= 12 * 1024)
+            x = many[big]
+            goal(f"build of {big:,} kinematic iiwa [s] (bodies made on first need)", x["build_s"], "≤ 120", x["build_s"] <= 120)
+            whole = x["build_s"] + x.get("make_every_body_s", 0.0)
+            goal(f"build of {big:,} kinematic iiwa, every body made [s]", whole, "≤ 120", whole <= 120)
+            rss = x.get("rss_every_body_mb", x["rss_mb"])
+            goal(f"RSS of {big:,} kinematic iiwa, every body made [GB]", rss / 1024, "≤ 12", rss <= 12 * 1024)
         if 1000 in many:
-            goal("memory per arm at 1,000 arms [MB]", many[1000]["mb_per_arm"], "≤ 1.5", many[1000]["mb_per_arm"] <= 1.5)
+            per = many[1000].get("mb_per_arm_every_body", many[1000]["mb_per_arm"])
+            goal("memory per arm at 1,000 arms, every body made [MB]", per, "≤ 1.5", per <= 1.5)
     if "observer" in r:
         goal("qp_observer controller / qp controller (ring4)", r["observer"]["ratio"], "≤ 1.2", r["observer"]["ratio"] <= 1.2)
     by = {row["arms"]: row for row in r["scaling"]}
@@ -772,10 +789,13 @@ def _markdown(r: dict) -> str:
     if rows:
         ref = next((x for x in rows if x["arms"] == 100), rows[0])
         L += ["## Many arms (kinematic iiwa on a line, each size in a fresh process)", "",
-              "| arms | build [s] | RSS added [MB] | per arm [MB] | qp_observer step per arm [µs] | / 100 arms |", "|---:|---:|---:|---:|---:|---:|"]
+              "| arms | build [s] | RSS added [MB] | per arm [MB] | qp_observer step per arm [µs] | / 100 arms "
+              "| bodies made stepping | every body made [s] | per arm, every body [MB] |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         L += [f"| {x['arms']:,} | {x['build_s']:.1f} | {x['rss_mb']:,.0f} | {x['mb_per_arm']:.3f} | {x['step_per_arm_s'] * 1e6:.2f} | "
-              f"{x['step_per_arm_s'] / ref['step_per_arm_s']:.2f} |" for x in rows]
-        L += [""]
+              f"{x['step_per_arm_s'] / ref['step_per_arm_s']:.2f} | {x.get('bodies_made_stepping', x['arms']):,} | "
+              f"{x.get('make_every_body_s', 0.0):.1f} | {x.get('mb_per_arm_every_body', x['mb_per_arm']):.3f} |" for x in rows]
+        L += ["", "From `SHARED_FROM` arms on (kinematic), an arm gets its PyBullet body when a question first needs it "
+              "(a closest-point query, save, `client_id`); 'every body made' is the time to make the rest after the steps.", ""]
     return "\n".join(L)
 
 

@@ -79,7 +79,7 @@ class World:
         self._client = c = new_client(gui)
         self._closed = False
         c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0) if gui else None
-        self.bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
+        self._bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
         # dynamic mode: arms that cannot touch each other may be stepped in separate clients
         # (the GUI shows the main client, so there it steps them all)
         self.clients = PhysicsClients(robot, self.bases, self.obstacle_specs, physics, gui, arms_per_world)
@@ -87,18 +87,25 @@ class World:
         self._shared = SharedArms(c, robot.urdf_path) if physics == "kinematic" and not gui and self.num_arms >= SHARED_FROM else None
         #: several clients step the arms; the main one receives them only when asked (:meth:`sync`)
         self._split = self.clients.split
-        self.arm_ids: list[int] = []
+        self._arm_ids: list[int] = []  # each arm's body in the main client (-1: not made yet)
+        self._unmade = 0  # how many of them (arms over shared shapes are made on first need)
         self.obstacle_ids: list[int] = []
         if self._split:
             self._init_joint_tables(*self.clients.first_arm)
+        elif self._shared is not None:  # each arm's body made when something first needs it (:meth:`sync`)
+            self._arm_ids[:] = [-1] * self.num_arms
+            self._unmade = self.num_arms
+            self._init_joint_tables(c, None)
+            self.clients.adopt(c, self._arm_ids, self.obstacle_ids)
         else:
             self._load_arms()
-            self._init_joint_tables(c, self.arm_ids[0])
-            self.clients.adopt(c, self.arm_ids, self.obstacle_ids)
-        self.clients.hold_fixed_joints(self._fixed_joints)
+            self._init_joint_tables(c, self._arm_ids[0])
+            self.clients.adopt(c, self._arm_ids, self.obstacle_ids)
+        if not self._unmade:
+            self.clients.hold_fixed_joints(self._fixed_joints)
         for k, ob in enumerate(self.obstacle_specs):
             body = obstacle_body(c, ob, visual=True)
-            self.bodies[f"obstacle_{k}"] = body
+            self._bodies[f"obstacle_{k}"] = body
             self.obstacle_ids.append(body)
         self._obstacle_extent = np.array(
             [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
@@ -134,36 +141,70 @@ class World:
         self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
 
     @property
+    def arm_ids(self) -> list[int]:
+        """Every arm's body id in the world's own PyBullet client (a split world's: those it has
+        received so far, see :meth:`sync`). Arms over shared shapes are made when first needed;
+        reading this makes every one that is not yet."""
+        if self._unmade:
+            self._make(range(self.num_arms))
+        return self._arm_ids
+
+    @property
+    def bodies(self) -> dict[str, int]:
+        """Body ids by name: ``plane``, ``arm_{i}``, ``obstacle_{k}`` (every arm made, as :attr:`arm_ids`)."""
+        if self._unmade:
+            self._make(range(self.num_arms))
+        return self._bodies
+
+    @property
+    def made_arms(self) -> int:
+        """How many arms have a body in the world's own client (all but those over shared shapes
+        that nothing has needed yet)."""
+        return self.num_arms - self._unmade if not self._split else len(self._arm_ids)
+
+    def _make(self, arms) -> None:
+        """Make the bodies of those of ``arms`` that have none yet (arms over shared shapes), at
+        their bases with the held joints where the robot holds them; their poses come with the
+        next :meth:`sync` of them."""
+        ids, shared, c = self._arm_ids, self._shared, self._client
+        for i in arms:
+            if ids[i] >= 0:
+                continue
+            T = self.bases[i]
+            ids[i] = body = shared.load(T[:3, 3].tolist(), matrix_to_quaternion(T[:3, :3]))
+            self._bodies[f"arm_{i}"] = body
+            for j, v in self._fixed_joints.items():
+                c.resetJointState(body, j, v)
+            self._stale[i] = True
+            self._unmade -= 1
+
+    @property
     def _physics(self):
         """The clients that step the arms (:attr:`PhysicsClients.worlds`)."""
         return self.clients.worlds
 
     # --- construction helpers -------------------------------------------------------------
     def _load_arms(self) -> None:
-        """Load every arm into the main client, in its colour (a split world: on first need); from
-        :data:`~coop_marl.sim.world.shared.SHARED_FROM` arms on in kinematic mode, over shared
-        collision shapes and without visuals (:mod:`coop_marl.sim.world.shared`)."""
+        """Load every arm's URDF into the main client, in its colour (a split world: on first need).
+        From :data:`~coop_marl.sim.world.shared.SHARED_FROM` arms on in kinematic mode the arms
+        are made over shared collision shapes, without visuals, each when first needed
+        (:meth:`_make`, :mod:`coop_marl.sim.world.shared`)."""
         c = self._client
-        if self._shared is not None:
-            for i, T in enumerate(self.bases):
-                body = self._shared.load(T[:3, 3].tolist(), matrix_to_quaternion(T[:3, :3]))
-                self.bodies[f"arm_{i}"] = body
-                self.arm_ids.append(body)
-            return
         for i, T in enumerate(self.bases):
             body = load_arm(c, self.robot, T)
-            self.bodies[f"arm_{i}"] = body
-            self.arm_ids.append(body)
+            self._bodies[f"arm_{i}"] = body
+            self._arm_ids.append(body)
             color = _ARM_COLORS[i % len(_ARM_COLORS)]
             for link in range(-1, c.getNumJoints(body)):
                 c.changeVisualShape(body, link, rgbaColor=color)
         if self._split:
-            for body in self.arm_ids:
+            for body in self._arm_ids:
                 for j, v in self._fixed_joints.items():
                     c.resetJointState(body, j, v)
             self._stale[:] = True
 
-    def _init_joint_tables(self, c: BulletClient, body: int) -> None:
+    def _init_joint_tables(self, c: BulletClient, body: int | None) -> None:
+        """The joint and link tables from an arm ``body`` in ``c`` (None: from the shared shapes' URDF)."""
         robot = self.robot
         shared = self._shared if c is self._client else None
         names = shared.joint_names if shared else [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
@@ -173,7 +214,7 @@ class World:
             raise WorldError(f"robot {robot.name!r}: {e}; URDF joints are {names}") from None
         self._fixed_joints = {names.index(n): v for n, v in robot.fixed_joints.items()}
         # How many controlled joints move each link (index -1 is the base: none).
-        parents = [c.getJointInfo(body, j)[16] for j in range(len(names))]
+        parents = shared.parent_indices if shared else [c.getJointInfo(body, j)[16] for j in range(len(names))]
         controlled = set(self.joint_indices)
         counts = {}
         for link in range(len(names)):
@@ -202,6 +243,11 @@ class World:
         """Overwrite joint angles (N, m) [rad] and velocities [rad/s] of every arm."""
         self._check_open()
         self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
+        if self._shared is not None:  # arms over shared shapes (kinematic): poses reach PyBullet in sync
+            self._stale[:] = True
+            if not self.lazy_sync:
+                self.sync()
+            return
         self.clients.set_joint_state(self.q.tolist(), self.dq.tolist(), self.joint_indices)  # (without a split: the main client)
         self._stale[:] = self._split  # a split world's main client catches up on demand
         if self._split and not self.lazy_sync:
@@ -222,16 +268,18 @@ class World:
         rendering, :meth:`link_frames`, :attr:`client_id` or a distance between arms of two
         clients first needs them.
         """
-        if self._split and not self.arm_ids:
+        if self._split and not self._arm_ids:
             self._load_arms()
+        if self._unmade:  # arms over shared shapes get their bodies when first needed
+            self._make(range(self.num_arms) if arms is None else arms)
         stale = np.flatnonzero(self._stale) if arms is None else [i for i in arms if self._stale[i]]
         if self.physics == "dynamic":  # the copy of a world stepped elsewhere: velocities too
             for i in stale:
-                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()],
+                self._reset_joints(self._arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()],
                                    [[v] for v in self.dq[i].tolist()])
         else:
             for i in stale:
-                self._reset_joints(self.arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
+                self._reset_joints(self._arm_ids[i], self.joint_indices, [[v] for v in self.q[i].tolist()])
         self._stale[stale] = False
 
     def move_obstacles(self, t: float) -> None:
@@ -298,7 +346,7 @@ class World:
         self._check_open()
         self.sync([arm])
         links = list(self.joint_indices if links is None else links)
-        states = self._client.getLinkStates(self.arm_ids[arm], links, computeForwardKinematics=1)
+        states = self._client.getLinkStates(self._arm_ids[arm], links, computeForwardKinematics=1)
         return np.array([s[4] for s in states]), np.array([s[5] for s in states])
 
     @property
@@ -351,9 +399,11 @@ class World:
             c.resetBasePositionAndOrientation(self._markers[name], list(position), (0, 0, 0, 1))
 
     def render(self, width: int, height: int, target, distance: float, yaw: float, pitch: float) -> np.ndarray:
-        """An (height, width, 3) uint8 image from the TinyRenderer (works headless)."""
+        """An (height, width, 3) uint8 image from the TinyRenderer (works headless). Arms over
+        shared shapes have no visuals: the picture shows the ground, obstacles and markers, and
+        makes no arm body that is not made yet."""
         self._check_open()
-        self.sync()
+        self.sync(None if not self._unmade else [i for i, body in enumerate(self._arm_ids) if body >= 0])
         c = self._client
         view = c.computeViewMatrixFromYawPitchRoll(list(target), distance, yaw, pitch, 0.0, 2)
         proj = c.computeProjectionMatrixFOV(60.0, width / height, 0.05, 100.0)

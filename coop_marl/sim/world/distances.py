@@ -62,7 +62,7 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
     if not arm_pairs and not obstacle_pairs:
         return _EMPTY
     split = world._split
-    if not split and world._stale.any():
+    if not split and (world._stale.any() or world._unmade):  # (an arm not made yet gets its body)
         world.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
     rows: dict[tuple[int, int, str], tuple] = {}
 
@@ -73,7 +73,7 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
 
     def arm_and_obstacle(i, k):
         if not split:
-            return world._closest(world.arm_ids[i], world.obstacle_ids[k], influence)
+            return world._closest(world._arm_ids[i], world.obstacle_ids[k], influence)
         return world.clients.closest_to_obstacle(i, k, influence)
 
     def two_arms(i, j):
@@ -82,7 +82,7 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
             if found is not None:
                 return found
             world.sync([i, j])  # arms of two clients: asked of the main one
-        return world._closest(world.arm_ids[i], world.arm_ids[j], influence)
+        return world._closest(world._arm_ids[i], world._arm_ids[j], influence)
 
     for i, k in obstacle_pairs:
         name, vel = f"obstacle_{k}", world.obstacle_velocity[k]

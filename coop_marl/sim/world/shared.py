@@ -10,7 +10,9 @@ geometry. Every link shows one shared invisible visual shape: without one PyBull
 from the collision shape for every body (a TinyRenderer instance of its mesh, 0.55 MB per iiwa
 link measured), which is where most of the 4.5 MB went; so a world this large renders its
 markers and the ground, not its arms. A world takes this path from :data:`SHARED_FROM` arms on, in kinematic
-mode; closest points agree with the URDF-loaded arms' to 1e-9 m (``tests/sim/test_shared.py``).
+mode, and makes each arm's body only when something first needs it (a closest-point query that
+involves the arm, :meth:`~coop_marl.sim.world.World.save`, :attr:`~coop_marl.sim.world.World.client_id`,
+``arm_ids``); closest points agree with the URDF-loaded arms' to 1e-9 m (``tests/sim/test_shared.py``).
 """
 
 from __future__ import annotations
@@ -107,6 +109,8 @@ class SharedArms:
         self.joint_names = [j.name for j in order]
         self.link_names = [j.child for j in order]  # (PyBullet's link k is joint k's child)
         index = {base: 0, **{j.child: k + 1 for k, j in enumerate(order)}}
+        #: each link's parent link as ``getJointInfo`` reports it (-1: the base)
+        self.parent_indices = [index[j.parent] - 1 for j in order]
         # a shared visual of nothing: without a visual shape PyBullet makes one from the collision shape for
         # every body (its TinyRenderer instance: 0.55 MB per iiwa link measured), which is what costs the memory
         self._visual = c.createVisualShape(c.GEOM_SPHERE, radius=1e-4, rgbaColor=[0, 0, 0, 0])
