@@ -65,6 +65,27 @@ class _Parts:
         self.rows, self.row_of, self.row_ages, self.age = rows, row_of, row_ages, age
 
 
+class _IdealRun:
+    """Copy ``k``'s ideal-channel steps not yet written down, as its channel's ``_fast`` record
+    (step, message, steps since) reads them: held by the system for every such copy at once, so
+    that a step sets no per-copy record (``Channel._write_down`` unpacks it when a reader needs it)."""
+
+    __slots__ = ("system", "k")
+
+    def __init__(self, system: "VectorSystem", k: int):
+        self.system, self.k = system, k
+
+    def _record(self) -> tuple:
+        s, k = self.system, self.k
+        return int(s._run_step[k]), s._run_message[s.offsets[k] : s.offsets[k + 1]], int(s._run_count[k])
+
+    def __iter__(self):
+        return iter(self._record())
+
+    def __getitem__(self, i):
+        return self._record()[i]
+
+
 class VectorSystem:
     """The arms of ``scenarios`` (one copy each) as one system (module docstring).
 
@@ -128,6 +149,8 @@ class VectorSystem:
         self._priced = [k for k, c in enumerate(self.copies) if c.scenario.reward.message_cost or c.scenario.reward.mode == "team"]
         self._one_weighting = all(np.array_equal(w, weights[0]) for w in weights[1:])
         self._kinematic = all(c.scenario.physics == "kinematic" for c in self.copies)
+        self._dynamic = [k for k, c in enumerate(self.copies) if c.scenario.physics == "dynamic"]
+        self._eventful = [k for k, c in enumerate(self.copies) if c.schedule.by_step]  # (its table is the scenario's)
         self._noisy = [c.scenario.physics == "dynamic" and c.scenario.dynamics.sensor_noise > 0 for c in self.copies]
         self._tables()
 
@@ -164,6 +187,11 @@ class VectorSystem:
         self.steps = np.array([c.steps for c in cs], dtype=np.int64)  # each copy's clock [steps]
         # what each copy's channel does this step (events change it): the ideal channel's step, or its own
         self._ideal_now = [c.channel._every_step and c.channel.ideal(c.schedule.link) and c.schedule.sigma <= 0 for c in cs]
+        # the ideal copies' steps not yet written down (_IdealRun): their step, count and the message of the last
+        if getattr(self, "_runs", None) is None or len(self._runs) != len(cs):
+            self._runs = [_IdealRun(self, k) for k in range(len(cs))]
+            self._run_step, self._run_count = np.zeros(len(cs), dtype=np.int64), np.zeros(len(cs), dtype=np.int64)
+            self._run_message = None
         self._relaying = {k for k, c in enumerate(cs) if c.channel.protocol.relay
                           and (c.channel.protocol.relay == "always" or not c.channel.ideal(c.schedule.link))}
         self._wants = [c.channel.wants_rate for c in cs]
@@ -308,17 +336,18 @@ class VectorSystem:
             self.q = np.concatenate([c.world.q for c in cs])
             self.dq = np.concatenate([c.world.dq for c in cs])
             self.steps += 1
-        fired = [c.schedule.fire(c.steps) if c.schedule.by_step else () for c in cs]
+        fired = [()] * len(cs)
+        for k in self._eventful:
+            fired[k] = cs[k].schedule.fire(cs[k].steps)
         if any(fired):
             for own, f in zip(cs, fired):
                 if f:
                     own.rebuild_tables()
             self._tables()
         self._observe(rngs)
-        for k, own in enumerate(cs):
-            if own.scenario.physics == "dynamic":
-                lo, hi = off[k], off[k + 1]
-                kernels.outside_limits(self.snapshot.true.q[lo:hi], self.lower, self.upper, TOL, violation[lo:hi])
+        for k in self._dynamic:
+            lo, hi = off[k], off[k + 1]
+            kernels.outside_limits(self.snapshot.true.q[lo:hi], self.lower, self.upper, TOL, violation[lo:hi])
         return dq, violation, fired
 
     def _observe(self, rngs) -> None:
@@ -396,13 +425,18 @@ class VectorSystem:
         broadcast = message
         noisy_copies = False
         late = set()
-        ideal_now = self._ideal_now
+        ideal_now, runs, counts = self._ideal_now, self._runs, self._run_count
+        ideal = []
         for k, own in enumerate(cs):
-            lo, hi = off[k], off[k + 1]
             if ideal_now[k] and k not in views:  # the ideal channel's step: only its last message is kept (Channel._ideal)
                 ch = own.channel
-                ch._fast = (own.steps, message[lo:hi], 1 if ch._fast is None else ch._fast[2] + 1)
+                found = ch._fast
+                if found is not runs[k]:  # its record so far: written down (None), or its own system's
+                    counts[k] = 0 if found is None else found[2]
+                    ch._fast = runs[k]
+                ideal.append(k)
                 continue
+            lo, hi = off[k], off[k + 1]
             ch, sch = own.channel, own.schedule
             r = None if rate is None or not wants[k] else rate[lo:hi]
             tx = ch.transmit(message[lo:hi], r, own.steps, sch.link, sch.sigma, sch.active, rngs[k])
@@ -416,6 +450,10 @@ class VectorSystem:
                 late.add(k)
             else:  # an ideal step with the noise events' noise: rows by sender
                 parts[k] = _Parts(tx.rows, own.comm.slots, None, ch._no_age)
+        if ideal:  # after every other copy's transmit (which writes down the record of a run that ends)
+            counts[ideal] += 1
+            self._run_step[ideal] = self.steps[ideal]
+            self._run_message = message
         self._late = late
         if not late:
             rows, row_of, row_ages, age = broadcast if noisy_copies else message, self.slots, None, self._no_age

@@ -31,6 +31,9 @@ def _roll(engine: str, scenario, copies: int, steps: int, seed: int = 3, **kw):
     for _ in range(steps):
         a = rng.uniform(-0.5, 0.5, (vec.num_envs, *vec.action_space.shape)).astype(np.float32)
         out.append(vec.step(a))
+    # each copy's channel load since its reset (the ideal channel's steps are written down when read)
+    systems = vec._local.envs if engine == "system" else [e.system for e in vec._local.envs]
+    out.append(([s.channel.link_messages.copy() for s in systems], None, None, None))
     vec.close()
     return out
 
@@ -41,6 +44,9 @@ def _timeless(info: dict) -> dict:
 
 
 def _same(a, b) -> None:
+    (load_a, *_), (load_b, *_) = a.pop(), b.pop()
+    for c, (p, q) in enumerate(zip(load_a, load_b)):
+        assert np.array_equal(p, q), f"copy {c}: the messages each link carried differ: {p.tolist()} against {q.tolist()}"
     for t, (x, y) in enumerate(zip(a, b)):
         for name, u, v in zip(("observations", "rewards", "dones"), x[:3], y[:3]):
             if u is not None:
