@@ -72,7 +72,7 @@ class _IdealRun:
 
     __slots__ = ("system", "k")
 
-    def __init__(self, system: "VectorSystem", k: int):
+    def __init__(self, system: VectorSystem, k: int):
         self.system, self.k = system, k
 
     def _record(self) -> tuple:
