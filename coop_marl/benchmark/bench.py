@@ -375,6 +375,30 @@ def engine_rates(steps: int) -> dict[str, dict[str, float]]:
     return {name: {"agent_steps_per_s": r, "over_parallel_qp": r / rates["parallel_qp"]} for name, r in rates.items()}
 
 
+def board_rates(seeds: int, max_cycles: int, rounds: int = 3) -> dict[str, float]:
+    """The board's episodes of ``qp_observer`` on ring4 over ``seeds`` evaluation seeds, one at a
+    time (:func:`~coop_marl.benchmark.rollout.run_episode`) and as copies of one system
+    (:func:`~coop_marl.benchmark.copies.run_seeds`), in alternating rounds: episodes/s of each
+    (the median round) and their ratio (``scripts/board_rates.py``)."""
+    from .copies import run_seeds
+    from .rollout import Job, run_episode
+
+    jobs = [Job("qp_observer", "ring4", k, max_cycles=max_cycles) for k in range(seeds)]
+    run_seeds(jobs[:2]), run_episode(jobs[0])  # warm up (the compiled passes)
+    one, together = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for j in jobs:
+            run_episode(j)
+        one.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        run_seeds(jobs)
+        together.append(time.perf_counter() - t0)
+    a, b = float(np.median(one)), float(np.median(together))
+    return {"seeds": seeds, "max_cycles": max_cycles, "one_at_a_time_episodes_per_s": seeds / a,
+            "as_copies_episodes_per_s": seeds / b, "ratio": a / b}
+
+
 def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
     """Agent-steps/s on ring4 in one sitting: the ParallelEnv under the ``qp`` policy (the
     reference: observation → policy → step), the package's vector env in residual mode with
@@ -617,6 +641,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     report["lazy_sync"] = lazy_sync(steps * 2)
     report["panda_gym_steps_per_s"] = panda_gym_rate(steps * 5)
     report["memory"] = memory(16 if quick else 100, 100 if quick else 1000)
+    report["board"] = board_rates(4 if quick else 16, 50 if quick else 300)
     report["many_arms"] = many_arms((100, 300) if quick else (100, 1000, 10_000), 10 if quick else 200)
     import multiprocessing
 
@@ -663,6 +688,10 @@ def goals(r: dict) -> list[dict]:
                      f"≥ {target:g}", ratio >= target)
         goal(f"residual PPO training / ParallelEnv + qp [agent-steps/s] ({tr['training_steps']:,} agent-steps)",
              tr["training"] / tr["parallel_qp"], "≥ 0.6", tr["training"] / tr["parallel_qp"] >= 0.6)
+    if "board" in r:
+        b = r["board"]
+        goal(f"board, qp_observer on ring4, {b['seeds']} seeds as copies / one episode at a time [episodes/s]", b["ratio"],
+             "> 1", b["ratio"] > 1)
     many = {row["arms"]: row for row in r.get("many_arms", ())}
     if 100 in many and len(many) > 1:
         big = max(many)
@@ -780,6 +809,11 @@ def _markdown(r: dict) -> str:
                 small = by[4].get(key, by[4]["dynamic_step_s"] if key == "dynamic_one_world_step_s" else None)
                 L.append(f"\nper-arm {key[:-2].replace('_', ' ')}, N={big} / N=4: {(by[big][key] / big) / (small / 4):.2f}")
         L.append(f"\n{big}-arm QP control step: {by[big]['kinematic_qp_control_s'] * 1e3:.2f} ms")
+    b = r.get("board")
+    if b:
+        L += ["", "## The board's seeds as copies of one system", "",
+              f"- qp_observer on ring4, {b['seeds']} seeds of {b['max_cycles']} steps: {b['as_copies_episodes_per_s']:.2f} episodes/s "
+              f"as copies (`--engine system`) vs {b['one_at_a_time_episodes_per_s']:.2f} one at a time (ratio {b['ratio']:.2f})"]
     m, t = r["memory"], r["two_envs"]
     L += ["", "## Memory and isolation", "",
           f"- {m['arms']}-arm env (fresh process): {m['env_rss_mb']:.1f} MB RSS added; that process's peak {m['peak_rss_mb']:.0f} MB",

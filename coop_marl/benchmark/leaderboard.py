@@ -165,6 +165,7 @@ def run_leaderboard(
     rank_by: str = RANK_BY,
     resume: bool = True,
     curves: list[tuple[str, str | Path]] | None = None,
+    engine: str = "episodes",
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
@@ -176,6 +177,9 @@ def run_leaderboard(
     ``rank_by``: the key of a metric with a direction (:mod:`coop_marl.benchmark.metrics`).
 
     ``curves``: (caption, PNG) figures the page ``index.html`` shows too (the learning curves).
+
+    ``engine="system"``: a QP row's seeds on a scenario are stepped as copies of one system
+    (:mod:`coop_marl.benchmark.copies`: the same records but for the wall times; the local backend).
 
     Every finished episode is appended to ``out/episodes.jsonl`` at once; run again with the same
     arguments (and the same scenario contents), the board runs only the episodes that file lacks
@@ -207,7 +211,7 @@ def run_leaderboard(
     output_folder(out, "out")
     stream = EpisodeStream(out / STREAM, episode_keys(work), resume)
     todo = [job for job in work if job not in stream.done]
-    fresh = _execute(todo, jobs, progress, backend, address, stream.add)
+    fresh = _execute(todo, jobs, progress, backend, address, stream.add, engine)
     found = {**stream.done, **dict(zip(todo, fresh))}
     results = [found[job] for job in work]
     meta = {
@@ -215,7 +219,8 @@ def run_leaderboard(
         "git_revision": _git_revision(),
         "scenario_hashes": {s: _scenario_hash(s) for s in scenarios},
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
-        "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend},
+        "command": {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes, "max_cycles": max_cycles, "backend": backend,
+                    "engine": engine},
         "trained_on": {row: {sc: list(t) for sc, t in per.items()} for row, per in trained.items() if per},
         # what this command ran: the episodes it found finished in episodes.jsonl are resumed, not run
         "episodes": {"total": len(work), "run": len(todo), "resumed": len(work) - len(todo),
@@ -387,11 +392,40 @@ def learned_provenance(specs: list[tuple[str, str | None]], rows: list[str], sce
     return out
 
 
+#: how the board steps its episodes: one at a time, or a row's seeds on a scenario as copies of one system
+ENGINES = ("episodes", "system")
+
+
+def seed_groups(work: list[Job]) -> list[list[int]]:
+    """The indices into ``work`` of each (row, scenario, checkpoint, cap) cell's jobs, in order:
+    what ``--engine system`` steps as the copies of one system."""
+    groups: dict[tuple, list[int]] = {}
+    for k, j in enumerate(work):
+        groups.setdefault((j.policy, j.scenario, j.checkpoint, j.max_cycles, j.trust, j.label), []).append(k)
+    return list(groups.values())
+
+
+def _run_group(jobs: list[Job]) -> list[EpisodeResult]:
+    from .copies import run_seeds
+
+    return run_seeds(jobs)
+
+
 def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None,
-             on_result: Callable[[EpisodeResult], None] = lambda r: None) -> list[EpisodeResult]:
-    """Every job's result, in the order of ``work``; ``on_result`` sees each as it finishes."""
+             on_result: Callable[[EpisodeResult], None] = lambda r: None, engine: str = "episodes") -> list[EpisodeResult]:
+    """Every job's result, in the order of ``work``; ``on_result`` sees each as it finishes.
+    ``engine="system"``: each cell's seeds as copies of one system (:mod:`coop_marl.benchmark.copies`;
+    a row it cannot step runs one episode at a time), a cell to a worker with ``jobs`` > 1."""
     from tqdm import tqdm
 
+    if engine not in ENGINES:
+        from ..errors import CoopMarlError
+
+        raise CoopMarlError(f"engine = {engine!r}; expected one of {list(ENGINES)}")
+    if engine == "system" and backend != "local":
+        from ..errors import CoopMarlError
+
+        raise CoopMarlError(f"engine = 'system' steps a cell's seeds in one process; backend {backend!r} runs one episode per task")
     bar = tqdm(total=len(work), desc="episodes", disable=not progress, file=sys.stderr)
 
     def done(result: EpisodeResult) -> EpisodeResult:
@@ -401,6 +435,19 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
 
     if not work:
         results = []
+    elif engine == "system" and backend == "local":
+        results = [None] * len(work)
+        groups = seed_groups(work)
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(_run_group, [work[k] for k in g]): g for g in groups}
+                for f in as_completed(futures):
+                    for k, r in zip(futures[f], f.result()):
+                        results[k] = done(r)
+        else:
+            for g in groups:
+                for k, r in zip(g, _run_group([work[k] for k in g])):
+                    results[k] = done(r)
     elif backend == "ray":
         results = run_on_ray(work, address, on_result=done)
     elif jobs > 1:
@@ -599,6 +646,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-cycles", type=whole(1), default=None, help="cap every episode at this many steps")
     parser.add_argument("--backend", choices=["local", "ray"], default="local", help="run episodes here or as Ray tasks")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    parser.add_argument("--engine", choices=list(ENGINES), default="episodes",
+                        help="'system': a QP row's seeds on a scenario stepped as copies of one system (the same records "
+                        "but for the wall times; the local backend); default: %(default)s, one episode at a time")
     parser.add_argument("--trust-checkpoint", action="store_true",
                         help="allow checkpoints that are pickles (SB3 model.zip, RLlib folders): loading one runs its "
                         "author's code, so only for files you trust (default: data-only checkpoints only)")
@@ -620,6 +670,9 @@ def ran_summary(episodes: dict, seconds: float) -> str:
 def main(args: argparse.Namespace) -> int:
     from ..errors import CoopMarlError
 
+    if args.engine == "system" and args.backend == "ray":
+        raise CoopMarlError("--engine system steps a cell's seeds in one process (here, or --jobs workers); the Ray backend "
+                            "runs one episode per task: leave --engine out, or use --backend local")
     if args.backend == "ray" and importlib.util.find_spec("ray") is None:
         raise CoopMarlError("--backend ray needs Ray: pip install 'coop-marl[ray]'")
     if args.address is not None and args.backend != "ray":
@@ -652,7 +705,7 @@ def main(args: argparse.Namespace) -> int:
     results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
                               not args.no_progress, args.backend, args.address, args.trust_checkpoint,
                               skip_missing_zoo=args.policies is None and args.runs is None, rank_by=args.rank_by,
-                              resume=not args.restart, curves=curves)
+                              resume=not args.restart, curves=curves, engine=args.engine)
     failed = [r for r in results if r.failed is not None]
     meta = json.loads((args.out / "results.json").read_text(encoding="utf-8"))["meta"]
     outside = meta.get("outside_envelope") or {}

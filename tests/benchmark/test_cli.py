@@ -40,6 +40,7 @@ CASES = [
     (["leaderboard", "--policies"], "--policies was given no policy"),
     (["leaderboard", "--rank-by", "links"], "--rank-by 'links': expected a metric with a direction"),
     (["leaderboard", "--address", "auto"], "--address 'auto' is for the Ray backend"),
+    (["leaderboard", "--engine", "system", "--backend", "ray"], "--engine system steps a cell's seeds in one process"),
     (["leaderboard", "--out", "{a_file}"], "is a file; give a folder"),
     (["leaderboard", "--bogus"], "coop-marl leaderboard: unrecognized arguments: --bogus (see coop-marl leaderboard --help)"),
     (["demo", "--policy", "qp"], "coop-marl demo: unrecognized arguments: --policy qp (see coop-marl demo --help)"),
