@@ -126,15 +126,17 @@ class EventSchedule:
         finally:
             self.reset()
 
-    def communication_states(self):
-        """Yield ``(when, A, rho)`` for the start and after every step that has events."""
+    def communication_states(self, lists: bool = False):
+        """Yield ``(when, A, rho)`` for the start and after every step that has events
+        (``lists``: :meth:`neighbors` in place of A, no N×N table)."""
+        graph = self.neighbors if lists else self.adjacency
         self.reset()
         try:
-            yield "at the start", self.adjacency(), self.rho()
+            yield "at the start", graph(), self.rho()
             for step in sorted(self.by_step):
                 for _, ev in self.by_step[step]:
                     self._apply(ev)
-                yield f"after step {step}", self.adjacency(), self.rho()
+                yield f"after step {step}", graph(), self.rho()
         finally:
             self.reset()
 

@@ -42,7 +42,7 @@ from ..specs import (
 )
 from .events import EventSchedule
 from .family import Family, is_family_name, load_family, versioned_seed
-from .topology import build_graph, check_informed, observer_modes
+from .topology import build_graph, check_informed, largest_observer_mode
 from .trajectory import Reference, base_transforms, formation_offsets
 
 if sys.version_info >= (3, 11):
@@ -461,12 +461,12 @@ def _validate_observer(s: Scenario) -> None:
     )
     if g <= 1.0:  # every mode lies in (0, 2) on any graph (coop_marl.comm.observer): stable, nothing to compute
         return
-    for when, A, rho in EventSchedule(s, topo).communication_states():
-        modes = observer_modes(A, rho)
-        if len(modes) and g * modes[-1] >= 2.0:
+    for when, neighbors, rho in EventSchedule(s, topo).communication_states(lists=True):
+        top = largest_observer_mode(neighbors, rho)
+        if g * top >= 2.0:
             raise ScenarioError(
-                f"observer.gain = {g} is unstable {when}: g·λ_max = {g * modes[-1]:.3g} must be < 2 "
-                f"(λ_max = {modes[-1]:.3g} of the graph's observer modes); lower observer.gain "
+                f"observer.gain = {g} is unstable {when}: g·λ_max = {g * top:.3g} must be < 2 "
+                f"(λ_max = {top:.3g} of the graph's observer modes); lower observer.gain "
                 "(any value in (0, 1] is stable on every graph)"
             )
 

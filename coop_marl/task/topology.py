@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import TopologyError, nearest
 
-__all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed", "observer_modes"]
+__all__ = ["TOPOLOGY_KINDS", "Topology", "build_graph", "check_informed", "largest_observer_mode", "observer_modes"]
 
 TOPOLOGY_KINDS = ("ring", "line", "star", "complete", "grid", "random", "edges")
 
@@ -127,6 +127,43 @@ def observer_modes(A: np.ndarray, rho: np.ndarray) -> np.ndarray:
     L = (np.diag(degree) - adj)[np.ix_(keep, keep)]
     scaled = L / np.sqrt(1.0 + degree[keep])[:, None] / np.sqrt(1.0 + degree[keep])[None, :]  # symmetric similar
     return np.sort(np.linalg.eigvalsh(scaled))
+
+
+#: from this many observer modes on, :func:`largest_observer_mode` finds the largest by Lanczos
+#: iterations over a sparse matrix instead of every eigenvalue of a dense one
+SPARSE_MODES_FROM = 400
+
+
+def largest_observer_mode(neighbors, rho) -> float:
+    """The largest of :func:`observer_modes` (0 when there is none), from neighbour lists
+    (``neighbors[i]``: arm i's neighbours in force) without an N×N table: the same matrix, dense
+    below :data:`SPARSE_MODES_FROM` modes, sparse (``scipy.sparse.linalg.eigsh``) from there."""
+    degree = np.array([len(nb) for nb in neighbors], dtype=float)
+    keep = np.flatnonzero((np.asarray(rho) == 0) & (degree > 0))
+    if len(keep) == 0:
+        return 0.0
+    at = np.full(len(neighbors), -1, dtype=np.int64)
+    at[keep] = np.arange(len(keep))
+    scale = 1.0 / np.sqrt(1.0 + degree)
+    rows, cols, vals = [], [], []
+    for i in keep.tolist():
+        rows.append(at[i])
+        cols.append(at[i])
+        vals.append(degree[i] * scale[i] * scale[i])
+        for j in neighbors[i]:
+            if at[j] >= 0:
+                rows.append(at[i])
+                cols.append(at[j])
+                vals.append(-scale[i] * scale[j])
+    if len(keep) < SPARSE_MODES_FROM:
+        dense = np.zeros((len(keep), len(keep)))
+        dense[rows, cols] = vals
+        return float(np.linalg.eigvalsh(dense)[-1])
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import eigsh
+
+    matrix = csr_matrix((vals, (rows, cols)), shape=(len(keep), len(keep)))
+    return float(eigsh(matrix, k=1, which="LA", tol=1e-10, return_eigenvectors=False)[0])
 
 
 def _grid_shape(n: int, rows: int | None) -> tuple[int, int]:

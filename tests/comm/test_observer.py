@@ -177,6 +177,36 @@ def test_a_gain_beyond_the_bound_diverges_and_is_refused_at_load_time():
         coop_marl.load_scenario("ring4", observer={"gain": 0.0})
 
 
+@pytest.mark.parametrize("kind, n", [("ring", 12), ("grid", 30), ("random", 60), ("line", 900), ("grid", 1200)])
+def test_the_largest_observer_mode_from_neighbour_lists_is_the_dense_one(kind, n, monkeypatch):
+    """largest_observer_mode (neighbour lists; Lanczos over a sparse matrix from SPARSE_MODES_FROM
+    modes) against every eigenvalue of the dense matrix, with informed arms and arms gone."""
+    from coop_marl.task import topology as T
+
+    topo = build_graph(kind, n, p=0.1, seed=3) if kind == "random" else build_graph(kind, n)
+    rng = np.random.default_rng(n)
+    rho = (rng.uniform(size=n) < 0.1).astype(int)
+    A = topo.adjacency.astype(float)
+    gone = rng.choice(n, size=max(1, n // 20), replace=False)  # arms that left: no links
+    A[gone, :] = A[:, gone] = 0.0
+    np.fill_diagonal(A, 1.0)
+    neighbors = [tuple(np.flatnonzero(A[i] - np.eye(n)[i]).tolist()) for i in range(n)]
+    dense = observer_modes(A, rho)[-1]
+    assert T.largest_observer_mode(neighbors, rho) == pytest.approx(dense, rel=1e-9, abs=1e-12)
+    monkeypatch.setattr(T, "SPARSE_MODES_FROM", 2)  # the sparse path on the small graphs too
+    assert T.largest_observer_mode(neighbors, rho) == pytest.approx(dense, rel=1e-8, abs=1e-12)
+    assert T.largest_observer_mode([()] * 3, np.zeros(3)) == 0.0  # nobody linked: no mode
+
+
+def test_a_many_arm_scenario_s_gain_is_checked_from_its_neighbour_lists():
+    """1,000 arms on a line, every tenth informed: λ_max 1.31 (→ 4/3 on long stretches: degree 2), so g = 1.4 is stable
+    and g = 1.6 is refused; the check takes the sparse path (no N×N table)."""
+    kw = dict(num_arms=1000, informed=list(range(0, 1000, 10)))
+    coop_marl.load_scenario("line100", observer={"gain": 1.4}, **kw)
+    with pytest.raises(coop_marl.ScenarioError, match=r"observer.gain = 1.6 is unstable at the start: g·λ_max = 2\.0\d must be < 2"):
+        coop_marl.load_scenario("line100", observer={"gain": 1.6}, **kw)
+
+
 def test_the_prediction_is_exact_for_constant_acceleration():
     est = np.zeros((1, 3, 3))
     est[0] = [[1.0, 2.0, 3.0], [0.5, -1.0, 0.0], [2.0, 0.0, -4.0]]
