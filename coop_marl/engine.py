@@ -376,8 +376,9 @@ class VectorSystem:
         steps = self.steps
         if self._one_reference and (steps == steps[0]).all():  # copies in step on one reference: one evaluation
             r, v = cs[0].reference(cs[0].t)
-            r_c, v_c = np.broadcast_to(r, (len(cs), 3)), np.broadcast_to(v, (len(cs), 3))
-            r_d, v_d = np.broadcast_to(r, (n, 3)), np.broadcast_to(v, (n, 3))
+            r_d, v_d = np.empty((n, 3)), np.empty((n, 3))  # (filled: np.broadcast_to costs more than the copy here)
+            r_d[:], v_d[:] = r, v
+            r_c, v_c = r_d[: len(cs)], v_d[: len(cs)]  # (one row per copy: the first rows hold the same)
         else:
             found: dict = {}
             refs = []
