@@ -464,7 +464,8 @@ def training_rates(steps: int, learn_steps: int) -> dict[str, float] | None:
         out[f"{key}_learning_share"] = (total - clock.collecting) / total
         out[f"{key}_setup_s"] = clock.first_start - t0
         out[f"{key}_steps"] = model.num_timesteps
-    out["copies"], out["workers"], out["learn_threads"] = copies, hp["workers"], learn_threads
+        out[f"{key}_workers"] = hp["workers"]  # (each algorithm's own setting in the file)
+    out["copies"], out["workers"], out["learn_threads"] = copies, out["training_workers"], learn_threads
     return out
 
 
@@ -720,6 +721,11 @@ def goals(r: dict) -> list[dict]:
     return out
 
 
+def _where(workers: int) -> str:
+    """Where a loop's copies are stepped, in words."""
+    return "in this process" if not workers else f"this process and {workers} worker{'s' if workers > 1 else ''} (two cores)"
+
+
 def _training_lines(tr: dict | None) -> list[str]:
     if not tr:
         return ["Training rows: not measured (install the rl extra)."]
@@ -729,15 +735,15 @@ def _training_lines(tr: dict | None) -> list[str]:
             f"| ParallelEnv + qp policy (reference) | {ref:,.0f} | 1.00 |",
             f"| coop_marl.vector_env, residual, zero actions ({tr['copies']} copies) | {tr['vector_env']:,.0f} | {tr['vector_env'] / ref:.2f} |",
             f"| coop_marl.vector_env, from scratch (through Π), zero actions ({tr['copies']} copies) | {tr['vector_env_scratch']:,.0f} | {tr['vector_env_scratch'] / ref:.2f} |",
-            f"| coop_marl.vector_env, residual, zero actions, this process and {tr['workers']} worker (training's setting; two cores) | {tr['vector_env_workers']:,.0f} | {tr['vector_env_workers'] / ref:.2f} |",
+            f"| coop_marl.vector_env, residual, zero actions, {_where(tr['workers'])} (training's setting) | {tr['vector_env_workers']:,.0f} | {tr['vector_env_workers'] / ref:.2f} |",
             f"| SuperSuit vec env, residual, zero actions ({tr['copies']} copies) | {tr['supersuit']:,.0f} | {tr['supersuit'] / ref:.2f} |",
             *[f"| coop_marl.vector_env, residual, zero actions, {label} | {tr[key]:,.0f} | {tr[key] / ref:.2f} |"
               for key, label in (("copies_16", "16 copies each its own env (engine='copies')"),
                                  ("engine_16", "16 copies as one system (engine='system')"),
                                  ("engine_64", "64 copies as one system (engine='system')")) if key in tr],
-            f"| residual PPO training (collection + learning; this process and {tr['workers']} worker) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
+            f"| residual PPO training (collection + learning; {_where(tr.get('training_workers', tr['workers']))}) | {tr['training']:,.0f} | {tr['training'] / ref:.2f} |",
             f"| residual PPO, collection only | {tr['training_collection']:,.0f} | {tr['training_collection'] / ref:.2f} |",
-            f"| PPO from scratch training (through Π) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
+            f"| PPO from scratch training (through Π; {_where(tr.get('training_scratch_workers', tr['workers']))}) | {tr['training_scratch']:,.0f} | {tr['training_scratch'] / ref:.2f} |",
             f"| PPO from scratch, collection only | {tr['training_scratch_collection']:,.0f} | {tr['training_scratch_collection'] / ref:.2f} |",
             "", "The rows above the training ones are wall-clock rates of whole loops (observation → policy → step for the "
             "reference), timed in alternating blocks in one sitting; training is timed right after them.",
