@@ -27,7 +27,7 @@ from .errors import CoopMarlError
 from .sim import kernels
 from .sim.kinematics import KinematicState, compute_state
 from .sim.world.distances import _EMPTY, SWEEP_FROM, Proximity, _far, closest_points
-from .system import TOL, ArmSystem
+from .system import TOL, ArmSystem, reusing
 from .task import rewards
 from .task.scenario import Scenario
 from .views import observation
@@ -156,12 +156,14 @@ class VectorSystem:
 
     def replace(self, c: int, scenario: Scenario) -> None:
         """Copy c becomes a copy of ``scenario`` (same robot and arm count: a train split's next
-        draw), its system built anew; reset it before stepping."""
+        draw), its system built anew over its old world where that is kinematic (``reusing``:
+        the arms moved, the obstacles made anew); reset it before stepping."""
         old = self.copies[c]
         if scenario.num_arms != old.scenario.num_arms or engine_unsupported([self.scenario, scenario]):
             raise CoopMarlError(f"copy {c} of a VectorSystem can become a scenario of {old.scenario.num_arms} arms that shares "
                                 f"the others' robot, dt and gains; {scenario.name!r} does not")
-        new = ArmSystem(scenario, send=self.send)
+        with reusing(old.detach_world()):  # a kinematic world of the same arms is moved, not built again
+            new = ArmSystem(scenario, send=self.send)
         new.channel.protocol = old.channel.protocol
         old.close()
         self.copies[c] = new

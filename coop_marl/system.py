@@ -9,7 +9,9 @@ infos and local views.
 
 from __future__ import annotations
 
+import contextlib
 import copy
+from contextvars import ContextVar
 from types import MappingProxyType
 from typing import Literal
 
@@ -30,7 +32,26 @@ from .task.trajectory import Reference, base_transforms, formation_offsets
 from .views import observation
 from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, Snapshot
 
-__all__ = ["TOL", "ArmSystem"]
+__all__ = ["TOL", "ArmSystem", "reusing"]
+
+#: a world the next ArmSystem built here may take instead of building its own (:func:`reusing`)
+_SPARE: ContextVar[list | None] = ContextVar("coop_marl_spare_world", default=None)
+
+
+@contextlib.contextmanager
+def reusing(world: World | None):
+    """Let the first :class:`ArmSystem` built inside take ``world`` (another draw's, detached with
+    :meth:`ArmSystem.detach_world`) when :meth:`World.can_relayout` allows, moving its arms and
+    making its obstacles anew instead of loading every arm again; a world nobody took is closed
+    on leaving. ``None``: nothing to reuse."""
+    held = [world]
+    token = _SPARE.set(held if world is not None else None)
+    try:
+        yield
+    finally:
+        _SPARE.reset(token)
+        if held[0] is not None:
+            held[0].close()
 
 TOL = 1e-9  # numerical slack when testing limits [rad], [rad/s]
 _INIT_ATTEMPTS = 100
@@ -51,8 +72,13 @@ class ArmSystem:
         self.offsets, centroid = formation_offsets(s, self.robot, self.bases)
         self.reference = Reference(s.reference, centroid)
         self.schedule = EventSchedule(s, self.topology)
-        self.world = World(self.robot, self.bases, s.obstacles, s.physics, s.dt, s.dynamics, gui=gui,
-                           arms_per_world=s.arms_per_world)
+        spare = _SPARE.get()
+        if spare is not None and spare[0] is not None and not gui and spare[0].can_relayout(self.robot, n, s.physics):
+            self.world, spare[0] = spare[0], None  # another draw's world: its arms moved, not loaded again
+            self.world.relayout(self.bases, s.obstacles, s.dt)
+        else:
+            self.world = World(self.robot, self.bases, s.obstacles, s.physics, s.dt, s.dynamics, gui=gui,
+                               arms_per_world=s.arms_per_world)
         self.channel = Channel(n, self.topology.edges, self.schedule.channels(), s.dt)
         self.lower, self.upper = self.robot.lower_array, self.robot.upper_array
         self.vmax = self.robot.velocity_array
@@ -365,7 +391,13 @@ class ArmSystem:
         return self.world.render(cam.width, cam.height, target, distance, cam.yaw, cam.pitch)
 
     def close(self) -> None:
-        self.world.close()
+        if self.world is not None:
+            self.world.close()
+
+    def detach_world(self) -> World | None:
+        """This system's world, handed over (:func:`reusing`): closing the system leaves it open."""
+        world, self.world = self.world, None
+        return world
 
 
 def _freeze(snap: Snapshot) -> None:

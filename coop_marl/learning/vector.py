@@ -48,6 +48,7 @@ import numpy as np
 
 from ..env import check_seed, parallel_env
 from ..errors import ActionError, CoopMarlError
+from ..system import reusing
 from ..task.scenario import Scenario, load_scenario
 from .randomise import TrainSplit, is_split, parse_split
 from .wrappers import GateWrapper, ResidualWrapper, SafetyWrapper
@@ -224,12 +225,15 @@ class _Copies:
 
     def _redraw(self, c: int):
         """Copy c's next scenario of its train split (same robot and arm count), its env built
-        anew; and the reset seed of that episode (its train seed: a seeded run replays)."""
+        anew over the old one's world where that is kinematic (``reusing``); and the reset seed
+        of that episode (its train seed: a seeded run replays)."""
         split, copy, arms, episode = self.sources[c]
         episode += 1
         self.sources[c] = (split, copy, arms, episode)
-        self.envs[c].close()
-        self.envs[c] = make_copy(split.draw(copy, episode, arms), *self._make)
+        old = self.envs[c]
+        with reusing(old.unwrapped.system.detach_world()):  # a kinematic world of the same arms is moved, not built again
+            self.envs[c] = make_copy(split.draw(copy, episode, arms), *self._make)
+        old.close()
         return self.envs[c], split.seed(copy, episode) + self._seed_offset
 
     #: added to a redrawn copy's reset seed (the vector env's seed: runs of other seeds see other resets)

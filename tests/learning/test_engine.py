@@ -118,3 +118,24 @@ def test_the_system_holds_each_copy_s_arms_in_its_own_block():
         alone = own.observe("hold", rngs[c])
         assert np.array_equal(alone.tracking_error, view.tracking_error) and np.array_equal(alone.reference, view.reference)
     sys_.close()
+
+
+@pytest.mark.parametrize("engine", ["system", "copies"])
+def test_a_redrawn_copy_moves_its_world_instead_of_building_one(engine):
+    """A train split's copy takes its next draw in the world it had (kinematic: arms moved,
+    obstacles made anew), in both engines; the new draw's bases are where the world has them."""
+    vec = coop_marl.vector_env("channel:train@iiwa", 2, "residual", base="qp_observer", seed=1, max_cycles=4, engine=engine)
+    systems = (lambda: vec._local.system.copies) if engine == "system" else (lambda: [e.unwrapped.system for e in vec._local.envs])
+    vec.reset()
+    worlds = [s.world for s in systems()]
+    names = [s.scenario.name for s in systems()]
+    zeros = np.zeros((vec.num_envs, *vec.action_space.shape), dtype=np.float32)
+    for _ in range(5):  # past the first episode's end: every copy redrawn
+        vec.step(zeros)
+    after = systems()
+    assert [s.scenario.name for s in after] != names  # new draws
+    assert all(s.world is w and not w.closed for s, w in zip(after, worlds))  # in the worlds they had
+    for s in after:
+        assert np.array_equal(s.world.bases, s.bases)
+    vec.close()
+    assert all(w.closed for w in worlds)

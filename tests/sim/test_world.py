@@ -273,3 +273,47 @@ def test_lazy_pybullet_sync_gives_the_always_synced_episode_bit_for_bit(name, fi
     assert near > 0  # the episode did bring links within the influence distance of something
     # the lazy world skipped poses nobody asked for (none where every arm is always near another)
     assert n_lazy < n_always if skips else n_lazy == n_always
+
+
+@pytest.mark.parametrize("robot, shared", [("iiwa", False), ("panda", False), ("iiwa", True)])
+def test_a_world_moved_to_another_layout_is_the_world_built_there(make_world, monkeypatch, robot, shared):
+    """relayout (another draw of the same arms): every arm moved to the new bases, the obstacles
+    made anew; its link frames and closest points are those of a world built there (to 1e-6 m: a
+    loaded body sits where single precision puts it), over shared shapes too (an arm made before
+    the move and one made after it)."""
+    from coop_marl.sim.world import core
+
+    if shared:
+        monkeypatch.setattr(core, "SHARED_FROM", 3)
+    before = {"kind": "explicit", "poses": [[0, 0, 0, 0], [2.0, 0.5, 0.0, 1.0], [-1.5, 1.0, 0.1, -2.0]]}
+    after = {"kind": "explicit", "poses": [[0.3, -0.2, 0.0, 0.7], [0.9, 0.4, 0.05, 2.5], [-0.4, 0.6, 0.0, -1.2]]}
+    box = {"shape": "box", "size": [0.1, 0.1, 0.1], "position": [0.9, -0.6, 0.3]}
+    ball = {"shape": "sphere", "size": [0.07], "position": [0.35, 0.1, 0.5]}
+    moved, _ = make_world(num_arms=3, robot=robot, layout=before, obstacles=[box])
+    if shared:
+        moved.sync([0])  # arm 0 has a body before the move, the others not yet
+        assert moved.made_arms == 1
+    built, scenario = make_world(num_arms=3, robot=robot, layout=after, obstacles=[ball, box])
+    client = moved.client_id if not shared else None
+    moved.relayout(built.bases, scenario.obstacles, scenario.dt)
+    assert len(moved.obstacle_ids) == 2 and moved.obstacle_specs == built.obstacle_specs
+    if client is not None:
+        assert moved._client._client == client  # the same PyBullet client: nothing loaded again
+    rng = np.random.default_rng(2)
+    found = 0
+    for _ in range(8):
+        q = rng.uniform(built.robot.lower_array, built.robot.upper_array, (3, built.robot.dof))
+        for w in (moved, built):
+            w.reset(q)
+        for arm in range(3):
+            np.testing.assert_allclose(moved.link_frames(arm)[0], built.link_frames(arm)[0], atol=1e-6)  # (single precision)
+        st = _state(built)
+        a, b = moved.proximity(st.origins, st.ee, 0.6), built.proximity(st.origins, st.ee, 0.6)
+        assert list(zip(a.arm, a.link, a.other)) == list(zip(b.arm, b.link, b.other))
+        # loadURDF places a body in single precision (its base 2e-8 m off the pose asked, measured); relayout places
+        # it from the pose in double: the two worlds' distances agree to what that moves
+        np.testing.assert_allclose(a.distance, b.distance, atol=1e-6)
+        found += len(a)
+    assert found > 10  # near pairs were compared, obstacles among them
+    with pytest.raises(coop_marl.errors.WorldError, match="relayout\\(\\) moves the 3 arms of an open, headless kinematic"):
+        moved.relayout(np.tile(np.eye(4), (4, 1, 1)), (), 0.02)  # another arm count

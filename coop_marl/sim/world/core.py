@@ -78,6 +78,8 @@ class World:
         self.obstacle_specs = tuple(obstacles)
         self._client = c = new_client(gui)
         self._closed = False
+        self._gui = gui
+        self._inertia: tuple | None = None  # every arm's base inertial frame (one robot: one frame), read when first moved
         c.configureDebugVisualizer(c.COV_ENABLE_GUI, 0) if gui else None
         self._bodies: dict[str, int] = {"plane": c.loadURDF("plane.urdf")}
         # dynamic mode: arms that cannot touch each other may be stepped in separate clients
@@ -103,17 +105,8 @@ class World:
             self.clients.adopt(c, self._arm_ids, self.obstacle_ids)
         if not self._unmade:
             self.clients.hold_fixed_joints(self._fixed_joints)
-        for k, ob in enumerate(self.obstacle_specs):
-            body = obstacle_body(c, ob, visual=True)
-            self._bodies[f"obstacle_{k}"] = body
-            self.obstacle_ids.append(body)
-        self._obstacle_extent = np.array(
-            [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
-        ).reshape(-1, 3)
-        self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
-        self.obstacle_velocity = np.zeros_like(self.obstacle_position)
+        self._make_obstacles()
         self._markers: dict[str, int] = {}
-        self._moving = any(ob.motion != "static" for ob in self.obstacle_specs)
 
         m = robot.dof
         self._lower, self._upper = robot.lower_array, robot.upper_array
@@ -137,8 +130,66 @@ class World:
         # the broad phase's output buffers (its pairs are copied out as lists every step)
         # every pair for a few arms; for many (the sweep), room for some per arm, grown when a step needs more
         self._arm_pair_buf = np.empty((n * (n - 1) // 2 if n <= SWEEP_FROM else 4 * n, 2), dtype=np.int64)
-        self._obstacle_pair_buf = np.empty((n * len(self.obstacle_specs), 2), dtype=np.int64)
         self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
+
+    def _make_obstacles(self) -> None:
+        """The bodies of :attr:`obstacle_specs` in the main client where they start, and their tables."""
+        c = self._client
+        for k, ob in enumerate(self.obstacle_specs):
+            body = obstacle_body(c, ob, visual=True)
+            self._bodies[f"obstacle_{k}"] = body
+            self.obstacle_ids.append(body)
+        self._obstacle_extent = np.array(
+            [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
+        ).reshape(-1, 3)
+        self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
+        self.obstacle_velocity = np.zeros_like(self.obstacle_position)
+        self._moving = any(ob.motion != "static" for ob in self.obstacle_specs)
+        self._obstacle_pair_buf = np.empty((self.num_arms * len(self.obstacle_specs), 2), dtype=np.int64)
+
+    def can_relayout(self, robot: RobotSpec, num_arms: int, physics: str) -> bool:
+        """Whether :meth:`relayout` can make this world one of ``num_arms`` arms of ``robot`` in
+        ``physics`` mode: a kinematic world of the same robot and arm count, headless, open."""
+        return (not self._closed and physics == "kinematic" and self.physics == "kinematic" and not self._split
+                and self.robot == robot and self.num_arms == num_arms and not self._gui)
+
+    def relayout(self, bases: np.ndarray, obstacles: Sequence[ObstacleSpec], dt: float) -> None:
+        """The world of another draw of the same arms without building them again: every arm's
+        root link moved to ``bases`` (N, 4, 4), the obstacles made anew, the control period
+        ``dt``; reset it before stepping. PyBullet places a body by its base's centre of mass: a
+        moved arm's is computed in double precision from the root pose, where ``loadURDF`` puts a
+        freshly loaded arm's in single (2e-8 m off, measured), so the two agree to 1e-6 m in
+        link frames and closest points (``tests/sim/test_world.py``); a kinematic world only
+        (:meth:`can_relayout`)."""
+        if not self.can_relayout(self.robot, len(bases), "kinematic"):
+            raise WorldError(f"relayout() moves the {self.num_arms} arms of an open, headless kinematic world; this world "
+                             f"({self.physics}, {self.num_arms} arms{', closed' if self._closed else ''}) is built anew instead")
+        c = self._client
+        self.bases = np.array(bases, dtype=float)
+        self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
+        for i, body in enumerate(self._arm_ids):
+            if body < 0:  # not made yet: made at its new base when first needed
+                continue
+            inertial = self._base_inertia(body)
+            T = self.bases[i]
+            pos, orn = c.multiplyTransforms(T[:3, 3].tolist(), matrix_to_quaternion(T[:3, :3]), *inertial)
+            c.resetBasePositionAndOrientation(body, pos, orn)
+        for k, body in enumerate(self.obstacle_ids):
+            c.removeBody(body)
+            del self._bodies[f"obstacle_{k}"]
+        self.obstacle_ids.clear()  # (the list the clients hold too)
+        self.obstacle_specs = tuple(obstacles)
+        self._make_obstacles()
+        self.dt = float(dt)
+        self._stale[:] = True
+
+    def _base_inertia(self, body: int) -> tuple:
+        """The base's inertial frame in its link frame (position, quaternion), as PyBullet holds it."""
+        found = self._inertia
+        if found is None:
+            info = self._client.getDynamicsInfo(body, -1)
+            found = self._inertia = (info[3], info[4])
+        return found
 
     @property
     def arm_ids(self) -> list[int]:
