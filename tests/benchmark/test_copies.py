@@ -51,3 +51,21 @@ def test_rows_the_system_cannot_step_say_why_and_run_one_episode_at_a_time():
         _same(run_episode(job), r)
     with pytest.raises(CoopMarlError, match="the seeds of one row and scenario"):
         run_seeds([Job("qp", "ring4", 0), Job("qp", "star6", 1)])
+
+
+def test_the_board_s_executor_steps_each_cell_s_seeds_together_in_the_order_of_its_work():
+    """leaderboard._execute with engine='system', in this process: every job's result at its
+    place in the work (cells interleaved), each that of one episode at a time."""
+    from coop_marl.benchmark.leaderboard import _execute, seed_groups
+
+    work = [Job(p, sc, seed, max_cycles=15) for sc in ("ring4", "star6") for seed in (0, 1) for p in ("qp", "qp_observer")]
+    assert seed_groups(work) == [[0, 2], [1, 3], [4, 6], [5, 7]]
+    seen = []
+    results = _execute(work, 1, False, "local", None, seen.append, engine="system")
+    assert [r.job for r in results] == work and len(seen) == len(work)
+    for job, r in zip(work, results):
+        _same(run_episode(job), r)
+    with pytest.raises(CoopMarlError, match="engine = 'fast'; expected one of"):
+        _execute(work, 1, False, "local", None, engine="fast")
+    with pytest.raises(CoopMarlError, match="backend 'ray' runs one episode per task"):
+        _execute(work, 1, False, "ray", None, engine="system")

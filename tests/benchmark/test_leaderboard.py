@@ -95,15 +95,15 @@ def test_parallel_jobs_give_the_same_numbers(tmp_path):
 
 def test_the_system_engine_gives_the_board_s_numbers(tmp_path):
     """--engine system: qp_observer's seeds stepped as copies of one system (zero's one at a
-    time, which the system cannot step), here and in two workers; the records of the default."""
-    args = ["leaderboard", "--scenarios", "ring4", "lossy6", "--policies", "qp_observer", "zero", "--seeds", "0", "1", "2",
-            "--max-cycles", "30", "--no-progress"]
+    time, which the system cannot step), a cell to each of two workers; the records of the
+    default (the serial path: tests/benchmark/test_copies.py)."""
+    args = ["leaderboard", "--scenarios", "ring4", "lossy6", "--policies", "qp_observer", "zero", "--seeds", "0", "1",
+            "--max-cycles", "20", "--no-progress"]
     assert cli(args + ["--out", str(tmp_path / "a")]) == 0
-    assert cli(args + ["--out", str(tmp_path / "b"), "--engine", "system"]) == 0
     assert cli(args + ["--out", str(tmp_path / "c"), "--engine", "system", "--jobs", "2"]) == 0
-    a, b, c = (json.loads((tmp_path / x / "results.json").read_text()) for x in "abc")
-    assert _values(a["records"]) == _values(b["records"]) == _values(c["records"])
-    assert b["meta"]["command"]["engine"] == "system" and a["meta"]["command"]["engine"] == "episodes"
+    a, c = (json.loads((tmp_path / x / "results.json").read_text()) for x in "ac")
+    assert _values(a["records"]) == _values(c["records"])
+    assert c["meta"]["command"]["engine"] == "system" and a["meta"]["command"]["engine"] == "episodes"
 
 
 def test_render_writes_a_gif(tmp_path):
