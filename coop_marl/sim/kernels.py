@@ -229,16 +229,9 @@ if AVAILABLE:  # compiled before the kernel that calls them
     _polyline_gap2 = numba.njit(cache=True, nogil=True)(_polyline_gap2)
 
 
-def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
-    """Boxes around every arm (base, joint origins, tool; padded) against each other and the
-    obstacles' boxes (centre ± half extent); writes the pairs closer than ``margin`` and returns
-    their counts. Two arms whose boxes are that close are kept only if their polylines are also
-    within ``margin + 2 pad`` (+1 nm for rounding): each arm's geometry lies within ``pad`` of its
-    polyline (the robot's ``link_radius``), so no point of two arms farther apart than that can be
-    within ``margin``."""
+def _padded_boxes(base_pos, origins, tools, pad):
+    """Each arm's box around its base, joint origins and tool, padded by ``pad``: (N, 3) lows and highs."""
     n, m, _ = origins.shape
-    obs_lo = obs_pos - obs_extent
-    obs_hi = obs_pos + obs_extent
     lo = np.empty((n, 3))
     hi = np.empty((n, 3))
     for i in range(n):
@@ -251,6 +244,24 @@ def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, ar
                 h = max(h, v)
             lo[i, a] = l - pad
             hi[i, a] = h + pad
+    return lo, hi
+
+
+if AVAILABLE:
+    _padded_boxes = numba.njit(cache=True, nogil=True)(_padded_boxes)
+
+
+def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
+    """Boxes around every arm (base, joint origins, tool; padded) against each other and the
+    obstacles' boxes (centre ± half extent); writes the pairs closer than ``margin`` and returns
+    their counts. Two arms whose boxes are that close are kept only if their polylines are also
+    within ``margin + 2 pad`` (+1 nm for rounding): each arm's geometry lies within ``pad`` of its
+    polyline (the robot's ``link_radius``), so no point of two arms farther apart than that can be
+    within ``margin``."""
+    n, m, _ = origins.shape
+    obs_lo = obs_pos - obs_extent
+    obs_hi = obs_pos + obs_extent
+    lo, hi = _padded_boxes(base_pos, origins, tools, pad)
     m2 = margin * margin
     reach = margin + 2.0 * pad + 1e-9
     reach2 = reach * reach
@@ -287,18 +298,7 @@ def _sweep_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, ar
     n, m, _ = origins.shape
     obs_lo = obs_pos - obs_extent
     obs_hi = obs_pos + obs_extent
-    lo = np.empty((n, 3))
-    hi = np.empty((n, 3))
-    for i in range(n):
-        for a in range(3):
-            l = min(base_pos[i, a], tools[i, a])
-            h = max(base_pos[i, a], tools[i, a])
-            for k in range(m):
-                v = origins[i, k, a]
-                l = min(l, v)
-                h = max(h, v)
-            lo[i, a] = l - pad
-            hi[i, a] = h + pad
+    lo, hi = _padded_boxes(base_pos, origins, tools, pad)
     m2 = margin * margin
     reach = margin + 2.0 * pad + 1e-9
     reach2 = reach * reach
