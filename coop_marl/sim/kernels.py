@@ -247,8 +247,21 @@ def _padded_boxes(base_pos, origins, tools, pad):
     return lo, hi
 
 
+def _obstacle_pairs(lo, hi, obs_lo, obs_hi, m2, obs_pairs):
+    """Write the (arm, obstacle) pairs whose boxes are within √m2 into ``obs_pairs``; their count."""
+    no = 0
+    for i in range(lo.shape[0]):
+        for k in range(obs_lo.shape[0]):
+            if _box_gap2(lo[i], hi[i], obs_lo[k], obs_hi[k]) < m2:
+                obs_pairs[no, 0] = i
+                obs_pairs[no, 1] = k
+                no += 1
+    return no
+
+
 if AVAILABLE:
     _padded_boxes = numba.njit(cache=True, nogil=True)(_padded_boxes)
+    _obstacle_pairs = numba.njit(cache=True, nogil=True)(_obstacle_pairs)
 
 
 def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, arm_pairs, obs_pairs):
@@ -273,14 +286,7 @@ def _prune_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, ar
                 arm_pairs[na, 0] = i
                 arm_pairs[na, 1] = j
                 na += 1
-    no = 0
-    for i in range(n):
-        for k in range(obs_lo.shape[0]):
-            if _box_gap2(lo[i], hi[i], obs_lo[k], obs_hi[k]) < m2:
-                obs_pairs[no, 0] = i
-                obs_pairs[no, 1] = k
-                no += 1
-    return na, no
+    return na, _obstacle_pairs(lo, hi, obs_lo, obs_hi, m2, obs_pairs)
 
 
 if AVAILABLE:
@@ -317,14 +323,7 @@ def _sweep_kernel(base_pos, origins, tools, pad, obs_pos, obs_extent, margin, ar
                     arm_pairs[na, 0] = min(i, j)
                     arm_pairs[na, 1] = max(i, j)
                 na += 1
-    no = 0
-    for i in range(n):
-        for k in range(obs_lo.shape[0]):
-            if _box_gap2(lo[i], hi[i], obs_lo[k], obs_hi[k]) < m2:
-                obs_pairs[no, 0] = i
-                obs_pairs[no, 1] = k
-                no += 1
-    return na, no
+    return na, _obstacle_pairs(lo, hi, obs_lo, obs_hi, m2, obs_pairs)
 
 
 if AVAILABLE:
