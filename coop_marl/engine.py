@@ -26,7 +26,7 @@ from .comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
 from .errors import CoopMarlError
 from .sim import kernels
 from .sim.kinematics import KinematicState, compute_state
-from .sim.world.distances import _EMPTY, SWEEP_FROM, Proximity, _far, closest_points
+from .sim.world.distances import EMPTY, SWEEP_FROM, Proximity, closest_points, far
 from .system import TOL, ArmSystem, reusing
 from .task import rewards
 from .task.scenario import Scenario
@@ -66,9 +66,10 @@ class _Parts:
 
 
 class _IdealRun:
-    """Copy ``k``'s ideal-channel steps not yet written down, as its channel's ``_fast`` record
+    """Copy ``k``'s ideal-channel steps not yet written down, as its channel's record of them
     (step, message, steps since) reads them: held by the system for every such copy at once, so
-    that a step sets no per-copy record (``Channel._write_down`` unpacks it when a reader needs it)."""
+    that a step sets no per-copy record (:meth:`Channel.hold_ideal_run`; ``Channel.write_down``
+    unpacks it when a reader needs it)."""
 
     __slots__ = ("system", "k")
 
@@ -76,8 +77,7 @@ class _IdealRun:
         self.system, self.k = system, k
 
     def _record(self) -> tuple:
-        s, k = self.system, self.k
-        return int(s._run_step[k]), s._run_message[s.offsets[k] : s.offsets[k + 1]], int(s._run_count[k])
+        return self.system.ideal_record(self.k)
 
     def __iter__(self):
         return iter(self._record())
@@ -106,7 +106,7 @@ class VectorSystem:
         self.robot, self.send = first.robot, send
         self.lower, self.upper, self.vmax = first.lower, first.upper, first.vmax
         self.obs_layout, self.obs_dim, self.num_slots = first.obs_layout, first.obs_dim, first.num_slots
-        self._obs_offsets = first._obs_offsets
+        self.obs_offsets = first.obs_offsets
         self.snapshot: Snapshot | None = None
         self._memo_of: Snapshot | None = None
         self._memo: dict = {}
@@ -116,6 +116,12 @@ class VectorSystem:
     def scenario(self) -> Scenario:
         """The first copy's scenario (every copy's gains and dt are its)."""
         return self.copies[0].scenario
+
+    def ideal_record(self, k: int) -> tuple:
+        """Copy k's ideal-channel steps not yet written down: (its last step, that step's messages
+        (n_k, 12), how many steps in a row), as its channel reads them (:class:`_IdealRun`)."""
+        lo, hi = self.offsets[k], self.offsets[k + 1]
+        return int(self._run_step[k]), self._run_message[lo:hi], int(self._run_count[k])
 
     def _layout(self) -> None:
         """Where each copy's arms sit, and the per-arm constants."""
@@ -130,12 +136,12 @@ class VectorSystem:
         self.dq = np.concatenate([c.world.dq for c in self.copies])
         worlds = [c.world for c in self.copies]
         # the broad phase of every copy's closest points in one call (kernels.prune_blocks_kernel)
-        self._base_pos = np.ascontiguousarray(np.concatenate([w._base_pos for w in worlds]))
+        self._base_pos = np.ascontiguousarray(np.concatenate([w.broad_phase.base_pos for w in worlds]))
         counts = [len(w.obstacle_specs) for w in worlds]
         self._obs_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self._obs_extent = np.concatenate([w._obstacle_extent for w in worlds]).reshape(-1, 3)
+        self._obs_extent = np.concatenate([w.broad_phase.obstacle_extent for w in worlds]).reshape(-1, 3)
         self._obs_pos = np.concatenate([w.obstacle_position for w in worlds]).reshape(-1, 3)
-        self._moving = [k for k, w in enumerate(worlds) if w._moving]
+        self._moving = [k for k, w in enumerate(worlds) if w.moving]
         self._arm_room = np.concatenate([[0], np.cumsum([n * (n - 1) // 2 if n <= SWEEP_FROM else 0 for n in sizes])]).astype(np.int64)
         self._obs_room = np.concatenate([[0], np.cumsum([n * k for n, k in zip(sizes, counts)])]).astype(np.int64)
         self._arm_pairs = np.empty((max(int(self._arm_room[-1]), 1), 2), dtype=np.int64)
@@ -143,10 +149,10 @@ class VectorSystem:
         self._pair_counts = np.zeros((len(sizes), 2), dtype=np.int64)
         # copies that share a reference (its spec and centre) share its evaluation at one time
         keys: dict = {}
-        self._ref_group = [keys.setdefault((c.reference.spec, c.reference._center), len(keys)) for c in self.copies]
+        self._ref_group = [keys.setdefault((c.reference.spec, tuple(c.reference.center.tolist())), len(keys)) for c in self.copies]
         self._one_reference = len(keys) == 1
-        weights = [c._reward_weights for c in self.copies]
-        self._priced = [k for k, c in enumerate(self.copies) if c.scenario.reward.message_cost or c.scenario.reward.mode == "team"]
+        weights = [c.reward.weights for c in self.copies]
+        self._pooled = [k for k, c in enumerate(self.copies) if c.reward.pooled]
         self._one_weighting = all(np.array_equal(w, weights[0]) for w in weights[1:])
         self._kinematic = all(c.scenario.physics == "kinematic" for c in self.copies)
         self._dynamic = [k for k, c in enumerate(self.copies) if c.scenario.physics == "dynamic"]
@@ -180,15 +186,15 @@ class VectorSystem:
         self.slot_mask = np.concatenate([c.comm.slot_mask for c in cs])
         self.rho_col = np.concatenate([c.comm.rho_col for c in cs])
         self.inv_weight = np.concatenate([c.comm.inv_weight for c in cs])
-        self.informed = np.concatenate([c._informed for c in cs])
-        self.degree = np.concatenate([c.channel._degree for c in cs])
-        self._template = np.concatenate([c._obs_template for c in cs])
-        self._no_age = np.zeros(self.slots.shape, dtype=np.int64)
-        self._no_age.flags.writeable = False
+        self.informed = np.concatenate([c.informed for c in cs])
+        self.degree = np.concatenate([c.channel.degree for c in cs])
+        self._template = np.concatenate([c.obs_template for c in cs])
+        self.no_age = np.zeros(self.slots.shape, dtype=np.int64)
+        self.no_age.flags.writeable = False
         self._active = np.concatenate([c.schedule.active for c in cs])
         self.steps = np.array([c.steps for c in cs], dtype=np.int64)  # each copy's clock [steps]
         # what each copy's channel does this step (events change it): the ideal channel's step, or its own
-        self._ideal_now = [c.channel._every_step and c.channel.ideal(c.schedule.link) and c.schedule.sigma <= 0 for c in cs]
+        self._ideal_now = [c.channel.every_step and c.channel.ideal(c.schedule.link) and c.schedule.sigma <= 0 for c in cs]
         # the ideal copies' steps not yet written down (_IdealRun): their step, count and the message of the last
         if getattr(self, "_runs", None) is None or len(self._runs) != len(cs):
             self._runs = [_IdealRun(self, k) for k in range(len(cs))]
@@ -275,7 +281,7 @@ class VectorSystem:
         own = self.copies[c]
         parts = self._parts[c]
         if parts is None:  # the ideal channel's step: one row per sender, the copy's own slots
-            parts = self._parts[c] = _Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel._no_age)
+            parts = self._parts[c] = _Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel.no_age)
         true = KinematicState(*(getattr(snap.true, f)[lo:hi] for f in _STATE_FIELDS))
         measured = true if snap.measured is snap.true else KinematicState(*(getattr(snap.measured, f)[lo:hi] for f in _STATE_FIELDS))
         prox = self._proximities[c]
@@ -303,8 +309,7 @@ class VectorSystem:
         w = self.copies[c].world
         lo, hi = self.offsets[c], self.offsets[c + 1]
         if self._kinematic and w.q.base is not self.q:
-            w.q, w.dq = self.q[lo:hi], self.dq[lo:hi]
-            w._stale.fill(True)
+            w.hold_joint_state(self.q[lo:hi], self.dq[lo:hi])
 
     # --- a step -------------------------------------------------------------------------------------
     def advance(self, u: np.ndarray, rngs) -> tuple[np.ndarray, np.ndarray, list]:
@@ -373,7 +378,7 @@ class VectorSystem:
         if near:
             min_distance = np.concatenate([p.min_distance(size) for p, size in zip(prox, self.sizes)])
         else:
-            min_distance = _far(n)
+            min_distance = far(n)
         # each copy's reference at its own time, per arm
         steps = self.steps
         if self._one_reference and (steps == steps[0]).all():  # copies in step on one reference: one evaluation
@@ -414,7 +419,7 @@ class VectorSystem:
             rate = (measured_delta - prev.measured_delta) / s.dt
         for k in slow:
             own, lo, hi = cs[k], off[k], off[k + 1]
-            e, relay = own.channel.estimates("step", views[k], s.observer.gain, s.dt, own._informed, own.schedule.active,
+            e, relay = own.channel.estimates("step", views[k], s.observer.gain, s.dt, own.informed, own.schedule.active,
                                              measured_delta[lo:hi], r_c[k], v_c[k], own.schedule.link, own.steps)
             if relay is not None:
                 raise CoopMarlError("a VectorSystem does not carry the relay's messages (qp_aware and qp_event on a channel "
@@ -432,11 +437,9 @@ class VectorSystem:
         ideal = []
         for k, own in enumerate(cs):
             if ideal_now[k] and k not in views:  # the ideal channel's step: only its last message is kept (Channel._ideal)
-                ch = own.channel
-                found = ch._fast
-                if found is not runs[k]:  # its record so far: written down (None), or its own system's
-                    counts[k] = 0 if found is None else found[2]
-                    ch._fast = runs[k]
+                held = own.channel.hold_ideal_run(runs[k])
+                if held is not None:  # its record so far was its own (or written down): the run goes on from it
+                    counts[k] = held
                 ideal.append(k)
                 continue
             lo, hi = off[k], off[k + 1]
@@ -452,17 +455,17 @@ class VectorSystem:
                 parts[k] = _Parts(tx.rows, tx.row_of, tx.row_ages, tx.age)
                 late.add(k)
             else:  # an ideal step with the noise events' noise: rows by sender
-                parts[k] = _Parts(tx.rows, own.comm.slots, None, ch._no_age)
+                parts[k] = _Parts(tx.rows, own.comm.slots, None, ch.no_age)
         if ideal:  # after every other copy's transmit (which writes down the record of a run that ends)
             counts[ideal] += 1
             self._run_step[ideal] = self.steps[ideal]
             self._run_message = message
         self._late = late
         if not late:
-            rows, row_of, row_ages, age = broadcast if noisy_copies else message, self.slots, None, self._no_age
+            rows, row_of, row_ages, age = broadcast if noisy_copies else message, self.slots, None, self.no_age
             self._parts = parts
         else:
-            whole = [p if p is not None else _Parts(broadcast[off[k]:off[k + 1]], cs[k].comm.slots, None, cs[k].channel._no_age)
+            whole = [p if p is not None else _Parts(broadcast[off[k]:off[k + 1]], cs[k].comm.slots, None, cs[k].channel.no_age)
                      for k, p in enumerate(parts)]
             base = np.cumsum([0] + [len(p.rows) for p in whole[:-1]])
             rows = np.concatenate([p.rows[:, :MESSAGE_VALUES] for p in whole])
@@ -498,7 +501,7 @@ class VectorSystem:
         origins, tools = np.ascontiguousarray(true.origins), np.ascontiguousarray(true.ee)
         kernels.prune_blocks_kernel(off, self._obs_start, self._base_pos, origins, tools, self.robot.link_radius, self._obs_pos,
                                     self._obs_extent, infl, self._arm_pairs, self._arm_room, self._obs_pairs, self._obs_room, counts)
-        out = [_EMPTY] * len(cs)
+        out = [EMPTY] * len(cs)
         near = False
         for k in np.flatnonzero(counts.any(axis=1)).tolist():
             na, no = int(counts[k, 0]), int(counts[k, 1])
@@ -506,7 +509,7 @@ class VectorSystem:
             pairs = (self._arm_pairs[a0 : a0 + na].tolist(), self._obs_pairs[o0 : o0 + no].tolist())
             self._world_pose(k)
             lo, hi = off[k], off[k + 1]
-            cs[k].world._check_open()
+            cs[k].world.check_open()
             out[k] = closest_points(cs[k].world, origins[lo:hi], tools[lo:hi], infl, pairs)
             near = near or len(out[k]) > 0
         return out, near
@@ -514,7 +517,7 @@ class VectorSystem:
     # --- what the step gives -----------------------------------------------------------------------
     def observations(self) -> np.ndarray:
         """(N, obs_dim) float32: every arm's observation row (each copy's as its system makes it)."""
-        out = observation.assemble(self._template, self.obs_layout, self._obs_offsets, self.snapshot, self,
+        out = observation.assemble(self._template, self.obs_layout, self.obs_offsets, self.snapshot, self,
                                    self.lower, self.upper, self.scenario.gains.d_influence)
         if self.send:
             lay = self.obs_layout
@@ -527,26 +530,23 @@ class VectorSystem:
         return np.concatenate([c.talk_rows() for c in self.copies])
 
     def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
-        """Every arm's reward as its copy's system gives it."""
+        """Every arm's reward as its copy's system gives it (its :class:`~coop_marl.task.rewards.Reward`:
+        the kernel over every arm at once where the copies share its weights, then each pooled
+        copy's price of messages and team mean over its own arms)."""
         snap, cs, off = self.snapshot, self.copies, self.offsets
         r = np.empty(len(u))
-        weights = [c._reward_weights for c in cs]
+        d_safe = self.scenario.gains.d_safe
         if self._one_weighting:
-            rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
-                                 snap.min_distance, self.scenario.gains.d_safe, weights[0], r)
+            cs[0].reward.per_arm(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+                                 snap.min_distance, d_safe, r)
         else:
-            for k in range(len(cs)):
+            for k, own in enumerate(cs):
                 lo, hi = off[k], off[k + 1]
-                rewards.step_rewards(snap.tracking_error[lo:hi], snap.true.manipulability[lo:hi], u[lo:hi], joint_violation[lo:hi],
-                                     vel_violation[lo:hi], snap.min_distance[lo:hi], self.scenario.gains.d_safe, weights[k], r[lo:hi])
-        for k in self._priced:
-            rw = cs[k].scenario.reward
+                own.reward.per_arm(snap.tracking_error[lo:hi], snap.true.manipulability[lo:hi], u[lo:hi], joint_violation[lo:hi],
+                                   vel_violation[lo:hi], snap.min_distance[lo:hi], d_safe, r[lo:hi])
+        for k in self._pooled:
             lo, hi = off[k], off[k + 1]
-            if rw.message_cost:
-                r[lo:hi] -= rw.message_cost * snap.sent[lo:hi]
-            if rw.mode == "team":
-                here = live[lo:hi]
-                r[lo:hi] = r[lo:hi][here].mean() if here.any() else 0.0
+            cs[k].reward.pool(r[lo:hi], snap.sent[lo:hi], live[lo:hi])
         return r
 
     # --- the interface of the batched passes --------------------------------------------------------

@@ -199,7 +199,7 @@ class CoopArmsEnv(ParallelEnv):
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
-        self._check_steppable()
+        self.check_steppable()
         if self._send:
             u, vel_violation, self.system.channel.requested = check_send(actions, self._rows_of, self.system.vmax, TOL)
         else:
@@ -222,14 +222,14 @@ class CoopArmsEnv(ParallelEnv):
         env): ``actions`` (len(agents), m) [rad/s], row k for ``agents[k]``; the same checks,
         clipping and step as :meth:`step` (``action_mode="velocity"`` only). Returns the step's
         :class:`StepRows`."""
-        self._check_steppable()
+        self.check_steppable()
         if self._send:
             raise ActionError("step_rows() takes joint velocities only; with action_mode='send' use step() (each action "
                               "holds a send decision)")
         u, vel_violation = check_rows(actions, self._rows_of, self.system.vmax, TOL)
         return self._advance(u, vel_violation)
 
-    def _check_steppable(self) -> None:
+    def check_steppable(self) -> None:
         if self.system.world.closed:  # (before the actions are looked at: none would help)
             raise WorldError("step() on a closed env; create a new env (close() frees the PyBullet client)")
         if self.system.snapshot is None:

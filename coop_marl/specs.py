@@ -28,6 +28,7 @@ __all__ = [
     "RewardSpec",
     "TopologySpec",
     "check_gains",
+    "require",
 ]
 
 Vec3 = tuple[float, float, float]
@@ -303,7 +304,7 @@ READ_BY = {
 }
 
 
-def _require(ok: bool, message: str) -> None:
+def require(ok: bool, message: str) -> None:
     if not ok:
         raise ScenarioError(message)
 
@@ -311,24 +312,24 @@ def _require(ok: bool, message: str) -> None:
 def check_gains(g: GainSpec, dt: float) -> None:
     """Raise ScenarioError unless the controller gains are usable at control period dt [s]."""
     for key in ("c0", "kappa1", "kappa2", "epsilon", "d_influence", "slack_weight"):
-        _require(getattr(g, key) > 0, f"gains.{key} = {getattr(g, key)} must be > 0")
-    _require(g.c1 >= 0, f"gains.c1 = {g.c1} must be >= 0 (0 gives the minimum-norm controller)")
-    _require(g.d_safe >= 0, f"gains.d_safe = {g.d_safe} must be >= 0 [m]")
-    _require(
+        require(getattr(g, key) > 0, f"gains.{key} = {getattr(g, key)} must be > 0")
+    require(g.c1 >= 0, f"gains.c1 = {g.c1} must be >= 0 (0 gives the minimum-norm controller)")
+    require(g.d_safe >= 0, f"gains.d_safe = {g.d_safe} must be >= 0 [m]")
+    require(
         g.d_influence > g.d_safe,
         f"gains.d_influence = {g.d_influence} must exceed d_safe = {g.d_safe} [m]",
     )
-    _require(
+    require(
         g.c0 * dt < 1.0,
         f"c0·dt = {g.c0}·{dt} = {g.c0 * dt:g} must be < 1 for a stable discrete consensus "
         "step; lower c0 or dt",
     )
-    _require(
+    require(
         g.kappa1 * dt < 1.0,
         f"kappa1·dt = {g.kappa1 * dt:g} must be < 1 so the joint-limit damper cannot overshoot; "
         "lower kappa1 or dt",
     )
-    _require(
+    require(
         g.kappa2 * dt < 1.0,
         f"kappa2·dt = {g.kappa2 * dt:g} must be < 1 so the obstacle damper cannot overshoot; "
         "lower kappa2 or dt",

@@ -84,15 +84,14 @@ class ArmSystem:
         self.vmax = self.robot.velocity_array
         for arr in (self.lower, self.upper, self.vmax, self.offsets):
             arr.flags.writeable = False
-        w = s.reward
-        self._reward_weights = np.array([w.w_error, w.w_manipulability, w.w_effort, w.w_limit, w.w_intrusion, w.w_collision,
-                                         w.error_scale if w.error_form == "log" else 0.0])
+        #: the reward of a step (:class:`~coop_marl.task.rewards.Reward`)
+        self.reward = rewards.Reward(s.reward)
         #: neighbour slots of every observation (the scenario's ``neighbor_slots`` or the default)
         self.num_slots = observation.slots_for(s.neighbor_slots, self.topology.max_degree)
         self.obs_layout: dict[str, slice] = observation.layout(self.robot.dof, self.num_slots, send)
         self.send = send
         self.obs_dim = max(sl.stop for sl in self.obs_layout.values())
-        self._obs_offsets = observation.kernel_offsets(self.obs_layout)
+        self.obs_offsets = observation.kernel_offsets(self.obs_layout)
         self.rebuild_tables()
         self.snapshot: Snapshot | None = None
         self._views_of: Snapshot | None = None
@@ -110,8 +109,8 @@ class ArmSystem:
         self.channel.use_tables(self.comm)
         self._zero_ages: dict = {}  # arm → its neighbours' ages on the ideal channel (all 0), made when first asked
         self.rho = self.comm.rho
-        self._informed = self.rho.astype(bool)
-        self._obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
+        self.informed = self.rho.astype(bool)
+        self.obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
 
     # --- an episode ---------------------------------------------------------------------------
     def reset(self, rng: np.random.Generator) -> Snapshot:
@@ -174,7 +173,7 @@ class ArmSystem:
         delta, error = np.empty((n, 3)), np.empty(n)
         rewards.tracking(true.ee, self.offsets, r_d.reshape(1, 3), delta, error)
         measured_delta = delta if measured is true else measured.ee - self.offsets
-        est, relay = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self._informed,
+        est, relay = self.channel.estimates(estimate, self.snapshot, s.observer.gain, s.dt, self.informed,
                                             self.schedule.active, measured_delta, r_d, v_d, self.schedule.link, self.steps)
         sch = self.schedule
         prev, rate = self.snapshot, None
@@ -200,7 +199,7 @@ class ArmSystem:
     # --- what the step gives ------------------------------------------------------------------
     def observations(self) -> np.ndarray:
         """(N, obs_dim) float32: every arm's observation row."""
-        out = observation.assemble(self._obs_template, self.obs_layout, self._obs_offsets, self.snapshot, self.comm,
+        out = observation.assemble(self.obs_template, self.obs_layout, self.obs_offsets, self.snapshot, self.comm,
                                    self.lower, self.upper, self.scenario.gains.d_influence)
         if self.send:
             lay = self.obs_layout
@@ -226,23 +225,16 @@ class ArmSystem:
         one (:meth:`~coop_marl.comm.channel.Channel.prediction_error` over ``horizon`` [s], the
         channel's quantum as the dead band)."""
         snap, ch, n = self.snapshot, self.channel, self.scenario.num_arms
-        ch._write_down()
+        ch.write_down()
         message = np.concatenate([snap.measured_delta, snap.estimate.reshape(n, 9)], axis=1)
         return ch.prediction_error(self.steps, message, horizon, ch.link.quantum)
 
     def rewards(self, u, joint_violation, vel_violation, live: np.ndarray) -> np.ndarray:
-        """Every arm's reward (:func:`coop_marl.task.rewards.step_rewards`); ``mode="team"``: the
-        mean over the ``live`` arms."""
+        """Every arm's reward (:class:`~coop_marl.task.rewards.Reward`; ``mode="team"``: the mean
+        over the ``live`` arms)."""
         snap = self.snapshot
-        r = np.empty(len(u))
-        rewards.step_rewards(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
-                             snap.min_distance, self.scenario.gains.d_safe, self._reward_weights, r)
-        cost = self.scenario.reward.message_cost
-        if cost:  # the price of this step's messages (sent by an arm in the system)
-            r -= cost * snap.sent
-        if self.scenario.reward.mode == "team":
-            r = np.full_like(r, r[live].mean() if live.any() else 0.0)
-        return r
+        return self.reward(snap.tracking_error, snap.true.manipulability, u, joint_violation, vel_violation,
+                           snap.min_distance, self.scenario.gains.d_safe, snap.sent, live)
 
     def local_view(self, i: int, names: list[str], centralised: bool = False) -> LocalView:
         """Arm i's local view (``names``: the agents' names by arm); the same object for every
@@ -253,7 +245,7 @@ class ArmSystem:
             _freeze(self.snapshot)
         key = (i, centralised)
         if key not in self._views:
-            self._views[key] = self._build_view(i, names, centralised)
+            self._views[key] = self.build_view(i, names, centralised)
         return self._views[key]
 
     def step_memo(self) -> dict:
@@ -272,7 +264,7 @@ class ArmSystem:
         view of ``local_view(..., centralised=True)``)."""
         snap = self.snapshot
         if not centralised:
-            return snap.rows, snap.row_of, self.comm.slot_mask, snap.age, self._informed
+            return snap.rows, snap.row_of, self.comm.slot_mask, snap.age, self.informed
         memo = self.step_memo()
         found = memo.get("centralised")
         if found is None:
@@ -285,7 +277,7 @@ class ArmSystem:
             found = memo["centralised"] = (rows, index, mask, np.full((n, n), age, dtype=np.int64), np.ones(n, dtype=np.bool_))
         return found
 
-    def _build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
+    def build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
         snap, s = self.snapshot, self.scenario
         meas = snap.measured
         informed = bool(self.rho[i]) or centralised
@@ -344,7 +336,7 @@ class ArmSystem:
         :class:`EnvState`)."""
         sch = self.schedule
         return EnvState(
-            bullet=self.world.save(), q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world._command.copy(),
+            bullet=self.world.save(), q=self.world.q.copy(), dq=self.world.dq.copy(), command=self.world.command.copy(),
             t=self.t, steps=self.steps,
             schedule=(sch.active.copy(), set(sch.ever_left), set(sch.down), sch.informed, sch.sigma, sch.link),
             sent=self.channel.save(), rng=copy.deepcopy(rng.bit_generator.state), snapshot=self.snapshot, **env_part,

@@ -155,3 +155,57 @@ def test_the_env_class_stays_an_adapter_under_350_lines():
     tree = ast.parse((PACKAGE / "env.py").read_text(encoding="utf-8"))
     (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "CoopArmsEnv"]
     assert cls.end_lineno - cls.lineno + 1 < 350, cls.end_lineno - cls.lineno + 1
+
+
+def private_reaches(source: str) -> list[tuple[int, str]]:
+    """(line, expression) of every read or write of another object's underscore attribute
+    (``x._name`` with ``x`` not ``self``, ``cls`` or ``super()``) and of every ``from m import
+    _name``: what one part takes of another's insides instead of its public methods. Dunder names
+    (``__class__``) are Python's, not a part's."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            v = node.value
+            if isinstance(v, ast.Name) and v.id in ("self", "cls"):
+                continue
+            if isinstance(v, ast.Call) and isinstance(v.func, ast.Name) and v.func.id == "super":
+                continue
+            out.append((node.lineno, ast.unparse(node)))
+        elif isinstance(node, ast.ImportFrom):
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    out.append((node.lineno, f"from {'.' * node.level}{node.module or ''} import {alias.name}"))
+    return out
+
+
+def test_the_private_reach_finder_sees_reads_writes_and_imports():
+    source = ("from .m import _hidden, shown\n"
+              "class A:\n"
+              "    def f(self, other):\n"
+              "        self._mine = 1\n"
+              "        other._theirs = 2\n"
+              "        return other.world._q, super()._base(), type(self).__name__\n")
+    assert private_reaches(source) == [(1, "from .m import _hidden"), (5, "other._theirs"), (6, "other.world._q")]
+
+
+#: the reaches into other libraries' objects that have no public name for what is read, with why
+THIRD_PARTY = {
+    ("coop_marl.sim.world.bullet", "c._client"): "pybullet_utils' BulletClient keeps its PyBullet id only there",
+    ("coop_marl.learning.train", "torch.distributions.Distribution._validate_args"):
+        "torch has a setter of the default (set_default_validate_args) but no getter",
+}
+
+
+def test_parts_talk_through_public_methods():
+    """No module of the package reads or writes another object's underscore attributes, or imports
+    another module's private names: a part that needs another's state asks its public methods.
+    The only exceptions are :data:`THIRD_PARTY`'s, each still needed (else it is struck off)."""
+    found, allowed = [], set()
+    for name, path in sorted(modules_of(PACKAGE).items()):
+        for line, expr in private_reaches(path.read_text(encoding="utf-8")):
+            if (name, expr) in THIRD_PARTY:
+                allowed.add((name, expr))
+            else:
+                found.append(f"{name}:{line}: {expr}")
+    assert not found, "private reaches across parts:\n" + "\n".join(found)
+    assert allowed == set(THIRD_PARTY), f"exceptions no longer needed: {set(THIRD_PARTY) - allowed}"

@@ -65,11 +65,11 @@ def _actions(env, rng, count=32):
 def floor_step(env) -> float:
     """Seconds of the bare PyBullet calls of one env step (see the module docstring)."""
     w = env.world
-    c, joints = w._client, w.joint_indices
+    c, joints = w.bullet, w.joint_indices
     dynamic = env.scenario.physics == "dynamic"
     # dynamic mode: the calls go to the clients that step the arms (one, or one per group); each
     # client's calls bound once, as the world binds them (BulletClient builds a partial per access)
-    clients = [(p.client, p.arm_ids, p.arms) for p in w._physics] if dynamic else [(c, w.arm_ids, list(range(w.num_arms)))]
+    clients = [(p.client, p.arm_ids, p.arms) for p in w.clients.worlds] if dynamic else [(c, w.arm_ids, list(range(w.num_arms)))]
     worlds = [(cl.setJointMotorControlArray, cl.resetJointStatesMultiDof, cl.stepSimulation, cl.getJointStates, cl.getLinkStates,
                cl.calculateJacobian, bodies, index) for cl, bodies, index in clients]
     velocity = c.VELOCITY_CONTROL
@@ -82,12 +82,12 @@ def floor_step(env) -> float:
     for i, other in pairs:
         (wi, bi), (kind, _, j) = w.clients.home[i], other.partition("_")
         if kind == "obstacle":
-            queries.append((w._physics[wi].closest, bi, w._physics[wi].obstacle_ids[int(j)]))
+            queries.append((w.clients.worlds[wi].closest, bi, w.clients.worlds[wi].obstacle_ids[int(j)]))
         elif w.clients.home[int(j)][0] == wi:
-            queries.append((w._physics[wi].closest, bi, w.clients.home[int(j)][1]))
+            queries.append((w.clients.worlds[wi].closest, bi, w.clients.home[int(j)][1]))
         else:
             w.sync([i, int(j)])
-            queries.append((w._closest, w.arm_ids[i], w.arm_ids[int(j)]))
+            queries.append((w.bullet.getClosestPoints, w.arm_ids[i], w.arm_ids[int(j)]))
     g = env.scenario.gains.d_influence
     sub = env.scenario.dynamics.substeps
     forces = list(env.robot.force_limits)
@@ -120,7 +120,7 @@ def pybullet_time(env, steps: int) -> tuple[float, float]:
     actions, both from the same steps: the first is the part no change of ours can remove."""
     w = env.world
     calls = [(w, "_reset_joints"), (w, "_closest")]
-    calls += [(p, name) for p in w._physics for name in ("step", "motors", "get_joints", "reset_joints", "closest")]
+    calls += [(p, name) for p in w.clients.worlds for name in ("step", "motors", "get_joints", "reset_joints", "closest")]
     spent, originals = [0.0], [(obj, name, getattr(obj, name)) for obj, name in calls]
     for obj, name, f in originals:
 
@@ -183,7 +183,7 @@ def qp_split(env, steps: int) -> dict[str, float]:
         passes.append((time.perf_counter() - t0) / len(env.agents))
         obs, *_ = env.step(actions)
     qp = DistributedQP(env.scenario.gains)
-    t_view = _median_rate(lambda: env.system._build_view(0, env.possible_agents, False), 500)  # uncached build
+    t_view = _median_rate(lambda: env.system.build_view(0, env.possible_agents, False), 500)  # uncached build
     terms, solves, commands, bare, problems = [], [], [], [], []
     for v in views:
         t0 = time.perf_counter()
@@ -628,7 +628,7 @@ def run_bench(out: Path, quick: bool = False) -> dict:
             ts, tp = env_rate(env, steps, policies.make("qp", env))
             row[f"{physics}_qp_step_s"], row[f"{physics}_qp_control_s"] = ts, tp
             if physics == "dynamic":
-                row["dynamic_worlds"] = len(env.world._physics)
+                row["dynamic_worlds"] = len(env.world.clients.worlds)
             env.close()
         if row["dynamic_worlds"] > 1:  # the same arms in one PyBullet world, for comparison
             env = _line_env(n, "dynamic", arms_per_world=0)

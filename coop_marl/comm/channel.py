@@ -110,8 +110,8 @@ class Channel:
         self.protocol = Protocol()
         #: (N,) bool: the arms a learned policy asked to send this step (:class:`~coop_marl.comm.protocol.Requested`)
         self.requested = np.zeros(n, dtype=bool)
-        self._everyone, self._no_one = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
-        self._everyone.flags.writeable = self._no_one.flags.writeable = False
+        self.everyone, self.no_one = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        self.everyone.flags.writeable = self.no_one.flags.writeable = False
         self.reset()
 
     # --- state --------------------------------------------------------------------------------
@@ -135,10 +135,10 @@ class Channel:
     @property
     def link_messages(self) -> np.ndarray:
         """(L,) the messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender))."""
-        self._write_down()
+        self.write_down()
         return self._link_messages
 
-    def _write_down(self) -> None:
+    def write_down(self) -> None:
         """The ideal channel's fast steps keep only the last message: write the state they stand
         for (each link's latest message, every arm's last message, the load) before anything
         else reads it."""
@@ -157,8 +157,20 @@ class Channel:
         self.last_step[:] = t
         self._link_messages += steps * self._live_links
 
+    def hold_ideal_run(self, run) -> int | None:
+        """Let ``run`` hold this channel's ideal-channel steps not yet written down from now on:
+        a record that reads as (last step, its message, steps in a row), kept by a caller that
+        steps many channels' ideal links at once (:class:`~coop_marl.engine.VectorSystem`) and
+        counts on from the returned steps held so far (0: written down). ``None``: ``run`` holds
+        them already."""
+        found = self._fast
+        if found is run:
+            return None
+        self._fast = run
+        return 0 if found is None else int(found[2])
+
     def save(self) -> tuple:
-        self._write_down()
+        self.write_down()
         return tuple(a.copy() for a in (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent,
                                         self.last_step, self.last_rate, self._link_messages, self.requested, self.gate))
 
@@ -171,15 +183,15 @@ class Channel:
         """The communication state in force (:class:`~coop_marl.views.records.NeighbourTables`):
         whom each arm hears, and ``slot_links`` (N, D), the directed link of each neighbour slot
         (−1 where unused)."""
-        self._write_down()  # the load so far was carried by the links in force until now
+        self.write_down()  # the load so far was carried by the links in force until now
         self.tables = tables
         links = self.link_of(np.arange(self.num_arms)[:, None], tables.slots)
         self.slot_links = np.where(tables.slot_mask, links, -1)
         self.slot_rows = np.where(tables.slot_mask, links, len(self.link_ends))  # unused slots: the row of zeros
         self._live_links = np.bincount(self.slot_links[tables.slot_mask], minlength=len(self.link_ends))
-        self._degree = tables.slot_mask.sum(axis=1)
-        self._no_age = np.zeros(tables.slots.shape, dtype=np.int64)
-        self._no_age.flags.writeable = False
+        self.degree = tables.slot_mask.sum(axis=1)
+        self.no_age = np.zeros(tables.slots.shape, dtype=np.int64)
+        self.no_age.flags.writeable = False
 
     def link_of(self, receiver, sender) -> np.ndarray:
         """The directed link index of each (``receiver``, ``sender``) pair (arrays that broadcast);
@@ -251,7 +263,7 @@ class Channel:
     def protocol(self, protocol: Protocol) -> None:
         self._protocol = protocol
         self.wants_rate = not isinstance(protocol.send, (EveryStep, Silent))  # (Requested: for the send mode's drift)
-        self._every_step = type(protocol.send) is EveryStep
+        self.every_step = type(protocol.send) is EveryStep
 
     def prediction_error(self, t: int, message: np.ndarray, horizon: float = 0.0, deadband: float = 0.0) -> np.ndarray:
         """(N,) how far each arm's message has moved from the receivers' prediction of its last
@@ -278,11 +290,11 @@ class Channel:
         arm's last one although that one has had time to arrive (``t`` − its step > the delay and
         jitter of the channel in force): it was lost on that link. The sender knows it as a link
         layer's acknowledgements tell it (the receiver's age of its message, ``docs/network.md``)."""
-        self._write_down()
+        self.write_down()
         link = self.link
         late = t - self.last_step > link.delay + link.jitter
         if not late.any():
-            return self._no_one
+            return self.no_one
         used = self.slot_links[self.tables.slot_mask]  # the directed links in force
         senders = self.link_ends[used, 1]
         missed = self.box_step[used] < self.last_step[senders]
@@ -296,9 +308,9 @@ class Channel:
         the noise ``sigma`` of the noise events) and return what every arm holds now. ``rate``
         (N, 3) or None: each arm's δ̇_i [m/s], which it keeps with its last message (not sent;
         only an event-triggered rule reads it)."""
-        if self._every_step and t > 0 and self.ideal(link) and message.shape[1] == MESSAGE_VALUES:
+        if self.every_step and t > 0 and self.ideal(link) and message.shape[1] == MESSAGE_VALUES:
             return self._ideal(message, t, sigma, active, rng)
-        self._write_down()
+        self.write_down()
         self.link = link  # the channel in force (a send rule reads it)
         if link.quantum > 0:  # every value, not the relay's sample step (a stamp)
             message = message.copy()
@@ -306,7 +318,7 @@ class Channel:
         h, w = self.window, message.shape[1]
         slot = t % h
         if t == 0:  # the handshake: every arm's first message reaches every link at once
-            sent = self._everyone
+            sent = self.everyone
             self.box[:, :w] = message[self.link_ends[:, 1]]
             self.box_step[:] = 0
             self.jitter[slot] = 0
@@ -324,7 +336,7 @@ class Channel:
         self.values[slot, :, :w] = message
         self.values[slot, :, w:] = 0.0  # no relay sample in a message without one
         self.was_sent[slot] = sent
-        if sent is self._everyone:
+        if sent is self.everyone:
             self.last_sent[:] = message[:, :MESSAGE_VALUES]
             self.last_step[:] = t
             if rate is not None:
@@ -349,18 +361,18 @@ class Channel:
         tables, slot_links = self.tables, self.slot_links
         if t > 0:
             _count(sent, tables.slots, slot_links, tables.slot_mask, self._link_messages)
-        return Transmission(link_heard, self.slot_rows, link_age, link_age[self.slot_rows], broadcast, sent, sent * self._degree)
+        return Transmission(link_heard, self.slot_rows, link_age, link_age[self.slot_rows], broadcast, sent, sent * self.degree)
 
     def _ideal(self, message, t, sigma, active, rng) -> Transmission:
         """The ideal channel with every arm sending: each link holds its sender's message of this
         step (with the noise events' noise), age 0. Nothing but this step's message is kept
-        (:meth:`_write_down` writes the rest when a non-ideal step or a reader needs it)."""
+        (:meth:`write_down` writes the rest when a non-ideal step or a reader needs it)."""
         steps = 1 if self._fast is None else self._fast[2] + 1
         self._fast = (t, message, steps)
         broadcast = message
         if sigma > 0:
             broadcast = message + rng.normal(0.0, sigma, message.shape)
-        return Transmission(broadcast, self.tables.slots, None, self._no_age, broadcast, active.copy(), self._degree)
+        return Transmission(broadcast, self.tables.slots, None, self.no_age, broadcast, active.copy(), self.degree)
 
 
 def _deliver_loop(t, window, delay, values, was_sent, jitter, link_ends, box, box_step, heard, age):

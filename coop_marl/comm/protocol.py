@@ -40,7 +40,7 @@ class EveryStep(SendRule):
     name: ClassVar[str] = "every step"
 
     def wants(self, channel, t, message):
-        return channel._everyone
+        return channel.everyone
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Silent(SendRule):
     name: ClassVar[str] = "silent"
 
     def wants(self, channel, t, message):
-        return channel._no_one
+        return channel.no_one
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from .terms import Variant, configured_terms
 
 __all__ = ["Projection", "ProjectionResult"]
 
-_FEASIBLE_TOL = 1e-9
+FEASIBLE_TOL = 1e-9
 
 
 def feasible(u, lower, upper, G, h, tol) -> bool:
@@ -88,7 +88,7 @@ class Projection:
         if batched and reason:
             raise ValueError(f"batched=True, but the compiled pass cannot stand for this projection: {reason}")
         #: the compiled pass over every arm of a step (None: one arm at a time through :meth:`__call__`)
-        self.batch = BatchProjection(gains, _FEASIBLE_TOL) if batched is not False and not reason else None
+        self.batch = BatchProjection(gains, FEASIBLE_TOL) if batched is not False and not reason else None
 
     def project(self, env, agents: list[str], u_desired: np.ndarray) -> list[ProjectionResult]:
         """Π of each agent's desired command (``u_desired`` (len(agents), m), in the same order)
@@ -110,7 +110,7 @@ class Projection:
         else:
             t = stack(self.terms, view)
             box, rows = t.box, t.inequality
-        if feasible(u_d, box.lower, box.upper, rows.G, rows.h, _FEASIBLE_TOL):
+        if feasible(u_d, box.lower, box.upper, rows.G, rows.h, FEASIBLE_TOL):
             return ProjectionResult(u_d, False, 0.0, "unchanged")
         if not len(rows):  # a box alone: the projection is the clip
             u = np.minimum(np.maximum(u_d, box.lower), box.upper)

@@ -21,13 +21,14 @@ from gymnasium.utils import seeding
 from ..comm.protocol import Protocol, Requested
 from ..control import native
 from ..control.batch import BatchProjection, BatchQP, batch_unavailable
-from ..control.projection import _FEASIBLE_TOL
+from ..control.projection import FEASIBLE_TOL
 from ..control.solver import DEFAULT_SOLVER
 from ..control.terms import Variant, configured_terms
 from ..engine import VectorSystem, engine_unsupported
 from ..errors import ActionError
 from ..sim import kernels
 from ..system import TOL
+from ..task.rewards import action_penalty
 from ..task.scenario import Scenario
 
 __all__ = ["BatchedCopies", "batched_unsupported"]
@@ -82,7 +83,7 @@ class BatchedCopies:
         if mode == "residual":
             observer = BASES[base or "qp"]
             self.qp = BatchQP(first.gains, observer, first.reference.feedforward, False)
-        self.projection = BatchProjection(first.gains, _FEASIBLE_TOL)
+        self.projection = BatchProjection(first.gains, FEASIBLE_TOL)
         self.vmax = sys_.vmax
         m = self.m = sys_.robot.dof
         self.obs_dim = sys_.obs_dim
@@ -235,7 +236,7 @@ class BatchedCopies:
         collision = snap.min_distance <= 0.0
         got = sys_.rewards(applied, joint_violation, vel_violation, self.live)
         if self.action_penalty:
-            got = got - self.action_penalty * np.mean(np.square(actions), axis=1)
+            got = got - action_penalty(self.action_penalty, actions)
         obs = sys_.observations()
         infos = self._infos(arms, joint_violation, vel_violation, collision, correction, pstatus)
         # the copies' agents after the step: who left, joined, ended; the episodes that are over

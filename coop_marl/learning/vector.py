@@ -49,6 +49,7 @@ import numpy as np
 from ..env import check_seed, parallel_env
 from ..errors import ActionError, CoopMarlError
 from ..system import reusing
+from ..task.rewards import action_penalty
 from ..task.scenario import Scenario, load_scenario
 from .randomise import TrainSplit, is_split, parse_split
 from .wrappers import GateWrapper, ResidualWrapper, SafetyWrapper
@@ -186,7 +187,7 @@ class _Copies:
                 obs_out[rows] = r.observations if whole else r.observations[arms]
             got = r.rewards if whole else r.rewards[arms]
             if self.action_penalty and len(arms):  # the training reward's price on acting: c·mean(a²)
-                got = got - self.action_penalty * np.mean(np.square(actions[rows]), axis=1)
+                got = got - action_penalty(self.action_penalty, actions[rows])
             rewards[rows] = got
             ids = range(lo, lo + len(every)) if whole else rows.tolist()
             joined = [k for k in ids if not self.alive[k]] if not self._all_alive[c] else []

@@ -172,7 +172,7 @@ class SafetyWrapper(BaseParallelWrapper):
         """:meth:`step` with arrays (:meth:`CoopArmsEnv.step_rows`): ``actions`` (len(agents), m),
         row k for ``agents[k]``."""
         base = self.env.unwrapped
-        base._check_steppable()
+        base.check_steppable()
         agents = base.agents
         m = base.robot.dof
         _one_row_each(agents, actions)
@@ -461,7 +461,7 @@ class ResidualWrapper(BaseParallelWrapper):
         zeros). ``out``: an (N, obs_dim + m) float32 array to write them to and return (the vector
         env's rows of this copy), else a new one."""
         base = self.env.unwrapped
-        base._check_steppable()
+        base.check_steppable()
         agents = base.agents
         _one_row_each(agents, actions)
         if out is None:

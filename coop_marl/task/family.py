@@ -44,7 +44,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["ATTEMPTS", "LAWS", "Family", "family_dir", "is_family_name", "list_families", "load_family"]
+__all__ = ["ATTEMPTS", "EVENT_KEYS", "LAWS", "OBSTACLE_KEYS", "TOP_KEYS", "Family", "family_dir", "is_family_name", "list_families", "load_family"]
 
 #: the attempts a seed has to give a valid scenario
 ATTEMPTS = 32
@@ -59,9 +59,9 @@ LAWS = {
 }
 #: the options a law may carry beside its kind
 _OPTIONS = {"weights": "choice", "per_arm": ("uniform", "log_uniform", "int")}
-_TOP = ("name", "version", "description", "tags", "base", "splits", "laws", "obstacles", "events")
-_OBSTACLE_KEYS = ("count", "shape", "size", "motion", "radius", "period", "anchor", "offset")
-_EVENT_KEYS = ("kind", "probability", "step", "time", "arm", "edge", "informed", "sigma", "delay", "channel", "duration")
+TOP_KEYS = ("name", "version", "description", "tags", "base", "splits", "laws", "obstacles", "events")
+OBSTACLE_KEYS = ("count", "shape", "size", "motion", "radius", "period", "anchor", "offset")
+EVENT_KEYS = ("kind", "probability", "step", "time", "arm", "edge", "informed", "sigma", "delay", "channel", "duration")
 
 
 def family_dir() -> Path:
@@ -363,10 +363,10 @@ def _fail(path: str, message: str) -> ScenarioError:
 
 
 def _parse(data: dict, path: str) -> Family:
-    unknown = sorted(set(data) - set(_TOP))
+    unknown = sorted(set(data) - set(TOP_KEYS))
     if unknown:
-        raise _fail(path, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(f'{k!r}{nearest(k, _TOP)}' for k in unknown)}; "
-                          f"valid keys are {list(_TOP)}")
+        raise _fail(path, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(f'{k!r}{nearest(k, TOP_KEYS)}' for k in unknown)}; "
+                          f"valid keys are {list(TOP_KEYS)}")
     name = data.get("name", Path(path).stem)
     if not isinstance(name, str) or not name or ":" in name:
         raise _fail(path, f"name = {name!r} must be a non-empty string without ':'")
@@ -394,12 +394,12 @@ def _parse(data: dict, path: str) -> Family:
         _check_law(path, f"laws.{key}", law)
     obstacles = data.get("obstacles")
     if obstacles is not None:
-        _check_table(path, "obstacles", obstacles, _OBSTACLE_KEYS)
+        _check_table(path, "obstacles", obstacles, OBSTACLE_KEYS)
     events = data.get("events", [])
     if not isinstance(events, list):
         raise _fail(path, "events must be an array of tables ([[events]])")
     for k, ev in enumerate(events):
-        _check_table(path, f"events[{k}]", ev, _EVENT_KEYS)
+        _check_table(path, f"events[{k}]", ev, EVENT_KEYS)
         p = ev.get("probability", 1.0)
         if not isinstance(p, (int, float)) or isinstance(p, bool) or not 0.0 <= p <= 1.0:
             raise _fail(path, f"events[{k}].probability = {p!r} must be a probability in [0, 1]")

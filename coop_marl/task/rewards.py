@@ -1,14 +1,17 @@
 """The task's per-arm numbers of one step: δ_i and the tracking error, and the reward
 (``docs/environment.md``), compiled when numba is there (a few 7-joint arms make every numpy call
-cost more than its arithmetic)."""
+cost more than its arithmetic). :class:`Reward` is the reward in one place: a scenario's
+:class:`~coop_marl.specs.RewardSpec` to the kernel's weights, the price of messages and the
+team mean; :func:`action_penalty` is the training reward's price on acting."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ..sim.kernels import compiled
+from ..specs import RewardSpec
 
-__all__ = ["step_rewards", "tracking"]
+__all__ = ["Reward", "action_penalty", "step_rewards", "tracking"]
 
 
 @compiled
@@ -45,3 +48,44 @@ def step_rewards(error, mu, u, joint_violation, velocity_violation, min_distance
         err = error[i] if weights[6] <= 0.0 else np.log1p(error[i] / weights[6])
         out[i] = (-weights[0] * err + weights[1] * mu[i] - weights[2] * effort - weights[3] * limit
                   - weights[4] * intrusion - weights[5] * collision)
+
+
+class Reward:
+    """Every arm's reward of a step under ``spec`` (``docs/environment.md``): the kernel
+    :func:`step_rewards` with the spec's weights, less ``message_cost`` per message the arm sent,
+    and with ``mode="team"`` the mean over the live arms for every arm."""
+
+    def __init__(self, spec: RewardSpec):
+        self.spec = spec
+        #: (w_error, w_manipulability, w_effort, w_limit, w_intrusion, w_collision, ε) of :func:`step_rewards`
+        self.weights = np.array([spec.w_error, spec.w_manipulability, spec.w_effort, spec.w_limit, spec.w_intrusion,
+                                 spec.w_collision, spec.error_scale if spec.error_form == "log" else 0.0])
+        self.weights.flags.writeable = False
+        #: whether a step's reward depends on more than the arm's own numbers (a price on messages, the team mean)
+        self.pooled = bool(spec.message_cost) or spec.mode == "team"
+
+    def per_arm(self, error, mu, u, joint_violation, vel_violation, min_distance, d_safe: float, out: np.ndarray) -> None:
+        """The kernel's part into ``out`` (N,): each arm's own numbers of the step."""
+        step_rewards(error, mu, u, joint_violation, vel_violation, min_distance, d_safe, self.weights, out)
+
+    def pool(self, r: np.ndarray, sent: np.ndarray, live: np.ndarray) -> None:
+        """In place on the kernel's ``r`` (N,) of one system: each message ``sent`` (N,) priced,
+        then with ``mode="team"`` every arm given the mean over the ``live`` arms (0 with none)."""
+        cost = self.spec.message_cost
+        if cost:
+            r -= cost * sent
+        if self.spec.mode == "team":
+            r[:] = r[live].mean() if live.any() else 0.0
+
+    def __call__(self, error, mu, u, joint_violation, vel_violation, min_distance, d_safe: float, sent, live) -> np.ndarray:
+        """(N,) every arm's reward of one system's step (:meth:`per_arm`, then :meth:`pool`)."""
+        r = np.empty(len(u))
+        self.per_arm(error, mu, u, joint_violation, vel_violation, min_distance, d_safe, r)
+        if self.pooled:
+            self.pool(r, sent, live)
+        return r
+
+
+def action_penalty(weight: float, actions: np.ndarray) -> np.ndarray:
+    """(K,) the training reward's price on acting, c·mean(a²) of each row of ``actions`` (K, m)."""
+    return weight * np.mean(np.square(actions), axis=1)

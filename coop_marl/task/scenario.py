@@ -37,8 +37,8 @@ from ..specs import (
     ReferenceSpec,
     RewardSpec,
     TopologySpec,
-    _require,
     check_gains,
+    require,
 )
 from .events import EventSchedule
 from .family import Family, is_family_name, load_family, versioned_seed
@@ -320,35 +320,35 @@ def _build(tp: Any, value: Any, where: str) -> Any:
 
 
 def _validate(s: Scenario) -> None:
-    _require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown{nearest(s.robot, ROBOTS)}; expected one of {sorted(ROBOTS)}")
-    _require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
-    _require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}, the most this package is measured "
+    require(s.robot in ROBOTS, f"robot = {s.robot!r} is unknown{nearest(s.robot, ROBOTS)}; expected one of {sorted(ROBOTS)}")
+    require(s.num_arms >= 1, f"num_arms = {s.num_arms} must be at least 1")
+    require(s.num_arms <= MAX_ARMS, f"num_arms = {s.num_arms} is more than {MAX_ARMS}, the most this package is measured "
              f"with (docs/environment.md, 'Many arms'); use at most {MAX_ARMS}, or split the system")
     cam = s.camera
-    _require(1 <= cam.width <= 8192 and 1 <= cam.height <= 8192,
+    require(1 <= cam.width <= 8192 and 1 <= cam.height <= 8192,
              f"camera = {cam.width}×{cam.height} px; expected 1 to 8192 px a side")
-    _require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
-    _require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
-    _require(s.arms_per_world >= 0, f"arms_per_world = {s.arms_per_world} must be >= 0 (0: every arm in one PyBullet client)")
+    require(s.dt > 0, f"dt = {s.dt} must be > 0 [s]")
+    require(s.max_cycles >= 1, f"max_cycles = {s.max_cycles} must be at least 1")
+    require(s.arms_per_world >= 0, f"arms_per_world = {s.arms_per_world} must be >= 0 (0: every arm in one PyBullet client)")
     g = s.gains
     check_gains(g, s.dt)
     robot = get_robot(s.robot)
     span = float(min(u - l for l, u in zip(robot.lower, robot.upper)))
-    _require(
+    require(
         2 * g.epsilon < span,
         f"gains.epsilon = {g.epsilon} rad leaves no room: the {s.robot}'s narrowest joint range is "
         f"{span:.3f} rad, which must exceed 2·epsilon",
     )
     d = s.dynamics
-    _require(d.substeps >= 1, f"dynamics.substeps = {d.substeps} must be >= 1")
+    require(d.substeps >= 1, f"dynamics.substeps = {d.substeps} must be >= 1")
     for key in ("actuator_lag", "joint_friction", "payload", "sensor_noise"):
-        _require(getattr(d, key) >= 0, f"dynamics.{key} = {getattr(d, key)} must be >= 0")
-    _require(s.reward.error_scale > 0, f"reward.error_scale = {s.reward.error_scale} must be > 0 [m] (the error at which "
+        require(getattr(d, key) >= 0, f"dynamics.{key} = {getattr(d, key)} must be >= 0")
+    require(s.reward.error_scale > 0, f"reward.error_scale = {s.reward.error_scale} must be > 0 [m] (the error at which "
              "the log error term reaches ln 2)")
-    _require(math.isfinite(s.reward.message_cost) and s.reward.message_cost >= 0,
+    require(math.isfinite(s.reward.message_cost) and s.reward.message_cost >= 0,
              f"reward.message_cost = {s.reward.message_cost} must be a finite number >= 0 (the reward taken per message "
              "sent; 0 prices none)")
-    _require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
+    require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
     try:
         check_informed(s.informed, s.num_arms)
     except ScenarioError as e:
@@ -356,48 +356,48 @@ def _validate(s: Scenario) -> None:
     _warn_idle_table_keys(s)
     lay = s.layout
     if lay.kind == "explicit":
-        _require(
+        require(
             len(lay.poses) == s.num_arms,
             f"layout.poses lists {len(lay.poses)} poses for num_arms = {s.num_arms}; give one "
             "[x, y, z, yaw] per arm",
         )
         for i, pose in enumerate(lay.poses):
-            _require(len(pose) == 4, f"layout.poses[{i}] = {list(pose)} must be [x, y, z, yaw]")
+            require(len(pose) == 4, f"layout.poses[{i}] = {list(pose)} must be [x, y, z, yaw]")
     if lay.kind == "grid" and lay.rows is not None:
-        _require(
+        require(
             lay.rows >= 1 and s.num_arms % lay.rows == 0,
             f"layout.rows = {lay.rows} does not divide num_arms = {s.num_arms}",
         )
-    _require(lay.radius > 0 and lay.spacing > 0, "layout.radius and layout.spacing must be > 0 [m]")
+    require(lay.radius > 0 and lay.spacing > 0, "layout.radius and layout.spacing must be > 0 [m]")
     f = s.formation
     if f.kind == "explicit":
-        _require(
+        require(
             len(f.offsets) == s.num_arms,
             f"formation.offsets lists {len(f.offsets)} offsets for num_arms = {s.num_arms}",
         )
     r = s.reference
-    _require(r.period > 0, f"reference.period = {r.period} must be > 0 [s]")
-    _require(r.radius >= 0, f"reference.radius = {r.radius} must be >= 0 [m]")
+    require(r.period > 0, f"reference.period = {r.period} must be > 0 [s]")
+    require(r.radius >= 0, f"reference.radius = {r.radius} must be >= 0 [m]")
     if r.kind == "waypoints":
-        _require(len(r.points) >= 1, "reference.points must list at least one [x, y, z] waypoint")
-        _require(r.speed > 0, f"reference.speed = {r.speed} must be > 0 [m/s]")
+        require(len(r.points) >= 1, "reference.points must list at least one [x, y, z] waypoint")
+        require(r.speed > 0, f"reference.speed = {r.speed} must be > 0 [m/s]")
     for k, ob in enumerate(s.obstacles):
         want = 1 if ob.shape == "sphere" else 3
-        _require(
+        require(
             len(ob.size) == want and all(v > 0 for v in ob.size),
             f"obstacles[{k}].size = {list(ob.size)}: a {ob.shape} needs {want} positive "
             f"{'radius' if want == 1 else 'half extents'} [m]",
         )
         if ob.motion == "path":
-            _require(len(ob.points) >= 2, f"obstacles[{k}]: motion 'path' needs at least two points")
-            _require(ob.speed > 0, f"obstacles[{k}].speed = {ob.speed} must be > 0 [m/s]")
+            require(len(ob.points) >= 2, f"obstacles[{k}]: motion 'path' needs at least two points")
+            require(ob.speed > 0, f"obstacles[{k}].speed = {ob.speed} must be > 0 [m/s]")
         if ob.motion == "circle":
-            _require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
+            require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
     _validate_events(s)
     _validate_observer(s)
     _validate_geometry(s, robot)
     c = s.camera
-    _require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
+    require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
 
 
 def _validate_geometry(s: Scenario, robot) -> None:
@@ -412,7 +412,7 @@ def _validate_geometry(s: Scenario, robot) -> None:
         near, other = cKDTree(pos).query(pos, k=2)  # each base's nearest other base (no N×N table)
         i = int(np.argmin(near[:, 1]))
         j, gap = int(other[i, 1]), float(near[i, 1])
-        _require(
+        require(
             gap >= 2 * robot.link_radius,
             f"arms {min(i, j)} and {max(i, j)} stand {gap:.3f} m apart, closer than two base radii "
             f"({2 * robot.link_radius:.2f} m); spread the layout (radius or spacing)",
@@ -437,7 +437,7 @@ def _validate_geometry(s: Scenario, robot) -> None:
     for t in np.linspace(0.0, period, 9):
         r_d, _ = ref(float(t))
         dist = np.linalg.norm(r_d + offsets - pos, axis=1)
-        _require(
+        require(
             dist.min() <= robot.reach,
             f"the reference at t = {t:.1f} s ({np.round(r_d, 3).tolist()}) is out of every arm's reach: the "
             f"nearest target is {dist.min():.2f} m from its base, the {robot.name} reaches {robot.reach:.2f} m; "
@@ -449,11 +449,11 @@ def _validate_observer(s: Scenario) -> None:
     """The observation's neighbour slots cover the graph; the reference observer's discrete
     stability, g·λ_max < 2, in every communication state."""
     g = s.observer.gain
-    _require(g > 0, f"observer.gain = {g} must be > 0 (1 is stable on every graph)")
+    require(g > 0, f"observer.gain = {g} must be > 0 (1 is stable on every graph)")
     t = s.topology
     topo = build_graph(t.kind, s.num_arms, edges=t.edges, rows=t.rows, p=t.p, seed=t.seed, hub=t.hub)
     degree = topo.max_degree
-    _require(
+    require(
         s.neighbor_slots is None or (isinstance(s.neighbor_slots, int) and s.neighbor_slots >= max(degree, 1)),
         f"neighbor_slots = {s.neighbor_slots!r}: the {t.kind} graph of {s.num_arms} arms has an arm with {degree} "
         f"neighbours, so every observation needs at least {max(degree, 1)} neighbour slots; set neighbor_slots >= "
@@ -476,31 +476,31 @@ MAX_LATENCY = 1000
 
 
 def _validate_channel(c: ChannelSpec, where: str) -> None:
-    _require(0 <= c.delay <= MAX_LATENCY, f"{where}.delay = {c.delay} must be in 0..{MAX_LATENCY} [steps]")
-    _require(0 <= c.jitter <= MAX_LATENCY - c.delay,
+    require(0 <= c.delay <= MAX_LATENCY, f"{where}.delay = {c.delay} must be in 0..{MAX_LATENCY} [steps]")
+    require(0 <= c.jitter <= MAX_LATENCY - c.delay,
              f"{where}.jitter = {c.jitter} must be in 0..{MAX_LATENCY - c.delay} [steps] (delay + jitter <= {MAX_LATENCY})")
-    _require(0.0 <= c.loss < 1.0, f"{where}.loss = {c.loss} must be a probability in [0, 1) (1 would cut every link)")
-    _require(c.period >= 1, f"{where}.period = {c.period} must be >= 1 [steps] (1: a message every step)")
-    _require(c.quantum >= 0.0, f"{where}.quantum = {c.quantum} must be >= 0 (0: values sent exact)")
+    require(0.0 <= c.loss < 1.0, f"{where}.loss = {c.loss} must be a probability in [0, 1) (1 would cut every link)")
+    require(c.period >= 1, f"{where}.period = {c.period} must be >= 1 [steps] (1: a message every step)")
+    require(c.quantum >= 0.0, f"{where}.quantum = {c.quantum} must be >= 0 (0: values sent exact)")
 
 
 def _validate_events(s: Scenario) -> None:
     _validate_channel(s.channel, "channel")
     for k, ev in enumerate(s.events):
         where = f"events[{k}] ({ev.kind})"
-        _require((ev.step is None) != (ev.time is None), f"{where}: give exactly one of step or time")
-        _require(ev.step is None or ev.step >= 1, f"{where}: step = {ev.step} must be >= 1")
-        _require(ev.time is None or ev.time > 0, f"{where}: time = {ev.time} must be > 0 [s]")
+        require((ev.step is None) != (ev.time is None), f"{where}: give exactly one of step or time")
+        require(ev.step is None or ev.step >= 1, f"{where}: step = {ev.step} must be >= 1")
+        require(ev.time is None or ev.time > 0, f"{where}: time = {ev.time} must be > 0 [s]")
         if ev.kind in ("leave", "join"):
-            _require(
+            require(
                 ev.arm is not None and 0 <= ev.arm < s.num_arms,
                 f"{where}: arm = {ev.arm} must be an arm index in 0..{s.num_arms - 1}",
             )
         if ev.kind in ("link_down", "link_up"):
-            _require(ev.edge is not None, f"{where}: give the link as edge = [i, j]")
-        _require(ev.sigma >= 0, f"{where}: sigma = {ev.sigma} must be >= 0 [m]")
-        _require(0 <= ev.delay <= MAX_LATENCY, f"{where}: delay = {ev.delay} must be in 0..{MAX_LATENCY} [steps]")
-        _require((ev.kind == "channel") == (ev.channel is not None),
+            require(ev.edge is not None, f"{where}: give the link as edge = [i, j]")
+        require(ev.sigma >= 0, f"{where}: sigma = {ev.sigma} must be >= 0 [m]")
+        require(0 <= ev.delay <= MAX_LATENCY, f"{where}: delay = {ev.delay} must be in 0..{MAX_LATENCY} [steps]")
+        require((ev.kind == "channel") == (ev.channel is not None),
                  f"{where}: a channel event needs a channel table (channel = {{loss = 0.3}}), and only a channel event has one")
         if ev.channel is not None:
             _validate_channel(ev.channel, f"{where}.channel")

@@ -113,20 +113,20 @@ def markdown() -> str:
 
 def family_markdown() -> list[str]:
     """The family file's keys and laws (:mod:`coop_marl.task.family`), from the tables that module validates with."""
-    from .family import _EVENT_KEYS, _OBSTACLE_KEYS, _TOP, ATTEMPTS, LAWS
+    from .family import ATTEMPTS, EVENT_KEYS, LAWS, OBSTACLE_KEYS, TOP_KEYS
 
     return ["## family files (`envs/families/*.toml`)", "",
             "A family is a distribution over scenarios: a base scenario, laws for the keys that vary, generators of "
             "obstacles and events, and its splits. `family:seed` names one drawn, validated scenario (`coop-marl scenario "
             f"show channel:17`); a draw that fails validation is drawn again, up to {ATTEMPTS} attempts. Top-level keys: "
-            + ", ".join(f"`{k}`" for k in _TOP) + ".", "",
+            + ", ".join(f"`{k}`" for k in TOP_KEYS) + ".", "",
             "| key | what |", "|---|---|",
             "| `base` | the base scenario: a bundled name, or a path relative to the family file |",
             "| `[splits]` | `test` = the published test seeds (never trained on); `train_from` = N: the train split is every seed from N on |",
             "| `[laws]` | a dotted scenario key (`num_arms`, `channel.delay`, `reference.period`, ...) = a literal or a law |",
-            "| `[obstacles]` | " + ", ".join(f"`{k}`" for k in _OBSTACLE_KEYS) + ": `count` obstacles, each at a random arm's tool "
+            "| `[obstacles]` | " + ", ".join(f"`{k}`" for k in OBSTACLE_KEYS) + ": `count` obstacles, each at a random arm's tool "
             "target (`anchor = \"tool\"`) or the reference's centre (`\"center\"`) plus `offset` |",
-            "| `[[events]]` | " + ", ".join(f"`{k}`" for k in _EVENT_KEYS) + ": an event of the scenario schema drawn with "
+            "| `[[events]]` | " + ", ".join(f"`{k}`" for k in EVENT_KEYS) + ": an event of the scenario schema drawn with "
             "`probability`; `arm = \"any\"`/`\"uninformed\"`, `edge = \"graph\"` (a random link); `duration` [s] adds the undoing event |",
             "", "| law | draws |", "|---|---|",
             *(f"| `{{ {k} = ... }}` | {v} |" for k, v in LAWS.items()),

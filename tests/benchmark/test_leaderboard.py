@@ -153,10 +153,10 @@ def test_the_time_inside_pybullet_is_part_of_the_step_and_leaves_the_world_as_it
     # line8's arms 3 m apart cannot touch: three PyBullet clients step them
     envs.append(coop_marl.parallel_env("line8", physics="dynamic", max_cycles=10**6, layout={"kind": "line", "spacing": 3.0},
                                        arms_per_world=3))
-    assert [len(e.world._physics) for e in envs] == [1, 3]
+    assert [len(e.world.clients.worlds) for e in envs] == [1, 3]
     for env in envs:
         w = env.world
-        before = [(p, name, getattr(p, name)) for p in w._physics for name in ("step", "motors", "get_joints")]
+        before = [(p, name, getattr(p, name)) for p in w.clients.worlds for name in ("step", "motors", "get_joints")]
         inside, step = bench.pybullet_time(env, 20)
         assert 0.0 < inside < step  # stepping the physics is part, never all, of a dynamic step
         assert all(getattr(obj, name) == f for obj, name, f in before)

@@ -329,7 +329,7 @@ def test_compiled_observations_equal_the_numpy_reference(name):
     for _ in range(8):
         env.step({a: rng.uniform(-0.5, 0.5, 7) for a in env.agents})
         fast = env.system.observations()
-        ref = env.system._obs_template.copy()
+        ref = env.system.obs_template.copy()
         observation.assemble_numpy(ref, env.obs_layout, env.system.snapshot, env.comm, env.system.lower, env.system.upper)
         observation.fill_estimates_numpy(ref, env.obs_layout, env.system.snapshot, env.comm)
         if len(env.system.snapshot.proximity):

@@ -158,11 +158,11 @@ def test_a_world_in_several_clients_moves_like_the_one_client_world(robot, xs, m
 
 def test_save_and_restore_cover_every_physics_client():
     world = _line_world(6, 3.0, 2)
-    assert len(world._physics) == 3
+    assert len(world.clients.worlds) == 3
     u = np.tile(0.6 * world.robot.velocity_array, (6, 1))
     for _ in range(5):
         world.apply(u, 0.0)
-    state, q, dq, cmd = world.save(), world.q.copy(), world.dq.copy(), world._command.copy()
+    state, q, dq, cmd = world.save(), world.q.copy(), world.dq.copy(), world.command.copy()
     for _ in range(10):
         world.apply(u, 0.0)
     after = world.q.copy()
@@ -181,7 +181,7 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
     fields = {"layout": {"kind": "line", "spacing": 3.0}, "obstacles": sweeps, "physics": "dynamic", "max_cycles": 80}
     one = coop_marl.parallel_env("line8", arms_per_world=0, **fields)
     split = coop_marl.parallel_env("line8", arms_per_world=3, **fields)
-    assert len(one.world._physics) == 1 and [p.arms for p in split.world._physics] == [[0, 1, 2], [3, 4, 5], [6, 7]]
+    assert len(one.world.clients.worlds) == 1 and [p.arms for p in split.world.clients.worlds] == [[0, 1, 2], [3, 4, 5], [6, 7]]
     rng = np.random.default_rng(2)
     v = one.robot.velocity_array
     o1, _ = one.reset(seed=3)
@@ -202,7 +202,7 @@ def test_an_env_split_over_clients_sees_the_moving_obstacles_and_distances_of_on
             assert r2[a] == pytest.approx(r1[a], abs=1e-3)
             assert i2[a]["min_obstacle_distance"] == pytest.approx(i1[a]["min_obstacle_distance"], abs=1e-4)
         # the obstacles move in every physics client (the arms would hit it there)
-        for p in split.world._physics:
+        for p in split.world.clients.worlds:
             for k in (0, 1):
                 pos, _ = p.client.getBasePositionAndOrientation(p.obstacle_ids[k])
                 np.testing.assert_allclose(pos, split.world.obstacle_position[k], atol=1e-12)

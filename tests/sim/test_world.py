@@ -111,7 +111,7 @@ def test_moving_obstacle_follows_its_path(make_world):
     world.move_obstacles(1.0)  # a quarter turn
     np.testing.assert_allclose(world.obstacle_position[0], [1.0, 1.2, 0.5], atol=1e-12)
     np.testing.assert_allclose(world.obstacle_velocity[0], [-0.2 * 2 * np.pi / 4.0, 0.0, 0.0], atol=1e-12)
-    pos = world._client.getBasePositionAndOrientation(world.obstacle_ids[0])[0]
+    pos = world.bullet.getBasePositionAndOrientation(world.obstacle_ids[0])[0]
     np.testing.assert_allclose(pos, [1.0, 1.2, 0.5], atol=1e-6)
 
 
@@ -165,7 +165,7 @@ def test_the_sweep_finds_the_all_pairs_loop_s_pairs_in_its_order_and_grows_its_r
     n = SWEEP_FROM + 6
     world, _ = make_world(num_arms=n, layout={"kind": "grid", "spacing": 0.45},
                           obstacles=[{"shape": "sphere", "size": [0.2], "position": [0.6, 0.6, 0.6]}])
-    world._arm_pair_buf = np.empty((3, 2), dtype=np.int64)  # too little room: the sweep must grow it
+    world.broad_phase.arm_pair_buf = np.empty((3, 2), dtype=np.int64)  # too little room: the sweep must grow it
     rng = np.random.default_rng(1)
     for _ in range(5):
         world.reset(np.tile(world.robot.home, (n, 1)) + rng.uniform(-0.6, 0.6, (n, 7)))
@@ -173,11 +173,11 @@ def test_the_sweep_finds_the_all_pairs_loop_s_pairs_in_its_order_and_grows_its_r
         for margin in (0.05, 0.3):
             swept = near_pairs(world, st.origins, st.ee, margin)
             every, obs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64), np.empty((n, 2), dtype=np.int64)
-            na, no = _kernels.prune_kernel(world._base_pos, np.ascontiguousarray(st.origins), np.ascontiguousarray(st.ee),
-                                           world.robot.link_radius, world.obstacle_position, world._obstacle_extent, margin,
+            na, no = _kernels.prune_kernel(world.broad_phase.base_pos, np.ascontiguousarray(st.origins), np.ascontiguousarray(st.ee),
+                                           world.robot.link_radius, world.obstacle_position, world.broad_phase.obstacle_extent, margin,
                                            every, obs)
             assert swept[0] == every[:na].tolist() and swept[1] == obs[:no].tolist()
-    assert len(world._arm_pair_buf) > 3 and na > 3  # it grew, and the case had more pairs than the first room
+    assert len(world.broad_phase.arm_pair_buf) > 3 and na > 3  # it grew, and the case had more pairs than the first room
 
 
 @pytest.mark.slow
@@ -222,7 +222,7 @@ def test_the_broad_phase_skips_only_arm_pairs_pybullet_finds_beyond_the_influenc
         for margin in (0.05, 0.3):
             near = {tuple(pair) for pair in near_pairs(world, st.origins, st.ee, margin)[0]}
             for i, j in ((0, 1), (0, 2), (1, 2)):
-                found = world._closest(world.arm_ids[i], world.arm_ids[j], margin)
+                found = world.bullet.getClosestPoints(world.arm_ids[i], world.arm_ids[j], margin)
                 if (i, j) in near:
                     kept += 1
                 else:
@@ -230,7 +230,7 @@ def test_the_broad_phase_skips_only_arm_pairs_pybullet_finds_beyond_the_influenc
                     assert not found, f"arms {i}, {j} skipped but {min(x[8] for x in found):.3f} m apart"
             # the bound behind it: the geometry lies within link_radius of the polyline
             pts = [np.vstack([world.bases[i, :3, 3], st.origins[i], st.ee[i]]) for i in range(3)]
-            exact = world._closest(world.arm_ids[0], world.arm_ids[1], 10.0)
+            exact = world.bullet.getClosestPoints(world.arm_ids[0], world.arm_ids[1], 10.0)
             assert min(x[8] for x in exact) >= polyline_gap(pts[0], pts[1]) - 2 * r
     assert skipped > 10 and kept > 10  # both branches were taken
 

@@ -161,7 +161,7 @@ def test_the_schema_covers_family_files_from_the_tables_the_module_validates_wit
 
     md = schema.markdown()
     section = md.split("## family files")[1].split("\n## ")[0]
-    assert all(f"`{k}`" in section for k in (*family._TOP, *family._OBSTACLE_KEYS, *family._EVENT_KEYS))
+    assert all(f"`{k}`" in section for k in (*family.TOP_KEYS, *family.OBSTACLE_KEYS, *family.EVENT_KEYS))
     assert all(f"{{ {law} = ... }}" in section for law in family.LAWS)
 
 

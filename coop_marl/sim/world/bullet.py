@@ -16,7 +16,7 @@ import numpy as np
 from ...specs import ObstacleSpec
 from ..robots import RobotSpec
 
-__all__ = ["BulletClient", "display_available", "load_arm", "new_client", "obstacle_body", "pybullet", "pybullet_data", "quiet_stdout"]
+__all__ = ["BulletClient", "client_id", "display_available", "load_arm", "new_client", "obstacle_body", "pybullet", "pybullet_data", "quiet_stdout"]
 
 
 @contextlib.contextmanager
@@ -58,6 +58,11 @@ def new_client(gui: bool = False) -> BulletClient:
         c = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
     c.setAdditionalSearchPath(pybullet_data.getDataPath())
     return c
+
+
+def client_id(c: BulletClient) -> int:
+    """PyBullet's id of client ``c`` (``pybullet_utils`` keeps it as ``_client``, with no public name)."""
+    return c._client
 
 
 def display_available() -> bool:

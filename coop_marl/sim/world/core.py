@@ -21,9 +21,9 @@ from ...specs import DynamicsSpec, ObstacleSpec
 from .. import kernels
 from ..paths import obstacle_motion
 from ..robots import RobotSpec
-from .bullet import BulletClient, load_arm, matrix_to_quaternion, new_client, obstacle_body, pybullet
+from .bullet import BulletClient, client_id, load_arm, matrix_to_quaternion, new_client, obstacle_body, pybullet
 from .clients import DEFAULT_ARMS_PER_WORLD, PhysicsClients
-from .distances import SWEEP_FROM, Proximity, closest_points
+from .distances import BroadPhase, Proximity, closest_points
 from .shared import SHARED_FROM, SharedArms
 
 __all__ = ["Proximity", "World"]
@@ -74,7 +74,8 @@ class World:
         self.dynamics = dynamics
         self.num_arms = len(bases)
         self.bases = np.array(bases, dtype=float)
-        self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
+        #: the broad phase of the closest points (base positions, obstacle extents, pair buffers)
+        self.broad_phase = BroadPhase(self.bases, robot.link_radius)
         self.obstacle_specs = tuple(obstacles)
         self._client = c = new_client(gui)
         self._closed = False
@@ -122,14 +123,10 @@ class World:
         self._velocity_control = c.VELOCITY_CONTROL
         self._forces = list(robot.force_limits)
         n = self.num_arms
-        self._all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
         #: move an arm in the main client only when something needs its pose (see :meth:`sync`):
         #: kinematic mode, or a dynamic world split over clients
         self.lazy_sync = (physics == "kinematic" or self._split) and not gui
         self._stale = np.zeros(n, dtype=bool)  # arms whose main-client pose lags self.q
-        # the broad phase's output buffers (its pairs are copied out as lists every step)
-        # every pair for a few arms; for many (the sweep), room for some per arm, grown when a step needs more
-        self._arm_pair_buf = np.empty((n * (n - 1) // 2 if n <= SWEEP_FROM else 4 * n, 2), dtype=np.int64)
         self._saved: dict[int, list[int]] = {}  # split: a save's key → the physics worlds' state ids
 
     def _make_obstacles(self) -> None:
@@ -139,13 +136,15 @@ class World:
             body = obstacle_body(c, ob, visual=True)
             self._bodies[f"obstacle_{k}"] = body
             self.obstacle_ids.append(body)
-        self._obstacle_extent = np.array(
-            [[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in self.obstacle_specs]
-        ).reshape(-1, 3)
+        self.broad_phase.obstacles(self.obstacle_specs)
         self.obstacle_position = np.array([ob.position for ob in self.obstacle_specs], dtype=float).reshape(-1, 3)
         self.obstacle_velocity = np.zeros_like(self.obstacle_position)
         self._moving = any(ob.motion != "static" for ob in self.obstacle_specs)
-        self._obstacle_pair_buf = np.empty((self.num_arms * len(self.obstacle_specs), 2), dtype=np.int64)
+
+    @property
+    def moving(self) -> bool:
+        """Whether any obstacle moves (then :meth:`move_obstacles` has work at every step)."""
+        return self._moving
 
     def can_relayout(self, robot: RobotSpec, num_arms: int, physics: str) -> bool:
         """Whether :meth:`relayout` can make this world one of ``num_arms`` arms of ``robot`` in
@@ -166,7 +165,7 @@ class World:
                              f"({self.physics}, {self.num_arms} arms{', closed' if self._closed else ''}) is built anew instead")
         c = self._client
         self.bases = np.array(bases, dtype=float)
-        self._base_pos = np.ascontiguousarray(self.bases[:, :3, 3])
+        self.broad_phase.relayout(self.bases)
         for i, body in enumerate(self._arm_ids):
             if body < 0:  # not made yet: made at its new base when first needed
                 continue
@@ -231,9 +230,9 @@ class World:
             self._unmade -= 1
 
     @property
-    def _physics(self):
-        """The clients that step the arms (:attr:`PhysicsClients.worlds`)."""
-        return self.clients.worlds
+    def bullet(self) -> BulletClient:
+        """The world's own PyBullet client (for measurements; :attr:`client_id` for queries of your own)."""
+        return self._client
 
     # --- construction helpers -------------------------------------------------------------
     def _load_arms(self) -> None:
@@ -280,20 +279,21 @@ class World:
         self._tool_link = link_names.index(robot.tool_link) if robot.tool_link in link_names else -1
 
     # --- state ------------------------------------------------------------------------------
-    def _check_open(self) -> None:
+    def check_open(self) -> None:
+        """Raise :class:`WorldError` if the world is closed."""
         if self._closed:
             raise WorldError("this world is closed; create a new env (close() frees the PyBullet client)")
 
     def reset(self, q: np.ndarray, t: float = 0.0) -> None:
         """Place every arm at joint angles ``q`` (N, m) [rad] at rest, obstacles at time ``t``."""
-        self._check_open()
+        self.check_open()
         self.set_joint_state(q, np.zeros_like(q))
         self._command = np.zeros_like(self.q)
         self.move_obstacles(t)
 
     def set_joint_state(self, q: np.ndarray, dq: np.ndarray) -> None:
         """Overwrite joint angles (N, m) [rad] and velocities [rad/s] of every arm."""
-        self._check_open()
+        self.check_open()
         self.q, self.dq = np.array(q, dtype=float), np.array(dq, dtype=float)
         if self._shared is not None:  # arms over shared shapes (kinematic): poses reach PyBullet in sync
             self._stale[:] = True
@@ -304,6 +304,46 @@ class World:
         self._stale[:] = self._split  # a split world's main client catches up on demand
         if self._split and not self.lazy_sync:
             self.sync()
+
+    def hold_joint_state(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Hold the views ``q``, ``dq`` (N, m) [rad], [rad/s] of a joint state integrated elsewhere
+        (a vector system's rows of this world's arms): the arms' PyBullet poses follow when asked
+        (:meth:`sync`), as after :meth:`apply` in kinematic mode."""
+        self.q, self.dq = q, dq
+        self._stale.fill(True)
+
+    @property
+    def command(self) -> np.ndarray:
+        """(N, m) [rad/s] the motors' lagged command (dynamic mode; zeros otherwise)."""
+        return self._command
+
+    @property
+    def link_joint_counts(self) -> np.ndarray:
+        """How many controlled joints move each PyBullet link, at ``link + 1`` (0: the base)."""
+        return self._joints_moving_link
+
+    def pose_for_query(self, arms) -> None:
+        """Bring the poses of ``arms`` up to :attr:`q` before a closest-point query asks PyBullet
+        about them (the main client's; a split world's clients hold their own)."""
+        if not self._split and (self._stale.any() or self._unmade):  # (an arm not made yet gets its body)
+            self.sync(arms)
+
+    def closest_to_obstacle(self, i: int, k: int, influence: float) -> list:
+        """PyBullet's closest points between arm i and obstacle k within ``influence`` [m], asked of
+        the client that steps the arm."""
+        if not self._split:
+            return self._closest(self._arm_ids[i], self.obstacle_ids[k], influence)
+        return self.clients.closest_to_obstacle(i, k, influence)
+
+    def closest_between(self, i: int, j: int, influence: float) -> list:
+        """PyBullet's closest points between arms i and j within ``influence`` [m] (arms of two
+        clients: asked of the main one, which receives both)."""
+        if self._split:
+            found = self.clients.closest_between(i, j, influence)
+            if found is not None:
+                return found
+            self.sync([i, j])
+        return self._closest(self._arm_ids[i], self._arm_ids[j], influence)
 
     def sync(self, arms=None) -> None:
         """Bring the PyBullet poses of ``arms`` (default: all) up to :attr:`q`.
@@ -357,7 +397,7 @@ class World:
             (N,) bool: arms with a joint that hit an end stop this step (kinematic mode; all
             False in dynamic mode).
         """
-        self._check_open()
+        self.check_open()
         if self._moving:
             self.move_obstacles(t_next)
         if self.physics == "kinematic":
@@ -388,14 +428,14 @@ class World:
 
     def read_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, m) of all arms, read from PyBullet in one pass."""
-        self._check_open()
+        self.check_open()
         self.q, self.dq = self.clients.read(self.joint_indices, (self.num_arms, len(self.joint_indices)))
         return self.q, self.dq
 
     def link_frames(self, arm: int, links: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """World positions (L, 3) and quaternions (L, 4) of an arm's URDF link frames, from
         PyBullet's own forward kinematics (single precision; for checks and debugging)."""
-        self._check_open()
+        self.check_open()
         self.sync([arm])
         links = list(self.joint_indices if links is None else links)
         states = self._client.getLinkStates(self._arm_ids[arm], links, computeForwardKinematics=1)
@@ -412,7 +452,7 @@ class World:
 
     def save(self) -> int:
         """Save PyBullet's state in memory (positions, velocities, contacts); returns its id."""
-        self._check_open()
+        self.check_open()
         if self._split:  # the state lives in the clients that step the arms
             key = len(self._saved)
             self._saved[key] = self.clients.save()
@@ -422,7 +462,7 @@ class World:
 
     def restore(self, state_id: int, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
         """Restore a :meth:`save` and the world's own joint state and lagged motor command."""
-        self._check_open()
+        self.check_open()
         if self._split:
             self.clients.restore(self._saved[state_id])
         else:
@@ -436,13 +476,13 @@ class World:
     def proximity(self, origins: np.ndarray, tools: np.ndarray, influence: float) -> Proximity:
         """Closest points between arm links and obstacles, and between arms, within ``influence`` [m]
         (:func:`~coop_marl.sim.world.distances.closest_points`)."""
-        self._check_open()
+        self.check_open()
         return closest_points(self, origins, tools, influence)
 
     # --- rendering --------------------------------------------------------------------------
     def set_marker(self, name: str, position, radius: float = 0.02, rgba=(1.0, 0.1, 0.1, 0.9)) -> None:
         """Show a visual-only sphere (no collision shape) named ``name`` at ``position`` [m]."""
-        self._check_open()
+        self.check_open()
         c = self._client
         if name not in self._markers:
             vis = c.createVisualShape(c.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba))
@@ -454,7 +494,7 @@ class World:
         """An (height, width, 3) uint8 image from the TinyRenderer (works headless). Arms over
         shared shapes have no visuals: the picture shows the ground, obstacles and markers, and
         makes no arm body that is not made yet."""
-        self._check_open()
+        self.check_open()
         self.sync(None if not self._unmade else [i for i, body in enumerate(self._arm_ids) if body >= 0])
         c = self._client
         view = c.computeViewMatrixFromYawPitchRoll(list(target), distance, yaw, pitch, 0.0, 2)
@@ -469,7 +509,7 @@ class World:
         :attr:`lazy_sync` off, so that what PyBullet holds is always the current pose."""
         self.sync()
         self.lazy_sync = False
-        return self._client._client
+        return client_id(self._client)
 
     @property
     def closed(self) -> bool:

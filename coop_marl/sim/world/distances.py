@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 
 from .. import kernels
 
-__all__ = ["SWEEP_FROM", "Proximity", "closest_points", "near_pairs", "polyline_gap", "segment_gaps"]
+__all__ = ["EMPTY", "SWEEP_FROM", "BroadPhase", "Proximity", "closest_points", "far", "near_pairs", "polyline_gap", "segment_gaps"]
 
 #: from this many arms on, the broad phase sweeps along x instead of testing every pair (no N² loop or buffer)
 SWEEP_FROM = 64
@@ -44,7 +44,7 @@ class Proximity:
         """(N,) smallest distance [m] per arm; inf when nothing is within the influence distance
         (then a shared read-only array)."""
         if not len(self.arm):
-            return _far(num_arms)
+            return far(num_arms)
         out = np.full(num_arms, np.inf)
         kernels.min_at(out, self.arm, self.distance)
         return out
@@ -60,10 +60,8 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
     """
     arm_pairs, obstacle_pairs = pairs if pairs is not None else near_pairs(world, origins, tools, influence)
     if not arm_pairs and not obstacle_pairs:
-        return _EMPTY
-    split = world._split
-    if not split and (world._stale.any() or world._unmade):  # (an arm not made yet gets its body)
-        world.sync(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
+        return EMPTY
+    world.pose_for_query(sorted({i for i, _ in obstacle_pairs} | {a for pair in arm_pairs for a in pair}))
     rows: dict[tuple[int, int, str], tuple] = {}
 
     def keep(arm, link, other, dist, normal, point, vel):
@@ -71,31 +69,18 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
         if key not in rows or dist < rows[key][0]:
             rows[key] = (dist, normal, point, vel)
 
-    def arm_and_obstacle(i, k):
-        if not split:
-            return world._closest(world._arm_ids[i], world.obstacle_ids[k], influence)
-        return world.clients.closest_to_obstacle(i, k, influence)
-
-    def two_arms(i, j):
-        if split:
-            found = world.clients.closest_between(i, j, influence)
-            if found is not None:
-                return found
-            world.sync([i, j])  # arms of two clients: asked of the main one
-        return world._closest(world._arm_ids[i], world._arm_ids[j], influence)
-
     for i, k in obstacle_pairs:
         name, vel = f"obstacle_{k}", world.obstacle_velocity[k]
-        for p in arm_and_obstacle(i, k):
+        for p in world.closest_to_obstacle(i, k, influence):
             keep(i, p[3], name, p[8], p[7], p[5], vel)
     zero = np.zeros(3)
     for i, j in arm_pairs:
-        for p in two_arms(i, j):
+        for p in world.closest_between(i, j, influence):
             n = np.asarray(p[7])
             keep(i, p[3], f"arm_{j}", p[8], n, p[5], zero)
             keep(j, p[4], f"arm_{i}", p[8], -n, p[6], zero)
     if not rows:
-        return _EMPTY
+        return EMPTY
     keys = list(rows)
     vals = list(rows.values())
     arm = np.array([k[0] for k in keys])
@@ -103,7 +88,7 @@ def closest_points(world, origins: np.ndarray, tools: np.ndarray, influence: flo
     return Proximity(
         arm=arm,
         link=link,
-        joints=world._joints_moving_link[link + 1],
+        joints=world.link_joint_counts[link + 1],
         other=tuple(k[2] for k in keys),
         distance=np.array([v[0] for v in vals], dtype=float),
         normal=np.array([v[1] for v in vals], dtype=float).reshape(-1, 3),
@@ -116,35 +101,65 @@ def near_pairs(world, origins: np.ndarray, tools: np.ndarray, influence: float) 
     two arms also need their polylines (base, joint origins, tool) within ``influence`` plus twice
     the robot's ``link_radius``, the radius around its polyline that holds all of an arm's geometry.
     PyBullet is asked about these pairs only: of any other, it could return nothing."""
-    pad = world.robot.link_radius
-    if kernels.AVAILABLE and world.num_arms > SWEEP_FROM:
-        args = (world._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools), pad, world.obstacle_position,
-                world._obstacle_extent, influence)
-        na, no = kernels.sweep_kernel(*args, world._arm_pair_buf, world._obstacle_pair_buf)
-        if na > len(world._arm_pair_buf):  # more near pairs than room: grow and sweep again
-            world._arm_pair_buf = np.empty((2 * na, 2), dtype=np.int64)
-            na, no = kernels.sweep_kernel(*args, world._arm_pair_buf, world._obstacle_pair_buf)
-        found = world._arm_pair_buf[:na]
-        found = found[np.lexsort((found[:, 1], found[:, 0]))]  # the order of the all-pairs loop: by i, then j
-        obs_pairs = world._obstacle_pair_buf
-        return (found.tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
-    if kernels.AVAILABLE:
-        arm_pairs, obs_pairs = world._arm_pair_buf, world._obstacle_pair_buf
-        na, no = kernels.prune_kernel(world._base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
-                                       pad, world.obstacle_position, world._obstacle_extent, influence, arm_pairs, obs_pairs)
-        return (arm_pairs[:na].tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
-    olo = world.obstacle_position - world._obstacle_extent
-    ohi = world.obstacle_position + world._obstacle_extent
-    pts = np.concatenate([world.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
-    lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
-    obstacle_pairs = []
-    if len(world.obstacle_ids):
-        gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
-        obstacle_pairs = np.argwhere(np.linalg.norm(gap, axis=2) < influence).tolist()
-    arm_pairs = _overlapping_pairs(lo, hi, influence, world._all_pairs) if world.num_arms > 1 else []
-    reach = influence + 2 * pad + 1e-9  # each arm's geometry lies within pad of its polyline (the kernel's test)
-    arm_pairs = [(i, j) for i, j in arm_pairs if polyline_gap(pts[i], pts[j]) < reach]
-    return arm_pairs, obstacle_pairs
+    return world.broad_phase.near_pairs(origins, tools, world.obstacle_position, influence)
+
+
+class BroadPhase:
+    """The broad phase of one world's closest points: its arms' base positions (N, 3) [m], its
+    obstacles' half extents (K, 3) [m] and the compiled passes' output buffers, rebuilt when the
+    arms move to other bases (:meth:`relayout`) or the obstacles are made anew (:meth:`obstacles`)."""
+
+    def __init__(self, bases: np.ndarray, link_radius: float):
+        self.pad = float(link_radius)
+        self.num_arms = n = len(bases)
+        self.relayout(bases)
+        self.all_pairs = np.argwhere(np.triu(np.ones((n, n), dtype=bool), 1)) if n <= 16 else None
+        # every pair for a few arms; for many (the sweep), room for some per arm, grown when a step needs more
+        self.arm_pair_buf = np.empty((n * (n - 1) // 2 if n <= SWEEP_FROM else 4 * n, 2), dtype=np.int64)
+        self.obstacles(())
+
+    def relayout(self, bases: np.ndarray) -> None:
+        """The arms' root links now at ``bases`` (N, 4, 4)."""
+        self.bases = bases
+        self.base_pos = np.ascontiguousarray(bases[:, :3, 3])
+
+    def obstacles(self, specs) -> None:
+        """The obstacles now ``specs`` (their half extents [m] and room for their pairs)."""
+        self.obstacle_extent = np.array([[ob.size[0]] * 3 if ob.shape == "sphere" else list(ob.size) for ob in specs]).reshape(-1, 3)
+        self.obstacle_pair_buf = np.empty((self.num_arms * len(specs), 2), dtype=np.int64)
+
+    def near_pairs(self, origins: np.ndarray, tools: np.ndarray, obstacle_position: np.ndarray,
+                   influence: float) -> tuple[list, list]:
+        """:func:`near_pairs` with the obstacles at ``obstacle_position`` (K, 3) [m]."""
+        pad = self.pad
+        if kernels.AVAILABLE and self.num_arms > SWEEP_FROM:
+            args = (self.base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools), pad, obstacle_position,
+                    self.obstacle_extent, influence)
+            na, no = kernels.sweep_kernel(*args, self.arm_pair_buf, self.obstacle_pair_buf)
+            if na > len(self.arm_pair_buf):  # more near pairs than room: grow and sweep again
+                self.arm_pair_buf = np.empty((2 * na, 2), dtype=np.int64)
+                na, no = kernels.sweep_kernel(*args, self.arm_pair_buf, self.obstacle_pair_buf)
+            found = self.arm_pair_buf[:na]
+            found = found[np.lexsort((found[:, 1], found[:, 0]))]  # the order of the all-pairs loop: by i, then j
+            obs_pairs = self.obstacle_pair_buf
+            return (found.tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
+        if kernels.AVAILABLE:
+            arm_pairs, obs_pairs = self.arm_pair_buf, self.obstacle_pair_buf
+            na, no = kernels.prune_kernel(self.base_pos, np.ascontiguousarray(origins), np.ascontiguousarray(tools),
+                                          pad, obstacle_position, self.obstacle_extent, influence, arm_pairs, obs_pairs)
+            return (arm_pairs[:na].tolist() if na else []), (obs_pairs[:no].tolist() if no else [])
+        olo = obstacle_position - self.obstacle_extent
+        ohi = obstacle_position + self.obstacle_extent
+        pts = np.concatenate([self.bases[:, None, :3, 3], origins, tools[:, None]], axis=1)
+        lo, hi = pts.min(axis=1) - pad, pts.max(axis=1) + pad
+        obstacle_pairs = []
+        if len(obstacle_position):
+            gap = np.maximum(0.0, np.maximum(olo[None] - hi[:, None], lo[:, None] - ohi[None]))
+            obstacle_pairs = np.argwhere(np.linalg.norm(gap, axis=2) < influence).tolist()
+        arm_pairs = _overlapping_pairs(lo, hi, influence, self.all_pairs) if self.num_arms > 1 else []
+        reach = influence + 2 * pad + 1e-9  # each arm's geometry lies within pad of its polyline (the kernel's test)
+        arm_pairs = [(i, j) for i, j in arm_pairs if polyline_gap(pts[i], pts[j]) < reach]
+        return arm_pairs, obstacle_pairs
 
 
 def segment_gaps(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -194,13 +209,15 @@ def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray, margin: float, all_pairs:
 
 
 @functools.lru_cache(maxsize=64)
-def _far(num_arms: int) -> np.ndarray:
+def far(num_arms: int) -> np.ndarray:
+    """(num_arms,) inf, shared and read-only: every arm's distance when nothing is near."""
     out = np.full(num_arms, np.inf)
     out.flags.writeable = False
     return out
 
 
-_EMPTY = Proximity(
+#: no closest-point pair
+EMPTY = Proximity(
     arm=np.zeros(0, dtype=int),
     link=np.zeros(0, dtype=int),
     joints=np.zeros(0, dtype=int),
