@@ -120,8 +120,8 @@ def test_a_world_in_several_clients_moves_like_the_one_client_world(robot, xs, m
     rng = np.random.default_rng(1)
     n = len(xs)
     one, split = _world_at(robot, xs, 0, **dynamics), _world_at(robot, xs, most, **dynamics)
-    assert [p.arms for p in split._physics] == groups and len(one._physics) == 1
-    assert len({p.client._client for p in split._physics} | {split._client._client}) == len(groups) + 1
+    assert [p.arms for p in split.clients.worlds] == groups and len(one.clients.worlds) == 1
+    assert len({p.client._client for p in split.clients.worlds} | {split.bullet._client}) == len(groups) + 1
     # every client that steps arms has the world's gravity, time step and payload (added once)
     d = DynamicsSpec(**dynamics)
     c = pybullet.connect(pybullet.DIRECT)
@@ -129,7 +129,7 @@ def test_a_world_in_several_clients_moves_like_the_one_client_world(robot, xs, m
     mass = pybullet.getDynamicsInfo(body, split.tool_link, physicsClientId=c)[0]  # as loaded
     pybullet.disconnect(c)
     assert split.arm_ids == [] and len(one.arm_ids) == n  # a split world's main client gets its arms when asked
-    for w in [*one._physics, *split._physics]:
+    for w in [*one.clients.worlds, *split.clients.worlds]:
         params = w.client.getPhysicsEngineParameters()
         assert params["gravityAccelerationZ"] == d.gravity and params["fixedTimeStep"] == pytest.approx(0.02 / d.substeps)
         for arm in w.arm_ids:
@@ -150,7 +150,7 @@ def test_a_world_in_several_clients_moves_like_the_one_client_world(robot, xs, m
         np.testing.assert_array_equal([s[1] for s in states], split.dq[arm])
         frames, _, _ = K.forward(split.robot.chain, split.bases, split.q)
         assert np.abs(split.link_frames(arm)[0] - frames[arm, :, :3, 3]).max() < 1e-5
-    clients = [p.client._client for p in split._physics]
+    clients = [p.client._client for p in split.clients.worlds]
     one.close()
     split.close()
     assert all(not pybullet.getConnectionInfo(c)["isConnected"] for c in clients)
@@ -256,7 +256,7 @@ def test_distances_between_arms_of_two_clients_match_the_one_client_world():
         w.reset(np.zeros((3, 7)))  # every arm straight along its own z axis
         worlds.append(w)
     one, split = worlds
-    assert [p.arms for p in split._physics] == [[0], [1], [2]]
+    assert [p.arms for p in split.clients.worlds] == [[0], [1], [2]]
     st = K.compute_state(robot.chain, bases, one.q, one.dq)
     near_one = one.proximity(st.origins, st.ee, 0.3)
     assert split.arm_ids == []
@@ -276,7 +276,7 @@ def test_each_arm_is_asked_about_obstacles_in_its_own_client():
     xs = [0.0, 6.0, 9.0, 1.9]
     obstacles = [ObstacleSpec(shape="sphere", size=(0.1,), position=(x, 0.35, 0.9)) for x in (1.9, 9.0, 6.0)]
     one, split = (World(robot, _bases(xs), obstacles, physics="dynamic", arms_per_world=most) for most in (0, 2))
-    assert [p.arms for p in split._physics] == [[0, 3], [1, 2]]
+    assert [p.arms for p in split.clients.worlds] == [[0, 3], [1, 2]]
     for w in (one, split):
         w.reset(np.tile(robot.home, (4, 1)))
     st = K.compute_state(robot.chain, one.bases, one.q, one.dq)
