@@ -23,8 +23,9 @@ from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldErr
 from .sim.world import display_available
 from .system import TOL, ArmSystem
 from .task.scenario import Scenario, load_scenario, override_keys, unknown_override
-from .views.actions import AgentRows, check_dict, check_rows, check_send, step_infos
+from .views.actions import AgentRows, check_dict, check_rows, check_send
 from .views.records import EnvState, LocalView
+from .views.step import StepRecord
 
 __all__ = ["CentralizedEnv", "CoopArmsEnv", "StepRows", "parallel_env"]
 
@@ -293,7 +294,8 @@ class CoopArmsEnv(ParallelEnv):
         """Every possible agent's info of this step (arms outside the system too)."""
         snap = self.system.snapshot
         load = self._load_lists if snap.link_messages is self._load_of else self._load(snap)
-        return step_infos(self.possible_agents, snap, self.scenario.gains.d_safe, joint_violation, vel_violation, collision, load)
+        record = StepRecord.of(snap, self.scenario.gains.d_safe, joint_violation, vel_violation, collision)
+        return record.infos(self.possible_agents, load)
 
     def _load(self, snap) -> tuple[list, list, list]:
         """The load columns of ``infos`` (messages, link copies, bytes); the ideal channel's stay

@@ -24,7 +24,6 @@ def episode(name: str, seed: int) -> dict:
     env = coop_marl.parallel_env(name)
     policy = policies.make("qp", env)
     obs, infos = env.reset(seed=seed)
-    d_safe = env.scenario.gains.d_safe
     mu, violations, elastic, failed = [], 0, 0, 0
     last = infos
     t0 = time.perf_counter()
@@ -32,7 +31,7 @@ def episode(name: str, seed: int) -> dict:
         obs, _, _, _, infos = env.step(policy(obs))
         for i in infos.values():
             mu.append(i["manipulability"])
-            violations += is_violation(i, d_safe)
+            violations += is_violation(i)
             elastic += i.get("qp_status") == QP_STATUS.index("elastic")
             failed += i.get("qp_status") == QP_STATUS.index("failed")
         last = {**last, **infos}

@@ -24,7 +24,6 @@ from coop_marl.control.controller import QP_STATUS
 def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> dict:
     env = coop_marl.parallel_env(scenario)
     policy = policies.make(policy_name, env, **({"seed": seed} if policy_name == "random" else {}))
-    d_safe = env.scenario.gains.d_safe
     counts = dict(agent_steps=0, episodes=0, violations=0, nan=0, elastic=0, failed=0)
     rss = [(0, _rss_mb())]
     t0 = time.perf_counter()
@@ -37,7 +36,7 @@ def soak(scenario: str, policy_name: str, agent_steps: int, seed: int = 0) -> di
             counts["agent_steps"] += len(infos)
             counts["nan"] += sum(not np.all(np.isfinite(o)) for o in obs.values()) + sum(not np.isfinite(r) for r in rewards.values())
             for i in infos.values():
-                counts["violations"] += is_violation(i, d_safe)
+                counts["violations"] += is_violation(i)
                 counts["elastic"] += i.get("qp_status") == QP_STATUS.index("elastic")
                 counts["failed"] += i.get("qp_status") == QP_STATUS.index("failed")
         episode += 1

@@ -36,7 +36,7 @@ from ..env import parallel_env
 from ..errors import CoopMarlError, TransferWarning
 from ..sim import kernels
 from ..system import TOL
-from ..views.actions import step_infos
+from ..views.step import INFO_KEYS, StepRecord
 from .metrics import METRICS, Episode
 from .rollout import EpisodeResult, Job, run_episode
 
@@ -133,7 +133,7 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
         zeros = np.zeros(n, dtype=bool)
         for c, own in enumerate(sys_.copies):
             view = sys_.view(c)
-            infos = step_infos(agents, view, d_safe, zeros, zeros, view.min_distance <= 0.0, _load(view))
+            infos = StepRecord.of(view, d_safe, zeros, zeros, view.min_distance <= 0.0).infos(agents, _load(view))
             view_env = _CopyView(own.scenario, agents, own.schedule, own.topology)
             eps.append(Episode(view_env, job.policy, uses_qp, last={a: infos[a] for a in live[c]}))
             measures.append([cls() for cls in METRICS.values()])
@@ -158,11 +158,8 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
             snap = sys_.snapshot
             collision = snap.min_distance <= 0.0
             rewards = sys_.rewards(applied, joint_violation, vel_violation, mask).tolist()
-            # every arm's info columns once (step_infos' entries, the env's load columns)
-            cols = (snap.tracking_error.tolist(), snap.true.manipulability.tolist(), snap.min_distance.tolist(),
-                    joint_violation.tolist(), vel_violation.tolist(), collision.tolist(), snap.sent.astype(np.int64).tolist(),
-                    snap.link_messages.tolist(), (snap.link_messages * snap.message_bytes).tolist())
-            te, mu, md, jv, vv, col, sent, links, size = cols
+            # every arm's info columns once (the env's record of the step)
+            cols = StepRecord.of(snap, d_safe, joint_violation, vel_violation, collision).columns()
             for c, own in enumerate(sys_.copies):
                 if not running[c]:
                     continue
@@ -182,11 +179,8 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
                 rows = [lo + index[a] for a in reported]
                 commanded = set(before)
                 step_infos_ = {}
-                for a, i in zip(reported, rows):  # step_infos' dict, and the QP's report of the command it gave (its annotation)
-                    info = {"tracking_error": te[i], "manipulability": mu[i], "min_obstacle_distance": md[i],
-                            "joint_limit_violation": jv[i], "velocity_limit_violation": vv[i], "collision": col[i],
-                            "cost": float(jv[i] + vv[i] + (md[i] < d_safe)), "messages_sent": sent[i], "link_messages": links[i],
-                            "bytes_sent": size[i]}
+                for a, i in zip(reported, rows):  # the env's info dict, and the QP's report of the command it gave (its annotation)
+                    info = {key: col[i] for key, col in zip(INFO_KEYS, cols)}
                     if a in commanded:
                         info.update({"qp_status": codes[i], "qp_slack": slacks[i], "qp_solve_time": share})
                     step_infos_[a] = info

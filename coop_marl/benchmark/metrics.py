@@ -24,10 +24,11 @@ __all__ = ["METRICS", "Episode", "Metric", "column_notes", "is_violation"]
 _ELASTIC, _FAILED = QP_STATUS.index("elastic"), QP_STATUS.index("failed")
 
 
-def is_violation(info: dict, d_safe: float) -> bool:
-    """One agent-step breaks a constraint: a joint-angle or joint-velocity limit, or a distance
-    below d_safe [m]. Every report of this package counts violations with this."""
-    return bool(info["joint_limit_violation"] or info["velocity_limit_violation"] or info["min_obstacle_distance"] < d_safe)
+def is_violation(info: dict) -> bool:
+    """One agent-step broke a constraint: its info's ``cost`` (the step record's
+    :func:`~coop_marl.views.step.constraint_cost`: a joint-angle or joint-velocity limit, or a
+    distance below d_safe) is above 0. Every report of this package counts violations with this."""
+    return info["cost"] > 0
 
 
 @dataclass
@@ -153,8 +154,7 @@ class Violations(Metric):
         self.count = 0
 
     def step(self, ep, rewards, infos):
-        d_safe = ep.d_safe
-        self.count += sum(is_violation(i, d_safe) for i in infos.values())
+        self.count += sum(is_violation(i) for i in infos.values())
 
     def value(self, ep):
         return float(self.count)

@@ -30,12 +30,9 @@ from ..sim import kernels
 from ..system import TOL
 from ..task.rewards import action_penalty
 from ..task.scenario import Scenario
+from ..views.step import INFO_KEYS, StepRecord
 
 __all__ = ["BatchedCopies", "batched_unsupported"]
-
-#: an arm's info of a step, in the order the env and its annotations write them (docs/environment.md)
-_ENV_KEYS = ("tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation",
-             "collision", "cost", "messages_sent", "link_messages", "bytes_sent")
 
 #: the residual bases the engine runs (the QP in its patent or observer form)
 BASES = {"qp": False, "qp_observer": True}
@@ -331,15 +328,7 @@ class BatchedCopies:
         """Every arm's info of the step: the env's keys, the base QP's of the step before, the
         projection's (one dict per arm, made in one pass)."""
         snap, sys_ = self.system.snapshot, self.system
-        d_safe = sys_.scenario.gains.d_safe
-        links = snap.link_messages.tolist()
-        sent = snap.sent.astype(np.int64).tolist()
-        size = (snap.link_messages * snap.message_bytes).tolist()
-        dist = snap.min_distance.tolist()
-        jv, vv = joint_violation.tolist(), vel_violation.tolist()
-        cost = (joint_violation.astype(float) + vel_violation + (snap.min_distance < d_safe)).tolist()
-        columns = [snap.tracking_error.tolist(), snap.true.manipulability.tolist(), dist, jv, vv, collision.tolist(), cost, sent,
-                   links, size]
+        columns = StepRecord.of(snap, sys_.scenario.gains.d_safe, joint_violation, vel_violation, collision).columns()
         total = self.total
         qp = self._pending is not None and len(self._qp_arms) == total and len(arms) == total
         if qp:  # the common step: every arm commanded by the QP before and projected now
@@ -352,7 +341,7 @@ class BatchedCopies:
                 for e, mu, d, j, v, c, x, sn, lk, b, qs, sl, pc, ps in zip(*columns, codes, slacks, correction.tolist(),
                                                                           pstatus.tolist())
             ]
-        infos = [dict(zip(_ENV_KEYS, row)) for row in zip(*columns)]
+        infos = [dict(zip(INFO_KEYS, row)) for row in zip(*columns)]
         if self._pending is not None:
             codes, slacks, share = self._pending
             for k in self._qp_arms:

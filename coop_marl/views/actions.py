@@ -4,7 +4,7 @@ The checks of a step's actions: a dict agent → joint velocities, the same with
 (``action_mode="send"``), or one array of the live agents' rows. Each returns the (N, m) commands,
 clipped to the velocity limits, and which arms were clipped; bad input is an
 :class:`~coop_marl.errors.ActionError` that names the agent and the value, before the world
-changes. And the step's infos (:func:`step_infos`, the keys of ``docs/environment.md``'s table)."""
+changes."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ActionError
 from ..sim import kernels
 
-__all__ = ["AgentRows", "check_dict", "check_rows", "check_send", "step_infos"]
+__all__ = ["AgentRows", "check_dict", "check_rows", "check_send"]
 
 
 class AgentRows:
@@ -112,28 +112,3 @@ def check_rows(actions: Any, rows: AgentRows, vmax: np.ndarray, tol: float) -> t
         r = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
         raise ActionError(f"action of {rows.live[r]} is not finite: {arr[r].tolist()}; the world was not changed")
     return u, over
-
-
-def step_infos(agents: list[str], snap, d_safe: float, joint_violation: np.ndarray, vel_violation: np.ndarray,
-               collision: np.ndarray, load: tuple[list, list, list]) -> dict[str, dict[str, Any]]:
-    """Every agent's info of a step from its :class:`~coop_marl.views.records.Snapshot`, the limit
-    flags, the collisions and the load columns (messages, link copies, bytes)."""
-    columns = zip(agents, snap.tracking_error.tolist(), snap.true.manipulability.tolist(), snap.min_distance.tolist(),
-                  joint_violation.tolist(), vel_violation.tolist(), collision.tolist(), *load)
-    return {
-        a: {
-            "tracking_error": e,
-            "manipulability": mu,
-            "min_obstacle_distance": d,
-            "joint_limit_violation": jv,
-            "velocity_limit_violation": vv,
-            "collision": c,
-            # the safe-RL cost (Safety-Gymnasium convention): one per constraint broken this step
-            "cost": float(jv + vv + (d < d_safe)),
-            # the load (docs/network.md): the arm's message of this step, and its copies over its live links
-            "messages_sent": sent,
-            "link_messages": links,
-            "bytes_sent": size,
-        }
-        for a, e, mu, d, jv, vv, c, sent, links, size in columns
-    }

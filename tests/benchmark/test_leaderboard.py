@@ -366,3 +366,49 @@ def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsy
     used = sorted((e["job"]["scenario"], e["job"]["seed"], e["job"]["checkpoint"]) for e in episodes if e["job"]["policy"] == "residual_ppo")
     assert used == [("panda4", 0, str(folder / "p_s0")), ("panda4", 1, str(folder / "p_s0")),
                     ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
+
+
+def test_every_row_has_its_own_colour_and_marker_in_every_plot_of_the_board(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from coop_marl.benchmark import aggregate
+    from coop_marl.benchmark.rollout import EpisodeResult, Job
+
+    rows = [f"p{k}" for k in range(20)]
+    styles = report.policy_styles(rows)
+    assert len({s["color"] for s in styles.values()}) == 20  # 20 rows, 20 colours (tab20's), not matplotlib's 10
+    assert report.policy_styles(rows) == styles and report.policy_styles(["a", "b"])["a"] == styles["p0"]
+    assert len({(s["color"], s["marker"]) for s in report.policy_styles([f"p{k}" for k in range(40)]).values()}) == 40
+
+    board = ["qp", "qp_observer", "gate_mappo", "zero", "random"]
+    metrics = {"mean_error_mm": 1.0, "final_error_mm": 1.0, "messages": 1.0}
+    results = [EpisodeResult(Job(row, "ring4", s, label=row), {**metrics, "mean_error_mm": 1.0 + k + s / 10, "final_error_mm": 1.0 + k},
+                             [0.1, 0.05], [0.2, 0.2], dt=0.01) for k, row in enumerate(board) for s in range(3)]
+    figures = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
+    report.write_plots(results, ["ring4"], board, tmp_path)
+    found = aggregate.aggregate(aggregate.episode_scores(results), board, ["ring4"])
+    report.write_aggregate_plots({"nominal": found}, tmp_path, report.policy_styles(board))
+    want = {row: matplotlib.colors.to_hex(report.policy_styles(board)[row]["color"]) for row in board}
+    for fig in figures:
+        for ax in fig.axes:
+            handles, labels = ax.get_legend_handles_labels()
+            for h, label in zip(handles, labels):
+                row = label.split(" ")[-1]
+                if row in want:
+                    colour = h.patches[0].get_facecolor() if hasattr(h, "patches") else (h.get_color() if hasattr(h, "get_color")
+                                                                                          else h[0].get_color())
+                    assert matplotlib.colors.to_hex(colour) == want[row], (fig, label)
+            legend = ax.get_legend()
+            if legend is not None:  # outside the axes: it covers no curve
+                fig.canvas.draw()
+                box, inside = legend.get_window_extent(), ax.get_window_extent()
+                assert box.x0 >= inside.x1 - 1, (fig, labels)
+    assert len(figures) == 5  # curves, Pareto, summary, aggregates, profiles
+
+
+def test_pareto_labels_of_points_on_one_another_are_one_label():
+    assert report.label_groups([(0, 0), (3, 4), (100, 100), (200, 0), (209, 0), (218, 0)], near=10) == [[0, 1], [2], [3, 4, 5]]

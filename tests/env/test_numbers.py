@@ -379,12 +379,23 @@ def test_a_scenario_named_twice_runs_once_and_two_of_one_name_are_refused(tmp_pa
 
 
 def test_a_violation_is_a_limit_broken_or_a_distance_below_d_safe():
-    from coop_marl.benchmark.metrics import is_violation
+    """The step record's cost counts each broken constraint once, and the metrics count an agent-step
+    as a violation exactly when it is above 0 (``d_safe`` itself is safe)."""
+    from types import SimpleNamespace
 
-    ok = {"joint_limit_violation": False, "velocity_limit_violation": False, "min_obstacle_distance": 0.2}
-    assert not is_violation(ok, 0.1) and not is_violation({**ok, "min_obstacle_distance": 0.1}, 0.1)  # d_safe itself is safe
-    assert is_violation({**ok, "min_obstacle_distance": 0.05}, 0.1) and is_violation({**ok, "min_obstacle_distance": 0.0}, 0.1)
-    assert is_violation({**ok, "joint_limit_violation": True}, 0.1) and is_violation({**ok, "velocity_limit_violation": True}, 0.1)
+    from coop_marl.benchmark.metrics import is_violation
+    from coop_marl.views.step import StepRecord
+
+    d = np.array([0.2, 0.1, 0.05, 0.0, 0.2, 0.2, 0.05])
+    jv = np.array([False, False, False, False, True, False, True])
+    vv = np.array([False, False, False, False, False, True, True])
+    n = len(d)
+    snap = SimpleNamespace(tracking_error=np.zeros(n), true=SimpleNamespace(manipulability=np.zeros(n)), min_distance=d,
+                           sent=np.ones(n, dtype=bool), link_messages=np.full(n, 2), message_bytes=96)
+    infos = StepRecord.of(snap, 0.1, jv, vv, d <= 0.0).infos([f"arm_{i}" for i in range(n)])
+    assert [infos[f"arm_{i}"]["cost"] for i in range(n)] == [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 3.0]
+    assert [is_violation(infos[f"arm_{i}"]) for i in range(n)] == [False, False, True, True, True, True, True]
+    assert infos["arm_0"]["bytes_sent"] == 192 and infos["arm_0"]["messages_sent"] == 1
 
 
 def test_plots_are_written_again_into_an_existing_folder(tmp_path):
