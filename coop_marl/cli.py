@@ -144,7 +144,18 @@ def _train(args: argparse.Namespace) -> int:
     if args.steps is not None:
         overrides["total_steps"] = args.steps
     from .learning.randomise import expand_split, is_split
+    from .task.scenario import parse_name
 
+    for item in args.scenarios:
+        if ":" in item and not Path(item).is_file():
+            try:
+                spec = parse_name(item)  # the check every door makes
+            except CoopMarlError as e:
+                raise CoopMarlError(f"--scenarios {item}: {e}") from None
+            if spec.kind == "test":
+                raise CoopMarlError(f"--scenarios {item}: the test split is held out, never trained on; train on "
+                                    f"{spec.family}:train (one run per robot) or {spec.family}:train@ROBOT, and score the "
+                                    f"runs on {item} with coop-marl leaderboard")
     splits = [s for item in args.scenarios if is_split(item) for s in expand_split(item)]  # domain randomisation
     rest = [item for item in args.scenarios if not is_split(item)]
     if splits and rest and args.mix:

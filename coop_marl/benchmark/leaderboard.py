@@ -28,8 +28,8 @@ from pathlib import Path
 from ..argtypes import output_folder
 from ..env import parallel_env
 from ..errors import nearest
-from ..task.family import is_family_name
-from ..task.scenario import list_scenarios, load_scenario, split_names
+from ..task.family import list_families
+from ..task.scenario import list_scenarios, load_scenario, parse_name, split_names
 from ..version import __version__
 from . import aggregate, html, report
 from .distributed import run_on_ray
@@ -557,19 +557,29 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     bundled = list_scenarios()
     out = []
     for item in items:
-        if is_family_name(item) and item.rpartition(":")[2] in ("test", "train") and not Path(item).is_file():
+        spec = None
+        if item not in bundled and not Path(item).is_file() and (":" in item or "-v" in item):
             try:
-                out += split_names(item)  # a family's test split, or a sample of its train split
+                spec = parse_name(item)  # the check every door makes
             except CoopMarlError as e:
                 raise CoopMarlError(f"--scenarios {item}: {e}") from None
-        elif item in bundled or Path(item).is_file() or "-v" in item or is_family_name(item):
+        if spec is not None and spec.kind in ("test", "train"):
+            if spec.robot:
+                raise CoopMarlError(f"--scenarios {item}: the train split for one robot is for training (a new draw every "
+                                    f"reset); the board scores fixed draws: --scenarios {spec.family}:train (its first 24 "
+                                    f"draws) or {spec.family}:test")
+            out += split_names(item)  # a family's test split, or a sample of its train split
+        elif spec is not None or item in bundled or Path(item).is_file():
             out.append(item)
         else:
             tagged = list_scenarios(item)
             if not tagged:
                 tags = sorted({t for name in bundled for t in load_scenario(name).tags})
-                raise CoopMarlError(f"--scenarios: {item!r}{nearest(item, [*bundled, *tags])} is neither a bundled scenario, "
-                                    f"an existing file nor a tag; scenarios are {bundled}, tags {tags}")
+                splits = [f"{f}:test" for f in list_families()]
+                near = nearest(item, [*bundled, *tags]) or nearest(item, splits) or nearest(item, list_families(), "the family ")
+                raise CoopMarlError(f"--scenarios: {item!r}{near} is neither a bundled scenario, an existing file nor a tag, "
+                                    f"nor a family's draw or split; scenarios are {bundled}, tags {tags}, family splits "
+                                    f"{splits} (and FAMILY:train, FAMILY:SEED)")
             out += tagged
     kept, by_digest, by_name = [], {}, {}
     for item in out:

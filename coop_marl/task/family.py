@@ -169,14 +169,62 @@ def _attempt(fam: Family, seed: int, attempt: int, stream: _Stream, base, build,
         _set(data, key, value, fam)
     _drop_idle(data, base)
     held = "".join(f",{k}={v}" for k, v in sorted(fixed.items()))
-    data.update(name=f"{fam.name}:{seed}" + (f"[{held[1:]}]" if held else ""), version=fam.version, tags=list(dict.fromkeys([*fam.tags, "family", fam.name, fam.split_of(seed)])),
-                description=f"{fam.description} (draw {seed} of family {fam.name}, attempt {attempt})".strip(),
+    split = fam.split_of(seed)
+    data.update(name=f"{fam.name}:{seed}" + (f"[{held[1:]}]" if held else ""), version=fam.version, tags=list(dict.fromkeys([*fam.tags, "family", fam.name, split])),
                 obstacles=list(data.get("obstacles", [])), events=list(data.get("events", [])))
+    where = f"{split} split" if split != "none" else "in neither split"
+    data["description"] = f"{drawn_description(data)} (draw {seed} of family {fam.name}, {where}, attempt {attempt})"
     first = build(data, fam.source)  # the graph, layout and reference, validated
+    if fam.obstacles is None and not fam.events:
+        return first
     if fam.obstacles is not None:
         data["obstacles"] = data["obstacles"] + _obstacles(fam.obstacles, first, stream)
     data["events"] = data["events"] + _events(fam.events, first, stream)
-    return build(data, fam.source) if fam.obstacles is not None or fam.events else first
+    data["description"] = f"{drawn_description(data)} (draw {seed} of family {fam.name}, {where}, attempt {attempt})"
+    return build(data, fam.source)
+
+
+def drawn_description(data: Mapping[str, Any]) -> str:
+    """A drawn scenario (its dict) in words, as drawn: arms, graph, reference, channel, obstacles,
+    events and physics (``6 iiwa on a ring graph, 1 informed; a circle reference (period 21 s);
+    channel: delay 2 steps, 30% lost; no events``)."""
+    n, informed = data["num_arms"], data.get("informed", [0])
+    parts = [f"{n} {data['robot']} on a {data['topology']['kind']} graph, {len(informed)} informed"]
+    ref = data["reference"]
+    parts.append(f"a {ref['kind']} reference" + (f" (period {float(ref['period']):.0f} s)" if ref["kind"] != "static" else ""))
+    parts.append(_channel_said(data.get("channel") or {}))
+    obstacles = data.get("obstacles") or []
+    if obstacles:
+        moving = sum(1 for o in obstacles if o.get("motion", "static") != "static")
+        parts.append(f"{len(obstacles)} obstacle{'s' if len(obstacles) > 1 else ''}" + (f" ({moving} moving)" if moving else ""))
+    events = data.get("events") or []
+    parts.append("events: " + ", ".join(_event_said(ev) for ev in events) if events else "no events")
+    if data.get("physics", "kinematic") != "kinematic":
+        parts.append(f"{data['physics']} physics")
+    return "; ".join(parts)
+
+
+def _channel_said(ch: Mapping[str, Any]) -> str:
+    said = []
+    for key in ("delay", "jitter"):
+        if ch.get(key, 0):
+            said.append(f"{key} {ch[key]} step{'s' if ch[key] != 1 else ''}")
+    if ch.get("loss", 0):
+        said.append(f"{100 * float(ch['loss']):.0f}% lost")
+    if ch.get("period", 1) > 1:
+        said.append(f"one message every {ch['period']} steps")
+    if ch.get("quantum", 0):
+        said.append(f"quantum {ch['quantum']:g}")
+    return "channel: " + ", ".join(said) if said else "an ideal channel"
+
+
+def _event_said(ev: Mapping[str, Any]) -> str:
+    when = f"at {float(ev['time']):.1f} s" if ev.get("time") is not None else f"at step {ev.get('step')}"
+    what = {"channel": "a channel change", "link_down": "a link down", "link_up": "the link back", "noise": "message noise",
+            "informed": "an informed-set change", "delay": "a message delay"}.get(ev["kind"], ev["kind"])
+    if ev["kind"] in ("leave", "join"):
+        what = f"arm {ev.get('arm')} {'leaves' if ev['kind'] == 'leave' else 'joins'}"
+    return f"{what} {when}"
 
 
 class _PerArm(float):

@@ -7,6 +7,7 @@ with the offending key path, what was expected and the valid keys.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import math
 import os
@@ -41,7 +42,7 @@ from ..specs import (
     check_gains,
 )
 from .events import EventSchedule
-from .family import Family, is_family_name, load_family, versioned_seed
+from .family import Family, list_families, load_family, versioned_seed
 from .topology import build_graph, check_informed, largest_observer_mode
 from .trajectory import Reference, base_transforms, formation_offsets
 
@@ -558,22 +559,190 @@ def _bundled(path: str, mtime_ns: int, size: int) -> Scenario:
     return _read(Path(path))
 
 
+#: the ways to name a scenario, read by :func:`parse_name` at every door (``parallel_env``,
+#: ``vector_env``, the command line, BenchMARL's task, TorchRL's env)
+NAME_FORMS = (
+    "NAME or NAME-vN (a bundled scenario)",
+    "PATH.toml (a scenario file)",
+    "FAMILY:SEED or FAMILY:SEED-vN (one draw of a family; SEED a whole number >= 0)",
+    "FAMILY:test (the family's published test split)",
+    "FAMILY:train (its train split)",
+    "FAMILY:train@ROBOT (the train split for one robot: a new draw every reset)",
+)
+
+
+@dataclass(frozen=True)
+class ScenarioName:
+    """A scenario's name, read (:func:`parse_name`). ``kind``: ``"bundled"`` (``stem``, ``version``),
+    ``"file"``, ``"draw"`` (``family``, ``seed``, ``version``), ``"test"``, ``"train"`` (``robot``
+    when one is named: ``channel:train@iiwa``)."""
+
+    text: str
+    kind: str
+    stem: str = ""
+    family: str = ""
+    seed: int | None = None
+    version: int | None = None
+    robot: str = ""
+
+    @property
+    def split(self) -> str:
+        """The split a draw's seed falls in (``"test"``, ``"train"``, ``"none"``), or the split named."""
+        if self.kind == "draw":
+            return load_family(self.family).split_of(self.seed)
+        return self.kind if self.kind in ("test", "train") else ""
+
+
+def _ranges(seeds) -> str:
+    """``0–23``, ``0–3, 7``: whole numbers as runs."""
+    seeds, runs = sorted(seeds), []
+    for s in seeds:
+        if runs and s == runs[-1][1] + 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in runs)
+
+
+def splits_said(fam: Family) -> str:
+    """The family's splits in words: ``the test split is seeds 0–23, the train split every seed from 1000 on``."""
+    return f"the test split is seeds {_ranges(fam.test)}, the train split every seed from {fam.train_from} on"
+
+
+def _forms() -> str:
+    return "; ".join(NAME_FORMS)
+
+
+def parse_name(text: str | os.PathLike) -> ScenarioName:
+    """Read a scenario's name (:data:`NAME_FORMS`) and check it: the family exists, the seed is a
+    whole number >= 0, the version is the family's, the robot is one the family draws. A name
+    that fits no form is a :class:`~coop_marl.errors.ScenarioError` naming it, the forms and the
+    nearest right name. A draw is not drawn here (:func:`load_scenario` does that)."""
+    import re
+
+    text = str(text)
+    path = Path(text)
+    if path.is_file() or text.endswith(".toml"):
+        return ScenarioName(text, "file")
+    head, colon, tail = text.rpartition(":")
+    if not colon:
+        stem, version = text, None
+        if "-v" in text:
+            st, _, v = text.rpartition("-v")
+            if v.isdigit():
+                stem, version = st, int(v)
+        if not (scenario_dir() / f"{stem}.toml").is_file():
+            families = list_families()
+            if stem in families:
+                raise ScenarioError(f"scenario {text!r}: {stem!r} is a family of scenarios, not one; name one draw "
+                                    f"({stem}:17), its test split ({stem}:test, on the board) or its train split "
+                                    f"({stem}:train@ROBOT, for training)")
+            near = nearest(stem, list_scenarios())
+            if not near and nearest(stem, families):  # a family misspelt: its draws and splits are named with ':'
+                fam = difflib.get_close_matches(stem, families, n=1)[0]
+                near = f" (did you mean the family {fam!r}? one draw is {fam}:17, its test split {fam}:test)"
+            raise ScenarioError(f"unknown scenario {text!r}{near}; bundled scenarios are {list_scenarios()}, "
+                                f"families {families}; or pass a path to a .toml file")
+        return ScenarioName(text, "bundled", stem=stem, version=version)
+    if not head:
+        raise ScenarioError(f"scenario {text!r}: nothing before the ':'; expected one of: {_forms()}")
+    fam = _family_of(text, head, tail)
+    if tail in ("test", "train"):
+        return ScenarioName(text, tail, family=head)
+    if tail.startswith("train@"):
+        from ..learning.randomise import robots_of
+
+        robot, robots = tail.partition("@")[2], robots_of(head)
+        if robot not in robots:
+            raise ScenarioError(f"scenario {text!r}: family {fam.name!r} draws {robots}, not {robot!r}"
+                                f"{nearest(robot, robots)}; name one: {head}:train@{robots[0]}")
+        return ScenarioName(text, "train", family=head, robot=robot)
+    if tail.isdigit():
+        return ScenarioName(text, "draw", family=head, seed=int(tail))
+    seed = versioned_seed(tail)
+    if seed is not None:
+        version = int(tail.rpartition("-v")[2])
+        if version != fam.version:
+            raise ScenarioError(f"scenario {text!r}: family {fam.name!r} is version {fam.version}; ask for {head}:{seed}-v{fam.version}")
+        return ScenarioName(text, "draw", family=head, seed=seed, version=version)
+    raise ScenarioError(f"scenario {text!r}: {_bad_tail(head, fam, tail, re)}")
+
+
+def _family_of(text: str, head: str, tail: str) -> Family:
+    """The family ``head`` of the name ``text``; an unknown one names the nearest and the name it gives."""
+    try:
+        return load_family(head)
+    except ScenarioError:
+        names = list_families()
+        near = difflib.get_close_matches(head, names, n=1)
+        if head.endswith(".toml") or Path(head).is_file() or not near:
+            raise
+        raise ScenarioError(f"unknown scenario family {head!r}{nearest(head, names)}: {text!r} may be {near[0] + ':' + tail!r}; "
+                            f"bundled families are {names}, or pass a path to a family .toml file") from None
+
+
+def _bad_tail(head: str, fam: Family, tail: str, re) -> str:
+    """What is wrong with ``FAMILY:tail`` and the right name."""
+    seeds = splits_said(fam)
+    if re.fullmatch(r"-\d+", tail):
+        return f"seed {tail} is negative; a seed is a whole number >= 0 ({seeds}): {head}:{fam.test[0]}"
+    m = re.fullmatch(r"(test|train)\[(.*)\]", tail)
+    if m:
+        split, index = m.groups()
+        if split == "test" and index.isdigit():
+            i = int(index)
+            fix = (f"the test split's draw {i} is {head}:{fam.test[i]}" if i < len(fam.test)
+                   else f"the test split has {len(fam.test)} draws")
+        else:
+            fix = f"name a draw by its seed: {head}:SEED"
+        return f"a split takes no index ([{index}]); {fix} ({seeds}); the whole split is {head}:{split}"
+    m = re.fullmatch(r"(\d+)(-v\d+)?@(.*)", tail)
+    if m:
+        seed, robot = int(m.group(1)), m.group(3)
+        drawn = draw_scenario(f"{head}:{seed}").robot
+        same = [f"{head}:{s}" for s in fam.test if draw_scenario(f"{head}:{s}").robot == robot]
+        fix = f"the test draws with the {robot}: {', '.join(same)}; " if same else ""
+        return (f"a draw's robot is drawn, not chosen: {head}:{seed} draws the {drawn}; {fix}"
+                f"@ROBOT holds the robot of the train split only ({head}:train@{robot}, for training)")
+    if tail.startswith("test@"):
+        return f"the test split is published whole, robots and all: {head}:test; @ROBOT holds the robot of the train split only ({head}:train{tail[4:]})"
+    return f"{tail!r} is no draw or split of family {fam.name!r}; expected one of: {_forms()}"
+
+
+def _split_is_no_scenario(spec: ScenarioName) -> str:
+    """Why a split is not one scenario, and where it is taken."""
+    where = ("where a list of scenarios is taken (coop-marl leaderboard --scenarios {n})" if spec.kind == "test"
+             else "to train on (coop_marl.vector_env('{n}@ROBOT'), coop-marl train --scenarios {n}, BenchMARL's "
+                  "task('{n}@ROBOT')) or to the board (--scenarios {n}: its first 24 draws)")
+    if spec.robot:
+        return (f"scenario {spec.text!r} is the train split of family {spec.family!r}, a new draw every reset, not one "
+                f"scenario: an env of it is coop_marl.vector_env({spec.text!r}), BenchMARL's task({spec.text!r}) "
+                f"(coop_marl.learning.benchmarl_task) or coop-marl train --scenarios {spec.text}; one of its draws is "
+                f"{spec.family}:{load_family(spec.family).train_from}")
+    n = f"{spec.family}:{spec.kind}"
+    return (f"scenario {spec.text!r} is the {spec.kind} split of family {spec.family!r}, not one scenario; name one draw as "
+            f"{spec.family}:SEED, or pass the split " + where.format(n=n))
+
+
 def draw_scenario(name: str) -> Scenario:
     """The scenario ``family:seed`` names (``channel:17``, ``channel:17-v0``, ``path/to/family.toml:3``):
     drawn from the family file by :mod:`coop_marl.task.family`, validated, cached per process.
     ``family:test`` and ``family:train`` are splits (lists of scenarios), not one: :func:`split_names`."""
-    head, _, tail = str(name).rpartition(":")
-    if tail in ("test", "train"):
-        raise ScenarioError(f"scenario {name!r} is the {tail} split of family {head!r}, not one scenario; name one draw as "
-                            f"{head}:SEED, or pass the split where a list of scenarios is taken (coop-marl leaderboard "
-                            f"--scenarios {name})")
-    fam = load_family(head)
-    seed = versioned_seed(tail)
-    if seed is None:
-        seed = int(tail)
-    elif int(tail.rpartition("-v")[2]) != fam.version:
-        raise ScenarioError(f"scenario {name!r}: family {fam.name!r} is version {fam.version}; ask for {head}:{seed}-v{fam.version}")
+    spec = parse_name(name)
+    if spec.kind != "draw":
+        raise ScenarioError(_split_is_no_scenario(spec) if spec.kind in ("test", "train") else
+                            f"scenario {name!r} is no family draw; expected FAMILY:SEED (channel:17)")
+    fam, seed = load_family(spec.family), spec.seed
+    if fam.split_of(seed) == "none" and (fam.source, seed) not in _UNSPLIT:  # once a process per draw
+        _UNSPLIT.add((fam.source, seed))
+        warnings.warn(ScenarioWarning(f"scenario {name!r} is in neither split of family {fam.name!r} ({splits_said(fam)}): "
+                                      f"it is a valid draw, but no published score is on it and no training run "
+                                      f"draws it; for a held-out draw name a test seed ({spec.family}:{fam.test[0]})"), stacklevel=3)
     return _drawn(fam, seed)
+
+
+#: the draws in neither split already told of in this process
+_UNSPLIT: set[tuple[str, int]] = set()
 
 
 @functools.lru_cache(maxsize=512)
@@ -604,7 +773,8 @@ def split_names(name: str, train_sample: int = 24) -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scenario:
-    """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``) or a TOML file by path."""
+    """Load a bundled scenario by name (``"ring4"`` or ``"ring4-v0"``), a TOML file by path, or a
+    family's draw (``"channel:17"``); a name is read by :func:`parse_name`."""
     if isinstance(name_or_path, Scenario):
         return name_or_path.with_overrides(**overrides)
     if not isinstance(name_or_path, (str, os.PathLike)):
@@ -612,24 +782,14 @@ def load_scenario(name_or_path: str | Path = "ring4", **overrides: Any) -> Scena
         raise ScenarioError(f"scenario = {name_or_path!r} (a {type(name_or_path).__name__}); expected a bundled scenario's name, "
                             f"a path to a .toml file or a Scenario{hint}")
     text = str(name_or_path)
-    path = Path(text)
-    version = None
-    if is_family_name(text) and not path.is_file():
+    spec = parse_name(text)
+    if spec.kind in ("test", "train"):
+        raise ScenarioError(_split_is_no_scenario(spec))
+    if spec.kind == "draw":
         return draw_scenario(text).with_overrides(**overrides)
-    if not (text.endswith(".toml") or path.is_file()):
-        stem = text
-        if "-v" in text:
-            stem, _, v = text.rpartition("-v")
-            if not v.isdigit():
-                stem, version = text, None
-            else:
-                version = int(v)
-        path = scenario_dir() / f"{stem}.toml"
-        if not path.is_file():
-            raise ScenarioError(
-                f"unknown scenario {text!r}{nearest(stem, list_scenarios())}; bundled scenarios are {list_scenarios()}, "
-                "or pass a path to a .toml file"
-            )
+    path, version = Path(text), spec.version
+    if spec.kind == "bundled":
+        path = scenario_dir() / f"{spec.stem}.toml"
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} does not exist")
     if path.parent == scenario_dir():  # a bundled file: read once per process (and again if it changes)

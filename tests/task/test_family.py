@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
 
 import pytest
 
-from coop_marl.errors import ScenarioError
+from coop_marl.errors import ScenarioError, ScenarioWarning
 from coop_marl.task.family import ATTEMPTS, list_families, load_family
 from coop_marl.task.scenario import load_scenario, split_names
 
@@ -91,7 +92,7 @@ def test_an_invalid_draw_is_drawn_again_and_says_which_attempt(tmp_path):
         base = "ring4"
         [splits]
         test = [0]
-        train_from = 10
+        train_from = 1  # every seed drawn here in a split
         [laws]
         num_arms = 6
         "layout.radius" = { uniform = [0.1, 0.6] }
@@ -107,7 +108,7 @@ def test_a_seed_with_no_valid_attempt_is_an_error_naming_the_family_seed_and_rea
         base = "ring4"
         [splits]
         test = [0]
-        train_from = 10
+        train_from = 1
         [laws]
         "layout.radius" = { uniform = [0.01, 0.05] }
     """)
@@ -174,3 +175,77 @@ def test_the_board_takes_a_split_as_its_draws():
     assert train[:24] == [f"nominal:{1000 + k}" for k in range(24)] and train[24:] == ["ring4"]
     with pytest.raises(CoopMarlError, match=r"--scenarios chanel:test: unknown scenario family 'chanel' \(did you mean 'channel'\?\)"):
         resolve_scenarios(["chanel:test"], False)
+
+
+BAD_NAMES = [
+    ("chanel:test", r"unknown scenario family 'chanel' \(did you mean 'channel'\?\): 'chanel:test' may be 'channel:test'"),
+    ("channel:-1", r"'channel:-1': seed -1 is negative; a seed is a whole number >= 0 \(the test split is seeds 0–23"),
+    ("channel:test[30]", r"a split takes no index \(\[30\]\); the test split has 24 draws"),
+    ("channel:test[3]", r"the test split's draw 3 is channel:3"),
+    ("channel:3@panda", r"channel:3 draws the iiwa; the test draws with the panda: channel:2, .*channel:train@panda"),
+    ("channel:train@ur5", r"family 'channel' draws \['iiwa', 'panda'\], not 'ur5'"),
+    ("channel:x", r"'x' is no draw or split of family 'channel'; expected one of: .*FAMILY:train@ROBOT"),
+]
+
+
+@pytest.mark.parametrize("name, message", BAD_NAMES)
+def test_one_check_of_a_scenario_name_at_every_door(name, message):
+    import coop_marl
+    from coop_marl.benchmark.leaderboard import resolve_scenarios
+    from coop_marl.errors import CoopMarlError
+
+    with pytest.raises(ScenarioError, match=message):
+        coop_marl.parallel_env(name)
+    with pytest.raises(ScenarioError, match=message):
+        coop_marl.vector_env(name)
+    with pytest.raises(CoopMarlError, match=rf"--scenarios {re.escape(name)}: .*{message}"):
+        resolve_scenarios([name], False)
+
+
+@pytest.mark.parametrize("command", [["scenario", "show"], ["leaderboard", "--scenarios"], ["train", "--scenarios"]])
+def test_the_command_line_names_a_misspelt_family_s_split(command, capsys):
+    from coop_marl.cli import main
+
+    assert main([*command, "chanel:test"]) == 2
+    assert "'chanel:test' may be 'channel:test'" in capsys.readouterr().err
+
+
+def test_a_family_alone_or_misspelt_is_named_with_its_draws_and_splits():
+    with pytest.raises(ScenarioError, match=r"'channel' is a family of scenarios, not one; name one draw \(channel:17\), its test split"):
+        load_scenario("channel")
+    with pytest.raises(ScenarioError, match=r"did you mean the family 'nominal'\? one draw is nominal:17, its test split nominal:test"):
+        load_scenario("nominl")
+    from coop_marl.benchmark.leaderboard import resolve_scenarios
+    from coop_marl.errors import CoopMarlError
+
+    with pytest.raises(CoopMarlError, match=r"'nominl' \(did you mean 'nominal:test'\?\) is neither"):
+        resolve_scenarios(["nominl"], False)
+
+
+def test_a_train_split_is_no_single_env_and_the_test_split_is_never_trained_on(capsys):
+    import coop_marl
+    from coop_marl.cli import main
+
+    with pytest.raises(ScenarioError, match=r"a new draw every reset, not one scenario: an env of it is "
+                                            r"coop_marl.vector_env\('channel:train@iiwa'\), BenchMARL's task"):
+        coop_marl.parallel_env("channel:train@iiwa")
+    assert main(["train", "--scenarios", "channel:test"]) == 2
+    assert "the test split is held out, never trained on; train on channel:train" in capsys.readouterr().err
+    assert main(["leaderboard", "--scenarios", "channel:train@iiwa"]) == 2
+    assert "the board scores fixed draws: --scenarios channel:train" in capsys.readouterr().err
+
+
+def test_a_draw_in_neither_split_says_so_and_a_draw_is_described_as_drawn():
+    from coop_marl.task import scenario as sc
+
+    sc._UNSPLIT.discard((load_family("channel").source, 24))
+    with pytest.warns(ScenarioWarning, match=r"'channel:24' is in neither split of family 'channel' \(the test split is "
+                                             r"seeds 0–23, the train split every seed from 1000 on\)"):
+        s = load_scenario("channel:24")
+    assert s.description.endswith("(draw 24 of family channel, in neither split, attempt 0)")
+    # draw 17: no events, no quantum, one message a step; its description says just that
+    d = load_scenario("channel:17")
+    assert d.events == () and d.channel.quantum == 0 and d.channel.period == 1
+    assert d.description == ("7 panda on a random graph, 1 informed; a figure8 reference (period 17 s); channel: delay 9 steps, "
+                             "jitter 2 steps, 60% lost; no events (draw 17 of family channel, test split, attempt 0)")
+    assert "channel change at 8.7 s" in load_scenario("channel:1").description
