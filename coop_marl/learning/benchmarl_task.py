@@ -25,6 +25,7 @@ the learned gate on ``qp_event``'s threshold (one entry per arm).
 from __future__ import annotations
 
 import copy
+import itertools
 from typing import Any
 
 from benchmarl.environments.common import Task, TaskClass
@@ -32,6 +33,7 @@ from torchrl.data import Composite
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 from ..task.scenario import list_scenarios, load_scenario
+from .randomise import Redraw, is_split, parse_split
 from .vector import DEFAULT_SCALE, make_copy
 from .wrappers import AllArms
 
@@ -42,13 +44,22 @@ def make_env(config: dict[str, Any], seed: int | None = None, device="cpu") -> P
     """The TorchRL env of a task config: ``scenario``, optional ``mode`` (default ``"raw"``; or
     ``"gate"``, the send gate on ``qp_event``), ``scale``, ``base``, ``send`` (every action's last
     entry decides sending, > 0 sends; ``docs/network.md``), ``return_state`` and any scenario
-    override."""
+    override. ``scenario`` may be a family's train split (``"channel:train@iiwa"``): a new draw
+    every reset, with the robot and the first draw's arm count held
+    (:class:`~coop_marl.learning.randomise.Redraw`); ``copy`` picks the sequence of draws (the
+    train seeds ``train_from + copy·STRIDE + k``; the task gives each of its envs its own)."""
     config = dict(config)
     scenario = config.pop("scenario")
     mode = config.pop("mode", "raw")
     scale, base = config.pop("scale", DEFAULT_SCALE.get(mode, 0.2)), config.pop("base", None)
     send, return_state = bool(config.pop("send", False)), config.pop("return_state", True)
-    env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base, send=send))
+    copy = config.pop("copy", 0)
+    if is_split(scenario):  # a family's train split: a new draw every reset
+        split = parse_split(scenario)
+        split = split.with_overrides(**config) if config else split
+        env = AllArms(Redraw(split, lambda s: make_copy(s, mode, scale, base, send=send), copy))
+    else:
+        env = AllArms(make_copy(load_scenario(scenario, **config), mode, scale, base, send=send))
     return PettingZooWrapper(env=env, use_mask=False, categorical_actions=False, return_state=return_state,
                              seed=seed, device=device, done_on_any=False)
 
@@ -58,7 +69,9 @@ class CoopArmsClass(TaskClass):
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device):
         config = copy.deepcopy(self.config)
-        return lambda: make_env(config, seed=seed, device=device)
+        made = itertools.count()  # a train split: each env made draws its own sequence
+
+        return lambda: make_env({**config, "copy": next(made)} if is_split(config["scenario"]) else config, seed=seed, device=device)
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -70,7 +83,10 @@ class CoopArmsClass(TaskClass):
         return False
 
     def max_steps(self, env) -> int:
-        return int(self.config.get("max_cycles", load_scenario(self.config["scenario"]).max_cycles))
+        if "max_cycles" in self.config:
+            return int(self.config["max_cycles"])
+        scenario = self.config["scenario"]
+        return int((parse_split(scenario).draw(0) if is_split(scenario) else load_scenario(scenario)).max_cycles)
 
     def group_map(self, env) -> dict[str, list[str]]:
         return env.group_map
@@ -127,9 +143,10 @@ class CoopArmsClass(TaskClass):
 
 
 def task(scenario: str = "ring4", **config: Any) -> CoopArmsClass:
-    """The BenchMARL task of ``scenario`` (a bundled name or a TOML path); ``config`` as for
+    """The BenchMARL task of ``scenario`` (a bundled name, a TOML path, a family's draw, or its
+    train split for one robot, ``"channel:train@iiwa"``: a new draw every reset); ``config`` as for
     :func:`make_env` (``mode``, ``scale``, ``base``, ``return_state``, scenario overrides)."""
-    name = load_scenario(scenario).name
+    name = parse_split(scenario).name.replace(":", "_").replace("@", "_") if is_split(scenario) else load_scenario(scenario).name
     return CoopArmsClass(name=name.upper(), config={"scenario": scenario, **config})
 
 

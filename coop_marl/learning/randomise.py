@@ -24,11 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pettingzoo.utils.env import ParallelEnv
+
 from ..errors import CoopMarlError
 from ..task.family import load_family
 from ..task.scenario import Scenario, draw_held
 
-__all__ = ["STRIDE", "TrainSplit", "expand_split", "is_split", "parse_split", "training_draws"]
+__all__ = ["STRIDE", "Redraw", "TrainSplit", "expand_split", "is_split", "parse_split", "training_draws"]
 
 #: train seeds between two copies' sequences (a copy's 100,000 episodes never reach the next one's)
 STRIDE = 100_000
@@ -90,8 +92,13 @@ def parse_split(item: str | TrainSplit) -> TrainSplit:
     """``channel:train@iiwa`` → its :class:`TrainSplit` (validated: the family exists and draws that robot)."""
     if isinstance(item, TrainSplit):
         return item
-    head, _, tail = str(item).rpartition(":")
-    robot = tail.partition("@")[2]
+    from ..task.scenario import parse_name
+
+    spec = parse_name(str(item))  # the family and the robot checked, as at every door
+    if spec.kind != "train":
+        raise CoopMarlError(f"{str(item)!r} is no family's train split; expected FAMILY:train or FAMILY:train@ROBOT "
+                            f"(channel:train@iiwa)")
+    head, robot = spec.family, spec.robot
     robots = robots_of(head)
     if not robot:
         if len(robots) > 1:
@@ -124,3 +131,86 @@ def robots_of(family: str) -> list[str]:
     if isinstance(law, str):
         return [law]
     return [load_scenario(fam.base).robot]
+
+
+def max_obstacles(family: str) -> int:
+    """The most obstacles a draw of ``family`` can have: its base's and its generator's largest ``count``."""
+    from ..task.scenario import load_scenario
+
+    fam = load_family(family)
+    count = (fam.obstacles or {}).get("count", 1 if fam.obstacles is not None else 0)
+    if isinstance(count, dict):
+        count = count["int"][1] if "int" in count else max(count.get("choice", [0]))
+    return len(load_scenario(fam.base).obstacles) + int(count)
+
+
+class Redraw(ParallelEnv):
+    """A family's train split as one PettingZoo ParallelEnv: a new draw at every reset, as a
+    vector env's copy has (module docstring). The robot is the split's; the arm count is the
+    first draw's, held after it, so that the agents and spaces stay fixed (TorchRL and BenchMARL
+    fix them at construction). Draw k is the train seed ``train_from + copy·STRIDE + k``.
+    ``make(scenario)``: the env of one draw (:func:`coop_marl.learning.vector.make_copy`).
+    ``state()`` pads the obstacle centres with zeros to the most obstacles the family draws, so
+    that the critic's input keeps one width."""
+
+    metadata = {"name": "coop_marl_train_split"}
+
+    def __init__(self, split: TrainSplit, make, copy: int = 0):
+        import gymnasium
+        import numpy as np
+
+        self.split, self._make, self.copy = split, make, int(copy)
+        first = split.draw(self.copy)
+        self.num_arms, self.episode, self._fresh = first.num_arms, 0, True
+        self.env = make(first)
+        width = self.env.unwrapped.state_space.shape[0] + 3 * (max_obstacles(split.family) - len(first.obstacles))
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (width,), dtype=np.float32)
+
+    def __getattr__(self, name: str):
+        if name.startswith("_") or name == "env":
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    @property
+    def unwrapped(self):
+        return self.env.unwrapped
+
+    @property
+    def scenario(self) -> Scenario:
+        """The draw the env runs now."""
+        return self.env.unwrapped.scenario
+
+    def reset(self, seed=None, options=None):
+        if not self._fresh:  # the next draw, in a world of its own (a kinematic one of the same arms is moved)
+            from ..system import reusing
+
+            self.episode += 1
+            old = self.env
+            with reusing(old.unwrapped.system.detach_world()):
+                self.env = self._make(self.split.draw(self.copy, self.episode, self.num_arms))
+            old.close()
+        self._fresh = False
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, actions):
+        return self.env.step(actions)
+
+    def state(self):
+        import numpy as np
+
+        out = np.zeros(self.state_space.shape, dtype=np.float32)
+        got = self.env.state()
+        out[: len(got)] = got
+        return out
+
+    def observation_space(self, agent):
+        return self.env.observation_space(agent)
+
+    def action_space(self, agent):
+        return self.env.action_space(agent)
+
+    def render(self):
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()

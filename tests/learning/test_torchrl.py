@@ -163,3 +163,32 @@ def test_the_benchmarl_task_s_send_modes_decide_who_sends():
     gate = make_env({"scenario": "ring4", "max_cycles": 6, "mode": "gate"}, seed=0)
     assert gate.action_spec["arm", "action"].shape[-1] == 1
     check_env_specs(gate)
+
+
+def test_the_benchmarl_task_and_torchrl_s_env_take_a_train_split_with_a_new_draw_every_reset():
+    pytest.importorskip("benchmarl")
+    from coop_marl.learning.benchmarl_task import make_env, task
+    from coop_marl.learning.randomise import STRIDE
+
+    # copy 6 of nominal's iiwa split: 4 arms, and 2, 2, 1, 0 obstacles in its first draws (the state keeps one width)
+    env = make_env({"scenario": "nominal:train@iiwa", "max_cycles": 3, "copy": 6}, seed=0)
+    check_env_specs(env)
+    seen = []
+    for _ in range(3):
+        td = env.rollout(3, policy=_zero_policy, break_when_any_done=True)
+        s = env._env.unwrapped.scenario
+        seen.append((s.name, s.robot, s.num_arms, len(s.obstacles)))
+        assert td["state"].shape[-1] == env.observation_spec["state"].shape[-1]
+    assert len({name for name, *_ in seen}) == 3 and {(r, n) for _, r, n, _ in seen} == {("iiwa", 4)}
+    assert len({k for *_, k in seen}) > 1  # draws of other obstacle counts, one state width
+    assert all(name.startswith("nominal:") and 1000 + 6 * STRIDE < int(name[8:].partition("[")[0]) < 1000 + 7 * STRIDE
+               for name, *_ in seen)  # copy 6's train seeds
+
+    t = task("channel:train@iiwa")
+    assert t.max_steps(None) == coop_marl.load_scenario("channel:1000").max_cycles and t.name == "CHANNEL_TRAIN_IIWA"
+    make = t.get_env_fun(2, True, 0, "cpu")
+    a, b = make(), make()  # each env of the task draws its own sequence
+    assert a._env.unwrapped.scenario.name != b._env.unwrapped.scenario.name
+    assert a._env.unwrapped.scenario.robot == b._env.unwrapped.scenario.robot == "iiwa"
+    with pytest.raises(coop_marl.errors.ScenarioError, match=r"draws \['iiwa', 'panda'\], not 'ur5'"):
+        task("channel:train@ur5")
