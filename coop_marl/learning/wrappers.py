@@ -25,7 +25,7 @@ from ..control.policy import ZeroPolicy, make_base
 from ..control.projection import Projection, ProjectionResult
 from ..control.solver import DEFAULT_SOLVER
 from ..env import StepRows
-from ..errors import ActionError
+from ..errors import ActionError, PolicyError
 from ..sim.kernels import compiled
 
 __all__ = ["AllArms", "GateAdapter", "GateWrapper", "ResidualAdapter", "ResidualWrapper", "SafetyWrapper", "black_death"]
@@ -221,15 +221,20 @@ class ResidualAdapter:
     def __init__(self, env, base: str = "qp", scale: float = 0.2, solver: str | None = None, space: str = "joint",
                  send: bool = False, **base_kwargs):
         if env.unwrapped.action_mode == "send":
-            raise ValueError("a residual decides sending itself (send=True): give it the env in action_mode='velocity'")
+            what = ("the learned send gate decides sending itself, by its threshold" if isinstance(self, GateAdapter)
+                    else "a residual with send=True decides sending itself" if send
+                    else "a residual acts on the joint velocities alone")
+            raise PolicyError(f"env action_mode = 'send' (each action carries its send decision), but {what}: make the "
+                              f"env with action_mode='velocity' (the default: coop_marl.parallel_env(name)) and give "
+                              f"that env to the policy")
         if not 0.0 < scale <= 2.0:
-            raise ValueError(f"residual scale α = {scale} must be in (0, 2]")
+            raise PolicyError(f"residual scale α = {scale} must be in (0, 2]")
         if space not in self.SPACES:
-            raise ValueError(f"residual space = {space!r}; expected one of {list(self.SPACES)} (the joint space, or the "
-                             "tool Jacobian's null space)")
+            raise PolicyError(f"residual space = {space!r}; expected one of {list(self.SPACES)} (the joint space, or the "
+                              "tool Jacobian's null space)")
         if space == "null" and base == "zero":
-            raise ValueError("residual space 'null' on base 'zero' could never move the tool; a policy from scratch acts "
-                             "in the joint space")
+            raise PolicyError("residual space 'null' on base 'zero' could never move the tool; a policy from scratch acts "
+                              "in the joint space")
         self.env, self.scale, self.space = env, float(scale), space
         raw = env.unwrapped
         before = raw.protocol
@@ -494,7 +499,7 @@ class GateAdapter(ResidualAdapter):
 
     def __init__(self, env, base: str = "qp_event", reach: float = 1.0, solver: str | None = None, **base_kwargs):
         if not 0.0 < reach <= 2.0:
-            raise ValueError(f"send gate reach = {reach} must be in (0, 2] decades of the threshold")
+            raise PolicyError(f"send gate reach = {reach} must be in (0, 2] decades of the threshold")
         super().__init__(env, base, reach, solver, "joint", True, **base_kwargs)
         self.reach = float(reach)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)

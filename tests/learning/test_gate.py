@@ -8,6 +8,7 @@ import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.errors import PolicyError
 from coop_marl.learning.wrappers import AllArms, GateWrapper, ResidualWrapper
 
 
@@ -74,8 +75,16 @@ def test_the_residual_s_send_entry_decides_who_sends_and_leaves_the_command_alon
     _, err_aware = _roll(plain, policies.make("qp_aware", plain), 60)
     assert sent.all()
     np.testing.assert_allclose(err, err_aware, rtol=1e-9, atol=1e-15)
-    with pytest.raises(ValueError, match="give it the env in action_mode='velocity'"):
+    with pytest.raises(PolicyError, match="a residual with send=True decides sending itself: make the env with action_mode='velocity'"):
         ResidualWrapper(coop_marl.parallel_env("ring4", action_mode="send"), send=True)
+
+
+def test_the_learned_gate_on_an_env_in_send_mode_is_a_policy_error_that_calls_it_the_gate():
+    env = coop_marl.parallel_env("ring4", action_mode="send")
+    with pytest.raises(PolicyError, match=r"env action_mode = 'send' .*but the learned send gate decides sending itself, by "
+                                          r"its threshold: make the env with action_mode='velocity'") as got:
+        policies.make("gate_mappo", env)
+    assert "residual" not in str(got.value)
 
 
 def test_the_fixed_agent_form_and_the_benchmarl_config_carry_the_send_mode():
