@@ -292,7 +292,8 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     Returns what each learned policy was trained on, per scenario (a learned name without a path
     takes the model zoo's policy for the scenario's robot); empty for the hand-written ones.
     ``skipped``: a dict that receives ``(spec, scenario) → why`` for a learned name without a path
-    on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``), and for a row whose
+    on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``, or when the zoo has the
+    name for another scenario's robot of the board: a row named in ``--policies``), and for a row whose
     checkpoints are of another robot than the scenario's while some scenario of the board is of
     theirs, instead of an error (without ``skipped`` both are errors). ``transfer``: a dict that
     receives ``spec → {scenario: what lies outside the row's training envelope}`` for the
@@ -327,7 +328,8 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
         robot, env = robots[sc], None
         try:
             for name, ckpt in learned:
-                if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
+                if (skipped is not None and ckpt is None and (name, robot) not in zoo.available()
+                        and (skip_missing_zoo or any((name, r) in zoo.available() for r in robots.values()))):
                     skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                     continue
                 paths = by_robot[(name, ckpt)][robot] if ckpt else [None]

@@ -301,6 +301,24 @@ def test_a_row_over_several_robots_runs_each_scenario_on_its_robots_checkpoints(
         leaderboard.check_policies([("residual_ppo", iiwa)], ["panda4"], skipped={}, skip_missing_zoo=False)
 
 
+def test_a_zoo_name_in_policies_skips_a_robot_the_zoo_lacks_with_the_default_board_s_reason(tmp_path, capsys):
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.cli import main
+    from coop_marl.errors import PolicyError
+
+    why = "the model zoo has no gate_mappo checkpoint for the panda"  # the zoo's gate is the iiwa's only
+    skipped = {}  # --policies names the row (skip_missing_zoo off): it still skips the Panda, as the default board does
+    leaderboard.check_policies([("gate_mappo", None), ("zero", None)], ["ring4", "panda4"], skipped=skipped, skip_missing_zoo=False)
+    assert skipped == {(("gate_mappo", None), "panda4"): why}
+    with pytest.raises(PolicyError, match="gate_mappo"):  # a board it fits nowhere is an error
+        leaderboard.check_policies([("gate_mappo", None)], ["panda4"], skipped={}, skip_missing_zoo=False)
+    out = tmp_path / "board"
+    assert main(["leaderboard", "--policies", "gate_mappo", "zero", "--scenarios", "ring4", "panda4", "--seeds", "0",
+                 "--max-cycles", "3", "--out", str(out), "--no-progress"]) == 0
+    meta = json.loads((out / "results.json").read_text())["meta"]
+    assert meta["skipped"] == [{"policy": "gate_mappo", "scenario": "panda4", "why": why}]
+
+
 def test_the_policy_checks_build_one_world_per_scenario_for_every_row_and_checkpoint(monkeypatch):
     from coop_marl.benchmark import leaderboard
     from coop_marl.learning import zoo
