@@ -162,14 +162,16 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
         parts.append(_table("envelope", outside[0][1], outside[0][2]))
     parts += ["<h2 id=\"summary\">Final error across scenarios</h2>", _image(out / "plots" / "summary.png", "final error across scenarios")]
     by_heading = {h: (head, rows) for h, head, rows in tables}
+    cap = (meta.get("command") or {}).get("max_cycles")  # the board's cap on every episode, if any
     for sc, name in zip(scenarios, names):
         s = load_scenario(sc)
         parts.append(f'<h2 id="{_slug("scenario-" + name)}">{html.escape(name)}</h2>')
         if s.description:
             parts.append(f"<p>{html.escape(s.description)}</p>")
         parts.append('<p class="tags">' + "".join(f"<span>{html.escape(t)}</span>" for t in s.tags) +
-                     f" {html.escape(s.robot)}, {s.num_arms} arms, {s.max_cycles} steps of {s.dt:g} s, {s.physics} physics</p>")
-        parts.append(f"<p>{html.escape(network_conditions(sc))}</p>")
+                     f" {html.escape(s.robot)}, {s.num_arms} arms, {min(s.max_cycles, cap or s.max_cycles)} steps of {s.dt:g} s"
+                     f"{' (capped)' if cap and cap < s.max_cycles else ''}, {s.physics} physics</p>")
+        parts.append(f"<p>{html.escape(network_conditions(sc, cap))}</p>")
         if name in by_heading:
             head, rows = by_heading[name]
             parts.append(_table(_slug("scenario-table-" + name), head, rows))

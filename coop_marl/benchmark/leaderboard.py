@@ -208,6 +208,7 @@ def run_leaderboard(
     outside = {row: transfer.get(spec, {}) for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
+    warn_capped(scenarios, max_cycles)
     output_folder(out, "out")
     stream = EpisodeStream(out / STREAM, episode_keys(work), resume)
     todo = [job for job in work if job not in stream.done]
@@ -281,6 +282,27 @@ def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | N
 
     return [f"{n}:{label}" if label else f"{n}:{short(n, Path(c.split(',')[0]).parts)}" if c and names.count(n) > 1 else n
             for (n, c), label in zip(specs, labels)]
+
+
+def warn_capped(scenarios: list[str], max_cycles: int | None) -> None:
+    """One :class:`~coop_marl.errors.ScenarioWarning` for the board: the scenarios whose events
+    come after the cap on the episode and never fire (the episodes give none of their own)."""
+    if max_cycles is None:
+        return
+    import warnings
+
+    from ..errors import ScenarioWarning
+
+    cut = []
+    for sc in scenarios:
+        s = load_scenario(sc)
+        late = sum(1 for ev in s.events if ev.at_step(s.dt) > max_cycles)
+        if late:
+            cut.append(f"{sc} ({late} of {len(s.events)})")
+    if cut:
+        warnings.warn(ScenarioWarning(f"episodes capped at {max_cycles} steps: in {len(cut)} of {len(scenarios)} scenarios "
+                                      f"some events come after the cap and never fire: {', '.join(cut)}; each scenario's "
+                                      "header on the page says which fire; raise --max-cycles to run them"), stacklevel=3)
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,

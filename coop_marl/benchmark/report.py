@@ -83,9 +83,10 @@ def scenario_label(sc: str) -> str:
     return sc if sc in list_scenarios() else load_scenario(sc).name
 
 
-def network_conditions(sc: str) -> str:
+def network_conditions(sc: str, max_cycles: int | None = None) -> str:
     """The scenario's network in words, for its header: graph, links, channel and the events
-    that change what the links carry."""
+    that change what the links carry. ``max_cycles``: the board's cap on the episode; the events
+    after it are named apart, as never firing."""
     from ..task.topology import build_graph
 
     s = load_scenario(sc)
@@ -94,10 +95,15 @@ def network_conditions(sc: str) -> str:
     informed = ", ".join(f"arm_{i}" for i in s.informed)
     words = [f"{t.kind} graph of {s.num_arms} arms, {graph.num_links} links, informed {informed}",
              f"channel: {s.channel.describe()}"]
-    changes = [f"{ev.describe()} at {ev.time:g} s" if ev.time is not None else f"{ev.describe()} at step {ev.step}"
-               for ev in s.events if ev.kind in ("noise", "delay", "channel", "link_down", "link_up")]
+    changes, late = [], []
+    for ev in s.events:
+        if ev.kind in ("noise", "delay", "channel", "link_down", "link_up"):
+            said = f"{ev.describe()} at {ev.time:g} s" if ev.time is not None else f"{ev.describe()} at step {ev.step}"
+            (late if max_cycles is not None and ev.at_step(s.dt) > max_cycles else changes).append(said)
     if changes:
         words.append("then " + "; ".join(changes))
+    if late:
+        words.append(f"never within the {max_cycles}-step cap: " + "; ".join(late))
     return "Network: " + "; ".join(words) + "."
 
 
@@ -173,7 +179,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
     lines += envelope_section(outside or {}, scenarios)
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
-        lines += [f"## {scenario_label(sc)}", "", network_conditions(sc), "",
+        lines += [f"## {scenario_label(sc)}", "", network_conditions(sc, caps[0] if len(caps) == 1 else None), "",
                   "| rank | policy | trained on | score | " + " | ".join(m.title for m in METRICS.values()) + " |",
                   "|---:|---|---|---:|" + "---:|" * len(METRICS)]
         rows = []

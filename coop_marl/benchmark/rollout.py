@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import policies
 from ..env import parallel_env
-from ..errors import TransferWarning
+from ..errors import ScenarioWarning, TransferWarning
 from ..learning.algorithms import ALGORITHMS
 from .metrics import METRICS, Episode
 
@@ -59,7 +59,9 @@ def run_episode(job: Job, options: dict | None = None) -> EpisodeResult:
     env = None
     try:
         overrides = {} if job.max_cycles is None else {"max_cycles": job.max_cycles}
-        env = parallel_env(job.scenario, **overrides)
+        with warnings.catch_warnings():  # the board says once which events its cap cuts (leaderboard.warn_capped)
+            warnings.filterwarnings("ignore", message=r".*come after the episode's last step", category=ScenarioWarning)
+            env = parallel_env(job.scenario, **overrides)
         kwargs = {**(options or {}), **({} if job.checkpoint is None else {"path": job.checkpoint})}
         if job.trust and policies.is_learned(job.policy):  # --trust-checkpoint is the learned rows' (the others take no checkpoint)
             import torch

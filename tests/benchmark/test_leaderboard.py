@@ -384,3 +384,23 @@ def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsy
     used = sorted((e["job"]["scenario"], e["job"]["seed"], e["job"]["checkpoint"]) for e in episodes if e["job"]["policy"] == "residual_ppo")
     assert used == [("panda4", 0, str(folder / "p_s0")), ("panda4", 1, str(folder / "p_s0")),
                     ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
+
+
+def test_a_capped_board_warns_once_of_the_events_it_cuts_and_its_headers_say_which_fire(tmp_path):
+    import warnings
+
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.errors import ScenarioWarning
+
+    scenarios = ["channel:1", "channel:2", "channel:6", "faults8"]  # each with events after step 4
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        leaderboard.run_leaderboard(scenarios, ["zero"], [0], tmp_path / "b", max_cycles=4, progress=False)
+    said = [str(w.message) for w in got if issubclass(w.category, ScenarioWarning)]
+    assert len(said) == 1, said
+    assert said[0].startswith("episodes capped at 4 steps: in 4 of 4 scenarios some events come after the cap and never fire: "
+                              "channel:1 (1 of 1), channel:2 (1 of 1), channel:6 (1 of 1), faults8 (")
+    header = report.network_conditions("faults8", 1200)  # faults8: events from step 400 (8 s) to 1700 (34 s)
+    assert "then link [2, 3] drops at 8 s" in header and "never within the 1200-step cap: link [2, 3] returns at 34 s." in header
+    page = (tmp_path / "b" / "leaderboard.md").read_text()
+    assert "never within the 4-step cap: link [2, 3] drops at 8 s" in page and "then link" not in page.split("## faults8")[1]
