@@ -28,8 +28,8 @@ from pathlib import Path
 from ..argtypes import output_folder
 from ..env import parallel_env
 from ..errors import nearest
-from ..task.family import is_family_name
-from ..task.scenario import list_scenarios, load_scenario, split_names
+from ..task.family import list_families
+from ..task.scenario import list_scenarios, load_scenario, parse_name, split_names
 from ..version import __version__
 from . import aggregate, html, report
 from .distributed import run_on_ray
@@ -208,6 +208,7 @@ def run_leaderboard(
     outside = {row: transfer.get(spec, {}) for row, spec in zip(rows, specs)}
     skipped = {(row, sc): why for row, spec in zip(rows, specs) for (s, sc), why in skipped_specs.items() if s == spec}
     work = episode_jobs(specs, rows, scenarios, seeds, episodes, max_cycles, trust, skipped)
+    warn_capped(scenarios, max_cycles)
     output_folder(out, "out")
     stream = EpisodeStream(out / STREAM, episode_keys(work), resume)
     todo = [job for job in work if job not in stream.done]
@@ -283,6 +284,27 @@ def _row_names(specs: list[tuple[str, str | None]], labels: list[str | None] | N
             for (n, c), label in zip(specs, labels)]
 
 
+def warn_capped(scenarios: list[str], max_cycles: int | None) -> None:
+    """One :class:`~coop_marl.errors.ScenarioWarning` for the board: the scenarios whose events
+    come after the cap on the episode and never fire (the episodes give none of their own)."""
+    if max_cycles is None:
+        return
+    import warnings
+
+    from ..errors import ScenarioWarning
+
+    cut = []
+    for sc in scenarios:
+        s = load_scenario(sc)
+        late = sum(1 for ev in s.events if ev.at_step(s.dt) > max_cycles)
+        if late:
+            cut.append(f"{sc} ({late} of {len(s.events)})")
+    if cut:
+        warnings.warn(ScenarioWarning(f"episodes capped at {max_cycles} steps: in {len(cut)} of {len(scenarios)} scenarios "
+                                      f"some events come after the cap and never fire: {', '.join(cut)}; each scenario's "
+                                      "header on the page says which fire; raise --max-cycles to run them"), stacklevel=3)
+
+
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
                    skipped: dict | None = None, skip_missing_zoo: bool = True,
                    transfer: dict | None = None) -> dict[tuple[str, str | None], dict[str, tuple[str, ...]]]:
@@ -292,7 +314,8 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
     Returns what each learned policy was trained on, per scenario (a learned name without a path
     takes the model zoo's policy for the scenario's robot); empty for the hand-written ones.
     ``skipped``: a dict that receives ``(spec, scenario) → why`` for a learned name without a path
-    on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``), and for a row whose
+    on a scenario whose robot the zoo lacks (when ``skip_missing_zoo``, or when the zoo has the
+    name for another scenario's robot of the board: a row named in ``--policies``), and for a row whose
     checkpoints are of another robot than the scenario's while some scenario of the board is of
     theirs, instead of an error (without ``skipped`` both are errors). ``transfer``: a dict that
     receives ``spec → {scenario: what lies outside the row's training envelope}`` for the
@@ -327,7 +350,8 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
         robot, env = robots[sc], None
         try:
             for name, ckpt in learned:
-                if skipped is not None and skip_missing_zoo and ckpt is None and (name, robot) not in zoo.available():
+                if (skipped is not None and ckpt is None and (name, robot) not in zoo.available()
+                        and (skip_missing_zoo or any((name, r) in zoo.available() for r in robots.values()))):
                     skipped[((name, ckpt), sc)] = f"the model zoo has no {name} checkpoint for the {robot}"
                     continue
                 paths = by_robot[(name, ckpt)][robot] if ckpt else [None]
@@ -557,19 +581,29 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
     bundled = list_scenarios()
     out = []
     for item in items:
-        if is_family_name(item) and item.rpartition(":")[2] in ("test", "train") and not Path(item).is_file():
+        spec = None
+        if item not in bundled and not Path(item).is_file() and (":" in item or "-v" in item):
             try:
-                out += split_names(item)  # a family's test split, or a sample of its train split
+                spec = parse_name(item)  # the check every door makes
             except CoopMarlError as e:
                 raise CoopMarlError(f"--scenarios {item}: {e}") from None
-        elif item in bundled or Path(item).is_file() or "-v" in item or is_family_name(item):
+        if spec is not None and spec.kind in ("test", "train"):
+            if spec.robot:
+                raise CoopMarlError(f"--scenarios {item}: the train split for one robot is for training (a new draw every "
+                                    f"reset); the board scores fixed draws: --scenarios {spec.family}:train (its first 24 "
+                                    f"draws) or {spec.family}:test")
+            out += split_names(item)  # a family's test split, or a sample of its train split
+        elif spec is not None or item in bundled or Path(item).is_file():
             out.append(item)
         else:
             tagged = list_scenarios(item)
             if not tagged:
                 tags = sorted({t for name in bundled for t in load_scenario(name).tags})
-                raise CoopMarlError(f"--scenarios: {item!r}{nearest(item, [*bundled, *tags])} is neither a bundled scenario, "
-                                    f"an existing file nor a tag; scenarios are {bundled}, tags {tags}")
+                splits = [f"{f}:test" for f in list_families()]
+                near = nearest(item, [*bundled, *tags]) or nearest(item, splits) or nearest(item, list_families(), "the family ")
+                raise CoopMarlError(f"--scenarios: {item!r}{near} is neither a bundled scenario, an existing file nor a tag, "
+                                    f"nor a family's draw or split; scenarios are {bundled}, tags {tags}, family splits "
+                                    f"{splits} (and FAMILY:train, FAMILY:SEED)")
             out += tagged
     kept, by_digest, by_name = [], {}, {}
     for item in out:

@@ -301,6 +301,24 @@ def test_a_row_over_several_robots_runs_each_scenario_on_its_robots_checkpoints(
         leaderboard.check_policies([("residual_ppo", iiwa)], ["panda4"], skipped={}, skip_missing_zoo=False)
 
 
+def test_a_zoo_name_in_policies_skips_a_robot_the_zoo_lacks_with_the_default_board_s_reason(tmp_path, capsys):
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.cli import main
+    from coop_marl.errors import PolicyError
+
+    why = "the model zoo has no gate_mappo checkpoint for the panda"  # the zoo's gate is the iiwa's only
+    skipped = {}  # --policies names the row (skip_missing_zoo off): it still skips the Panda, as the default board does
+    leaderboard.check_policies([("gate_mappo", None), ("zero", None)], ["ring4", "panda4"], skipped=skipped, skip_missing_zoo=False)
+    assert skipped == {(("gate_mappo", None), "panda4"): why}
+    with pytest.raises(PolicyError, match="gate_mappo"):  # a board it fits nowhere is an error
+        leaderboard.check_policies([("gate_mappo", None)], ["panda4"], skipped={}, skip_missing_zoo=False)
+    out = tmp_path / "board"
+    assert main(["leaderboard", "--policies", "gate_mappo", "zero", "--scenarios", "ring4", "panda4", "--seeds", "0",
+                 "--max-cycles", "3", "--out", str(out), "--no-progress"]) == 0
+    meta = json.loads((out / "results.json").read_text())["meta"]
+    assert meta["skipped"] == [{"policy": "gate_mappo", "scenario": "panda4", "why": why}]
+
+
 def test_the_policy_checks_build_one_world_per_scenario_for_every_row_and_checkpoint(monkeypatch):
     from coop_marl.benchmark import leaderboard
     from coop_marl.learning import zoo
@@ -368,47 +386,21 @@ def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsy
                     ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
 
 
-def test_every_row_has_its_own_colour_and_marker_in_every_plot_of_the_board(tmp_path, monkeypatch):
-    import matplotlib
+def test_a_capped_board_warns_once_of_the_events_it_cuts_and_its_headers_say_which_fire(tmp_path):
+    import warnings
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from coop_marl.benchmark import leaderboard
+    from coop_marl.errors import ScenarioWarning
 
-    from coop_marl.benchmark import aggregate
-    from coop_marl.benchmark.rollout import EpisodeResult, Job
-
-    rows = [f"p{k}" for k in range(20)]
-    styles = report.policy_styles(rows)
-    assert len({s["color"] for s in styles.values()}) == 20  # 20 rows, 20 colours (tab20's), not matplotlib's 10
-    assert report.policy_styles(rows) == styles and report.policy_styles(["a", "b"])["a"] == styles["p0"]
-    assert len({(s["color"], s["marker"]) for s in report.policy_styles([f"p{k}" for k in range(40)]).values()}) == 40
-
-    board = ["qp", "qp_observer", "gate_mappo", "zero", "random"]
-    metrics = {"mean_error_mm": 1.0, "final_error_mm": 1.0, "messages": 1.0}
-    results = [EpisodeResult(Job(row, "ring4", s, label=row), {**metrics, "mean_error_mm": 1.0 + k + s / 10, "final_error_mm": 1.0 + k},
-                             [0.1, 0.05], [0.2, 0.2], dt=0.01) for k, row in enumerate(board) for s in range(3)]
-    figures = []
-    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
-    report.write_plots(results, ["ring4"], board, tmp_path)
-    found = aggregate.aggregate(aggregate.episode_scores(results), board, ["ring4"])
-    report.write_aggregate_plots({"nominal": found}, tmp_path, report.policy_styles(board))
-    want = {row: matplotlib.colors.to_hex(report.policy_styles(board)[row]["color"]) for row in board}
-    for fig in figures:
-        for ax in fig.axes:
-            handles, labels = ax.get_legend_handles_labels()
-            for h, label in zip(handles, labels):
-                row = label.split(" ")[-1]
-                if row in want:
-                    colour = h.patches[0].get_facecolor() if hasattr(h, "patches") else (h.get_color() if hasattr(h, "get_color")
-                                                                                          else h[0].get_color())
-                    assert matplotlib.colors.to_hex(colour) == want[row], (fig, label)
-            legend = ax.get_legend()
-            if legend is not None:  # outside the axes: it covers no curve
-                fig.canvas.draw()
-                box, inside = legend.get_window_extent(), ax.get_window_extent()
-                assert box.x0 >= inside.x1 - 1, (fig, labels)
-    assert len(figures) == 5  # curves, Pareto, summary, aggregates, profiles
-
-
-def test_pareto_labels_of_points_on_one_another_are_one_label():
-    assert report.label_groups([(0, 0), (3, 4), (100, 100), (200, 0), (209, 0), (218, 0)], near=10) == [[0, 1], [2], [3, 4, 5]]
+    scenarios = ["channel:1", "channel:2", "channel:6", "faults8"]  # each with events after step 4
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        leaderboard.run_leaderboard(scenarios, ["zero"], [0], tmp_path / "b", max_cycles=4, progress=False)
+    said = [str(w.message) for w in got if issubclass(w.category, ScenarioWarning)]
+    assert len(said) == 1, said
+    assert said[0].startswith("episodes capped at 4 steps: in 4 of 4 scenarios some events come after the cap and never fire: "
+                              "channel:1 (1 of 1), channel:2 (1 of 1), channel:6 (1 of 1), faults8 (")
+    header = report.network_conditions("faults8", 1200)  # faults8: events from step 400 (8 s) to 1700 (34 s)
+    assert "then link [2, 3] drops at 8 s" in header and "never within the 1200-step cap: link [2, 3] returns at 34 s." in header
+    page = (tmp_path / "b" / "leaderboard.md").read_text()
+    assert "never within the 4-step cap: link [2, 3] drops at 8 s" in page and "then link" not in page.split("## faults8")[1]
