@@ -40,7 +40,10 @@ class Args:
 
     @property
     def run_name(self) -> str:
-        return f"rllib_{self.mode}_{Path(self.scenario).stem}_s{self.seed}"
+        """The run folder's name, as Windows, macOS and Linux all hold it (a family split's ``:``)."""
+        from coop_marl.argtypes import portable_name
+
+        return portable_name(f"rllib_{self.mode}_{Path(self.scenario).stem}", 120) + f"_s{self.seed}"
 
 
 def build_config(args: Args):

@@ -8,7 +8,7 @@ correction on the patent's QP, ``residual_ppo_observer`` on the QP with the refe
 ``ppo`` acts alone, …); all act through the same safety projection
 (:mod:`coop_marl.learning.wrappers`). Hyper-parameters come
 from ``hyperparams.toml`` beside this module (per algorithm, overridden per run label; see its
-header). A run folder ``<out>/<algorithm>_<label>_s<seed>/`` holds the data-only checkpoint
+header). A run folder ``<out>/<algorithm>_<label>_s<seed>/`` (made portable: :attr:`RunSpec.name`) holds the data-only checkpoint
 (``policy.json``, ``policy.safetensors``) that evaluation reads, SB3's ``model.zip`` and
 ``config.json`` for resuming, ``curve.csv`` (the learning curve) and ``curve.png``. A run is
 saved every ``save_every`` agent-steps; started again, it resumes from its last save (this
@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..argtypes import portable_name
 from ..errors import CoopMarlError, nearest
 from ..task.scenario import Scenario, load_scenario
 from . import algorithms, checkpoint
@@ -40,12 +41,15 @@ else:  # pragma: no cover
 
 __all__ = ["HYPERPARAMS", "RunSpec", "default_learn_threads", "actor_parameters", "evaluate_episode", "evaluate_run", "hold_actor",
            "hyperparameters", "plot_curves", "read_curve", "read_evals", "rollout_clock", "run_summary", "run_task", "training_scenario", "TrainTask",
-           "run_label", "save_checkpoint", "train", "unchecked_distributions", "zero_last_layer"]
+           "run_folder", "run_label", "save_checkpoint", "train", "unchecked_distributions", "zero_last_layer"]
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.toml")
 #: what may change when a run resumes (the rest is the run's own)
 RESUMABLE = ("total_steps", "save_every", "workers")
 CURVE_FIELDS = ("agent_steps", "episodes", "return_mean", "seconds")
+#: the bytes of a run folder's name: its files' paths stay inside the 260 characters Windows
+#: allows by default for an ``--out`` of up to about 100 characters
+RUN_NAME_BYTES = 128
 
 
 def hyperparameters(algorithm: str, label: str, path: str | Path | None = None) -> tuple[int, dict[str, Any]]:
@@ -124,6 +128,17 @@ class RunSpec:
 
     @property
     def name(self) -> str:
+        """The run folder's name, ``<algorithm>_<label>_s<seed>`` as Windows, macOS and Linux all
+        hold it (:func:`~coop_marl.argtypes.portable_name` of ``<algorithm>_<label>``, at most
+        :data:`RUN_NAME_BYTES` bytes): ``ppo_ring4_s0`` as it is;
+        ``ppo_nominal-train@iiwa~<digest>_s0`` for the label ``nominal:train@iiwa``. The run's
+        ``config.json`` keeps the exact label and scenarios."""
+        seed = f"_s{self.seed}"
+        return portable_name(f"{self.algorithm}_{self.label}", RUN_NAME_BYTES - len(seed)) + seed
+
+    @property
+    def legacy_name(self) -> str:
+        """The folder name earlier versions gave the run: the raw ``<algorithm>_<label>_s<seed>``."""
         return f"{self.algorithm}_{self.label}_s{self.seed}"
 
     @classmethod
@@ -144,6 +159,22 @@ class RunSpec:
             raise CoopMarlError(f"{algorithm}: residual_space = {params['residual_space']!r}, but a policy from scratch acts in "
                                 "the joint space (in the null space it could never move the tool); set residual_space = 'joint'")
         return cls(algorithm, tuple(training_scenario(s, params) for s in loaded), int(seed), params, version)
+
+
+def run_folder(out: str | Path, spec: RunSpec) -> Path:
+    """The folder of ``spec``'s run in ``out``: ``<out>/<spec.name>``, or the folder an earlier
+    version wrote under the raw name (:attr:`RunSpec.legacy_name`) when only that one holds a run,
+    so an old run is resumed (and its checkpoint found) where it is."""
+    new = Path(out) / spec.name
+    if spec.legacy_name == spec.name or new.exists():
+        return new
+    old = Path(out) / spec.legacy_name
+    try:
+        if (old / "config.json").is_file():
+            return old
+    except (OSError, ValueError):  # a name this system cannot hold (a ':' on Windows, too long)
+        pass
+    return new
 
 
 def default_learn_threads() -> int:
@@ -357,11 +388,12 @@ def _callbacks(run: Path, spec: RunSpec, save, learn_threads: int | None = None)
 
 def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progress: bool = True,
           learn_threads: int | None = None, device: str = "cpu", tensorboard: str | Path | None = None) -> Path:
-    """Train ``spec`` into ``<out>/<spec.name>`` (resuming a saved run unless ``resume=False``);
-    returns the run folder. Rollouts are collected with one torch thread and learned from with
+    """Train ``spec`` into ``<out>/<spec.name>`` (:func:`run_folder`: an earlier version's folder
+    of the run under its raw name is resumed where it is), resuming a saved run unless
+    ``resume=False``; returns the run folder. Rollouts are collected with one torch thread and learned from with
     ``learn_threads`` (default: :func:`default_learn_threads`;
     see :func:`rollout_clock`). ``tensorboard``: a folder where SB3's own logger writes the run's
-    TensorBoard event files, under ``<tensorboard>/<spec.name>`` (a resumed run adds to them)."""
+    TensorBoard event files, under ``<tensorboard>/<the run folder's name>`` (a resumed run adds to them)."""
     import torch
     from stable_baselines3.common.logger import Logger
 
@@ -376,7 +408,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     p = spec.params
     algorithm = algorithms.get(spec.algorithm)
     mode, base = algorithm.mode, algorithm.base
-    run = Path(out) / spec.name
+    run = run_folder(out, spec)
     digests = [s.digest() for s in spec.scenarios]
     previous = _previous(run, spec, digests) if resume else None
     if previous is not None and previous["agent_steps"] >= p["total_steps"]:
@@ -434,7 +466,7 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     if tensorboard is not None:  # SB3's own logger, writing TensorBoard event files into DIR/<run>
         from stable_baselines3.common.logger import configure
 
-        model.set_logger(configure(str(Path(tensorboard) / spec.name), ["tensorboard"]))
+        model.set_logger(configure(str(Path(tensorboard) / run.name), ["tensorboard"]))
     else:  # SB3's own logger (verbose=0) would make an empty folder in the temp dir at every learn()
         model.set_logger(Logger(folder=None, output_formats=[]))
     with unchecked_distributions():

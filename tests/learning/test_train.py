@@ -503,3 +503,56 @@ def test_train_logs_to_tensorboard_with_sb3_s_logger_and_learns_the_same(tmp_pat
     assert steps and steps[-1] == 256 and all(x % 128 == 0 for x in steps)  # at agent-steps of whole rollouts
     a, b = (checkpoint.read(tmp_path / d / "ppo_ring4_s0") for d in ("plain", "logged"))
     assert all(np.array_equal(a.tensors[k], b.tensors[k]) for k in a.tensors)  # logging does not change what is learned
+
+
+def _portable_folder(run, out):
+    from coop_marl.argtypes import is_portable
+
+    assert run.parent == out and run.is_dir() and (run / "config.json").is_file()
+    assert is_portable(run.name) and len(run.name.encode()) <= tr.RUN_NAME_BYTES <= 255, run.name
+
+
+def test_a_run_on_a_family_split_gets_a_folder_every_system_holds_and_an_old_one_is_resumed(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert main(["train", "--scenarios", "channel:train@iiwa", "--algorithms", "ppo", "--steps", "1", "--out", str(out),
+                 *TINY[:-1], "workers=0", "--no-progress"]) == 0
+    (run,) = [p for p in out.iterdir() if p.is_dir()]
+    _portable_folder(run, out)
+    assert run.name == "ppo_channel-train@iiwa~" + run.name.split("~")[1] and run.name.endswith("_s0")
+    assert f"{run}: " in capsys.readouterr().out
+    cfg = _config(run)
+    assert cfg["scenario"] == "channel:train@iiwa" and cfg["trained_on"] == ["channel:train@iiwa"]  # the exact label
+    # a run an earlier version wrote under the raw name is found there, not trained again beside it
+    spec = tr.RunSpec.make("ppo", ["channel:train@iiwa"], total_steps=1, n_steps=32, batch_size=64, n_epochs=1,
+                           save_every=256, num_envs=1, workers=0)
+    assert spec.name == run.name and spec.legacy_name == "ppo_channel:train@iiwa_s0"
+    legacy = run.rename(out / spec.legacy_name)
+    assert tr.run_folder(out, spec) == legacy and tr.train(spec, out, progress=False) == legacy
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [spec.legacy_name]
+    (legacy / "config.json").unlink()  # no run there: the new name
+    assert tr.run_folder(out, spec) == out / spec.name
+
+
+def test_a_mix_of_40_scenarios_trains_into_a_short_distinct_folder(tmp_path, monkeypatch):
+    import dataclasses
+    import itertools
+
+    iiwa = (n for n in (f"channel:{k}" for k in itertools.count(1000)) if coop_marl.load_scenario(n).robot == "iiwa")
+    names = list(itertools.islice(iiwa, 41))
+    assert len("+".join(names[:40]).encode()) > 255  # the raw label alone passes a file name's limit
+    # the curve's evaluation plays one episode per scenario (40 here): a stand-in keeps the test short
+    monkeypatch.setattr(tr, "evaluate_episode", lambda *a, **k: {"team_return": 0.0, "final_error_mm": 1.0,
+                                                                   "mean_error_mm": 1.0, "failed": ""})
+    tiny = dict(total_steps=1, n_steps=32, batch_size=64, n_epochs=1, save_every=256, num_envs=1, workers=0)
+    spec = tr.RunSpec.make("residual_mappo_observer", names[:40], **tiny)
+    run = tr.train(spec, tmp_path, progress=False)
+    _portable_folder(run, tmp_path)
+    assert run.name == spec.name and run.name.startswith("residual_mappo_observer_channel-1000+channel-")
+    assert _config(run)["trained_on"] == names[:40] and _config(run)["scenario"] == "+".join(names[:40])
+    # mixes that share the first 100 bytes, and the seeds, get folders of their own
+    others = [dataclasses.replace(tr.RunSpec.make("residual_mappo_observer", mix, **tiny), seed=seed)
+              for mix in (names[:39], names[1:], names[:40][::-1]) for seed in (0, 1, 10)]
+    others += [dataclasses.replace(spec, seed=seed) for seed in (0, 1, 10)]
+    folders = {s.name for s in others}
+    assert len(folders) == len(others) and spec.name in folders
+    assert all(len(f.encode()) <= tr.RUN_NAME_BYTES for f in folders)
