@@ -120,7 +120,7 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
     """``out/index.html`` from the board's ``leaderboard.md`` and ``plots/`` in ``out``, with the
     run's ``meta`` (command, versions, the learned rows' provenance) and ``extra_images``
     ((caption, PNG path): e.g. the learning curves). Returns the page's path."""
-    from .report import network_conditions, scenario_label
+    from .report import network_conditions, plot_stem, scenario_label
 
     text = (out / "leaderboard.md").read_text(encoding="utf-8")
     tables = markdown_tables(text)
@@ -173,8 +173,8 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
         if name in by_heading:
             head, rows = by_heading[name]
             parts.append(_table(_slug("scenario-table-" + name), head, rows))
-        parts += [_image(out / "plots" / f"{name}.png", f"{name}: error and manipulability"),
-                  _image(out / "plots" / f"{name}_pareto.png", f"{name}: error against load")]
+        parts += [_image(out / "plots" / f"{plot_stem(name)}.png", f"{name}: error and manipulability"),
+                  _image(out / "plots" / f"{plot_stem(name)}_pareto.png", f"{name}: error against load")]
     transfer = [t for t in tables if t[0].startswith("Transfer")]
     if transfer:
         parts.append("<h2 id=\"transfer\">Transfer: learned policies on scenarios they were not trained on</h2>")

@@ -11,12 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..argtypes import NAME_BYTES, portable_name
 from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
 __all__ = ["RANK_BY", "aggregate_section", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
-           "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
+           "plot_stem", "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: what rows are ranked by unless the caller names a metric: the normalised score
 #: (:mod:`coop_marl.benchmark.aggregate`), within a scenario the mean of ln(mean error)
@@ -81,6 +82,13 @@ def scenario_label(sc: str) -> str:
     """How a scenario is named in tables and plot files: its own ``name`` (a path's file name
     never reaches a heading or a plot's path)."""
     return sc if sc in list_scenarios() else load_scenario(sc).name
+
+
+def plot_stem(name: str) -> str:
+    """The start of a scenario's plot files in ``plots/`` (``<stem>.png``, ``<stem>_pareto.png``):
+    its name as every system holds it (:func:`~coop_marl.argtypes.portable_name`; ``ring4`` as it
+    is, ``channel:1000`` → ``channel-1000~<digest>``)."""
+    return portable_name(name, NAME_BYTES - len("_pareto.png"))
 
 
 def network_conditions(sc: str) -> str:
@@ -386,9 +394,9 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
         ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
         ax_e.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
+        fig.savefig(plots / f"{plot_stem(name)}.png", dpi=90)  # inside --out, whatever path the scenario came from
         plt.close(fig)
-        _pareto_plot(plt, results, sc, policies, plots / f"{name}_pareto.png")
+        _pareto_plot(plt, results, sc, policies, plots / f"{plot_stem(name)}_pareto.png")
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     x, width = bar_layout(len(scenarios), len(policies))
     for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):

@@ -366,3 +366,14 @@ def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsy
     used = sorted((e["job"]["scenario"], e["job"]["seed"], e["job"]["checkpoint"]) for e in episodes if e["job"]["policy"] == "residual_ppo")
     assert used == [("panda4", 0, str(folder / "p_s0")), ("panda4", 1, str(folder / "p_s0")),
                     ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
+
+
+def test_a_scenario_s_plot_files_have_names_every_system_holds():
+    from coop_marl.argtypes import is_portable
+    from coop_marl.benchmark.report import plot_stem
+
+    assert plot_stem("ring4") == "ring4"  # a bundled name as it is: the boards' plots keep their names
+    for name in ("channel:1000", "nominal:1000[held]", "+".join(f"faults:{k}" for k in range(40))):
+        for file in (f"{plot_stem(name)}.png", f"{plot_stem(name)}_pareto.png"):
+            assert is_portable(file) and ":" not in file, file
+    assert len({plot_stem("channel:1000"), plot_stem("channel-1000"), plot_stem("channel:1001")}) == 3
