@@ -1,21 +1,41 @@
-"""Names every system holds: :func:`coop_marl.argtypes.portable_name` makes the names of run
-folders and board plots."""
+"""Names every system holds: the repository's paths check out on Windows, macOS and Linux, and
+:func:`coop_marl.argtypes.portable_name` makes the names of run folders and board plots."""
 
 from __future__ import annotations
 
 import re
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
 
+import coop_marl
 from coop_marl.argtypes import NAME_BYTES, RESERVED_NAMES, is_portable, portable_name
 
+ROOT = Path(coop_marl.__file__).resolve().parent.parent
 DIGEST = re.compile(r"~[0-9a-f]{10}$")
 
 
 def windows_problems(path: str) -> list[str]:
     """Why Windows (Git for Windows, NTFS) cannot check out ``path``: one line per bad component."""
     return [f"{path}: component {part!r}" for part in path.split("/") if not is_portable(part)]
+
+
+def tracked_paths() -> list[str]:
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    done = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip(f"{ROOT} is not a git checkout")
+    return [p for p in done.stdout.decode("utf-8", "surrogateescape").split("\0") if p]
+
+
+def test_every_tracked_path_checks_out_on_windows():
+    paths = tracked_paths()
+    assert len(paths) > 100  # the listing is the repository's
+    bad = [line for p in paths for line in windows_problems(p)]
+    assert not bad, f"{len(bad)} tracked paths Windows cannot check out:\n" + "\n".join(bad[:20])
 
 
 @pytest.mark.parametrize("part", ["a:b", 'say"', "a<b", "a>b", "a|b", "a?b", "a*b", "a\\b", "tab\there", "bell\x07",
