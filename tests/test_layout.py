@@ -82,7 +82,7 @@ def test_no_import_cycles():
 #: the layers, bottom first: a module imports only from its own layer's package or a lower layer
 LAYERS = (
     ("errors", "version"),
-    ("argtypes",),  # the command line's argument types and output folders: they raise the package's errors
+    ("argtypes",),  # the command line's argument types, output folders and portable names: they raise the package's errors
     ("specs",),
     ("sim",),
     ("task",),

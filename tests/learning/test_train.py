@@ -518,7 +518,7 @@ def test_a_run_on_a_family_split_gets_a_folder_every_system_holds_and_an_old_one
                  *TINY[:-1], "workers=0", "--no-progress"]) == 0
     (run,) = [p for p in out.iterdir() if p.is_dir()]
     _portable_folder(run, out)
-    assert run.name == "ppo_channel-train@iiwa~" + run.name.split("~")[1] and run.name.endswith("_s0")
+    assert run.name == "ppo_channel-train@iiwa~4cd0d5703f_s0"  # as docs/learning.md shows it
     assert f"{run}: " in capsys.readouterr().out
     cfg = _config(run)
     assert cfg["scenario"] == "channel:train@iiwa" and cfg["trained_on"] == ["channel:train@iiwa"]  # the exact label
