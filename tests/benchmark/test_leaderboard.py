@@ -404,3 +404,14 @@ def test_a_capped_board_warns_once_of_the_events_it_cuts_and_its_headers_say_whi
     assert "then link [2, 3] drops at 8 s" in header and "never within the 1200-step cap: link [2, 3] returns at 34 s." in header
     page = (tmp_path / "b" / "leaderboard.md").read_text()
     assert "never within the 4-step cap: link [2, 3] drops at 8 s" in page and "then link" not in page.split("## faults8")[1]
+
+
+def test_a_scenario_s_plot_files_have_names_every_system_holds():
+    from coop_marl.argtypes import is_portable
+    from coop_marl.benchmark.report import plot_stem
+
+    assert plot_stem("ring4") == "ring4"  # a bundled name as it is: the boards' plots keep their names
+    for name in ("channel:1000", "nominal:1000[held]", "+".join(f"faults:{k}" for k in range(40))):
+        for file in (f"{plot_stem(name)}.png", f"{plot_stem(name)}_pareto.png"):
+            assert is_portable(file) and ":" not in file, file
+    assert len({plot_stem("channel:1000"), plot_stem("channel-1000"), plot_stem("channel:1001")}) == 3
