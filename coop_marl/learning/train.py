@@ -430,7 +430,9 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
 
     callbacks = _callbacks(run, spec, save, learn_threads)
     clock = callbacks[0]
-    remaining = p["total_steps"] - int(model.num_timesteps)
+    # SB3 trains whole rollouts (n_steps of every copy's arms): the budget left, rounded up to them, is
+    # what learn() runs and what its progress bar counts to (not the budget as given, which it overruns)
+    remaining = whole_rollouts(p["total_steps"] - int(model.num_timesteps), int(model.n_steps * vec.num_envs))
     if tensorboard is not None:  # SB3's own logger, writing TensorBoard event files into DIR/<run>
         from stable_baselines3.common.logger import configure
 
@@ -445,6 +447,12 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     vec.close()
     plot_curves([run], run / "curve.png")
     return run
+
+
+def whole_rollouts(steps: int, rollout: int) -> int:
+    """``steps`` agent-steps rounded up to whole rollouts of ``rollout`` agent-steps: what SB3's
+    ``learn(total_timesteps=steps)`` runs (it collects whole rollouts until it has ``steps``)."""
+    return -(-steps // rollout) * rollout
 
 
 @dataclasses.dataclass(frozen=True)

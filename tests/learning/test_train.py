@@ -503,3 +503,22 @@ def test_train_logs_to_tensorboard_with_sb3_s_logger_and_learns_the_same(tmp_pat
     assert steps and steps[-1] == 256 and all(x % 128 == 0 for x in steps)  # at agent-steps of whole rollouts
     a, b = (checkpoint.read(tmp_path / d / "ppo_ring4_s0") for d in ("plain", "logged"))
     assert all(np.array_equal(a.tensors[k], b.tensors[k]) for k in a.tensors)  # logging does not change what is learned
+
+
+def test_the_progress_bar_counts_to_the_steps_a_run_trains_not_the_budget_as_given(tmp_path, monkeypatch):
+    """SB3's bar counts to learn()'s total_timesteps: the budget rounded up to whole rollouts
+    (--steps 2000 with rollouts of 8,192 agent-steps read 8,192/2,000)."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    asked, learn = [], OnPolicyAlgorithm.learn
+
+    def spy(self, total_timesteps, *args, **kwargs):
+        asked.append(total_timesteps)
+        return learn(self, total_timesteps, *args, **kwargs)
+
+    monkeypatch.setattr(OnPolicyAlgorithm, "learn", spy)
+    spec = tr.RunSpec.make("residual_ppo", ["ring4"], seed=0, total_steps=300, n_steps=32, batch_size=64, n_epochs=1,
+                           num_envs=1, save_every=10_000)
+    run = tr.train(spec, tmp_path, progress=False)
+    assert asked == [384] and _config(run)["agent_steps"] == 384  # 3 rollouts of 32 steps × 4 arms
+    assert tr.whole_rollouts(2000, 8192) == 8192 and tr.whole_rollouts(8192, 8192) == 8192 and tr.whole_rollouts(8193, 8192) == 16384
