@@ -194,8 +194,8 @@ class LearnedPolicy(_ResidualPolicy):
         trained_on = ckpt.meta.get("provenance", {}).get("scenario")
         if ckpt.meta["robot"] != raw.robot.name:
             raise PolicyError(f"checkpoint {str(path)!r} was trained on the {ckpt.meta['robot']} (scenario {trained_on!r}); "
-                              f"this env ({raw.scenario.id}) has the {raw.robot.name}: evaluate it on a {ckpt.meta['robot']} "
-                              "scenario or train one for this robot (coop-marl train)")
+                              f"this env ({raw.scenario.id}) has the {raw.robot.name}: evaluate it on a scenario of the "
+                              f"{ckpt.meta['robot']} or train one for this robot (coop-marl train)")
         if ckpt.meta["neighbor_slots"] != raw.num_slots:
             raise PolicyError(f"checkpoint {str(path)!r} observes {ckpt.meta['neighbor_slots']} neighbour slots; this env "
                               f"({raw.scenario.id}) has {raw.num_slots}: make it with neighbor_slots={ckpt.meta['neighbor_slots']} "

@@ -39,6 +39,6 @@ def find(algorithm: str, robot: str) -> Path:
     have = sorted(f"{a} ({r})" for a, r in zoo)
     raise PolicyError(
         f"the model zoo has no {algorithm!r} policy for the {robot}; bundled: {have}. Train one "
-        f"(coop-marl train --algorithms {algorithm} --scenarios <a {robot} scenario>) and pass its run folder "
+        f"(coop-marl train --algorithms {algorithm} --scenarios <a scenario of the {robot}>) and pass its run folder "
         f"({algorithm}=PATH on the command line, path=... in Python)"
     )
