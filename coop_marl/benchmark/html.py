@@ -135,7 +135,12 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
                  f'{html.escape(str(meta.get("machine", {}).get("platform", "")))}.</p>')
     names = [scenario_label(sc) for sc in scenarios]
     parts.append("<nav>" + "".join(f'<a href="#{_slug("scenario-" + n)}">{html.escape(n)}</a>' for n in names) + "</nav>")
-    aggregates = [t for t in tables if t[1][:2] == ["policy", "IQM"]]
+    aggregates = [t for t in tables if t[1][:3] == ["rank", "policy", "IQM"]]
+    note = next((line.removeprefix("None. ") for line in text.splitlines()
+                 if line.removeprefix("None. ").startswith("No normalised score")), "")
+    if note:  # a board without the score's anchors somewhere says so where the aggregates stand
+        parts.append("<h2 id=\"aggregates\">Aggregates over scenarios and seeds</h2>" if not aggregates else "")
+        parts.append(f'<p class="anchors">{html.escape(note)}</p>')
     if aggregates:
         parts.append("<h2 id=\"aggregates\">Aggregates over scenarios and seeds</h2>")
         parts.append('<p class="note">Normalised scores: 0 = zero, 100 = qp_observer, on each scenario\'s mean error in log '

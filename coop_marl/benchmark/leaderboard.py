@@ -34,7 +34,7 @@ from ..version import __version__
 from . import aggregate, html, report
 from .distributed import run_on_ray
 from .metrics import METRICS
-from .report import RANK_BY
+from .report import RANK_BY, plural
 from .rollout import EpisodeResult, Job, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "HAND_WRITTEN", "campaign_rows", "default_policies", "main", "run_leaderboard"]
@@ -149,6 +149,36 @@ def robot_checkpoints(ckpt: str, robot: str) -> list[str]:
     return [p for p in ckpt.split(",") if robot_of(p) in (None, robot)]
 
 
+def _board_words(command: dict) -> str:
+    from .report import _named
+
+    return (f"{_named([str(p) for p in command.get('policies', [])])} on {_named([str(s) for s in command.get('scenarios', [])])}, "
+            f"seeds {' '.join(map(str, command.get('seeds', [])))}")
+
+
+def check_replace(out: Path, command: dict, replace: bool = False) -> None:
+    """CoopMarlError when ``out`` holds the report of another board than ``command`` (its
+    ``results.json``), which this board would replace, unless ``replace``. The same board, or
+    one grown from it (rows, scenarios, seeds or episodes added, the same cap), goes on: its
+    finished episodes are resumed from ``episodes.jsonl``."""
+    from ..errors import CoopMarlError
+
+    try:
+        old = json.loads((Path(out) / "results.json").read_text(encoding="utf-8"))["meta"]["command"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # no report there (or not one of a board): nothing to replace
+    grown = (set(old.get("policies", [])) <= set(command["policies"]) and set(old.get("scenarios", [])) <= set(command["scenarios"])
+             and set(old.get("seeds", [])) <= set(command["seeds"]) and command["episodes"] >= old.get("episodes", 1)
+             and old.get("max_cycles") == command["max_cycles"])
+    if grown or replace:
+        return
+    cap = "" if old.get("max_cycles") == command["max_cycles"] else f", capped at {old.get('max_cycles')} steps"
+    raise CoopMarlError(f"--out {str(out)!r} holds the report of another board ({_board_words(old)}{cap}); "
+                        f"this one ({_board_words(command)}) would replace it: give it another --out (e.g. --out "
+                        f"{Path(out) / 'mine'}), or add --replace to replace that report (its finished episodes stay in "
+                        f"{STREAM} for when it is run again)")
+
+
 def run_leaderboard(
     scenarios: list[str],
     policies: list[str],
@@ -166,6 +196,7 @@ def run_leaderboard(
     resume: bool = True,
     curves: list[tuple[str, str | Path]] | None = None,
     engine: str = "episodes",
+    replace: bool = False,
 ) -> list[EpisodeResult]:
     """Run every policy on every scenario for every seed; write the reports into ``out``.
 
@@ -184,8 +215,12 @@ def run_leaderboard(
     Every finished episode is appended to ``out/episodes.jsonl`` at once; run again with the same
     arguments (and the same scenario contents), the board runs only the episodes that file lacks
     (``resume=False``: all afresh), so an interrupted board loses at most the episodes in flight.
+    A folder with the report of another board is a CoopMarlError unless ``replace``
+    (:func:`check_replace`; a board grown from it goes on).
     """
     check_rank_by(rank_by)
+    check_replace(out, {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": episodes,
+                        "max_cycles": max_cycles}, replace)
     from ..errors import PolicyError
 
     specs, labels = [], []
@@ -199,6 +234,9 @@ def run_leaderboard(
         labels.append(label or None)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
     transfer: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
+    if progress:
+        print(f"checking {plural(len(specs), 'row')} on {plural(len(scenarios), 'scenario')} before the first episode…",
+              file=sys.stderr, flush=True)
     trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo, transfer)
     rows = _row_names(specs, labels)
     twice = sorted({r for r in rows if rows.count(r) > 1})
@@ -228,7 +266,11 @@ def run_leaderboard(
     }
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
     meta["provenance"] = learned_provenance(specs, rows, scenarios)
+    if progress:
+        print("writing the reports: tables, bootstrap intervals, plots and the page…", file=sys.stderr, flush=True)
     scores = aggregate.episode_scores(results)
+    # the scenarios (by name) without the score's anchors (zero and qp_observer) on the board: no score there
+    meta["anchors_missing"] = report.missing_anchors(scores, scenarios)
     grouped = aggregate.groups(scenarios)
     aggregates = {name: aggregate.aggregate(scores, rows, [str(sc) for sc in group]) for name, group in grouped.items()}
     meta["aggregates"] = {name: [aggregate.as_record(a) for a in found] for name, found in aggregates.items()}
@@ -337,7 +379,7 @@ def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], tr
                         skipped[((name, ckpt), sc)] = f"the row has no {robot} checkpoint (its runs are of the {named})"
                         continue
                     raise PolicyError(f"--policies {name}={ckpt} on {sc}: none of the row's checkpoints is of the {robot} "
-                                      f"(they are of the {named}); add a {robot} run to the row, separated by a "
+                                      f"(they are of the {named}); add a run of the {robot} to the row, separated by a "
                                       f"comma, or leave {sc} off --scenarios")
                 env = env or parallel_env(sc)  # (its own episode length: a cap would warn of its later events)
                 for path in paths:
@@ -411,6 +453,35 @@ def _run_group(jobs: list[Job]) -> list[EpisodeResult]:
     return run_seeds(jobs)
 
 
+#: the steps of each row's warm-up episode (:func:`warm_up`)
+WARM_UP_STEPS = 2
+
+
+def warm_up_jobs(work: list[Job]) -> list[Job]:
+    """A short episode (:data:`WARM_UP_STEPS` steps) of each row of ``work``, on its first scenario."""
+    first: dict[tuple, Job] = {}
+    for j in work:
+        first.setdefault((j.policy, j.checkpoint, j.trust, j.label), dataclasses.replace(j, max_cycles=WARM_UP_STEPS))
+    return list(first.values())
+
+
+def warm_up(jobs: list[Job], engine: str = "episodes") -> None:
+    """Run ``jobs`` (:func:`warm_up_jobs`) and drop what they measure: the first call of a compiled
+    pass in a process compiles it (on a first run after an install) or loads it from numba's
+    cache, and that time is then charged to no row's controller time nor to the progress bar's
+    estimate. ``engine="system"``: each as two seeds stepped as copies of one system too."""
+    import warnings
+
+    from .copies import run_seeds
+
+    with warnings.catch_warnings():  # (a 2-step cap on a scenario with later events warns of them: not the board's)
+        warnings.simplefilter("ignore")
+        for job in jobs:
+            run_episode(job)
+            if engine == "system":
+                run_seeds([job, dataclasses.replace(job, seed=job.seed + 1)])
+
+
 def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: str | None,
              on_result: Callable[[EpisodeResult], None] = lambda r: None, engine: str = "episodes") -> list[EpisodeResult]:
     """Every job's result, in the order of ``work``; ``on_result`` sees each as it finishes.
@@ -426,6 +497,12 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
         from ..errors import CoopMarlError
 
         raise CoopMarlError(f"engine = 'system' steps a cell's seeds in one process; backend {backend!r} runs one episode per task")
+    warm = warm_up_jobs(work) if backend == "local" else []
+    if warm:
+        if progress:
+            print(f"warming up: a {WARM_UP_STEPS}-step episode of each of the {len(warm)} rows, not measured (the first run "
+                  "after an install compiles the numba kernels, about a minute; later runs load them)…", file=sys.stderr, flush=True)
+        warm_up(warm, engine)
     bar = tqdm(total=len(work), desc="episodes", disable=not progress, file=sys.stderr)
 
     def done(result: EpisodeResult) -> EpisodeResult:
@@ -439,7 +516,7 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
         results = [None] * len(work)
         groups = seed_groups(work)
         if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=warm_up, initargs=(warm, engine)) as pool:
                 futures = {pool.submit(_run_group, [work[k] for k in g]): g for g in groups}
                 for f in as_completed(futures):
                     for k, r in zip(futures[f], f.result()):
@@ -451,7 +528,7 @@ def _execute(work: list[Job], jobs: int, progress: bool, backend: str, address: 
     elif backend == "ray":
         results = run_on_ray(work, address, on_result=done)
     elif jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=warm_up, initargs=(warm, engine)) as pool:
             futures = {pool.submit(run_episode, job): k for k, job in enumerate(work)}
             results = [None] * len(work)
             for f in as_completed(futures):
@@ -591,28 +668,40 @@ def resolve_scenarios(items: list[str] | None, quick: bool) -> list[str]:
 
 def summary(out: Path, top: int = 3) -> str:
     """The main job's short stdout: each aggregate group's rows ranked by IQM with its interval
-    and P(improvement over qp_observer), or, on a board without the anchors, each scenario's
-    first ``top`` rows."""
+    and P(improvement over qp_observer) (rows whose IQM and interval read the same share a rank,
+    marked =), or, on a board without the anchors, why there is no score and each scenario's
+    first ``top`` rows by the order it was ranked by."""
     import json
+    import math
+
+    from .report import _fmt_score, anchors_note, plural, ranked
 
     data = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    meta = data["meta"]
     lines = []
-    for name, rows in (data["meta"].get("aggregates") or {}).items():
+
+    def iqm(a: dict) -> str:
+        return _fmt_score(*(math.nan if v is None else v for v in a["iqm"]))
+
+    for name, rows in (meta.get("aggregates") or {}).items():
         if not rows:
             continue
-        lines.append(f"{name} ({len(rows[0]['scenarios'])} scenarios × {rows[0]['runs']} runs): IQM of the normalised score "
-                     "[95% CI], P(improvement over qp_observer)")
-        for k, a in enumerate(sorted(rows, key=lambda a: -a["iqm"][0]), 1):
-            imp, iqm = a["probability_of_improvement"], a["iqm"]
-            lines.append(f"  {k:2d}. {a['policy']:<28} {iqm[0]:7.1f} " + (f"[{iqm[1]:.1f}, {iqm[2]:.1f}]" if iqm[1] is not None else "(one run: no interval)")
+        lines.append(f"{name} ({plural(len(rows[0]['scenarios']), 'scenario')} × {plural(rows[0]['runs'], 'run')}): IQM of the "
+                     "normalised score [95% CI], P(improvement over qp_observer)")
+        order = [a["policy"] for a in rows]
+        for label, a in ranked(rows, lambda a: a["iqm"][0], iqm, lambda a, order=order: order.index(a["policy"])):
+            imp, point = a["probability_of_improvement"], a["iqm"]
+            lines.append(f"  {label + ('' if label.endswith('=') else '.'):>4} {a['policy']:<28} {point[0]:7.1f} " + (f"[{point[1]:.1f}, {point[2]:.1f}]" if point[1] is not None else "(one run: no interval)")
                          + ((f"   {imp[0]:.2f} [{imp[1]:.2f}, {imp[2]:.2f}]" if imp[1] is not None else f"   {imp[0]:.2f}") if imp else "   –"))
+    note = anchors_note(meta.get("anchors_missing") or [], len(meta["command"]["scenarios"]), meta["command"]["policies"])
     if lines:
-        return "\n".join(lines)
+        return "\n".join(lines + ([note] if note else []))
     from .html import markdown_tables
 
+    lines = [note] if note else []
     for heading, head, rows in markdown_tables((out / "leaderboard.md").read_text(encoding="utf-8")):
-        if head[:2] == ["rank", "policy"]:
-            lines.append(f"{heading}: " + ", ".join(f"{r[0]}. {r[1]}" for r in rows[:top] if r[0] != "–"))
+        if head[:2] == ["rank", "policy"] and "IQM" not in head:
+            lines.append(f"{heading}: " + ", ".join(f"{r[0]}{'' if r[0].endswith('=') else '.'} {r[1]}" for r in rows[:top] if r[0] != "–"))
     return "\n".join(lines)
 
 
@@ -656,6 +745,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the metric the rows are ranked by (default: %(default)s; the metrics' keys are in results.csv)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     parser.add_argument("--restart", action="store_true", help=f"run every episode afresh instead of resuming from {STREAM}")
+    parser.add_argument("--replace", action="store_true",
+                        help="replace the report of another board in --out (refused without it; a board grown from the "
+                        f"one there, by rows, scenarios, seeds or episodes, goes on as it is and resumes from {STREAM})")
 
 
 def ran_summary(episodes: dict, seconds: float) -> str:
@@ -691,9 +783,6 @@ def main(args: argparse.Namespace) -> int:
         for run in unfinished:
             print(f"--runs: {run} is unfinished and left off the board (coop-marl train resumes it)", file=sys.stderr)
         policies = [*(args.policies or HAND_WRITTEN), *learned]
-        output_folder(args.out)
-        runs = [p for per in complete.values() for group in per.values() for p in group]
-        curves = [(f"Learning curves of the campaign in {args.runs}", plot_curves(runs, args.out / "curves.png"))]
     else:
         policies = args.policies or list(default_policies())
         most = 0
@@ -701,11 +790,17 @@ def main(args: argparse.Namespace) -> int:
     if len(set(seeds)) < len(seeds):
         raise CoopMarlError(f"--seeds {seeds} repeats a seed; a seed twice is the same episode twice")
     max_cycles = args.max_cycles if args.max_cycles is not None else (QUICK_MAX_CYCLES if args.quick else None)
+    check_replace(args.out, {"scenarios": scenarios, "policies": policies, "seeds": seeds, "episodes": args.episodes,
+                             "max_cycles": max_cycles}, args.replace)
+    if args.runs is not None:
+        output_folder(args.out)
+        runs = [p for per in complete.values() for group in per.values() for p in group]
+        curves = [(f"Learning curves of the campaign in {args.runs}", plot_curves(runs, args.out / "curves.png"))]
     t0 = time.perf_counter()
     results = run_leaderboard(scenarios, policies, seeds, args.out, args.episodes, args.jobs, max_cycles,
                               not args.no_progress, args.backend, args.address, args.trust_checkpoint,
                               skip_missing_zoo=args.policies is None and args.runs is None, rank_by=args.rank_by,
-                              resume=not args.restart, curves=curves, engine=args.engine)
+                              resume=not args.restart, curves=curves, engine=args.engine, replace=args.replace)
     failed = [r for r in results if r.failed is not None]
     meta = json.loads((args.out / "results.json").read_text(encoding="utf-8"))["meta"]
     outside = meta.get("outside_envelope") or {}

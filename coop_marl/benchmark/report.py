@@ -15,7 +15,7 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "aggregate_section", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
+__all__ = ["RANK_BY", "aggregate_section", "anchors_note", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
            "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: what rows are ranked by unless the caller names a metric: the normalised score
@@ -114,15 +114,29 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     return sorted(keep, key=lambda k: points[k])
 
 
+def plural(n: int, word: str) -> str:
+    """``1 scenario``, ``2 scenarios``: a count with its noun."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def _named(names: list[str], most: int = 3) -> str:
+    """``a, b and c``; past ``most`` names the first two and how many more (``a, b and 5 more``)."""
+    if len(names) > most:
+        return f"{', '.join(names[:2])} and {len(names) - 2} more"
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
-    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy."""
+    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy; the
+    training scenarios by name ("this scenario", "this + ring4 and star6"; past three, the
+    first two and how many more: the provenance table lists them all)."""
     if not trained_on:
         return "–"
     label = scenario_label(sc)
-    if len(trained_on) == 1:
-        return "this scenario" if trained_on[0] == label else trained_on[0]
-    others = len(trained_on) - (label in trained_on)
-    return f"this + {others} others" if label in trained_on else f"{others} others"
+    others = [t for t in trained_on if t != label]
+    if not others:
+        return "this scenario"
+    return f"this + {_named(others)}" if label in trained_on else _named(others)
 
 
 def learned_base(row: str) -> str | None:
@@ -135,6 +149,48 @@ def learned_base(row: str) -> str | None:
 
 SCORE_NOTE = ("score: 100·(ln ē_zero − ln e)/(ln ē_zero − ln ē_qp_observer) of the episode's mean error e, with the "
               "anchors' mean ln ē on this scenario (0 = zero, 100 = qp_observer; docs/leaderboard.md)")
+#: why a scenario's scores are "–": the anchor rows the score is normalised by are not on the board
+NO_ANCHORS = ("the normalised score and its aggregates need the anchor rows zero (score 0) and qp_observer (score 100) on "
+              "every scenario they cover")
+
+
+def anchors_note(missing: list[str], scenarios: int, policies: list[str] | None = None) -> str:
+    """What a board without the score's anchors on the scenarios ``missing`` (of ``scenarios``)
+    says in its tables, its page and its stdout: "" when every scenario has them."""
+    if not missing:
+        return ""
+    add = [a for a in ("zero", "qp_observer") if a not in (policies or [])]
+    fix = f"add {' and '.join(add)} to --policies" if add else "let the zero and qp_observer rows run there"
+    where = "this board has them on no scenario" if len(missing) == scenarios else f"{_named(missing)} lack them"
+    return f"No normalised score where the anchors are missing: {NO_ANCHORS}; {where} ({fix})."
+
+
+def tied_ranks(shown: list[str]) -> list[str]:
+    """The rank labels of rows in ranked order whose ranking values read ``shown``: neighbours
+    that read the same (value and interval as printed) are one tie and share a rank marked ``=``
+    (``["1=", "1=", "3"]``); the next row's rank counts the rows above it."""
+    labels = []
+    for k, value in enumerate(shown):
+        start = k
+        while start and shown[start - 1] == value:
+            start -= 1
+        tie = start < k or (k + 1 < len(shown) and shown[k + 1] == value)
+        labels.append(f"{start + 1}{'=' if tie else ''}")
+    return labels
+
+
+def ranked(items: list, key, shown, tiebreak) -> list[tuple[str, object]]:
+    """``items`` ranked by ``key`` (higher first) with :func:`tied_ranks`' labels; rows that tie
+    (their ``shown`` equal) stand in the order of ``tiebreak`` (the board's order of its rows),
+    not by the digits below what is printed."""
+    groups: list[list] = []
+    for x in sorted(items, key=lambda x: -key(x)):
+        if groups and shown(groups[-1][0]) == shown(x):
+            groups[-1].append(x)
+        else:
+            groups.append([x])
+    rows = [x for g in groups for x in sorted(g, key=tiebreak)]
+    return list(zip(tied_ranks([shown(x) for x in rows]), rows))
 
 
 def rank_key(results: list[EpisodeResult], rank_by: str) -> float:
@@ -161,13 +217,20 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
     else:
         ranked_by = f"{METRICS[rank_by].title} ({'higher' if METRICS[rank_by].higher_is_better else 'lower'} is better)"
+    missing = missing_anchors(scores, scenarios)
+    if rank_by == "score" and len(missing) == len(scenarios):
+        ranked_by = "the mean tracking error on a log scale (lower is better; the order the normalised score gives)"
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
+    note = anchors_note(missing, len(scenarios), policies)
     lines = ["# coop_marl leaderboard", "",
-             f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
-             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}.", ""]
-    lines += aggregate_section(aggregates or {})
+             f"Mean over n = {plural(len(seeds), 'episode')} per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
+             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}; rows that read the same share "
+             "a rank, marked =.", ""]
+    if note and any((aggregates or {}).values()):  # (a board with no aggregate says so in their section)
+        lines += [note, ""]
+    lines += aggregate_section(aggregates or {}, note)
     lines += generalisation_section(gaps or {})
     lines += versus_section(versus or {})
     lines += envelope_section(outside or {}, scenarios)
@@ -192,15 +255,19 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
             score_cell = _fmt_score(*interval(mine_scores)) if mine_scores else "–"
             cells = [_trained_cell(on, sc), score_cell] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
             rows.append((rank_key(mine, rank_by), cells, p))
-        ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
-        for k, (_, cells, p) in enumerate(ranked, 1):
-            lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
+        # the cell a row is ranked by, as printed: rows that read the same there are a tie
+        shown_at = 1 if rank_by == "score" and scenario_label(sc) not in missing else \
+            2 + list(METRICS).index("mean_error_mm" if rank_by == "score" else rank_by)
+        for label, (_, cells, p) in ranked([r for r in rows if len(r) == 3], lambda r: r[0], lambda r, at=shown_at: r[1][at],
+                                           lambda r: policies.index(r[2])):
+            lines.append(f"| {label} | {p} | " + " | ".join(cells) + " |")
         lines += [r[1] for r in rows if len(r) == 2]
         gone = [(p, why) for p in policies if (why := skipped.get((p, sc)))]
         if gone:
             lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
                                                      for p, why in gone) + "."]
-        lines += ["", f"{SCORE_NOTE}; {column_notes()}", ""]
+        score_note = SCORE_NOTE if scenario_label(sc) not in missing else f"score: – here, {NO_ANCHORS}"
+        lines += ["", f"{score_note}; {column_notes()}", ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
     lines += _transfer_section(results, scenarios, policies, trained)
@@ -216,27 +283,37 @@ def _fmt_score(mean: float, lo: float, hi: float, digits: int = 1) -> str:
     return f"{mean:.{digits}f}" if lo == hi else f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def aggregate_section(aggregates: dict) -> list[str]:
+def missing_anchors(scores: dict | None, scenarios: list[str]) -> list[str]:
+    """The scenarios (by :func:`scenario_label`) of a board without the score's anchors there."""
+    anchored = set(getattr(scores, "anchors", None) or {}) | {t for (_, t, _) in (scores or {})}
+    return [scenario_label(sc) for sc in scenarios if str(sc) not in anchored]
+
+
+def aggregate_section(aggregates: dict, note: str = "") -> list[str]:
     """The board's aggregate statistics (:func:`coop_marl.benchmark.aggregate.aggregate`), one
-    table per group of scenarios, rows by IQM."""
-    if not aggregates:
-        return []
-    lines = ["## Aggregates over scenarios and seeds", "",
+    table per group of scenarios, rows ranked by IQM (rows whose IQM and interval read the same
+    share a rank); on a board without them, the section says why (``note``)."""
+    title = "## Aggregates over scenarios and seeds"
+    if not any(aggregates.values()):
+        return [title, "", f"None. {note}", ""] if note else []
+    lines = [title, "",
              "Normalised scores (0 = zero, 100 = qp_observer, on each scenario's mean error in log scale) aggregated as "
              "in Agarwal et al. (NeurIPS 2021) with rliable: IQM, optimality gap (100 − mean of min(score, 100); lower is "
              "better), mean, and the probability of improvement over qp_observer (P(X > Y) per scenario, averaged), each "
              "with its 95% stratified-bootstrap interval. A run is an evaluation seed; a learned row over N training seeds "
-             "runs seed k on checkpoint k mod N.", ""]
+             "runs seed k on checkpoint k mod N. Rows whose IQM and interval read the same share a rank, marked =.", ""]
     for name, rows in aggregates.items():
         if not rows:
             continue
-        lines += [f"### {name} ({', '.join(rows[0].tasks)}; {rows[0].runs} runs)", "",
-                  "| policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
-                  "|---|---:|---:|---:|---:|---:|"]
-        for a in sorted(rows, key=lambda a: -a.iqm[0]):
+        tasks = [scenario_label(t) if Path(t).is_file() else t for t in rows[0].tasks]  # a file by its name, as its section
+        lines += [f"### {name} ({', '.join(tasks)}; {plural(rows[0].runs, 'run')})", "",
+                  "| rank | policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
+                  "|---:|---|---:|---:|---:|---:|---:|"]
+        order = [a.row for a in rows]
+        for label, a in ranked(rows, lambda a: a.iqm[0], lambda a: _fmt_score(*a.iqm), lambda a, order=order: order.index(a.row)):
             imp = "–" if a.improvement is None else _fmt_score(*a.improvement, digits=2)
-            lines.append(f"| {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | {imp} | "
-                         f"{len(a.tasks)} × {a.runs} |")
+            lines.append(f"| {label} | {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | "
+                         f"{imp} | {len(a.tasks)} × {a.runs} |")
         lines.append("")
     return lines
 

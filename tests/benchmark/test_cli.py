@@ -249,3 +249,66 @@ def test_results_csv_names_a_scenario_file_as_the_tables_do_and_keeps_its_path(t
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert {(r["scenario"], r["source"]) for r in rows} == {("mine", str(toml)), ("ring4", "")}
     assert "\n## mine\n" in (out / "leaderboard.md").read_text()  # the name the tables give it
+
+
+def test_a_second_board_in_the_same_out_is_refused_unless_it_grows_the_first_or_replaces_it(tmp_path, capsys):
+    out = tmp_path / "results"
+    first = ["leaderboard", "--scenarios", "ring4", "--policies", "zero", "--seeds", "0", "--max-cycles", "3", "--no-progress",
+             "--out", str(out)]
+    assert main(first) == 0
+    report = (out / "results.json").read_text()
+    capsys.readouterr()
+    other = ["leaderboard", "--scenarios", "star6", "--policies", "qp", "--seeds", "0", "--max-cycles", "3", "--no-progress",
+             "--out", str(out)]
+    assert main(other) == 2
+    said = capsys.readouterr()
+    assert said.out == "" and len(said.err.strip().splitlines()) == 1
+    assert f"--out '{out}' holds the report of another board (zero on ring4, seeds 0)" in said.err
+    assert "this one (qp on star6, seeds 0) would replace it" in said.err and "add --replace" in said.err
+    assert (out / "results.json").read_text() == report  # nothing replaced
+    assert main(first[:5] + ["qp"] + first[5:]) == 0  # grown by a row: goes on, resuming zero's episode
+    assert "2 episodes: 1 resumed from episodes.jsonl" in capsys.readouterr().out
+    assert main(other + ["--replace"]) == 0
+    assert json.loads((out / "results.json").read_text())["meta"]["command"]["scenarios"] == ["star6"]
+
+
+def test_what_a_board_and_a_training_write_by_default_is_not_for_git():
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        pytest.skip("not a git work tree")
+    paths = ["results/episodes.jsonl", "results/index.html", "results/results.json", "results/leaderboard.md",
+             "results/plots/summary.png", "runs/residual_ppo_ring4_s0/config.json"]
+    found = subprocess.run(["git", "check-ignore", *paths], cwd=root, capture_output=True, text=True).stdout.split()
+    assert found == paths
+
+
+def test_the_rows_are_warmed_up_before_the_bar_and_the_timed_episodes(tmp_path, capsys):
+    """The first call of a compiled pass in a process compiles or loads it: a short unmeasured episode
+    of each row runs first, and the board says so before its progress bar."""
+    from coop_marl.benchmark import leaderboard
+
+    jobs = [leaderboard.Job("qp", "ring4", s, max_cycles=5) for s in (0, 1)] + [leaderboard.Job("zero", "ring4", 0, max_cycles=5)]
+    assert [(j.policy, j.max_cycles) for j in leaderboard.warm_up_jobs(jobs)] == [("qp", 2), ("zero", 2)]
+    assert main(["leaderboard", "--scenarios", "ring4", "--policies", "zero", "--seeds", "0", "--max-cycles", "3",
+                 "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    order = [err.index(s) for s in ("checking 1 row on 1 scenario", "warming up: a 2-step episode of each of the 1 rows",
+                                    "episodes:", "writing the reports")]
+    assert order == sorted(order), err
+
+
+@pytest.mark.parametrize("engine", ["system", "episodes"])
+def test_first_use_compilation_is_charged_to_no_row(tmp_path, engine):
+    """In a fresh process, qp's controller time on the first board is the second board's, not the
+    compiled pass's loading (686 µs per agent-step against 13 µs)."""
+    code = f"""
+import json, sys
+from coop_marl.cli import main
+for out in ("a", "b"):
+    assert main(["leaderboard", "--scenarios", "ring4", "--policies", "qp", "--seeds", "0", "1", "--max-cycles", "40",
+                 "--engine", "{engine}", "--no-progress", "--out", sys.argv[1] + "/" + out]) == 0
+"""
+    subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=True, capture_output=True, timeout=300)
+    us = [[r["value"] for r in json.loads((tmp_path / x / "results.json").read_text())["records"] if r["metric"] == "controller_us"]
+          for x in "ab"]
+    assert max(us[0]) < 5 * max(us[1]) + 20, us

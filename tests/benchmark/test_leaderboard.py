@@ -366,3 +366,62 @@ def test_the_board_of_a_campaign_folder_evaluates_every_run_once(tmp_path, capsy
     used = sorted((e["job"]["scenario"], e["job"]["seed"], e["job"]["checkpoint"]) for e in episodes if e["job"]["policy"] == "residual_ppo")
     assert used == [("panda4", 0, str(folder / "p_s0")), ("panda4", 1, str(folder / "p_s0")),
                     ("ring4", 0, str(folder / "a_s0")), ("ring4", 1, str(folder / "a_s1"))]
+
+
+def test_a_board_without_the_anchors_says_so_on_stdout_in_the_tables_and_on_the_page(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert cli(["leaderboard", "--scenarios", "ring4", "--policies", "qp", "random", "--seeds", "0", "--max-cycles", "3",
+                "--no-progress", "--out", str(out)]) == 0
+    said = capsys.readouterr().out.splitlines()
+    assert "need the anchor rows zero (score 0) and qp_observer (score 100)" in said[0]
+    assert "add zero and qp_observer to --policies" in said[0] and said[1].startswith("ring4: 1")
+    table = (out / "leaderboard.md").read_text()
+    assert "ranked by the normalised score" not in table and "ranked by the mean tracking error on a log scale" in table
+    section = table.split("## Aggregates over scenarios and seeds")[1].split("\n## ")[0]
+    assert "None. No normalised score" in section
+    assert "score: – here, the normalised score and its aggregates need the anchor rows" in table
+    assert "need the anchor rows zero (score 0)" in (out / "index.html").read_text()
+    meta = json.loads((out / "results.json").read_text())["meta"]
+    assert meta["aggregates"] == {"nominal": []} or not any(meta["aggregates"].values())
+    assert meta["anchors_missing"] == ["ring4"]
+
+
+def test_one_scenario_one_run_and_a_scenario_file_read_in_the_singular_and_by_name(tmp_path, capsys):
+    toml = tmp_path / "mine.toml"
+    toml.write_text('name = "mine"\nmax_cycles = 4\n')
+    out = tmp_path / "o"
+    assert cli(["leaderboard", "--scenarios", str(toml), "--policies", "qp_observer", "zero", "--seeds", "0",
+                "--max-cycles", "3", "--no-progress", "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "(1 scenario × 1 run)" in said and "scenarios ×" not in said and "1 runs" not in said
+    table = (out / "leaderboard.md").read_text()
+    assert "Mean over n = 1 episode per cell" in table
+    heads = [line for line in table.splitlines() if line.startswith("### ")]
+    assert heads and all(str(tmp_path) not in h for h in heads) and any("(mine; 1 run)" in h for h in heads), heads
+
+
+def test_a_learned_row_s_training_scenarios_are_named_not_counted():
+    assert report._trained_cell(("ring4",), "ring4") == "this scenario"
+    assert report._trained_cell(("star6", "grid9", "lossy6"), "ring4") == "star6, grid9 and lossy6"
+    assert report._trained_cell(("ring4", "star6"), "ring4") == "this + star6"
+    assert report._trained_cell(tuple(f"channel_{k}" for k in range(6)), "ring4") == "channel_0, channel_1 and 4 more"
+
+
+def test_rows_that_read_the_same_share_a_rank_in_the_board_s_order():
+    from coop_marl.benchmark import aggregate
+    from coop_marl.benchmark.rollout import EpisodeResult, Job
+
+    assert report.tied_ranks(["100.0 [99.0, 101.0]"] * 3 + ["50.0", "40.0", "40.0"]) == ["1=", "1=", "1=", "4", "5=", "5="]
+    assert report.tied_ranks(["3", "2", "1"]) == ["1", "2", "3"]
+
+    def ep(row, seed, e):
+        return EpisodeResult(Job(row, "s", seed, label=row), {"mean_error_mm": e})
+
+    # the learned residual a hair better than its base: both read 100.0, tied, the base first as on the board
+    results = [ep("zero", k, 100.0) for k in range(3)] + [ep("qp_observer", k, 0.004 + 1e-5 * k) for k in range(3)]
+    results += [ep("residual_ppo_observer", k, 0.004 + 1e-5 * k - 1e-9) for k in range(3)] + [ep("qp", k, 0.004 + 1e-5 * k) for k in range(3)]
+    rows = ["qp", "qp_observer", "residual_ppo_observer", "zero"]
+    found = aggregate.aggregate(aggregate.episode_scores(results), rows, ["s"])
+    lines = [line for line in report.aggregate_section({"g": found}) if line.startswith("| ") and "IQM" not in line]
+    assert [line.split(" | ")[:2] for line in lines] == [["| 1=", "qp"], ["| 1=", "qp_observer"], ["| 1=", "residual_ppo_observer"],
+                                                          ["| 4", "zero"]]
