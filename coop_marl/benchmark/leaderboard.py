@@ -285,7 +285,7 @@ def run_leaderboard(
     report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"],
                           versus)
     report.write_plots(results, scenarios, rows, out)
-    report.write_aggregate_plots(aggregates, out)
+    report.write_aggregate_plots(aggregates, out, report.policy_styles(rows))  # a row's colour and marker: the board's
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
     return results
 

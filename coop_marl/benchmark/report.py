@@ -15,7 +15,7 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "aggregate_section", "anchors_note", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
+__all__ = ["RANK_BY", "aggregate_section", "anchors_note", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "policy_styles", "scenario_label",
            "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: what rows are ranked by unless the caller names a metric: the normalised score
@@ -437,6 +437,31 @@ def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies
     return out
 
 
+#: the colours of the rows: matplotlib's tab20, its ten dark shades first, then the ten light ones
+PALETTE = [k for k in range(0, 20, 2)] + [k for k in range(1, 20, 2)]
+#: the markers of the rows, and their line styles (curves that coincide stay apart by them)
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h", "p"]
+LINESTYLES = ["-", "--", "-.", ":"]
+
+
+def policy_styles(policies: list[str]) -> dict[str, dict]:
+    """A colour, a marker and a line style per row of a board, by its place in ``policies``: the
+    same in every plot of the board, and distinct for up to 20 rows (tab20's colours, each row
+    its own; past 20, the colour comes round again with another marker)."""
+    import matplotlib
+
+    tab20 = matplotlib.colormaps["tab20"].colors
+    return {p: {"color": tab20[PALETTE[k % 20]], "marker": MARKERS[k % len(MARKERS)],
+                "linestyle": LINESTYLES[(k // 2) % len(LINESTYLES)]} for k, p in enumerate(policies)}
+
+
+def _legend_beside(fig, ax, **kw) -> None:
+    """The axes' legend outside them, on the right, never over a curve or a point."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
+
+
 def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
     import matplotlib
 
@@ -445,13 +470,11 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
 
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    # Curves that coincide (qp and qp_minnorm track alike) stay apart by line style and marker.
-    styles = [dict(linestyle=ls, marker=mk, markevery=0.1, markersize=4)
-              for ls, mk in zip(["-", "--", ":", "-.", "-", "--", ":", "-."], ["o", "s", "^", "v", "D", "x", "+", "*"])]
+    styles = policy_styles(policies)
     for sc in scenarios:
-        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
-        for k, p in enumerate(policies):
-            style = styles[k % len(styles)]
+        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(12, 4))
+        for p in policies:
+            style = {**styles[p], "markevery": 0.1, "markersize": 4}
             curves = mean_curves(results, sc, p)
             if curves is None:
                 continue
@@ -461,29 +484,43 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
         name = scenario_label(sc)
         ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")
         ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
-        ax_e.legend(fontsize=8)
+        _legend_beside(fig, ax_m)
         fig.tight_layout()
-        fig.savefig(plots / f"{name}.png", dpi=90)  # inside --out, whatever path the scenario came from
+        fig.savefig(plots / f"{name}.png", dpi=90, bbox_inches="tight")  # inside --out, whatever path the scenario came from
         plt.close(fig)
-        _pareto_plot(plt, results, sc, policies, plots / f"{name}_pareto.png")
+        _pareto_plot(plt, results, sc, policies, plots / f"{name}_pareto.png", styles)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     x, width = bar_layout(len(scenarios), len(policies))
     for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):
-        ax.bar(left, heights, width, label=p)
+        ax.bar(left, heights, width, label=p, color=styles[p]["color"])
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over one
+    _legend_beside(fig, ax)  # beside the bars, never over one
     fig.tight_layout()
-    fig.savefig(plots / "summary.png", dpi=90)
+    fig.savefig(plots / "summary.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
+def label_groups(points: list[tuple[float, float]], near: float) -> list[list[int]]:
+    """The points (in display units) that lie within ``near`` of one another, chained: each group
+    gets one label, so labels of points that coincide or nearly do never print over each other."""
+    groups: list[list[int]] = []
+    for k, (x, y) in enumerate(points):
+        close = [g for g in groups if any(math.hypot(x - points[j][0], y - points[j][1]) < near for j in g)]
+        merged = [k] + [j for g in close for j in g]
+        groups = [g for g in groups if g not in close] + [sorted(merged)]
+    return sorted(groups)
 
 
-def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str], path: Path) -> None:
-    """Final error against messages per agent-step, one point per policy with its intervals on
-    both axes; the Pareto front (no policy better on both) drawn through its points."""
+
+
+def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str], path: Path, styles: dict | None = None) -> None:
+    """Final error against messages per agent-step, one point per policy (its colour and marker)
+    with its intervals on both axes, numbered as in the legend beside the axes (points that lie
+    on one another share one label, ``1,4``); the Pareto front (no policy better on both) drawn
+    through its points."""
+    styles = styles or policy_styles(policies)
     points, labels, errors = [], [], []
     for p in policies:
         mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
@@ -496,11 +533,10 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
         errors.append(((mx - lx, hx - mx), (my - ly, hy - my)))
     if not points:
         return
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for (x, y), p, (ex, ey) in zip(points, labels, errors):
-        ax.errorbar([x], [max(y, 1e-6)], xerr=[[ex[0]], [ex[1]]], yerr=[[min(ey[0], y * 0.999)], [ey[1]]], fmt="o", capsize=3,
-                    label=p)
-        ax.annotate(p, (x, max(y, 1e-6)), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for k, ((x, y), p, (ex, ey)) in enumerate(zip(points, labels, errors), 1):
+        ax.errorbar([x], [max(y, 1e-6)], xerr=[[ex[0]], [ex[1]]], yerr=[[min(ey[0], y * 0.999)], [ey[1]]], fmt=styles[p]["marker"],
+                    color=styles[p]["color"], capsize=3, label=f"{k} {p}")
     front = pareto_front(points)
     if len(front) > 1:
         ax.step([points[k][0] for k in front], [max(points[k][1], 1e-6) for k in front], where="post", color="0.3",
@@ -508,13 +544,20 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
     ax.set_yscale("log")
     name = scenario_label(sc)
     ax.set(xlabel="messages per agent-step", ylabel="final tracking error [mm]", title=f"{name}: error against communication load")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.margins(0.08)
+    fig.canvas.draw()  # the axes' limits and scale fixed: the points in pixels
+    shown = [tuple(ax.transData.transform((x, max(y, 1e-6)))) for x, y in points]
+    for group in label_groups(shown, near=12.0):
+        x, y = points[group[0]]
+        ax.annotate(",".join(str(k + 1) for k in group), (x, max(y, 1e-6)), textcoords="offset points", xytext=(6, 5),
+                    fontsize=8, fontweight="bold", color="0.15")
+    _legend_beside(fig, ax)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
-def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
+def write_aggregate_plots(aggregates: dict, out: Path, styles: dict | None = None) -> list[Path]:
     """``plots/aggregates.png`` (IQM, optimality gap and probability of improvement with their
     intervals, one row of panels per group) and ``plots/profiles.png`` (the performance profiles
     with their bands); nothing when no group has an aggregate. Returns the files written."""
@@ -530,6 +573,7 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
 
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
+    styles = styles or policy_styles(list(dict.fromkeys(a.row for rows in groups.values() for a in rows)))
     fig, axes = plt.subplots(len(groups), 3, figsize=(13, 0.45 * max(len(r) for r in groups.values()) * len(groups) + 1.6 * len(groups)),
                              squeeze=False)
     for ax_row, (name, rows) in zip(axes, groups.items()):
@@ -540,7 +584,9 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
             est = [getattr(a, what) or (math.nan, math.nan, math.nan) for a in rows]
             mid = np.array([e[0] for e in est])
             err = np.array([[e[0] - e[1] for e in est], [e[2] - e[0] for e in est]])
-            ax.errorbar(mid, y, xerr=np.nan_to_num(err), fmt="o", capsize=3)
+            for k, a in enumerate(rows):  # each row in its colour and marker, as in every plot of the board
+                ax.errorbar(mid[k:k + 1], y[k:k + 1], xerr=np.nan_to_num(err[:, k:k + 1]), fmt=styles[a.row]["marker"],
+                            color=styles[a.row]["color"], capsize=3)
             ax.set_yticks(y, [a.row for a in rows] if ax is ax_row[0] else [""] * len(rows))
             ax.set_title(f"{name}: {title}", fontsize=9)
             if what == "improvement":
@@ -550,19 +596,20 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
                 ax.axvline(100.0 if what == "iqm" else 0.0, color="0.6", linestyle="--", linewidth=1)
     fig.tight_layout()
     paths = [plots / "aggregates.png"]
-    fig.savefig(paths[0], dpi=90)
+    fig.savefig(paths[0], dpi=90, bbox_inches="tight")
     plt.close(fig)
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False)
     for ax, (name, rows) in zip(axes[0], groups.items()):
         for a in rows:
             share, lo, hi = a.profile
-            ax.plot(TAUS, share, label=a.row)
-            ax.fill_between(TAUS, lo, hi, alpha=0.15)
+            ax.plot(TAUS, share, label=a.row, color=styles[a.row]["color"], linestyle=styles[a.row]["linestyle"],
+                    marker=styles[a.row]["marker"], markevery=8, markersize=4)
+            ax.fill_between(TAUS, lo, hi, alpha=0.12, color=styles[a.row]["color"])
         ax.set(xlabel="score τ", ylabel="share of runs × scenarios with score > τ", title=f"{name}: performance profiles")
         ax.axvline(100.0, color="0.6", linestyle="--", linewidth=1)
-        ax.legend(fontsize=7)
+        _legend_beside(fig, ax)
     fig.tight_layout()
     paths.append(plots / "profiles.png")
-    fig.savefig(paths[1], dpi=90)
+    fig.savefig(paths[1], dpi=90, bbox_inches="tight")
     plt.close(fig)
     return paths

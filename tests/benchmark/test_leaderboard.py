@@ -425,3 +425,50 @@ def test_rows_that_read_the_same_share_a_rank_in_the_board_s_order():
     lines = [line for line in report.aggregate_section({"g": found}) if line.startswith("| ") and "IQM" not in line]
     assert [line.split(" | ")[:2] for line in lines] == [["| 1=", "qp"], ["| 1=", "qp_observer"], ["| 1=", "residual_ppo_observer"],
                                                           ["| 4", "zero"]]
+
+
+def test_every_row_has_its_own_colour_and_marker_in_every_plot_of_the_board(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from coop_marl.benchmark import aggregate
+    from coop_marl.benchmark.rollout import EpisodeResult, Job
+
+    rows = [f"p{k}" for k in range(20)]
+    styles = report.policy_styles(rows)
+    assert len({s["color"] for s in styles.values()}) == 20  # 20 rows, 20 colours (tab20's), not matplotlib's 10
+    assert report.policy_styles(rows) == styles and report.policy_styles(["a", "b"])["a"] == styles["p0"]
+    assert len({(s["color"], s["marker"]) for s in report.policy_styles([f"p{k}" for k in range(40)]).values()}) == 40
+
+    board = ["qp", "qp_observer", "gate_mappo", "zero", "random"]
+    metrics = {"mean_error_mm": 1.0, "final_error_mm": 1.0, "messages": 1.0}
+    results = [EpisodeResult(Job(row, "ring4", s, label=row), {**metrics, "mean_error_mm": 1.0 + k + s / 10, "final_error_mm": 1.0 + k},
+                             [0.1, 0.05], [0.2, 0.2], dt=0.01) for k, row in enumerate(board) for s in range(3)]
+    figures = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
+    report.write_plots(results, ["ring4"], board, tmp_path)
+    found = aggregate.aggregate(aggregate.episode_scores(results), board, ["ring4"])
+    report.write_aggregate_plots({"nominal": found}, tmp_path, report.policy_styles(board))
+    want = {row: matplotlib.colors.to_hex(report.policy_styles(board)[row]["color"]) for row in board}
+    seen = 0
+    for fig in figures:
+        for ax in fig.axes:
+            handles, labels = ax.get_legend_handles_labels()
+            for h, label in zip(handles, labels):
+                row = label.split(" ")[-1]
+                if row in want:
+                    colour = (h.patches[0].get_facecolor() if hasattr(h, "patches") else h.get_color() if hasattr(h, "get_color")
+                              else h[0].get_color())
+                    assert matplotlib.colors.to_hex(colour) == want[row], (fig, label)
+                    seen += 1
+            legend = ax.get_legend()
+            if legend is not None:  # outside the axes: it covers no curve
+                fig.canvas.draw()
+                assert legend.get_window_extent().x0 >= ax.get_window_extent().x1 - 1, labels
+    assert len(figures) == 5 and seen >= 4 * len(board)  # curves ×2, Pareto, summary, profiles (aggregates: no legend)
+
+
+def test_pareto_labels_of_points_on_one_another_are_one_label():
+    assert report.label_groups([(0, 0), (3, 4), (100, 100), (200, 0), (209, 0), (218, 0)], near=10) == [[0, 1], [2], [3, 4, 5]]
