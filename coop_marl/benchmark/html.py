@@ -22,7 +22,9 @@ STYLE = """
 body{font:14px/1.45 system-ui,sans-serif;margin:24px auto;max-width:1400px;padding:0 16px;color:#222}
 h1{font-size:24px}h2{font-size:19px;margin-top:32px;border-bottom:1px solid #ddd}h3{font-size:16px}
 table{border-collapse:collapse;margin:8px 0 16px;font-size:12.5px}
-th,td{border:1px solid #ddd;padding:3px 7px;text-align:right;white-space:nowrap}
+th,td{border:1px solid #ddd;padding:3px 6px;text-align:right;vertical-align:top}
+th{font-weight:600;min-width:3em}td .ci{display:block;color:#666;font-size:11px}
+.wide{max-width:100%;overflow-x:auto}
 th{background:#f3f3f3;cursor:pointer;user-select:none}th.sorted-asc::after{content:" \\25B2"}th.sorted-desc::after{content:" \\25BC"}
 td:nth-child(-n+3),th:nth-child(-n+3){text-align:left}
 img{max-width:100%;border:1px solid #eee}.note{color:#555;font-size:12.5px}.tags span{background:#eef;padding:1px 6px;margin-right:4px;border-radius:3px}
@@ -70,6 +72,9 @@ SCRIPT = r"""
     if (!t) throw new Error("no table " + m[1] + " to sort");
     sortTable(t, Math.abs(col), col < 0 || m[2].charAt(0) === "-");
   }
+  var widest = 0;
+  Array.prototype.forEach.call(tables, function (t) { widest = Math.max(widest, t.scrollWidth); });
+  document.body.setAttribute("data-widest", String(widest));
   document.body.setAttribute("data-ready", String(tables.length));
 })();
 """
@@ -99,10 +104,20 @@ def _cells(line: str) -> list[str]:
     return [c.strip() for c in line.strip().strip("|").split("|")]
 
 
+def _cell(text: str) -> str:
+    """A cell's text, its interval (``12.8 [10.2, 15.4]``) on a line of its own in small print:
+    the columns of a wide table narrow to their values, not to value and interval side by side."""
+    value, sep, ci = text.partition(" [")
+    if not sep or not ci.endswith("]") or not value:
+        return html.escape(text)
+    return f'{html.escape(value)} <span class="ci">[{html.escape(ci)}</span>'
+
+
 def _table(table_id: str, head: list[str], rows: list[list[str]]) -> str:
+    """A sortable table in a box that scrolls sideways should it still be wider than the page."""
     th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows)
-    return f'<table class="sortable" id="{table_id}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+    body = "".join("<tr>" + "".join(f"<td>{_cell(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f'<div class="wide"><table class="sortable" id="{table_id}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table></div>'
 
 
 def _image(path: Path, alt: str) -> str:
