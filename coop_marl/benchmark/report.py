@@ -547,7 +547,7 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
     ax.margins(0.08)
     fig.canvas.draw()  # the axes' limits and scale fixed: the points in pixels
     shown = [tuple(ax.transData.transform((x, max(y, 1e-6)))) for x, y in points]
-    for group in label_groups(shown, near=12.0):
+    for group in label_groups(shown, near=24.0):  # (a label is about 20 px wide at 8 pt)
         x, y = points[group[0]]
         ax.annotate(",".join(str(k + 1) for k in group), (x, max(y, 1e-6)), textcoords="offset points", xytext=(6, 5),
                     fontsize=8, fontweight="bold", color="0.15")

@@ -283,3 +283,18 @@ def test_a_learned_row_against_its_base_pairs_episodes_by_scenario_and_seed():
     scratch = aggregate.versus_base(scores, "row", None, tasks)
     assert scratch.improvement is None and scratch.p10 is None and scratch.base == "–"
     assert aggregate.versus_base(scores, "nobody", "base", tasks) is None
+
+
+def test_a_scenario_s_table_fits_a_laptop_screen(tmp_path):
+    """Every column of a scenario's table with its intervals (about 2,090 px wide, side by side)
+    within a 1366 px window: the intervals on a line of their own, the headers wrapped."""
+    from coop_marl.cli import main
+
+    out = tmp_path / "o"
+    assert main(["leaderboard", "--scenarios", "ring4", "--policies", "qp_observer", "zero", "random", "--seeds", "0", "1", "2",
+                 "--max-cycles", "30", "--no-progress", "--out", str(out)]) == 0
+    done = _browse((out / "index.html").as_uri(), "--dump-dom", "--window-size=1366,900")
+    assert _console(done.stderr) == [], _console(done.stderr)
+    widest = int(re.search(r'data-widest="(\d+)"', done.stdout).group(1))
+    assert 600 < widest <= 1366 - 2 * 16, widest  # within the page's margins: no sideways scrolling
+    assert '<span class="ci">[' in done.stdout
