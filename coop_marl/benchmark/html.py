@@ -22,7 +22,9 @@ STYLE = """
 body{font:14px/1.45 system-ui,sans-serif;margin:24px auto;max-width:1400px;padding:0 16px;color:#222}
 h1{font-size:24px}h2{font-size:19px;margin-top:32px;border-bottom:1px solid #ddd}h3{font-size:16px}
 table{border-collapse:collapse;margin:8px 0 16px;font-size:12.5px}
-th,td{border:1px solid #ddd;padding:3px 7px;text-align:right;white-space:nowrap}
+th,td{border:1px solid #ddd;padding:3px 6px;text-align:right;vertical-align:top}
+th{font-weight:600;min-width:3em}td .ci{display:block;color:#666;font-size:11px}
+.wide{max-width:100%;overflow-x:auto}
 th{background:#f3f3f3;cursor:pointer;user-select:none}th.sorted-asc::after{content:" \\25B2"}th.sorted-desc::after{content:" \\25BC"}
 td:nth-child(-n+3),th:nth-child(-n+3){text-align:left}
 img{max-width:100%;border:1px solid #eee}.note{color:#555;font-size:12.5px}.tags span{background:#eef;padding:1px 6px;margin-right:4px;border-radius:3px}
@@ -70,6 +72,9 @@ SCRIPT = r"""
     if (!t) throw new Error("no table " + m[1] + " to sort");
     sortTable(t, Math.abs(col), col < 0 || m[2].charAt(0) === "-");
   }
+  var widest = 0;
+  Array.prototype.forEach.call(tables, function (t) { widest = Math.max(widest, t.scrollWidth); });
+  document.body.setAttribute("data-widest", String(widest));
   document.body.setAttribute("data-ready", String(tables.length));
 })();
 """
@@ -99,10 +104,20 @@ def _cells(line: str) -> list[str]:
     return [c.strip() for c in line.strip().strip("|").split("|")]
 
 
+def _cell(text: str) -> str:
+    """A cell's text, its interval (``12.8 [10.2, 15.4]``) on a line of its own in small print:
+    the columns of a wide table narrow to their values, not to value and interval side by side."""
+    value, sep, ci = text.partition(" [")
+    if not sep or not ci.endswith("]") or not value:
+        return html.escape(text)
+    return f'{html.escape(value)} <span class="ci">[{html.escape(ci)}</span>'
+
+
 def _table(table_id: str, head: list[str], rows: list[list[str]]) -> str:
+    """A sortable table in a box that scrolls sideways should it still be wider than the page."""
     th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows)
-    return f'<table class="sortable" id="{table_id}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+    body = "".join("<tr>" + "".join(f"<td>{_cell(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f'<div class="wide"><table class="sortable" id="{table_id}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table></div>'
 
 
 def _image(path: Path, alt: str) -> str:
@@ -135,7 +150,12 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
                  f'{html.escape(str(meta.get("machine", {}).get("platform", "")))}.</p>')
     names = [scenario_label(sc) for sc in scenarios]
     parts.append("<nav>" + "".join(f'<a href="#{_slug("scenario-" + n)}">{html.escape(n)}</a>' for n in names) + "</nav>")
-    aggregates = [t for t in tables if t[1][:2] == ["policy", "IQM"]]
+    aggregates = [t for t in tables if t[1][:3] == ["rank", "policy", "IQM"]]
+    note = next((line.removeprefix("None. ") for line in text.splitlines()
+                 if line.removeprefix("None. ").startswith("No normalised score")), "")
+    if note:  # a board without the score's anchors somewhere says so where the aggregates stand
+        parts.append("<h2 id=\"aggregates\">Aggregates over scenarios and seeds</h2>" if not aggregates else "")
+        parts.append(f'<p class="anchors">{html.escape(note)}</p>')
     if aggregates:
         parts.append("<h2 id=\"aggregates\">Aggregates over scenarios and seeds</h2>")
         parts.append('<p class="note">Normalised scores: 0 = zero, 100 = qp_observer, on each scenario\'s mean error in log '

@@ -16,8 +16,8 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "aggregate_section", "bar_layout", "rank_key", "interval", "mean_curves", "network_conditions", "pareto_front", "scenario_label",
-           "plot_stem", "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
+__all__ = ["RANK_BY", "aggregate_section", "anchors_note", "format_score", "named_list", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "plot_stem", "policy_styles", "scenario_label",
+           "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: what rows are ranked by unless the caller names a metric: the normalised score
 #: (:mod:`coop_marl.benchmark.aggregate`), within a scenario the mean of ln(mean error)
@@ -128,15 +128,29 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     return sorted(keep, key=lambda k: points[k])
 
 
+def plural(n: int, word: str) -> str:
+    """``1 scenario``, ``2 scenarios``: a count with its noun."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def named_list(names: list[str], most: int = 3) -> str:
+    """``a, b and c``; past ``most`` names the first two and how many more (``a, b and 5 more``)."""
+    if len(names) > most:
+        return f"{', '.join(names[:2])} and {len(names) - 2} more"
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 def _trained_cell(trained_on: tuple[str, ...], sc: str) -> str:
-    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy."""
+    """The "trained on" cell of a row on scenario ``sc``: "–" for a hand-written policy; the
+    training scenarios by name ("this scenario", "this + ring4 and star6"; past three, the
+    first two and how many more: the provenance table lists them all)."""
     if not trained_on:
         return "–"
     label = scenario_label(sc)
-    if len(trained_on) == 1:
-        return "this scenario" if trained_on[0] == label else trained_on[0]
-    others = len(trained_on) - (label in trained_on)
-    return f"this + {others} others" if label in trained_on else f"{others} others"
+    others = [t for t in trained_on if t != label]
+    if not others:
+        return "this scenario"
+    return f"this + {named_list(others)}" if label in trained_on else named_list(others)
 
 
 def learned_base(row: str) -> str | None:
@@ -149,6 +163,48 @@ def learned_base(row: str) -> str | None:
 
 SCORE_NOTE = ("score: 100·(ln ē_zero − ln e)/(ln ē_zero − ln ē_qp_observer) of the episode's mean error e, with the "
               "anchors' mean ln ē on this scenario (0 = zero, 100 = qp_observer; docs/leaderboard.md)")
+#: why a scenario's scores are "–": the anchor rows the score is normalised by are not on the board
+NO_ANCHORS = ("the normalised score and its aggregates need the anchor rows zero (score 0) and qp_observer (score 100) on "
+              "every scenario they cover")
+
+
+def anchors_note(missing: list[str], scenarios: int, policies: list[str] | None = None) -> str:
+    """What a board without the score's anchors on the scenarios ``missing`` (of ``scenarios``)
+    says in its tables, its page and its stdout: "" when every scenario has them."""
+    if not missing:
+        return ""
+    add = [a for a in ("zero", "qp_observer") if a not in (policies or [])]
+    fix = f"add {' and '.join(add)} to --policies" if add else "let the zero and qp_observer rows run there"
+    where = "this board has them on no scenario" if len(missing) == scenarios else f"{named_list(missing)} lack them"
+    return f"No normalised score where the anchors are missing: {NO_ANCHORS}; {where} ({fix})."
+
+
+def tied_ranks(shown: list[str]) -> list[str]:
+    """The rank labels of rows in ranked order whose ranking values read ``shown``: neighbours
+    that read the same (value and interval as printed) are one tie and share a rank marked ``=``
+    (``["1=", "1=", "3"]``); the next row's rank counts the rows above it."""
+    labels = []
+    for k, value in enumerate(shown):
+        start = k
+        while start and shown[start - 1] == value:
+            start -= 1
+        tie = start < k or (k + 1 < len(shown) and shown[k + 1] == value)
+        labels.append(f"{start + 1}{'=' if tie else ''}")
+    return labels
+
+
+def ranked(items: list, key, shown, tiebreak) -> list[tuple[str, object]]:
+    """``items`` ranked by ``key`` (higher first) with :func:`tied_ranks`' labels; rows that tie
+    (their ``shown`` equal) stand in the order of ``tiebreak`` (the board's order of its rows),
+    not by the digits below what is printed."""
+    groups: list[list] = []
+    for x in sorted(items, key=lambda x: -key(x)):
+        if groups and shown(groups[-1][0]) == shown(x):
+            groups[-1].append(x)
+        else:
+            groups.append([x])
+    rows = [x for g in groups for x in sorted(g, key=tiebreak)]
+    return list(zip(tied_ranks([shown(x) for x in rows]), rows))
 
 
 def rank_key(results: list[EpisodeResult], rank_by: str) -> float:
@@ -175,13 +231,20 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
     else:
         ranked_by = f"{METRICS[rank_by].title} ({'higher' if METRICS[rank_by].higher_is_better else 'lower'} is better)"
+    missing = missing_anchors(scores, scenarios)
+    if rank_by == "score" and len(missing) == len(scenarios):
+        ranked_by = "the mean tracking error on a log scale (lower is better; the order the normalised score gives)"
     seeds = sorted({r.job.seed for r in results})
     caps = sorted({r.job.max_cycles for r in results if r.job.max_cycles is not None})
     steps = f"episodes capped at {caps[0]} steps" if len(caps) == 1 else "each scenario's full episode length"
+    note = anchors_note(missing, len(scenarios), policies)
     lines = ["# coop_marl leaderboard", "",
-             f"Mean over n = {len(seeds)} episodes per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
-             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}.", ""]
-    lines += aggregate_section(aggregates or {})
+             f"Mean over n = {plural(len(seeds), 'episode')} per cell (seeds {', '.join(map(str, seeds))}; {steps}) with the 95% "
+             f"percentile-bootstrap interval of the mean in brackets; ranked by {ranked_by}; rows that read the same share "
+             "a rank, marked =.", ""]
+    if note and any((aggregates or {}).values()):  # (a board with no aggregate says so in their section)
+        lines += [note, ""]
+    lines += aggregate_section(aggregates or {}, note)
     lines += generalisation_section(gaps or {})
     lines += versus_section(versus or {})
     lines += envelope_section(outside or {}, scenarios)
@@ -203,25 +266,29 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
                 rows.append((-math.inf, f"| – | {p} | {_trained_cell(on, sc)} | failed: {bad[0].failed[:120]} |" + " |" * len(METRICS)))
                 continue
             mine_scores = [v for (row, t, _), v in scores.items() if row == p and t == str(sc)]
-            score_cell = _fmt_score(*interval(mine_scores)) if mine_scores else "–"
+            score_cell = format_score(*interval(mine_scores)) if mine_scores else "–"
             cells = [_trained_cell(on, sc), score_cell] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
             rows.append((rank_key(mine, rank_by), cells, p))
-        ranked = sorted((r for r in rows if len(r) == 3), key=lambda r: -r[0])
-        for k, (_, cells, p) in enumerate(ranked, 1):
-            lines.append(f"| {k} | {p} | " + " | ".join(cells) + " |")
+        # the cell a row is ranked by, as printed: rows that read the same there are a tie
+        shown_at = 1 if rank_by == "score" and scenario_label(sc) not in missing else \
+            2 + list(METRICS).index("mean_error_mm" if rank_by == "score" else rank_by)
+        for label, (_, cells, p) in ranked([r for r in rows if len(r) == 3], lambda r: r[0], lambda r, at=shown_at: r[1][at],
+                                           lambda r: policies.index(r[2])):
+            lines.append(f"| {label} | {p} | " + " | ".join(cells) + " |")
         lines += [r[1] for r in rows if len(r) == 2]
         gone = [(p, why) for p in policies if (why := skipped.get((p, sc)))]
         if gone:
             lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
                                                      for p, why in gone) + "."]
-        lines += ["", f"{SCORE_NOTE}; {column_notes()}", ""]
+        score_note = SCORE_NOTE if scenario_label(sc) not in missing else f"score: – here, {NO_ANCHORS}"
+        lines += ["", f"{score_note}; {column_notes()}", ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
     lines += _transfer_section(results, scenarios, policies, trained)
     (out / "leaderboard.md").write_text("\n".join(lines), encoding="utf-8")
 
 
-def _fmt_score(mean: float, lo: float, hi: float, digits: int = 1) -> str:
+def format_score(mean: float, lo: float, hi: float, digits: int = 1) -> str:
     """``mean [lo, hi]``; ``mean (one run: no interval)`` when the bounds are NaN (a group over one run)."""
     if math.isnan(mean):
         return "–"
@@ -230,27 +297,37 @@ def _fmt_score(mean: float, lo: float, hi: float, digits: int = 1) -> str:
     return f"{mean:.{digits}f}" if lo == hi else f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def aggregate_section(aggregates: dict) -> list[str]:
+def missing_anchors(scores: dict | None, scenarios: list[str]) -> list[str]:
+    """The scenarios (by :func:`scenario_label`) of a board without the score's anchors there."""
+    anchored = set(getattr(scores, "anchors", None) or {}) | {t for (_, t, _) in (scores or {})}
+    return [scenario_label(sc) for sc in scenarios if str(sc) not in anchored]
+
+
+def aggregate_section(aggregates: dict, note: str = "") -> list[str]:
     """The board's aggregate statistics (:func:`coop_marl.benchmark.aggregate.aggregate`), one
-    table per group of scenarios, rows by IQM."""
-    if not aggregates:
-        return []
-    lines = ["## Aggregates over scenarios and seeds", "",
+    table per group of scenarios, rows ranked by IQM (rows whose IQM and interval read the same
+    share a rank); on a board without them, the section says why (``note``)."""
+    title = "## Aggregates over scenarios and seeds"
+    if not any(aggregates.values()):
+        return [title, "", f"None. {note}", ""] if note else []
+    lines = [title, "",
              "Normalised scores (0 = zero, 100 = qp_observer, on each scenario's mean error in log scale) aggregated as "
              "in Agarwal et al. (NeurIPS 2021) with rliable: IQM, optimality gap (100 − mean of min(score, 100); lower is "
              "better), mean, and the probability of improvement over qp_observer (P(X > Y) per scenario, averaged), each "
              "with its 95% stratified-bootstrap interval. A run is an evaluation seed; a learned row over N training seeds "
-             "runs seed k on checkpoint k mod N.", ""]
+             "runs seed k on checkpoint k mod N. Rows whose IQM and interval read the same share a rank, marked =.", ""]
     for name, rows in aggregates.items():
         if not rows:
             continue
-        lines += [f"### {name} ({', '.join(rows[0].tasks)}; {rows[0].runs} runs)", "",
-                  "| policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
-                  "|---|---:|---:|---:|---:|---:|"]
-        for a in sorted(rows, key=lambda a: -a.iqm[0]):
-            imp = "–" if a.improvement is None else _fmt_score(*a.improvement, digits=2)
-            lines.append(f"| {a.row} | {_fmt_score(*a.iqm)} | {_fmt_score(*a.optimality_gap)} | {_fmt_score(*a.mean)} | {imp} | "
-                         f"{len(a.tasks)} × {a.runs} |")
+        tasks = [scenario_label(t) if Path(t).is_file() else t for t in rows[0].tasks]  # a file by its name, as its section
+        lines += [f"### {name} ({', '.join(tasks)}; {plural(rows[0].runs, 'run')})", "",
+                  "| rank | policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
+                  "|---:|---|---:|---:|---:|---:|---:|"]
+        order = [a.row for a in rows]
+        for label, a in ranked(rows, lambda a: a.iqm[0], lambda a: format_score(*a.iqm), lambda a, order=order: order.index(a.row)):
+            imp = "–" if a.improvement is None else format_score(*a.improvement, digits=2)
+            lines.append(f"| {label} | {a.row} | {format_score(*a.iqm)} | {format_score(*a.optimality_gap)} | {format_score(*a.mean)} | "
+                         f"{imp} | {len(a.tasks)} × {a.runs} |")
         lines.append("")
     return lines
 
@@ -278,7 +355,7 @@ def generalisation_section(gaps: dict) -> list[str]:
         "on scenarios it was not trained or tuned on.",
         {f: sorted(rows, key=lambda g: -g.test) for f, rows in gaps.items()}, "Generalisation",
         "| policy | IQM, train sample | IQM, test split | gap (train − test) | runs |\n|---|---:|---:|---:|---:|",
-        lambda g: [g.row, f"{g.train:.1f}", f"{g.test:.1f}", _fmt_score(*g.gap), str(g.runs)])
+        lambda g: [g.row, f"{g.train:.1f}", f"{g.test:.1f}", format_score(*g.gap), str(g.runs)])
 
 
 def versus_section(versus: dict) -> list[str]:
@@ -291,7 +368,7 @@ def versus_section(versus: dict) -> list[str]:
         versus, "Against the base",
         "| policy | base | P(improvement over base) | 10th percentile of score − base | below zero | episodes |\n"
         "|---|---|---:|---:|---:|---:|",
-        lambda v: [v.row, v.base, "–" if v.improvement is None else _fmt_score(*v.improvement, digits=2),
+        lambda v: [v.row, v.base, "–" if v.improvement is None else format_score(*v.improvement, digits=2),
                    "–" if v.p10 is None else f"{v.p10:.1f}", f"{v.below_zero:.0%}", str(v.episodes)])
 
 
@@ -374,6 +451,31 @@ def summary_heights(results: list[EpisodeResult], scenarios: list[str], policies
     return out
 
 
+#: the colours of the rows: matplotlib's tab20, its ten dark shades first, then the ten light ones
+PALETTE = [k for k in range(0, 20, 2)] + [k for k in range(1, 20, 2)]
+#: the markers of the rows, and their line styles (curves that coincide stay apart by them)
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h", "p"]
+LINESTYLES = ["-", "--", "-.", ":"]
+
+
+def policy_styles(policies: list[str]) -> dict[str, dict]:
+    """A colour, a marker and a line style per row of a board, by its place in ``policies``: the
+    same in every plot of the board, and distinct for up to 20 rows (tab20's colours, each row
+    its own; past 20, the colour comes round again with another marker)."""
+    import matplotlib
+
+    tab20 = matplotlib.colormaps["tab20"].colors
+    return {p: {"color": tab20[PALETTE[k % 20]], "marker": MARKERS[k % len(MARKERS)],
+                "linestyle": LINESTYLES[(k // 2) % len(LINESTYLES)]} for k, p in enumerate(policies)}
+
+
+def _legend_beside(fig, ax, **kw) -> None:
+    """The axes' legend outside them, on the right, never over a curve or a point."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
+
+
 def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: list[str], out: Path) -> None:
     import matplotlib
 
@@ -382,13 +484,11 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
 
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    # Curves that coincide (qp and qp_minnorm track alike) stay apart by line style and marker.
-    styles = [dict(linestyle=ls, marker=mk, markevery=0.1, markersize=4)
-              for ls, mk in zip(["-", "--", ":", "-.", "-", "--", ":", "-."], ["o", "s", "^", "v", "D", "x", "+", "*"])]
+    styles = policy_styles(policies)
     for sc in scenarios:
-        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
-        for k, p in enumerate(policies):
-            style = styles[k % len(styles)]
+        fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(12, 4))
+        for p in policies:
+            style = {**styles[p], "markevery": 0.1, "markersize": 4}
             curves = mean_curves(results, sc, p)
             if curves is None:
                 continue
@@ -398,29 +498,43 @@ def write_plots(results: list[EpisodeResult], scenarios: list[str], policies: li
         name = scenario_label(sc)
         ax_e.set(xlabel="time [s]", ylabel="mean tracking error [m]", title=f"{name}: tracking error")
         ax_m.set(xlabel="time [s]", ylabel="mean manipulability μ", title=f"{name}: manipulability")
-        ax_e.legend(fontsize=8)
+        _legend_beside(fig, ax_m)
         fig.tight_layout()
-        fig.savefig(plots / f"{plot_stem(name)}.png", dpi=90)  # inside --out, whatever path the scenario came from
+        fig.savefig(plots / f"{plot_stem(name)}.png", dpi=90, bbox_inches="tight")  # inside --out, whatever path the scenario came from
         plt.close(fig)
-        _pareto_plot(plt, results, sc, policies, plots / f"{plot_stem(name)}_pareto.png")
+        _pareto_plot(plt, results, sc, policies, plots / f"{plot_stem(name)}_pareto.png", styles)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(scenarios)), 4))
     x, width = bar_layout(len(scenarios), len(policies))
     for p, heights, left in zip(policies, summary_heights(results, scenarios, policies), x):
-        ax.bar(left, heights, width, label=p)
+        ax.bar(left, heights, width, label=p, color=styles[p]["color"])
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(scenarios)) + 0.4 - width / 2, [scenario_label(sc) for sc in scenarios], rotation=30, ha="right")
     ax.set(ylabel="final tracking error [mm]", title="final tracking error across scenarios")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over one
+    _legend_beside(fig, ax)  # beside the bars, never over one
     fig.tight_layout()
-    fig.savefig(plots / "summary.png", dpi=90)
+    fig.savefig(plots / "summary.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
+def label_groups(points: list[tuple[float, float]], near: float) -> list[list[int]]:
+    """The points (in display units) that lie within ``near`` of one another, chained: each group
+    gets one label, so labels of points that coincide or nearly do never print over each other."""
+    groups: list[list[int]] = []
+    for k, (x, y) in enumerate(points):
+        close = [g for g in groups if any(math.hypot(x - points[j][0], y - points[j][1]) < near for j in g)]
+        merged = [k] + [j for g in close for j in g]
+        groups = [g for g in groups if g not in close] + [sorted(merged)]
+    return sorted(groups)
 
 
-def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str], path: Path) -> None:
-    """Final error against messages per agent-step, one point per policy with its intervals on
-    both axes; the Pareto front (no policy better on both) drawn through its points."""
+
+
+def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str], path: Path, styles: dict | None = None) -> None:
+    """Final error against messages per agent-step, one point per policy (its colour and marker)
+    with its intervals on both axes, numbered as in the legend beside the axes (points that lie
+    on one another share one label, ``1,4``); the Pareto front (no policy better on both) drawn
+    through its points."""
+    styles = styles or policy_styles(policies)
     points, labels, errors = [], [], []
     for p in policies:
         mine = [r for r in results if r.job.scenario == sc and r.job.row == p and not r.failed]
@@ -433,11 +547,10 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
         errors.append(((mx - lx, hx - mx), (my - ly, hy - my)))
     if not points:
         return
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for (x, y), p, (ex, ey) in zip(points, labels, errors):
-        ax.errorbar([x], [max(y, 1e-6)], xerr=[[ex[0]], [ex[1]]], yerr=[[min(ey[0], y * 0.999)], [ey[1]]], fmt="o", capsize=3,
-                    label=p)
-        ax.annotate(p, (x, max(y, 1e-6)), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for k, ((x, y), p, (ex, ey)) in enumerate(zip(points, labels, errors), 1):
+        ax.errorbar([x], [max(y, 1e-6)], xerr=[[ex[0]], [ex[1]]], yerr=[[min(ey[0], y * 0.999)], [ey[1]]], fmt=styles[p]["marker"],
+                    color=styles[p]["color"], capsize=3, label=f"{k} {p}")
     front = pareto_front(points)
     if len(front) > 1:
         ax.step([points[k][0] for k in front], [max(points[k][1], 1e-6) for k in front], where="post", color="0.3",
@@ -445,13 +558,20 @@ def _pareto_plot(plt, results: list[EpisodeResult], sc: str, policies: list[str]
     ax.set_yscale("log")
     name = scenario_label(sc)
     ax.set(xlabel="messages per agent-step", ylabel="final tracking error [mm]", title=f"{name}: error against communication load")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.margins(0.08)
+    fig.canvas.draw()  # the axes' limits and scale fixed: the points in pixels
+    shown = [tuple(ax.transData.transform((x, max(y, 1e-6)))) for x, y in points]
+    for group in label_groups(shown, near=24.0):  # (a label is about 20 px wide at 8 pt)
+        x, y = points[group[0]]
+        ax.annotate(",".join(str(k + 1) for k in group), (x, max(y, 1e-6)), textcoords="offset points", xytext=(6, 5),
+                    fontsize=8, fontweight="bold", color="0.15")
+    _legend_beside(fig, ax)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
-def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
+def write_aggregate_plots(aggregates: dict, out: Path, styles: dict | None = None) -> list[Path]:
     """``plots/aggregates.png`` (IQM, optimality gap and probability of improvement with their
     intervals, one row of panels per group) and ``plots/profiles.png`` (the performance profiles
     with their bands); nothing when no group has an aggregate. Returns the files written."""
@@ -467,6 +587,7 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
 
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
+    styles = styles or policy_styles(list(dict.fromkeys(a.row for rows in groups.values() for a in rows)))
     fig, axes = plt.subplots(len(groups), 3, figsize=(13, 0.45 * max(len(r) for r in groups.values()) * len(groups) + 1.6 * len(groups)),
                              squeeze=False)
     for ax_row, (name, rows) in zip(axes, groups.items()):
@@ -477,7 +598,9 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
             est = [getattr(a, what) or (math.nan, math.nan, math.nan) for a in rows]
             mid = np.array([e[0] for e in est])
             err = np.array([[e[0] - e[1] for e in est], [e[2] - e[0] for e in est]])
-            ax.errorbar(mid, y, xerr=np.nan_to_num(err), fmt="o", capsize=3)
+            for k, a in enumerate(rows):  # each row in its colour and marker, as in every plot of the board
+                ax.errorbar(mid[k:k + 1], y[k:k + 1], xerr=np.nan_to_num(err[:, k:k + 1]), fmt=styles[a.row]["marker"],
+                            color=styles[a.row]["color"], capsize=3)
             ax.set_yticks(y, [a.row for a in rows] if ax is ax_row[0] else [""] * len(rows))
             ax.set_title(f"{name}: {title}", fontsize=9)
             if what == "improvement":
@@ -487,19 +610,20 @@ def write_aggregate_plots(aggregates: dict, out: Path) -> list[Path]:
                 ax.axvline(100.0 if what == "iqm" else 0.0, color="0.6", linestyle="--", linewidth=1)
     fig.tight_layout()
     paths = [plots / "aggregates.png"]
-    fig.savefig(paths[0], dpi=90)
+    fig.savefig(paths[0], dpi=90, bbox_inches="tight")
     plt.close(fig)
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False)
     for ax, (name, rows) in zip(axes[0], groups.items()):
         for a in rows:
             share, lo, hi = a.profile
-            ax.plot(TAUS, share, label=a.row)
-            ax.fill_between(TAUS, lo, hi, alpha=0.15)
+            ax.plot(TAUS, share, label=a.row, color=styles[a.row]["color"], linestyle=styles[a.row]["linestyle"],
+                    marker=styles[a.row]["marker"], markevery=8, markersize=4)
+            ax.fill_between(TAUS, lo, hi, alpha=0.12, color=styles[a.row]["color"])
         ax.set(xlabel="score τ", ylabel="share of runs × scenarios with score > τ", title=f"{name}: performance profiles")
         ax.axvline(100.0, color="0.6", linestyle="--", linewidth=1)
-        ax.legend(fontsize=7)
+        _legend_beside(fig, ax)
     fig.tight_layout()
     paths.append(plots / "profiles.png")
-    fig.savefig(paths[1], dpi=90)
+    fig.savefig(paths[1], dpi=90, bbox_inches="tight")
     plt.close(fig)
     return paths

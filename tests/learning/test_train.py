@@ -556,3 +556,22 @@ def test_a_mix_of_40_scenarios_trains_into_a_short_distinct_folder(tmp_path, mon
     folders = {s.name for s in others}
     assert len(folders) == len(others) and spec.name in folders
     assert all(len(f.encode()) <= tr.RUN_NAME_BYTES for f in folders)
+
+
+def test_the_progress_bar_counts_to_the_steps_a_run_trains_not_the_budget_as_given(tmp_path, monkeypatch):
+    """SB3's bar counts to learn()'s total_timesteps: the budget rounded up to whole rollouts
+    (--steps 2000 with rollouts of 8,192 agent-steps read 8,192/2,000)."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    asked, learn = [], OnPolicyAlgorithm.learn
+
+    def spy(self, total_timesteps, *args, **kwargs):
+        asked.append(total_timesteps)
+        return learn(self, total_timesteps, *args, **kwargs)
+
+    monkeypatch.setattr(OnPolicyAlgorithm, "learn", spy)
+    spec = tr.RunSpec.make("residual_ppo", ["ring4"], seed=0, total_steps=300, n_steps=32, batch_size=64, n_epochs=1,
+                           num_envs=1, save_every=10_000)
+    run = tr.train(spec, tmp_path, progress=False)
+    assert asked == [384] and _config(run)["agent_steps"] == 384  # 3 rollouts of 32 steps × 4 arms
+    assert tr.whole_rollouts(2000, 8192) == 8192 and tr.whole_rollouts(8192, 8192) == 8192 and tr.whole_rollouts(8193, 8192) == 16384
