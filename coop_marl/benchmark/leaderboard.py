@@ -708,7 +708,7 @@ def summary(out: Path, top: int = 3) -> str:
     import json
     import math
 
-    from .report import format_score, anchors_note, plural, ranked
+    from .report import anchors_note, format_score, plural, ranked
 
     data = json.loads((out / "results.json").read_text(encoding="utf-8"))
     meta = data["meta"]
