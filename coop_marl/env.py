@@ -24,6 +24,7 @@ from .sim.world import display_available
 from .system import TOL, ArmSystem
 from .task.scenario import Scenario, load_scenario, override_keys, unknown_override
 from .views.actions import AgentRows, check_dict, check_rows, check_send
+from .views.episodes import EpisodeBook
 from .views.records import EnvState, LocalView
 from .views.step import StepRecord
 
@@ -110,7 +111,8 @@ class CoopArmsEnv(ParallelEnv):
         self._rows_of = AgentRows(self.possible_agents)  # the agents by row, for the action checks
         self.agent_index = self._rows_of.index
         self._set_agents([])
-        self.max_cycles = scenario.max_cycles
+        #: who is in the episode (a batch of one copy)
+        self._book = EpisodeBook([n], [scenario.max_cycles], [scenario.terminate_on_collision])
         self._none_ended = np.zeros(n, dtype=bool)  # a step's ``terminated`` when nothing can end it (shared, read-only)
         self._none_ended.flags.writeable = False
         vmax = sys_.vmax.astype(np.float32)
@@ -153,6 +155,15 @@ class CoopArmsEnv(ParallelEnv):
     obs_layout = _of_system("obs_layout", "name → slice of the flat observation")
     obs_dim = _of_system("obs_dim", "the observation's width")
 
+    @property
+    def max_cycles(self) -> int:
+        """The episode's time limit [steps] (the scenario's ``max_cycles``; settable)."""
+        return int(self._book.max_cycles[0])
+
+    @max_cycles.setter
+    def max_cycles(self, steps: int) -> None:
+        self._book.rules([steps], [self.scenario.terminate_on_collision])
+
     # --- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
         return self._obs_spaces[agent]
@@ -190,6 +201,7 @@ class CoopArmsEnv(ParallelEnv):
         self._annotations, self._fired = {}, ()
         snap = self.system.reset(self.np_random)
         n = self.scenario.num_arms
+        self._book.start(0, self.schedule.active)
         self._set_agents([a for a, on in zip(self.possible_agents, self.schedule.active) if on])
         flags = np.zeros(n, dtype=bool)
         self._rows = self.system.observations()
@@ -240,44 +252,28 @@ class CoopArmsEnv(ParallelEnv):
 
     def _advance(self, u: np.ndarray, vel_violation: np.ndarray) -> StepRows:
         """Step the system with the checked commands ``u`` (N, m) and give the step as arrays
-        (the agents that end here leave :attr:`agents`)."""
-        s, n = self.scenario, len(self.possible_agents)
+        (the agents that end here leave :attr:`agents`; :class:`~coop_marl.views.episodes.EpisodeBook`)."""
         u, joint_violation, fired = self.system.advance(u, self.np_random)
-        left, joined = [], []
-        if fired:
-            left = [ev.arm for ev in fired if ev.kind == "leave"]
-            joined = [f"arm_{ev.arm}" for ev in fired if ev.kind == "join"]
-            self._fired = tuple(ev.describe() for ev in fired)
-        else:
-            self._fired = ()
+        self._fired = tuple(ev.describe() for ev in fired) if fired else ()
         collision = self.system.snapshot.min_distance <= 0.0
         rewards = self.system.rewards(u, joint_violation, vel_violation, self._live)
+        out = self._book.step(np.array([self.system.steps]), [fired], collision)
+        joined = [self.possible_agents[k] for k in out.joined]
         agents = self.agents + joined if joined else self.agents
         arms = self._live_index if not joined else np.array([self.agent_index[a] for a in agents], dtype=np.int64)
-        if s.terminate_on_collision:
-            terminated = collision.copy()
-        elif left:
-            terminated = np.zeros(n, dtype=bool)
-        else:
-            terminated = self._none_ended
-        if left:
-            terminated[left] = True
-        out_of_time = self.system.steps >= self.max_cycles
+        terminated = self._none_ended if out.terminated is None else out.terminated
         self._rows = self.system.observations()
         infos = self._infos(joint_violation, vel_violation, collision)
         if self._annotations:
             for a, extra in self._annotations.items():
                 infos[a].update(extra)
             self._annotations = {}
-        if out_of_time:
+        if out.out_of_time[0]:
             self._set_agents([])
-        elif left or s.terminate_on_collision:
-            ended = terminated[arms].tolist()
-            if any(ended) or joined:
-                self._set_agents([a for a, e in zip(agents, ended) if not e])
-        elif joined:
-            self._set_agents(agents)
-        return StepRows(agents, arms, self._rows, rewards, terminated, out_of_time, infos)
+        elif out.terminated is not None or joined:
+            live = self._book.live
+            self._set_agents([a for a, k in zip(agents, arms.tolist()) if live[k]])
+        return StepRows(agents, arms, self._rows, rewards, terminated, bool(out.out_of_time[0]), infos)
 
     def _set_agents(self, agents: list[str]) -> None:
         self.agents = agents

@@ -30,6 +30,7 @@ from ..sim import kernels
 from ..system import TOL
 from ..task.rewards import action_penalty
 from ..task.scenario import Scenario
+from ..views.episodes import EpisodeBook
 from ..views.step import INFO_KEYS, StepRecord
 
 __all__ = ["BatchedCopies", "batched_unsupported"]
@@ -111,7 +112,7 @@ class BatchedCopies:
         self.total = int(self.offsets[-1])
         self._dead = np.zeros(self.out_space.shape, dtype=np.float32)
         self.alive = np.zeros(self.total, dtype=bool)  # the sub-env's arm in its life (SB3's episode)
-        self.live = np.zeros(self.total, dtype=bool)  # the arm in its copy's agents (the env's)
+        self.book = EpisodeBook(self.sizes, [0] * len(self.sizes), [False] * len(self.sizes))  # the copies' agents (the env's)
         self._return = np.zeros(self.total)  # each arm's life so far (its Monitor record when it ends)
         self._length = np.zeros(self.total, dtype=np.int64)
         self._t0 = time.perf_counter()
@@ -124,9 +125,12 @@ class BatchedCopies:
     def _copy_constants(self) -> None:
         """Per copy, what ends its arms' lives: the time limit, and whether a collision does."""
         scen = [own.scenario for own in self.system.copies]
-        self._max_cycles = np.array([s.max_cycles for s in scen], dtype=np.int64)
-        ends = np.repeat([s.terminate_on_collision for s in scen], self.sizes)
-        self._collision_ends = ends if ends.any() else None
+        self.book.rules([s.max_cycles for s in scen], [s.terminate_on_collision for s in scen])
+
+    @property
+    def live(self) -> np.ndarray:
+        """(N,) bool: the arms in their copy's agents (the env's :attr:`~coop_marl.env.CoopArmsEnv.agents`)."""
+        return self.book.live
 
     #: added to a redrawn copy's reset seed (the vector env's seed)
     _seed_offset = 0
@@ -155,7 +159,7 @@ class BatchedCopies:
         for c in which:
             lo, hi = self.offsets[c], self.offsets[c + 1]
             active = self.system.copies[c].schedule.active
-            self.live[lo:hi] = active
+            self.book.start(c, active)
             self.alive[lo:hi] = active
             self._return[lo:hi] = 0.0
             self._length[lo:hi] = 0
@@ -239,26 +243,10 @@ class BatchedCopies:
         # the copies' agents after the step: who left, joined, ended; the episodes that are over
         rewards = np.zeros(total, dtype=np.float32)
         dones = np.zeros(total, dtype=bool)
-        reported = self.live.copy()
-        joined_any, ended_arms = [], []
-        out_of_time = np.zeros(total, dtype=bool)
-        for c in [c for c, f in enumerate(fired) if f]:  # events: arms leave (their life ends) or join
-            lo = self.offsets[c]
-            for ev in fired[c]:
-                if ev.kind == "leave":
-                    ended_arms.append(lo + ev.arm)
-                elif ev.kind == "join":
-                    reported[lo + ev.arm] = True
-                    joined_any.append(lo + ev.arm)
-        ended = np.zeros(total, dtype=bool)
-        if ended_arms:
-            ended[ended_arms] = True
-        if self._collision_ends is not None:  # terminate_on_collision: a colliding arm's life ends
-            ended |= collision & self._collision_ends
-        steps = sys_.steps
-        if (steps >= self._max_cycles).any():
-            out_of_time = np.repeat(steps >= self._max_cycles, self.sizes)
-        ended &= reported
+        out = self.book.step(sys_.steps, fired, collision)
+        reported, joined_any, over = out.reported, out.joined, out.over
+        ended = np.zeros(total, dtype=bool) if out.terminated is None else out.terminated & reported
+        out_of_time = np.repeat(out.out_of_time, self.sizes) if out.out_of_time.any() else np.zeros(total, dtype=bool)
         # every reported arm's reward, return and info
         if reported.all():  # the common step: every sub-env's arm in its copy
             rewards[:] = got
@@ -273,10 +261,6 @@ class BatchedCopies:
             out_infos = [{} for _ in range(total)]
             for k in rows_rep.tolist():
                 out_infos[k] = infos[k]
-        # the agents after the step (the env's _advance): left / collided out; the ended copies' none
-        self.live = reported & ~ended & ~out_of_time
-        # the copies whose episode is over: out of time, or no agent left
-        over = np.flatnonzero(~np.logical_or.reduceat(self.live, self.offsets[:-1])).tolist()
         # observations: the base QP for the copies that go on, zeros in its columns for the others
         obs_out = self._rows(obs)
         if over or ended.any():  # the arms whose episode ends keep their observation, u_base zeros (the QP ran without them)
