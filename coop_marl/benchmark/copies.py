@@ -36,6 +36,7 @@ from ..env import parallel_env
 from ..errors import CoopMarlError, TransferWarning
 from ..sim import kernels
 from ..system import TOL
+from ..views.episodes import EpisodeBook
 from ..views.step import INFO_KEYS, StepRecord
 from .metrics import METRICS, Episode
 from .rollout import EpisodeResult, Job, run_episode
@@ -128,7 +129,10 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
         sys_.reset_copies(range(k_copies), rngs)
         d_safe, s = scenario.gains.d_safe, scenario
         index = {a: i for i, a in enumerate(agents)}
-        live = [[a for a, on in zip(agents, c.schedule.active) if on] for c in sys_.copies]
+        live = [[a for a, on in zip(agents, c.schedule.active) if on] for c in sys_.copies]  # each copy's agents, in their order
+        book = EpisodeBook([n] * k_copies, [max_cycles] * k_copies, [s.terminate_on_collision] * k_copies)
+        for c, own in enumerate(sys_.copies):
+            book.start(c, own.schedule.active)
         eps, measures = [], []
         zeros = np.zeros(n, dtype=bool)
         for c, own in enumerate(sys_.copies):
@@ -140,10 +144,7 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
         off, m = sys_.offsets, sys_.robot.dof
         running = [bool(x) for x in live]
         while any(running):
-            mask = np.zeros(sys_.num_arms, dtype=bool)
-            for c in range(k_copies):
-                if running[c]:
-                    mask[off[c] + np.array([index[a] for a in live[c]], dtype=np.int64)] = True
+            mask = book.live
             arms = np.flatnonzero(mask)
             t0 = time.perf_counter()
             u, status, slack, seconds = batch(sys_, arms, False)
@@ -160,22 +161,16 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
             rewards = sys_.rewards(applied, joint_violation, vel_violation, mask).tolist()
             # every arm's info columns once (the env's record of the step)
             cols = StepRecord.of(snap, d_safe, joint_violation, vel_violation, collision).columns()
-            for c, own in enumerate(sys_.copies):
+            out = book.step(sys_.steps, [f if running[c] else () for c, f in enumerate(fired)], collision)
+            for c in range(k_copies):
                 if not running[c]:
                     continue
                 lo, hi = off[c], off[c + 1]
                 ep, before = eps[c], live[c]
                 ep.control_seconds += spent * len(before) / len(arms)
                 ep.agent_steps += len(before)
-                left = [ev.arm for ev in fired[c] if ev.kind == "leave"]
-                joined = [f"arm_{ev.arm}" for ev in fired[c] if ev.kind == "join"]
+                joined = [agents[k - lo] for k in out.joined if lo <= k < hi]
                 reported = before + joined
-                if s.terminate_on_collision:
-                    terminated = collision[lo:hi].copy()
-                else:
-                    terminated = np.zeros(n, dtype=bool)
-                if left:
-                    terminated[left] = True
                 rows = [lo + index[a] for a in reported]
                 commanded = set(before)
                 step_infos_ = {}
@@ -190,22 +185,14 @@ def _run(jobs: list[Job], scenario, agents: list[str], max_cycles: int, batch, u
                 ep.last.update(step_infos_)
                 for x in measures[c]:
                     x.step(ep, step_rewards, step_infos_)
-                # the agents after the step (the env's _advance)
-                if own.steps >= max_cycles:
+                # the agents after the step (the book's, in the env's order)
+                if out.out_of_time[c]:
                     live[c] = []
-                elif left or s.terminate_on_collision:
-                    ended = [bool(terminated[index[a]]) for a in reported]
-                    if any(ended) or joined:
-                        live[c] = [a for a, e in zip(reported, ended) if not e]
-                elif joined:
-                    live[c] = reported
+                elif out.terminated is not None or joined:
+                    live[c] = [a for a in reported if book.live[lo + index[a]]]
                 running[c] = bool(live[c])
-        out = []
-        for j, ep, ms in zip(jobs, eps, measures):
-            r = EpisodeResult(j, metrics={x.key: x.value(ep) for x in ms}, error_curve=ep.error_curve, mu_curve=ep.mu_curve,
-                              dt=scenario.dt)
-            out.append(r)
-        return out
+        return [EpisodeResult(j, metrics={x.key: x.value(ep) for x in ms}, error_curve=ep.error_curve, mu_curve=ep.mu_curve,
+                              dt=scenario.dt) for j, ep, ms in zip(jobs, eps, measures)]
     finally:
         sys_.close()
 
