@@ -50,6 +50,10 @@ class PolicyError(CoopMarlError, ValueError):
     """An unknown policy name, invalid policy arguments, or a checkpoint that does not fit."""
 
 
+class EquivalenceError(CoopMarlError, AssertionError):
+    """Two ways of making an env gave different transitions (:mod:`coop_marl.equivalence`)."""
+
+
 class ScenarioWarning(UserWarning):
     """A scenario key that does nothing where it stands (a table key its kind does not read)."""
 

@@ -91,6 +91,7 @@ LAYERS = (
     ("system",),
     ("engine",),  # one system over the copies of a vector env, on the per-copy systems
     ("env",),
+    ("equivalence",),  # two ways of making an env compared: imports no part, reads envs through their APIs
     ("learning",),
     ("policies",),
     ("benchmark",),
