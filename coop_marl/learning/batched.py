@@ -12,8 +12,6 @@ life as an SB3 episode, and the resets. It serves the modes ``"residual"`` (on `
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -32,6 +30,7 @@ from ..task.rewards import action_penalty
 from ..task.scenario import Scenario
 from ..views.episodes import EpisodeBook
 from ..views.step import INFO_KEYS, StepRecord
+from .lives import CopyLives
 
 __all__ = ["BatchedCopies", "batched_unsupported"]
 
@@ -60,7 +59,7 @@ def batched_unsupported(scenarios: list, mode: str, base: str | None, space: str
     return "" if native.NATIVE is not None else native.UNAVAILABLE  # (Π's compiled pass)
 
 
-class BatchedCopies:
+class BatchedCopies(CopyLives):
     """Copies stepped as one :class:`~coop_marl.engine.VectorSystem` in this process (the
     interface of :class:`~coop_marl.learning.vector._Copies`). Sub-env ``offsets[c] + i`` is arm i
     of copy c."""
@@ -98,24 +97,10 @@ class BatchedCopies:
             k = sys_.num_slots
             low.append(np.zeros(k + 2, np.float32))
             high.append(np.full(k + 2, np.inf, np.float32))
-        self.obs_space = spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
-        self.actor_dim = int(self.obs_space.shape[0])
-        self.critic_state = bool(critic_state)
-        if self.critic_state:  # the arm's own observation, then the team's mean and maximum of it
-            self.out_space = spaces.Box(-np.inf, np.inf, (3 * self.actor_dim,), np.float32)
-        else:
-            self.out_space = self.obs_space
+        self.start_lives(spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32), list(sys_.sizes), critic_state)
         self.act_space = spaces.Box(-1.0, 1.0, (m + self.send,), dtype=np.float32)
         self.action_penalty = float(action_penalty)
-        self.sizes = list(sys_.sizes)
-        self.offsets = sys_.offsets.astype(int)
-        self.total = int(self.offsets[-1])
-        self._dead = np.zeros(self.out_space.shape, dtype=np.float32)
-        self.alive = np.zeros(self.total, dtype=bool)  # the sub-env's arm in its life (SB3's episode)
         self.book = EpisodeBook(self.sizes, [0] * len(self.sizes), [False] * len(self.sizes))  # the copies' agents (the env's)
-        self._return = np.zeros(self.total)  # each arm's life so far (its Monitor record when it ends)
-        self._length = np.zeros(self.total, dtype=np.int64)
-        self._t0 = time.perf_counter()
         self.rngs = [seeding.np_random(None)[0] for _ in drawn]
         self._pending: list | None = None  # the base QP's info of every arm for the next step (its annotations)
         self._base_rows = np.zeros((self.total, m))
@@ -187,30 +172,6 @@ class BatchedCopies:
         out[~self.live] = 0.0
         return out
 
-    def team(self, c: int, obs: np.ndarray) -> np.ndarray:
-        lo, hi = self.offsets[c], self.offsets[c + 1]
-        live = self.alive[lo:hi]
-        if not live.any():
-            return np.zeros(2 * self.actor_dim, dtype=np.float32)
-        rows = obs[lo:hi][live]
-        return np.concatenate([rows.mean(axis=0), rows.max(axis=0)]).astype(np.float32)
-
-    def _with_team(self, obs: np.ndarray) -> np.ndarray:
-        if not self.critic_state:
-            return obs
-        out = np.zeros((self.total, *self.out_space.shape), dtype=np.float32)
-        out[:, : self.actor_dim] = obs
-        for c in range(len(self.sizes)):
-            lo, hi = self.offsets[c], self.offsets[c + 1]
-            out[lo:hi, self.actor_dim :][self.alive[lo:hi]] = self.team(c, obs)
-        return out
-
-    def _end_life(self, k: int, info: dict) -> None:
-        info["episode"] = {"r": float(self._return[k]), "l": int(self._length[k]),
-                           "t": round(time.perf_counter() - self._t0, 6)}
-        self._return[k], self._length[k] = 0.0, 0
-
-    # --- a step ------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray):
         sys_, m, total = self.system, self.m, self.total
         actions = np.asarray(actions).reshape(total, -1)

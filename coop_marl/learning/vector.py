@@ -41,7 +41,6 @@ the send mode observes (message ages, steps since sending, the message's drift;
 from __future__ import annotations
 
 import multiprocessing as mp
-import time
 from typing import Any
 
 import numpy as np
@@ -51,6 +50,7 @@ from ..errors import ActionError, CoopMarlError
 from ..system import reusing
 from ..task.rewards import action_penalty
 from ..task.scenario import Scenario, load_scenario
+from .lives import CopyLives
 from .randomise import TrainSplit, is_split, parse_split
 from .wrappers import GateWrapper, ResidualWrapper, SafetyWrapper
 
@@ -82,7 +82,7 @@ def make_copy(scenario: Scenario, mode: str, scale: float = 0.2, base: str | Non
     return env
 
 
-class _Copies:
+class _Copies(CopyLives):
     """Copies stepped in one process (each of its own scenario, the same spaces): the engine of
     :class:`ArmsVecEnv` and of each worker. Sub-env ``offsets[c] + i`` is arm i of copy c."""
 
@@ -95,27 +95,11 @@ class _Copies:
         self._in_place = isinstance(self.envs[0], ResidualWrapper)  # its step_rows takes the rows to write
         self.action_penalty = float(action_penalty)
         first = self.envs[0]
-        self.obs_space = first.observation_space(first.possible_agents[0])
-        self.actor_dim = int(self.obs_space.shape[0])
-        self.critic_state = bool(critic_state)
-        if self.critic_state:  # the arm's own observation, then the team's mean and maximum of it
-            import gymnasium
-
-            self.out_space = gymnasium.spaces.Box(-np.inf, np.inf, (3 * self.actor_dim,), np.float32)
-        else:
-            self.out_space = self.obs_space
+        self.start_lives(first.observation_space(first.possible_agents[0]), [len(env.possible_agents) for env in self.envs],
+                         critic_state, lists=True)
         self.act_space = first.action_space(first.possible_agents[0])
-        self.sizes = [len(env.possible_agents) for env in self.envs]
-        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
-        self.total = int(self.offsets[-1])
-        self._dead = np.zeros(self.out_space.shape, dtype=np.float32)  # a dead stretch's terminal observation
-        self.alive = np.zeros(self.total, dtype=bool)
         self._starts = [int(x) for x in self.offsets[:-1]]
         self._all_alive = [False] * len(self.envs)  # whether every arm of copy c is alive (then no join can happen)
-        # each arm's life so far (SB3's Monitor record, ``info["episode"]``, when it ends)
-        self._return = [0.0] * self.total  # lists: a scalar update of a numpy array costs far more
-        self._length = [0] * self.total
-        self._t0 = time.perf_counter()
 
     def reset(self, seeds: list[int | None]) -> np.ndarray:
         if seeds and seeds[0] is not None:
@@ -124,28 +108,6 @@ class _Copies:
         for c, (env, seed) in enumerate(zip(self.envs, seeds)):
             out[self.offsets[c] : self.offsets[c + 1]] = self._reset_copy(c, env, seed)
         return self._with_team(out)
-
-    def team(self, c: int, obs: np.ndarray) -> np.ndarray:
-        """Copy c's team state from its sub-envs' observations ``obs`` (base width): the mean and
-        the maximum over its live arms of every feature (zeros when none is live)."""
-        lo, hi = self.offsets[c], self.offsets[c + 1]
-        live = self.alive[lo:hi]
-        if not live.any():
-            return np.zeros(2 * self.actor_dim, dtype=np.float32)
-        rows = obs[lo:hi][live]
-        return np.concatenate([rows.mean(axis=0), rows.max(axis=0)]).astype(np.float32)
-
-    def _with_team(self, obs: np.ndarray) -> np.ndarray:
-        """``obs`` with every copy's team state appended to its arms' rows (``critic_state``;
-        a dead sub-env's row stays all zeros)."""
-        if not self.critic_state:
-            return obs
-        out = np.zeros((self.total, *self.out_space.shape), dtype=np.float32)
-        out[:, : self.actor_dim] = obs
-        for c in range(len(self.envs)):
-            lo, hi = self.offsets[c], self.offsets[c + 1]
-            out[lo:hi, self.actor_dim :][self.alive[lo:hi]] = self.team(c, obs)
-        return out
 
     def _reset_copy(self, c: int, env, seed: int | None) -> np.ndarray:
         obs, _ = env.reset(seed=seed)
@@ -159,11 +121,6 @@ class _Copies:
         self._return[lo : lo + len(rows)] = [0.0] * len(rows)
         self._length[lo : lo + len(rows)] = [0] * len(rows)
         return rows
-
-    def _end_life(self, k: int, info: dict) -> None:
-        info["episode"] = {"r": float(self._return[k]), "l": int(self._length[k]),
-                           "t": round(time.perf_counter() - self._t0, 6)}
-        self._return[k], self._length[k] = 0.0, 0
 
     def step(self, actions: np.ndarray):
         actions = actions.reshape(self.total, -1)
