@@ -10,6 +10,7 @@ from coop_marl.version import __version__
 
 project = "coop_marl"
 author = "the coop_marl developers"
+copyright = f"2026, {author}"
 release = version = __version__
 extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode"]
 source_suffix = {".md": "markdown"}
