@@ -112,3 +112,16 @@ def test_every_info_key_a_doc_names_is_in_the_table():
     assert found, "no info key named in the docs: the pattern is stale"
     missing = {k: where for k, where in found.items() if k not in table}
     assert not missing, f"docs name info keys no step gives: {missing}"
+
+
+WORK_NAME = re.compile(r"\bissues?\b(?:\s*#?\d+|'s)|#\d+\b|\bsessions?\b", re.I)
+
+
+def test_no_docs_page_or_heading_names_an_issue_or_a_session():
+    """The docs describe the package, not the work that made it: no page, heading or title names an
+    issue ("issue 30's goals", "#30") or a working session; a measurement says its commit and date."""
+    named = [f"{path.name}:{k}: {line.strip()}" for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+             for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1) if WORK_NAME.search(line)]
+    assert not named, named
+    assert WORK_NAME.search("## Where issue 30's speed goals stand") and WORK_NAME.search("A later session re-measured")
+    assert not WORK_NAME.search("the held-out case, 6 arms")
