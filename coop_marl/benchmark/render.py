@@ -61,9 +61,15 @@ def error_axis(ax, t, errors) -> None:
         ax.yaxis.set_minor_formatter(NullFormatter())
 
 
+#: the smallest chart panel [px] (height, width) whose axes, labels and ticks a layout fits; a
+#: smaller frame gets its panel drawn at this size and scaled down to the frame's
+MIN_PANEL = (150, 200)
+
+
 def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
     h, w, _ = frame.shape
-    fig, (a, b) = plt.subplots(2, 1, figsize=(w / 100, h / 100), dpi=100)
+    ph, pw = max(h, MIN_PANEL[0]), max(w, MIN_PANEL[1])
+    fig, (a, b) = plt.subplots(2, 1, figsize=(pw / 100, ph / 100), dpi=100)
     t = np.arange(1, len(errors) + 1) * dt
     error_axis(a, t, errors)
     a.set_xlim(0, steps * dt)
@@ -78,9 +84,11 @@ def _compose(frame: np.ndarray, errors, mus, dt, steps, plt) -> np.ndarray:
     fig.canvas.draw()
     plot = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
     plt.close(fig)
-    plot = plot[:h, :w]
-    if plot.shape[:2] != (h, w):
-        pad = np.full((h, w, 3), 255, dtype=np.uint8)
+    plot = plot[:ph, :pw]
+    if plot.shape[:2] != (ph, pw):
+        pad = np.full((ph, pw, 3), 255, dtype=np.uint8)
         pad[: plot.shape[0], : plot.shape[1]] = plot
         plot = pad
+    if (ph, pw) != (h, w):  # a frame too small for the chart: its panel scaled down (nearest pixel)
+        plot = plot[np.arange(h) * ph // h][:, np.arange(w) * pw // w]
     return np.concatenate([frame, plot], axis=1)

@@ -251,6 +251,24 @@ def test_render_runs_the_scenarios_episode_unless_told_otherwise(tmp_path):
     assert iio.improps(tmp_path / "e.gif").shape[0] == 5  # one frame per step of the 5-step episode
 
 
+@pytest.mark.parametrize("shape", [(24, 32), (480, 640)])
+def test_the_render_panel_fits_its_chart_in_any_frame_without_a_layout_warning(shape):
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from coop_marl.benchmark.render import _compose
+
+    frame = np.zeros((*shape, 3), dtype=np.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # tight_layout's "not applied" on a frame too small for the chart
+        out = _compose(frame, [1e-2, 1e-4, 1e-6], [0.1, 0.1, 0.1], 0.02, 3, plt)
+    assert out.shape == (shape[0], 2 * shape[1], 3) and out[:, shape[1]:].min() < 255  # the chart drawn beside the frame
+
+
 def test_the_pareto_front_keeps_the_points_no_other_beats_on_both_axes():
     points = [(1.0, 5.0), (0.3, 6.0), (0.5, 4.0), (1.0, 4.0), (0.0, 9.0), (0.5, 4.0), (float("nan"), 1.0)]
     # (1, 5) and (1, 4) are beaten by (0.5, 4); equal points stay (neither beats the other)
