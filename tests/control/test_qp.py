@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -127,9 +128,13 @@ def _strict_problem(view):
 def test_every_backend_agrees_and_satisfies_the_constraints(backend):
     for view in _random_views():
         t, problem = _strict_problem(view)
-        ref = solve(problem, "daqp" if backend != "daqp" else ("quadprog" if "quadprog" in BACKENDS else "osqp"))
-        sol = solve(problem, backend)
+        with warnings.catch_warnings(record=True) as said:  # some backends (osqp, clarabel) warn of an infeasible problem
+            warnings.filterwarnings("always", message=".*infeasible")  # (each of them; the suite's filters kept)
+            ref = solve(problem, "daqp" if backend != "daqp" else ("quadprog" if "quadprog" in BACKENDS else "osqp"))
+            sol = solve(problem, backend)
         assert sol.found == ref.found
+        assert all("infeasible" in str(w.message).lower() for w in said), [str(w.message) for w in said]
+        assert sol.found <= (not said)  # such a note only on a problem with no solution
         if not sol.found:
             continue
         x = sol.x
