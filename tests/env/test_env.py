@@ -26,7 +26,14 @@ def _grid_kwargs(robot, topology, physics):
 
 @pytest.mark.parametrize("name", SMALL_SCENARIOS)
 def test_bundled_scenarios_pass_the_pettingzoo_checks(name):
-    parallel_api_test(coop_marl.parallel_env(name), num_cycles=CYCLES)
+    env = coop_marl.parallel_env(name)
+    env.reset(seed=0)
+    if set(env.agents) == set(env.possible_agents):
+        parallel_api_test(env, num_cycles=CYCLES)
+    else:  # an arm absent from the start (faults8's arm_7, joining at 22 s) is not done when the checker's
+        # 30-step cap ends the episode, and PettingZoo's checker notes it
+        with pytest.warns(UserWarning, match="No agents present but not all possible_agents are terminated or truncated"):
+            parallel_api_test(env, num_cycles=CYCLES)
     parallel_seed_test(lambda: coop_marl.parallel_env(name), num_cycles=CYCLES)
 
 
