@@ -246,7 +246,11 @@ def test_untrained_residual_model_acts_as_its_base(tmp_path, base):
                                       "neighbor_slots": 6})
     env = coop_marl.parallel_env("ring4", max_cycles=40)
     name = {"qp": "residual_ppo", "qp_observer": "residual_ppo_observer"}[base]
-    a = _joint_trajectory(env, policies.make(name, env, path=str(tmp_path)), seed=0)
+    from coop_marl.errors import TransferWarning
+
+    with pytest.warns(TransferWarning, match="its training envelope is unknown"):  # (a checkpoint saved without its scenarios' envelope)
+        learned = policies.make(name, env, path=str(tmp_path))
+    a = _joint_trajectory(env, learned, seed=0)
     ref_env = coop_marl.parallel_env("ring4", max_cycles=40)
     b = _joint_trajectory(ref_env, policies.make(base, ref_env), seed=0)
     np.testing.assert_array_equal(a, b)

@@ -84,11 +84,19 @@ def test_training_on_a_split_records_it_and_its_draws_envelope(tmp_path):
     assert "faults" in cfg["envelope"]["conditions"] or "channel" in cfg["envelope"]["conditions"]
     assert cfg["scenario_digests"] == [spec.scenarios[0].digest()] and isinstance(spec.scenarios[0], TrainSplit)
     # evaluated like any checkpoint, on a test draw of its family
+    import warnings
+
     from coop_marl import policies
+    from coop_marl.errors import TransferWarning
 
     env = coop_marl.parallel_env("faults:3", max_cycles=5)
-    pol = policies.make("residual_ppo_observer", env, path=str(run)) if env.unwrapped.robot.name == "iiwa" else None
-    if pol is not None:
+    if env.unwrapped.robot.name == "iiwa":
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always", TransferWarning)
+            pol = policies.make("residual_ppo_observer", env, path=str(run))
+        warned = [str(w.message) for w in said if issubclass(w.category, TransferWarning)]
+        # a test draw outside the envelope of the copies' first draws is said so, once, naming each gap
+        assert len(warned) == bool(pol.transfer) and all(gap in warned[0] for gap in pol.transfer)
         obs, _ = env.reset(seed=0)
         env.step(pol(obs))
 

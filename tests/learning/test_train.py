@@ -382,6 +382,7 @@ def test_the_critic_warmup_holds_the_actor_where_it_started(tmp_path, warmup, ac
 def test_mappo_trains_a_central_critic_and_its_checkpoint_acts_on_local_observations(tmp_path):
     import torch
 
+    from coop_marl.errors import TransferWarning
     from coop_marl.learning import algorithms
 
     spec = tr.RunSpec.make("residual_mappo_observer", ["ring4", "star6"], seed=1, total_steps=384, n_steps=32, batch_size=64,
@@ -405,7 +406,8 @@ def test_mappo_trains_a_central_critic_and_its_checkpoint_acts_on_local_observat
     assert not np.allclose(values[0], values[1])
     env = coop_marl.parallel_env("grid9", max_cycles=4)  # another graph: the actor needs only its own observation
     obs, _ = env.reset(seed=0)
-    policy = policies.make("residual_mappo_observer", env, path=str(run))
+    with pytest.warns(TransferWarning, match=r"acts on grid9-v0 outside its training envelope: 9 arms \(trained on 4–6\)"):
+        policy = policies.make("residual_mappo_observer", env, path=str(run))
     assert sorted(policy(obs)) == sorted(env.agents)
 
 

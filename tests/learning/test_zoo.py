@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 
 import coop_marl
 from coop_marl import policies
+from coop_marl.errors import TransferWarning
 from coop_marl.learning import zoo
 from coop_marl.learning.algorithms import ALGORITHMS
 from coop_marl.learning.algorithms.base import INERT
@@ -50,7 +52,14 @@ def test_each_zoo_checkpoint_says_what_it_was_trained_on(algorithm, robot):
 def test_the_zoo_loads_by_name_and_acts_safely_on_every_bundled_scenario(scenario):
     env = coop_marl.parallel_env(scenario, max_cycles=3)
     obs, _ = env.reset(seed=0)
-    made = {a: policies.make(a, env) for a, r in ZOO if r == env.robot.name}
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always", TransferWarning)
+        made = {a: policies.make(a, env) for a, r in ZOO if r == env.robot.name}
+    # a policy off its training envelope (100 arms, obstacles, dynamic physics, ...) says so, once, naming each gap
+    warned = [str(w.message) for w in said if issubclass(w.category, TransferWarning)]
+    outside = {name: p.transfer for name, p in made.items() if p.transfer}
+    assert len(warned) == len(outside), (warned, outside)
+    assert all(any(f"{name}-{env.robot.name}'" in m and all(g in m for g in gaps) for m in warned) for name, gaps in outside.items())
     for name, policy in made.items():
         assert policy.config["robot"] == env.robot.name, name
         acts = policy(obs)
