@@ -114,7 +114,7 @@ class BatchedCopies(CopyLives):
 
     @property
     def live(self) -> np.ndarray:
-        """(N,) bool: the arms in their copy's agents (the env's :attr:`~coop_marl.env.CoopArmsEnv.agents`)."""
+        """(N,) bool: the arms in their copy's agents (the env's agents)."""
         return self.book.live
 
     #: added to a redrawn copy's reset seed (the vector env's seed)
