@@ -249,13 +249,16 @@ class VectorSystem:
         rate = None
         if any(s.delta_rate is not None for s in snaps):
             rate = cat([np.zeros((len(s.delta), 3)) if s.delta_rate is None else s.delta_rate for s in snaps])
+        collided = None
+        if any(s.collided is not None for s in snaps):
+            collided = cat([np.zeros(len(s.delta), dtype=np.int64) if s.collided is None else s.collided for s in snaps])
         return Snapshot(
             t=snaps[0].t, true=true, measured=measured, delta=arms["delta"], measured_delta=arms["measured_delta"],
             received=arms["received"], reference=reference, reference_velocity=velocity, tracking_error=arms["tracking_error"],
             proximity=self._proximity([s.proximity for s in snaps]), min_distance=arms["min_distance"], estimate=arms["estimate"],
             received_estimate=arms["received_estimate"], rows=rows, row_of=row_of, row_ages=row_ages, age=arms["age"],
             sent=arms["sent"], link_messages=arms["link_messages"], delta_rate=rate, relay=None,
-            message_bytes=MESSAGE_BYTES,
+            message_bytes=MESSAGE_BYTES, collided=collided,
         )
 
     def _proximity(self, parts: list[Proximity]) -> Proximity:
@@ -292,7 +295,7 @@ class VectorSystem:
             estimate=snap.estimate[lo:hi], received_estimate=snap.received_estimate[lo:hi], rows=parts.rows, row_of=parts.row_of,
             row_ages=parts.row_ages, age=parts.age, sent=snap.sent[lo:hi],
             link_messages=snap.link_messages[lo:hi], delta_rate=None if snap.delta_rate is None else snap.delta_rate[lo:hi],
-            relay=None, message_bytes=MESSAGE_BYTES,
+            relay=None, message_bytes=MESSAGE_BYTES, collided=None if snap.collided is None else snap.collided[lo:hi],
         )
         return found
 
@@ -432,6 +435,7 @@ class VectorSystem:
         link_messages = self.degree.copy()
         broadcast = message
         noisy_copies = False
+        collided = None
         late = set()
         ideal_now, runs, counts = self._ideal_now, self._runs, self._run_count
         ideal = []
@@ -451,6 +455,10 @@ class VectorSystem:
             broadcast[lo:hi] = tx.broadcast
             noisy_copies = True
             sent[lo:hi], link_messages[lo:hi] = tx.sent, tx.link_messages
+            if tx.collided is not None:  # the copy's shared medium (the others' arms: none collided)
+                if collided is None:
+                    collided = np.zeros(n, dtype=np.int64)
+                collided[lo:hi] = tx.collided
             if tx.row_ages is not None:
                 parts[k] = _Parts(tx.rows, tx.row_of, tx.row_ages, tx.age)
                 late.add(k)
@@ -479,7 +487,7 @@ class VectorSystem:
             t=cs[0].t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=broadcast[:, :3],
             reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=self._proximity(prox) if near else prox[0], min_distance=min_distance,
             estimate=est, received_estimate=broadcast[:, 3:].reshape(n, 3, 3), rows=rows, row_of=row_of, row_ages=row_ages, age=age,
-            sent=sent, link_messages=link_messages, delta_rate=rate, relay=None, message_bytes=MESSAGE_BYTES,
+            sent=sent, link_messages=link_messages, delta_rate=rate, relay=None, message_bytes=MESSAGE_BYTES, collided=collided,
         )
         self._proximities = prox
         self._views = [None] * len(cs)

@@ -128,6 +128,9 @@ class ChannelSpec:
     link, independently per message and link. ``period`` [steps]: the rate limit, an arm sends
     at most one message every ``period`` steps. ``quantum``: the values sent are rounded to
     multiples of ``quantum`` (in each value's unit: m, m/s, m/s²; 0 sends them exact).
+    ``capacity`` [messages]: the shared medium, a receiver hears at most ``capacity`` of its
+    neighbours' messages sent in one step; when more of them send, every one of them collides
+    at that receiver and is lost there (``None``: no limit).
     """
 
     delay: int = 0
@@ -135,6 +138,7 @@ class ChannelSpec:
     loss: float = 0.0
     period: int = 1
     quantum: float = 0.0
+    capacity: int | None = None
 
     @property
     def ideal(self) -> bool:
@@ -151,6 +155,8 @@ class ChannelSpec:
             parts.append(f"one message every {self.period} steps")
         if self.quantum:
             parts.append(f"quantum {self.quantum:g}")
+        if self.capacity is not None:
+            parts.append(f"a shared medium of {self.capacity} message{'s' if self.capacity != 1 else ''} per receiver and step")
         return ", ".join(parts) or "ideal"
 
 

@@ -193,7 +193,7 @@ class ArmSystem:
             reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=prox, min_distance=prox.min_distance(n),
             estimate=est, received_estimate=received_est, rows=tx.rows, row_of=tx.row_of, row_ages=tx.row_ages, age=tx.age,
             sent=tx.sent, link_messages=tx.link_messages, delta_rate=rate, relay=relay,
-            message_bytes=MESSAGE_BYTES + (RELAY_BYTES if relay is not None else 0),
+            message_bytes=MESSAGE_BYTES + (RELAY_BYTES if relay is not None else 0), collided=tx.collided,
         )
 
     # --- what the step gives ------------------------------------------------------------------

@@ -199,6 +199,12 @@ class Bytes(_PerAgentStep):
     note = "bytes the arm's links carried per step (each copy of a message over a live link)"
 
 
+class Collided(_PerAgentStep):
+    key, title, fmt, entry, higher_is_better = "collided", "collided [/agent-step]", "{:.3f}", "messages_collided", False
+    note = ("messages that collided at an arm per step (more of its neighbours sent in the step than the shared medium's "
+            "capacity; 0 without a capacity)")
+
+
 class ControllerTime(Metric):
     key, title, fmt, higher_is_better = "controller_us", "controller [µs/agent-step]", "{:.1f}", False
     note = "wall-clock time of the policy per agent-step"

@@ -14,7 +14,11 @@ j → i of the graph carries j's messages to i through the scenario's channel
   step t (a receiving-side buffer: right after the delay grows, a link hands over an older
   message than the one it handed over before);
 * **noise** — the ``noise`` events' Gaussian noise σ is added to what every receiver of an arm
-  hears in the step (one draw per sender and step).
+  hears in the step (one draw per sender and step);
+* **a shared medium** — a receiver hears at most ``capacity`` messages sent in one step: when
+  more of its neighbours in force send in a step, all of their messages collide at it and are
+  lost on those links (slotted ALOHA with multi-packet reception; no draw, so the loss and
+  jitter draws are the same with or without it).
 
 A receiver holds, per link, the newest message that has reached it, and knows its **age**
 t − u [steps]. Whether an arm sends is the arms' protocol (:class:`~coop_marl.comm.protocol.Protocol`): every
@@ -25,7 +29,9 @@ and jitter draw from it: the ideal channel draws nothing and gives today's episo
 
 The load is counted as sent: per arm and step ``messages`` (0 or 1, one broadcast to its
 neighbours) and ``link_messages`` (the copies its live links carried), and per directed link
-the messages put on it since reset (:attr:`Channel.link_messages`).
+the messages put on it since reset (:attr:`Channel.link_messages`). Collisions are counted at
+the receiver: per arm and step the messages that collided there (``Transmission.collided``), and
+per directed link since reset (:attr:`Channel.link_collisions`).
 """
 
 from __future__ import annotations
@@ -74,7 +80,8 @@ class Transmission:
     no message: read them through the slot mask); ``broadcast`` (N, 12) every arm's message as
     an all-to-all listener hears it (the scheduled delay and noise only: the centralised
     baseline's view); ``sent`` (N,) who sent; ``link_messages`` (N,) the copies each arm's live
-    links carried."""
+    links carried; ``collided`` (N,) int the messages that collided at each arm (None: the
+    channel in force has no capacity limit, so none can)."""
 
     rows: np.ndarray
     row_of: np.ndarray
@@ -83,6 +90,7 @@ class Transmission:
     broadcast: np.ndarray
     sent: np.ndarray
     link_messages: np.ndarray
+    collided: np.ndarray | None = None
 
 
 class Channel:
@@ -126,6 +134,7 @@ class Channel:
         self.last_step = np.zeros(n, dtype=np.int64)
         self.last_rate = np.zeros((n, 3))  # δ̇_i when the arm last sent (kept by the sender)
         self._link_messages = np.zeros(num_links, dtype=np.int64)
+        self.link_collisions = np.zeros(num_links, dtype=np.int64)  # per directed link, since reset
         self._fast: tuple | None = None  # (step, message, steps since) of the ideal channel's steps not yet written down
         self.link = ChannelSpec()  # the channel in force at the last step
         #: (N,) each arm's factor on the event-triggered threshold (1: the rule's own; a learned
@@ -134,7 +143,8 @@ class Channel:
 
     @property
     def link_messages(self) -> np.ndarray:
-        """(L,) the messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender))."""
+        """(L,) the messages put on each directed link since reset (``link_ends[e]`` = (receiver, sender)),
+        those that collided at the receiver too (:attr:`link_collisions` counts them)."""
         self.write_down()
         return self._link_messages
 
@@ -172,12 +182,13 @@ class Channel:
     def save(self) -> tuple:
         self.write_down()
         return tuple(a.copy() for a in (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent,
-                                        self.last_step, self.last_rate, self._link_messages, self.requested, self.gate))
+                                        self.last_step, self.last_rate, self._link_messages, self.requested, self.gate,
+                                        self.link_collisions))
 
     def restore(self, token: tuple) -> None:
         self._fast = None
         (self.values, self.was_sent, self.jitter, self.box, self.box_step, self.last_sent, self.last_step, self.last_rate,
-         self._link_messages, self.requested, self.gate) = (a.copy() for a in token)
+         self._link_messages, self.requested, self.gate, self.link_collisions) = (a.copy() for a in token)
 
     def use_tables(self, tables) -> None:
         """The communication state in force (:class:`~coop_marl.views.records.NeighbourTables`):
@@ -205,8 +216,15 @@ class Channel:
     # --- one step -----------------------------------------------------------------------------
     def ideal(self, link: ChannelSpec) -> bool:
         """Whether ``link`` in force with every message one step old is the ideal channel (no
-        message can be late: the window holds one step, no loss, rate limit or quantum)."""
-        return self.window == 1 and link.period == 1 and link.loss == 0 and link.quantum == 0
+        message can be late: the window holds one step, no loss, rate limit or quantum, and no
+        receiver in force has more neighbours than the medium's capacity, so none can collide)."""
+        return (self.window == 1 and link.period == 1 and link.loss == 0 and link.quantum == 0
+                and not self.crowded(link))
+
+    def crowded(self, link: ChannelSpec) -> bool:
+        """Whether messages can collide on ``link``: some receiver in force has more neighbours
+        than its capacity."""
+        return link.capacity is not None and len(self.degree) > 0 and int(self.degree.max()) > link.capacity
 
     def estimates(self, mode: str, prev, gain: float, dt: float, informed: np.ndarray, active: np.ndarray,
                   delta: np.ndarray, r_d: np.ndarray, v_d: np.ndarray, link: ChannelSpec | None = None,
@@ -317,6 +335,7 @@ class Channel:
             message[:, :observer.SAMPLE] = np.round(message[:, :observer.SAMPLE] / link.quantum) * link.quantum
         h, w = self.window, message.shape[1]
         slot = t % h
+        collided = None
         if t == 0:  # the handshake: every arm's first message reaches every link at once
             sent = self.everyone
             self.box[:, :w] = message[self.link_ends[:, 1]]
@@ -333,6 +352,8 @@ class Channel:
                 jitter[:] = 0
             if link.loss > 0:
                 jitter[rng.random(len(jitter)) < link.loss] = -1
+            if self.crowded(link):
+                collided = self._collide(sent & active, link.capacity, jitter)
         self.values[slot, :, :w] = message
         self.values[slot, :, w:] = 0.0  # no relay sample in a message without one
         self.was_sent[slot] = sent
@@ -361,7 +382,24 @@ class Channel:
         tables, slot_links = self.tables, self.slot_links
         if t > 0:
             _count(sent, tables.slots, slot_links, tables.slot_mask, self._link_messages)
-        return Transmission(link_heard, self.slot_rows, link_age, link_age[self.slot_rows], broadcast, sent, sent * self.degree)
+        return Transmission(link_heard, self.slot_rows, link_age, link_age[self.slot_rows], broadcast, sent, sent * self.degree,
+                            collided)
+
+    def _collide(self, sending: np.ndarray, capacity: int, jitter: np.ndarray) -> np.ndarray:
+        """The shared medium of one step: every receiver in force that more than ``capacity`` of
+        its neighbours send to loses all of their messages (``jitter`` −1 on those links); the
+        (N,) count of messages that collided at each receiver. Sends are counted before loss (a
+        message lost on its link still took the medium)."""
+        tables = self.tables
+        hearing = tables.slot_mask & sending[tables.slots]
+        count = hearing.sum(axis=1)
+        over = count > capacity
+        if not over.any():
+            return np.zeros(self.num_arms, dtype=np.int64)
+        links = self.slot_links[hearing & over[:, None]]  # (each directed link at most once)
+        jitter[links] = -1
+        self.link_collisions[links] += 1
+        return np.where(over, count, 0).astype(np.int64)
 
     def _ideal(self, message, t, sigma, active, rng) -> Transmission:
         """The ideal channel with every arm sending: each link holds its sender's message of this

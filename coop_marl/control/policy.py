@@ -180,7 +180,7 @@ class QPPolicy(Policy):
         load = None
         if self.centralised:  # every arm's message reaches every other arm: the all-to-all load
             others = int(base.schedule.active.sum()) - 1
-            load = {"messages_sent": 1, "link_messages": others, "bytes_sent": others * MESSAGE_BYTES}
+            load = {"messages_sent": 1, "link_messages": others, "bytes_sent": others * MESSAGE_BYTES, "messages_collided": 0}
         if self.batch is not None:
             return self._batched(base, load)
         self._batch_reports = None

@@ -336,10 +336,10 @@ class BatchedCopies:
             return [  # (a dict display: several times faster than dict(zip(keys, row)) on 15 keys)
                 {"tracking_error": e, "manipulability": mu, "min_obstacle_distance": d, "joint_limit_violation": j,
                  "velocity_limit_violation": v, "collision": c, "cost": x, "messages_sent": sn, "link_messages": lk,
-                 "bytes_sent": b, "qp_status": qs, "qp_slack": sl, "qp_solve_time": share, "projection_correction": pc,
-                 "projection_status": ps}
-                for e, mu, d, j, v, c, x, sn, lk, b, qs, sl, pc, ps in zip(*columns, codes, slacks, correction.tolist(),
-                                                                          pstatus.tolist())
+                 "bytes_sent": b, "messages_collided": lc, "qp_status": qs, "qp_slack": sl, "qp_solve_time": share,
+                 "projection_correction": pc, "projection_status": ps}
+                for e, mu, d, j, v, c, x, sn, lk, b, lc, qs, sl, pc, ps in zip(*columns, codes, slacks, correction.tolist(),
+                                                                              pstatus.tolist())
             ]
         infos = [dict(zip(INFO_KEYS, row)) for row in zip(*columns)]
         if self._pending is not None:

@@ -215,6 +215,8 @@ def _channel_said(ch: Mapping[str, Any]) -> str:
         said.append(f"one message every {ch['period']} steps")
     if ch.get("quantum", 0):
         said.append(f"quantum {ch['quantum']:g}")
+    if ch.get("capacity") is not None:
+        said.append(f"a medium of capacity {ch['capacity']}")
     return "channel: " + ", ".join(said) if said else "an ideal channel"
 
 

@@ -138,6 +138,8 @@ class Scenario:
         data = dataclasses.asdict(self)
         if self.channel == ChannelSpec():
             del data["channel"]
+        elif self.channel.capacity is None:  # (added with the shared medium: the channels before keep their digests)
+            del data["channel"]["capacity"]
         for key in ("error_form", "error_scale"):  # the linear error term's scenarios keep their digests
             if data["reward"][key] == getattr(RewardSpec(), key) and self.reward.error_form == "linear":
                 del data["reward"][key]
@@ -146,6 +148,8 @@ class Scenario:
         for ev in data["events"]:
             if ev["channel"] is None:
                 del ev["channel"]
+            elif ev["channel"]["capacity"] is None:
+                del ev["channel"]["capacity"]
         return data
 
     def with_overrides(self, **overrides: Any) -> Scenario:
@@ -483,6 +487,9 @@ def _validate_channel(c: ChannelSpec, where: str) -> None:
     require(0.0 <= c.loss < 1.0, f"{where}.loss = {c.loss} must be a probability in [0, 1) (1 would cut every link)")
     require(c.period >= 1, f"{where}.period = {c.period} must be >= 1 [steps] (1: a message every step)")
     require(c.quantum >= 0.0, f"{where}.quantum = {c.quantum} must be >= 0 (0: values sent exact)")
+    require(c.capacity is None or c.capacity >= 1,
+             f"{where}.capacity = {c.capacity} must be a whole number of messages >= 1 (the most a receiver hears per step); "
+             "leave the key out for no limit")
 
 
 def _validate_events(s: Scenario) -> None:

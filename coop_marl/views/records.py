@@ -123,6 +123,7 @@ class Snapshot:
     delta_rate: np.ndarray | None  # (N, 3) δ̇_i over the last period [m/s] (for an event-triggered rule; else None)
     relay: Any = None  # the relay's state (coop_marl.comm.channel.Relay) when the protocol relays on a channel that can make messages late
     message_bytes: int = 100  # bytes of one message on a link this step (100; with the relay's columns 200)
+    collided: np.ndarray | None = None  # (N,) int: the messages that collided at each arm this step (None: none could, no capacity limit)
 
     @property
     def heard(self) -> np.ndarray:

@@ -17,7 +17,7 @@ __all__ = ["INFO_KEYS", "StepRecord", "constraint_cost"]
 
 #: an arm's info keys of a step, in the order the env writes them
 INFO_KEYS = ("tracking_error", "manipulability", "min_obstacle_distance", "joint_limit_violation", "velocity_limit_violation",
-             "collision", "cost", "messages_sent", "link_messages", "bytes_sent")
+             "collision", "cost", "messages_sent", "link_messages", "bytes_sent", "messages_collided")
 
 
 def constraint_cost(joint_violation, vel_violation, min_distance, d_safe: float) -> np.ndarray:
@@ -41,6 +41,7 @@ class StepRecord:
     messages_sent: np.ndarray  # int: the arm's message of this step (0 or 1)
     link_messages: np.ndarray  # int: its copies over the arm's live links
     bytes_sent: np.ndarray  # int
+    messages_collided: np.ndarray | None = None  # int: the messages that collided at the arm (None: none, no capacity limit)
 
     @classmethod
     def of(cls, snap, d_safe: float, joint_violation: np.ndarray, vel_violation: np.ndarray,
@@ -48,23 +49,24 @@ class StepRecord:
         """The record of a :class:`~coop_marl.views.records.Snapshot` with the step's limit flags and collisions."""
         return cls(snap.tracking_error, snap.true.manipulability, snap.min_distance, joint_violation, vel_violation, collision,
                    constraint_cost(joint_violation, vel_violation, snap.min_distance, d_safe), snap.sent.astype(np.int64),
-                   snap.link_messages, snap.link_messages * snap.message_bytes)
+                   snap.link_messages, snap.link_messages * snap.message_bytes, snap.collided)
 
     def columns(self, load: tuple[list, list, list] | None = None) -> list[list]:
-        """The record as Python lists, one per key of :data:`INFO_KEYS` (``load``: the last three
-        as lists already made, which an ideal channel keeps while its links do)."""
+        """The record as Python lists, one per key of :data:`INFO_KEYS` (``load``: the three after
+        ``cost`` as lists already made, which an ideal channel keeps while its links do)."""
         head = [self.tracking_error.tolist(), self.manipulability.tolist(), self.min_obstacle_distance.tolist(),
                 self.joint_limit_violation.tolist(), self.velocity_limit_violation.tolist(), self.collision.tolist(),
                 self.cost.tolist()]
         if load is None:
             load = (self.messages_sent.tolist(), self.link_messages.tolist(), self.bytes_sent.tolist())
-        return head + list(load)
+        collided = self.messages_collided
+        return head + list(load) + [[0] * len(self.cost) if collided is None else collided.tolist()]
 
     def infos(self, agents: list[str], load: tuple[list, list, list] | None = None) -> dict[str, dict[str, Any]]:
         """Every agent's info dict, ``agents[i]`` of arm i (fresh dicts, the caller's to extend)."""
         return {  # (a dict display: several times faster than dict(zip(INFO_KEYS, row)))
             a: {"tracking_error": e, "manipulability": mu, "min_obstacle_distance": d, "joint_limit_violation": jv,
                 "velocity_limit_violation": vv, "collision": c, "cost": x, "messages_sent": sent, "link_messages": links,
-                "bytes_sent": size}
-            for a, e, mu, d, jv, vv, c, x, sent, links, size in zip(agents, *self.columns(load))
+                "bytes_sent": size, "messages_collided": lost}
+            for a, e, mu, d, jv, vv, c, x, sent, links, size, lost in zip(agents, *self.columns(load))
         }

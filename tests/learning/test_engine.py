@@ -70,9 +70,24 @@ def _same(a, b) -> None:
     ([load_scenario("ring4", max_cycles=5), load_scenario("obstacles6", max_cycles=8, num_arms=4, topology="ring")], {}, 20),
     # copies that reset at different steps while the others go on
     ("channel:train@iiwa", {"base": "qp_observer", "max_cycles": 8}, 18),  # a train split: a new draw at every reset
+    ([load_scenario("star6", channel={"capacity": 2}, max_cycles=12), load_scenario("star6", max_cycles=9)], {}, 20),
+    # a shared medium whose hub hears at most 2 of its 5 leaves (beside an ideal copy), and one set by an event
+    ("star6", {"base": "qp_observer", "max_cycles": 14, "events": [{"kind": "channel", "step": 4, "channel": {"capacity": 1}},
+                                                                   {"kind": "channel", "step": 9, "channel": {}}]}, 16),
 ])
 def test_the_system_engine_gives_the_per_copy_transitions_bit_for_bit(scenario, kw, steps):
     _same(_roll("copies", scenario, 3, steps, **dict(kw)), _roll("system", scenario, 3, steps, **dict(kw)))
+
+
+def test_a_copy_on_a_crowded_medium_leaves_the_ideal_fast_path():
+    sys_ = VectorSystem([load_scenario("star6", channel={"capacity": 2}), load_scenario("star6", channel={"capacity": 5}),
+                         load_scenario("star6")])
+    rngs = [np.random.default_rng(k) for k in range(3)]
+    sys_.reset_copies([0, 1, 2], rngs)
+    assert sys_._ideal_now == [False, True, True]  # capacity 5 >= the hub's 5 links: nothing can collide
+    sys_.advance(np.zeros((18, sys_.robot.dof)), rngs)
+    assert sys_.snapshot.collided.tolist() == [5] + [0] * 17  # the hub of copy 0, its leaves and the other copies
+    sys_.close()
 
 
 def test_a_copy_that_collides_ends_its_arms_lives_as_its_own_env_does():
