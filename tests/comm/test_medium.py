@@ -127,3 +127,41 @@ def test_the_board_counts_collisions_per_agent_step(tmp_path):
     assert result.failed is None, result.failed
     assert result.metrics["collided"] == pytest.approx(5 * 20 / (6 * 20))  # five at the hub every step, over 6 arms' steps
     assert run_episode(Job("qp_observer", "star6", 0, max_cycles=20)).metrics["collided"] == 0.0
+
+
+def test_the_medium_family_draws_a_capacity_below_the_graph_s_degree():
+    from coop_marl.task.family import load_family
+    from coop_marl.task.scenario import split_names
+
+    fam = load_family("medium")
+    assert len(fam.test) >= 24 and fam.train_from > max(fam.test) and not set(fam.test) & set(fam.train(500))
+    draws = [load_scenario_named(n) for n in split_names("medium:test")]
+    assert len({s.digest() for s, _ in draws}) == len(draws)
+    assert all({"family", "medium", "test", "hard"} <= set(s.tags) for s, _ in draws)
+    for s, degrees in draws:
+        assert s.channel.capacity in (1, 2, 3) and s.neighbor_slots == 6 and 5 <= s.num_arms <= 8
+        assert max(degrees) > s.channel.capacity  # some receiver is crowded on every draw
+        assert 3 <= max(degrees) <= 6
+        assert all(e.kind == "channel" and e.channel.capacity in (1, 2, 3) for e in s.events)
+    crowded = [sum(d > s.channel.capacity for d in degrees) / len(degrees) for s, degrees in draws]
+    assert np.mean(crowded) > 0.5  # most receivers, over the split
+    assert any(s.events for s, _ in draws) and not all(s.events for s, _ in draws)
+
+
+def load_scenario_named(name):
+    s = coop_marl.load_scenario(name)
+    env = coop_marl.parallel_env(s)
+    degrees = [d for _, d in env.topology.graph.degree]
+    env.close()
+    return s, degrees
+
+
+def test_sending_every_step_on_a_complete_graph_of_capacity_one_hears_nothing_after_the_handshake():
+    env = coop_marl.parallel_env("medium:1", max_cycles=30)  # 5 arms, complete graph, capacity 1
+    assert env.scenario.topology.kind == "complete" and env.scenario.channel.capacity == 1
+    pol = policies.make("qp_observer", env)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol(obs))
+        assert all(i["messages_collided"] == 4 for i in infos.values())
+    assert all(a == 30 for a in env.local_view("arm_2").neighbor_ages.values())
