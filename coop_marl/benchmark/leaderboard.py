@@ -234,7 +234,7 @@ def run_leaderboard(
         labels.append(label or None)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
     transfer: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
-    if progress:
+    if progress and _checks_learned(specs):  # (loading checkpoints takes a while; a bad name is one line, said at once)
         print(f"checking {plural(len(specs), 'row')} on {plural(len(scenarios), 'scenario')} before the first episode…",
               file=sys.stderr, flush=True)
     trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo, transfer)
@@ -345,6 +345,14 @@ def warn_capped(scenarios: list[str], max_cycles: int | None) -> None:
         warnings.warn(ScenarioWarning(f"episodes capped at {max_cycles} steps: in {len(cut)} of {len(scenarios)} scenarios "
                                       f"some events come after the cap and never fire: {', '.join(cut)}; each scenario's "
                                       "header on the page says which fire; raise --max-cycles to run them"), stacklevel=3)
+
+
+def _checks_learned(specs: list[tuple[str, str | None]]) -> bool:
+    """Whether checking ``specs`` loads checkpoints: every name is known and some row is learned."""
+    from .. import policies as registry
+
+    names = registry.names()
+    return all(name in names for name, _ in specs) and any(registry.is_learned(name) for name, _ in specs)
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,
@@ -708,7 +716,7 @@ def summary(out: Path, top: int = 3) -> str:
     import json
     import math
 
-    from .report import anchors_note, format_score, plural, ranked
+    from .report import anchors_note, format_score, ranked
 
     data = json.loads((out / "results.json").read_text(encoding="utf-8"))
     meta = data["meta"]

@@ -292,9 +292,11 @@ def test_the_rows_are_warmed_up_before_the_bar_and_the_timed_episodes(tmp_path, 
     assert main(["leaderboard", "--scenarios", "ring4", "--policies", "zero", "--seeds", "0", "--max-cycles", "3",
                  "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
-    order = [err.index(s) for s in ("checking 1 row on 1 scenario", "warming up: a 2-step episode of each of the 1 rows",
-                                    "episodes:", "writing the reports")]
+    order = [err.index(s) for s in ("warming up: a 2-step episode of each of the 1 rows", "episodes:", "writing the reports")]
     assert order == sorted(order), err
+    assert "checking" not in err  # a hand-written row loads nothing: no line for it
+    assert leaderboard._checks_learned([("residual_ppo", None), ("qp", None)])
+    assert not leaderboard._checks_learned([("qp", None)]) and not leaderboard._checks_learned([("nonsense", None), ("ppo", None)])
 
 
 @pytest.mark.parametrize("engine", ["system", "episodes"])

@@ -184,8 +184,8 @@ def test_the_trained_on_cell_names_the_scenario_or_counts_the_others():
     assert report._trained_cell((), "ring4") == "–"
     assert report._trained_cell(("ring4",), "ring4") == "this scenario"
     assert report._trained_cell(("star6",), "ring4") == "star6"
-    assert report._trained_cell(("ring4", "star6", "grid9"), "ring4") == "this + 2 others"
-    assert report._trained_cell(("star6", "grid9"), "ring4") == "2 others"
+    assert report._trained_cell(("ring4", "star6", "grid9"), "ring4") == "this + star6 and grid9"
+    assert report._trained_cell(("star6", "grid9"), "ring4") == "star6 and grid9"
 
 
 def test_the_all_to_all_baseline_counts_every_pair_as_a_link():
@@ -433,8 +433,12 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     text = (tmp_path / "leaderboard.md").read_text()
     head = "| rank | policy | trained on | score | " + " | ".join(m.title for m in METRICS.values()) + " |"
     rule = "|---:|---|---|---:|" + "---:|" * len(METRICS)
-    notes = f"{report.SCORE_NOTE}; {column_notes()}"
+    need = ("the normalised score and its aggregates need the anchor rows zero (score 0) and qp_observer (score 100) on every "
+            "scenario they cover")
+    notes = f"score: – here, {need}; {column_notes()}"
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
+    aggregates = ["## Aggregates over scenarios and seeds", "", f"None. No normalised score where the anchors are missing: {need}; "
+                  "this board has them on no scenario (add zero and qp_observer to --policies).", ""]
     ring4 = ["## ring4", "", "Network: ring graph of 4 arms, 4 links, informed arm_0; channel: ideal.", "", head, rule,
              "| 1 | residual_ppo | this scenario | – | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 0.000 | 180.3 | 1.5% | 0.0% |",
              "| 2 | qp | – | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 0.000 | 180.3 | 1.5% | 0.0% |", "", notes, ""]
@@ -447,7 +451,7 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
             "| scenario | policy | trained on | final error [mm] | its base's final error [mm] | base | team return | violations |",
             "|---|---|---|---:|---:|---|---:|---:|", "| star6 | residual_ppo | ring4 | 40 | 28 | qp | -15.5 | 0 |", ""]
     body = text.split("\n")[4:]
-    assert body == ring4 + star6 + rest
+    assert body == aggregates + ring4 + star6 + rest
 
 
 def test_the_log_error_term_resolves_what_the_linear_one_cannot_and_keeps_old_digests():
