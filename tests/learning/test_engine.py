@@ -84,7 +84,7 @@ def test_a_copy_on_a_crowded_medium_leaves_the_ideal_fast_path():
                          load_scenario("star6")])
     rngs = [np.random.default_rng(k) for k in range(3)]
     sys_.reset_copies([0, 1, 2], rngs)
-    assert sys_._ideal_now == [False, True, True]  # capacity 5 >= the hub's 5 links: nothing can collide
+    assert sys_.messages.ideal_now == [False, True, True]  # capacity 5 >= the hub's 5 links: nothing can collide
     sys_.advance(np.zeros((18, sys_.robot.dof)), rngs)
     assert sys_.snapshot.collided.tolist() == [5] + [0] * 17  # the hub of copy 0, its leaves and the other copies
     sys_.close()

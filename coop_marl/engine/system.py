@@ -14,24 +14,27 @@ delay, jitter, a quantum, a rate limit, or arms that decide when to send).
 Arm ``offsets[c] + i`` is arm i of copy c. Copies never see each other's arms: each copy's graph
 is a block of the one system's (its neighbour slots name arms of the same copy), and its closest
 points are asked of its own world. Every number is the per-copy system's operation for
-operation, so the episodes are the same bit for bit (``tests/test_engine.py``).
+operation, so the episodes are the same bit for bit (``tests/learning/test_engine.py``). The closest
+points of the copies' worlds are :class:`~coop_marl.engine.distances.CopyDistances`', the
+messages of their channels :class:`~coop_marl.engine.messages.CopyMessages`'.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .comm import observer
-from .comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
-from .errors import CoopMarlError
-from .sim import kernels
-from .sim.kinematics import KinematicState, compute_state
-from .sim.world.distances import EMPTY, SWEEP_FROM, Proximity, closest_points, far
-from .system import TOL, ArmSystem, reusing
-from .task import rewards
-from .task.scenario import Scenario
-from .views import observation
-from .views.records import Snapshot
+from ..comm import observer
+from ..comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
+from ..errors import CoopMarlError
+from ..sim import kernels
+from ..sim.kinematics import KinematicState, compute_state
+from ..system import TOL, ArmSystem, reusing
+from ..task import rewards
+from ..task.scenario import Scenario
+from ..views import observation
+from ..views.records import Snapshot
+from .distances import CopyDistances
+from .messages import CopyMessages, Parts
 
 __all__ = ["VectorSystem", "engine_unsupported"]
 
@@ -53,37 +56,6 @@ def engine_unsupported(scenarios: list[Scenario]) -> str:
         if s.observer.gain != first.observer.gain:
             return f"scenario {s.name!r} has another observer gain than {first.name!r}"
     return ""
-
-
-class _Parts:
-    """A copy's messages of one step in its own indexing: rows (R, w), the row of each slot
-    (n, D), the rows' ages (None: the ideal channel's) and each slot's age (n, D)."""
-
-    __slots__ = ("rows", "row_of", "row_ages", "age")
-
-    def __init__(self, rows, row_of, row_ages, age):
-        self.rows, self.row_of, self.row_ages, self.age = rows, row_of, row_ages, age
-
-
-class _IdealRun:
-    """Copy ``k``'s ideal-channel steps not yet written down, as its channel's record of them
-    (step, message, steps since) reads them: held by the system for every such copy at once, so
-    that a step sets no per-copy record (:meth:`Channel.hold_ideal_run`; ``Channel.write_down``
-    unpacks it when a reader needs it)."""
-
-    __slots__ = ("system", "k")
-
-    def __init__(self, system: VectorSystem, k: int):
-        self.system, self.k = system, k
-
-    def _record(self) -> tuple:
-        return self.system.ideal_record(self.k)
-
-    def __iter__(self):
-        return iter(self._record())
-
-    def __getitem__(self, i):
-        return self._record()[i]
 
 
 class VectorSystem:
@@ -110,18 +82,13 @@ class VectorSystem:
         self.snapshot: Snapshot | None = None
         self._memo_of: Snapshot | None = None
         self._memo: dict = {}
+        self.messages = CopyMessages()
         self._layout()
 
     @property
     def scenario(self) -> Scenario:
         """The first copy's scenario (every copy's gains and dt are its)."""
         return self.copies[0].scenario
-
-    def ideal_record(self, k: int) -> tuple:
-        """Copy k's ideal-channel steps not yet written down: (its last step, that step's messages
-        (n_k, 12), how many steps in a row), as its channel reads them (:class:`_IdealRun`)."""
-        lo, hi = self.offsets[k], self.offsets[k + 1]
-        return int(self._run_step[k]), self._run_message[lo:hi], int(self._run_count[k])
 
     def _layout(self) -> None:
         """Where each copy's arms sit, and the per-arm constants."""
@@ -134,19 +101,7 @@ class VectorSystem:
         self.formation = np.ascontiguousarray(np.concatenate([c.offsets for c in self.copies]))
         self.q = np.concatenate([c.world.q for c in self.copies])
         self.dq = np.concatenate([c.world.dq for c in self.copies])
-        worlds = [c.world for c in self.copies]
-        # the broad phase of every copy's closest points in one call (kernels.prune_blocks_kernel)
-        self._base_pos = np.ascontiguousarray(np.concatenate([w.broad_phase.base_pos for w in worlds]))
-        counts = [len(w.obstacle_specs) for w in worlds]
-        self._obs_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self._obs_extent = np.concatenate([w.broad_phase.obstacle_extent for w in worlds]).reshape(-1, 3)
-        self._obs_pos = np.concatenate([w.obstacle_position for w in worlds]).reshape(-1, 3)
-        self._moving = [k for k, w in enumerate(worlds) if w.moving]
-        self._arm_room = np.concatenate([[0], np.cumsum([n * (n - 1) // 2 if n <= SWEEP_FROM else 0 for n in sizes])]).astype(np.int64)
-        self._obs_room = np.concatenate([[0], np.cumsum([n * k for n, k in zip(sizes, counts)])]).astype(np.int64)
-        self._arm_pairs = np.empty((max(int(self._arm_room[-1]), 1), 2), dtype=np.int64)
-        self._obs_pairs = np.empty((max(int(self._obs_room[-1]), 1), 2), dtype=np.int64)
-        self._pair_counts = np.zeros((len(sizes), 2), dtype=np.int64)
+        self.distances = CopyDistances([c.world for c in self.copies], sizes, self.offsets, self.robot.link_radius)
         # copies that share a reference (its spec and centre) share its evaluation at one time
         keys: dict = {}
         self._ref_group = [keys.setdefault((c.reference.spec, tuple(c.reference.center.tolist())), len(keys)) for c in self.copies]
@@ -193,16 +148,7 @@ class VectorSystem:
         self.no_age.flags.writeable = False
         self._active = np.concatenate([c.schedule.active for c in cs])
         self.steps = np.array([c.steps for c in cs], dtype=np.int64)  # each copy's clock [steps]
-        # what each copy's channel does this step (events change it): the ideal channel's step, or its own
-        self._ideal_now = [c.channel.every_step and c.channel.ideal(c.schedule.link) and c.schedule.sigma <= 0 for c in cs]
-        # the ideal copies' steps not yet written down (_IdealRun): their step, count and the message of the last
-        if getattr(self, "_runs", None) is None or len(self._runs) != len(cs):
-            self._runs = [_IdealRun(self, k) for k in range(len(cs))]
-            self._run_step, self._run_count = np.zeros(len(cs), dtype=np.int64), np.zeros(len(cs), dtype=np.int64)
-            self._run_message = None
-        self._relaying = {k for k, c in enumerate(cs) if c.channel.protocol.relay
-                          and (c.channel.protocol.relay == "always" or not c.channel.ideal(c.schedule.link))}
-        self._wants = [c.channel.wants_rate for c in cs]
+        self.messages.tables(cs, self.offsets, self.steps)
 
     # --- an episode -------------------------------------------------------------------------------
     def reset_copies(self, which, rngs) -> None:
@@ -226,8 +172,8 @@ class VectorSystem:
         self.q, self.dq = q, dq
         self.snapshot = self._joined(snaps)
         self._views = snaps
-        self._parts = [_Parts(s.rows, s.row_of, s.row_ages, s.age) for s in snaps]
-        self._late = {k for k, s in enumerate(snaps) if s.row_ages is not None}
+        self._parts = [Parts(s.rows, s.row_of, s.row_ages, s.age) for s in snaps]
+        self.messages.late = {k for k, s in enumerate(snaps) if s.row_ages is not None}
         self._proximities = [s.proximity for s in snaps]
 
     def _joined(self, snaps: list[Snapshot]) -> Snapshot:
@@ -255,23 +201,10 @@ class VectorSystem:
         return Snapshot(
             t=snaps[0].t, true=true, measured=measured, delta=arms["delta"], measured_delta=arms["measured_delta"],
             received=arms["received"], reference=reference, reference_velocity=velocity, tracking_error=arms["tracking_error"],
-            proximity=self._proximity([s.proximity for s in snaps]), min_distance=arms["min_distance"], estimate=arms["estimate"],
+            proximity=self.distances.joined([s.proximity for s in snaps]), min_distance=arms["min_distance"], estimate=arms["estimate"],
             received_estimate=arms["received_estimate"], rows=rows, row_of=row_of, row_ages=row_ages, age=arms["age"],
             sent=arms["sent"], link_messages=arms["link_messages"], delta_rate=rate, relay=None,
             message_bytes=MESSAGE_BYTES, collided=collided,
-        )
-
-    def _proximity(self, parts: list[Proximity]) -> Proximity:
-        """The copies' closest points as one system's (arm indices of the system)."""
-        if not any(len(p) for p in parts):
-            return parts[0] if parts else Proximity(*(np.zeros(0),) * 8)
-        found = [(p, self.offsets[c]) for c, p in enumerate(parts) if len(p)]
-        cat = np.concatenate
-        return Proximity(
-            arm=cat([p.arm + lo for p, lo in found]), link=cat([p.link for p, _ in found]), joints=cat([p.joints for p, _ in found]),
-            other=tuple(x for p, _ in found for x in p.other), distance=cat([p.distance for p, _ in found]),
-            normal=cat([p.normal for p, _ in found]), point=cat([p.point for p, _ in found]),
-            other_velocity=cat([p.other_velocity for p, _ in found]),
         )
 
     def view(self, c: int) -> Snapshot:
@@ -284,7 +217,7 @@ class VectorSystem:
         own = self.copies[c]
         parts = self._parts[c]
         if parts is None:  # the ideal channel's step: one row per sender, the copy's own slots
-            parts = self._parts[c] = _Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel.no_age)
+            parts = self._parts[c] = Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel.no_age)
         true = KinematicState(*(getattr(snap.true, f)[lo:hi] for f in _STATE_FIELDS))
         measured = true if snap.measured is snap.true else KinematicState(*(getattr(snap.measured, f)[lo:hi] for f in _STATE_FIELDS))
         prox = self._proximities[c]
@@ -333,7 +266,7 @@ class VectorSystem:
                 own.steps += 1
                 own.t = own.steps * dt
             self.steps += 1
-            for k in self._moving:
+            for k in self.distances.moving:
                 cs[k].world.move_obstacles(cs[k].t)
         else:
             for k, own in enumerate(cs):
@@ -377,11 +310,8 @@ class VectorSystem:
                     dqn[lo:hi] = dqs[lo:hi] + rngs[k].normal(0.0, sigma / dt, (hi - lo, self.q.shape[1]))
             measured = compute_state(self.robot.chain, self.bases, qn, dqn)
         # each copy's closest points, asked of its own world
-        prox, near = self._closest(true)
-        if near:
-            min_distance = np.concatenate([p.min_distance(size) for p, size in zip(prox, self.sizes)])
-        else:
-            min_distance = far(n)
+        prox, near = self.distances.closest(true, self.scenario.gains.d_influence, self._world_pose)
+        min_distance = self.distances.min_distance(prox, near)
         # each copy's reference at its own time, per arm
         steps = self.steps
         if self._one_reference and (steps == steps[0]).all():  # copies in step on one reference: one evaluation
@@ -414,10 +344,10 @@ class VectorSystem:
         est = observer.advance(prev.estimate, prev.received_estimate, self.slots, None, self.slot_mask, s.observer.gain, s.dt,
                                self.informed, active, measured_delta, r_d, v_d, accel)
         # copies whose estimates their own channel makes: it held late messages, or it relays
-        slow = sorted(self._late | self._relaying)
+        slow = self.messages.own_estimates()
         views = {k: self.view(k) for k in slow}
         rate = None
-        wants = self._wants
+        wants = self.messages.wants
         if any(wants):
             rate = (measured_delta - prev.measured_delta) / s.dt
         for k in slow:
@@ -430,97 +360,19 @@ class VectorSystem:
             est[lo:hi] = e
         message = np.concatenate([measured_delta, est.reshape(n, 9)], axis=1)
         # the channel: the ideal one's steps at once, the others' copy by copy
-        parts: list = [None] * len(cs)
-        sent = active.copy()
-        link_messages = self.degree.copy()
-        broadcast = message
-        noisy_copies = False
-        collided = None
-        late = set()
-        ideal_now, runs, counts = self._ideal_now, self._runs, self._run_count
-        ideal = []
-        for k, own in enumerate(cs):
-            if ideal_now[k] and k not in views:  # the ideal channel's step: only its last message is kept (Channel._ideal)
-                held = own.channel.hold_ideal_run(runs[k])
-                if held is not None:  # its record so far was its own (or written down): the run goes on from it
-                    counts[k] = held
-                ideal.append(k)
-                continue
-            lo, hi = off[k], off[k + 1]
-            ch, sch = own.channel, own.schedule
-            r = None if rate is None or not wants[k] else rate[lo:hi]
-            tx = ch.transmit(message[lo:hi], r, own.steps, sch.link, sch.sigma, sch.active, rngs[k])
-            if broadcast is message:
-                broadcast = message.copy()
-            broadcast[lo:hi] = tx.broadcast
-            noisy_copies = True
-            sent[lo:hi], link_messages[lo:hi] = tx.sent, tx.link_messages
-            if tx.collided is not None:  # the copy's shared medium (the others' arms: none collided)
-                if collided is None:
-                    collided = np.zeros(n, dtype=np.int64)
-                collided[lo:hi] = tx.collided
-            if tx.row_ages is not None:
-                parts[k] = _Parts(tx.rows, tx.row_of, tx.row_ages, tx.age)
-                late.add(k)
-            else:  # an ideal step with the noise events' noise: rows by sender
-                parts[k] = _Parts(tx.rows, own.comm.slots, None, ch.no_age)
-        if ideal:  # after every other copy's transmit (which writes down the record of a run that ends)
-            counts[ideal] += 1
-            self._run_step[ideal] = self.steps[ideal]
-            self._run_message = message
-        self._late = late
-        if not late:
-            rows, row_of, row_ages, age = broadcast if noisy_copies else message, self.slots, None, self.no_age
-            self._parts = parts
-        else:
-            whole = [p if p is not None else _Parts(broadcast[off[k]:off[k + 1]], cs[k].comm.slots, None, cs[k].channel.no_age)
-                     for k, p in enumerate(parts)]
-            base = np.cumsum([0] + [len(p.rows) for p in whole[:-1]])
-            rows = np.concatenate([p.rows[:, :MESSAGE_VALUES] for p in whole])
-            row_of = np.concatenate([p.row_of + b for p, b in zip(whole, base)])
-            row_ages = np.concatenate([np.zeros(len(p.rows), dtype=np.int64) if p.row_ages is None else p.row_ages for p in whole])
-            age = np.concatenate([p.age for p in whole])
-            self._parts = whole
+        tx = self.messages.transmit(cs, message, rate, self.steps, active, self.degree, self.slots, self.no_age, set(views), rngs)
+        self._parts = tx.parts
         if rate is not None and not all(wants):
             rate = np.where(np.repeat(wants, self.sizes)[:, None], rate, 0.0)
         self.snapshot = Snapshot(
-            t=cs[0].t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=broadcast[:, :3],
-            reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=self._proximity(prox) if near else prox[0], min_distance=min_distance,
-            estimate=est, received_estimate=broadcast[:, 3:].reshape(n, 3, 3), rows=rows, row_of=row_of, row_ages=row_ages, age=age,
-            sent=sent, link_messages=link_messages, delta_rate=rate, relay=None, message_bytes=MESSAGE_BYTES, collided=collided,
+            t=cs[0].t, true=true, measured=measured, delta=delta, measured_delta=measured_delta, received=tx.broadcast[:, :3],
+            reference=r_d, reference_velocity=v_d, tracking_error=error, proximity=self.distances.joined(prox) if near else prox[0],
+            min_distance=min_distance, estimate=est, received_estimate=tx.broadcast[:, 3:].reshape(n, 3, 3), rows=tx.rows,
+            row_of=tx.row_of, row_ages=tx.row_ages, age=tx.age, sent=tx.sent, link_messages=tx.link_messages, delta_rate=rate,
+            relay=None, message_bytes=MESSAGE_BYTES, collided=tx.collided,
         )
         self._proximities = prox
         self._views = [None] * len(cs)
-
-    def _closest(self, true: KinematicState) -> tuple[list[Proximity], bool]:
-        """Every copy's closest points of this step: the broad phase of all copies in one call, then
-        PyBullet asked, of each copy's own world, about its pairs only; and whether any is near."""
-        cs, off = self.copies, self.offsets
-        infl = self.scenario.gains.d_influence
-        if not kernels.AVAILABLE or max(self.sizes) > SWEEP_FROM:  # (a big copy sweeps in its own world: no N² buffer)
-            for c in range(len(cs)):
-                self._world_pose(c)
-            out = [own.world.proximity(true.origins[off[k]:off[k + 1]], true.ee[off[k]:off[k + 1]], infl) for k, own in enumerate(cs)]
-            return out, any(len(p) for p in out)
-        for k in self._moving:
-            w = cs[k].world
-            self._obs_pos[self._obs_start[k] : self._obs_start[k + 1]] = w.obstacle_position
-        counts = self._pair_counts
-        origins, tools = np.ascontiguousarray(true.origins), np.ascontiguousarray(true.ee)
-        kernels.prune_blocks_kernel(off, self._obs_start, self._base_pos, origins, tools, self.robot.link_radius, self._obs_pos,
-                                    self._obs_extent, infl, self._arm_pairs, self._arm_room, self._obs_pairs, self._obs_room, counts)
-        out = [EMPTY] * len(cs)
-        near = False
-        for k in np.flatnonzero(counts.any(axis=1)).tolist():
-            na, no = int(counts[k, 0]), int(counts[k, 1])
-            a0, o0 = self._arm_room[k], self._obs_room[k]
-            pairs = (self._arm_pairs[a0 : a0 + na].tolist(), self._obs_pairs[o0 : o0 + no].tolist())
-            self._world_pose(k)
-            lo, hi = off[k], off[k + 1]
-            cs[k].world.check_open()
-            out[k] = closest_points(cs[k].world, origins[lo:hi], tools[lo:hi], infl, pairs)
-            near = near or len(out[k]) > 0
-        return out, near
 
     # --- what the step gives -----------------------------------------------------------------------
     def observations(self) -> np.ndarray:
