@@ -24,10 +24,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..comm import observer
-from ..comm.channel import MESSAGE_BYTES, MESSAGE_VALUES
+from ..comm.channel import MESSAGE_BYTES
 from ..errors import CoopMarlError
 from ..sim import kernels
-from ..sim.kinematics import KinematicState, compute_state
+from ..sim.kinematics import compute_state
 from ..system import TOL, ArmSystem, reusing
 from ..task import rewards
 from ..task.scenario import Scenario
@@ -35,14 +35,9 @@ from ..views import observation
 from ..views.records import Snapshot
 from .distances import CopyDistances
 from .messages import CopyMessages, Parts
+from .snapshots import copy_view, join_snapshots
 
 __all__ = ["VectorSystem", "engine_unsupported"]
-
-_STATE_FIELDS = ("q", "dq", "origins", "axes", "ee", "jacobian", "manipulability", "manipulability_gradient")
-#: the Snapshot fields with one row per arm (sliced into a copy's view, joined from copies' snapshots)
-_ARM_FIELDS = ("delta", "measured_delta", "received", "tracking_error", "min_distance", "estimate", "received_estimate",
-               "age", "sent", "link_messages")
-
 
 def engine_unsupported(scenarios: list[Scenario]) -> str:
     """Why the copies of ``scenarios`` cannot be one :class:`VectorSystem` ('' when they can):
@@ -170,42 +165,11 @@ class VectorSystem:
             lo, hi = self.offsets[c], self.offsets[c + 1]
             q[lo:hi], dq[lo:hi] = self.copies[c].world.q, self.copies[c].world.dq
         self.q, self.dq = q, dq
-        self.snapshot = self._joined(snaps)
+        self.snapshot = join_snapshots(snaps, self.distances.joined([s.proximity for s in snaps]))
         self._views = snaps
         self._parts = [Parts(s.rows, s.row_of, s.row_ages, s.age) for s in snaps]
         self.messages.late = {k for k, s in enumerate(snaps) if s.row_ages is not None}
         self._proximities = [s.proximity for s in snaps]
-
-    def _joined(self, snaps: list[Snapshot]) -> Snapshot:
-        """One snapshot of the copies' ``snaps`` (their arms in order, the reference per arm)."""
-        cat = np.concatenate
-        states = [s.true for s in snaps]
-        true = KinematicState(*(cat([getattr(s, f) for s in states]) for f in _STATE_FIELDS))
-        measured = true
-        if any(s.measured is not s.true for s in snaps):
-            measured = KinematicState(*(cat([getattr(s.measured, f) for s in snaps]) for f in _STATE_FIELDS))
-        arms = {f: cat([getattr(s, f) for s in snaps]) for f in _ARM_FIELDS}
-        base = np.cumsum([0] + [len(s.rows) for s in snaps[:-1]])
-        rows = cat([s.rows[:, :MESSAGE_VALUES] for s in snaps])
-        row_of = cat([s.row_of + b for s, b in zip(snaps, base)])
-        ideal = all(s.row_ages is None for s in snaps)
-        row_ages = None if ideal else cat([np.zeros(len(s.rows), dtype=np.int64) if s.row_ages is None else s.row_ages for s in snaps])
-        reference = cat([np.broadcast_to(s.reference, (len(s.delta), 3)) for s in snaps])
-        velocity = cat([np.broadcast_to(s.reference_velocity, (len(s.delta), 3)) for s in snaps])
-        rate = None
-        if any(s.delta_rate is not None for s in snaps):
-            rate = cat([np.zeros((len(s.delta), 3)) if s.delta_rate is None else s.delta_rate for s in snaps])
-        collided = None
-        if any(s.collided is not None for s in snaps):
-            collided = cat([np.zeros(len(s.delta), dtype=np.int64) if s.collided is None else s.collided for s in snaps])
-        return Snapshot(
-            t=snaps[0].t, true=true, measured=measured, delta=arms["delta"], measured_delta=arms["measured_delta"],
-            received=arms["received"], reference=reference, reference_velocity=velocity, tracking_error=arms["tracking_error"],
-            proximity=self.distances.joined([s.proximity for s in snaps]), min_distance=arms["min_distance"], estimate=arms["estimate"],
-            received_estimate=arms["received_estimate"], rows=rows, row_of=row_of, row_ages=row_ages, age=arms["age"],
-            sent=arms["sent"], link_messages=arms["link_messages"], delta_rate=rate, relay=None,
-            message_bytes=MESSAGE_BYTES, collided=collided,
-        )
 
     def view(self, c: int) -> Snapshot:
         """Copy c's snapshot of this step: views of the system's rows, in its own indexing (what its
@@ -218,18 +182,7 @@ class VectorSystem:
         parts = self._parts[c]
         if parts is None:  # the ideal channel's step: one row per sender, the copy's own slots
             parts = self._parts[c] = Parts(snap.rows[lo:hi], own.comm.slots, None, own.channel.no_age)
-        true = KinematicState(*(getattr(snap.true, f)[lo:hi] for f in _STATE_FIELDS))
-        measured = true if snap.measured is snap.true else KinematicState(*(getattr(snap.measured, f)[lo:hi] for f in _STATE_FIELDS))
-        prox = self._proximities[c]
-        found = self._views[c] = Snapshot(
-            t=own.t, true=true, measured=measured, delta=snap.delta[lo:hi], measured_delta=snap.measured_delta[lo:hi],
-            received=snap.received[lo:hi], reference=snap.reference[lo], reference_velocity=snap.reference_velocity[lo],
-            tracking_error=snap.tracking_error[lo:hi], proximity=prox, min_distance=snap.min_distance[lo:hi],
-            estimate=snap.estimate[lo:hi], received_estimate=snap.received_estimate[lo:hi], rows=parts.rows, row_of=parts.row_of,
-            row_ages=parts.row_ages, age=parts.age, sent=snap.sent[lo:hi],
-            link_messages=snap.link_messages[lo:hi], delta_rate=None if snap.delta_rate is None else snap.delta_rate[lo:hi],
-            relay=None, message_bytes=MESSAGE_BYTES, collided=None if snap.collided is None else snap.collided[lo:hi],
-        )
+        found = self._views[c] = copy_view(snap, lo, hi, own.t, self._proximities[c], parts)
         return found
 
     def sync_copies(self) -> None:
