@@ -26,6 +26,7 @@ __all__ = [
     "ObstacleSpec",
     "ReferenceSpec",
     "RewardSpec",
+    "SuccessSpec",
     "TopologySpec",
     "check_gains",
     "require",
@@ -276,6 +277,24 @@ class InitSpec:
     """Initial joint angles: ``home`` plus uniform noise of ±``q_noise`` [rad] from the seed."""
 
     q_noise: float = 0.2
+
+
+@dataclass(frozen=True)
+class SuccessSpec:
+    """When an episode counts as a success (the board's ``success``, ``time_to_formation`` and
+    ``time_in_formation`` records; ``docs/scenarios.md``, "Success").
+
+    ``tolerance`` [m]: a step is *in formation* when every arm in the system is within it of its
+    target (‖δ_i − r_d‖ ≤ tolerance). ``window`` [s]: an episode succeeds when every one of its
+    last ``window`` seconds of steps (the whole episode if it is shorter) is in formation and no
+    agent-step broke a limit or came closer than d_safe. 1 mm: the iiwa and the Panda repeat to
+    about ±0.1 mm, and ``qp_observer``'s converged errors on the bundled scenarios sit at
+    0.0001–0.44 mm. 2 s: it enters 1 mm within 1.3–2.2 s on the nominal ones, and the quick
+    board's episodes last 6 s.
+    """
+
+    tolerance: float = 1e-3
+    window: float = 2.0
 
 
 @dataclass(frozen=True)

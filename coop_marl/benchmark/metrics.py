@@ -19,7 +19,7 @@ import numpy as np
 
 from ..control.controller import QP_STATUS
 
-__all__ = ["METRICS", "Episode", "Metric", "column_notes", "is_violation"]
+__all__ = ["METRICS", "Episode", "Metric", "column_notes", "formation", "in_formation", "is_violation"]
 
 _ELASTIC, _FAILED = QP_STATUS.index("elastic"), QP_STATUS.index("failed")
 
@@ -228,3 +228,72 @@ class ElasticRate(_StatusRate):
 class FailedRate(_StatusRate):
     key, title, fmt, code, higher_is_better = "failed_rate", "QP failed", "{:.1%}", _FAILED, False
     note = "share of agent-steps whose QP found no solution (– for policies without a QP)"
+
+
+def in_formation(worst: np.ndarray, tolerance: float) -> np.ndarray:
+    """(K,) bool: at each step, every arm in the system within ``tolerance`` [m] of its target,
+    from ``worst`` (K,), the largest ‖δ_i − r_d‖ over the arms in the system at each step [m].
+    An arm exactly at the tolerance is in formation."""
+    return np.asarray(worst, dtype=float) <= tolerance
+
+
+def formation(worst, dt: float, tolerance: float, window: float, broke: bool = False) -> tuple[float, float, float]:
+    """``(success, time_to_formation, time_in_formation)`` of an episode whose step k (k = 1 … K,
+    at time k·dt [s]) has the largest error ``worst[k-1]`` [m] over the arms in the system then.
+
+    * time_to_formation [s]: k*·dt for the first step k* from which every step to the episode's
+      end is in formation (:func:`in_formation`); ∞ when its last step is not.
+    * time_in_formation: the share of the K steps in formation.
+    * success: 1.0 when the last round(window / dt) steps (at least one; the whole episode if it
+      is shorter) are in formation and nothing ``broke`` (a limit, d_safe, a contact), else 0.0.
+
+    An episode of no step is NaN on all three."""
+    inside = in_formation(worst, tolerance)
+    k = len(inside)
+    if k == 0:
+        return math.nan, math.nan, math.nan
+    out = np.flatnonzero(~inside)
+    if not inside[-1]:
+        ttf = math.inf
+    else:
+        ttf = (int(out[-1]) + 2) * dt if len(out) else dt
+    last = min(k, max(1, int(round(window / dt))))
+    ok = bool(inside[-last:].all()) and not broke
+    return float(ok), ttf, float(inside.mean())
+
+
+class _Formation(Metric):
+    """One of the formation records: the largest error over the arms in the system at each step,
+    and whether any agent-step broke a limit or touched something (:func:`formation`)."""
+
+    index: ClassVar[int]
+
+    def __init__(self):
+        self.worst: list[float] = []
+        self.broke = False
+
+    def step(self, ep, rewards, infos):
+        if infos:
+            self.worst.append(max(i["tracking_error"] for i in infos.values()))
+            if not self.broke:
+                self.broke = any(is_violation(i) or i["min_obstacle_distance"] <= 0 for i in infos.values())
+
+    def value(self, ep):
+        spec = ep.env.scenario.success
+        return formation(self.worst, ep.env.scenario.dt, spec.tolerance, spec.window, self.broke)[self.index]
+
+
+class Success(_Formation):
+    key, title, fmt, index, higher_is_better = "success", "success", "{:.0%}", 0, True
+    note = ("every arm in the system within the scenario's success.tolerance (1 mm) of its target over the episode's last "
+            "success.window (2 s), no limit broken, nothing closer than d_safe (docs/scenarios.md)")
+
+
+class TimeToFormation(_Formation):
+    key, title, fmt, index, higher_is_better = "time_to_formation", "time to formation [s]", "{:.2f}", 1, False
+    note = "the time of the first step from which every step to the end is in formation (∞: not in formation at the end)"
+
+
+class TimeInFormation(_Formation):
+    key, title, fmt, index, higher_is_better = "time_in_formation", "time in formation", "{:.0%}", 2, True
+    note = "the share of the episode's steps in formation"

@@ -37,6 +37,7 @@ from ..specs import (
     ObstacleSpec,
     ReferenceSpec,
     RewardSpec,
+    SuccessSpec,
     TopologySpec,
     check_gains,
     require,
@@ -101,6 +102,7 @@ class Scenario:
     reward: RewardSpec = field(default_factory=RewardSpec)
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     init: InitSpec = field(default_factory=InitSpec)
+    success: SuccessSpec = field(default_factory=SuccessSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
     source: str | None = None
 
@@ -143,6 +145,8 @@ class Scenario:
                 del data["reward"][key]
         if self.reward.message_cost == 0.0:  # (added with the learned gate: the scenarios before keep their digests)
             del data["reward"]["message_cost"]
+        if self.success == SuccessSpec():  # (added with the success records: the scenarios before keep their digests)
+            del data["success"]
         for ev in data["events"]:
             if ev["channel"] is None:
                 del ev["channel"]
@@ -349,6 +353,11 @@ def _validate(s: Scenario) -> None:
     require(math.isfinite(s.reward.message_cost) and s.reward.message_cost >= 0,
              f"reward.message_cost = {s.reward.message_cost} must be a finite number >= 0 (the reward taken per message "
              "sent; 0 prices none)")
+    ok = s.success
+    require(ok.tolerance > 0, f"success.tolerance = {ok.tolerance} must be > 0 [m] (the largest error of an arm in formation; "
+             "default 0.001)")
+    require(ok.window > 0, f"success.window = {ok.window} must be > 0 [s] (the episode's last seconds that must be in "
+             "formation; default 2)")
     require(s.init.q_noise >= 0, f"init.q_noise = {s.init.q_noise} must be >= 0 [rad]")
     try:
         check_informed(s.informed, s.num_arms)
