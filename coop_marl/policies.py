@@ -15,11 +15,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from .control.policy import BASE_POLICIES, Policy, QPPolicy, RandomPolicy, ZeroPolicy, build
+from .control.policy import BASE_POLICIES, PRIVILEGED, Policy, QPPolicy, RandomPolicy, ZeroPolicy, build
 from .errors import PolicyError
 from .learning.algorithms import ALGORITHMS, Algorithm
 
-__all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "is_learned", "make", "names", "register"]
+__all__ = ["POLICIES", "Policy", "PolicyError", "QPPolicy", "RandomPolicy", "ZeroPolicy", "is_learned", "is_privileged", "make", "names",
+           "register"]
 
 #: the hand-written policies and the ones registered by hand; every algorithm of
 #: :mod:`coop_marl.learning.algorithms` is a policy too, looked up there when made
@@ -75,6 +76,13 @@ def is_learned(name: str) -> bool:
     """Whether ``name`` loads a checkpoint (``name=PATH`` on the command line; without a path, an
     algorithm's policy loads the model zoo's for the env's robot)."""
     return name in ALGORITHMS or name == "rllib"
+
+
+def is_privileged(name: str) -> bool:
+    """Whether ``name`` (a registry name, or a board's row ``name:label``) is a privileged row:
+    the ceiling of the scale (``qp_privileged``: what no arm can know), which the board marks and
+    leaves out of its ranks and of P(improvement)."""
+    return name.split(":")[0].split("=")[0] in PRIVILEGED
 
 
 def make(name: str, env, **kwargs: Any) -> Policy:

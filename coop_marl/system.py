@@ -299,6 +299,38 @@ class ArmSystem:
             gains=s.gains, feedforward=s.reference.feedforward,
         )
 
+    def privileged_view(self, i: int, names: list[str]) -> LocalView:
+        """Arm i's view with what no arm can know (the ceiling row ``qp_privileged``): the true
+        state (no sensor noise), the exact r_d, ṙ_d and r̈_d as its reference and its estimate
+        (ρ_i = 1), and its current neighbours' true δ_j of this step, age 0, as an ideal channel
+        would carry them whatever the scenario's. The same object for every caller of one step."""
+        if self._views_of is not self.snapshot:
+            self._views_of, self._views = self.snapshot, {}
+            _freeze(self.snapshot)
+        key = (i, "privileged")
+        if key not in self._views:
+            snap, true = self.snapshot, self.snapshot.true
+            truth = np.stack([snap.reference, snap.reference_velocity, self.reference.acceleration(snap.t)])
+            snap.delta.flags.writeable = truth.flags.writeable = False
+            prox, points = snap.proximity, []
+            for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
+                J = point_jacobian(true.axes[i], true.origins[i], prox.point[k], int(prox.joints[k]))
+                points.append(ObstaclePoint(float(prox.distance[k]), prox.normal[k].copy(), J, prox.other_velocity[k].copy(),
+                                            prox.point[k].copy(), prox.other[k]))
+            nb = [names[j] for j in self.comm.neighbors[i]]
+            self._views[key] = LocalView(
+                agent=names[i], q=true.q[i], dq=true.dq[i], ee_position=true.ee[i], offset=self.offsets[i], delta=snap.delta[i],
+                jacobian=true.jacobian[i], manipulability=float(true.manipulability[i]),
+                manipulability_gradient=true.manipulability_gradient[i],
+                neighbor_deltas=MappingProxyType({names[j]: snap.delta[j] for j in self.comm.neighbors[i]}),
+                reference_estimate=truth, neighbor_estimates=MappingProxyType(dict.fromkeys(nb, truth)),
+                neighbor_ages=MappingProxyType(dict.fromkeys(nb, 0)), rho=1, reference=snap.reference,
+                reference_velocity=snap.reference_velocity, joint_limits=(self.lower, self.upper), velocity_limits=self.vmax,
+                obstacle_points=tuple(points), dt=self.scenario.dt, gains=self.scenario.gains,
+                feedforward=self.scenario.reference.feedforward,
+            )
+        return self._views[key]
+
     def _heard_by(self, i: int, names: list[str], centralised: bool) -> dict:
         """Arm i's neighbours' deltas, estimates and message ages [steps], by name (centralised:
         every other arm's, as an all-to-all listener hears them)."""

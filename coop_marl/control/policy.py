@@ -23,7 +23,8 @@ from .controller import QP_STATUS, DistributedQP, QPReport
 from .solver import DEFAULT_SOLVER, check_solver
 from .terms import Variant, configured_terms
 
-__all__ = ["BASE_POLICIES", "Policy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "build", "make_base"]
+__all__ = ["BASE_POLICIES", "PRIVILEGED", "Policy", "PrivilegedPolicy", "QPPolicy", "RandomPolicy", "ZeroPolicy", "build", "lag_ahead",
+           "make_base"]
 
 
 class Policy:
@@ -214,6 +215,70 @@ class QPPolicy(Policy):
         return u, arms
 
 
+class PrivilegedPolicy(QPPolicy):
+    """``qp_privileged``, the ceiling of the board's scale: ``qp_observer``'s QP given what no
+    arm can know (``docs/leaderboard.md``, "The privileged row").
+
+    * Every arm's view is :meth:`~coop_marl.system.ArmSystem.privileged_view`: the true state,
+      the exact r_d, ṙ_d and r̈_d (ρ_i = 1; the estimate the observer form commands towards is
+      the truth), the current neighbours' true δ_j of this step (an ideal channel).
+    * The obstacles' paths: the QP's obstacle rows already carry each obstacle's true velocity;
+      the row keeps them as they are (a look-ahead would be another QP, not the reference's).
+    * The plant's parameters (dynamic physics): the true state above is free of the sensor
+      noise. ``lag=True`` also commands ahead of a known actuator lag: each command is the one
+      whose first-order lag makes the motors' target average the QP's command over the period
+      (:func:`lag_ahead`), from the motors' true target now, clipped to the velocity limits.
+      Off by default: on mismatch4 it lowers the final error (0.080 → 0.033 mm, seed 0) but
+      raises the mean error the score reads (5.25 → 5.59 mm), the motors' torque limits and the
+      payload not following the amplified targets of the first second. Friction, payload and
+      torque limits are left to the motors.
+
+    Always the per-arm path (the compiled pass reads the arms' own knowledge)."""
+
+    name = "qp_privileged"
+
+    def __init__(self, env, lag: bool = False, **kw: Any):
+        if lag not in (True, False):
+            raise PolicyError(f"lag = {lag!r}; expected True (command ahead of a known actuator lag) or False")
+        for key in ("observer", "predict", "relay", "centralised", "send", "batched"):
+            if key in kw:
+                raise PolicyError(f"qp_privileged takes no {key!r}: it is qp_observer's QP on the true state, every arm "
+                                  "informed, over an ideal channel; leave it out")
+        super().__init__(env, observer=True, batched=False, **kw)
+        self.lag = lag
+
+    def __call__(self, observations):
+        base = self.env.unwrapped
+        system, names, index = base.system, base.possible_agents, base.agent_index
+        actions = {}
+        self._batch_reports = None
+        for a in self.env.agents:
+            u, report = self.controllers[a].command(system.privileged_view(index[a], names))
+            actions[a] = u
+            self._reports[a] = report
+            base.annotate(a, report.info())
+        s = base.scenario
+        if self.lag and s.physics == "dynamic" and s.dynamics.actuator_lag > 0 and actions:
+            rows = [index[a] for a in actions]
+            ahead = lag_ahead(np.array(list(actions.values())), system.world.command[rows], s.dt, s.dynamics.actuator_lag,
+                              s.dynamics.substeps)
+            vmax = system.vmax
+            actions = {a: np.clip(u, -vmax, vmax) for a, u in zip(actions, ahead)}
+        return actions
+
+
+def lag_ahead(u: np.ndarray, target: np.ndarray, dt: float, lag: float, substeps: int) -> np.ndarray:
+    """The command that makes a first-order actuator lag's motor target average ``u`` over one
+    period [rad/s]. The world moves the target c towards the command x each of its ``substeps``
+    sub-steps h = dt / substeps by c ← c + β (x − c), β = h / (lag + h), so from ``target`` c₀
+    its mean over the sub-steps is x + γ (c₀ − x) with γ = mean_k (1 − β)^k (k = 1 … substeps);
+    x = (u − γ c₀) / (1 − γ)."""
+    h = dt / substeps
+    keep = 1.0 - h / (lag + h)
+    gamma = float(np.mean(keep ** np.arange(1, substeps + 1)))
+    return (u - gamma * target) / (1.0 - gamma)
+
+
 class _Controllers(dict):
     """agent → its :class:`DistributedQP`, made on first access (iterating gives the ones made)."""
 
@@ -257,9 +322,15 @@ BASE_POLICIES = {
     "qp_observer": lambda env, **kw: QPPolicy(env, **{**kw, "observer": True}),
     "qp_aware": lambda env, **kw: QPPolicy(env, **{"relay": True, **kw, "observer": True, "predict": True}),
     "qp_event": _qp_event,
+    "qp_privileged": PrivilegedPolicy,
     "zero": ZeroPolicy,
     "random": RandomPolicy,
 }
+
+
+#: the privileged rows: the ceiling of the board's scale, not competitors (the board marks them, and
+#: ranks and computes P(improvement) without them)
+PRIVILEGED = frozenset({"qp_privileged"})
 
 
 def build(registry: dict, name: str, env, kind: str = "policy", **kwargs: Any) -> Policy:

@@ -104,3 +104,16 @@ class Reference:
             return (np.array([cx + r * s1, cy + r * s2, cz + r * 0.0]),
                     np.array([r * w * math.cos(w * t), r * w * math.cos(2 * w * t), 0.0]))
         return along_path(self._points, self._cum, s.speed * t, s.speed, s.loop)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        """Acceleration [m/s²] of the reference point at time ``t`` [s]: exact for the circle and
+        the figure-eight; zero for a static point and along a polyline's segments (its corners
+        turn the velocity in one instant)."""
+        s = self.spec
+        if s.kind in ("static", "waypoints"):
+            return np.zeros(3)
+        w = 2 * np.pi / s.period
+        r = s.radius
+        if s.kind == "circle":
+            return np.array([-r * w * w * math.cos(w * t), -r * w * w * math.sin(w * t), 0.0])
+        return np.array([-r * w * w * math.sin(w * t), -2.0 * r * w * w * math.sin(2 * w * t), 0.0])
