@@ -40,11 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..policies import is_privileged
 from .rollout import EpisodeResult
 
 __all__ = ["HIGH", "LOW", "METRIC", "Aggregate", "aggregate", "anchors", "as_record", "episode_scores", "group_of", "groups", "improvement",
            "tied_improvement", "RESOLUTION_MM", "RESOLUTION_REL", "Scores", "Gap", "generalisation", "family_splits", "Versus", "versus_base",
-           "log_error", "mean_score"]
+           "log_error", "mean_score", "Headroom", "headroom", "SuccessRate", "success_rates", "wilson", "SOLVED", "plain"]
 
 #: the per-episode measure the score normalises (lower is better)
 METRIC = "mean_error_mm"
@@ -141,8 +142,9 @@ class Aggregate:
     iqm: tuple[float, float, float]
     optimality_gap: tuple[float, float, float]
     mean: tuple[float, float, float]
-    improvement: tuple[float, float, float] | None  # P(row > qp_observer); None for qp_observer itself
+    improvement: tuple[float, float, float] | None  # P(row > qp_observer); None for qp_observer itself and privileged rows
     profile: tuple[np.ndarray, np.ndarray, np.ndarray]  # τ-wise share above τ, its low and high
+    privileged: bool = False  # a privileged row (the ceiling): not ranked, no P(improvement)
 
 
 def _matrix(scores: dict[tuple[str, str, int], float], row: str, tasks: list[str], seeds: list[int]) -> np.ndarray:
@@ -184,7 +186,7 @@ def _aggregate(rly, metrics, scores, rows, tasks, seed) -> list[Aggregate]:
                                           metrics.aggregate_mean(m)]), reps=REPS)
         p, c = point[row], ci[row]
         improvement = None
-        if row != HIGH:
+        if row != HIGH and not is_privileged(row):
             tie = tied_improvement(scores.errors(mine) if isinstance(scores, Scores) else None)
             pp, pc = rly.get_interval_estimates({row: (x, y)}, tie, reps=SLOW_REPS)
             lo, hi = np.ravel(pc[row])
@@ -193,7 +195,7 @@ def _aggregate(rly, metrics, scores, rows, tasks, seed) -> list[Aggregate]:
         n = len(seeds)
         out.append(Aggregate(row, tuple(mine), n, _bounded(float(p[0]), float(c[0, 0]), float(c[1, 0]), n),
                              _bounded(float(p[1]), float(c[0, 1]), float(c[1, 1]), n), _bounded(float(p[2]), float(c[0, 2]), float(c[1, 2]), n),
-                             improvement, (prof[row], prof_ci[row][0], prof_ci[row][1])))
+                             improvement, (prof[row], prof_ci[row][0], prof_ci[row][1]), is_privileged(row)))
     return out
 
 
@@ -338,6 +340,100 @@ def as_record(a: Aggregate) -> dict:
     def plain(values):  # NaN bounds (one run) as null: JSON has no NaN
         return [None if isinstance(v, float) and math.isnan(v) else v for v in values]
 
-    return {"policy": a.row, "scenarios": list(a.tasks), "runs": a.runs, "iqm": plain(a.iqm), "optimality_gap": plain(a.optimality_gap),
+    return {"policy": a.row, "privileged": a.privileged, "scenarios": list(a.tasks), "runs": a.runs, "iqm": plain(a.iqm), "optimality_gap": plain(a.optimality_gap),
             "mean": plain(a.mean), "probability_of_improvement": None if a.improvement is None else plain(a.improvement),
             "profile": {"tau": TAUS.tolist(), "share": a.profile[0].tolist(), "low": a.profile[1].tolist(), "high": a.profile[2].tolist()}}
+
+
+@dataclass(frozen=True)
+class Headroom:
+    """What a group's privileged row reaches beyond the best row that is not privileged: the
+    IQM of each and the difference (privileged − best) with its 95% stratified-bootstrap
+    interval (each row's runs resampled within each scenario, independently: rliable)."""
+
+    ceiling: str
+    best: str
+    ceiling_iqm: float
+    best_iqm: float
+    headroom: tuple[float, float, float]
+    tasks: tuple[str, ...]
+    runs: tuple[int, int]
+
+
+def headroom(scores: dict[tuple[str, str, int], float], found: list[Aggregate], seed: int = 0) -> Headroom | None:
+    """The :class:`Headroom` of one group from its aggregates ``found``: the privileged row of
+    the highest IQM against the row of the highest IQM among the others, on the scenarios both
+    cover, each on its seeds with a score on all of them. None without a row of each kind."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    ceilings, others = [a for a in found if a.privileged], [a for a in found if not a.privileged]
+    if not ceilings or not others:
+        return None
+    top, best = max(ceilings, key=lambda a: a.iqm[0]), max(others, key=lambda a: a.iqm[0])
+    tasks = [t for t in top.tasks if t in best.tasks]
+    if not tasks:
+        return None
+    x, y = (_matrix(scores, r, tasks, sorted(set.intersection(*({s for (q, t, s) in scores if q == r and t == task} for task in tasks))))
+            for r in (top.row, best.row))
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        point, ci = rly.get_interval_estimates({"headroom": (x, y)}, lambda a, b: np.array([metrics.aggregate_iqm(a) - metrics.aggregate_iqm(b)]),
+                                               reps=REPS)
+    finally:
+        np.random.set_state(state)
+    value = _bounded(float(point["headroom"][0]), float(ci["headroom"][0, 0]), float(ci["headroom"][1, 0]), min(len(x), len(y)))
+    return Headroom(top.row, best.row, float(metrics.aggregate_iqm(x)), float(metrics.aggregate_iqm(y)), value, tuple(tasks),
+                    (len(x), len(y)))
+
+
+#: a group is solved by a row that succeeds on at least this share of its episodes there
+SOLVED = 0.95
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float, float]:
+    """(rate, low, high): the share ``successes`` / ``n`` and its Wilson score interval (95%),
+    which stays within [0, 1] and does not collapse to a point at 0 or n successes."""
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return p, max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class SuccessRate:
+    """One row's success over a group's episodes (every scenario × seed): the rate with its 95%
+    Wilson interval, the episodes counted, and whether the row solves the group (a rate of at
+    least :data:`SOLVED`)."""
+
+    row: str
+    rate: tuple[float, float, float]
+    episodes: int
+    solved: bool
+    privileged: bool
+
+
+def success_rates(results: list[EpisodeResult], rows: list[str], tasks: list[str]) -> list[SuccessRate]:
+    """Each row's :class:`SuccessRate` over its episodes on ``tasks`` that did not fail (rows
+    with none are left out), from the ``success`` record of every episode."""
+    out = []
+    for row in rows:
+        values = [r.metrics["success"] for r in results if r.job.row == row and str(r.job.scenario) in tasks and r.failed is None
+                  and not math.isnan(r.metrics.get("success", math.nan))]
+        if not values:
+            continue
+        rate = wilson(int(sum(v > 0.5 for v in values)), len(values))
+        out.append(SuccessRate(row, rate, len(values), rate[0] >= SOLVED, is_privileged(row)))
+    return out
+
+
+def plain(value):
+    """``value`` (dicts, lists, tuples of numbers) with NaN as None: JSON has no NaN."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    return None if isinstance(value, float) and math.isnan(value) else value

@@ -164,6 +164,24 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
         for heading, head, rows in aggregates:
             parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug("aggregate-" + heading), head, rows)]
         parts += [_image(out / "plots" / "aggregates.png", "aggregate statistics"), _image(out / "plots" / "profiles.png", "performance profiles")]
+    success = [t for t in tables if t[0].startswith("Success — ")]
+    if success:
+        parts.append("<h2 id=\"success\">Success</h2>")
+        parts.append('<p class="note">The share of each row\'s episodes that succeed (every arm within the scenario\'s success '
+                     "tolerance over the episode's last success window, no limit broken, nothing closer than d_safe) with its "
+                     "95% Wilson interval; a row succeeding on at least 95% of them solves the group.</p>")
+        solved = {line.split(": solved by ")[0]: line for line in text.splitlines() if ": solved by " in line}
+        for heading, head, rows in success:
+            group = heading.removeprefix("Success — ")
+            parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
+            if group in solved:
+                parts.append(f'<p class="solved">{html.escape(solved[group])}</p>')
+    room = [t for t in tables if t[0] == "Headroom"]
+    if room:
+        parts.append("<h2 id=\"headroom\">Headroom</h2>")
+        parts.append('<p class="note">The privileged row\'s IQM − the best other row\'s IQM per group, with its 95% '
+                     "stratified-bootstrap interval: what a policy could still gain there.</p>")
+        parts.append(_table("headroom", room[0][1], room[0][2]))
     gaps = [t for t in tables if t[0].startswith("Generalisation")]
     if gaps:
         parts.append("<h2 id=\"generalisation\">Generalisation: the train sample against the test split</h2>")

@@ -44,18 +44,19 @@ __all__ = ["DEFAULT_POLICIES", "HAND_WRITTEN", "campaign_rows", "default_policie
 def default_policies() -> tuple[str, ...]:
     """The board without ``--policies``: the QP family, every registered algorithm that the model
     zoo holds a checkpoint of (for any robot; scenarios of a robot it lacks skip that row, and the
-    board says so), and the trivial policies."""
+    board says so), the trivial policies, and the privileged row ``qp_privileged``: the ceiling of
+    the scale, marked, left out of the ranks and of P(improvement), read as each group's headroom."""
     from ..learning import zoo
     from ..learning.algorithms import ALGORITHMS
 
     bundled = {a for a, _ in zoo.available()}
     return ("qp", "qp_observer", "qp_aware", "qp_event", "qp_minnorm", "qp_central", *(a for a in ALGORITHMS if a in bundled), "zero",
-            "random")
+            "random", "qp_privileged")
 
 
 DEFAULT_POLICIES = default_policies()
 #: the default board's rows that are not learned (beside a campaign's rows with ``--runs``)
-HAND_WRITTEN = ("qp", "qp_observer", "qp_aware", "qp_event", "qp_minnorm", "qp_central", "zero", "random")
+HAND_WRITTEN = ("qp", "qp_observer", "qp_aware", "qp_event", "qp_minnorm", "qp_central", "zero", "random", "qp_privileged")
 
 
 def campaign_runs(folder: str | Path) -> tuple[dict[str, dict[str, list[Path]]], list[Path]]:
@@ -275,6 +276,10 @@ def run_leaderboard(
     grouped = aggregate.groups(scenarios)
     aggregates = {name: aggregate.aggregate(scores, rows, [str(sc) for sc in group]) for name, group in grouped.items()}
     meta["aggregates"] = {name: [aggregate.as_record(a) for a in found] for name, found in aggregates.items()}
+    success = {name: aggregate.success_rates(results, rows, [str(sc) for sc in group]) for name, group in grouped.items()}
+    meta["success"] = {name: [aggregate.plain(dataclasses.asdict(r)) for r in found] for name, found in success.items()}
+    headroom = {name: aggregate.headroom(scores, found) for name, found in aggregates.items()}
+    meta["headroom"] = {name: aggregate.plain(dataclasses.asdict(h)) for name, h in headroom.items() if h is not None}
     gaps = {fam: aggregate.generalisation(scores, rows, train, test) for fam, (train, test) in aggregate.family_splits(grouped).items()}
     meta["generalisation"] = {fam: [dataclasses.asdict(g) for g in found] for fam, found in gaps.items()}
     meta["outside_envelope"] = {row: per for row, per in outside.items() if per}
@@ -284,7 +289,7 @@ def run_leaderboard(
     meta["versus_base"] = {name: [dataclasses.asdict(v) for v in found] for name, found in versus.items()}
     report.write_json_csv(results, meta, out, scores)
     report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"],
-                          versus)
+                          versus, success, headroom)
     report.write_plots(results, scenarios, rows, out)
     report.write_aggregate_plots(aggregates, out, report.policy_styles(rows))  # a row's colour and marker: the board's
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
@@ -624,8 +629,8 @@ class EpisodeStream:
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # cut short by an interruption
             if result.job in keys:
-                if keys[result.job] != stored:
-                    continue  # made by another scenario content, checkpoint or version: run again
+                if keys[result.job] != stored or not set(METRICS) <= set(result.metrics):
+                    continue  # made by another scenario content, checkpoint or version, or lacking a record: run again
                 self.done[result.job] = result
             kept.append(line)
         with path.open("w", encoding="utf-8") as f:  # the header and the whole lines only
@@ -708,7 +713,7 @@ def summary(out: Path, top: int = 3) -> str:
     import json
     import math
 
-    from .report import anchors_note, format_score, plural, ranked
+    from .report import anchors_note, format_score, marked, plural, ranked
 
     data = json.loads((out / "results.json").read_text(encoding="utf-8"))
     meta = data["meta"]
@@ -723,10 +728,18 @@ def summary(out: Path, top: int = 3) -> str:
         lines.append(f"{name} ({plural(len(rows[0]['scenarios']), 'scenario')} × {plural(rows[0]['runs'], 'run')}): IQM of the "
                      "normalised score [95% CI], P(improvement over qp_observer)")
         order = [a["policy"] for a in rows]
-        for label, a in ranked(rows, lambda a: a["iqm"][0], iqm, lambda a, order=order: order.index(a["policy"])):
+        ranks = ranked([a for a in rows if not a.get("privileged")], lambda a: a["iqm"][0], iqm, lambda a, order=order: order.index(a["policy"]))
+        for label, a in [*ranks, *(("–", a) for a in rows if a.get("privileged"))]:
             imp, point = a["probability_of_improvement"], a["iqm"]
-            lines.append(f"  {label + ('' if label.endswith('=') else '.'):>4} {a['policy']:<28} {point[0]:7.1f} " + (f"[{point[1]:.1f}, {point[2]:.1f}]" if point[1] is not None else "(one run: no interval)")
+            shown = label if label == "–" else label + ("" if label.endswith("=") else ".")
+            lines.append(f"  {shown:>4} {marked(a['policy']):<28} {point[0]:7.1f} " + (f"[{point[1]:.1f}, {point[2]:.1f}]" if point[1] is not None else "(one run: no interval)")
                          + ((f"   {imp[0]:.2f} [{imp[1]:.2f}, {imp[2]:.2f}]" if imp[1] is not None else f"   {imp[0]:.2f}") if imp else "   –"))
+        room = (meta.get("headroom") or {}).get(name)
+        if room:
+            h = room["headroom"]
+            lines.append(f"  headroom: {room['ceiling']} − {room['best']} = {h[0]:.1f} " + (f"[{h[1]:.1f}, {h[2]:.1f}]" if h[1] is not None else "(one run: no interval)"))
+        solved = [r["row"] for r in (meta.get("success") or {}).get(name, []) if r["solved"]]
+        lines.append(f"  solved (success on ≥ 95% of runs) by: {', '.join(marked(r) for r in solved)}" if solved else "  solved by no row")
     note = anchors_note(meta.get("anchors_missing") or [], len(meta["command"]["scenarios"]), meta["command"]["policies"])
     if lines:
         return "\n".join(lines + ([note] if note else []))

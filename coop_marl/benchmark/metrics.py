@@ -264,7 +264,8 @@ def formation(worst, dt: float, tolerance: float, window: float, broke: bool = F
 
 class _Formation(Metric):
     """One of the formation records: the largest error over the arms in the system at each step,
-    and whether any agent-step broke a limit or touched something (:func:`formation`)."""
+    and whether any agent-step broke a limit, came closer than d_safe (:func:`is_violation`) or
+    touched something (its ``collision`` flag, or a distance of 0 or less) (:func:`formation`)."""
 
     index: ClassVar[int]
 
@@ -276,7 +277,7 @@ class _Formation(Metric):
         if infos:
             self.worst.append(max(i["tracking_error"] for i in infos.values()))
             if not self.broke:
-                self.broke = any(is_violation(i) or i["min_obstacle_distance"] <= 0 for i in infos.values())
+                self.broke = any(is_violation(i) or i.get("collision") or i["min_obstacle_distance"] <= 0 for i in infos.values())
 
     def value(self, ep):
         spec = ep.env.scenario.success

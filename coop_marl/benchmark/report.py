@@ -12,12 +12,26 @@ from pathlib import Path
 import numpy as np
 
 from ..argtypes import NAME_BYTES, portable_name
+from ..policies import is_privileged
 from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["RANK_BY", "aggregate_section", "anchors_note", "format_score", "named_list", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "plot_stem", "policy_styles", "scenario_label",
+__all__ = ["PRIVILEGED_MARK", "RANK_BY", "aggregate_section", "marked", "success_section", "anchors_note", "format_score", "named_list", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "plot_stem", "policy_styles", "scenario_label",
            "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
+
+#: how the tables mark a privileged row (the ceiling of the scale: not ranked, no P(improvement))
+PRIVILEGED_MARK = " (privileged)"
+#: the note under a table that holds a privileged row
+PRIVILEGED_NOTE = ("(privileged): the ceiling of the scale, the reference's QP given what no arm can know (the true reference at "
+                   "every arm, an ideal channel, the true state; docs/leaderboard.md); not ranked and left out of "
+                   "P(improvement)")
+
+
+def marked(row: str) -> str:
+    """A row's name as the tables print it: a privileged row marked :data:`PRIVILEGED_MARK`."""
+    return row + PRIVILEGED_MARK if is_privileged(row) else row
+
 
 #: what rows are ranked by unless the caller names a metric: the normalised score
 #: (:mod:`coop_marl.benchmark.aggregate`), within a scenario the mean of ln(mean error)
@@ -225,7 +239,8 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
                     trained: dict[str, dict[str, tuple[str, ...]]] | None = None,
                     skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY,
                     scores: dict | None = None, aggregates: dict | None = None, gaps: dict | None = None,
-                    outside: dict | None = None, versus: dict | None = None) -> None:
+                    outside: dict | None = None, versus: dict | None = None, success: dict | None = None,
+                    headroom: dict | None = None) -> None:
     trained, skipped, scores = trained or {}, skipped or {}, scores or {}
     if rank_by == "score":
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
@@ -245,6 +260,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
     if note and any((aggregates or {}).values()):  # (a board with no aggregate says so in their section)
         lines += [note, ""]
     lines += aggregate_section(aggregates or {}, note)
+    lines += success_section(success or {}, headroom or {})
     lines += generalisation_section(gaps or {})
     lines += versus_section(versus or {})
     lines += envelope_section(outside or {}, scenarios)
@@ -272,16 +288,18 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
         # the cell a row is ranked by, as printed: rows that read the same there are a tie
         shown_at = 1 if rank_by == "score" and scenario_label(sc) not in missing else \
             2 + list(METRICS).index("mean_error_mm" if rank_by == "score" else rank_by)
-        for label, (_, cells, p) in ranked([r for r in rows if len(r) == 3], lambda r: r[0], lambda r, at=shown_at: r[1][at],
-                                           lambda r: policies.index(r[2])):
+        for label, (_, cells, p) in ranked([r for r in rows if len(r) == 3 and not is_privileged(r[2])], lambda r: r[0],
+                                           lambda r, at=shown_at: r[1][at], lambda r: policies.index(r[2])):
             lines.append(f"| {label} | {p} | " + " | ".join(cells) + " |")
+        ceiling = [r for r in rows if len(r) == 3 and is_privileged(r[2])]
+        lines += [f"| – | {marked(p)} | " + " | ".join(cells) + " |" for _, cells, p in ceiling]
         lines += [r[1] for r in rows if len(r) == 2]
         gone = [(p, why) for p in policies if (why := skipped.get((p, sc)))]
         if gone:
             lines += ["", "Not run here: " + "; ".join(f"{p} ({why}; train one with coop-marl train --algorithms {p.split(':')[0]})"
                                                      for p, why in gone) + "."]
         score_note = SCORE_NOTE if scenario_label(sc) not in missing else f"score: – here, {NO_ANCHORS}"
-        lines += ["", f"{score_note}; {column_notes()}", ""]
+        lines += ["", f"{score_note}; {column_notes()}" + (f" {PRIVILEGED_NOTE}." if ceiling else ""), ""]
     if sets:
         lines += ["Learned policies' training sets: " + "; ".join(f"{p}: {', '.join(on)}" for p, on in sets) + ".", ""]
     lines += _transfer_section(results, scenarios, policies, trained)
@@ -324,10 +342,48 @@ def aggregate_section(aggregates: dict, note: str = "") -> list[str]:
                   "| rank | policy | IQM | optimality gap | mean | P(improvement over qp_observer) | scenarios × runs |",
                   "|---:|---|---:|---:|---:|---:|---:|"]
         order = [a.row for a in rows]
-        for label, a in ranked(rows, lambda a: a.iqm[0], lambda a: format_score(*a.iqm), lambda a, order=order: order.index(a.row)):
+        ranks = ranked([a for a in rows if not a.privileged], lambda a: a.iqm[0], lambda a: format_score(*a.iqm),
+                       lambda a, order=order: order.index(a.row))
+        for label, a in [*ranks, *(("–", a) for a in rows if a.privileged)]:
             imp = "–" if a.improvement is None else format_score(*a.improvement, digits=2)
-            lines.append(f"| {label} | {a.row} | {format_score(*a.iqm)} | {format_score(*a.optimality_gap)} | {format_score(*a.mean)} | "
-                         f"{imp} | {len(a.tasks)} × {a.runs} |")
+            lines.append(f"| {label} | {marked(a.row)} | {format_score(*a.iqm)} | {format_score(*a.optimality_gap)} | "
+                         f"{format_score(*a.mean)} | {imp} | {len(a.tasks)} × {a.runs} |")
+        lines += ["", PRIVILEGED_NOTE + ".", ""] if any(a.privileged for a in rows) else [""]
+    return lines
+
+
+def success_section(success: dict, headroom: dict) -> list[str]:
+    """Per group: each row's success rate over its episodes with its 95% Wilson interval, and
+    which rows solve the group (a rate of at least 95%); then the headroom of every group with a
+    privileged row (:func:`coop_marl.benchmark.aggregate.headroom`)."""
+    from .aggregate import SOLVED
+
+    lines = []
+    for name, rates in success.items():
+        if not rates:
+            continue
+        if not lines:
+            lines = ["## Success", "",
+                     "The share of a row's episodes (scenarios × seeds) that succeed (every arm in the system within the "
+                     "scenario's success tolerance of its target over the episode's last success window, no limit broken, "
+                     f"nothing closer than d_safe; docs/scenarios.md) with its 95% Wilson interval. A row succeeding on at least "
+                     f"{SOLVED:.0%} of its episodes solves the group.", ""]
+        solved = [marked(r.row) for r in rates if r.solved]
+        lines += [f"### Success — {name}", "", "| policy | success [95% Wilson] | episodes | solves the group |", "|---|---:|---:|---|",
+                  *(f"| {marked(r.row)} | {r.rate[0]:.0%} [{r.rate[1]:.0%}, {r.rate[2]:.0%}] | {r.episodes} | "
+                    f"{'yes' if r.solved else 'no'} |" for r in rates), "",
+                  f"{name}: solved by {named_list(solved, most=len(solved))}." if solved else f"{name}: solved by no row.", ""]
+    found = {name: h for name, h in headroom.items() if h is not None}
+    if found:
+        lines += ["## Headroom", "",
+                  "Per group, the privileged row's IQM − the best other row's IQM (of the normalised score), with its 95% "
+                  "stratified-bootstrap interval (each row's runs resampled within each scenario): what a policy could still "
+                  "gain there.", "",
+                  "| group | privileged row | its IQM | best other row | its IQM | headroom [95% CI] | runs |",
+                  "|---|---|---:|---|---:|---:|---:|"]
+        for name, h in found.items():
+            lines.append(f"| {name} | {h.ceiling} | {h.ceiling_iqm:.1f} | {h.best} | {h.best_iqm:.1f} | {format_score(*h.headroom)} | "
+                         f"{h.runs[0]}, {h.runs[1]} |")
         lines.append("")
     return lines
 
