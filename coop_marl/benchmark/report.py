@@ -283,7 +283,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
                 continue
             mine_scores = [v for (row, t, _), v in scores.items() if row == p and t == str(sc)]
             score_cell = format_score(*interval(mine_scores)) if mine_scores else "–"
-            cells = [_trained_cell(on, sc), score_cell] + [_fmt(m, *interval([r.metrics[m] for r in mine])) for m in METRICS]
+            cells = [_trained_cell(on, sc), score_cell] + [_fmt(m, *interval([r.metrics.get(m, math.nan) for r in mine])) for m in METRICS]
             rows.append((rank_key(mine, rank_by), cells, p))
         # the cell a row is ranked by, as printed: rows that read the same there are a tie
         shown_at = 1 if rank_by == "score" and scenario_label(sc) not in missing else \

@@ -420,7 +420,7 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     def ep(policy, scenario, seed, **values):
         metrics = dict(team_return=-14.0, final_error_mm=33.0, mean_error_mm=12.34, mean_mu=0.14263, min_distance_mm=math.inf,
                        violations=2.0, links=4.0, messages=1.0, bytes=200.0, controller_us=180.3, elastic_rate=0.015,
-                       failed_rate=0.0) | values
+                       failed_rate=0.0, success=1.0, time_to_formation=2.5, time_in_formation=0.8) | values
         return EpisodeResult(Job(policy, scenario, seed, max_cycles=50), metrics, [1e-3], [0.1])
 
     results = [ep(p, sc, s, **v) for s in (0, 1) for p, sc, v in [
@@ -436,11 +436,11 @@ def test_the_leaderboard_file_of_known_episodes_is_exactly_the_expected_tables(t
     notes = f"{report.SCORE_NOTE}; {column_notes()}"
     assert text.startswith("# coop_marl leaderboard\n\nMean over n = 2 episodes per cell (seeds 0, 1; episodes capped at 50 steps)")
     ring4 = ["## ring4", "", "Network: ring graph of 4 arms, 4 links, informed arm_0; channel: ideal.", "", head, rule,
-             "| 1 | residual_ppo | this scenario | – | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | qp | – | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "", notes, ""]
+             "| 1 | residual_ppo | this scenario | – | -3.0 | 4.1 | 12.3 | 0.1426 | ∞ | 2 | 0 | 1.000 | 200 | 180.3 | 1.5% | 0.0% | 100% | 2.50 | 80% |",
+             "| 2 | qp | – | – | -14.0 | 33 | 12.3 | 0.1426 | ∞ | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% | 100% | 2.50 | 80% |", "", notes, ""]
     star6 = ["## star6", "", "Network: star graph of 6 arms, 5 links, informed arm_1, arm_4; channel: ideal.", "", head, rule,
-             "| 1 | qp | – | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |",
-             "| 2 | residual_ppo | ring4 | – | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% |", "",
+             "| 1 | qp | – | – | -12.0 | 28 | 12.3 | 0.1426 | 92 | 2 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% | 100% | 2.50 | 80% |",
+             "| 2 | residual_ppo | ring4 | – | -15.5 | 40 | 12.3 | 0.1426 | ∞ | 0 | 4 | 1.000 | 200 | 180.3 | 1.5% | 0.0% | 100% | 2.50 | 80% |", "",
              notes, ""]
     rest = ["Learned policies' training sets: residual_ppo: ring4.", "",
             "## Transfer: learned policies on scenarios they were not trained on", "",
