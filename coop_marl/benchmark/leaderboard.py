@@ -250,7 +250,8 @@ def run_leaderboard(
     warn_capped(scenarios, max_cycles)
     output_folder(out, "out")
     stream = EpisodeStream(out / STREAM, episode_keys(work), resume)
-    todo = [job for job in work if job not in stream.done]
+    # an episode stored before a record was registered (the formation records) runs again: its line is superseded
+    todo = [job for job in work if job not in stream.done or not set(METRICS) <= set(stream.done[job].metrics)]
     fresh = _execute(todo, jobs, progress, backend, address, stream.add, engine)
     found = {**stream.done, **dict(zip(todo, fresh))}
     results = [found[job] for job in work]
@@ -629,8 +630,8 @@ class EpisodeStream:
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # cut short by an interruption
             if result.job in keys:
-                if keys[result.job] != stored or not set(METRICS) <= set(result.metrics):
-                    continue  # made by another scenario content, checkpoint or version, or lacking a record: run again
+                if keys[result.job] != stored:
+                    continue  # made by another scenario content, checkpoint or version: run again
                 self.done[result.job] = result
             kept.append(line)
         with path.open("w", encoding="utf-8") as f:  # the header and the whole lines only

@@ -172,3 +172,22 @@ def test_the_board_leaves_the_privileged_row_out_of_its_ranks_and_reports_headro
     assert 'id="headroom"' in page and 'id="success"' in page
     csv = (out / "results.csv").read_text()
     assert ",success," in csv and ",time_to_formation," in csv and ",time_in_formation," in csv
+
+
+def test_an_episode_stored_before_the_formation_records_runs_again(tmp_path, capsys):
+    from coop_marl.cli import main
+
+    args = ["leaderboard", "--scenarios", "ring4", "--policies", "zero", "--seeds", "0", "--max-cycles", "5", "--no-progress",
+            "--out", str(tmp_path)]
+    assert main(args) == 0
+    stream = tmp_path / "episodes.jsonl"
+    lines = stream.read_text().splitlines()
+    old = json.loads(lines[1])
+    for key in ("success", "time_to_formation", "time_in_formation"):
+        del old["metrics"][key]
+    stream.write_text("\n".join([lines[0], json.dumps(old)]) + "\n")
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "1 episodes: 1 run (0 failed)" in capsys.readouterr().out
+    records = json.loads((tmp_path / "results.json").read_text())["records"]
+    assert {"success", "time_to_formation", "time_in_formation"} <= {r["metric"] for r in records}
