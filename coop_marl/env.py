@@ -23,6 +23,7 @@ from .errors import ActionError, PolicyError, ScenarioError, SeedError, WorldErr
 from .sim.world import display_available
 from .system import TOL, ArmSystem
 from .task.scenario import Scenario, load_scenario, override_keys, unknown_override
+from .views import observation
 from .views.actions import AgentRows, check_dict, check_rows, check_send
 from .views.episodes import EpisodeBook
 from .views.records import EnvState, LocalView
@@ -123,14 +124,7 @@ class CoopArmsEnv(ParallelEnv):
         # 3 ms for this observation's, which 10,000 arms would pay 20,000 times
         act = spaces.Box(-vmax, vmax, dtype=np.float32)
         self._action_spaces = {a: copy.copy(act) for a in self.possible_agents}
-        lo = np.full(sys_.obs_dim, -np.inf, dtype=np.float32)
-        hi = np.full(sys_.obs_dim, np.inf, dtype=np.float32)
-        for key in ("rho", "neighbor_mask"):
-            lo[sys_.obs_layout[key]], hi[sys_.obs_layout[key]] = 0.0, 1.0
-        for key in ("neighbor_age", "since_sent"):
-            if key in sys_.obs_layout:
-                lo[sys_.obs_layout[key]] = 0.0
-        box = spaces.Box(lo, hi, dtype=np.float32)
+        box = spaces.Box(*observation.bounds(sys_.obs_layout, sys_.obs_dim), dtype=np.float32)
         self._obs_spaces = {a: copy.copy(box) for a in self.possible_agents}
         state_dim = n * (2 * m + 6) + 6 + 3 * len(scenario.obstacles)
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim,), dtype=np.float32)

@@ -199,12 +199,8 @@ class ArmSystem:
     # --- what the step gives ------------------------------------------------------------------
     def observations(self) -> np.ndarray:
         """(N, obs_dim) float32: every arm's observation row."""
-        out = observation.assemble(self.obs_template, self.obs_layout, self.obs_offsets, self.snapshot, self.comm,
-                                   self.lower, self.upper, self.scenario.gains.d_influence)
-        if self.send:
-            lay = self.obs_layout
-            out[:, lay["neighbor_age"].start : lay["message_drift"].stop] = self.talk_rows()
-        return out
+        return observation.rows(self.obs_template, self.obs_layout, self.obs_offsets, self.snapshot, self.comm, self.lower,
+                                self.upper, self.scenario.gains.d_influence, self.talk_rows if self.send else None)
 
     def talk_rows(self) -> np.ndarray:
         """(N, slots + 2) float32: what an arm that decides when to send knows of its messages, the

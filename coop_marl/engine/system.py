@@ -330,12 +330,8 @@ class VectorSystem:
     # --- what the step gives -----------------------------------------------------------------------
     def observations(self) -> np.ndarray:
         """(N, obs_dim) float32: every arm's observation row (each copy's as its system makes it)."""
-        out = observation.assemble(self._template, self.obs_layout, self.obs_offsets, self.snapshot, self,
-                                   self.lower, self.upper, self.scenario.gains.d_influence)
-        if self.send:
-            lay = self.obs_layout
-            out[:, lay["neighbor_age"].start : lay["message_drift"].stop] = self.talk_rows()
-        return out
+        return observation.rows(self._template, self.obs_layout, self.obs_offsets, self.snapshot, self, self.lower, self.upper,
+                                self.scenario.gains.d_influence, self.talk_rows if self.send else None)
 
     def talk_rows(self) -> np.ndarray:
         """Every copy's :meth:`ArmSystem.talk_rows`, in the system's rows."""

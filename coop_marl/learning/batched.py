@@ -28,6 +28,7 @@ from ..sim import kernels
 from ..system import TOL
 from ..task.rewards import action_penalty
 from ..task.scenario import Scenario
+from ..views import observation
 from ..views.episodes import EpisodeBook
 from ..views.step import INFO_KEYS, StepRecord
 from .lives import CopyLives
@@ -85,13 +86,7 @@ class BatchedCopies(CopyLives):
         m = self.m = sys_.robot.dof
         self.obs_dim = sys_.obs_dim
         # the spaces of ResidualAdapter: the env's observation, u_base / θ̇max, the send mode's columns
-        lo = np.full(sys_.obs_dim, -np.inf, dtype=np.float32)
-        hi = np.full(sys_.obs_dim, np.inf, dtype=np.float32)
-        for key in ("rho", "neighbor_mask"):
-            lo[sys_.obs_layout[key]], hi[sys_.obs_layout[key]] = 0.0, 1.0
-        for key in ("neighbor_age", "since_sent"):
-            if key in sys_.obs_layout:
-                lo[sys_.obs_layout[key]] = 0.0
+        lo, hi = observation.bounds(sys_.obs_layout, sys_.obs_dim)
         low, high = [lo, -np.ones(m, np.float32)], [hi, np.ones(m, np.float32)]
         if send:
             k = sys_.num_slots

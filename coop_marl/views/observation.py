@@ -12,7 +12,7 @@ import numpy as np
 from ..sim import kernels
 from .records import NeighbourTables, Snapshot
 
-__all__ = ["DEFAULT_SLOTS", "assemble", "assemble_numpy", "consensus_error", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "slots_for", "template"]
+__all__ = ["DEFAULT_SLOTS", "assemble", "bounds", "rows", "assemble_numpy", "consensus_error", "fill_estimates_numpy", "kernel_offsets", "layout", "nearest_obstacle", "slots_for", "template"]
 
 #: neighbour slots of a scenario that leaves ``neighbor_slots`` out (more if its graph needs them)
 DEFAULT_SLOTS = 6
@@ -214,3 +214,25 @@ def nearest_obstacle(snap: Snapshot, d_influence: float) -> tuple[np.ndarray, np
         dist[arms] = np.minimum(prox.distance[first], dist[arms])
         direction[arms] = prox.normal[first]
     return dist, direction
+
+
+def bounds(layout: dict[str, slice], obs_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float32 bounds of an observation of ``layout``: ρ and the neighbour mask in
+    [0, 1], message ages and the steps since sending ≥ 0, every other entry unbounded."""
+    lo = np.full(obs_dim, -np.inf, dtype=np.float32)
+    hi = np.full(obs_dim, np.inf, dtype=np.float32)
+    for key in ("rho", "neighbor_mask"):
+        lo[layout[key]], hi[layout[key]] = 0.0, 1.0
+    for key in ("neighbor_age", "since_sent"):
+        if key in layout:
+            lo[layout[key]] = 0.0
+    return lo, hi
+
+
+def rows(template, layout, offsets, snap, tables, lower, upper, d_influence: float, talk=None) -> np.ndarray:
+    """(N, obs_dim) float32: every arm's observation row (:func:`assemble`); ``talk``: a callable
+    giving the send mode's columns (message ages, steps since sending, the message's drift)."""
+    out = assemble(template, layout, offsets, snap, tables, lower, upper, d_influence)
+    if talk is not None:
+        out[:, layout["neighbor_age"].start : layout["message_drift"].stop] = talk()
+    return out

@@ -514,6 +514,8 @@ def _portable_folder(run, out):
     assert is_portable(run.name) and len(run.name.encode()) <= tr.RUN_NAME_BYTES <= 255, run.name
 
 
+# a drawn scenario decides the arm count, so the rollout buffer of the tiny budget need not divide by the batch
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size:UserWarning")
 def test_a_run_on_a_family_split_gets_a_folder_every_system_holds_and_an_old_one_is_resumed(tmp_path, capsys):
     out = tmp_path / "runs"
     assert main(["train", "--scenarios", "channel:train@iiwa", "--algorithms", "ppo", "--steps", "1", "--out", str(out),
@@ -535,6 +537,8 @@ def test_a_run_on_a_family_split_gets_a_folder_every_system_holds_and_an_old_one
     assert tr.run_folder(out, spec) == out / spec.name
 
 
+# a drawn scenario decides the arm count, so the rollout buffer of the tiny budget need not divide by the batch
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size:UserWarning")
 def test_a_mix_of_40_scenarios_trains_into_a_short_distinct_folder(tmp_path, monkeypatch):
     import dataclasses
     import itertools
