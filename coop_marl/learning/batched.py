@@ -168,42 +168,23 @@ class BatchedCopies(CopyLives):
         return out
 
     def step(self, actions: np.ndarray):
-        sys_, m, total = self.system, self.m, self.total
+        sys_, total = self.system, self.total
         actions = np.asarray(actions).reshape(total, -1)
         arms = np.flatnonzero(self.live)
-        a = np.asarray(actions, dtype=float)
-        if self.send:
-            bad = arms[~np.isfinite(a[arms, m])]
-            if len(bad):
-                raise ActionError(self._naming(int(bad[0]), f"the send decision {a[bad[0], m]!r} is not finite"))
-            for c, own in enumerate(sys_.copies):
-                lo, hi = self.offsets[c], self.offsets[c + 1]
-                own.channel.requested = (a[lo:hi, m] > 0) & self.live[lo:hi]
-            a = a[:, :m]
-        # the residual map and Π (ResidualAdapter.annotated_commands), then the env's checks (clip, report)
-        done = self.projection.residual(sys_, arms, np.ascontiguousarray(a[arms]), self._base_rows[arms], self.scale, self.vmax)
-        if done is None:
-            bad = arms[~np.isfinite(a[arms]).all(axis=1)]
-            raise ActionError(self._naming(int(bad[0]), f"the action {a[bad[0]].tolist()} is not finite; the world was not changed"))
-        projected, _, correction, pstatus = done
-        u, vel_violation = np.zeros((total, m)), np.zeros(total, dtype=bool)
-        kernels.clip_commands(projected, arms, self.vmax, TOL, u, vel_violation)
-        applied, joint_violation, fired = sys_.advance(u, self.rngs)
-        snap = sys_.snapshot
-        collision = snap.min_distance <= 0.0
+        applied, joint_violation, vel_violation, fired, correction, pstatus = self._command(actions, arms)
+        collision = sys_.snapshot.min_distance <= 0.0
         got = sys_.rewards(applied, joint_violation, vel_violation, self.live)
         if self.action_penalty:
             got = got - action_penalty(self.action_penalty, actions)
         obs = sys_.observations()
         infos = self._infos(arms, joint_violation, vel_violation, collision, correction, pstatus)
         # the copies' agents after the step: who left, joined, ended; the episodes that are over
-        rewards = np.zeros(total, dtype=np.float32)
-        dones = np.zeros(total, dtype=bool)
         out = self.book.step(sys_.steps, fired, collision)
-        reported, joined_any, over = out.reported, out.joined, out.over
+        reported = out.reported
         ended = np.zeros(total, dtype=bool) if out.terminated is None else out.terminated & reported
         out_of_time = np.repeat(out.out_of_time, self.sizes) if out.out_of_time.any() else np.zeros(total, dtype=bool)
         # every reported arm's reward, return and info
+        rewards = np.zeros(total, dtype=np.float32)
         if reported.all():  # the common step: every sub-env's arm in its copy
             rewards[:] = got
             self._return += got
@@ -219,50 +200,84 @@ class BatchedCopies(CopyLives):
                 out_infos[k] = infos[k]
         # observations: the base QP for the copies that go on, zeros in its columns for the others
         obs_out = self._rows(obs)
-        if over or ended.any():  # the arms whose episode ends keep their observation, u_base zeros (the QP ran without them)
+        if out.over or ended.any():  # the arms whose episode ends keep their observation, u_base zeros (the QP ran without them)
             done_rows = np.flatnonzero(reported & ~self.live)
             obs_out[done_rows, : self.obs_dim] = obs[done_rows, : self.obs_dim]
             if self.send:
                 talk = sys_.talk_rows()
-                goes_on = np.repeat([c not in over for c in range(len(self.sizes))], self.sizes)
+                goes_on = np.repeat([c not in out.over for c in range(len(self.sizes))], self.sizes)
                 keep = np.flatnonzero(ended & goes_on)  # a copy that goes on writes its talk columns for them
-                obs_out[keep, self.obs_dim + m :] = talk[keep]
-        for k in joined_any:  # it joined: its dead stretch ends here
+                obs_out[keep, self.obs_dim + self.m :] = talk[keep]
+        dones = self._lives_after(out, ended, out_of_time, obs_out, out_infos)
+        return self._with_team(obs_out), rewards, dones, out_infos
+
+    def _command(self, actions: np.ndarray, arms: np.ndarray) -> tuple:
+        """The live arms' actions through the send decision, the residual map and Π
+        (ResidualAdapter.annotated_commands), then the env's checks (clip, report), and the
+        system's step: (commands as applied, joint and velocity violations, fired events, Π's
+        corrections and statuses)."""
+        sys_, m, total = self.system, self.m, self.total
+        a = np.asarray(actions, dtype=float)
+        if self.send:
+            bad = arms[~np.isfinite(a[arms, m])]
+            if len(bad):
+                raise ActionError(self._naming(int(bad[0]), f"the send decision {a[bad[0], m]!r} is not finite"))
+            for c, own in enumerate(sys_.copies):
+                lo, hi = self.offsets[c], self.offsets[c + 1]
+                own.channel.requested = (a[lo:hi, m] > 0) & self.live[lo:hi]
+            a = a[:, :m]
+        done = self.projection.residual(sys_, arms, np.ascontiguousarray(a[arms]), self._base_rows[arms], self.scale, self.vmax)
+        if done is None:
+            bad = arms[~np.isfinite(a[arms]).all(axis=1)]
+            raise ActionError(self._naming(int(bad[0]), f"the action {a[bad[0]].tolist()} is not finite; the world was not changed"))
+        projected, _, correction, pstatus = done
+        u, vel_violation = np.zeros((total, m)), np.zeros(total, dtype=bool)
+        kernels.clip_commands(projected, arms, self.vmax, TOL, u, vel_violation)
+        applied, joint_violation, fired = sys_.advance(u, self.rngs)
+        return applied, joint_violation, vel_violation, fired, correction, pstatus
+
+    def _lives_after(self, out, ended: np.ndarray, out_of_time: np.ndarray, obs_out: np.ndarray, infos: list[dict]) -> np.ndarray:
+        """SB3's dones of the step (:class:`~coop_marl.views.episodes.StepOutcome` ``out``): the lives
+        that end (their terminal observations and Monitor records into ``infos``), the dead
+        stretches that end, and the copies whose episode is over reset (their first observations
+        into ``obs_out``)."""
+        sys_ = self.system
+        dones = np.zeros(self.total, dtype=bool)
+        for k in out.joined:  # it joined: its dead stretch ends here
             if not self.alive[k]:
                 dones[k] = True
-                out_infos[k]["terminal_observation"] = self._dead
+                infos[k]["terminal_observation"] = self._dead
                 self.alive[k] = True
         team: dict[int, np.ndarray] = {}
         copy_of = sys_.copy_of
-        for k in np.flatnonzero(reported & (ended | out_of_time)).tolist():  # (a copy's out of time: all its reported arms)
+        for k in np.flatnonzero(out.reported & (ended | out_of_time)).tolist():  # (a copy's out of time: all its reported arms)
             c = int(copy_of[k])
             dones[k] = True
             last = obs_out[k].copy()
             if self.critic_state and c not in team:
                 team[c] = self.team(c, obs_out)
-            out_infos[k]["terminal_observation"] = last if not self.critic_state else np.concatenate([last, team[c]])
-            out_infos[k]["TimeLimit.truncated"] = bool(out_of_time[k] and not ended[k])
-            self._end_life(k, out_infos[k])
+            infos[k]["terminal_observation"] = last if not self.critic_state else np.concatenate([last, team[c]])
+            infos[k]["TimeLimit.truncated"] = bool(out_of_time[k] and not ended[k])
+            self._end_life(k, infos[k])
             self.alive[k] = False
             obs_out[k] = 0.0
-        if over:
-            for c in over:
-                lo, hi = self.offsets[c], self.offsets[c + 1]
-                for k in lo + np.flatnonzero(~dones[lo:hi]):
-                    dones[k] = True
-                    out_infos[k]["terminal_observation"] = self._dead
-            fresh = []
-            for c in over:
-                if self.sources[c] is not None:
-                    self._redraw(c)
-                fresh.append(c)
-            sys_.reset_copies(fresh, self.rngs)
-            self._started(fresh)
-            again = self._rows(sys_.observations())  # the QP over every live arm: the others' rows as before
-            for c in fresh:
-                lo, hi = self.offsets[c], self.offsets[c + 1]
-                obs_out[lo:hi] = again[lo:hi]
-        return self._with_team(obs_out), rewards, dones, out_infos
+        if not out.over:
+            return dones
+        for c in out.over:
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            for k in lo + np.flatnonzero(~dones[lo:hi]):
+                dones[k] = True
+                infos[k]["terminal_observation"] = self._dead
+        for c in out.over:
+            if self.sources[c] is not None:
+                self._redraw(c)
+        sys_.reset_copies(out.over, self.rngs)
+        self._started(out.over)
+        again = self._rows(sys_.observations())  # the QP over every live arm: the others' rows as before
+        for c in out.over:
+            lo, hi = self.offsets[c], self.offsets[c + 1]
+            obs_out[lo:hi] = again[lo:hi]
+        return dones
 
     def _infos(self, arms, joint_violation, vel_violation, collision, correction, pstatus) -> list[dict]:
         """Every arm's info of the step: the env's keys, the base QP's of the step before, the
