@@ -267,6 +267,28 @@ def _vec_env_base():
     return VecEnv
 
 
+def _check_arguments(mode: str, space: str, base: str | None, send: bool, engine: str, num_envs, action_penalty, workers) -> None:
+    """Refuse :func:`vector_env`'s arguments that do not fit together, naming each."""
+    if mode not in MODES:
+        raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
+    if space != "joint" and mode != "residual":
+        raise CoopMarlError(f"space = {space!r} is for mode 'residual'; mode {mode!r} acts in the joint space")
+    if base is not None and mode not in ("residual", "gate"):
+        raise CoopMarlError(f"base = {base!r} is for mode 'residual'; mode {mode!r} has no base policy")
+    if send and mode not in ("residual", "scratch"):
+        raise CoopMarlError(f"send = True is for modes 'residual' and 'scratch' (the action's send entry); mode {mode!r} "
+                            + ("decides sending by its gate already" if mode == "gate" else "acts without a send decision"))
+    if engine not in ENGINES:
+        raise CoopMarlError(f"vector_env engine = {engine!r}; expected one of {list(ENGINES)}")
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
+    if isinstance(action_penalty, bool) or not isinstance(action_penalty, (int, float)) or not action_penalty >= 0:
+        raise CoopMarlError(f"action_penalty = {action_penalty!r} must be a number >= 0 (the reward's price c·mean(a²) on "
+                            "an arm's action; 0: none)")
+    if not isinstance(workers, int) or not 0 <= workers <= num_envs:
+        raise CoopMarlError(f"workers = {workers!r} must be an integer in 0..num_envs ({num_envs}); 0 steps every copy here")
+
+
 class ArmsVecEnv(_vec_env_base()):
     """SB3 VecEnv over the arms of ``num_envs`` scenario copies; build it with :func:`vector_env`.
 
@@ -279,27 +301,10 @@ class ArmsVecEnv(_vec_env_base()):
                  space: str = "joint", send: bool = False, engine: str = "auto"):
         if type(self).__mro__[1] is object:
             raise CoopMarlError("coop_marl.vector_env is a stable-baselines3 VecEnv and needs it: pip install 'coop-marl[rl]'")
-        if mode not in MODES:
-            raise CoopMarlError(f"vector_env mode = {mode!r}; expected one of {list(MODES)}")
-        if space != "joint" and mode != "residual":
-            raise CoopMarlError(f"space = {space!r} is for mode 'residual'; mode {mode!r} acts in the joint space")
-        if base is not None and mode not in ("residual", "gate"):
-            raise CoopMarlError(f"base = {base!r} is for mode 'residual'; mode {mode!r} has no base policy")
-        if send and mode not in ("residual", "scratch"):
-            raise CoopMarlError(f"send = True is for modes 'residual' and 'scratch' (the action's send entry); mode {mode!r} "
-                                + ("decides sending by its gate already" if mode == "gate" else "acts without a send decision"))
+        _check_arguments(mode, space, base, send, engine, num_envs, action_penalty, workers)
         if scale is None:
             scale = DEFAULT_SCALE.get(mode, 0.2)
-        if engine not in ENGINES:
-            raise CoopMarlError(f"vector_env engine = {engine!r}; expected one of {list(ENGINES)}")
         self.engine = engine
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise CoopMarlError(f"num_envs = {num_envs!r} must be a positive integer (the number of scenario copies)")
-        if isinstance(action_penalty, bool) or not isinstance(action_penalty, (int, float)) or not action_penalty >= 0:
-            raise CoopMarlError(f"action_penalty = {action_penalty!r} must be a number >= 0 (the reward's price c·mean(a²) on "
-                                "an arm's action; 0: none)")
-        if not isinstance(workers, int) or not 0 <= workers <= num_envs:
-            raise CoopMarlError(f"workers = {workers!r} must be an integer in 0..num_envs ({num_envs}); 0 steps every copy here")
         mix = [scenarios] if isinstance(scenarios, (Scenario, TrainSplit)) else list(scenarios)
         if not mix:
             raise CoopMarlError("vector_env got no scenario; pass a name, a path, a Scenario or a list of them")
@@ -326,39 +331,46 @@ class ArmsVecEnv(_vec_env_base()):
             self._local = engine_for(per_copy[:mine], mode, scale, base, action_penalty, critic_state, space, send, engine)
             obs_space, act_space = self._local.out_space, self._local.act_space
         if workers:
-            ctx = mp.get_context("spawn")
-            start = mine
-            for count in self._split[1:]:
-                remote, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], mode, scale, base,
-                                                                   action_penalty, critic_state, space, send, engine),
-                                   daemon=True)
-                start += count
-                proc.start()
-                child.close()
-                self._remotes.append(remote)
-                self._procs.append(proc)
-            try:
-                _, obs_space, act_space = self._remotes[0].recv()
-                for r in self._remotes[1:]:
-                    r.recv()
-            except (EOFError, ConnectionResetError):
-                for proc in self._procs:
-                    proc.kill()
-                    proc.join(timeout=10)
-                if self._local is not None:
-                    self._local.close()
-                raise CoopMarlError(
-                    f"the {workers} worker processes of vector_env(workers={workers}) ended before they started: their start "
-                    "method (spawn) imports the script that made the vector env again, so that script must make it under "
-                    "`if __name__ == \"__main__\":`; add that guard, or pass workers=0 (every copy in this process)"
-                ) from None
+            obs_space, act_space = self._start_workers(per_copy, workers, (mode, scale, base, action_penalty, critic_state, space,
+                                                                         send, engine))
         self.critic_state = bool(critic_state)
         #: the width of an arm's own observation: all of it, or its first columns with ``critic_state``
         self.actor_dim = int(obs_space.shape[0]) // (3 if critic_state else 1)
         self._actions: np.ndarray | None = None
         self._seeds_per_copy: list[int | None] = [None] * num_envs
         super().__init__(int(self.offsets[-1]), obs_space, act_space)
+
+    def _start_workers(self, per_copy: list, workers: int, make: tuple) -> tuple:
+        """Start the worker processes, each stepping its share of ``per_copy`` (made with ``make``:
+        mode, scale, base, action_penalty, critic_state, space, send, engine); returns their
+        observation and action spaces."""
+        ctx = mp.get_context("spawn")
+        start = self._split[0]
+        for count in self._split[1:]:
+            remote, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child, remote, per_copy[start : start + count], *make),
+                               daemon=True)
+            start += count
+            proc.start()
+            child.close()
+            self._remotes.append(remote)
+            self._procs.append(proc)
+        try:
+            _, obs_space, act_space = self._remotes[0].recv()
+            for r in self._remotes[1:]:
+                r.recv()
+        except (EOFError, ConnectionResetError):
+            for proc in self._procs:
+                proc.kill()
+                proc.join(timeout=10)
+            if self._local is not None:
+                self._local.close()
+            raise CoopMarlError(
+                f"the {workers} worker processes of vector_env(workers={workers}) ended before they started: their start "
+                "method (spawn) imports the script that made the vector env again, so that script must make it under "
+                "`if __name__ == \"__main__\":`; add that guard, or pass workers=0 (every copy in this process)"
+            ) from None
+        return obs_space, act_space
 
     @property
     def arms(self) -> int:
