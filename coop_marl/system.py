@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import copy
 from contextvars import ContextVar
-from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
@@ -21,7 +20,7 @@ from .comm.channel import MESSAGE_BYTES, RELAY_BYTES, Channel
 from .comm.protocol import EventTriggered
 from .errors import ScenarioError
 from .sim import kernels
-from .sim.kinematics import compute_state, point_jacobian
+from .sim.kinematics import compute_state
 from .sim.robots import get_robot
 from .sim.world import World
 from .task import rewards
@@ -30,7 +29,8 @@ from .task.scenario import Scenario
 from .task.topology import Topology, build_graph
 from .task.trajectory import Reference, base_transforms, formation_offsets
 from .views import observation
-from .views.records import EnvState, LocalView, NeighbourTables, ObstaclePoint, Snapshot
+from .views.local import LocalViews
+from .views.records import EnvState, LocalView, NeighbourTables, Snapshot
 
 __all__ = ["TOL", "ArmSystem", "reusing"]
 
@@ -92,10 +92,10 @@ class ArmSystem:
         self.send = send
         self.obs_dim = max(sl.stop for sl in self.obs_layout.values())
         self.obs_offsets = observation.kernel_offsets(self.obs_layout)
+        #: what each arm may know of this step, structured (:class:`~coop_marl.views.local.LocalViews`)
+        self.views = LocalViews(self)
         self.rebuild_tables()
         self.snapshot: Snapshot | None = None
-        self._views_of: Snapshot | None = None
-        self._views: dict = {}
         self._memo_of: Snapshot | None = None
         self._memo: dict = {}
         self.steps = 0
@@ -107,7 +107,7 @@ class ArmSystem:
         (events change it)."""
         self.comm = NeighbourTables.build(self.schedule.neighbors(), self.schedule.rho(), self.num_slots)
         self.channel.use_tables(self.comm)
-        self._zero_ages: dict = {}  # arm → its neighbours' ages on the ideal channel (all 0), made when first asked
+        self.views.tables_changed()
         self.rho = self.comm.rho
         self.informed = self.rho.astype(bool)
         self.obs_template = observation.template(self.obs_layout, self.comm, self.scenario.gains.d_influence)
@@ -234,15 +234,16 @@ class ArmSystem:
 
     def local_view(self, i: int, names: list[str], centralised: bool = False) -> LocalView:
         """Arm i's local view (``names``: the agents' names by arm); the same object for every
-        caller of one step (views are immutable: the residual projection after the QP gets the
-        QP's)."""
-        if self._views_of is not self.snapshot:
-            self._views_of, self._views = self.snapshot, {}
-            _freeze(self.snapshot)
-        key = (i, centralised)
-        if key not in self._views:
-            self._views[key] = self.build_view(i, names, centralised)
-        return self._views[key]
+        caller of one step (:class:`~coop_marl.views.local.LocalViews`)."""
+        return self.views.view(i, names, centralised)
+
+    def privileged_view(self, i: int, names: list[str]) -> LocalView:
+        """Arm i's view with what no arm can know (:meth:`~coop_marl.views.local.LocalViews.privileged`)."""
+        return self.views.privileged(i, names)
+
+    def build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
+        """Arm i's local view built anew, not kept (for measuring its cost)."""
+        return self.views.build(i, names, centralised)
 
     def step_memo(self) -> dict:
         """A dict that lives as long as this step's snapshot: what several callers of one step
@@ -272,83 +273,6 @@ class ArmSystem:
             index = np.repeat(np.arange(n, dtype=np.int64)[None, :], n, axis=0)
             found = memo["centralised"] = (rows, index, mask, np.full((n, n), age, dtype=np.int64), np.ones(n, dtype=np.bool_))
         return found
-
-    def build_view(self, i: int, names: list[str], centralised: bool) -> LocalView:
-        snap, s = self.snapshot, self.scenario
-        meas = snap.measured
-        informed = bool(self.rho[i]) or centralised
-        prox = snap.proximity
-        points = []
-        for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
-            J = point_jacobian(meas.axes[i], meas.origins[i], prox.point[k], int(prox.joints[k]))
-            points.append(ObstaclePoint(float(prox.distance[k]), prox.normal[k].copy(), J, prox.other_velocity[k].copy(),
-                                        prox.point[k].copy(), prox.other[k]))
-        # Views into this step's snapshot arrays, which are never written after creation.
-        return LocalView(
-            agent=names[i], q=meas.q[i], dq=meas.dq[i], ee_position=meas.ee[i], offset=self.offsets[i],
-            delta=snap.measured_delta[i], jacobian=meas.jacobian[i], manipulability=float(meas.manipulability[i]),
-            manipulability_gradient=meas.manipulability_gradient[i],
-            **self._heard_by(i, names, centralised), reference_estimate=snap.estimate[i],
-            rho=int(informed), reference=snap.reference if informed else None,
-            reference_velocity=snap.reference_velocity if informed else None,
-            joint_limits=(self.lower, self.upper), velocity_limits=self.vmax, obstacle_points=tuple(points), dt=s.dt,
-            gains=s.gains, feedforward=s.reference.feedforward,
-        )
-
-    def privileged_view(self, i: int, names: list[str]) -> LocalView:
-        """Arm i's view with what no arm can know (the ceiling row ``qp_privileged``): the true
-        state (no sensor noise), the exact r_d, ṙ_d and r̈_d as its reference and its estimate
-        (ρ_i = 1), and its current neighbours' true δ_j of this step, age 0, as an ideal channel
-        would carry them whatever the scenario's. The same object for every caller of one step."""
-        if self._views_of is not self.snapshot:
-            self._views_of, self._views = self.snapshot, {}
-            _freeze(self.snapshot)
-        key = (i, "privileged")
-        if key not in self._views:
-            snap, true = self.snapshot, self.snapshot.true
-            truth = np.stack([snap.reference, snap.reference_velocity, self.reference.acceleration(snap.t)])
-            snap.delta.flags.writeable = truth.flags.writeable = False
-            prox, points = snap.proximity, []
-            for k in (np.flatnonzero(prox.arm == i) if len(prox) else ()):
-                J = point_jacobian(true.axes[i], true.origins[i], prox.point[k], int(prox.joints[k]))
-                points.append(ObstaclePoint(float(prox.distance[k]), prox.normal[k].copy(), J, prox.other_velocity[k].copy(),
-                                            prox.point[k].copy(), prox.other[k]))
-            nb = [names[j] for j in self.comm.neighbors[i]]
-            self._views[key] = LocalView(
-                agent=names[i], q=true.q[i], dq=true.dq[i], ee_position=true.ee[i], offset=self.offsets[i], delta=snap.delta[i],
-                jacobian=true.jacobian[i], manipulability=float(true.manipulability[i]),
-                manipulability_gradient=true.manipulability_gradient[i],
-                neighbor_deltas=MappingProxyType({names[j]: snap.delta[j] for j in self.comm.neighbors[i]}),
-                reference_estimate=truth, neighbor_estimates=MappingProxyType(dict.fromkeys(nb, truth)),
-                neighbor_ages=MappingProxyType(dict.fromkeys(nb, 0)), rho=1, reference=snap.reference,
-                reference_velocity=snap.reference_velocity, joint_limits=(self.lower, self.upper), velocity_limits=self.vmax,
-                obstacle_points=tuple(points), dt=self.scenario.dt, gains=self.scenario.gains,
-                feedforward=self.scenario.reference.feedforward,
-            )
-        return self._views[key]
-
-    def _heard_by(self, i: int, names: list[str], centralised: bool) -> dict:
-        """Arm i's neighbours' deltas, estimates and message ages [steps], by name (centralised:
-        every other arm's, as an all-to-all listener hears them)."""
-        snap = self.snapshot
-        if centralised:
-            heard = [j for j in range(self.scenario.num_arms) if j != i and self.schedule.active[j]]
-            age = self.steps - max(0, self.steps - self.schedule.delay)
-            return dict(neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in heard}),
-                        neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in heard}),
-                        neighbor_ages=MappingProxyType(dict.fromkeys((names[j] for j in heard), age)))
-        nb = self.comm.neighbors[i]
-        if snap.row_ages is None:  # the ideal channel: every neighbour's message of this step, age 0
-            zero = self._zero_ages.get(i)
-            if zero is None:
-                zero = self._zero_ages[i] = MappingProxyType(dict.fromkeys((names[j] for j in nb), 0))
-            return dict(neighbor_deltas=MappingProxyType({names[j]: snap.received[j] for j in nb}),
-                        neighbor_estimates=MappingProxyType({names[j]: snap.received_estimate[j] for j in nb}),
-                        neighbor_ages=zero)
-        rows, index, ages = snap.rows, snap.row_of[i], snap.age[i]
-        return dict(neighbor_deltas=MappingProxyType({names[j]: rows[index[k], :3] for k, j in enumerate(nb)}),
-                    neighbor_estimates=MappingProxyType({names[j]: rows[index[k], 3:12].reshape(3, 3) for k, j in enumerate(nb)}),
-                    neighbor_ages=MappingProxyType({names[j]: int(ages[k]) for k, j in enumerate(nb)}))
 
     def state(self) -> np.ndarray:
         """Global state: every arm's q, dq, tool point and δ, then r_d, ṙ_d and obstacle centres."""
@@ -418,14 +342,3 @@ class ArmSystem:
         """This system's world, handed over (:func:`reusing`): closing the system leaves it open."""
         world, self.world = self.world, None
         return world
-
-
-def _freeze(snap: Snapshot) -> None:
-    """Make the snapshot arrays that local views hand out slices of read-only (done once per
-    step, when the first view is asked for: a step nobody looks into costs nothing)."""
-    for state in (snap.true,) if snap.measured is snap.true else (snap.true, snap.measured):
-        for arr in (state.q, state.dq, state.ee, state.jacobian, state.manipulability_gradient, state.axes, state.origins):
-            arr.flags.writeable = False
-    for arr in (snap.measured_delta, snap.received, snap.estimate, snap.received_estimate, snap.reference, snap.reference_velocity,
-                snap.rows, snap.age):
-        arr.flags.writeable = False
