@@ -4,7 +4,13 @@
                                mode/base/scale/space (joint or null; absent: joint), send (the
                                action's send entry; absent: none), provenance
     <run>/policy.safetensors   the actor's float32 tensors: ``hidden.K.weight``/``hidden.K.bias``
-                               for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``
+                               for each hidden layer K, ``action.weight``/``action.bias``, ``log_std``;
+                               a graph policy also ``encoder.K.weight``/``encoder.K.bias``, its
+                               per-neighbour encoder, and ``policy.json`` its ``layout``
+
+A graph policy's architecture (``kind = "graph"``, :mod:`coop_marl.learning.graph`) names the
+layout's own fields and per-slot fields with their widths; no tensor depends on the slot count,
+so loading rebuilds the network for the target env's layout, any neighbour slots.
 
 Loading one never runs code from the file: JSON and safetensors hold numbers and strings only,
 and the network is rebuilt here from the declared architecture (an MLP) after every tensor's
@@ -57,9 +63,16 @@ class PolicyCheckpoint:
     def action_dim(self) -> int:
         return int(self.meta["action_dim"])
 
-    def actor(self):
-        """The deterministic actor, a float32 MLP in numpy (no torch needed): (k, obs) → (k, act)
-        in [−1, 1], the mean action clipped to the action box as SB3's ``predict`` does."""
+    @property
+    def is_graph(self) -> bool:
+        return self.meta["architecture"]["kind"] == "graph"
+
+    def actor(self, layout: dict | None = None):
+        """The deterministic actor: (k, obs) → (k, act) in [−1, 1], the mean action clipped to
+        the action box as SB3's ``predict`` does. An MLP runs in numpy (no torch needed); a graph
+        policy is rebuilt in torch for ``layout`` (the target env's; default: the one it trained on)."""
+        if self.is_graph:
+            return self._graph_actor(layout)
         act = {"tanh": np.tanh, "relu": lambda h: np.maximum(h, 0.0)}[self.meta["architecture"]["activation"]]
         layers = [(self.tensors[f"hidden.{k}.weight"].T.copy(), self.tensors[f"hidden.{k}.bias"])
                   for k in range(len(self.meta["architecture"]["hidden"]))]
@@ -72,6 +85,21 @@ class PolicyCheckpoint:
             return np.clip(h @ head[0] + head[1], -1.0, 1.0)
 
         return predict
+
+
+    def _graph_actor(self, layout: dict | None):
+        from .graph import GraphActor, structure
+
+        arch = self.meta["architecture"]
+        layout = layout if layout is not None else self.meta["layout"]
+        mine, theirs = structure(self.meta["layout"]), structure(layout)
+        if (mine.own, mine.per_slot) != (theirs.own, theirs.per_slot):
+            raise PolicyError(f"{self.folder}: a graph policy of own fields {list(mine.own)} and per-neighbour fields "
+                              f"{list(mine.per_slot)}; this env observes {list(theirs.own)} and {list(theirs.per_slot)}: "
+                              "evaluate it on an env of the same robot and observation fields")
+        net = GraphActor(layout, arch["encoder"], arch["hidden"], self.action_dim, arch["activation"])
+        net.load_tensors(self.tensors)
+        return net.predictor()
 
 
 def find(path: str | Path) -> tuple[str, Path]:
@@ -221,8 +249,10 @@ def _check_meta(meta: Any, where: Path) -> None:
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             fail(key, f"is {v!r}; expected a positive integer")
     arch = meta.get("architecture")
-    if not isinstance(arch, dict) or arch.get("kind") != "mlp":
-        fail("architecture", f"is {arch!r}; expected {{'kind': 'mlp', 'hidden': [...], 'activation': ...}}")
+    if not isinstance(arch, dict) or arch.get("kind") not in ("mlp", "graph"):
+        fail("architecture", f"is {arch!r}; expected {{'kind': 'mlp' or 'graph', 'hidden': [...], 'activation': ...}}")
+    if arch["kind"] == "graph":
+        _check_graph(meta, fail)
     hidden = arch.get("hidden")
     if not isinstance(hidden, list) or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden):
         fail("architecture.hidden", f"is {hidden!r}; expected a list of positive layer widths")
@@ -230,9 +260,45 @@ def _check_meta(meta: Any, where: Path) -> None:
         fail("architecture.activation", f"is {arch.get('activation')!r}; expected one of {list(ACTIVATIONS)}")
 
 
+def _check_graph(meta: dict, fail) -> None:
+    """A graph policy's ``layout`` (name → [start, stop], tiling the observation) and encoder widths."""
+    arch, lay = meta["architecture"], meta.get("layout")
+    enc = arch.get("encoder")
+    if not isinstance(enc, list) or not enc or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in enc):
+        fail("architecture.encoder", f"is {enc!r}; expected a non-empty list of positive layer widths")
+    if (not isinstance(lay, dict) or not all(isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool)
+                                                                                         for x in v) for v in lay.values())):
+        fail("layout", f"is {lay!r}; expected the observation's fields as name → [start, stop]")
+    spans = sorted(lay.values())
+    if not spans or spans[0][0] != 0 or any(a[1] != b[0] or a[0] >= a[1] for a, b in zip(spans, spans[1:])) \
+            or spans[-1][1] != meta["observation_dim"] or spans[-1][0] >= spans[-1][1]:
+        fail("layout", f"does not tile the {meta['observation_dim']} observation columns")
+    mask = lay.get("neighbor_mask")
+    if mask is None or mask[1] - mask[0] != meta["neighbor_slots"]:
+        fail("layout", f"has no 'neighbor_mask' of the {meta['neighbor_slots']} neighbour slots")
+    slots = meta["neighbor_slots"]
+    bad = [k for k, (a, b) in lay.items() if k.startswith("neighbor_") and (b - a) % slots]
+    if bad:
+        fail("layout", f"fields {bad} are not a whole number of columns per neighbour slot")
+
+
+def _graph_widths(meta: dict) -> tuple[int, int]:
+    """A graph policy's per-slot input width and its first hidden layer's input width."""
+    slots, lay = meta["neighbor_slots"], meta["layout"]
+    per_slot = sum((b - a) // slots for k, (a, b) in lay.items() if k.startswith("neighbor_"))
+    own = sum(b - a for k, (a, b) in lay.items() if not k.startswith("neighbor_"))
+    return per_slot, own + 2 * meta["architecture"]["encoder"][-1]
+
+
 def _expected_shapes(meta: dict) -> dict[str, tuple[int, ...]]:
     widths = [meta["observation_dim"], *meta["architecture"]["hidden"]]
     shapes = {}
+    if meta["architecture"]["kind"] == "graph":
+        per_slot, widths[0] = _graph_widths(meta)
+        enc = [per_slot, *meta["architecture"]["encoder"]]
+        for k in range(len(enc) - 1):
+            shapes[f"encoder.{k}.weight"] = (enc[k + 1], enc[k])
+            shapes[f"encoder.{k}.bias"] = (enc[k + 1],)
     for k in range(len(widths) - 1):
         shapes[f"hidden.{k}.weight"] = (widths[k + 1], widths[k])
         shapes[f"hidden.{k}.bias"] = (widths[k + 1],)
@@ -282,6 +348,21 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
     tensors["log_std"] = sd["log_std"]
     act = type(pol.activation_fn()).__name__.lower()
     mode = config["mode"]
+    graph = getattr(pol.pi_features_extractor, "graph", None)  # coop_marl.learning.graph.GraphExtractor
+    if graph is not None:
+        from .graph import linear_tensors
+
+        ext = pol.pi_features_extractor
+        tensors |= linear_tensors(graph.encoder, "encoder")
+        observation_dim = ext.width
+        architecture = {"kind": "graph", "encoder": list(ext.encoder_widths), "pool": ["mean", "max"],
+                        "own": [list(f) for f in graph.structure.own], "per_slot": [list(f) for f in graph.structure.per_slot],
+                        "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))], "activation": act}
+    else:
+        # the actor's input: the observation, or its first columns under a centralised critic
+        observation_dim = int(tensors["hidden.0.weight"].shape[1]) if linear else int(model.observation_space.shape[0])
+        architecture = {"kind": "mlp", "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))],
+                        "activation": act}
     meta = {
         "format": FORMAT,
         "mode": mode,
@@ -291,11 +372,10 @@ def export_sb3(model, folder: str | Path, config: dict) -> Path:
         **({"send": True} if config.get("send") else {}),
         "robot": config["robot"],
         "neighbor_slots": int(config["neighbor_slots"]),
-        # the actor's input: the observation, or its first columns under a centralised critic
-        "observation_dim": int(tensors["hidden.0.weight"].shape[1]) if linear else int(model.observation_space.shape[0]),
+        "observation_dim": observation_dim,
         "action_dim": int(model.action_space.shape[0]),
-        "architecture": {"kind": "mlp", "hidden": [int(tensors[f"hidden.{k}.bias"].shape[0]) for k in range(len(linear))],
-                         "activation": act},
+        "architecture": architecture,
+        **({"layout": pol.pi_features_extractor.layout} if graph is not None else {}),
         "provenance": {k: v for k, v in config.items() if _jsonable(v)},
     }
     _check_meta(meta, folder / META_FILE)

@@ -196,14 +196,19 @@ class LearnedPolicy(_ResidualPolicy):
             raise PolicyError(f"checkpoint {str(path)!r} was trained on the {ckpt.meta['robot']} (scenario {trained_on!r}); "
                               f"this env ({raw.scenario.id}) has the {raw.robot.name}: evaluate it on a scenario of the "
                               f"{ckpt.meta['robot']} or train one for this robot (coop-marl train)")
-        if ckpt.meta["neighbor_slots"] != raw.num_slots:
+        graph = ckpt.is_graph  # its weights do not depend on the slot count: any neighbour slots
+        if not graph and ckpt.meta["neighbor_slots"] != raw.num_slots:
             raise PolicyError(f"checkpoint {str(path)!r} observes {ckpt.meta['neighbor_slots']} neighbour slots; this env "
                               f"({raw.scenario.id}) has {raw.num_slots}: make it with neighbor_slots={ckpt.meta['neighbor_slots']} "
                               "(possible when its graph's largest degree is not more)")
         self.adapter = adapter_for(env, ckpt.meta["mode"], base, fixed or ckpt.meta["scale"], ckpt.meta.get("residual_space", "joint"),
                                    ckpt.meta.get("send", False))
-        self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
-        self._actor = ckpt.actor()
+        if graph:  # the same fields per arm and per neighbour slot, the action's width (checked as it is rebuilt)
+            self._check_spaces(path, self.adapter.observation_space.shape, (ckpt.action_dim,))
+            self._actor = ckpt.actor(self.adapter.obs_layout)
+        else:
+            self._check_spaces(path, (ckpt.observation_dim,), (ckpt.action_dim,))
+            self._actor = ckpt.actor()
         #: where this env lies outside the policy's training envelope (empty: inside)
         self.transfer = envelope.gaps(envelope.recorded_envelope(ckpt.meta), raw.scenario)
         if self.transfer:

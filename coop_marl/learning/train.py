@@ -265,9 +265,10 @@ def save_checkpoint(model, out: Path, config: dict, export=checkpoint.export_sb3
 
 
 def actor_parameters(policy) -> list:
-    """The actor's parameters of an SB3 actor-critic policy (its hidden layers, action head and
-    log-std): what :func:`hold_actor` freezes."""
-    return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+    """The actor's parameters of an SB3 actor-critic policy (its own features extractor when not
+    shared, its hidden layers, action head and log-std): what :func:`hold_actor` freezes."""
+    own = [] if policy.share_features_extractor else [*policy.pi_features_extractor.parameters()]  # a graph policy's encoder
+    return [*own, *policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
 
 
 def hold_actor(policy, held: bool) -> None:

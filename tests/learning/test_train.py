@@ -159,7 +159,7 @@ def test_an_override_of_num_envs_below_the_file_s_workers_is_refused_not_cut():
 def test_bad_train_arguments_exit_2_with_the_fix(tmp_path, capsys):
     assert main(["train", "--algorithms", "sac", "--out", str(tmp_path)]) == 2
     assert ("--algorithms 'sac': expected some of ['residual_ppo', 'residual_ppo_observer', 'ppo', 'residual_a2c_observer', "
-            "'residual_mappo_observer', 'gate_mappo']") in capsys.readouterr().err
+            "'residual_mappo_observer', 'gate_mappo', 'residual_ppo_graph', 'residual_mappo_graph']") in capsys.readouterr().err
     assert main(["train", "--set", "lr=1", "--out", str(tmp_path)]) == 2
     assert "--set 'lr=1': expected KEY=VALUE" in capsys.readouterr().err
     assert main(["train", "--scenarios", "ring4", "panda4", "--mix", "--out", str(tmp_path)]) == 2
