@@ -179,3 +179,25 @@ def test_a_graph_checkpoint_refuses_other_fields_and_a_tampered_layout(graph_run
     (bad / "policy.json").write_text(json.dumps(meta))
     with pytest.raises(policies.PolicyError, match="field 'layout'"):
         checkpoint.read(bad)
+
+
+def test_mappo_trains_the_graph_policy_with_a_central_critic_and_its_actor_reads_the_arm_alone(tmp_path):
+    spec = tr.RunSpec.make("residual_mappo_graph", ["ring4"], total_steps=128, n_steps=32, batch_size=64, n_epochs=1, num_envs=1,
+                           critic_warmup=0, learning_rate=0.01)
+    run = tr.train(spec, tmp_path, progress=False)
+    ckpt = checkpoint.read(run)
+    model = tr.algorithms.get("residual_mappo_graph").load(run / "model.zip", None, "cpu")
+    d = ckpt.observation_dim
+    assert ckpt.meta["architecture"]["kind"] == "graph" and model.observation_space.shape == (3 * d,)
+    vec = coop_marl.vector_env("ring4", 1, "residual", base="qp_observer", critic_state=True, seed=0)
+    full = vec.reset()
+    vec.close()
+    noise = np.random.default_rng(0).normal(size=(len(full), 2 * d)).astype(np.float32)
+    for team in (full[:, d:], noise):  # whatever the team columns hold, the actor's mean is the checkpoint's
+        with torch.no_grad():
+            mean = model.policy.get_distribution(torch.as_tensor(np.hstack([full[:, :d], team]))).distribution.mean.numpy()
+        np.testing.assert_allclose(np.clip(mean, -1, 1), ckpt.actor()(full[:, :d]), rtol=1e-5, atol=1e-6)
+    env = coop_marl.parallel_env("ring4", max_cycles=5, **DEGREE8)
+    with pytest.warns(TransferWarning):
+        policy = policies.make("residual_mappo_graph", env, path=str(run))
+    _play(env, policy, 2)
