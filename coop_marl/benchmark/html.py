@@ -194,6 +194,15 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
         parts.append("<h2 id=\"versus-base\">Learned rows against their base on the test splits</h2>")
         for heading, head, rows in against:
             parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
+    diverging = [t for t in tables if t[0].startswith("Divergence — ") or t[0] == "Diverging episodes"]
+    if diverging:
+        parts.append("<h2 id=\"divergence\">Divergence</h2>")
+        rule = next((line for line in text.splitlines() if line.startswith("Each learned row's episode against its base's")), "")
+        parts.append(f'<p class="note">{html.escape(rule)}</p>')
+        for heading, head, rows in diverging:
+            parts += [f"<h3>{html.escape(heading)}</h3>", _table(_slug(heading), head, rows)]
+        if not any(h == "Diverging episodes" for h, _, _ in diverging):
+            parts.append('<p class="solved">No episode diverges from its base\'s.</p>')
     outside = [t for t in tables if t[0].startswith("Outside the training envelope")]
     if outside:
         parts.append("<h2 id=\"envelope\">Outside the training envelope</h2>")

@@ -16,6 +16,7 @@ import dataclasses
 import hashlib
 import importlib.util
 import json
+import math
 import os
 import platform
 import subprocess
@@ -31,7 +32,7 @@ from ..errors import nearest
 from ..task.family import list_families
 from ..task.scenario import list_scenarios, load_scenario, parse_name, split_names
 from ..version import __version__
-from . import aggregate, html, report
+from . import aggregate, divergence, html, report
 from .distributed import run_on_ray
 from .metrics import METRICS
 from .report import RANK_BY, plural
@@ -288,13 +289,40 @@ def run_leaderboard(
               if (found := [v for row, (n, _) in zip(rows, specs) if registry_learned(n)
                             if (v := aggregate.versus_base(scores, row, base_row(n, rows), [str(t) for t in tasks])) is not None])}
     meta["versus_base"] = {name: [dataclasses.asdict(v) for v in found] for name, found in versus.items()}
-    report.write_json_csv(results, meta, out, scores)
+    diverging = divergence_of(results, rows, specs, grouped)
+    meta["divergence"] = divergence_record(*diverging)
+    report.write_json_csv(results, meta, out, scores, {(d.row, d.scenario, d.seed): d.flagged for d in diverging[1]})
     report.write_markdown(results, scenarios, rows, out, trained, skipped, rank_by, scores, aggregates, gaps, meta["outside_envelope"],
-                          versus, success, headroom)
+                          versus, success, headroom, diverging)
     report.write_plots(results, scenarios, rows, out)
     report.write_aggregate_plots(aggregates, out, report.policy_styles(rows))  # a row's colour and marker: the board's
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
     return results
+
+
+def divergence_of(results: list[EpisodeResult], rows: list[str], specs: list[tuple[str, str | None]],
+                  grouped: dict[str, list[str]]) -> tuple[dict[str, list[divergence.RowDivergence]], list[divergence.Divergence]]:
+    """The divergence record of every learned row with a base (:mod:`coop_marl.benchmark.divergence`):
+    per aggregate group each row's counts, and every paired episode. A row whose base is not on
+    the board, or that has none (from scratch), is listed unchecked with the reason."""
+    names = {row: divergence.base_of(n) for row, (n, _) in zip(rows, specs) if registry_learned(n)}
+    bases = {row: (b if b in rows else None) for row, b in names.items()}
+    found = divergence.divergences(results, bases)
+    present = {(r.job.row, str(r.job.scenario)) for r in results}
+    per_group = {name: counts for name, tasks in grouped.items()
+                 if (counts := divergence.row_counts(found, bases, names, [str(t) for t in tasks], present))}
+    return per_group, found
+
+
+def divergence_record(per_group: dict, found: list) -> dict:
+    """The divergence record as ``results.json`` holds it: the rule's thresholds, each group's
+    per-row counts and every flagged episode (non-finite numbers as null)."""
+    def finite(d: dict) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+    return {"thresholds": divergence.thresholds(),
+            "groups": {name: [dataclasses.asdict(c) for c in counts] for name, counts in per_group.items()},
+            "flagged": [finite({**dataclasses.asdict(d), "scenario": report.scenario_label(d.scenario)}) for d in found if d.flagged]}
 
 
 def registry_learned(name: str) -> bool:
@@ -750,15 +778,33 @@ def summary(out: Path, top: int = 3) -> str:
         solved = [r["row"] for r in (meta.get("success") or {}).get(name, []) if r["solved"]]
         lines.append(f"  solved (success on ≥ 95% of runs) by: {', '.join(marked(r) for r in solved)}" if solved else "  solved by no row")
     note = anchors_note(meta.get("anchors_missing") or [], len(meta["command"]["scenarios"]), meta["command"]["policies"])
+    diverging = divergence_lines(meta.get("divergence") or {})
     if lines:
-        return "\n".join(lines + ([note] if note else []))
+        return "\n".join(lines + ([note] if note else []) + diverging)
     from .html import markdown_tables
 
     lines = [note] if note else []
     for heading, head, rows in markdown_tables((out / "leaderboard.md").read_text(encoding="utf-8")):
         if head[:2] == ["rank", "policy"] and "IQM" not in head:
             lines.append(f"{heading}: " + ", ".join(f"{r[0]}{'' if r[0].endswith('=') else '.'} {r[1]}" for r in rows[:top] if r[0] != "–"))
-    return "\n".join(lines)
+    return "\n".join(lines + diverging)
+
+
+def divergence_lines(record: dict) -> list[str]:
+    """One stdout line per learned row with a diverging episode on the board (``results.json``'s
+    divergence record), summed over its groups; none when no row diverges."""
+    rows: dict[str, list[int]] = {}
+    for counts in (record.get("groups") or {}).values():
+        for c in counts:
+            if not c["note"]:
+                mine = rows.setdefault(c["row"], [0, 0, 0, 0])
+                for k, key in enumerate(("flagged", "checked", "growing", "above_base")):
+                    mine[k] += c[key]
+    multiple = (record.get("thresholds") or {}).get("multiple", 2.0)
+    bases = {c["row"]: c["base"] for counts in (record.get("groups") or {}).values() for c in counts}
+    return [f"divergence: {row} diverges from its base {bases[row]} on {flagged} of {checked} episodes ({growing} growing, "
+            f"{above} ending above {multiple:g}× the base's final error; the page's 'Divergence' lists them)"
+            for row, (flagged, checked, growing, above) in rows.items() if flagged]
 
 
 def check_rank_by(key: str) -> None:

@@ -17,7 +17,7 @@ from ..task.scenario import list_scenarios, load_scenario
 from .metrics import METRICS, column_notes
 from .rollout import EpisodeResult
 
-__all__ = ["PRIVILEGED_MARK", "RANK_BY", "aggregate_section", "marked", "success_section", "anchors_note", "format_score", "named_list", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "plot_stem", "policy_styles", "scenario_label",
+__all__ = ["PRIVILEGED_MARK", "RANK_BY", "aggregate_section", "marked", "success_section", "anchors_note", "divergence_section", "format_score", "named_list", "missing_anchors", "plural", "ranked", "tied_ranks", "bar_layout", "rank_key", "interval", "mean_curves", "label_groups", "network_conditions", "pareto_front", "plot_stem", "policy_styles", "scenario_label",
            "summary_heights", "write_json_csv", "write_markdown", "write_plots"]
 
 #: how the tables mark a privileged row (the ceiling of the scale: not ranked, no P(improvement))
@@ -65,11 +65,14 @@ def _fmt(metric: str, mean: float, lo: float, hi: float) -> str:
     return f.format(mean) if lo == hi else f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
 
 
-def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: dict | None = None) -> None:
+def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: dict | None = None,
+                   diverged: dict | None = None) -> None:
     """``results.json`` (``meta`` and one record per episode and metric, the normalised
-    ``score`` among them where the board has its anchors) and ``results.csv`` (the records)."""
+    ``score`` among them where the board has its anchors, and ``diverged`` (1 or 0) for a learned
+    row's episode paired with its base's: ``diverged`` maps (row, scenario, seed) to whether it
+    diverges, :mod:`coop_marl.benchmark.divergence`) and ``results.csv`` (the records)."""
     records = []
-    scores = scores or {}
+    scores, diverged = scores or {}, diverged or {}
     # the scenario as the tables name it; a file's path in ``source`` (empty for a bundled name)
     labels = {sc: (name, "" if name == str(sc) else str(sc)) for sc in {r.job.scenario for r in results}
               for name in [scenario_label(sc)]}
@@ -84,6 +87,8 @@ def write_json_csv(results: list[EpisodeResult], meta: dict, out: Path, scores: 
         key = (r.job.row, str(r.job.scenario), r.job.seed)
         if key in scores and math.isfinite(scores[key]):
             records.append({**base, "metric": "score", "value": scores[key]})
+        if key in diverged:
+            records.append({**base, "metric": "diverged", "value": float(diverged[key])})
     (out / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=1, ensure_ascii=False), encoding="utf-8")
     with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=["policy", "scenario", "source", "seed", "metric", "value", "error"])
@@ -240,7 +245,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
                     skipped: dict[tuple[str, str], str] | None = None, rank_by: str = RANK_BY,
                     scores: dict | None = None, aggregates: dict | None = None, gaps: dict | None = None,
                     outside: dict | None = None, versus: dict | None = None, success: dict | None = None,
-                    headroom: dict | None = None) -> None:
+                    headroom: dict | None = None, diverging: tuple[dict, list] | None = None) -> None:
     trained, skipped, scores = trained or {}, skipped or {}, scores or {}
     if rank_by == "score":
         ranked_by = "the normalised score (mean error on a log scale, 0 = zero, 100 = qp_observer; higher is better)"
@@ -263,6 +268,7 @@ def write_markdown(results: list[EpisodeResult], scenarios: list[str], policies:
     lines += success_section(success or {}, headroom or {})
     lines += generalisation_section(gaps or {})
     lines += versus_section(versus or {})
+    lines += divergence_section(*(diverging or ({}, [])))
     lines += envelope_section(outside or {}, scenarios)
     sets: dict[tuple[str, tuple[str, ...]], None] = {}
     for sc in scenarios:
@@ -426,6 +432,42 @@ def versus_section(versus: dict) -> list[str]:
         "|---|---|---:|---:|---:|---:|",
         lambda v: [v.row, v.base, "–" if v.improvement is None else format_score(*v.improvement, digits=2),
                    "–" if v.p10 is None else f"{v.p10:.1f}", f"{v.below_zero:.0%}", str(v.episodes)])
+
+
+def divergence_section(per_group: dict, found: list) -> list[str]:
+    """The divergence record (:mod:`coop_marl.benchmark.divergence`): per group, each learned row's
+    episodes paired with its base's and how many diverge; then every diverging episode with its
+    numbers. Nothing on a board without a learned row that has a base."""
+    from .divergence import FLOOR_MM, GROWING, MULTIPLE, STEADY
+
+    if not per_group:
+        return []
+    lines = ["## Divergence", "",
+             "Each learned row's episode against its base's episode on the same scenario and seed. It diverges when its "
+             f"error grows over the episode's last quarter where the base's does not (growth, the mean error over the "
+             f"quarter's last tenth over the mean over its first tenth: above {GROWING:g} and a rise of more than "
+             f"{FLOOR_MM:g} mm, against at most {STEADY:g} or a rise within {FLOOR_MM:g} mm for the base), or when its "
+             f"final error is above {MULTIPLE:g}× the base's and more than {FLOOR_MM:g} mm above it (docs/leaderboard.md).", ""]
+    for name, counts in per_group.items():
+        lines += [f"### Divergence — {name}", "",
+                  f"| policy | base | episodes checked | diverging | growing | ending above {MULTIPLE:g}× the base |",
+                  "|---|---|---:|---:|---:|---:|"]
+        lines += [f"| {c.row} | {c.base} | {c.note} | – | – | – |" if c.note else
+                  f"| {c.row} | {c.base} | {c.checked} | {c.flagged} | {c.growing} | {c.above_base} |" for c in counts]
+        lines.append("")
+    flagged = [d for d in found if d.flagged]
+    if not flagged:
+        return lines + ["No episode diverges from its base's.", ""]
+
+    def why(d) -> str:
+        return " and ".join(w for w, on in (("growing", d.growing), (f"above {MULTIPLE:g}× the base", d.above_base)) if on)
+
+    lines += ["### Diverging episodes", "",
+              "| policy | base | scenario | seed | growth | base's growth | final error [mm] | base's final error [mm] | why |",
+              "|---|---|---|---:|---:|---:|---:|---:|---|"]
+    lines += [f"| {d.row} | {d.base} | {scenario_label(d.scenario)} | {d.seed} | {d.growth:.2f} | {d.base_growth:.2f} | "
+              f"{d.final_error_mm:.3g} | {d.base_final_error_mm:.3g} | {why(d)} |" for d in flagged]
+    return lines + [""]
 
 
 def envelope_section(outside: dict, scenarios: list[str]) -> list[str]:
