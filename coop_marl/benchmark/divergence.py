@@ -16,13 +16,14 @@ seed:
 * *above the base*: the learned final error is above :data:`MULTIPLE` (2) × the base's and more
   than :data:`FLOOR_MM` above it.
 
-Why these numbers: a converged tracker's error over a quarter of an episode wanders by a few
-percent (noise, delays, a fault's transient), so 1.1 leaves the base room to wobble and still
-count as converged, while 1.5 is a rise no converging controller shows at its end. 2× is the
-goal the learned rows are held to (no learned row ending above twice its base's final error).
-0.1 mm is the repeatability of the bundled arms (the iiwa's and the Panda's datasheets: ±0.1 mm):
-differences below it are not a tracking failure an arm could show, so a base converged to
-micrometres and a learned row at 0.05 mm do not flag.
+Why these numbers: on full-length episodes of the families' first test draws, the bases' growth
+at their end was 0.4–1.13 where they converge (1.13 a rise of 0.04 mm), and 1.7 on a channel draw whose target keeps moving
+(there the learned rows grow as much, and are not flagged). 1.1 leaves a converged base room to
+wobble (with the floor); 1.5 is a rise no converging controller shows at its end. 2× is the bar the learned rows
+are held to (none ending above twice its base's final error). 0.1 mm is the repeatability of the
+bundled arms (the iiwa's and the Panda's datasheets: ±0.1 mm): differences below it are no
+tracking failure an arm could show, so a base converged to micrometres against a learned row at
+0.05 mm does not flag.
 
 A row is checked where its base's row is on the board; elsewhere the board says "base not on
 the board". Rows trained from scratch have no base and are not checked.
