@@ -225,15 +225,7 @@ def run_leaderboard(
                         "max_cycles": max_cycles}, replace)
     from ..errors import PolicyError
 
-    specs, labels = [], []
-    for p in policies:
-        named, _, ckpt = p.partition("=")
-        name, colon, label = named.partition(":")
-        if colon and not (label and ckpt):
-            raise PolicyError(f"--policies {p!r}: a row's own name comes with its checkpoints, as NAME:LABEL=RUN[,RUN...] "
-                              f"(e.g. {name}:mine=runs/a_s0); got {'no label' if not label else 'no checkpoint'}")
-        specs.append((name, ckpt or None))
-        labels.append(label or None)
+    specs, labels = parse_rows(policies)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
     transfer: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
     if progress and _checks_learned(specs):  # (loading checkpoints takes a while; a bad name is one line, said at once)
@@ -256,6 +248,17 @@ def run_leaderboard(
     fresh = _execute(todo, jobs, progress, backend, address, stream.add, engine)
     found = {**stream.done, **dict(zip(todo, fresh))}
     results = [found[job] for job in work]
+    meta = _provenance(scenarios, policies, seeds, episodes, max_cycles, backend, engine, trained, work, todo, fresh, skipped,
+                       specs, rows)
+    if progress:
+        print("writing the reports: tables, bootstrap intervals, plots and the page…", file=sys.stderr, flush=True)
+    _write_reports(results, scenarios, rows, specs, out, meta, trained, skipped, outside, rank_by, curves)
+    return results
+
+
+def _provenance(scenarios, policies, seeds, episodes, max_cycles, backend, engine, trained, work, todo, fresh, skipped, specs,
+                rows) -> dict:
+    """What the board ran, on what and where: the json's ``meta`` before its statistics."""
     meta = {
         "package_version": __version__,
         "git_revision": _git_revision(),
@@ -270,8 +273,30 @@ def run_leaderboard(
     }
     meta["skipped"] = [{"policy": row, "scenario": sc, "why": why} for (row, sc), why in skipped.items()]
     meta["provenance"] = learned_provenance(specs, rows, scenarios)
-    if progress:
-        print("writing the reports: tables, bootstrap intervals, plots and the page…", file=sys.stderr, flush=True)
+    return meta
+
+
+def parse_rows(policies: list[str]) -> tuple[list[tuple[str, str | None]], list[str | None]]:
+    """The board's rows from ``--policies`` entries (``NAME``, ``NAME=RUN,...``, ``NAME:LABEL=RUN,...``):
+    each row's (name, checkpoints) and its own label (None: named by its policy)."""
+    from ..errors import PolicyError
+
+    specs, labels = [], []
+    for p in policies:
+        named, _, ckpt = p.partition("=")
+        name, colon, label = named.partition(":")
+        if colon and not (label and ckpt):
+            raise PolicyError(f"--policies {p!r}: a row's own name comes with its checkpoints, as NAME:LABEL=RUN[,RUN...] "
+                              f"(e.g. {name}:mine=runs/a_s0); got {'no label' if not label else 'no checkpoint'}")
+        specs.append((name, ckpt or None))
+        labels.append(label or None)
+    return specs, labels
+
+
+def _write_reports(results: list[EpisodeResult], scenarios: list[str], rows: list[str], specs: list, out: Path, meta: dict,
+                   trained: dict, skipped: dict, outside: dict, rank_by: str, curves) -> None:
+    """The board's statistics into ``meta`` and its reports into ``out``: results.json and .csv, the
+    Markdown, the plots and the page."""
     scores = aggregate.episode_scores(results)
     # the scenarios (by name) without the score's anchors (zero and qp_observer) on the board: no score there
     meta["anchors_missing"] = report.missing_anchors(scores, scenarios)
@@ -297,7 +322,6 @@ def run_leaderboard(
     report.write_plots(results, scenarios, rows, out)
     report.write_aggregate_plots(aggregates, out, report.policy_styles(rows))  # a row's colour and marker: the board's
     html.write_html(out, scenarios, meta, [(caption, Path(p)) for caption, p in (curves or [])])
-    return results
 
 
 def divergence_of(results: list[EpisodeResult], rows: list[str], specs: list[tuple[str, str | None]],
