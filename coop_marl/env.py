@@ -251,7 +251,7 @@ class CoopArmsEnv(ParallelEnv):
         self._fired = tuple(ev.describe() for ev in fired) if fired else ()
         collision = self.system.snapshot.min_distance <= 0.0
         rewards = self.system.rewards(u, joint_violation, vel_violation, self._live)
-        out = self._book.step(np.array([self.system.steps]), [fired], collision)
+        out = self._book.step(self.system.steps, [fired], collision)
         joined = [self.possible_agents[k] for k in out.joined]
         agents = self.agents + joined if joined else self.agents
         arms = self._live_index if not joined else np.array([self.agent_index[a] for a in agents], dtype=np.int64)

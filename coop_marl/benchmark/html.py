@@ -131,25 +131,11 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "table"
 
 
-def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[tuple[str, Path]] = ()) -> Path:
-    """``out/index.html`` from the board's ``leaderboard.md`` and ``plots/`` in ``out``, with the
-    run's ``meta`` (command, versions, the learned rows' provenance) and ``extra_images``
-    ((caption, PNG path): e.g. the learning curves). Returns the page's path."""
-    from .report import network_conditions, plot_stem, scenario_label
-
-    text = (out / "leaderboard.md").read_text(encoding="utf-8")
-    tables = markdown_tables(text)
-    intro = next((line for line in text.splitlines() if line.startswith("Mean over")), "")
-    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             '<meta name="viewport" content="width=device-width, initial-scale=1">',
-             f"<title>coop_marl leaderboard</title><style>{STYLE}</style></head><body>",
-             "<h1>coop_marl leaderboard</h1>", f"<p>{html.escape(intro)}</p>"]
-    cmd = meta.get("command", {})
-    parts.append(f'<p class="note">coop_marl {html.escape(str(meta.get("package_version", "?")))}, revision '
-                 f'{html.escape(str(meta.get("git_revision") or "unknown"))}; seeds {html.escape(str(cmd.get("seeds")))}; '
-                 f'{html.escape(str(meta.get("machine", {}).get("platform", "")))}.</p>')
-    names = [scenario_label(sc) for sc in scenarios]
-    parts.append("<nav>" + "".join(f'<a href="#{_slug("scenario-" + n)}">{html.escape(n)}</a>' for n in names) + "</nav>")
+def _statistics(out: Path, text: str, tables: list) -> list[str]:
+    """The page's sections of the board's statistics from its Markdown ``text`` and ``tables``:
+    aggregates (or why there are none), success, headroom, generalisation, learned rows against
+    their base, divergence and the training envelope."""
+    parts: list[str] = []
     aggregates = [t for t in tables if t[1][:3] == ["rank", "policy", "IQM"]]
     note = next((line.removeprefix("None. ") for line in text.splitlines()
                  if line.removeprefix("None. ").startswith("No normalised score")), "")
@@ -207,6 +193,44 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
     if outside:
         parts.append("<h2 id=\"envelope\">Outside the training envelope</h2>")
         parts.append(_table("envelope", outside[0][1], outside[0][2]))
+    return parts
+
+
+def _provenance(provenance: list[dict]) -> list[str]:
+    """The page's section of the learned rows' provenance (what each checkpoint records)."""
+    if not provenance:
+        return []
+
+    def told(p, key):  # what the checkpoint does not record: "?"
+        return "?" if p.get(key) is None else str(p[key])
+
+    head = ["policy", "checkpoint", "algorithm", "robot", "trained on", "seed", "agent-steps", "hyper-parameters", "package"]
+    rows = [[p["row"], p["checkpoint"], told(p, "algorithm"), told(p, "robot"), ", ".join(p.get("trained_on") or []) or "?",
+             told(p, "seed"), told(p, "agent_steps"), f"v{told(p, 'hyperparams_version')}", told(p, "package_version")]
+            for p in provenance]
+    return ["<h2 id=\"provenance\">Learned policies: provenance</h2>", _table("provenance", head, rows)]
+
+
+def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[tuple[str, Path]] = ()) -> Path:
+    """``out/index.html`` from the board's ``leaderboard.md`` and ``plots/`` in ``out``, with the
+    run's ``meta`` (command, versions, the learned rows' provenance) and ``extra_images``
+    ((caption, PNG path): e.g. the learning curves). Returns the page's path."""
+    from .report import network_conditions, plot_stem, scenario_label
+
+    text = (out / "leaderboard.md").read_text(encoding="utf-8")
+    tables = markdown_tables(text)
+    intro = next((line for line in text.splitlines() if line.startswith("Mean over")), "")
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
+             f"<title>coop_marl leaderboard</title><style>{STYLE}</style></head><body>",
+             "<h1>coop_marl leaderboard</h1>", f"<p>{html.escape(intro)}</p>"]
+    cmd = meta.get("command", {})
+    parts.append(f'<p class="note">coop_marl {html.escape(str(meta.get("package_version", "?")))}, revision '
+                 f'{html.escape(str(meta.get("git_revision") or "unknown"))}; seeds {html.escape(str(cmd.get("seeds")))}; '
+                 f'{html.escape(str(meta.get("machine", {}).get("platform", "")))}.</p>')
+    names = [scenario_label(sc) for sc in scenarios]
+    parts.append("<nav>" + "".join(f'<a href="#{_slug("scenario-" + n)}">{html.escape(n)}</a>' for n in names) + "</nav>")
+    parts += _statistics(out, text, tables)
     parts += ["<h2 id=\"summary\">Final error across scenarios</h2>", _image(out / "plots" / "summary.png", "final error across scenarios")]
     by_heading = {h: (head, rows) for h, head, rows in tables}
     cap = (meta.get("command") or {}).get("max_cycles")  # the board's cap on every episode, if any
@@ -228,17 +252,7 @@ def write_html(out: Path, scenarios: list[str], meta: dict, extra_images: list[t
     if transfer:
         parts.append("<h2 id=\"transfer\">Transfer: learned policies on scenarios they were not trained on</h2>")
         parts.append(_table("transfer", transfer[0][1], transfer[0][2]))
-    provenance = meta.get("provenance") or []
-    if provenance:
-        parts.append("<h2 id=\"provenance\">Learned policies: provenance</h2>")
-        head = ["policy", "checkpoint", "algorithm", "robot", "trained on", "seed", "agent-steps", "hyper-parameters", "package"]
-        def told(p, key):  # what the checkpoint does not record: "?"
-            return "?" if p.get(key) is None else str(p[key])
-
-        rows = [[p["row"], p["checkpoint"], told(p, "algorithm"), told(p, "robot"), ", ".join(p.get("trained_on") or []) or "?",
-                 told(p, "seed"), told(p, "agent_steps"), f"v{told(p, 'hyperparams_version')}", told(p, "package_version")]
-                for p in provenance]
-        parts.append(_table("provenance", head, rows))
+    parts += _provenance(meta.get("provenance") or [])
     for caption, path in extra_images:
         parts += [f"<h2>{html.escape(caption)}</h2>", _image(Path(path), caption)]
     parts += [f"<script>{SCRIPT}</script>", "</body></html>"]

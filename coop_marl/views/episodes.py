@@ -32,7 +32,7 @@ class EpisodeBook:
     def __init__(self, sizes: list[int], max_cycles, terminate_on_collision):
         self.sizes = list(sizes)
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(np.int64)
-        self.live = np.zeros(int(self.offsets[-1]), dtype=bool)
+        self._moved(np.zeros(int(self.offsets[-1]), dtype=bool))
         self.rules(max_cycles, terminate_on_collision)
 
     def rules(self, max_cycles, terminate_on_collision) -> None:
@@ -40,19 +40,38 @@ class EpisodeBook:
         self.max_cycles = np.asarray(max_cycles, dtype=np.int64).reshape(len(self.sizes))
         ends = np.repeat(np.asarray(terminate_on_collision, dtype=bool).reshape(len(self.sizes)), self.sizes)
         self.collision_ends = ends if ends.any() else None
+        self._soonest = int(self.max_cycles.min())  # the first step at which some copy runs out of time
+        self._quiet_outcome()
 
     def start(self, c: int, active: np.ndarray) -> None:
         """Copy c starts an episode with the arms ``active`` (its arms present from the start)."""
         live = self.live.copy()  # (a new array: an outcome handed out before holds the old one)
         live[self.offsets[c] : self.offsets[c + 1]] = active
-        self.live = live
+        self._moved(live)
 
-    def step(self, steps: np.ndarray, fired: list, collision: np.ndarray) -> StepOutcome:
-        """The outcome of a step after which copy c's clock reads ``steps[c]``, its events
-        ``fired[c]`` fired (an arm that leaves ends its life, one that joins reports from now
-        on) and ``collision`` (N,) holds each arm's contact; the book moves to the agents after it."""
+    def _moved(self, live: np.ndarray) -> None:
+        self.live = live
+        self._empty = np.flatnonzero(~np.logical_or.reduceat(live, self.offsets[:-1])).tolist() if len(live) else []
+        if hasattr(self, "_soonest"):
+            self._quiet_outcome()
+
+    def _quiet_outcome(self) -> None:
+        """The outcome of a step at which nothing fires, nothing can end a life and no copy runs out of time."""
+        never = np.zeros(len(self.sizes), dtype=bool)
+        never.flags.writeable = False
+        self._quiet = StepOutcome(self.live, [], None, never, self._empty)
+
+    def step(self, steps, fired: list, collision: np.ndarray) -> StepOutcome:
+        """The outcome of a step after which copy c's clock reads ``steps[c]`` (a single copy's:
+        a number), its events ``fired[c]`` fired (an arm that leaves ends its life, one that
+        joins reports from now on) and ``collision`` (N,) holds each arm's contact; the book
+        moves to the agents after it."""
+        if self.collision_ends is None and not any(fired) and (steps if type(steps) is int else int(steps.max())) < self._soonest:
+            return self._quiet  # the common step: the same agents go on
         reported, joined, left = self.live, [], []
         for c, events in enumerate(fired):
+            if not events:
+                continue
             lo = int(self.offsets[c])
             for ev in events:
                 if ev.kind == "leave":
@@ -68,10 +87,12 @@ class EpisodeBook:
         if left:
             terminated = np.zeros(len(self.live), dtype=bool) if terminated is None else terminated
             terminated[left] = True
-        out_of_time = np.asarray(steps) >= self.max_cycles
+        out_of_time = np.greater_equal(steps, self.max_cycles)
+        late = out_of_time.any()
+        if terminated is None and not late and not joined:  # the common step: the same agents go on
+            return StepOutcome(reported, joined, None, out_of_time, self._empty)
         live = reported if terminated is None else reported & ~terminated
-        if out_of_time.any():
+        if late:
             live = live & ~np.repeat(out_of_time, self.sizes)
-        self.live = live
-        over = np.flatnonzero(~np.logical_or.reduceat(live, self.offsets[:-1])).tolist() if len(live) else []
-        return StepOutcome(reported, joined, terminated, out_of_time, over)
+        self._moved(live)
+        return StepOutcome(reported, joined, terminated, out_of_time, self._empty)

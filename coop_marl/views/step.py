@@ -20,16 +20,17 @@ INFO_KEYS = ("tracking_error", "manipulability", "min_obstacle_distance", "joint
              "collision", "cost", "messages_sent", "link_messages", "bytes_sent", "messages_collided")
 
 
-def constraint_cost(joint_violation, vel_violation, min_distance, d_safe: float) -> np.ndarray:
-    """The safe-RL cost of a step (Safety-Gymnasium's convention): one per constraint an arm
+def constraint_cost(joint_violation: bool, vel_violation: bool, min_distance: float, d_safe: float) -> float:
+    """The safe-RL cost of one arm's step (Safety-Gymnasium's convention): one per constraint it
     broke, a joint-angle limit, a joint-velocity limit, or closer than ``d_safe`` [m] to an
     obstacle or another arm (``d_safe`` itself is safe)."""
-    return np.asarray(joint_violation, dtype=float) + np.asarray(vel_violation) + (np.asarray(min_distance) < d_safe)
+    return float(joint_violation + vel_violation + (min_distance < d_safe))
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)  # (not frozen: a frozen dataclass takes several times as long to make, once a step)
 class StepRecord:
-    """The info numbers of one step, as (N,) arrays over a system's arms (``docs/environment.md``)."""
+    """The info numbers of one step, as (N,) arrays over a system's arms (``docs/environment.md``);
+    the cost and the load columns are made when :meth:`columns` asks for them."""
 
     tracking_error: np.ndarray  # [m]
     manipulability: np.ndarray
@@ -37,10 +38,10 @@ class StepRecord:
     joint_limit_violation: np.ndarray  # bool
     velocity_limit_violation: np.ndarray  # bool
     collision: np.ndarray  # bool
-    cost: np.ndarray  # constraint_cost
-    messages_sent: np.ndarray  # int: the arm's message of this step (0 or 1)
+    d_safe: float  # [m], the distance below which the cost counts an intrusion
+    sent: np.ndarray  # bool: the arm's message of this step
     link_messages: np.ndarray  # int: its copies over the arm's live links
-    bytes_sent: np.ndarray  # int
+    message_bytes: int  # the bytes of one message
     messages_collided: np.ndarray | None = None  # int: the messages that collided at the arm (None: none, no capacity limit)
 
     @classmethod
@@ -48,19 +49,20 @@ class StepRecord:
            collision: np.ndarray) -> StepRecord:
         """The record of a :class:`~coop_marl.views.records.Snapshot` with the step's limit flags and collisions."""
         return cls(snap.tracking_error, snap.true.manipulability, snap.min_distance, joint_violation, vel_violation, collision,
-                   constraint_cost(joint_violation, vel_violation, snap.min_distance, d_safe), snap.sent.astype(np.int64),
-                   snap.link_messages, snap.link_messages * snap.message_bytes, snap.collided)
+                   d_safe, snap.sent, snap.link_messages, snap.message_bytes, snap.collided)
 
     def columns(self, load: tuple[list, list, list] | None = None) -> list[list]:
-        """The record as Python lists, one per key of :data:`INFO_KEYS` (``load``: the three after
-        ``cost`` as lists already made, which an ideal channel keeps while its links do)."""
-        head = [self.tracking_error.tolist(), self.manipulability.tolist(), self.min_obstacle_distance.tolist(),
-                self.joint_limit_violation.tolist(), self.velocity_limit_violation.tolist(), self.collision.tolist(),
-                self.cost.tolist()]
+        """The record as Python lists, one per key of :data:`INFO_KEYS` (``load``: the messages,
+        link copies and bytes as lists already made, which an ideal channel keeps while its links do)."""
+        jv, vv, d = self.joint_limit_violation.tolist(), self.velocity_limit_violation.tolist(), self.min_obstacle_distance.tolist()
+        d_safe = self.d_safe
+        cost = [constraint_cost(j, v, x, d_safe) for j, v, x in zip(jv, vv, d)]
         if load is None:
-            load = (self.messages_sent.tolist(), self.link_messages.tolist(), self.bytes_sent.tolist())
+            load = (self.sent.astype(np.int64).tolist(), self.link_messages.tolist(),
+                    (self.link_messages * self.message_bytes).tolist())
         collided = self.messages_collided
-        return head + list(load) + [[0] * len(self.cost) if collided is None else collided.tolist()]
+        return [self.tracking_error.tolist(), self.manipulability.tolist(), d, jv, vv, self.collision.tolist(), cost, *load,
+                [0] * len(cost) if collided is None else collided.tolist()]
 
     def infos(self, agents: list[str], load: tuple[list, list, list] | None = None) -> dict[str, dict[str, Any]]:
         """Every agent's info dict, ``agents[i]`` of arm i (fresh dicts, the caller's to extend)."""
