@@ -128,7 +128,8 @@ def test_the_robot_example_runs_in_the_default_board_with_its_learned_rows_skipp
         run_leaderboard([str(path)], list(board), [0], tmp_path / "out", progress=False, skip_missing_zoo=True)
         text = (tmp_path / "out" / "leaderboard.md").read_text(encoding="utf-8")
         section = text.split("\n## slow4")[1]  # the scenario's table (the aggregates' tables come before it)
-        table = [line.split("|")[2].strip() for line in section.splitlines() if line.startswith("| ") and "rank" not in line]
+        table = [line.split("|")[2].strip().removesuffix(" (privileged)") for line in section.splitlines()
+                 if line.startswith("| ") and "rank" not in line]
         assert set(table) == set(board) - set(learned)
         for name in learned:
             assert f"{name} (the model zoo has no {name} checkpoint for the iiwa_slow" in text

@@ -35,7 +35,7 @@ from ..version import __version__
 from . import aggregate, divergence, html, report
 from .distributed import run_on_ray
 from .metrics import METRICS
-from .report import RANK_BY, plural
+from .report import RANK_BY
 from .rollout import EpisodeResult, Job, run_episode
 
 __all__ = ["DEFAULT_POLICIES", "HAND_WRITTEN", "campaign_rows", "default_policies", "main", "run_leaderboard"]
@@ -228,9 +228,6 @@ def run_leaderboard(
     specs, labels = parse_rows(policies)
     skipped_specs: dict[tuple[tuple[str, str | None], str], str] = {}
     transfer: dict[tuple[str, str | None], dict[str, tuple[str, ...]]] = {}
-    if progress and _checks_learned(specs):  # (loading checkpoints takes a while; a bad name is one line, said at once)
-        print(f"checking {plural(len(specs), 'row')} on {plural(len(scenarios), 'scenario')} before the first episode…",
-              file=sys.stderr, flush=True)
     trained_on = check_policies(specs, scenarios, trust, skipped_specs, skip_missing_zoo, transfer)
     rows = _row_names(specs, labels)
     twice = sorted({r for r in rows if rows.count(r) > 1})
@@ -403,14 +400,6 @@ def warn_capped(scenarios: list[str], max_cycles: int | None) -> None:
         warnings.warn(ScenarioWarning(f"episodes capped at {max_cycles} steps: in {len(cut)} of {len(scenarios)} scenarios "
                                       f"some events come after the cap and never fire: {', '.join(cut)}; each scenario's "
                                       "header on the page says which fire; raise --max-cycles to run them"), stacklevel=3)
-
-
-def _checks_learned(specs: list[tuple[str, str | None]]) -> bool:
-    """Whether checking ``specs`` loads checkpoints: every name is known and some row is learned."""
-    from .. import policies as registry
-
-    names = registry.names()
-    return all(name in names for name, _ in specs) and any(registry.is_learned(name) for name, _ in specs)
 
 
 def check_policies(specs: list[tuple[str, str | None]], scenarios: list[str], trust: bool = False,

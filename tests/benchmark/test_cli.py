@@ -294,9 +294,7 @@ def test_the_rows_are_warmed_up_before_the_bar_and_the_timed_episodes(tmp_path, 
     err = capsys.readouterr().err
     order = [err.index(s) for s in ("warming up: a 2-step episode of each of the 1 rows", "episodes:", "writing the reports")]
     assert order == sorted(order), err
-    assert "checking" not in err  # a hand-written row loads nothing: no line for it
-    assert leaderboard._checks_learned([("residual_ppo", None), ("qp", None)])
-    assert not leaderboard._checks_learned([("qp", None)]) and not leaderboard._checks_learned([("nonsense", None), ("ppo", None)])
+    assert err.index("warming up") == 0 or not err[: err.index("warming up")].strip()  # a bad input's error is the one line before it
 
 
 @pytest.mark.parametrize("engine", ["system", "episodes"])

@@ -85,8 +85,8 @@ def test_train_writes_a_run_the_leaderboard_reads_and_resumes_it(tmp_path, capsy
     assert data["meta"]["trained_on"] == {"residual_ppo_observer": {"ring4": ["ring4", "star6"], "grid9": ["ring4", "star6"]}}
     table = (board / "leaderboard.md").read_text()
     ring4, grid9 = table.split("## grid9")[0], table.split("## grid9")[1].split("## Transfer")[0]
-    assert "| residual_ppo_observer | this + 1 others |" in ring4 and "| qp_observer | – |" in ring4
-    assert "| residual_ppo_observer | 2 others |" in grid9
+    assert "| residual_ppo_observer | this + star6 |" in ring4 and "| qp_observer | – |" in ring4
+    assert "| residual_ppo_observer | ring4 and star6 |" in grid9
     transfer = table.split("## Transfer")[1]
     final = {r["policy"]: r["value"] for r in data["records"] if r["scenario"] == "grid9" and r["metric"] == "final_error_mm"}
     line = next(x for x in transfer.splitlines() if x.startswith("| grid9 |"))
