@@ -76,6 +76,8 @@ def scenario_dicts(draw):
     return d
 
 
+# the fuzzer draws keys that a drawn kind does not read: their ScenarioWarning ("does nothing for") is the answer expected
+@pytest.mark.filterwarnings("ignore:scenario .* does nothing for:coop_marl.errors.ScenarioWarning")
 @FUZZ
 @given(scenario_dicts())
 def test_a_scenario_mapping_is_accepted_or_refused_with_a_scenario_error(data):
