@@ -399,7 +399,6 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     from stable_baselines3.common.logger import Logger
 
     from ..sim.robots import get_robot
-    from ..version import __version__
     from .vector import neighbor_slots, vector_env
 
     if learn_threads is not None and (isinstance(learn_threads, bool) or not isinstance(learn_threads, int) or learn_threads < 1):
@@ -437,25 +436,8 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     t0, start_steps = time.perf_counter(), int(model.num_timesteps)
 
     def config(model) -> dict:
-        elapsed = time.perf_counter() - t0
-        collecting = clock.collecting
-        steps = int(model.num_timesteps) - start_steps
-        return {
-            "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": base,
-            "scale": p["scale"] if mode in ("residual", "gate") else 1.0, "residual_space": p["residual_space"], "robot": robot, "neighbor_slots": slots,
-            "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
-            "envelope": training_envelope,
-            "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
-            "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
-            "agent_steps": int(model.num_timesteps),
-            # SB3 trains whole rollouts: n_steps of every copy's arms, so a budget rounds up to a multiple
-            "rollout_agent_steps": int(model.n_steps * vec.num_envs),
-            "train_seconds": before["train_seconds"] + elapsed,
-            "collection_seconds": before["collection_seconds"] + collecting,
-            "agent_steps_per_second": steps / max(elapsed, 1e-9),
-            "collection_agent_steps_per_second": steps / max(collecting, 1e-9),
-            "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
-        }
+        return _run_record(spec, algorithm, vec, model, robot, slots, digests, training_envelope, before,
+                           time.perf_counter() - t0, clock.collecting, int(model.num_timesteps) - start_steps)
 
     def save(model) -> None:
         save_checkpoint(model, run, config(model), algorithm.export)
@@ -480,6 +462,32 @@ def train(spec: RunSpec, out: str | Path = "runs", *, resume: bool = True, progr
     vec.close()
     plot_curves([run], run / "curve.png")
     return run
+
+
+def _run_record(spec: RunSpec, algorithm, vec, model, robot: str, slots: int, digests: list[str], envelope: dict, before: dict,
+                elapsed: float, collecting: float, steps: int) -> dict:
+    """A run's ``config.json``: what it trained, on what and with which settings, and its clocks so
+    far (``before``: a resumed run's; ``elapsed`` [s] of this session, ``collecting`` [s] of it
+    spent collecting, ``steps`` agent-steps trained in it)."""
+    from ..version import __version__
+
+    p, mode = spec.params, algorithm.mode
+    return {
+        "package_version": __version__, "algorithm": spec.algorithm, "mode": mode, "base": algorithm.base,
+        "scale": p["scale"] if mode in ("residual", "gate") else 1.0, "residual_space": p["residual_space"], "robot": robot,
+        "neighbor_slots": slots, "scenario": spec.label, "trained_on": [s.name for s in spec.scenarios], "scenario_digests": digests,
+        "envelope": envelope,
+        "seed": spec.seed, "hyperparams_version": spec.version, "hyperparams": p,
+        "spaces": {"observation": list(vec.observation_space.shape), "action": list(vec.action_space.shape)},
+        "agent_steps": int(model.num_timesteps),
+        # SB3 trains whole rollouts: n_steps of every copy's arms, so a budget rounds up to a multiple
+        "rollout_agent_steps": int(model.n_steps * vec.num_envs),
+        "train_seconds": before["train_seconds"] + elapsed,
+        "collection_seconds": before["collection_seconds"] + collecting,
+        "agent_steps_per_second": steps / max(elapsed, 1e-9),
+        "collection_agent_steps_per_second": steps / max(collecting, 1e-9),
+        "learning_share": 1.0 - collecting / max(elapsed, 1e-9),
+    }
 
 
 def whole_rollouts(steps: int, rollout: int) -> int:
