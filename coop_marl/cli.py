@@ -112,8 +112,32 @@ def _checkpoint(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
+def _overrides(items: list[str], algorithms: list[str]) -> dict:
+    """``--set KEY=VALUE`` items as hyper-parameter overrides, each key one of ``algorithms``' own."""
     import ast
+
+    from .errors import CoopMarlError, nearest
+    from .learning.algorithms import ALGORITHMS
+
+    keys = {k for a in algorithms for k in ALGORITHMS[a].all_keys}
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in keys:
+            hint = nearest(key, keys) if sep else ""
+            raise CoopMarlError(f"--set {item!r}{hint}: expected KEY=VALUE with KEY one of {sorted(keys)} (the "
+                                f"hyper-parameters of {algorithms})")
+        if any(ALGORITHMS[a].all_keys.get(key) is str for a in algorithms):
+            overrides[key] = value  # a word: its choices are checked with the other values
+            continue
+        try:
+            overrides[key] = ast.literal_eval(value.replace("_", ""))
+        except (ValueError, SyntaxError):
+            raise CoopMarlError(f"--set {item!r}: {value!r} is not a number or a list of numbers") from None
+    return overrides
+
+
+def _train(args: argparse.Namespace) -> int:
 
     from .benchmark.leaderboard import resolve_scenarios
     from .errors import CoopMarlError, nearest
@@ -126,21 +150,7 @@ def _train(args: argparse.Namespace) -> int:
     if unknown:
         said = ", ".join(f"{a!r}{nearest(a, ALGORITHMS)}" for a in unknown)
         raise CoopMarlError(f"--algorithms {said}: expected some of {list(ALGORITHMS)}")
-    keys = {k for a in args.algorithms for k in ALGORITHMS[a].all_keys}
-    overrides = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or key not in keys:
-            hint = nearest(key, keys) if sep else ""
-            raise CoopMarlError(f"--set {item!r}{hint}: expected KEY=VALUE with KEY one of {sorted(keys)} (the "
-                                f"hyper-parameters of {args.algorithms})")
-        if any(ALGORITHMS[a].all_keys.get(key) is str for a in args.algorithms):
-            overrides[key] = value  # a word: its choices are checked with the other values
-            continue
-        try:
-            overrides[key] = ast.literal_eval(value.replace("_", ""))
-        except (ValueError, SyntaxError):
-            raise CoopMarlError(f"--set {item!r}: {value!r} is not a number or a list of numbers") from None
+    overrides = _overrides(args.set, args.algorithms)
     if args.steps is not None:
         overrides["total_steps"] = args.steps
     from .learning.randomise import expand_split, is_split
