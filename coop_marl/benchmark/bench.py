@@ -754,6 +754,23 @@ def _training_lines(tr: dict | None) -> list[str]:
             "here) is left out, as a long run spreads it over hundreds of rollouts."]
 
 
+def _many_arms_lines(rows: list[dict]) -> list[str]:
+    """The bench's Markdown section of many kinematic arms, one row per size."""
+    if not rows:
+        return []
+    L: list[str] = []
+    ref = next((x for x in rows if x["arms"] == 100), rows[0])
+    L += ["## Many arms (kinematic iiwa on a line, each size in a fresh process)", "",
+          "| arms | build [s] | RSS added [MB] | per arm [MB] | qp_observer step per arm [µs] | / 100 arms "
+          "| bodies made stepping | every body made [s] | per arm, every body [MB] |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    L += [f"| {x['arms']:,} | {x['build_s']:.1f} | {x['rss_mb']:,.0f} | {x['mb_per_arm']:.3f} | {x['step_per_arm_s'] * 1e6:.2f} | "
+          f"{x['step_per_arm_s'] / ref['step_per_arm_s']:.2f} | {x.get('bodies_made_stepping', x['arms']):,} | "
+          f"{x.get('make_every_body_s', 0.0):.1f} | {x.get('mb_per_arm_every_body', x['mb_per_arm']):.3f} |" for x in rows]
+    L += ["", "From `SHARED_FROM` arms on (kinematic), an arm gets its PyBullet body when a question first needs it "
+          "(a closest-point query, save, `client_id`); 'every body made' is the time to make the rest after the steps.", ""]
+    return L
+
+
 def _markdown(r: dict) -> str:
     us = lambda s: f"{s * 1e6:,.1f}"
     L = ["# coop-marl bench", "", f"{r['machine']['platform']}, Python {r['machine']['python']}, {r['machine']['cpus']} CPUs"
@@ -824,17 +841,7 @@ def _markdown(r: dict) -> str:
           f"- {m['arms']}-arm env (fresh process): {m['env_rss_mb']:.1f} MB RSS added; that process's peak {m['peak_rss_mb']:.0f} MB",
           f"- RSS growth over {m['resets']} resets of ring4 (after the first tenth): {m['rss_growth_mb']:+.2f} MB",
           f"- two ring4 envs in one process (a fresh one): {t['interleaved_steps_per_s_each']:,.0f} steps/s each vs {t['alone_steps_per_s']:,.0f} alone (ratio {t['ratio']:.2f})", ""]
-    rows = r.get("many_arms") or []
-    if rows:
-        ref = next((x for x in rows if x["arms"] == 100), rows[0])
-        L += ["## Many arms (kinematic iiwa on a line, each size in a fresh process)", "",
-              "| arms | build [s] | RSS added [MB] | per arm [MB] | qp_observer step per arm [µs] | / 100 arms "
-              "| bodies made stepping | every body made [s] | per arm, every body [MB] |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        L += [f"| {x['arms']:,} | {x['build_s']:.1f} | {x['rss_mb']:,.0f} | {x['mb_per_arm']:.3f} | {x['step_per_arm_s'] * 1e6:.2f} | "
-              f"{x['step_per_arm_s'] / ref['step_per_arm_s']:.2f} | {x.get('bodies_made_stepping', x['arms']):,} | "
-              f"{x.get('make_every_body_s', 0.0):.1f} | {x.get('mb_per_arm_every_body', x['mb_per_arm']):.3f} |" for x in rows]
-        L += ["", "From `SHARED_FROM` arms on (kinematic), an arm gets its PyBullet body when a question first needs it "
-              "(a closest-point query, save, `client_id`); 'every body made' is the time to make the rest after the steps.", ""]
+    L += _many_arms_lines(r.get("many_arms") or [])
     return "\n".join(L)
 
 
