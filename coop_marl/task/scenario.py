@@ -368,6 +368,16 @@ def _validate(s: Scenario) -> None:
     except ScenarioError as e:
         raise ScenarioError(f"informed: {e}") from None
     _warn_idle_table_keys(s)
+    _validate_shapes(s)
+    _validate_events(s)
+    _validate_observer(s)
+    _validate_geometry(s, robot)
+    c = s.camera
+    require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
+
+
+def _validate_shapes(s: Scenario) -> None:
+    """The layout's, the formation's, the reference's and the obstacles' tables each whole and positive."""
     lay = s.layout
     if lay.kind == "explicit":
         require(
@@ -407,11 +417,6 @@ def _validate(s: Scenario) -> None:
             require(ob.speed > 0, f"obstacles[{k}].speed = {ob.speed} must be > 0 [m/s]")
         if ob.motion == "circle":
             require(ob.period > 0, f"obstacles[{k}].period = {ob.period} must be > 0 [s]")
-    _validate_events(s)
-    _validate_observer(s)
-    _validate_geometry(s, robot)
-    c = s.camera
-    require(c.width > 0 and c.height > 0, f"camera size {c.width}×{c.height} must be positive")
 
 
 def _validate_geometry(s: Scenario, robot) -> None:
