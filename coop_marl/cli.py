@@ -205,6 +205,40 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_arguments(tr: argparse.ArgumentParser) -> None:
+    """The train command's options."""
+    from .learning.algorithms import ALGORITHMS
+
+    tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths, tags, or a family's train split "
+                    "(channel:train: one run group per robot, each copy drawn anew at every reset; channel:train@iiwa) "
+                    "(default: %(default)s)")
+    tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
+                    help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
+    tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")
+    tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
+                    "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario; over "
+                    "families' train splits, one run per robot")
+    tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run, rounded up to whole rollouts (n_steps × the copies' arms) as SB3 trains "
+                    "(default: total_steps of the hyper-parameter file)")
+    tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="override hyper-parameters of the file, e.g. --set num_envs=4 learning_rate=1e-4")
+    tr.add_argument("--hyperparams", type=Path, default=None,
+                    help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
+    tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
+    tr.add_argument("--tensorboard", type=Path, default=None, metavar="DIR",
+                    help="also log each run with SB3's logger as TensorBoard event files into DIR/<run> "
+                    "(tensorboard --logdir DIR shows them)")
+    tr.add_argument("--learn-threads", type=whole(1), default=None, metavar="N",
+                    help="torch threads while learning (default: the cores this process may use, at most 4; "
+                    "give 1 to trainings run side by side)")
+    tr.add_argument("--backend", choices=["local", "ray"], default="local",
+                    help="train the runs one after another here, or each as a Ray task (the ray extra)")
+    tr.add_argument("--address", default=None, help="Ray cluster address (with --backend ray; default: a local Ray)")
+    tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    tr.set_defaults(func=_train)
+
+
 @functools.cache
 def _parser() -> argparse.ArgumentParser:
     """The command line's parser, built once per process (argparse's help strings cost
@@ -239,38 +273,8 @@ def _parser() -> argparse.ArgumentParser:
     bench_arguments(bench)
     bench.set_defaults(func=bench_main)
 
-    from .learning.algorithms import ALGORITHMS
-
-    tr = command("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
-                        "scenario or on a mix, resumable, with learning curves")
-    tr.add_argument("--scenarios", nargs="+", default=["ring4"], help="names, paths, tags, or a family's train split "
-                    "(channel:train: one run group per robot, each copy drawn anew at every reset; channel:train@iiwa) "
-                    "(default: %(default)s)")
-    tr.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS),
-                    help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()) + " (default: all)")
-    tr.add_argument("--seeds", nargs="+", type=whole(0), default=[0], help="training seeds (default: %(default)s)")
-    tr.add_argument("--mix", action="store_true", help="one run per algorithm and seed over all the scenarios (a "
-                    "generalist; copy c of the vector env runs scenario c mod S) instead of one run per scenario; over "
-                    "families' train splits, one run per robot")
-    tr.add_argument("--steps", type=whole(1), default=None, help="agent-steps per run, rounded up to whole rollouts (n_steps × the copies' arms) as SB3 trains "
-                    "(default: total_steps of the hyper-parameter file)")
-    tr.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="override hyper-parameters of the file, e.g. --set num_envs=4 learning_rate=1e-4")
-    tr.add_argument("--hyperparams", type=Path, default=None,
-                    help="a hyper-parameter TOML file (default: the package's coop_marl/learning/hyperparams.toml)")
-    tr.add_argument("--out", type=Path, default=Path("runs"), help="folder of the run folders (default: %(default)s)")
-    tr.add_argument("--tensorboard", type=Path, default=None, metavar="DIR",
-                    help="also log each run with SB3's logger as TensorBoard event files into DIR/<run> "
-                    "(tensorboard --logdir DIR shows them)")
-    tr.add_argument("--learn-threads", type=whole(1), default=None, metavar="N",
-                    help="torch threads while learning (default: the cores this process may use, at most 4; "
-                    "give 1 to trainings run side by side)")
-    tr.add_argument("--backend", choices=["local", "ray"], default="local",
-                    help="train the runs one after another here, or each as a Ray task (the ray extra)")
-    tr.add_argument("--address", default=None, help="Ray cluster address (with --backend ray; default: a local Ray)")
-    tr.add_argument("--restart", action="store_true", help="train afresh instead of resuming a saved run")
-    tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    tr.set_defaults(func=_train)
+    _train_arguments(command("train", help="train the learned baselines (residual PPO on qp and qp_observer, PPO, ...) per "
+                             "scenario or on a mix, resumable, with learning curves"))
 
     ckpt = command("checkpoint", help="checkpoint tools: convert a trusted SB3 run to the data-only format")
     ckpt_sub = ckpt.add_subparsers(dest="action", required=True)
