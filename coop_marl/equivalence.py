@@ -72,6 +72,20 @@ def _compare_dicts(name: str, a: dict, b: dict, where: str) -> None:
                                    f"{np.asarray(b[agent]).tolist()}")
 
 
+def _seeds(seeds) -> list[int]:
+    """``seeds`` as a list of whole numbers >= 0, or an error naming what it got."""
+    try:
+        out = list(seeds)
+    except TypeError:
+        raise EquivalenceError(f"check_parallel: seeds = {seeds!r}; expected a list of whole numbers >= 0 (one episode "
+                               "each), e.g. seeds=[0, 1]") from None
+    bad = [x for x in out if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 0]
+    if bad or not out:
+        raise EquivalenceError(f"check_parallel: seeds = {seeds!r}; expected a non-empty list of whole numbers >= 0 "
+                               "(one episode each), e.g. seeds=[0, 1]")
+    return out
+
+
 def check_parallel(make_a: Callable[[], Any], make_b: Callable[[], Any], seeds: Iterable[int] = (0,),
                    policy: Callable[[dict], dict] | None = None, max_steps: int | None = None,
                    ignore: Iterable[str] = WALL_TIMES) -> int:
@@ -80,6 +94,7 @@ def check_parallel(make_a: Callable[[], Any], make_b: Callable[[], Any], seeds: 
     ``policy(observations)`` of the first env's observations, or draws from its action spaces
     (seeded by the episode's seed). ``max_steps``: stop an episode there. Returns the steps
     compared; the envs are closed."""
+    seeds = _seeds(seeds)
     env_a, env_b = make_a(), make_b()
     steps = 0
     try:
@@ -128,6 +143,8 @@ def check_vector(make_a: Callable[[], Any], make_b: Callable[[], Any], steps: in
     steps after a reset, through their automatic resets, and raise :class:`EquivalenceError` at
     the first difference of observations, rewards, dones or infos (terminal observations and
     Monitor records included). Returns the episodes that ended in the first; the envs are closed."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise EquivalenceError(f"check_vector: steps = {steps!r}; expected a whole number >= 1 (the vector steps to compare)")
     vec_a, vec_b = make_a(), make_b()
     try:
         if vec_a.num_envs != vec_b.num_envs:

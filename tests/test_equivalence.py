@@ -109,3 +109,11 @@ def test_the_vector_checker_names_a_reward_that_differs():
 
     with pytest.raises(EquivalenceError, match="step 1: the rewards differ"):
         equivalence.check_vector(make, lambda: Off(make()), steps=3)
+
+
+@pytest.mark.parametrize("seeds", [5, [], [-1], [0.5]])
+def test_the_checker_refuses_seeds_it_cannot_replay_by_name(seeds):
+    with pytest.raises(EquivalenceError, match=r"seeds = .*expected .*whole numbers >= 0"):
+        equivalence.check_parallel(_faults, _faults, seeds=seeds)
+    with pytest.raises(EquivalenceError, match=r"steps = 0; expected a whole number >= 1"):
+        equivalence.check_vector(_faults, _faults, steps=0)
