@@ -343,6 +343,9 @@ def test_sb3_subproc_vec_env():
 def test_reset_close_cycles_free_clients_and_memory():
     from coop_marl.benchmark.bench import _rss_mb
 
+    import gc
+
+    gc.collect()  # (clients of earlier tests' envs that are garbage now are freed first)
     ids, rss = [], []
     for k in range(60):
         env = coop_marl.parallel_env("ring4")
@@ -352,7 +355,9 @@ def test_reset_close_cycles_free_clients_and_memory():
         env.close()  # idempotent
         if k in (10, 59):
             rss.append(_rss_mb())
-    assert max(ids) <= 1  # the same client slot comes back: none leaked
+    # the same client slot comes back: none leaked (a leak takes a new slot every cycle; the slots other live envs of the
+    # process hold are below the first)
+    assert max(ids) <= ids[0], ids
     assert rss[1] - rss[0] < 20.0, rss  # bounded (measured: flat; see scripts/soak.py)
 
 
