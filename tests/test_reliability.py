@@ -341,9 +341,9 @@ def test_sb3_subproc_vec_env():
 
 @pytest.mark.slow
 def test_reset_close_cycles_free_clients_and_memory():
-    from coop_marl.benchmark.bench import _rss_mb
-
     import gc
+
+    from coop_marl.benchmark.bench import _rss_mb
 
     gc.collect()  # (clients of earlier tests' envs that are garbage now are freed first)
     ids, rss = [], []
